@@ -1,0 +1,1 @@
+"""Analysis: cluster-versus-truth metrics, pandas reports, figures, reproductions."""

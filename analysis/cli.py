@@ -1,0 +1,80 @@
+"""The ``bcirl`` console script: one entry point, subcommands from each package.
+
+Each package owns its subcommands in its own ``cli.py`` with a
+``register(subparsers)`` function; this module only assembles them, so that
+``bcirl`` (the library) never imports a simulator:
+
+* ``bcirl.cli``: ``fit``, ``classify``, ``bench``
+* ``demo_gen.cli``: ``generate``, ``import``
+* ``analysis.cli_commands``: ``report``, ``reproduce``
+
+Every handler takes the parsed ``argparse.Namespace`` and returns an exit
+status. Bad input raises ``ValueError`` (or a subclass); :func:`main` turns it
+into a one-line error on stderr and exit status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from collections.abc import Sequence
+
+EXIT_BAD_INPUT = 2
+
+
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line and exit with status 2."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        sys.stderr.write(f"bcirl: error: {message}\n")
+        raise SystemExit(EXIT_BAD_INPUT)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Build the full ``bcirl`` parser with every package's subcommands."""
+    from analysis import cli_commands
+    from bcirl import cli as bcirl_cli
+    from demo_gen import cli as demo_cli
+
+    parser = _Parser(
+        prog="bcirl",
+        description="Driving demonstrations, behaviour-clustering IRL and reports.",
+    )
+    parser.add_argument("-v", "--verbose", action="store_true", help="log INFO")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub.required = True
+    demo_cli.register(sub)
+    bcirl_cli.register(sub)
+    cli_commands.register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the ``bcirl`` command line; returns the exit status.
+
+    Args:
+        argv: arguments without the program name; ``None`` reads ``sys.argv``.
+
+    Returns:
+        0 on success, 2 on bad input (with a one-line message on stderr).
+    """
+    parser = build_parser()
+    try:
+        args = parser.parse_args(None if argv is None else list(argv))
+    except SystemExit as exc:  # argparse exits on --help and on errors
+        return int(exc.code or 0)
+    logging.basicConfig(
+        level=logging.INFO if args.verbose else logging.WARNING,
+        format="%(levelname)s %(name)s: %(message)s",
+    )
+    try:
+        return int(args.func(args))
+    except (ValueError, FileNotFoundError, FileExistsError, NotADirectoryError) as exc:
+        message = str(exc).strip().splitlines()[0] if str(exc).strip() else repr(exc)
+        sys.stderr.write(f"bcirl: error: {message}\n")
+        return EXIT_BAD_INPUT
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())

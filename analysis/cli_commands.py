@@ -1,0 +1,12 @@
+"""Subcommands of ``analysis``: ``report`` and ``reproduce``."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add ``report`` and ``reproduce`` to the ``bcirl`` parser."""
+    from analysis import reproduce
+
+    reproduce.register(sub)

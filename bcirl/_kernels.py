@@ -1,0 +1,335 @@
+"""Compiled (numba) kernels behind :mod:`bcirl.softvi`.
+
+Everything here works on the raw arrays of :class:`bcirl.mdp.MDPBatch`
+(axis conventions in :mod:`bcirl.mdp`). The kernels are single-threaded and
+loop over (MDP, cluster) *pairs*; within a pair they only touch the states
+that are reachable from the MDP's start state at each time step (the
+"levels" computed by :func:`reachable_levels`).
+
+Soft value iteration (finite horizon, time-indexed, log space)::
+
+    V_H(s) = 0
+    Q_t(s, a) = r_t(s, a) + log sum_k P_k exp(V_{t+1}(s'_k))
+    V_t(s) = log sum_a exp(Q_t(s, a)),   pi_t(a|s) = exp(Q_t(s, a) - V_t(s))
+
+The inner sums are evaluated in a shifted linear space: with
+``m = max_s' V_{t+1}(s')`` and ``e(s') = exp(V_{t+1}(s') - m)`` (one ``exp``
+per state), ``E(s, a) = sum_k P_k e(s'_k)`` needs no transcendental call, and
+``V_t(s) = rmax + m + log sum_a exp(r_a - rmax) E_a``. Whenever some
+``E(s, a)`` would lose precision (below ``_TINY``) the state is recomputed
+exactly with log-sum-exp, so the result stays finite and normalised for any
+reward magnitude. Log-likelihoods of demonstrated actions are always formed
+from log quantities, never from a rounded ``pi``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+_TINY = 1e-280
+
+
+@njit(cache=True)
+def reachable_levels(successors, log_prob, start, horizon):
+    """States reachable from each start at each time ``t = 0..H_b``.
+
+    Returns:
+        ``(time_ptr, level_ptr, states)``: level ``l = time_ptr[b] + t`` of MDP
+        ``b`` holds ``states[level_ptr[l]:level_ptr[l + 1]]`` (sorted).
+    """
+    n_states, n_actions, n_succ = successors.shape
+    n_mdps = start.shape[0]
+    time_ptr = np.zeros(n_mdps + 1, dtype=np.int64)
+    for b in range(n_mdps):
+        time_ptr[b + 1] = time_ptr[b] + horizon[b] + 1
+    n_levels = time_ptr[n_mdps]
+    level_ptr = np.zeros(n_levels + 1, dtype=np.int64)
+    cap = max(16, n_levels * 4)
+    states = np.empty(cap, dtype=np.int64)
+    mark = np.zeros(n_states, dtype=np.bool_)
+    cur = np.empty(n_states, dtype=np.int64)
+    nxt = np.empty(n_states, dtype=np.int64)
+    pos = 0
+    for b in range(n_mdps):
+        n_cur = 1
+        cur[0] = start[b]
+        for t in range(horizon[b] + 1):
+            level = time_ptr[b] + t
+            level_ptr[level] = pos
+            if pos + n_cur > cap:
+                while pos + n_cur > cap:
+                    cap *= 2
+                grown = np.empty(cap, dtype=np.int64)
+                grown[:pos] = states[:pos]
+                states = grown
+            srt = np.sort(cur[:n_cur])
+            for j in range(n_cur):
+                states[pos + j] = srt[j]
+            pos += n_cur
+            if t == horizon[b]:
+                break
+            n_nxt = 0
+            for j in range(n_cur):
+                s = cur[j]
+                for a in range(n_actions):
+                    for k in range(n_succ):
+                        if log_prob[s, a, k] > -np.inf:
+                            s2 = successors[s, a, k]
+                            if not mark[s2]:
+                                mark[s2] = True
+                                nxt[n_nxt] = s2
+                                n_nxt += 1
+            for j in range(n_nxt):
+                mark[nxt[j]] = False
+                cur[j] = nxt[j]
+            n_cur = n_nxt
+        level_ptr[time_ptr[b] + horizon[b] + 1] = pos
+    return time_ptr, level_ptr, states[:pos].copy()
+
+
+@njit(cache=True)
+def _reward(theta, ind, dense, n_ind, bi, ti, bd, td, s, a, scale):
+    r = 0.0
+    for g in range(ind.shape[4]):
+        k = ind[bi, ti, s, a, g]
+        if k >= 0:
+            r += theta[k]
+    for d in range(dense.shape[4]):
+        r += theta[n_ind + d] * dense[bd, td, s, a, d]
+    return r * scale
+
+
+@njit(cache=True)
+def _backward_core(
+    successors, prob, log_prob, ind, dense, n_ind, gamma,
+    level_ptr, reach, base, horizon,
+    demo_states, demo_actions, demo_len, theta, bi, bd,
+    pi, v_next, v_cur, exp_v, r, e, w,
+):
+    """Soft value iteration of one (MDP, cluster) pair; fills ``pi[slot, a]``.
+
+    ``bi`` / ``bd`` are the MDP's rows of the indicator / dense features.
+
+    Returns the demonstration's log-likelihood (policy and transition terms)
+    and ``V_0(start)``.
+    """
+    n_actions = successors.shape[1]
+    n_succ = successors.shape[2]
+    multi_t_i = ind.shape[1] > 1
+    multi_t_d = dense.shape[1] > 1
+    slot0 = level_ptr[base]
+    for j in range(level_ptr[base + horizon], level_ptr[base + horizon + 1]):
+        v_next[reach[j]] = 0.0
+    loglik = 0.0
+    v_start = 0.0
+    for t in range(horizon - 1, -1, -1):
+        lo = level_ptr[base + t]
+        hi = level_ptr[base + t + 1]
+        nhi = level_ptr[base + t + 2]
+        m = -np.inf
+        for j in range(hi, nhi):
+            x = v_next[reach[j]]
+            if x > m:
+                m = x
+        for j in range(hi, nhi):
+            s2 = reach[j]
+            exp_v[s2] = np.exp(v_next[s2] - m)
+        scale = gamma**t
+        ti = t if multi_t_i else 0
+        td = t if multi_t_d else 0
+        if t < demo_len:
+            ds = demo_states[t]
+            da = demo_actions[t]
+        else:
+            ds = -1
+            da = -1
+        for j in range(lo, hi):
+            s = reach[j]
+            rmax = -np.inf
+            exact = False
+            for a in range(n_actions):
+                ra = _reward(theta, ind, dense, n_ind, bi, ti, bd, td, s, a, scale)
+                r[a] = ra
+                if ra > rmax:
+                    rmax = ra
+                acc = 0.0
+                for k in range(n_succ):
+                    acc += prob[s, a, k] * exp_v[successors[s, a, k]]
+                e[a] = acc
+                if acc < _TINY:
+                    exact = True
+            slot = j - slot0
+            if not exact:
+                tot = 0.0
+                for a in range(n_actions):
+                    w[a] = np.exp(r[a] - rmax) * e[a]
+                    tot += w[a]
+                log_tot = np.log(tot)
+                v = rmax + m + log_tot
+                inv = 1.0 / tot
+                for a in range(n_actions):
+                    pi[slot, a] = w[a] * inv
+                if s == ds:
+                    loglik += (r[da] - rmax) + np.log(e[da]) - log_tot
+            else:
+                qmax = -np.inf
+                for a in range(n_actions):
+                    mm = -np.inf
+                    for k in range(n_succ):
+                        x = log_prob[s, a, k] + v_next[successors[s, a, k]]
+                        if x > mm:
+                            mm = x
+                    acc = 0.0
+                    for k in range(n_succ):
+                        acc += np.exp(log_prob[s, a, k] + v_next[successors[s, a, k]] - mm)
+                    q = r[a] + mm + np.log(acc)
+                    w[a] = q
+                    if q > qmax:
+                        qmax = q
+                tot = 0.0
+                for a in range(n_actions):
+                    tot += np.exp(w[a] - qmax)
+                v = qmax + np.log(tot)
+                for a in range(n_actions):
+                    pi[slot, a] = np.exp(w[a] - v)
+                if s == ds:
+                    loglik += w[da] - v
+            if s == ds:
+                s_next = demo_states[t + 1]
+                found = False
+                for k in range(n_succ):
+                    if successors[s, da, k] == s_next and log_prob[s, da, k] > -np.inf:
+                        loglik += log_prob[s, da, k]
+                        found = True
+                        break
+                if not found:
+                    loglik = -np.inf
+            v_cur[s] = v
+        for j in range(lo, hi):
+            s = reach[j]
+            v_next[s] = v_cur[s]
+        if t == 0:
+            v_start = v_cur[reach[lo]]
+    return loglik, v_start
+
+
+@njit(cache=True)
+def _forward_pair(
+    successors, prob, ind, dense, n_ind, gamma, level_ptr, reach, base, horizon,
+    start, bi, bd, pi, d_cur, d_next, fe,
+):
+    """Expected discounted feature counts of one pair, from ``pi[slot, a]``."""
+    n_actions = successors.shape[1]
+    n_succ = successors.shape[2]
+    multi_t_i = ind.shape[1] > 1
+    multi_t_d = dense.shape[1] > 1
+    slot0 = level_ptr[base]
+    for k in range(fe.shape[0]):
+        fe[k] = 0.0
+    d_cur[start] = 1.0
+    for t in range(horizon):
+        lo = level_ptr[base + t]
+        hi = level_ptr[base + t + 1]
+        nhi = level_ptr[base + t + 2]
+        for j in range(hi, nhi):
+            d_next[reach[j]] = 0.0
+        scale = gamma**t
+        ti = t if multi_t_i else 0
+        td = t if multi_t_d else 0
+        for j in range(lo, hi):
+            s = reach[j]
+            ps = d_cur[s]
+            if ps == 0.0:
+                continue
+            slot = j - slot0
+            for a in range(n_actions):
+                x = ps * pi[slot, a]
+                if x == 0.0:
+                    continue
+                gx = scale * x
+                for g in range(ind.shape[4]):
+                    k = ind[bi, ti, s, a, g]
+                    if k >= 0:
+                        fe[k] += gx
+                for d in range(dense.shape[4]):
+                    fe[n_ind + d] += gx * dense[bd, td, s, a, d]
+                for k in range(n_succ):
+                    d_next[successors[s, a, k]] += x * prob[s, a, k]
+        tmp = d_cur
+        d_cur = d_next
+        d_next = tmp
+
+
+@njit(cache=True)
+def evaluate_pairs(
+    successors, prob, log_prob, ind, dense, n_ind, gamma,
+    start, horizon, time_ptr, level_ptr, reach,
+    demo_states, demo_actions, demo_len,
+    thetas, pair_b, pair_c, want_fe, fe_out, loglik_out, log_z_out,
+):
+    """Log-likelihood (and optionally feature expectations) of many pairs.
+
+    Args (beyond the batch arrays):
+        demo_states, demo_actions, demo_len: the demonstration of each MDP.
+        thetas: ``[n_clusters, n_features]``.
+        pair_b, pair_c: ``[n_pairs]`` MDP and cluster of each pair.
+        want_fe: also run the forward pass and fill ``fe_out``.
+        fe_out: ``[n_pairs, n_features]`` expected discounted feature counts.
+        loglik_out: ``[n_pairs]`` log P(demo_b | theta_c).
+        log_z_out: ``[n_pairs]`` soft value ``V_0(start_b)``.
+    """
+    n_states, n_actions, _ = successors.shape
+    n_mdps = start.shape[0]
+    max_slots = 1
+    for b in range(n_mdps):
+        span = level_ptr[time_ptr[b] + horizon[b]] - level_ptr[time_ptr[b]]
+        if span > max_slots:
+            max_slots = span
+    pi = np.empty((max_slots, n_actions))
+    v_next = np.zeros(n_states)
+    v_cur = np.zeros(n_states)
+    exp_v = np.zeros(n_states)
+    d_cur = np.zeros(n_states)
+    d_next = np.zeros(n_states)
+    r = np.empty(n_actions)
+    e = np.empty(n_actions)
+    w = np.empty(n_actions)
+    for p in range(pair_b.shape[0]):
+        b = pair_b[p]
+        theta = thetas[pair_c[p]]
+        base = time_ptr[b]
+        bi = b if ind.shape[0] > 1 else 0
+        bd = b if dense.shape[0] > 1 else 0
+        ll, vz = _backward_core(
+            successors, prob, log_prob, ind, dense, n_ind, gamma,
+            level_ptr, reach, base, horizon[b],
+            demo_states[b], demo_actions[b], demo_len[b], theta, bi, bd,
+            pi, v_next, v_cur, exp_v, r, e, w,
+        )
+        loglik_out[p] = ll
+        log_z_out[p] = vz
+        if want_fe:
+            _forward_pair(
+                successors, prob, ind, dense, n_ind, gamma, level_ptr, reach,
+                base, horizon[b], start[b], bi, bd, pi, d_cur, d_next, fe_out[p],
+            )
+
+
+@njit(cache=True)
+def policy_pair(
+    successors, prob, log_prob, ind, dense, n_ind, gamma,
+    level_ptr, reach, base, horizon, theta, bi, bd,
+):
+    """Full soft-optimal policy of one pair: ``pi[slot, a]`` over its levels."""
+    n_states, n_actions, _ = successors.shape
+    span = level_ptr[base + horizon] - level_ptr[base]
+    pi = np.empty((max(span, 1), n_actions))
+    dummy = np.full(1, -1, dtype=np.int64)
+    ll, vz = _backward_core(
+        successors, prob, log_prob, ind, dense, n_ind, gamma,
+        level_ptr, reach, base, horizon, dummy, dummy, 0, theta, bi, bd,
+        pi, np.zeros(n_states), np.zeros(n_states), np.zeros(n_states),
+        np.empty(n_actions), np.empty(n_actions), np.empty(n_actions),
+    )
+    return pi, vz

@@ -1,0 +1,1 @@
+"""Baselines to compare BCIRL against (single-reward MaxEnt IRL lives in ``bcirl``)."""

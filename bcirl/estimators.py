@@ -1,0 +1,392 @@
+"""Estimators: MaxEnt IRL, parametric BCIRL (EM) and nonparametric BCIRL (CRP).
+
+Thin classes over :mod:`bcirl.softvi`, in the scikit-learn manner: ``__init__``
+stores its arguments, ``fit(batch, demos, rng=...)`` returns ``self``, learned
+attributes end in ``_``:
+
+* ``reward_weights_``: ``[n_clusters, n_features]`` (``theta_j``).
+* ``cluster_weights_``: ``[n_clusters]`` prior ``Psi`` (paper Eq. 10).
+* ``responsibilities_``: ``[n_demos, n_clusters]`` posterior ``beta_ij``
+  (Eq. 5) under the final parameters.
+* ``labels_``: ``[n_demos]`` MAP cluster of each demonstration.
+* ``demo_loglik_``: ``[n_demos, n_clusters]`` ``log P(tau_i | theta_j)``.
+* ``history_``: one :class:`IterationStats` per iteration.
+
+Step size. Every gradient is that of the *per-step* log-likelihood: the
+weighted mean over demonstrations of ``phi(tau_i) - E_pi[phi]`` divided by the
+mean horizon, so that one ``learning_rate`` suits short and long
+demonstrations alike. The update is gradient *ascent* (DESIGN.md erratum 1).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.special import logsumexp
+
+from bcirl.mdp import Demonstrations, MDPBatch, check_demonstrations
+from bcirl.softvi import demo_feature_counts, evaluate_pairs
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class IterationStats:
+    """Metrics of one iteration of a fit.
+
+    Attributes:
+        iteration: 1-based iteration number.
+        n_clusters: clusters after the iteration.
+        loglik: mean per-demonstration log-likelihood [nats] under the
+            parameters the iteration started from (mixture likelihood
+            ``log sum_j Psi_j P(tau_i | theta_j)`` for the BCIRL methods).
+        grad_norm: largest ``||gradient||_inf`` over the clusters (per step).
+        seconds: wall time of the iteration [s].
+        cluster_sizes: demonstrations seated in each cluster (nonparametric:
+            the bootstrap counts; parametric: the soft sums ``sum_i beta_ij``).
+    """
+
+    iteration: int
+    n_clusters: int
+    loglik: float
+    grad_norm: float
+    seconds: float
+    cluster_sizes: tuple[float, ...] = ()
+
+
+def _prepare(batch: MDPBatch, demos: Demonstrations) -> tuple[np.ndarray, float]:
+    """Validate the data; return demo feature counts and the mean horizon."""
+    if demos.n_demos == 0:
+        raise ValueError("no demonstrations to fit")
+    check_demonstrations(batch, demos)
+    return demo_feature_counts(batch, demos), float(np.mean(demos.lengths))
+
+
+class _Base:
+    """Shared prediction code for the fitted estimators."""
+
+    reward_weights_: np.ndarray
+    cluster_weights_: np.ndarray
+
+    def predict_log_likelihood(self, batch: MDPBatch, demos: Demonstrations) -> np.ndarray:
+        """``[n_demos, n_clusters]`` log-likelihoods of new demonstrations."""
+        check_demonstrations(batch, demos)
+        ev = evaluate_pairs(batch, self.reward_weights_, demos=demos, want_features=False)
+        return ev.loglik.reshape(batch.n_mdps, -1)
+
+    def predict_proba(self, batch: MDPBatch, demos: Demonstrations) -> np.ndarray:
+        """Posterior over the learned clusters for new demonstrations (Eq. 5).
+
+        Args:
+            batch: one MDP per new demonstration, built like the training one.
+            demos: the new demonstrations.
+
+        Returns:
+            ``[n_demos, n_clusters]``; rows sum to 1.
+        """
+        loglik = self.predict_log_likelihood(batch, demos)
+        return _posterior(loglik, self.cluster_weights_)
+
+    def predict(self, batch: MDPBatch, demos: Demonstrations) -> np.ndarray:
+        """MAP cluster of each new demonstration."""
+        return np.argmax(self.predict_proba(batch, demos), axis=1)
+
+
+def _posterior(loglik: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    with np.errstate(divide="ignore"):
+        joint = loglik + np.log(weights)[None, :]
+    return np.exp(joint - logsumexp(joint, axis=1, keepdims=True))
+
+
+def _mixture_loglik(loglik: np.ndarray, weights: np.ndarray) -> float:
+    with np.errstate(divide="ignore"):
+        return float(np.mean(logsumexp(loglik + np.log(weights)[None, :], axis=1)))
+
+
+class MaxEntIRL(_Base):
+    """Single-reward maximum-entropy IRL by gradient ascent (Ziebart 2008).
+
+    Args:
+        learning_rate: step on the per-step log-likelihood gradient.
+        max_iter: iteration budget.
+        tol: stop when ``||gradient||_inf`` (per step) falls below this.
+    """
+
+    def __init__(self, learning_rate: float = 0.5, max_iter: int = 100, tol: float = 1e-4):
+        self.learning_rate = learning_rate
+        self.max_iter = max_iter
+        self.tol = tol
+
+    def fit(
+        self,
+        batch: MDPBatch,
+        demos: Demonstrations,
+        rng: np.random.Generator | None = None,
+        init: np.ndarray | None = None,
+    ) -> MaxEntIRL:
+        """Fit one reward to all demonstrations.
+
+        Args:
+            batch: one MDP per demonstration.
+            demos: the demonstrations.
+            rng: unused (the fit is deterministic from ``init``); accepted for
+                a uniform interface.
+            init: initial weights, default zeros.
+        """
+        phi_demo, mean_h = _prepare(batch, demos)
+        theta = np.zeros(batch.n_features) if init is None else np.array(init, float)
+        history: list[IterationStats] = []
+        n = demos.n_demos
+        for it in range(1, self.max_iter + 1):
+            t0 = time.perf_counter()
+            ev = evaluate_pairs(batch, theta[None], demos=demos, want_features=True)
+            grad = (phi_demo - ev.feature_expectation).mean(axis=0) / mean_h
+            gnorm = float(np.max(np.abs(grad)))
+            theta = theta + self.learning_rate * grad
+            history.append(
+                IterationStats(it, 1, float(ev.loglik.mean()), gnorm,
+                               time.perf_counter() - t0, (float(n),))
+            )
+            if gnorm < self.tol:
+                break
+        self.reward_weights_ = theta[None, :]
+        self.cluster_weights_ = np.ones(1)
+        self.demo_loglik_ = self.predict_log_likelihood(batch, demos)
+        self.responsibilities_ = np.ones((n, 1))
+        self.labels_ = np.zeros(n, dtype=np.int64)
+        self.history_ = history
+        return self
+
+
+class ParametricBCIRL(_Base):
+    """Behaviour-clustering IRL with a known number of clusters (paper Sec. 3).
+
+    EM: the E-step computes ``beta_ij`` (Eq. 5) by log-sum-exp; the M-step sets
+    ``Psi_j = sum_i beta_ij / n`` (Eq. 10) and takes ``n_steps`` weighted
+    gradient-ascent steps on each ``theta_j`` (Eq. 9).
+
+    Args:
+        n_clusters: ``m``.
+        learning_rate: step on the per-step gradient.
+        max_iter: EM iterations.
+        tol: stop when every cluster's ``||gradient||_inf`` is below this.
+        init_scale: standard deviation of the initial weights ``N(0, s^2)``.
+    """
+
+    def __init__(
+        self,
+        n_clusters: int = 2,
+        learning_rate: float = 0.5,
+        max_iter: int = 100,
+        tol: float = 1e-4,
+        init_scale: float = 1.0,
+    ):
+        self.n_clusters = n_clusters
+        self.learning_rate = learning_rate
+        self.max_iter = max_iter
+        self.tol = tol
+        self.init_scale = init_scale
+
+    def fit(
+        self,
+        batch: MDPBatch,
+        demos: Demonstrations,
+        rng: np.random.Generator,
+        init: np.ndarray | None = None,
+    ) -> ParametricBCIRL:
+        """Fit ``n_clusters`` rewards and the cluster prior by EM.
+
+        Args:
+            batch: one MDP per demonstration.
+            demos: the demonstrations.
+            rng: draws the initial weights.
+            init: ``[n_clusters, n_features]`` initial weights (overrides rng).
+        """
+        if self.n_clusters < 1:
+            raise ValueError("n_clusters must be >= 1")
+        phi_demo, mean_h = _prepare(batch, demos)
+        m, n = self.n_clusters, demos.n_demos
+        if init is not None:
+            thetas = np.array(init, dtype=float).reshape(m, batch.n_features)
+        else:
+            thetas = rng.normal(0.0, self.init_scale, size=(m, batch.n_features))
+        weights = np.full(m, 1.0 / m)  # Psi^(0): maximum-entropy prior
+        history: list[IterationStats] = []
+        for it in range(1, self.max_iter + 1):
+            t0 = time.perf_counter()
+            ev = evaluate_pairs(batch, thetas, demos=demos, want_features=True)
+            loglik = ev.loglik.reshape(n, m)
+            fe = ev.feature_expectation.reshape(n, m, -1)
+            beta = _posterior(loglik, weights)  # E-step, Eq. 5
+            mix = _mixture_loglik(loglik, weights)
+            sizes = beta.sum(axis=0)
+            diff = phi_demo[:, None, :] - fe  # [n, m, K]
+            grad = np.einsum("ij,ijk->jk", beta, diff) / (
+                np.maximum(sizes, 1e-12)[:, None] * mean_h
+            )
+            thetas = thetas + self.learning_rate * grad  # M-step (ascent)
+            weights = np.maximum(sizes / n, 1e-300)  # Eq. 10
+            gnorm = float(np.max(np.abs(grad)))
+            history.append(
+                IterationStats(it, m, mix, gnorm, time.perf_counter() - t0,
+                               tuple(float(x) for x in sizes))
+            )
+            if gnorm < self.tol:
+                break
+        self.reward_weights_ = thetas
+        self.cluster_weights_ = weights
+        self.demo_loglik_ = self.predict_log_likelihood(batch, demos)
+        self.responsibilities_ = _posterior(self.demo_loglik_, weights)
+        self.labels_ = np.argmax(self.responsibilities_, axis=1)
+        self.history_ = history
+        return self
+
+
+class NonparametricBCIRL(_Base):
+    """Nonparametric BCIRL: CRP prior and stochastic EM (paper Algorithm 1).
+
+    Each iteration draws one fresh cluster from the prior, reseats every
+    demonstration by sampling from its CRP posterior (the ``bootStrap`` of
+    Algorithm 1), removes empty clusters and takes one gradient-ascent step
+    per cluster. Errata of the published pseudo-code, fixed here
+    (DESIGN.md):
+
+    1. the reward update is gradient *ascent*,
+       ``theta_j += lr * (phi_D,j - phi_pi_j)``;
+    2. the learning rate is its own parameter, not the CRP ``alpha``;
+    3. the fit stops when *all* clusters' gradients are below ``tol`` (or the
+       likelihood has converged), not at the first cluster that is;
+    4. each ``pi_j`` is computed once per iteration, not once per
+       demonstration;
+    5. every likelihood stays in log space.
+
+    One more choice where Algorithm 1 is loose: the CRP prior of demonstration
+    ``i`` uses the counts *without* ``i`` (lines 15-17 remove it before it is
+    reseated), i.e. ``p_j = nc_j^{-i} / (n - 1 + alpha)`` and ``alpha / (n - 1
+    + alpha)`` for the fresh cluster (Eq. 11), updated as the sweep goes.
+
+    Args:
+        alpha: CRP concentration (paper: 3; 3..10 behave alike).
+        learning_rate: step on the per-step gradient.
+        n_bootstrap: draws from ``beta'_i`` per demonstration and iteration;
+            1 gives hard stochastic-EM assignments.
+        prior_scale: standard deviation of a fresh cluster's weights,
+            ``theta_new ~ N(0, prior_scale^2 I)``.
+        max_iter: iteration budget.
+        tol: gradient threshold of the stopping rule (per step, inf-norm).
+        loglik_tol: also stop when the mean log-likelihood changed by less than
+            this for ``patience`` iterations in a row while the number of
+            clusters stayed the same.
+        patience: see ``loglik_tol``.
+        min_iter: never stop before this many iterations.
+    """
+
+    def __init__(
+        self,
+        alpha: float = 3.0,
+        learning_rate: float = 0.5,
+        n_bootstrap: int = 1,
+        prior_scale: float = 1.0,
+        max_iter: int = 100,
+        tol: float = 1e-3,
+        loglik_tol: float = 1e-4,
+        patience: int = 5,
+        min_iter: int = 10,
+    ):
+        self.alpha = alpha
+        self.learning_rate = learning_rate
+        self.n_bootstrap = n_bootstrap
+        self.prior_scale = prior_scale
+        self.max_iter = max_iter
+        self.tol = tol
+        self.loglik_tol = loglik_tol
+        self.patience = patience
+        self.min_iter = min_iter
+
+    def _check_params(self) -> None:
+        if not self.alpha > 0:
+            raise ValueError("alpha must be > 0")
+        if not self.learning_rate > 0:
+            raise ValueError("learning_rate must be > 0")
+        if self.n_bootstrap < 1:
+            raise ValueError("n_bootstrap must be >= 1")
+        if not self.prior_scale > 0:
+            raise ValueError("prior_scale must be > 0")
+        if self.max_iter < 1:
+            raise ValueError("max_iter must be >= 1")
+
+    def fit(
+        self, batch: MDPBatch, demos: Demonstrations, rng: np.random.Generator
+    ) -> NonparametricBCIRL:
+        """Cluster the demonstrations and learn one reward per cluster.
+
+        Args:
+            batch: one MDP per demonstration.
+            demos: the demonstrations.
+            rng: the only source of randomness (fresh clusters, reseating).
+        """
+        self._check_params()
+        phi_demo, mean_h = _prepare(batch, demos)
+        n, n_feat = demos.n_demos, batch.n_features
+        thetas = np.zeros((0, n_feat))
+        seat = np.zeros((n, 0))  # beta_i after bootstrap: [n, m]
+        history: list[IterationStats] = []
+        calm = 0
+        prev_ll = -np.inf
+        for it in range(1, self.max_iter + 1):
+            t0 = time.perf_counter()
+            m = thetas.shape[0]
+            fresh = rng.normal(0.0, self.prior_scale, size=(1, n_feat))
+            cand = np.vstack([thetas, fresh])  # line 8: theta_(m+1) from the prior
+            # Erratum 4: every pi_j once per iteration, for all demonstrations.
+            ev = evaluate_pairs(batch, cand, demos=demos, want_features=False)
+            loglik = ev.loglik.reshape(n, m + 1)
+            seat = np.hstack([seat, np.zeros((n, 1))])
+            counts = seat.sum(axis=0)
+            for i in rng.permutation(n):  # lines 10-19
+                counts -= seat[i]
+                prior = counts.copy()
+                prior[m] = counts[m] if counts[m] > 0 else self.alpha  # Eq. 11
+                with np.errstate(divide="ignore"):
+                    logp = np.log(np.maximum(prior, 0.0)) + loglik[i]
+                post = np.exp(logp - logsumexp(logp))
+                draws = rng.choice(m + 1, size=self.n_bootstrap, p=post)
+                seat[i] = np.bincount(draws, minlength=m + 1) / self.n_bootstrap
+                counts += seat[i]
+            keep = counts > 1e-12  # line 19: nc.sparsify()
+            cand, seat, loglik = cand[keep], seat[:, keep], loglik[:, keep]
+            sizes = seat.sum(axis=0)
+            weights = sizes / n  # Psi(c_j), line 26
+            # M-step: one gradient step per cluster, from the pairs it holds.
+            pair_i, pair_j = np.nonzero(seat > 0)
+            ev_fe = evaluate_pairs(batch, cand, pair_i, pair_j, demos=demos)
+            grad = np.zeros_like(cand)
+            diff = phi_demo[pair_i] - ev_fe.feature_expectation
+            np.add.at(grad, pair_j, seat[pair_i, pair_j][:, None] * diff)
+            grad /= sizes[:, None] * mean_h
+            thetas = cand + self.learning_rate * grad  # erratum 1: ascent
+            mix = _mixture_loglik(loglik, weights)
+            gnorm = float(np.max(np.abs(grad)))
+            history.append(
+                IterationStats(it, thetas.shape[0], mix, gnorm,
+                               time.perf_counter() - t0, tuple(float(x) for x in sizes))
+            )
+            log.info("iteration %d: %d clusters, loglik %.3f, |g| %.2e",
+                     it, thetas.shape[0], mix, gnorm)
+            same_k = len(history) > 1 and history[-2].n_clusters == thetas.shape[0]
+            calm = calm + 1 if (same_k and abs(mix - prev_ll) < self.loglik_tol) else 0
+            prev_ll = mix
+            if it >= self.min_iter and (gnorm < self.tol or calm >= self.patience):
+                break  # erratum 3: all clusters converged, or the likelihood has
+        order = np.argsort(-seat.sum(axis=0), kind="stable")
+        self.reward_weights_ = thetas[order]
+        self.cluster_weights_ = seat.sum(axis=0)[order] / n
+        self.seat_counts_ = seat.sum(axis=0)[order]
+        self.demo_loglik_ = self.predict_log_likelihood(batch, demos)
+        self.responsibilities_ = _posterior(self.demo_loglik_, self.cluster_weights_)
+        self.labels_ = np.argmax(self.responsibilities_, axis=1)
+        self.history_ = history
+        return self

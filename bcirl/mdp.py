@@ -1,0 +1,395 @@
+"""Tabular MDPs, batches of them, compact features and demonstrations.
+
+Axis conventions (checked at entry, used everywhere in ``bcirl``):
+
+* transitions: successor lists ``successors[s, a, k]`` (int32) with
+  ``log_prob[s, a, k]`` = log P(s' = successors[s, a, k] | s, a); padding
+  entries have ``log_prob = -inf`` and ``successors = s``.
+* features: ``phi_t(s, a)`` of an MDP ``b`` at time ``t`` is the sum of
+  ``n_groups`` indicator features ``indicator[b, t, s, a, g]`` (a feature index,
+  ``-1`` for none) and ``n_dense`` real features ``dense[b, t, s, a, d]`` that
+  occupy the feature indices ``n_indicator + d``. The ``b`` and ``t`` axes may
+  have size 1, meaning "the same for every MDP" / "time-invariant".
+* reward of a cluster with weights ``theta[k]``: ``r_t(s, a) = gamma**t *
+  theta . phi_t(s, a)``; with ``gamma = 1`` this is the plain finite-horizon
+  MaxEnt model, otherwise the paper's discounted feature counts (Eq. 2).
+* demonstrations: ``states[i, t]`` for ``t = 0..T_i`` and ``actions[i, t]`` for
+  ``t = 0..T_i - 1``, padded with ``-1``; ``lengths[i] = T_i`` actions.
+
+A batch holds one finite-horizon MDP per demonstration. They share the state
+and action sets, the transitions and the feature definitions; each has its own
+features (its own traffic), start state and horizon. A single shared MDP is
+the special case of features with a ``b`` axis of size 1.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+
+from bcirl import _kernels
+
+
+@dataclass(frozen=True)
+class Transitions:
+    """Sparse transition model shared by every MDP of a batch.
+
+    Attributes:
+        successors: int32 ``[n_states, n_actions, max_successors]``.
+        log_prob: float64 ``[n_states, n_actions, max_successors]``, log
+            probabilities; each ``(s, a)`` row log-sums to 0.
+    """
+
+    successors: np.ndarray
+    log_prob: np.ndarray
+
+    def __post_init__(self) -> None:
+        succ = np.ascontiguousarray(self.successors, dtype=np.int32)
+        logp = np.ascontiguousarray(self.log_prob, dtype=np.float64)
+        if succ.ndim != 3 or succ.shape != logp.shape:
+            raise ValueError(
+                f"successors {succ.shape} and log_prob {logp.shape} must be equal 3-D"
+            )
+        n_states = succ.shape[0]
+        if succ.size and (succ.min() < 0 or succ.max() >= n_states):
+            raise ValueError("successor index outside [0, n_states)")
+        with np.errstate(divide="ignore"):
+            total = np.logaddexp.reduce(logp, axis=2)
+        if not np.allclose(total, 0.0, atol=1e-9):
+            raise ValueError("transition probabilities of some (s, a) do not sum to 1")
+        object.__setattr__(self, "successors", succ)
+        object.__setattr__(self, "log_prob", logp)
+
+    @property
+    def n_states(self) -> int:
+        return int(self.successors.shape[0])
+
+    @property
+    def n_actions(self) -> int:
+        return int(self.successors.shape[1])
+
+    @property
+    def prob(self) -> np.ndarray:
+        """Linear probabilities ``[n_states, n_actions, max_successors]``."""
+        return np.exp(self.log_prob)
+
+    @classmethod
+    def from_dense(cls, p_sas: np.ndarray, atol: float = 0.0) -> Transitions:
+        """Build successor lists from a dense ``P[s, a, s']`` array.
+
+        Args:
+            p_sas: ``[n_states, n_actions, n_states]`` probabilities.
+            atol: entries at or below this are dropped (then rows renormalised).
+
+        Returns:
+            The sparse transitions.
+        """
+        p_sas = np.asarray(p_sas, dtype=np.float64)
+        if p_sas.ndim != 3 or p_sas.shape[0] != p_sas.shape[2]:
+            raise ValueError(f"P must be [S, A, S], got {p_sas.shape}")
+        keep = p_sas > atol
+        n_succ = int(keep.sum(axis=2).max(initial=1))
+        n_states, n_actions, _ = p_sas.shape
+        succ = np.repeat(np.arange(n_states, dtype=np.int32)[:, None, None], n_actions, 1)
+        succ = np.repeat(succ, n_succ, axis=2)
+        logp = np.full((n_states, n_actions, n_succ), -np.inf)
+        for s in range(n_states):
+            for a in range(n_actions):
+                idx = np.flatnonzero(keep[s, a])
+                probs = p_sas[s, a, idx]
+                succ[s, a, : len(idx)] = idx
+                logp[s, a, : len(idx)] = np.log(probs / probs.sum())
+        return cls(succ, logp)
+
+    def to_dense(self) -> np.ndarray:
+        """Dense ``P[s, a, s']`` (for small problems and reference code)."""
+        n_states, n_actions, _ = self.successors.shape
+        p_sas = np.zeros((n_states, n_actions, n_states))
+        s_idx, a_idx, _ = np.indices(self.successors.shape)
+        np.add.at(p_sas, (s_idx, a_idx, self.successors), self.prob)
+        return p_sas
+
+    def to_sparse(self) -> sp.csr_matrix:
+        """``P`` as a CSR matrix of shape ``[n_states * n_actions, n_states]``."""
+        n_states, n_actions, n_succ = self.successors.shape
+        rows = np.repeat(np.arange(n_states * n_actions), n_succ)
+        prob = self.prob.ravel()
+        keep = prob > 0
+        return sp.csr_matrix(
+            (prob[keep], (rows[keep], self.successors.ravel()[keep])),
+            shape=(n_states * n_actions, n_states),
+        )
+
+
+@dataclass(frozen=True)
+class Features:
+    """State-action features: indicator groups plus dense real features.
+
+    Attributes:
+        indicator: int16/int32 ``[B|1, T|1, n_states, n_actions, n_groups]``,
+            the index of the feature that is 1 (``-1`` for none).
+        dense: float64 ``[B|1, T|1, n_states, n_actions, n_dense]``; dense
+            feature ``d`` has index ``n_indicator + d``.
+        n_indicator: number of indicator features (indices ``0..n_indicator-1``).
+        names: one name per feature (``n_indicator + n_dense`` of them).
+    """
+
+    indicator: np.ndarray
+    dense: np.ndarray
+    n_indicator: int
+    names: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        ind = np.asarray(self.indicator)
+        if ind.ndim != 5:
+            raise ValueError(f"indicator must be 5-D [B, T, S, A, G], got {ind.shape}")
+        ind = np.ascontiguousarray(ind, dtype=np.int32 if ind.size > 2**24 else ind.dtype)
+        if not np.issubdtype(ind.dtype, np.integer):
+            raise ValueError("indicator features must be integer indices")
+        dense = np.ascontiguousarray(self.dense, dtype=np.float64)
+        if dense.ndim != 5:
+            raise ValueError(f"dense must be 5-D [B, T, S, A, D], got {dense.shape}")
+        if dense.shape[2:4] != ind.shape[2:4]:
+            raise ValueError("indicator and dense features disagree on (S, A)")
+        if ind.size and (ind.min() < -1 or ind.max() >= self.n_indicator):
+            raise ValueError("indicator index outside [-1, n_indicator)")
+        if not np.all(np.isfinite(dense)):
+            raise ValueError("dense features must be finite")
+        names = tuple(self.names) or tuple(
+            f"f{k}" for k in range(self.n_indicator + dense.shape[4])
+        )
+        if len(names) != self.n_indicator + dense.shape[4]:
+            raise ValueError("one feature name per feature is needed")
+        object.__setattr__(self, "indicator", ind.astype(np.int32, copy=False))
+        object.__setattr__(self, "dense", dense)
+        object.__setattr__(self, "names", names)
+
+    @property
+    def n_features(self) -> int:
+        return self.n_indicator + int(self.dense.shape[4])
+
+    @classmethod
+    def from_dense_array(cls, phi: np.ndarray, names: tuple[str, ...] = ()) -> Features:
+        """Wrap a dense ``phi[B|1, T|1, S, A, K]`` array as ``K`` dense features."""
+        phi = np.asarray(phi, dtype=np.float64)
+        if phi.ndim == 3:
+            phi = phi[None, None]
+        ind = np.full(phi.shape[:4] + (0,), -1, dtype=np.int32)
+        return cls(ind, phi, 0, names)
+
+    def to_dense_array(self, b: int = 0) -> np.ndarray:
+        """Dense ``phi[T|1, S, A, K]`` of MDP ``b`` (small problems only)."""
+        ind = self.indicator[min(b, self.indicator.shape[0] - 1)]
+        dense = self.dense[min(b, self.dense.shape[0] - 1)]
+        n_t = max(ind.shape[0], dense.shape[0])
+        phi = np.zeros((n_t,) + ind.shape[1:3] + (self.n_features,))
+        ind = np.broadcast_to(ind, (n_t,) + ind.shape[1:])
+        for g in range(ind.shape[3]):
+            k = ind[..., g]
+            t_i, s_i, a_i = np.nonzero(k >= 0)
+            np.add.at(phi, (t_i, s_i, a_i, k[t_i, s_i, a_i]), 1.0)
+        phi[..., self.n_indicator :] += dense
+        return phi
+
+
+@dataclass(frozen=True)
+class Demonstrations:
+    """State-action sequences, one per MDP of a batch.
+
+    Attributes:
+        states: int64 ``[n_demos, max_len + 1]``, padded with ``-1``.
+        actions: int64 ``[n_demos, max_len]``, padded with ``-1``.
+        lengths: int64 ``[n_demos]``, the number of actions ``T_i >= 1``.
+    """
+
+    states: np.ndarray
+    actions: np.ndarray
+    lengths: np.ndarray
+
+    def __post_init__(self) -> None:
+        states = np.ascontiguousarray(self.states, dtype=np.int64)
+        actions = np.ascontiguousarray(self.actions, dtype=np.int64)
+        lengths = np.ascontiguousarray(self.lengths, dtype=np.int64)
+        if states.ndim != 2 or actions.ndim != 2 or lengths.ndim != 1:
+            raise ValueError("states, actions must be 2-D and lengths 1-D")
+        n = lengths.shape[0]
+        if states.shape[0] != n or actions.shape[0] != n:
+            raise ValueError("states, actions and lengths disagree on n_demos")
+        if states.shape[1] != actions.shape[1] + 1:
+            raise ValueError("states needs one more column than actions")
+        if n and (lengths.min() < 1 or lengths.max() > actions.shape[1]):
+            raise ValueError("every demonstration needs 1..max_len actions")
+        cols = np.arange(actions.shape[1])
+        valid = cols[None, :] < lengths[:, None]
+        if np.any(actions[valid] < 0) or np.any(states[:, :-1][valid] < 0):
+            raise ValueError("demonstration steps must have non-negative states/actions")
+        if np.any(states[np.arange(n), lengths] < 0):
+            raise ValueError("each demonstration needs its final state")
+        object.__setattr__(self, "states", states)
+        object.__setattr__(self, "actions", actions)
+        object.__setattr__(self, "lengths", lengths)
+
+    @property
+    def n_demos(self) -> int:
+        return int(self.lengths.shape[0])
+
+    @classmethod
+    def from_lists(
+        cls, state_seqs: list[np.ndarray], action_seqs: list[np.ndarray]
+    ) -> Demonstrations:
+        """Pad ragged sequences (``len(states) == len(actions) + 1``)."""
+        if len(state_seqs) != len(action_seqs):
+            raise ValueError("one state sequence per action sequence is needed")
+        lengths = np.array([len(a) for a in action_seqs], dtype=np.int64)
+        max_len = int(lengths.max(initial=1))
+        states = np.full((len(lengths), max_len + 1), -1, dtype=np.int64)
+        actions = np.full((len(lengths), max_len), -1, dtype=np.int64)
+        for i, (s_seq, a_seq) in enumerate(zip(state_seqs, action_seqs, strict=True)):
+            if len(s_seq) != len(a_seq) + 1:
+                raise ValueError(f"demo {i}: need len(states) == len(actions) + 1")
+            states[i, : len(s_seq)] = s_seq
+            actions[i, : len(a_seq)] = a_seq
+        return cls(states, actions, lengths)
+
+    def subset(self, idx: np.ndarray) -> Demonstrations:
+        """The demonstrations at ``idx``."""
+        return Demonstrations(self.states[idx], self.actions[idx], self.lengths[idx])
+
+
+@dataclass(frozen=True)
+class MDPBatch:
+    """One finite-horizon MDP per demonstration, sharing states and actions.
+
+    Attributes:
+        transitions: the shared sparse transition model.
+        features: per-MDP (or shared) time-indexed features.
+        start_state: int64 ``[n_mdps]``.
+        horizon: int64 ``[n_mdps]``, number of decisions ``H_b >= 1``.
+        discount: ``gamma`` in ``(0, 1]``; rewards at time ``t`` are scaled by
+            ``gamma**t``.
+        reach: derived; the states reachable from each start at each time
+            (see :func:`bcirl._kernels.reachable_levels`).
+    """
+
+    transitions: Transitions
+    features: Features
+    start_state: np.ndarray
+    horizon: np.ndarray
+    discount: float = 1.0
+    reach: tuple[np.ndarray, np.ndarray, np.ndarray] = field(
+        default=None, repr=False, compare=False  # type: ignore[assignment]
+    )
+
+    def __post_init__(self) -> None:
+        start = np.ascontiguousarray(self.start_state, dtype=np.int64).reshape(-1)
+        horizon = np.ascontiguousarray(self.horizon, dtype=np.int64).reshape(-1)
+        if horizon.shape == (1,) and start.shape[0] > 1:
+            horizon = np.repeat(horizon, start.shape[0])
+        if start.shape != horizon.shape:
+            raise ValueError("start_state and horizon need one entry per MDP")
+        n_states, n_actions = self.transitions.n_states, self.transitions.n_actions
+        if self.features.indicator.shape[2:4] != (n_states, n_actions):
+            raise ValueError(
+                f"features are for {self.features.indicator.shape[2:4]} "
+                f"(S, A), transitions for {(n_states, n_actions)}"
+            )
+        if start.size and (start.min() < 0 or start.max() >= n_states):
+            raise ValueError("start state outside [0, n_states)")
+        if horizon.size and horizon.min() < 1:
+            raise ValueError("every horizon must be >= 1")
+        n_b = self.features.indicator.shape[0]
+        if n_b not in (1, start.shape[0]) or self.features.dense.shape[0] not in (
+            1,
+            start.shape[0],
+        ):
+            raise ValueError("features need a batch axis of size 1 or n_mdps")
+        for arr in (self.features.indicator, self.features.dense):
+            if arr.shape[1] not in (1,) and arr.shape[1] < horizon.max(initial=1):
+                raise ValueError("time-indexed features are shorter than the horizon")
+        if not 0.0 < float(self.discount) <= 1.0:
+            raise ValueError("discount must be in (0, 1]")
+        object.__setattr__(self, "start_state", start)
+        object.__setattr__(self, "horizon", horizon)
+        object.__setattr__(self, "discount", float(self.discount))
+        if self.reach is None:
+            reach = _kernels.reachable_levels(
+                self.transitions.successors, self.transitions.log_prob, start, horizon
+            )
+            object.__setattr__(self, "reach", reach)
+
+    @property
+    def n_mdps(self) -> int:
+        return int(self.start_state.shape[0])
+
+    @property
+    def n_states(self) -> int:
+        return self.transitions.n_states
+
+    @property
+    def n_actions(self) -> int:
+        return self.transitions.n_actions
+
+    @property
+    def n_features(self) -> int:
+        return self.features.n_features
+
+    def reachable_counts(self) -> np.ndarray:
+        """``[n_mdps]`` number of (t, s) pairs reachable for ``t < H_b``."""
+        time_ptr, level_ptr, _ = self.reach
+        out = np.empty(self.n_mdps, dtype=np.int64)
+        for b in range(self.n_mdps):
+            lo = level_ptr[time_ptr[b]]
+            hi = level_ptr[time_ptr[b] + self.horizon[b]]
+            out[b] = hi - lo
+        return out
+
+    def subset(self, idx: np.ndarray) -> MDPBatch:
+        """The MDPs at ``idx`` (features keep a shared batch axis if they had one)."""
+        idx = np.asarray(idx, dtype=np.int64)
+        ind, dense = self.features.indicator, self.features.dense
+        feats = Features(
+            ind if ind.shape[0] == 1 else ind[idx],
+            dense if dense.shape[0] == 1 else dense[idx],
+            self.features.n_indicator,
+            self.features.names,
+        )
+        return MDPBatch(
+            self.transitions, feats, self.start_state[idx], self.horizon[idx],
+            self.discount,
+        )
+
+
+def check_demonstrations(batch: MDPBatch, demos: Demonstrations) -> None:
+    """Raise ``ValueError`` unless ``demos`` fit ``batch`` one to one.
+
+    Checks the count, the start states, the horizons and that every observed
+    transition has non-zero probability.
+    """
+    if demos.n_demos != batch.n_mdps:
+        raise ValueError(f"{demos.n_demos} demonstrations for {batch.n_mdps} MDPs")
+    if np.any(demos.states[:, 0] != batch.start_state):
+        raise ValueError("each demonstration must start at its MDP's start state")
+    if np.any(demos.lengths > batch.horizon):
+        raise ValueError("a demonstration is longer than its MDP's horizon")
+    n = demos.n_demos
+    valid = np.arange(demos.actions.shape[1])[None, :] < demos.lengths[:, None]
+    i_idx, t_idx = np.nonzero(valid)
+    s = demos.states[i_idx, t_idx]
+    a = demos.actions[i_idx, t_idx]
+    s_next = demos.states[i_idx, t_idx + 1]
+    if n and (a.max(initial=0) >= batch.n_actions or s.max(initial=0) >= batch.n_states):
+        raise ValueError("demonstration state or action index out of range")
+    if np.any(s_next >= batch.n_states):
+        raise ValueError("demonstration state index out of range")
+    succ = batch.transitions.successors[s, a]
+    logp = batch.transitions.log_prob[s, a]
+    hit = (succ == s_next[:, None]) & np.isfinite(logp)
+    bad = ~hit.any(axis=1)
+    if np.any(bad):
+        j = int(np.flatnonzero(bad)[0])
+        raise ValueError(
+            f"demonstration {int(i_idx[j])} step {int(t_idx[j])}: transition "
+            f"{int(s[j])} -a{int(a[j])}-> {int(s_next[j])} has probability 0"
+        )

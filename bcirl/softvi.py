@@ -1,0 +1,313 @@
+"""Soft value iteration, occupancy, feature counts and trajectory likelihoods.
+
+Conventions are those of :mod:`bcirl.mdp`: ``thetas[c, k]`` holds one reward
+weight vector per cluster, an MDP batch holds one MDP per demonstration, and
+work is done on (MDP ``b``, cluster ``c``) *pairs*.
+
+Finite horizon (the estimators' model, paper Sec. 2):
+``P(tau | theta) = prod_t pi_t(a_t | s_t) P(s_{t+1} | s_t, a_t)`` with the
+soft-optimal (MaxEnt) time-indexed policy ``pi_t`` of the reward
+``r_t = gamma**t theta . phi_t``. Its gradient is exact:
+``d/dtheta log P(tau|theta) = phi(tau) - E_pi[phi]`` with the discounted
+feature counts ``phi(tau) = sum_t gamma**t phi_t(s_t, a_t)`` (paper Eq. 2).
+
+Discounted infinite horizon: :func:`discounted_soft_value_iteration` and
+:func:`discounted_occupancy` for a single stationary MDP.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+from scipy.special import logsumexp
+
+from bcirl import _kernels
+from bcirl.mdp import Demonstrations, MDPBatch, Transitions
+
+
+@dataclass(frozen=True)
+class PairEvaluation:
+    """Results for (MDP, cluster) pairs.
+
+    Attributes:
+        loglik: ``[n_pairs]`` natural-log likelihood of MDP ``b``'s
+            demonstration under cluster ``c`` (policy and transition terms).
+        log_z: ``[n_pairs]`` soft value ``V_0(start_b)`` (log partition).
+        feature_expectation: ``[n_pairs, n_features]`` expected discounted
+            feature counts of the policy from the start state, or ``None``.
+        actual_updates: state-action updates really made (reachable states).
+        effective_updates: ``sum_pairs H_b * n_states * n_actions``.
+    """
+
+    loglik: np.ndarray
+    log_z: np.ndarray
+    feature_expectation: np.ndarray | None
+    actual_updates: int
+    effective_updates: int
+
+
+def _check_thetas(batch: MDPBatch, thetas: np.ndarray) -> np.ndarray:
+    thetas = np.ascontiguousarray(thetas, dtype=np.float64)
+    if thetas.ndim == 1:
+        thetas = thetas[None, :]
+    if thetas.ndim != 2 or thetas.shape[1] != batch.n_features:
+        raise ValueError(
+            f"thetas must be [n_clusters, {batch.n_features}], got {thetas.shape}"
+        )
+    if not np.all(np.isfinite(thetas)):
+        raise ValueError("reward weights must be finite")
+    return thetas
+
+
+def _no_demos(batch: MDPBatch) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Empty demonstration arrays (length 0) for pairs without a likelihood."""
+    n = batch.n_mdps
+    states = np.full((n, 2), -1, dtype=np.int64)
+    states[:, 0] = batch.start_state
+    states[:, 1] = batch.start_state
+    actions = np.zeros((n, 1), dtype=np.int64)
+    return states, actions, np.zeros(n, dtype=np.int64)
+
+
+def evaluate_pairs(
+    batch: MDPBatch,
+    thetas: np.ndarray,
+    pair_mdp: np.ndarray | None = None,
+    pair_cluster: np.ndarray | None = None,
+    demos: Demonstrations | None = None,
+    want_features: bool = True,
+) -> PairEvaluation:
+    """Batched soft value iteration (and forward pass) over (MDP, cluster) pairs.
+
+    Args:
+        batch: the MDPs.
+        thetas: ``[n_clusters, n_features]`` reward weights.
+        pair_mdp, pair_cluster: ``[n_pairs]``; default: every MDP with every
+            cluster, MDP-major (pair ``b * n_clusters + c``).
+        demos: the demonstration of each MDP, for the log-likelihoods
+            (``loglik`` is 0 without them).
+        want_features: also compute the expected feature counts.
+
+    Returns:
+        A :class:`PairEvaluation`.
+    """
+    thetas = _check_thetas(batch, thetas)
+    n_clusters = thetas.shape[0]
+    if pair_mdp is None or pair_cluster is None:
+        pair_mdp = np.repeat(np.arange(batch.n_mdps), n_clusters)
+        pair_cluster = np.tile(np.arange(n_clusters), batch.n_mdps)
+    pair_mdp = np.ascontiguousarray(pair_mdp, dtype=np.int64)
+    pair_cluster = np.ascontiguousarray(pair_cluster, dtype=np.int64)
+    if pair_mdp.shape != pair_cluster.shape or pair_mdp.ndim != 1:
+        raise ValueError("pair_mdp and pair_cluster must be equal 1-D arrays")
+    if pair_mdp.size and (pair_mdp.min() < 0 or pair_mdp.max() >= batch.n_mdps):
+        raise ValueError("pair_mdp outside [0, n_mdps)")
+    if pair_cluster.size and (pair_cluster.min() < 0 or pair_cluster.max() >= n_clusters):
+        raise ValueError("pair_cluster outside [0, n_clusters)")
+    if demos is None:
+        d_states, d_actions, d_len = _no_demos(batch)
+    else:
+        if demos.n_demos != batch.n_mdps:
+            raise ValueError("one demonstration per MDP is needed")
+        d_states, d_actions, d_len = demos.states, demos.actions, demos.lengths
+    n_pairs = pair_mdp.shape[0]
+    fe = np.zeros((n_pairs, batch.n_features)) if want_features else np.zeros((1, 1))
+    loglik = np.zeros(n_pairs)
+    log_z = np.zeros(n_pairs)
+    time_ptr, level_ptr, reach = batch.reach
+    tr, feats = batch.transitions, batch.features
+    _kernels.evaluate_pairs(
+        tr.successors, tr.prob, tr.log_prob, feats.indicator, feats.dense,
+        feats.n_indicator, batch.discount, batch.start_state, batch.horizon,
+        time_ptr, level_ptr, reach, d_states, d_actions, d_len,
+        thetas, pair_mdp, pair_cluster, bool(want_features), fe, loglik, log_z,
+    )
+    counts = batch.reachable_counts()
+    actual = int(counts[pair_mdp].sum()) * batch.n_actions
+    effective = int(batch.horizon[pair_mdp].sum()) * batch.n_states * batch.n_actions
+    return PairEvaluation(loglik, log_z, fe if want_features else None, actual, effective)
+
+
+def policy(batch: MDPBatch, b: int, theta: np.ndarray) -> np.ndarray:
+    """Dense soft-optimal policy ``pi[t, s, a]`` of MDP ``b`` under ``theta``.
+
+    Unreachable ``(t, s)`` rows are uniform. Meant for sampling, rollouts and
+    small problems (it is ``H * S * A`` floats).
+    """
+    theta = _check_thetas(batch, theta)[0]
+    if not 0 <= b < batch.n_mdps:
+        raise ValueError("MDP index out of range")
+    time_ptr, level_ptr, reach = batch.reach
+    tr, feats = batch.transitions, batch.features
+    base = int(time_ptr[b])
+    horizon = int(batch.horizon[b])
+    bi = b if feats.indicator.shape[0] > 1 else 0
+    bd = b if feats.dense.shape[0] > 1 else 0
+    pi_slots, _ = _kernels.policy_pair(
+        tr.successors, tr.prob, tr.log_prob, feats.indicator, feats.dense,
+        feats.n_indicator, batch.discount, level_ptr, reach, base, horizon, theta,
+        bi, bd,
+    )
+    pi = np.full((horizon, batch.n_states, batch.n_actions), 1.0 / batch.n_actions)
+    slot0 = level_ptr[base]
+    for t in range(horizon):
+        lo, hi = level_ptr[base + t], level_ptr[base + t + 1]
+        pi[t, reach[lo:hi]] = pi_slots[lo - slot0 : hi - slot0]
+    return pi
+
+
+def demo_feature_counts(batch: MDPBatch, demos: Demonstrations) -> np.ndarray:
+    """Discounted feature counts ``phi(tau_i) = sum_t gamma**t phi_t(s_t, a_t)``.
+
+    Returns:
+        ``[n_demos, n_features]``.
+    """
+    if demos.n_demos != batch.n_mdps:
+        raise ValueError("one demonstration per MDP is needed")
+    feats = batch.features
+    n = demos.n_demos
+    valid = np.arange(demos.actions.shape[1])[None, :] < demos.lengths[:, None]
+    i_idx, t_idx = np.nonzero(valid)
+    s = demos.states[i_idx, t_idx]
+    a = demos.actions[i_idx, t_idx]
+    scale = batch.discount ** t_idx.astype(np.float64)
+    out = np.zeros((n, feats.n_features))
+    ind, dense = feats.indicator, feats.dense
+    bi = i_idx if ind.shape[0] > 1 else np.zeros_like(i_idx)
+    ti = t_idx if ind.shape[1] > 1 else np.zeros_like(t_idx)
+    for g in range(ind.shape[4]):
+        k = ind[bi, ti, s, a, g].astype(np.int64)
+        ok = k >= 0
+        np.add.at(out, (i_idx[ok], k[ok]), scale[ok])
+    bd = i_idx if dense.shape[0] > 1 else np.zeros_like(i_idx)
+    td = t_idx if dense.shape[1] > 1 else np.zeros_like(t_idx)
+    if dense.shape[4]:
+        vals = dense[bd, td, s, a, :] * scale[:, None]
+        np.add.at(out[:, feats.n_indicator :], i_idx, vals)
+    return out
+
+
+def trajectory_loglik(
+    batch: MDPBatch, demos: Demonstrations, thetas: np.ndarray
+) -> np.ndarray:
+    """``log P(tau_i | theta_c)`` for every demonstration and cluster.
+
+    Returns:
+        ``[n_demos, n_clusters]`` natural-log likelihoods (policy and
+        transition terms).
+    """
+    thetas = _check_thetas(batch, thetas)
+    ev = evaluate_pairs(batch, thetas, demos=demos, want_features=False)
+    return ev.loglik.reshape(batch.n_mdps, thetas.shape[0])
+
+
+def occupancy(batch: MDPBatch, b: int, pi: np.ndarray) -> np.ndarray:
+    """State-action occupancy ``D[t, s, a]`` of policy ``pi[t, s, a]`` in MDP ``b``.
+
+    ``D[t]`` sums to 1 for every ``t`` (undiscounted visitation probabilities);
+    weight by ``gamma**t`` for discounted counts.
+    """
+    horizon = int(batch.horizon[b])
+    if pi.shape != (horizon, batch.n_states, batch.n_actions):
+        raise ValueError(f"pi must be [{horizon}, S, A], got {pi.shape}")
+    p_sas = batch.transitions.to_sparse()
+    d_s = np.zeros(batch.n_states)
+    d_s[batch.start_state[b]] = 1.0
+    out = np.zeros_like(pi)
+    for t in range(horizon):
+        out[t] = d_s[:, None] * pi[t]
+        d_s = p_sas.T @ out[t].ravel()
+    return out
+
+
+# --------------------------------------------------------------------------
+# Discounted infinite horizon (stationary policy, one MDP).
+
+
+@dataclass(frozen=True)
+class DiscountedSolution:
+    """Stationary soft-optimal solution.
+
+    Attributes:
+        value: ``[n_states]`` soft value ``V(s)``.
+        q_value: ``[n_states, n_actions]``.
+        log_policy: ``[n_states, n_actions]`` ``log pi(a|s)``.
+        iterations: sweeps until the tolerance was met.
+    """
+
+    value: np.ndarray
+    q_value: np.ndarray
+    log_policy: np.ndarray
+    iterations: int
+
+
+def discounted_soft_value_iteration(
+    transitions: Transitions,
+    reward: np.ndarray,
+    discount: float,
+    tol: float = 1e-10,
+    max_iter: int = 100_000,
+) -> DiscountedSolution:
+    """Soft value iteration ``V = log sum_a exp(r + gamma P V)`` in log space.
+
+    Args:
+        transitions: the MDP's transitions.
+        reward: ``[n_states, n_actions]``.
+        discount: ``gamma`` in ``(0, 1)``.
+        tol: stop when ``max |V_new - V| < tol``.
+        max_iter: raise if not converged by then.
+
+    Raises:
+        ValueError: bad shapes, ``discount`` outside ``(0, 1)``.
+        RuntimeError: no convergence within ``max_iter`` sweeps.
+    """
+    reward = np.asarray(reward, dtype=np.float64)
+    if reward.shape != (transitions.n_states, transitions.n_actions):
+        raise ValueError("reward must be [n_states, n_actions]")
+    if not 0.0 < discount < 1.0:
+        raise ValueError("an infinite horizon needs a discount in (0, 1)")
+    succ, logp = transitions.successors, transitions.log_prob
+    value = np.zeros(transitions.n_states)
+    for it in range(1, max_iter + 1):
+        q = reward + discount * _expected_next(succ, logp, value)
+        new = logsumexp(q, axis=1)
+        delta = np.max(np.abs(new - value))
+        value = new
+        if delta < tol:
+            q = reward + discount * _expected_next(succ, logp, value)
+            value = logsumexp(q, axis=1)
+            return DiscountedSolution(value, q, q - value[:, None], it)
+    raise RuntimeError(f"soft value iteration did not converge in {max_iter} sweeps")
+
+
+def _expected_next(succ: np.ndarray, logp: np.ndarray, value: np.ndarray) -> np.ndarray:
+    """``sum_s' P(s'|s,a) V(s')`` for the stationary (expected-value) backup."""
+    return np.sum(np.exp(logp) * value[succ], axis=2)
+
+
+def discounted_occupancy(
+    transitions: Transitions, log_policy: np.ndarray, start: np.ndarray, discount: float
+) -> np.ndarray:
+    """Discounted state-action occupancy ``D(s, a) = sum_t gamma^t P(s_t=s, a_t=a)``.
+
+    Solves ``(I - gamma P_pi^T) d = rho_0`` with a sparse solver; ``D`` sums
+    to ``1 / (1 - gamma)``.
+
+    Args:
+        transitions: the MDP's transitions.
+        log_policy: ``[n_states, n_actions]``.
+        start: ``[n_states]`` initial distribution.
+        discount: ``gamma`` in ``(0, 1)``.
+    """
+    pi = np.exp(log_policy)
+    n_states = transitions.n_states
+    p_sa_s = transitions.to_sparse()
+    p_pi = sp.csr_matrix(p_sa_s.multiply(pi.reshape(-1, 1)))
+    pick = sp.kron(sp.eye(n_states), np.ones((1, transitions.n_actions)), format="csr")
+    p_ss = pick @ p_pi  # [s, s'] = sum_a pi(a|s) P(s'|s,a)
+    lhs = sp.eye(n_states, format="csc") - discount * p_ss.T.tocsc()
+    d_s = spla.spsolve(lhs, np.asarray(start, dtype=np.float64))
+    return d_s[:, None] * pi

@@ -1,0 +1,1 @@
+"""Demonstration generation: ego controllers, simulator backends, batches, importers."""

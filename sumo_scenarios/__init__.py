@@ -1,0 +1,1 @@
+"""SUMO scenario files and a small API that locates and builds them."""

@@ -1,0 +1,69 @@
+"""Cluster-versus-truth metrics: purity, ARI and NMI (ARI/NMI from scikit-learn)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import pandas as pd
+from sklearn.metrics import adjusted_rand_score, normalized_mutual_info_score
+
+
+def purity(truth: Sequence, labels: Sequence) -> float:
+    """Share of items whose cluster's majority true class is their own.
+
+    Args:
+        truth: true class of each item.
+        labels: predicted cluster of each item.
+
+    Returns:
+        Purity in ``(0, 1]``.
+
+    Raises:
+        ValueError: empty or unequal inputs.
+    """
+    table = confusion_table(truth, labels)
+    return float(table.to_numpy().max(axis=1).sum() / table.to_numpy().sum())
+
+
+def confusion_table(truth: Sequence, labels: Sequence) -> pd.DataFrame:
+    """Counts of true classes (columns) within each cluster (rows)."""
+    truth = np.asarray(truth)
+    labels = np.asarray(labels)
+    if truth.shape != labels.shape or truth.ndim != 1 or truth.size == 0:
+        raise ValueError("truth and labels must be equal, non-empty 1-D sequences")
+    return pd.crosstab(
+        pd.Series(labels, name="cluster"), pd.Series(truth, name="style")
+    )
+
+
+def cluster_scores(truth: Sequence, labels: Sequence) -> dict[str, float]:
+    """``{"purity", "ari", "nmi"}`` of a clustering against the truth."""
+    return {
+        "purity": purity(truth, labels),
+        "ari": float(adjusted_rand_score(truth, labels)),
+        "nmi": float(normalized_mutual_info_score(truth, labels)),
+    }
+
+
+def main_cluster_count(labels: Sequence, min_share: float = 0.1) -> int:
+    """Clusters holding at least ``min_share`` of the items (DESIGN.md)."""
+    labels = np.asarray(labels)
+    if labels.size == 0:
+        return 0
+    _, counts = np.unique(labels, return_counts=True)
+    return int(np.sum(counts >= min_share * labels.size))
+
+
+def iterations_to_true_k(main_clusters: Sequence[int], true_k: int) -> int | None:
+    """First 1-based iteration from which ``main_clusters`` equals ``true_k`` for good.
+
+    Returns ``None`` if the final count is not ``true_k``.
+    """
+    seq = list(main_clusters)
+    if not seq or seq[-1] != true_k:
+        return None
+    it = len(seq)
+    while it > 1 and seq[it - 2] == true_k:
+        it -= 1
+    return it

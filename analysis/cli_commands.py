@@ -1,4 +1,4 @@
-"""Subcommands of ``analysis``: ``report`` and ``reproduce``."""
+"""Subcommands of ``analysis``: ``report`` (``analysis.report_cli``) and ``reproduce``."""
 
 from __future__ import annotations
 
@@ -7,6 +7,7 @@ import argparse
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add ``report`` and ``reproduce`` to the ``bcirl`` parser."""
-    from analysis import reproduce
+    from analysis import report_cli, reproduce
 
+    report_cli.register(sub)
     reproduce.register(sub)

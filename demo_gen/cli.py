@@ -1,4 +1,4 @@
-"""Subcommands of ``demo_gen``: ``generate`` and ``import`` (filled in by later work)."""
+"""Subcommands of ``demo_gen``: ``generate`` (batch generation) and ``import``/``export``."""
 
 from __future__ import annotations
 
@@ -6,5 +6,8 @@ import argparse
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    """Add the demonstration-generation subcommands to the ``bcirl`` parser."""
-    return None
+    """Add the demonstration subcommands to the ``bcirl`` parser."""
+    from demo_gen import generate_cli, import_cli
+
+    generate_cli.register(sub)
+    import_cli.register(sub)

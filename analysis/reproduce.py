@@ -6,9 +6,7 @@ import argparse
 import importlib
 
 #: experiment name -> module in ``analysis.experiments`` (``add_arguments``, ``run``)
-EXPERIMENTS: dict[str, str] = {
-    "gridworld": "analysis.experiments.gridworld",
-}
+EXPERIMENTS: dict[str, str] = {}
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -128,8 +128,9 @@ class Features:
     """State-action features: indicator groups plus dense real features.
 
     Attributes:
-        indicator: int16/int32 ``[B|1, T|1, n_states, n_actions, n_groups]``,
-            the index of the feature that is 1 (``-1`` for none).
+        indicator: int8/int16/int32 ``[B|1, T|1, n_states, n_actions, n_groups]``,
+            the index of the feature that is 1 (``-1`` for none); the small
+            integer types are kept as given to save memory.
         dense: float64 ``[B|1, T|1, n_states, n_actions, n_dense]``; dense
             feature ``d`` has index ``n_indicator + d``.
         n_indicator: number of indicator features (indices ``0..n_indicator-1``).
@@ -145,9 +146,11 @@ class Features:
         ind = np.asarray(self.indicator)
         if ind.ndim != 5:
             raise ValueError(f"indicator must be 5-D [B, T, S, A, G], got {ind.shape}")
-        ind = np.ascontiguousarray(ind, dtype=np.int32 if ind.size > 2**24 else ind.dtype)
         if not np.issubdtype(ind.dtype, np.integer):
             raise ValueError("indicator features must be integer indices")
+        if ind.dtype not in (np.int8, np.int16, np.int32):
+            ind = ind.astype(np.int32)
+        ind = np.ascontiguousarray(ind)
         dense = np.ascontiguousarray(self.dense, dtype=np.float64)
         if dense.ndim != 5:
             raise ValueError(f"dense must be 5-D [B, T, S, A, D], got {dense.shape}")
@@ -162,7 +165,7 @@ class Features:
         )
         if len(names) != self.n_indicator + dense.shape[4]:
             raise ValueError("one feature name per feature is needed")
-        object.__setattr__(self, "indicator", ind.astype(np.int32, copy=False))
+        object.__setattr__(self, "indicator", ind)  # int8/16/32 kept: memory
         object.__setattr__(self, "dense", dense)
         object.__setattr__(self, "names", names)
 

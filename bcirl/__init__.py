@@ -11,7 +11,13 @@ from bcirl.estimators import (
     NonparametricBCIRL,
     ParametricBCIRL,
 )
-from bcirl.mdp import Demonstrations, Features, MDPBatch, Transitions, check_demonstrations
+from bcirl.mdp import (
+    Demonstrations,
+    Features,
+    MDPBatch,
+    Transitions,
+    check_demonstrations,
+)
 from bcirl.softvi import (
     PairEvaluation,
     demo_feature_counts,

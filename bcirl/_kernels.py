@@ -6,28 +6,24 @@ loop over (MDP, cluster) *pairs*; within a pair they only touch the states
 that are reachable from the MDP's start state at each time step (the
 "levels" computed by :func:`reachable_levels`).
 
-Soft value iteration (finite horizon, time-indexed, log space)::
+Soft value iteration (finite horizon, time-indexed, log space; the causal
+maximum-entropy backup of Ziebart 2010, which the paper cites)::
 
     V_H(s) = 0
-    Q_t(s, a) = r_t(s, a) + log sum_k P_k exp(V_{t+1}(s'_k))
+    Q_t(s, a) = r_t(s, a) + sum_k P_k V_{t+1}(s'_k)
     V_t(s) = log sum_a exp(Q_t(s, a)),   pi_t(a|s) = exp(Q_t(s, a) - V_t(s))
 
-The inner sums are evaluated in a shifted linear space: with
-``m = max_s' V_{t+1}(s')`` and ``e(s') = exp(V_{t+1}(s') - m)`` (one ``exp``
-per state), ``E(s, a) = sum_k P_k e(s'_k)`` needs no transcendental call, and
-``V_t(s) = rmax + m + log sum_a exp(r_a - rmax) E_a``. Whenever some
-``E(s, a)`` would lose precision (below ``_TINY``) the state is recomputed
-exactly with log-sum-exp, so the result stays finite and normalised for any
-reward magnitude. Log-likelihoods of demonstrated actions are always formed
-from log quantities, never from a rounded ``pi``.
+``Q`` is a plain weighted sum, so the only transcendental calls are one
+``exp`` per (state, action) and one ``log`` per state, with the usual
+max-shift; values stay finite and policies normalised for any reward
+magnitude. Log-likelihoods of demonstrated actions are formed as
+``Q - V``, never from a rounded ``pi``.
 """
 
 from __future__ import annotations
 
 import numpy as np
 from numba import njit
-
-_TINY = 1e-280
 
 
 @njit(cache=True)
@@ -102,15 +98,31 @@ def _reward(theta, ind, dense, n_ind, bi, ti, bd, td, s, a, scale):
 
 @njit(cache=True)
 def _backward_core(
-    successors, prob, log_prob, ind, dense, n_ind, gamma,
-    level_ptr, reach, base, horizon,
-    demo_states, demo_actions, demo_len, theta, bi, bd,
-    pi, v_next, v_cur, exp_v, r, e, w,
+    successors,
+    prob,
+    log_prob,
+    ind,
+    dense,
+    n_ind,
+    gamma,
+    level_ptr,
+    reach,
+    base,
+    horizon,
+    demo_states,
+    demo_actions,
+    demo_len,
+    theta,
+    bi,
+    bd,
+    pi,
+    v_next,
+    v_cur,
+    q,
 ):
     """Soft value iteration of one (MDP, cluster) pair; fills ``pi[slot, a]``.
 
     ``bi`` / ``bd`` are the MDP's rows of the indicator / dense features.
-
     Returns the demonstration's log-likelihood (policy and transition terms)
     and ``V_0(start)``.
     """
@@ -126,15 +138,6 @@ def _backward_core(
     for t in range(horizon - 1, -1, -1):
         lo = level_ptr[base + t]
         hi = level_ptr[base + t + 1]
-        nhi = level_ptr[base + t + 2]
-        m = -np.inf
-        for j in range(hi, nhi):
-            x = v_next[reach[j]]
-            if x > m:
-                m = x
-        for j in range(hi, nhi):
-            s2 = reach[j]
-            exp_v[s2] = np.exp(v_next[s2] - m)
         scale = gamma**t
         ti = t if multi_t_i else 0
         td = t if multi_t_d else 0
@@ -146,56 +149,27 @@ def _backward_core(
             da = -1
         for j in range(lo, hi):
             s = reach[j]
-            rmax = -np.inf
-            exact = False
+            qmax = -np.inf
             for a in range(n_actions):
-                ra = _reward(theta, ind, dense, n_ind, bi, ti, bd, td, s, a, scale)
-                r[a] = ra
-                if ra > rmax:
-                    rmax = ra
-                acc = 0.0
+                qa = _reward(theta, ind, dense, n_ind, bi, ti, bd, td, s, a, scale)
                 for k in range(n_succ):
-                    acc += prob[s, a, k] * exp_v[successors[s, a, k]]
-                e[a] = acc
-                if acc < _TINY:
-                    exact = True
+                    qa += prob[s, a, k] * v_next[successors[s, a, k]]
+                q[a] = qa
+                if qa > qmax:
+                    qmax = qa
             slot = j - slot0
-            if not exact:
-                tot = 0.0
-                for a in range(n_actions):
-                    w[a] = np.exp(r[a] - rmax) * e[a]
-                    tot += w[a]
-                log_tot = np.log(tot)
-                v = rmax + m + log_tot
-                inv = 1.0 / tot
-                for a in range(n_actions):
-                    pi[slot, a] = w[a] * inv
-                if s == ds:
-                    loglik += (r[da] - rmax) + np.log(e[da]) - log_tot
-            else:
-                qmax = -np.inf
-                for a in range(n_actions):
-                    mm = -np.inf
-                    for k in range(n_succ):
-                        x = log_prob[s, a, k] + v_next[successors[s, a, k]]
-                        if x > mm:
-                            mm = x
-                    acc = 0.0
-                    for k in range(n_succ):
-                        acc += np.exp(log_prob[s, a, k] + v_next[successors[s, a, k]] - mm)
-                    q = r[a] + mm + np.log(acc)
-                    w[a] = q
-                    if q > qmax:
-                        qmax = q
-                tot = 0.0
-                for a in range(n_actions):
-                    tot += np.exp(w[a] - qmax)
-                v = qmax + np.log(tot)
-                for a in range(n_actions):
-                    pi[slot, a] = np.exp(w[a] - v)
-                if s == ds:
-                    loglik += w[da] - v
+            tot = 0.0
+            for a in range(n_actions):
+                w = np.exp(q[a] - qmax)
+                pi[slot, a] = w
+                tot += w
+            v = qmax + np.log(tot)
+            inv = 1.0 / tot
+            for a in range(n_actions):
+                pi[slot, a] *= inv
+            v_cur[s] = v
             if s == ds:
+                loglik += q[da] - v
                 s_next = demo_states[t + 1]
                 found = False
                 for k in range(n_succ):
@@ -205,7 +179,6 @@ def _backward_core(
                         break
                 if not found:
                     loglik = -np.inf
-            v_cur[s] = v
         for j in range(lo, hi):
             s = reach[j]
             v_next[s] = v_cur[s]
@@ -216,8 +189,23 @@ def _backward_core(
 
 @njit(cache=True)
 def _forward_pair(
-    successors, prob, ind, dense, n_ind, gamma, level_ptr, reach, base, horizon,
-    start, bi, bd, pi, d_cur, d_next, fe,
+    successors,
+    prob,
+    ind,
+    dense,
+    n_ind,
+    gamma,
+    level_ptr,
+    reach,
+    base,
+    horizon,
+    start,
+    bi,
+    bd,
+    pi,
+    d_cur,
+    d_next,
+    fe,
 ):
     """Expected discounted feature counts of one pair, from ``pi[slot, a]``."""
     n_actions = successors.shape[1]
@@ -263,10 +251,28 @@ def _forward_pair(
 
 @njit(cache=True)
 def evaluate_pairs(
-    successors, prob, log_prob, ind, dense, n_ind, gamma,
-    start, horizon, time_ptr, level_ptr, reach,
-    demo_states, demo_actions, demo_len,
-    thetas, pair_b, pair_c, want_fe, fe_out, loglik_out, log_z_out,
+    successors,
+    prob,
+    log_prob,
+    ind,
+    dense,
+    n_ind,
+    gamma,
+    start,
+    horizon,
+    time_ptr,
+    level_ptr,
+    reach,
+    demo_states,
+    demo_actions,
+    demo_len,
+    thetas,
+    pair_b,
+    pair_c,
+    want_fe,
+    fe_out,
+    loglik_out,
+    log_z_out,
 ):
     """Log-likelihood (and optionally feature expectations) of many pairs.
 
@@ -289,12 +295,9 @@ def evaluate_pairs(
     pi = np.empty((max_slots, n_actions))
     v_next = np.zeros(n_states)
     v_cur = np.zeros(n_states)
-    exp_v = np.zeros(n_states)
     d_cur = np.zeros(n_states)
     d_next = np.zeros(n_states)
-    r = np.empty(n_actions)
-    e = np.empty(n_actions)
-    w = np.empty(n_actions)
+    q = np.empty(n_actions)
     for p in range(pair_b.shape[0]):
         b = pair_b[p]
         theta = thetas[pair_c[p]]
@@ -302,24 +305,68 @@ def evaluate_pairs(
         bi = b if ind.shape[0] > 1 else 0
         bd = b if dense.shape[0] > 1 else 0
         ll, vz = _backward_core(
-            successors, prob, log_prob, ind, dense, n_ind, gamma,
-            level_ptr, reach, base, horizon[b],
-            demo_states[b], demo_actions[b], demo_len[b], theta, bi, bd,
-            pi, v_next, v_cur, exp_v, r, e, w,
+            successors,
+            prob,
+            log_prob,
+            ind,
+            dense,
+            n_ind,
+            gamma,
+            level_ptr,
+            reach,
+            base,
+            horizon[b],
+            demo_states[b],
+            demo_actions[b],
+            demo_len[b],
+            theta,
+            bi,
+            bd,
+            pi,
+            v_next,
+            v_cur,
+            q,
         )
         loglik_out[p] = ll
         log_z_out[p] = vz
         if want_fe:
             _forward_pair(
-                successors, prob, ind, dense, n_ind, gamma, level_ptr, reach,
-                base, horizon[b], start[b], bi, bd, pi, d_cur, d_next, fe_out[p],
+                successors,
+                prob,
+                ind,
+                dense,
+                n_ind,
+                gamma,
+                level_ptr,
+                reach,
+                base,
+                horizon[b],
+                start[b],
+                bi,
+                bd,
+                pi,
+                d_cur,
+                d_next,
+                fe_out[p],
             )
 
 
 @njit(cache=True)
 def policy_pair(
-    successors, prob, log_prob, ind, dense, n_ind, gamma,
-    level_ptr, reach, base, horizon, theta, bi, bd,
+    successors,
+    prob,
+    log_prob,
+    ind,
+    dense,
+    n_ind,
+    gamma,
+    level_ptr,
+    reach,
+    base,
+    horizon,
+    theta,
+    bi,
+    bd,
 ):
     """Full soft-optimal policy of one pair: ``pi[slot, a]`` over its levels."""
     n_states, n_actions, _ = successors.shape
@@ -327,9 +374,26 @@ def policy_pair(
     pi = np.empty((max(span, 1), n_actions))
     dummy = np.full(1, -1, dtype=np.int64)
     ll, vz = _backward_core(
-        successors, prob, log_prob, ind, dense, n_ind, gamma,
-        level_ptr, reach, base, horizon, dummy, dummy, 0, theta, bi, bd,
-        pi, np.zeros(n_states), np.zeros(n_states), np.zeros(n_states),
-        np.empty(n_actions), np.empty(n_actions), np.empty(n_actions),
+        successors,
+        prob,
+        log_prob,
+        ind,
+        dense,
+        n_ind,
+        gamma,
+        level_ptr,
+        reach,
+        base,
+        horizon,
+        dummy,
+        dummy,
+        0,
+        theta,
+        bi,
+        bd,
+        pi,
+        np.zeros(n_states),
+        np.zeros(n_states),
+        np.empty(n_actions),
     )
     return pi, vz

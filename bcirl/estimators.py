@@ -71,10 +71,14 @@ class _Base:
     reward_weights_: np.ndarray
     cluster_weights_: np.ndarray
 
-    def predict_log_likelihood(self, batch: MDPBatch, demos: Demonstrations) -> np.ndarray:
+    def predict_log_likelihood(
+        self, batch: MDPBatch, demos: Demonstrations
+    ) -> np.ndarray:
         """``[n_demos, n_clusters]`` log-likelihoods of new demonstrations."""
         check_demonstrations(batch, demos)
-        ev = evaluate_pairs(batch, self.reward_weights_, demos=demos, want_features=False)
+        ev = evaluate_pairs(
+            batch, self.reward_weights_, demos=demos, want_features=False
+        )
         return ev.loglik.reshape(batch.n_mdps, -1)
 
     def predict_proba(self, batch: MDPBatch, demos: Demonstrations) -> np.ndarray:
@@ -115,7 +119,9 @@ class MaxEntIRL(_Base):
         tol: stop when ``||gradient||_inf`` (per step) falls below this.
     """
 
-    def __init__(self, learning_rate: float = 0.5, max_iter: int = 100, tol: float = 1e-4):
+    def __init__(
+        self, learning_rate: float = 0.5, max_iter: int = 100, tol: float = 1e-4
+    ):
         self.learning_rate = learning_rate
         self.max_iter = max_iter
         self.tol = tol
@@ -147,8 +153,14 @@ class MaxEntIRL(_Base):
             gnorm = float(np.max(np.abs(grad)))
             theta = theta + self.learning_rate * grad
             history.append(
-                IterationStats(it, 1, float(ev.loglik.mean()), gnorm,
-                               time.perf_counter() - t0, (float(n),))
+                IterationStats(
+                    it,
+                    1,
+                    float(ev.loglik.mean()),
+                    gnorm,
+                    time.perf_counter() - t0,
+                    (float(n),),
+                )
             )
             if gnorm < self.tol:
                 break
@@ -231,8 +243,14 @@ class ParametricBCIRL(_Base):
             weights = np.maximum(sizes / n, 1e-300)  # Eq. 10
             gnorm = float(np.max(np.abs(grad)))
             history.append(
-                IterationStats(it, m, mix, gnorm, time.perf_counter() - t0,
-                               tuple(float(x) for x in sizes))
+                IterationStats(
+                    it,
+                    m,
+                    mix,
+                    gnorm,
+                    time.perf_counter() - t0,
+                    tuple(float(x) for x in sizes),
+                )
             )
             if gnorm < self.tol:
                 break
@@ -371,11 +389,22 @@ class NonparametricBCIRL(_Base):
             mix = _mixture_loglik(loglik, weights)
             gnorm = float(np.max(np.abs(grad)))
             history.append(
-                IterationStats(it, thetas.shape[0], mix, gnorm,
-                               time.perf_counter() - t0, tuple(float(x) for x in sizes))
+                IterationStats(
+                    it,
+                    thetas.shape[0],
+                    mix,
+                    gnorm,
+                    time.perf_counter() - t0,
+                    tuple(float(x) for x in sizes),
+                )
             )
-            log.info("iteration %d: %d clusters, loglik %.3f, |g| %.2e",
-                     it, thetas.shape[0], mix, gnorm)
+            log.info(
+                "iteration %d: %d clusters, loglik %.3f, |g| %.2e",
+                it,
+                thetas.shape[0],
+                mix,
+                gnorm,
+            )
             same_k = len(history) > 1 and history[-2].n_clusters == thetas.shape[0]
             calm = calm + 1 if (same_k and abs(mix - prev_ll) < self.loglik_tol) else 0
             prev_ll = mix

@@ -92,7 +92,9 @@ class Transitions:
         keep = p_sas > atol
         n_succ = int(keep.sum(axis=2).max(initial=1))
         n_states, n_actions, _ = p_sas.shape
-        succ = np.repeat(np.arange(n_states, dtype=np.int32)[:, None, None], n_actions, 1)
+        succ = np.repeat(
+            np.arange(n_states, dtype=np.int32)[:, None, None], n_actions, 1
+        )
         succ = np.repeat(succ, n_succ, axis=2)
         logp = np.full((n_states, n_actions, n_succ), -np.inf)
         for s in range(n_states):
@@ -227,7 +229,9 @@ class Demonstrations:
         cols = np.arange(actions.shape[1])
         valid = cols[None, :] < lengths[:, None]
         if np.any(actions[valid] < 0) or np.any(states[:, :-1][valid] < 0):
-            raise ValueError("demonstration steps must have non-negative states/actions")
+            raise ValueError(
+                "demonstration steps must have non-negative states/actions"
+            )
         if np.any(states[np.arange(n), lengths] < 0):
             raise ValueError("each demonstration needs its final state")
         object.__setattr__(self, "states", states)
@@ -282,7 +286,9 @@ class MDPBatch:
     horizon: np.ndarray
     discount: float = 1.0
     reach: tuple[np.ndarray, np.ndarray, np.ndarray] = field(
-        default=None, repr=False, compare=False  # type: ignore[assignment]
+        default=None,
+        repr=False,
+        compare=False,  # type: ignore[assignment]
     )
 
     def __post_init__(self) -> None:
@@ -359,7 +365,10 @@ class MDPBatch:
             self.features.names,
         )
         return MDPBatch(
-            self.transitions, feats, self.start_state[idx], self.horizon[idx],
+            self.transitions,
+            feats,
+            self.start_state[idx],
+            self.horizon[idx],
             self.discount,
         )
 
@@ -382,7 +391,9 @@ def check_demonstrations(batch: MDPBatch, demos: Demonstrations) -> None:
     s = demos.states[i_idx, t_idx]
     a = demos.actions[i_idx, t_idx]
     s_next = demos.states[i_idx, t_idx + 1]
-    if n and (a.max(initial=0) >= batch.n_actions or s.max(initial=0) >= batch.n_states):
+    if n and (
+        a.max(initial=0) >= batch.n_actions or s.max(initial=0) >= batch.n_states
+    ):
         raise ValueError("demonstration state or action index out of range")
     if np.any(s_next >= batch.n_states):
         raise ValueError("demonstration state index out of range")

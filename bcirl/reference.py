@@ -11,8 +11,12 @@ import numpy as np
 from scipy.special import logsumexp
 
 
-def soft_value_iteration(p_sas: np.ndarray, reward: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Finite-horizon soft value iteration with dense arrays.
+def soft_value_iteration(
+    p_sas: np.ndarray, reward: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Finite-horizon (causal) soft value iteration with dense arrays.
+
+    ``Q_t = r_t + P V_{t+1}``, ``V_t = logsumexp_a Q_t``.
 
     Args:
         p_sas: ``[S, A, S]`` transition probabilities.
@@ -24,10 +28,8 @@ def soft_value_iteration(p_sas: np.ndarray, reward: np.ndarray) -> tuple[np.ndar
     horizon, n_states, n_actions = reward.shape
     value = np.zeros((horizon + 1, n_states))
     log_pi = np.empty((horizon, n_states, n_actions))
-    with np.errstate(divide="ignore"):
-        log_p = np.log(p_sas)
     for t in range(horizon - 1, -1, -1):
-        q = reward[t] + logsumexp(log_p + value[t + 1][None, None, :], axis=2)
+        q = reward[t] + p_sas @ value[t + 1]
         value[t] = logsumexp(q, axis=1)
         log_pi[t] = q - value[t][:, None]
     return value, log_pi
@@ -46,7 +48,9 @@ def occupancy(p_sas: np.ndarray, log_pi: np.ndarray, start: int) -> np.ndarray:
     return out
 
 
-def feature_expectation(d_tsa: np.ndarray, phi: np.ndarray, discount: float) -> np.ndarray:
+def feature_expectation(
+    d_tsa: np.ndarray, phi: np.ndarray, discount: float
+) -> np.ndarray:
     """``sum_t gamma^t sum_{s,a} D[t, s, a] phi[t, s, a, :]``."""
     horizon = d_tsa.shape[0]
     phi = np.broadcast_to(phi, (horizon,) + phi.shape[1:])

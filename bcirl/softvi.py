@@ -7,9 +7,14 @@ work is done on (MDP ``b``, cluster ``c``) *pairs*.
 Finite horizon (the estimators' model, paper Sec. 2):
 ``P(tau | theta) = prod_t pi_t(a_t | s_t) P(s_{t+1} | s_t, a_t)`` with the
 soft-optimal (MaxEnt) time-indexed policy ``pi_t`` of the reward
-``r_t = gamma**t theta . phi_t``. Its gradient is exact:
-``d/dtheta log P(tau|theta) = phi(tau) - E_pi[phi]`` with the discounted
-feature counts ``phi(tau) = sum_t gamma**t phi_t(s_t, a_t)`` (paper Eq. 2).
+``r_t = gamma**t theta . phi_t``. The estimators use the MaxEnt gradient
+``phi(tau) - E_pi[phi]`` with the discounted feature counts
+``phi(tau) = sum_t gamma**t phi_t(s_t, a_t)`` (paper Eqs. 2-3). It is the exact
+gradient of ``log P(tau|theta)`` for deterministic dynamics; for stochastic
+dynamics the exact per-trajectory gradient has the extra term
+``sum_t (E_{s'|s_t,a_t} dV_{t+1}(s') - dV_{t+1}(s_{t+1}))``, which has zero
+mean whenever the observed next states follow ``P``, so the MaxEnt gradient
+is the exact gradient of the expected log-likelihood (both are tested).
 
 Discounted infinite horizon: :func:`discounted_soft_value_iteration` and
 :func:`discounted_occupancy` for a single stationary MDP.
@@ -35,7 +40,8 @@ class PairEvaluation:
     Attributes:
         loglik: ``[n_pairs]`` natural-log likelihood of MDP ``b``'s
             demonstration under cluster ``c`` (policy and transition terms).
-        log_z: ``[n_pairs]`` soft value ``V_0(start_b)`` (log partition).
+        log_z: ``[n_pairs]`` soft value ``V_0(start_b)`` (the log partition
+            function for deterministic dynamics).
         feature_expectation: ``[n_pairs, n_features]`` expected discounted
             feature counts of the policy from the start state, or ``None``.
         actual_updates: state-action updates really made (reachable states).
@@ -105,7 +111,9 @@ def evaluate_pairs(
         raise ValueError("pair_mdp and pair_cluster must be equal 1-D arrays")
     if pair_mdp.size and (pair_mdp.min() < 0 or pair_mdp.max() >= batch.n_mdps):
         raise ValueError("pair_mdp outside [0, n_mdps)")
-    if pair_cluster.size and (pair_cluster.min() < 0 or pair_cluster.max() >= n_clusters):
+    if pair_cluster.size and (
+        pair_cluster.min() < 0 or pair_cluster.max() >= n_clusters
+    ):
         raise ValueError("pair_cluster outside [0, n_clusters)")
     if demos is None:
         d_states, d_actions, d_len = _no_demos(batch)
@@ -120,15 +128,35 @@ def evaluate_pairs(
     time_ptr, level_ptr, reach = batch.reach
     tr, feats = batch.transitions, batch.features
     _kernels.evaluate_pairs(
-        tr.successors, tr.prob, tr.log_prob, feats.indicator, feats.dense,
-        feats.n_indicator, batch.discount, batch.start_state, batch.horizon,
-        time_ptr, level_ptr, reach, d_states, d_actions, d_len,
-        thetas, pair_mdp, pair_cluster, bool(want_features), fe, loglik, log_z,
+        tr.successors,
+        tr.prob,
+        tr.log_prob,
+        feats.indicator,
+        feats.dense,
+        feats.n_indicator,
+        batch.discount,
+        batch.start_state,
+        batch.horizon,
+        time_ptr,
+        level_ptr,
+        reach,
+        d_states,
+        d_actions,
+        d_len,
+        thetas,
+        pair_mdp,
+        pair_cluster,
+        bool(want_features),
+        fe,
+        loglik,
+        log_z,
     )
     counts = batch.reachable_counts()
     actual = int(counts[pair_mdp].sum()) * batch.n_actions
     effective = int(batch.horizon[pair_mdp].sum()) * batch.n_states * batch.n_actions
-    return PairEvaluation(loglik, log_z, fe if want_features else None, actual, effective)
+    return PairEvaluation(
+        loglik, log_z, fe if want_features else None, actual, effective
+    )
 
 
 def policy(batch: MDPBatch, b: int, theta: np.ndarray) -> np.ndarray:
@@ -147,9 +175,20 @@ def policy(batch: MDPBatch, b: int, theta: np.ndarray) -> np.ndarray:
     bi = b if feats.indicator.shape[0] > 1 else 0
     bd = b if feats.dense.shape[0] > 1 else 0
     pi_slots, _ = _kernels.policy_pair(
-        tr.successors, tr.prob, tr.log_prob, feats.indicator, feats.dense,
-        feats.n_indicator, batch.discount, level_ptr, reach, base, horizon, theta,
-        bi, bd,
+        tr.successors,
+        tr.prob,
+        tr.log_prob,
+        feats.indicator,
+        feats.dense,
+        feats.n_indicator,
+        batch.discount,
+        level_ptr,
+        reach,
+        base,
+        horizon,
+        theta,
+        bi,
+        bd,
     )
     pi = np.full((horizon, batch.n_states, batch.n_actions), 1.0 / batch.n_actions)
     slot0 = level_ptr[base]

@@ -1,0 +1,309 @@
+"""Soft value iteration, occupancy and likelihoods against brute force."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+from scipy.special import logsumexp
+
+from bcirl import (
+    Demonstrations,
+    Features,
+    MDPBatch,
+    Transitions,
+    demo_feature_counts,
+    discounted_occupancy,
+    discounted_soft_value_iteration,
+    evaluate_pairs,
+    occupancy,
+    policy,
+    trajectory_loglik,
+)
+from bcirl import reference as ref
+
+
+def random_mdp(rng, n_states=5, n_actions=3, sparsity=3.0):
+    p = rng.random((n_states, n_actions, n_states)) ** sparsity
+    p[p < 0.05] = 0.0
+    p[np.arange(n_states), :, np.arange(n_states)] += 0.1  # every row non-empty
+    return p / p.sum(axis=2, keepdims=True)
+
+
+def make_batch(rng, p, horizon, n_features=4, start=0, discount=1.0, time_varying=True):
+    n_states, n_actions, _ = p.shape
+    n_t = horizon if time_varying else 1
+    phi = rng.normal(size=(1, n_t, n_states, n_actions, n_features))
+    feats = Features.from_dense_array(phi)
+    batch = MDPBatch(Transitions.from_dense(p), feats, [start], [horizon], discount)
+    return batch, phi[0]
+
+
+def all_trajectories(p, horizon, start):
+    """Every (states, actions) path of non-zero probability from ``start``."""
+    n_states, n_actions, _ = p.shape
+    paths = [([start], [])]
+    for _ in range(horizon):
+        new = []
+        for states, actions in paths:
+            s = states[-1]
+            for a in range(n_actions):
+                for s2 in np.flatnonzero(p[s, a] > 0):
+                    new.append((states + [int(s2)], actions + [a]))
+        paths = new
+    return paths
+
+
+def test_deterministic_log_partition_is_brute_force(rng):
+    """With deterministic transitions V_0(start) = log sum_tau exp(R(tau))."""
+    n_states, n_actions, horizon = 4, 2, 4
+    succ = rng.integers(0, n_states, size=(n_states, n_actions))
+    p = np.zeros((n_states, n_actions, n_states))
+    p[np.arange(n_states)[:, None], np.arange(n_actions)[None, :], succ] = 1.0
+    batch, phi = make_batch(rng, p, horizon, start=1, discount=0.8)
+    theta = rng.normal(size=4) * 2
+    returns = []
+    for states, actions in all_trajectories(p, horizon, 1):
+        returns.append(
+            sum(
+                0.8**t * phi[t, s, a] @ theta
+                for t, (s, a) in enumerate(zip(states, actions, strict=False))
+            )
+        )
+    ev = evaluate_pairs(batch, theta)
+    assert ev.log_z[0] == pytest.approx(logsumexp(returns), rel=1e-12, abs=1e-12)
+
+
+@pytest.mark.parametrize("discount", [1.0, 0.9, 0.5])
+def test_occupancy_loglik_and_features_match_enumeration(rng, discount):
+    p = random_mdp(rng)
+    horizon = 3
+    batch, phi = make_batch(rng, p, horizon, start=2, discount=discount)
+    theta = rng.normal(size=4)
+    pi = policy(batch, 0, theta)
+    fe_enum = np.zeros(4)
+    visit = np.zeros((horizon, 5, 3))
+    total = 0.0
+    for states, actions in all_trajectories(p, horizon, 2):
+        prob = np.prod(
+            [
+                pi[t, s, a] * p[s, a, states[t + 1]]
+                for t, (s, a) in enumerate(zip(states, actions, strict=False))
+            ]
+        )
+        total += prob
+        for t, (s, a) in enumerate(zip(states, actions, strict=False)):
+            visit[t, s, a] += prob
+            fe_enum += prob * discount**t * phi[t, s, a]
+        demos = Demonstrations.from_lists([np.array(states)], [np.array(actions)])
+        if prob > 1e-3:
+            ll = trajectory_loglik(batch, demos, theta)[0, 0]
+            assert ll == pytest.approx(np.log(prob), rel=1e-10)
+    assert total == pytest.approx(1.0, abs=1e-12)
+    ev = evaluate_pairs(batch, theta)
+    np.testing.assert_allclose(ev.feature_expectation[0], fe_enum, atol=1e-12)
+    np.testing.assert_allclose(occupancy(batch, 0, pi), visit, atol=1e-12)
+
+
+@pytest.mark.parametrize("discount", [1.0, 0.95, 0.7, 0.3])
+def test_kernels_match_dense_reference(rng, discount):
+    p = random_mdp(rng, n_states=9, n_actions=4)
+    horizon = 12
+    batch, phi = make_batch(rng, p, horizon, start=3, discount=discount)
+    theta = rng.normal(size=4) * 3
+    reward = (discount ** np.arange(horizon))[:, None, None] * (phi @ theta)
+    value, log_pi = ref.soft_value_iteration(p, reward)
+    d_tsa = ref.occupancy(p, log_pi, 3)
+    pi = policy(batch, 0, theta)
+    reach = d_tsa.sum(axis=2) > 0
+    np.testing.assert_allclose(pi[reach], np.exp(log_pi)[reach], atol=1e-12)
+    ev = evaluate_pairs(batch, theta)
+    np.testing.assert_allclose(
+        ev.feature_expectation[0],
+        ref.feature_expectation(d_tsa, phi, discount),
+        atol=1e-10,
+    )
+    assert ev.log_z[0] == pytest.approx(value[0, 3], rel=1e-12)
+
+
+@pytest.mark.parametrize("discount", [1.0, 0.9, 0.6])
+def test_occupancy_sums_to_horizon_and_policy_normalised(rng, discount):
+    p = random_mdp(rng, n_states=8, n_actions=3)
+    horizon = 10
+    batch, _ = make_batch(rng, p, horizon, discount=discount)
+    pi = policy(batch, 0, rng.normal(size=4) * 5)
+    np.testing.assert_allclose(pi.sum(axis=2), 1.0, atol=1e-12)
+    d_tsa = occupancy(batch, 0, pi)
+    np.testing.assert_allclose(d_tsa.sum(axis=(1, 2)), 1.0, atol=1e-12)
+    assert d_tsa.sum() == pytest.approx(horizon)
+    discounted = (discount ** np.arange(horizon)) @ d_tsa.sum(axis=(1, 2))
+    assert discounted == pytest.approx(
+        (1 - discount**horizon) / (1 - discount) if discount < 1 else horizon
+    )
+
+
+def _fd_gradient(batch, demos, theta, eps=1e-6):
+    numeric = np.zeros(theta.shape[0])
+    for k in range(theta.shape[0]):
+        step = np.zeros(theta.shape[0])
+        step[k] = eps
+        up = trajectory_loglik(batch, demos, theta + step)[0, 0]
+        down = trajectory_loglik(batch, demos, theta - step)[0, 0]
+        numeric[k] = (up - down) / (2 * eps)
+    return numeric
+
+
+def test_gradient_matches_finite_differences_deterministic(rng):
+    """With deterministic dynamics phi(tau) - E_pi[phi] is the exact gradient."""
+    n_states, n_actions, horizon = 6, 3, 5
+    succ = rng.integers(0, n_states, size=(n_states, n_actions))
+    p = np.zeros((n_states, n_actions, n_states))
+    p[np.arange(n_states)[:, None], np.arange(n_actions)[None, :], succ] = 1.0
+    batch, _ = make_batch(rng, p, horizon, discount=0.9, start=0)
+    theta = rng.normal(size=4)
+    states, actions = [0], []
+    for _ in range(horizon):
+        a = int(rng.integers(n_actions))
+        actions.append(a)
+        states.append(int(succ[states[-1], a]))
+    demos = Demonstrations.from_lists([np.array(states)], [np.array(actions)])
+    ev = evaluate_pairs(batch, theta, demos=demos)
+    grad = demo_feature_counts(batch, demos)[0] - ev.feature_expectation[0]
+    np.testing.assert_allclose(
+        grad, _fd_gradient(batch, demos, theta), rtol=1e-6, atol=1e-8
+    )
+
+
+def test_gradient_is_exact_in_expectation_over_true_dynamics(rng):
+    """Stochastic dynamics: for data whose next states follow P (any policy),
+    E_data[phi(tau)] - E_pi[phi] equals the expected finite-difference gradient
+    of log P(tau | theta); per trajectory they differ by a zero-mean term."""
+    p = random_mdp(rng, n_states=4, n_actions=2)
+    horizon = 3
+    batch, _ = make_batch(rng, p, horizon, discount=0.9, start=0)
+    theta = rng.normal(size=4)
+    data_policy = rng.dirichlet(np.ones(2), size=(horizon, 4))
+    ev = evaluate_pairs(batch, theta)
+    expected_fd = np.zeros(4)
+    expected_mce = np.zeros(4)
+    for states, actions in all_trajectories(p, horizon, 0):
+        weight = np.prod(
+            [
+                data_policy[t, s, a] * p[s, a, states[t + 1]]
+                for t, (s, a) in enumerate(zip(states, actions, strict=False))
+            ]
+        )
+        demos = Demonstrations.from_lists([np.array(states)], [np.array(actions)])
+        expected_fd += weight * _fd_gradient(batch, demos, theta)
+        expected_mce += weight * (
+            demo_feature_counts(batch, demos)[0] - ev.feature_expectation[0]
+        )
+    np.testing.assert_allclose(expected_mce, expected_fd, rtol=1e-5, atol=1e-7)
+
+
+@pytest.mark.parametrize("scale", [1e2, 1e3])
+def test_large_rewards_stay_finite_and_normalised(rng, scale):
+    p = random_mdp(rng, n_states=10, n_actions=4)
+    horizon = 20
+    batch, _ = make_batch(rng, p, horizon)
+    theta = rng.normal(size=4)
+    theta *= scale / np.abs(theta).max()
+    pi = policy(batch, 0, theta)
+    assert np.all(np.isfinite(pi))
+    np.testing.assert_allclose(pi.sum(axis=2), 1.0, atol=1e-12)
+    states, actions = [0], []
+    for t in range(horizon):
+        a = int(np.argmax(pi[t, states[-1]]))
+        actions.append(a)
+        states.append(int(np.flatnonzero(p[states[-1], a] > 0)[0]))
+    demos = Demonstrations.from_lists([np.array(states)], [np.array(actions)])
+    ev = evaluate_pairs(batch, theta, demos=demos)
+    assert np.all(np.isfinite(ev.feature_expectation))
+    assert np.isfinite(ev.loglik[0]) and np.isfinite(ev.log_z[0])
+    # the reward-scaled reference agrees (dense logsumexp is exact here too)
+    phi = batch.features.to_dense_array()
+    value, log_pi = ref.soft_value_iteration(p, phi @ theta)
+    assert ev.log_z[0] == pytest.approx(value[0, 0], rel=1e-10)
+    assert ev.loglik[0] == pytest.approx(
+        ref.trajectory_loglik(p, log_pi, np.array(states), np.array(actions)), abs=1e-6
+    )
+
+
+def test_batched_pairs_equal_one_at_a_time(rng):
+    p = random_mdp(rng, n_states=7, n_actions=3)
+    n_mdps, horizon = 4, 6
+    phi = rng.normal(size=(n_mdps, horizon, 7, 3, 4))
+    ind = rng.integers(-1, 3, size=(n_mdps, horizon, 7, 3, 2)).astype(np.int16)
+    feats = Features(ind, phi, 3)
+    starts = rng.integers(0, 7, size=n_mdps)
+    horizons = np.array([6, 3, 5, 1])
+    batch = MDPBatch(Transitions.from_dense(p), feats, starts, horizons, 0.95)
+    thetas = rng.normal(size=(3, 7))
+    ev = evaluate_pairs(batch, thetas)
+    for b in range(n_mdps):
+        for c in range(3):
+            one = evaluate_pairs(batch.subset(np.array([b])), thetas[c])
+            np.testing.assert_allclose(
+                ev.feature_expectation[b * 3 + c],
+                one.feature_expectation[0],
+                atol=1e-12,
+            )
+            dense = feats.to_dense_array(b)
+            reward = (0.95 ** np.arange(horizons[b]))[:, None, None] * (
+                dense[: horizons[b]] @ thetas[c]
+            )
+            value, log_pi = ref.soft_value_iteration(p, reward)
+            d_tsa = ref.occupancy(p, log_pi, starts[b])
+            fe = ref.feature_expectation(d_tsa, dense[: horizons[b]], 0.95)
+            np.testing.assert_allclose(
+                ev.feature_expectation[b * 3 + c], fe, atol=1e-10
+            )
+    assert ev.actual_updates <= ev.effective_updates
+
+
+def test_discounted_infinite_horizon(rng):
+    p = random_mdp(rng, n_states=6, n_actions=3)
+    tr = Transitions.from_dense(p)
+    reward = rng.normal(size=(6, 3))
+    for gamma in (0.5, 0.9, 0.99):
+        sol = discounted_soft_value_iteration(tr, reward, gamma, tol=1e-12)
+        np.testing.assert_allclose(np.exp(sol.log_policy).sum(axis=1), 1.0, atol=1e-12)
+        # fixed point of the soft Bellman equation
+        q = reward + gamma * np.einsum("sap,p->sa", p, sol.value)
+        np.testing.assert_allclose(logsumexp(q, axis=1), sol.value, atol=1e-9)
+        start = np.full(6, 1 / 6)
+        d_sa = discounted_occupancy(tr, sol.log_policy, start, gamma)
+        assert d_sa.sum() == pytest.approx(1 / (1 - gamma), rel=1e-9)
+        # long finite-horizon sum of discounted visitation converges to it
+        pi = np.exp(sol.log_policy)
+        d_s, acc = start.copy(), np.zeros((6, 3))
+        for t in range(3000):
+            acc += gamma**t * d_s[:, None] * pi
+            d_s = np.einsum("sa,sap->p", d_s[:, None] * pi, p)
+        np.testing.assert_allclose(d_sa, acc, atol=1e-8)
+
+
+def test_bad_inputs_raise_value_errors(rng):
+    p = random_mdp(rng)
+    batch, _ = make_batch(rng, p, 3)
+    with pytest.raises(ValueError, match="thetas"):
+        evaluate_pairs(batch, np.zeros((2, 5)))
+    with pytest.raises(ValueError, match="finite"):
+        evaluate_pairs(batch, np.full(4, np.nan))
+    with pytest.raises(ValueError, match="sum to 1"):
+        Transitions(np.zeros((2, 1, 1), dtype=np.int32), np.full((2, 1, 1), -1.0))
+    with pytest.raises(ValueError, match="horizon"):
+        MDPBatch(batch.transitions, batch.features, [0], [0])
+
+
+def test_enumeration_helper_is_complete(rng):
+    p = random_mdp(rng, n_states=3, n_actions=2)
+    n_paths = len(all_trajectories(p, 2, 0))
+    expected = sum(
+        1
+        for a0, a1 in itertools.product(range(2), repeat=2)
+        for s1 in np.flatnonzero(p[0, a0] > 0)
+        for _ in np.flatnonzero(p[s1, a1] > 0)
+    )
+    assert n_paths == expected

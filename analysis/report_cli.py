@@ -1,10 +1,50 @@
-"""Placeholder: subcommands registered here are added by later work."""
+"""``bcirl report RUN``: write the report of a run folder (``analysis.report``)."""
 
 from __future__ import annotations
 
 import argparse
+from dataclasses import dataclass
+from pathlib import Path
+
+
+@dataclass(frozen=True)
+class ReportConfig:
+    """Resolved arguments of ``bcirl report``.
+
+    Attributes:
+        run: the run folder written by ``bcirl fit``.
+    """
+
+    run: Path
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    """Add this module's subcommands to the ``bcirl`` parser."""
-    return None
+    """Add ``report`` to the ``bcirl`` parser."""
+    parser = sub.add_parser(
+        "report",
+        help="write report.md, clusters.csv, summary.json and figures of a run",
+        description="Write report.md, clusters.csv, summary.json, tables/*.csv and "
+        "figures/*.png into a run folder written by `bcirl fit`.",
+    )
+    parser.add_argument("run", type=Path, metavar="RUN", help="run folder")
+    parser.set_defaults(func=run_report)
+
+
+def run_report(args: argparse.Namespace) -> int:
+    """Handler of ``bcirl report``; returns the exit status."""
+    from analysis.report import write_report
+
+    config = ReportConfig(run=Path(args.run))
+    summary = write_report(config.run)
+    scores = (
+        f"purity {summary['purity']:.3f}, ARI {summary['ari']:.3f}, "
+        if summary["purity"] is not None
+        else ""
+    )
+    print(
+        f"{config.run}: {summary['n_demos']} demos, {summary['n_clusters']} clusters "
+        f"({summary['main_clusters']} main), {scores}"
+        f"mean loglik {summary['mean_loglik_bcirl']:.3f} vs MaxEnt "
+        f"{summary['mean_loglik_maxent']:.3f}; wrote {config.run / 'report.md'}"
+    )
+    return 0

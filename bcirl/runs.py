@@ -117,8 +117,10 @@ class History:
     def main_clusters(self, n_demos: int, min_share: float = 0.1) -> np.ndarray:
         """``[I]`` clusters holding ``>= min_share`` of the demos, per iteration."""
         return np.array(
-            [sum(1 for x in sizes if x >= min_share * n_demos - 1e-9)
-             for sizes in self.cluster_sizes],
+            [
+                sum(1 for x in sizes if x >= min_share * n_demos - 1e-9)
+                for sizes in self.cluster_sizes
+            ],
             dtype=np.int64,
         )
 
@@ -481,9 +483,7 @@ def save_run(run_dir: str | os.PathLike, outcome: FitOutcome, config: dict) -> P
     tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.tmp-", dir=path.parent))
     try:
         (tmp / "config.json").write_text(config_text + "\n")
-        (tmp / "fit.json").write_text(
-            json.dumps(fit, indent=2, allow_nan=False) + "\n"
-        )
+        (tmp / "fit.json").write_text(json.dumps(fit, indent=2, allow_nan=False) + "\n")
         with open(tmp / "fit.npz", "wb") as fh:
             np.savez(fh, **arrays)
         check_run_dir_free(path)

@@ -57,14 +57,19 @@ def toy_batch(n_mdps: int) -> MDPBatch:
                 p[s, a, s] += 0.05
     ind = np.zeros((1, 1, n_states, 3, 1), dtype=np.int32)
     ind[0, 0, :, :, 0] = np.arange(3)[None, :]
-    feats = Features(ind, np.zeros((1, 1, n_states, 3, 0)), 3,
-                     ("steer_left", "forward", "steer_right"))
+    feats = Features(
+        ind,
+        np.zeros((1, 1, n_states, 3, 0)),
+        3,
+        ("steer_left", "forward", "steer_right"),
+    )
     start = np.full(n_mdps, 1, dtype=np.int64)  # column 0, middle lane
     return MDPBatch(Transitions.from_dense(p), feats, start, np.full(n_mdps, HORIZON))
 
 
-def toy_gridded(rng: np.random.Generator, n_per_style: int = 8,
-                known: bool = True) -> ToyGridded:
+def toy_gridded(
+    rng: np.random.Generator, n_per_style: int = 8, known: bool = True
+) -> ToyGridded:
     """Demonstrations sampled from the planted soft-optimal policies."""
     styles = [s for s in STYLE_THETA for _ in range(n_per_style)]
     batch = toy_batch(len(styles))
@@ -83,7 +88,9 @@ def toy_gridded(rng: np.random.Generator, n_per_style: int = 8,
         action_seqs.append(np.array(actions))
     demos = Demonstrations.from_lists(state_seqs, action_seqs)
     return ToyGridded(
-        batch, demos, tuple(f"ep{b:03d}" for b in range(len(styles))),
+        batch,
+        demos,
+        tuple(f"ep{b:03d}" for b in range(len(styles))),
         tuple(styles) if known else tuple(None for _ in styles),
         batch.features.names,
     )
@@ -153,7 +160,10 @@ def test_bad_method_arguments(toy: ToyGridded, method, kwargs, message) -> None:
 
 def test_no_demonstrations_is_refused(toy: ToyGridded) -> None:
     empty = ToyGridded(
-        toy.batch, toy.demos.subset(np.array([], dtype=np.int64)), (), (),
+        toy.batch,
+        toy.demos.subset(np.array([], dtype=np.int64)),
+        (),
+        (),
         toy.feature_names,
     )
     with pytest.raises(ValueError, match="no demonstrations"):
@@ -165,7 +175,10 @@ def test_save_load_round_trip(tmp_path, toy: ToyGridded) -> None:
     run_dir = tmp_path / "run"
     save_run(run_dir, out, {"dataset": None, "gridding": {}, "seed": 1})
     assert sorted(p.name for p in run_dir.iterdir()) == [
-        "config.json", "fit.json", "fit.npz"]
+        "config.json",
+        "fit.json",
+        "fit.npz",
+    ]
     assert [p.name for p in tmp_path.iterdir()] == ["run"]  # no temp folder left
     run = load_run(run_dir)
     assert run.config["run_schema_version"] == RUN_SCHEMA_VERSION
@@ -184,7 +197,8 @@ def test_save_load_round_trip(tmp_path, toy: ToyGridded) -> None:
     cl0 = fit["model"]["clusters"][0]
     assert set(cl0["reward_weights"]) == set(toy.feature_names)
     assert cl0["reward_weights"]["steer_left"] == pytest.approx(
-        out.model.reward_weights[0, 0])
+        out.model.reward_weights[0, 0]
+    )
     assert len(fit["model"]["history"]) == out.model.history.n_iterations
     # the posterior of the training demos under the saved run equals the fit's
     post = cluster_posterior(toy.batch, toy.demos, run)

@@ -1,0 +1,186 @@
+"""Matplotlib figures of a fit (Agg backend, PNG files), reusable by experiments.
+
+Every function draws into a new figure, saves it atomically to ``path`` and
+closes it; it returns the path. Histories are
+:class:`bcirl.runs.History` objects (columns per iteration).
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from collections.abc import Sequence
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
+
+from bcirl.runs import History  # noqa: E402
+
+#: colour of demonstrated paths and of learned behaviours (the paper's maroon)
+PATH_COLOUR = "#800000"
+FINAL_COLOUR = "#f4a6c0"
+TRAFFIC_COLOUR = "#b0b0b0"
+
+
+def save_figure(fig: Figure, path: str | os.PathLike, dpi: int = 110) -> Path:
+    """Save ``fig`` as PNG atomically (temporary file, then rename) and close it."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".png", dir=path.parent)
+    os.close(fd)
+    try:
+        fig.savefig(tmp, dpi=dpi, format="png", bbox_inches="tight")
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    finally:
+        plt.close(fig)
+    return path
+
+
+def plot_loglik(
+    model: History,
+    baseline: History,
+    path: str | os.PathLike,
+    model_label: str = "BCIRL",
+    baseline_label: str = "MaxEnt IRL",
+) -> Path:
+    """Mean per-demo log-likelihood against iteration, BCIRL next to MaxEnt."""
+    fig, ax = plt.subplots(figsize=(6.4, 3.8))
+    ax.plot(model.iteration, model.loglik, "-o", ms=3, label=model_label)
+    ax.plot(baseline.iteration, baseline.loglik, "-s", ms=3, label=baseline_label)
+    ax.set_xlabel("iteration")
+    ax.set_ylabel("mean log-likelihood per demonstration [nats]")
+    ax.set_title("Objective against iteration")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    return save_figure(fig, path)
+
+
+def plot_n_clusters(history: History, n_demos: int, path: str | os.PathLike) -> Path:
+    """Clusters and main clusters (>= 10% of the demos) against iteration."""
+    fig, ax = plt.subplots(figsize=(6.4, 3.4))
+    ax.step(history.iteration, history.n_clusters, where="mid", label="clusters")
+    ax.step(
+        history.iteration,
+        history.main_clusters(n_demos),
+        where="mid",
+        label="main clusters (>= 10% of demos)",
+    )
+    ax.set_xlabel("iteration")
+    ax.set_ylabel("number of clusters")
+    ax.yaxis.get_major_locator().set_params(integer=True)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    return save_figure(fig, path)
+
+
+def plot_reward_weights(
+    weights: np.ndarray,
+    feature_names: Sequence[str],
+    path: str | os.PathLike,
+    labels: Sequence[str] | None = None,
+) -> Path:
+    """Each cluster's reward weights by feature name (horizontal grouped bars).
+
+    Args:
+        weights: ``[n_rows, n_features]``, one row per cluster (and baseline).
+        feature_names: ``n_features`` names.
+        path: the PNG file.
+        labels: one legend label per row (default ``cluster j``).
+    """
+    weights = np.atleast_2d(np.asarray(weights, dtype=float))
+    n_rows, n_feat = weights.shape
+    labels = (
+        list(labels) if labels is not None else [f"cluster {j}" for j in range(n_rows)]
+    )
+    height = 0.8 / max(n_rows, 1)
+    fig, ax = plt.subplots(figsize=(7.0, 1.2 + 0.28 * n_feat * max(1, n_rows / 2)))
+    y = np.arange(n_feat)
+    for j in range(n_rows):
+        ax.barh(
+            y + (j - (n_rows - 1) / 2) * height, weights[j], height, label=labels[j]
+        )
+    ax.set_yticks(y, list(feature_names))
+    ax.invert_yaxis()
+    ax.axvline(0.0, color="k", lw=0.6)
+    ax.set_xlabel("reward weight")
+    ax.grid(axis="x", alpha=0.3)
+    ax.legend(fontsize="small")
+    return save_figure(fig, path)
+
+
+def draw_road_grid(
+    ax: plt.Axes,
+    n_lanes: int,
+    n_cells: int,
+    path_cells: np.ndarray,
+    traffic_cells: np.ndarray | None = None,
+    title: str = "",
+) -> None:
+    """Draw one path on the road grid, as in the paper's figure 2.
+
+    Lanes are rows (lane 0, the rightmost, at the bottom), cells along the road
+    are columns; the car drives from left to right.
+
+    Args:
+        ax: the axes.
+        n_lanes: lanes of the road.
+        n_cells: cells along the road.
+        path_cells: int ``[T + 1, 2]`` (lane, x cell) of the agent per step.
+        traffic_cells: int ``[n_cells_occupied, 2]`` (lane, x cell) of other
+            vehicles to shade (e.g. every cell they occupied), or ``None``.
+        title: the axes title.
+    """
+    ax.set_xlim(0, n_cells)
+    ax.set_ylim(0, n_lanes)
+    ax.set_aspect("equal")
+    for lane in range(n_lanes + 1):
+        ax.axhline(lane, color="0.6", lw=0.4)
+    ax.set_facecolor("#303030")
+    if traffic_cells is not None and len(traffic_cells):
+        for lane, x in np.asarray(traffic_cells):
+            ax.add_patch(plt.Rectangle((x, lane), 1, 1, color=TRAFFIC_COLOUR, lw=0))
+    cells = np.asarray(path_cells)
+    for lane, x in cells[:-1]:
+        ax.add_patch(plt.Rectangle((x, lane), 1, 1, color=PATH_COLOUR, lw=0, alpha=0.9))
+    if len(cells):
+        lane, x = cells[-1]
+        ax.add_patch(plt.Rectangle((x, lane), 1, 1, color=FINAL_COLOUR, lw=0))
+        ax.plot(cells[:, 1] + 0.5, cells[:, 0] + 0.5, color="w", lw=0.6, alpha=0.7)
+    ax.set_yticks(np.arange(n_lanes) + 0.5, [str(k) for k in range(n_lanes)])
+    ax.set_ylabel("lane")
+    ax.set_xticks([])
+    ax.set_title(title, fontsize="small", loc="left")
+
+
+def plot_road_panels(
+    panels: Sequence[tuple[str, np.ndarray, np.ndarray | None]],
+    n_lanes: int,
+    n_cells: int,
+    path: str | os.PathLike,
+) -> Path:
+    """Several road-grid panels stacked (demonstrations, learned behaviours).
+
+    Args:
+        panels: ``(title, path_cells[T+1, 2], traffic_cells[M, 2] | None)``.
+        n_lanes: lanes of the road.
+        n_cells: cells along the road.
+        path: the PNG file.
+    """
+    n = max(len(panels), 1)
+    width = min(14.0, 2.0 + 0.12 * n_cells)
+    fig, axes = plt.subplots(
+        n, 1, figsize=(width, 0.9 + n * (0.25 * n_lanes + 0.5)), squeeze=False
+    )
+    for ax, (title, cells, traffic) in zip(axes[:, 0], panels, strict=False):
+        draw_road_grid(ax, n_lanes, n_cells, cells, traffic, title)
+    axes[-1, 0].set_xlabel("cell along the road (driving direction →)")
+    return save_figure(fig, path)

@@ -1,0 +1,140 @@
+"""analysis.report: summary keys and values, tables, figures, files of a report."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+from test_runs import toy_gridded
+
+from analysis.cli import main
+from analysis.report import SUMMARY_KEYS, to_markdown, write_report
+from bcirl.runs import fit_gridded, save_run
+
+
+@pytest.fixture(scope="module")
+def toy_run(tmp_path_factory):
+    """A nonparametric fit of the toy two-style road, saved as a run folder."""
+    toy = toy_gridded(np.random.default_rng(7))
+    out = fit_gridded(toy, "nonparametric", seed=2, max_iter=30)
+    run_dir = tmp_path_factory.mktemp("report") / "run"
+    save_run(run_dir, out, {"dataset": None, "gridding": {}, "seed": 2})
+    return run_dir, out
+
+
+def test_report_files_summary_and_tables(toy_run) -> None:
+    run_dir, out = toy_run
+    sweep = pd.DataFrame({"alpha": [3.0, 10.0], "main_clusters": [2, 2]})
+    summary = write_report(run_dir, extra_tables={"Alpha sweep": sweep})
+    assert set(SUMMARY_KEYS) <= set(summary)
+    on_disk = json.loads((run_dir / "summary.json").read_text())
+    assert on_disk == summary
+    assert summary["n_demos"] == 16
+    assert summary["main_clusters"] == 2 and summary["n_styles"] == 2
+    assert summary["purity"] == 1.0 and summary["ari"] == 1.0
+    assert summary["nmi"] == pytest.approx(1.0)
+    assert summary["iterations"] == out.model.history.n_iterations
+    to_k = summary["iterations_to_true_k"]
+    assert to_k is not None and 1 <= to_k <= summary["iterations"]
+    # the main-cluster count per iteration is 2 from iterations_to_true_k on
+    sizes = out.model.history.cluster_sizes
+    assert all(sum(x >= 1.6 for x in s) == 2 for s in sizes[to_k - 1 :])
+    assert to_k == 1 or sum(x >= 1.6 for x in sizes[to_k - 2]) != 2
+    assert summary["mean_loglik_bcirl"] == pytest.approx(out.model.map_loglik.mean())
+    assert summary["mean_loglik_bcirl"] > summary["mean_loglik_maxent"] + 1.0
+    assert summary["sec_per_iter_bcirl"] > 0 and summary["sec_per_iter_maxent"] > 0
+
+    clusters = pd.read_csv(run_dir / "clusters.csv")
+    assert list(clusters.columns) == ["episode_id", "style", "cluster", "posterior"]
+    assert list(clusters["episode_id"]) == list(out.episode_ids)
+    assert clusters.groupby("style")["cluster"].nunique().tolist() == [1, 1]
+    assert clusters["posterior"].between(0.5, 1.0).all()
+
+    for name in ("loglik", "n_clusters", "reward_weights"):
+        png = run_dir / "figures" / f"{name}.png"
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert not (run_dir / "figures" / "road_grid.png").exists()
+    assert summary["figures"] == [
+        "figures/loglik.png",
+        "figures/n_clusters.png",
+        "figures/reward_weights.png",
+    ]
+
+    report = (run_dir / "report.md").read_text()
+    for text in (
+        "## Clusters: sizes and style composition",
+        "style=left",
+        "## Alpha sweep",
+        "| purity |",
+        "MaxEnt",
+        "figures/loglik.png",
+        "steer_left",
+        "No road grid",
+    ):
+        assert text in report
+    tables = sorted(p.name for p in (run_dir / "tables").iterdir())
+    assert tables == [
+        "alpha_sweep.csv",
+        "clusters.csv",
+        "demo_loglik.csv",
+        "reward_weights.csv",
+        "scores.csv",
+        "timing.csv",
+    ]
+    loglik = pd.read_csv(run_dir / "tables" / "demo_loglik.csv")
+    np.testing.assert_allclose(loglik["loglik_maxent"], out.baseline.map_loglik)
+    comp = pd.read_csv(run_dir / "tables" / "clusters.csv", index_col="cluster")
+    assert comp["size"].sum() == 16
+    assert sorted(comp[["style=left", "style=right"]].max(axis=1)) == [8, 8]
+
+
+def test_report_without_labels_shows_clusters_alone(tmp_path) -> None:
+    toy = toy_gridded(np.random.default_rng(7), known=False)
+    out = fit_gridded(toy, "parametric", k=2, seed=0, max_iter=10)
+    run_dir = save_run(tmp_path / "run", out, {"dataset": None})
+    summary = write_report(run_dir)
+    for key in ("purity", "ari", "nmi", "iterations_to_true_k", "n_styles"):
+        assert summary[key] is None
+    assert summary["n_clusters"] == 2
+    assert json.loads((run_dir / "summary.json").read_text())["purity"] is None
+    clusters = pd.read_csv(run_dir / "clusters.csv", keep_default_na=False)
+    assert (clusters["style"] == "").all()
+    report = (run_dir / "report.md").read_text()
+    assert "no ground-truth styles" in report and "style=" not in report
+    assert not (run_dir / "tables" / "scores.csv").exists()
+
+
+def test_report_cli_and_bad_run_folder(toy_run, tmp_path, capsys) -> None:
+    run_dir, _ = toy_run
+    assert main(["report", str(run_dir)]) == 0
+    assert "2 clusters" in capsys.readouterr().out
+    assert main(["report", str(tmp_path / "missing")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("bcirl: error:") and err.count("\n") == 1
+    assert not (tmp_path / "missing").exists()
+    fit = json.loads((run_dir / "fit.json").read_text())
+    other = tmp_path / "other"
+    other.mkdir()
+    for name in ("config.json", "fit.npz"):
+        (other / name).write_bytes((run_dir / name).read_bytes())
+    (other / "fit.json").write_text(json.dumps({**fit, "schema_version": "999"}))
+    assert main(["report", str(other)]) == 2
+    assert "schema version" in capsys.readouterr().err
+    assert sorted(p.name for p in other.iterdir()) == [
+        "config.json",
+        "fit.json",
+        "fit.npz",
+    ]
+
+
+def test_to_markdown_renders_a_table() -> None:
+    table = pd.DataFrame(
+        {"a": [1.5, np.nan], "b": ["x|y", "z"]}, index=pd.Index([3, 4], name="k")
+    )
+    lines = to_markdown(table).splitlines()
+    assert lines[0] == "| k | a | b |"
+    assert lines[1] == "| ---: | ---: | --- |"
+    assert lines[2] == "| 3 | 1.5 | x\\|y |"
+    assert lines[3] == "| 4 |  | z |"

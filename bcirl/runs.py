@@ -89,6 +89,8 @@ class History:
         grad_norm: float ``[I]``, largest per-step gradient inf-norm.
         seconds: float ``[I]``, wall time of the iteration [s].
         cluster_sizes: ``I`` tuples, demonstrations per cluster.
+        feature_error: float ``[I]``, the estimator's feature-count error
+            (NaN where it does not record one).
     """
 
     iteration: np.ndarray
@@ -97,6 +99,12 @@ class History:
     grad_norm: np.ndarray
     seconds: np.ndarray
     cluster_sizes: tuple[tuple[float, ...], ...]
+    feature_error: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.feature_error is None:
+            nan = np.full(self.iteration.shape[0], np.nan)
+            object.__setattr__(self, "feature_error", nan)
 
     @classmethod
     def from_stats(cls, stats: list[IterationStats]) -> History:
@@ -108,6 +116,9 @@ class History:
             np.array([s.grad_norm for s in stats], dtype=np.float64),
             np.array([s.seconds for s in stats], dtype=np.float64),
             tuple(tuple(float(x) for x in s.cluster_sizes) for s in stats),
+            np.array(
+                [getattr(s, "feature_error", np.nan) for s in stats], dtype=np.float64
+            ),
         )
 
     @property
@@ -133,6 +144,7 @@ class History:
                 "loglik": _json_float(self.loglik[i]),
                 "grad_norm": _json_float(self.grad_norm[i]),
                 "seconds": float(self.seconds[i]),
+                "feature_error": _json_float(self.feature_error[i]),
                 "cluster_sizes": list(self.cluster_sizes[i]),
             }
             for i in range(self.n_iterations)
@@ -426,6 +438,7 @@ def _estimator_arrays(prefix: str, res: EstimatorResult) -> dict[str, np.ndarray
         f"{prefix}_history_grad_norm": hist.grad_norm,
         f"{prefix}_history_seconds": hist.seconds,
         f"{prefix}_history_cluster_sizes": sizes,
+        f"{prefix}_history_feature_error": hist.feature_error,
     }
 
 
@@ -508,6 +521,7 @@ def _estimator_from(prefix: str, meta: dict, arrays: Any) -> EstimatorResult:
         cluster_sizes=tuple(
             tuple(float(x) for x in row if not np.isnan(x)) for row in sizes
         ),
+        feature_error=arrays.get(f"{prefix}_history_feature_error"),
     )
     return EstimatorResult(
         method=str(meta["method"]),
@@ -620,3 +634,42 @@ def cluster_posterior(
     with np.errstate(divide="ignore"):
         joint = loglik + np.log(model.cluster_weights)[None, :]
     return np.exp(joint - logsumexp(joint, axis=1, keepdims=True))
+
+
+# --------------------------------------------------------------------------
+# Gridding again (report figures, classification).
+
+
+def grid_like_run(config: dict, dataset: Any) -> Any:
+    """Grid a dataset the way a run's config says (``config["gridding"]``).
+
+    Args:
+        config: a run's config (``load_run(...).config``).
+        dataset: a :class:`bcirl.dataset.Dataset`.
+
+    Returns:
+        The :class:`bcirl.gridding.GriddedDataset`.
+
+    Raises:
+        ValueError: bad dataset or gridding options.
+    """
+    from bcirl.gridding import grid_dataset
+
+    options = config.get("gridding") or {}
+    if not isinstance(options, dict):
+        raise ValueError("the run's config has malformed gridding options")
+    return grid_dataset(dataset, **options)
+
+
+def regrid(run: Run, dataset_path: str | os.PathLike | None = None) -> Any:
+    """Re-grid a run's own dataset (``config["dataset"]``, or ``dataset_path``).
+
+    Raises:
+        ValueError: the run names no dataset, or it cannot be read or gridded.
+    """
+    from bcirl.dataset import read_dataset
+
+    path = dataset_path if dataset_path is not None else run.config.get("dataset")
+    if not path:
+        raise ValueError(f"run {run.path} names no dataset to re-grid")
+    return grid_like_run(run.config, read_dataset(path))

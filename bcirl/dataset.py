@@ -138,10 +138,24 @@ def _first_bad(series: pd.Series, bad: np.ndarray) -> str:
     return f"row {pos}: {_describe(series.iloc[pos])}"
 
 
-def _coerce_column(
+def coerce_column(
     table: str, name: str, series: pd.Series, dtype: str, nullable: bool
 ) -> pd.Series:
-    """Cast one column to its canonical dtype or raise a one-line ValueError."""
+    """Cast one column to its canonical dtype or raise a one-line ValueError.
+
+    Args:
+        table: table name used in messages.
+        name: column name used in messages.
+        series: the values.
+        dtype: one of ``"str"``, ``"bool"``, ``"float64"``, ``"int64"``, ``"Int64"``.
+        nullable: whether nulls are allowed.
+
+    Returns:
+        The values with the dtype (a fresh index).
+
+    Raises:
+        ValueError: a missing or uncastable value (naming the first one).
+    """
     where = f"{table}: column '{name}'"
     values = series.reset_index(drop=True)
     null = values.isna().to_numpy()
@@ -232,7 +246,7 @@ def _coerce_table(
     if missing:
         raise ValueError(f"{table}: missing column(s) {', '.join(map(repr, missing))}")
     data = {
-        name: _coerce_column(table, name, frame[name], dtype, name in nullable)
+        name: coerce_column(table, name, frame[name], dtype, name in nullable)
         for name, dtype in columns.items()
     }
     return pd.DataFrame(data)
@@ -580,7 +594,7 @@ def write_dataset(
             dataset or holds other files.
     """
     folder = Path(out_dir)
-    _check_target(folder)
+    check_output_folder(folder)
     manifest = _check_manifest(manifest)
     traj, eps = coerce_tables(trajectories, episodes)
     folder.parent.mkdir(parents=True, exist_ok=True)
@@ -589,7 +603,7 @@ def write_dataset(
     )
     try:
         manifest = _write_files(tmp, traj, eps, manifest)
-        _check_target(folder)  # nothing appeared meanwhile
+        check_output_folder(folder)  # nothing appeared meanwhile
         os.replace(tmp, folder)  # atomic; replaces an empty folder
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
@@ -598,7 +612,16 @@ def write_dataset(
     return Dataset(path=folder, trajectories=traj, episodes=eps, manifest=manifest)
 
 
-def _check_target(folder: Path) -> None:
+def check_output_folder(out_dir: str | os.PathLike) -> None:
+    """Check that a dataset can be written to ``out_dir`` (before any work).
+
+    Args:
+        out_dir: the intended dataset folder.
+
+    Raises:
+        ValueError: it is a file, already holds a dataset, or holds other files.
+    """
+    folder = Path(out_dir)
     if folder.exists() and not folder.is_dir():
         raise ValueError(f"output {str(folder)!r} exists and is not a folder")
     if folder.is_dir():

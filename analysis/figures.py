@@ -122,39 +122,53 @@ def draw_road_grid(
     n_lanes: int,
     n_cells: int,
     path_cells: np.ndarray,
-    traffic_cells: np.ndarray | None = None,
+    traffic: np.ndarray | None = None,
     title: str = "",
 ) -> None:
     """Draw one path on the road grid, as in the paper's figure 2.
 
     Lanes are rows (lane 0, the rightmost, at the bottom), cells along the road
-    are columns; the car drives from left to right.
+    are columns; the car drives from left to right. The agent's path is maroon,
+    its final cell light pink. Other vehicles: each cell is shaded grey by the
+    share of the episode a vehicle occupied it (their trails), and their cells
+    at the start are white.
 
     Args:
         ax: the axes.
         n_lanes: lanes of the road.
         n_cells: cells along the road.
         path_cells: int ``[T + 1, 2]`` (lane, x cell) of the agent per step.
-        traffic_cells: int ``[n_cells_occupied, 2]`` (lane, x cell) of other
-            vehicles to shade (e.g. every cell they occupied), or ``None``.
+        traffic: bool ``[T, n_lanes, n_cells]`` occupancy by other vehicles
+            per step, or ``None``.
         title: the axes title.
     """
     ax.set_xlim(0, n_cells)
     ax.set_ylim(0, n_lanes)
-    ax.set_aspect("equal")
+    ax.set_facecolor("#202020")
+    if traffic is not None and np.asarray(traffic).size:
+        occ = np.asarray(traffic, dtype=bool)
+        share = occ.mean(axis=0)
+        ax.imshow(
+            share,
+            origin="lower",
+            extent=(0, n_cells, 0, n_lanes),
+            cmap="gray",
+            vmin=0.0,
+            vmax=max(float(share.max()), 1e-9) * 1.6,
+            aspect="auto",
+            interpolation="nearest",
+            alpha=0.8,
+        )
+        for lane, x in zip(*np.nonzero(occ[0]), strict=True):
+            ax.add_patch(plt.Rectangle((x, lane), 1, 1, color="w", lw=0))
     for lane in range(n_lanes + 1):
         ax.axhline(lane, color="0.6", lw=0.4)
-    ax.set_facecolor("#303030")
-    if traffic_cells is not None and len(traffic_cells):
-        for lane, x in np.asarray(traffic_cells):
-            ax.add_patch(plt.Rectangle((x, lane), 1, 1, color=TRAFFIC_COLOUR, lw=0))
     cells = np.asarray(path_cells)
     for lane, x in cells[:-1]:
         ax.add_patch(plt.Rectangle((x, lane), 1, 1, color=PATH_COLOUR, lw=0, alpha=0.9))
     if len(cells):
         lane, x = cells[-1]
         ax.add_patch(plt.Rectangle((x, lane), 1, 1, color=FINAL_COLOUR, lw=0))
-        ax.plot(cells[:, 1] + 0.5, cells[:, 0] + 0.5, color="w", lw=0.6, alpha=0.7)
     ax.set_yticks(np.arange(n_lanes) + 0.5, [str(k) for k in range(n_lanes)])
     ax.set_ylabel("lane")
     ax.set_xticks([])
@@ -170,17 +184,19 @@ def plot_road_panels(
     """Several road-grid panels stacked (demonstrations, learned behaviours).
 
     Args:
-        panels: ``(title, path_cells[T+1, 2], traffic_cells[M, 2] | None)``.
+        panels: ``(title, path_cells[T+1, 2], traffic[T, n_lanes, n_cells] | None)``
+            per panel (see :func:`draw_road_grid`).
         n_lanes: lanes of the road.
         n_cells: cells along the road.
         path: the PNG file.
     """
     n = max(len(panels), 1)
-    width = min(14.0, 2.0 + 0.12 * n_cells)
+    width = min(14.0, 2.0 + 0.15 * n_cells)
     fig, axes = plt.subplots(
-        n, 1, figsize=(width, 0.9 + n * (0.25 * n_lanes + 0.5)), squeeze=False
+        n, 1, figsize=(width, 0.6 + n * (0.22 * n_lanes + 0.45)), squeeze=False
     )
     for ax, (title, cells, traffic) in zip(axes[:, 0], panels, strict=False):
         draw_road_grid(ax, n_lanes, n_cells, cells, traffic, title)
     axes[-1, 0].set_xlabel("cell along the road (driving direction →)")
+    fig.tight_layout()
     return save_figure(fig, path)

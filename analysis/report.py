@@ -313,17 +313,20 @@ def road_figure(
     rollout = getattr(driving, "rollout", None)
     if cell_to_lane_x is None or rollout is None:
         return None
-    traffic_of = getattr(driving, "traffic_cells", None)
     if list(gridded.episode_ids) != list(outcome.episode_ids):
         log.warning("re-gridded episodes differ from the run's; no road figure")
         return None
     n_lanes, n_cells = int(grid.n_lanes), int(grid.n_cells)
+    occupancy = getattr(gridded, "occupancy", None)
 
     def cells(states: np.ndarray) -> np.ndarray:
-        return np.array([cell_to_lane_x(grid, int(s)) for s in states], dtype=np.int64)
+        lane, x = cell_to_lane_x(grid, np.asarray(states, dtype=np.int64))
+        return np.stack([np.asarray(lane), np.asarray(x)], axis=1).astype(np.int64)
 
     def traffic(b: int) -> np.ndarray | None:
-        return None if traffic_of is None else np.asarray(traffic_of(gridded, b))
+        if occupancy is None:
+            return None
+        return np.asarray(occupancy[b, : int(gridded.batch.horizon[b]) + 1])
 
     demos = gridded.demos
     labels = outcome.model.labels

@@ -1,0 +1,238 @@
+"""Rule-based ego controllers: aggressive, evasive and passive.
+
+Each controller is a small state machine over the lane gaps of
+:func:`demo_gen.controllers._geometry.lane_gaps`; it picks a target lane and a
+target speed and tracks them with :func:`demo_gen.controllers.base.track`.
+
+Variability (the paper's 0.95 action success): each episode draws its
+parameters around the nominal values (``jitter``, a relative spread), and at
+each step the controller repeats its previous command with probability
+``slip_probability`` instead of computing a new one.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields, replace
+
+import numpy as np
+
+from demo_gen.controllers._geometry import follow_speed, lane_gaps
+from demo_gen.controllers.base import Command, Observation, VehicleLimits, track
+
+#: Parameters that are never jittered (probabilities, counts).
+_NO_JITTER = frozenset({"slip_probability", "jitter", "return_after_pass"})
+
+
+@dataclass(frozen=True)
+class RuleParams:
+    """Parameters of a rule-based controller (units in brackets).
+
+    Attributes:
+        desired_speed_mps: cruising speed [m/s] (capped by the ego's top speed).
+        headway_s: time headway kept behind a leader [s].
+        standstill_gap_m: gap kept behind a stopped leader [m].
+        lookahead_m: a slower leader closer than this (bumper to bumper) starts an
+            overtaking manoeuvre [m].
+        accept_ahead_m: smallest gap ahead in the lane moved into [m].
+        accept_behind_m: smallest gap behind in the lane moved into [m].
+        cut_in_gap_m: after passing, the ego returns in front of the overtaken
+            car once its rear is this far ahead of the car's front [m].
+        return_after_pass: whether the ego returns to its original lane after an
+            overtaking (aggressive: yes, cutting in; evasive/passive: no).
+        patience_s: time stuck behind a slower leader before overtaking [s]
+            (0 = at once).
+        lateral_speed_mps: lateral speed of a lane change [m/s].
+        clearance_window_m: evasive lane choice: longitudinal range ahead of the
+            ego whose vehicles count for a lane's clearance [m] (0 = off).
+        lane_switch_margin_m: evasive lane choice: a lane must offer this much more
+            clearance than the current one to be chosen [m].
+        side_clearance_m: evasive lateral shift away from a vehicle alongside in a
+            neighbouring lane [m] (0 = none).
+        slip_probability: probability of repeating the previous command [-].
+        jitter: relative spread of the per-episode parameter draw [-]
+            (each jittered parameter is multiplied by ``U(1 - jitter, 1 + jitter)``).
+    """
+
+    desired_speed_mps: float
+    headway_s: float
+    standstill_gap_m: float
+    lookahead_m: float
+    accept_ahead_m: float
+    accept_behind_m: float
+    cut_in_gap_m: float
+    return_after_pass: bool
+    patience_s: float
+    lateral_speed_mps: float
+    clearance_window_m: float = 0.0
+    lane_switch_margin_m: float = 10.0
+    side_clearance_m: float = 0.0
+    slip_probability: float = 0.05
+    jitter: float = 0.1
+
+    def sample(self, rng: np.random.Generator) -> RuleParams:
+        """One episode's parameters: each numeric one times ``U(1-j, 1+j)``."""
+        changes = {}
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if f.name in _NO_JITTER or isinstance(value, bool):
+                continue
+            changes[f.name] = float(value) * float(
+                rng.uniform(1 - self.jitter, 1 + self.jitter))
+        return replace(self, **changes)
+
+
+#: Nominal parameters of each style.
+RULE_STYLES: dict[str, RuleParams] = {
+    # fast, short headway, small accepted gaps, cuts in close in front of the
+    # car it overtook
+    "aggressive": RuleParams(
+        desired_speed_mps=30.0, headway_s=0.6, standstill_gap_m=2.0,
+        lookahead_m=45.0, accept_ahead_m=6.0, accept_behind_m=3.0,
+        cut_in_gap_m=2.5, return_after_pass=True, patience_s=0.0,
+        lateral_speed_mps=2.5),
+    # keeps as far from the others as it can: picks early the lane with the most
+    # clearance, large accepted gaps, never returns in front of a car
+    "evasive": RuleParams(
+        desired_speed_mps=27.0, headway_s=2.0, standstill_gap_m=8.0,
+        lookahead_m=120.0, accept_ahead_m=35.0, accept_behind_m=25.0,
+        cut_in_gap_m=30.0, return_after_pass=False, patience_s=0.0,
+        lateral_speed_mps=1.5, clearance_window_m=150.0, lane_switch_margin_m=15.0,
+        side_clearance_m=0.5),
+    # keeps its lane and follows; overtakes only after a long wait, never returns
+    "passive": RuleParams(
+        desired_speed_mps=25.0, headway_s=1.8, standstill_gap_m=5.0,
+        lookahead_m=40.0, accept_ahead_m=40.0, accept_behind_m=30.0,
+        cut_in_gap_m=30.0, return_after_pass=False, patience_s=12.0,
+        lateral_speed_mps=1.0),
+}
+
+
+class RuleController:
+    """Rule-based ego controller of one style (one instance per episode).
+
+    Args:
+        style: ``aggressive``, ``evasive`` or ``passive`` (see :data:`RULE_STYLES`).
+        rng: generator for the per-episode parameters and the slips.
+        limits: the ego's kinematic limits.
+        params: nominal parameters (default: those of ``style``).
+
+    Raises:
+        ValueError: unknown style.
+    """
+
+    def __init__(self, style: str, rng: np.random.Generator,
+                 limits: VehicleLimits | None = None,
+                 params: RuleParams | None = None) -> None:
+        if params is None:
+            if style not in RULE_STYLES:
+                raise ValueError(f"unknown rule-based style {style!r}")
+            params = RULE_STYLES[style]
+        self.style = style
+        self.rng = rng
+        self.limits = limits or VehicleLimits()
+        self.params = params.sample(rng)
+        self._limits = replace(self.limits, max_lateral_speed_mps=min(
+            self.params.lateral_speed_mps, self.limits.max_lateral_speed_mps))
+        self._target_lane: int | None = None
+        self._return_lane: int | None = None
+        self._passing_id: str | None = None
+        self._stuck_s = 0.0
+        self._last: Command | None = None
+
+    # -- decisions ----------------------------------------------------------------
+
+    def _safe(self, gaps, lane: int, ahead_m: float, behind_m: float) -> bool:
+        return bool(gaps.ahead_m[lane] >= ahead_m and gaps.behind_m[lane] >= behind_m)
+
+    def _choose_lane(self, obs: Observation, gaps, lane: int) -> int:
+        p, road = self.params, obs.road
+        if self._passing_id is not None:
+            return self._continue_pass(obs, gaps, lane)
+        leader_slow = (gaps.ahead_m[lane] < p.lookahead_m
+                       and gaps.ahead_speed_mps[lane] < p.desired_speed_mps - 1.0)
+        self._stuck_s = self._stuck_s + obs.dt_s if leader_slow else 0.0
+        if p.clearance_window_m > 0:
+            best = self._clearest_lane(obs, gaps, lane)
+            if best != lane:
+                return best
+        if leader_slow and self._stuck_s >= p.patience_s:
+            for cand in (lane + 1, lane - 1):  # overtake on the left first
+                if 0 <= cand < road.n_lanes and self._safe(
+                        gaps, cand, max(p.accept_ahead_m, gaps.ahead_m[lane] + 5.0),
+                        p.accept_behind_m):
+                    if p.return_after_pass and gaps.ahead_index[lane] >= 0:
+                        j = int(gaps.ahead_index[lane])
+                        self._passing_id = obs.others.vehicle_ids[j]
+                        self._return_lane = lane
+                    self._stuck_s = 0.0
+                    return cand
+        return lane
+
+    def _continue_pass(self, obs: Observation, gaps, lane: int) -> int:
+        p, others = self.params, obs.others
+        ids = others.vehicle_ids
+        if self._passing_id not in ids:
+            self._passing_id = self._return_lane = None
+            return lane
+        j = ids.index(self._passing_id)
+        margin = (obs.ego.x_m - obs.ego.length_m / 2) - (
+            others.x_m[j] + others.length_m[j] / 2)
+        ret = self._return_lane
+        if margin >= p.cut_in_gap_m and ret is not None:
+            if gaps.ahead_m[ret] >= p.accept_ahead_m:
+                self._passing_id = self._return_lane = None
+                return ret
+        return lane
+
+    def _clearest_lane(self, obs: Observation, gaps, lane: int) -> int:
+        """Evasive: neighbour lane with clearly more clearance, if safe to enter."""
+        p, road = self.params, obs.road
+        window = p.clearance_window_m
+        clearance = np.minimum(np.minimum(gaps.ahead_m, window),
+                               1.5 * np.minimum(gaps.behind_m, window))
+        best, best_value = lane, clearance[lane] + p.lane_switch_margin_m
+        for cand in (lane + 1, lane - 1):
+            if 0 <= cand < road.n_lanes and clearance[cand] > best_value and self._safe(
+                    gaps, cand, p.accept_ahead_m, p.accept_behind_m):
+                best, best_value = cand, clearance[cand]
+        return best
+
+    # -- the step -------------------------------------------------------------------
+
+    def act(self, obs: Observation) -> Command:
+        """Command for this step (see the module docstring)."""
+        p, road, ego = self.params, obs.road, obs.ego
+        if self._last is not None and self.rng.random() < p.slip_probability:
+            return self._last
+        gaps = lane_gaps(obs)
+        lane = int(road.lane_of(ego.y_m))
+        if self._target_lane is None:
+            self._target_lane = lane
+        settled = abs(ego.y_m - float(road.lane_center(self._target_lane))) < 0.4
+        if settled or self._passing_id is not None:
+            self._target_lane = self._choose_lane(obs, gaps, self._target_lane)
+        target = self._target_lane
+        # follow the nearest leader of the lanes the ego occupies or enters
+        lanes = {lane, target}
+        speed = min(p.desired_speed_mps, self.limits.max_speed_mps)
+        for k in lanes:
+            speed = min(speed, follow_speed(gaps.ahead_m[k], gaps.ahead_speed_mps[k],
+                                            speed, p.headway_s, p.standstill_gap_m))
+        target_y = float(road.lane_center(target))
+        if p.side_clearance_m > 0 and len(obs.others):
+            target_y += self._side_shift(obs, target)
+        cmd = track(obs, speed, target_y, self._limits, lateral_time_constant_s=0.6)
+        self._last = cmd
+        return cmd
+
+    def _side_shift(self, obs: Observation, lane: int) -> float:
+        """Lateral shift [m] away from vehicles alongside in neighbouring lanes."""
+        others, ego, road = obs.others, obs.ego, obs.road
+        near = np.abs(others.x_m - ego.x_m) < 2.0 * ego.length_m + 10.0
+        shift = 0.0
+        if np.any(near & (others.lane == lane + 1)):
+            shift -= self.params.side_clearance_m
+        if np.any(near & (others.lane == lane - 1)):
+            shift += self.params.side_clearance_m
+        half = road.lane_width_m / 2 - ego.width_m / 2
+        return float(np.clip(shift, -half, half))

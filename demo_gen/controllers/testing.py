@@ -1,0 +1,45 @@
+"""Test hook: controllers that fail on purpose (for failed-episode handling).
+
+Pass ``controller="demo_gen.controllers.testing:flaky"`` to
+:func:`demo_gen.batch.generate` (the CLI accepts only the built-in families).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from demo_gen.controllers.base import Command, Observation, VehicleLimits
+from demo_gen.controllers.rule import RuleController
+
+#: Step at which a failing controller raises.
+FAIL_AT_STEP = 5
+#: Style whose episodes always fail under :func:`flaky`.
+FAILING_STYLE = "evasive"
+
+
+class InjectedFault(RuntimeError):
+    """The error a :class:`RaisingController` raises."""
+
+
+class RaisingController:
+    """Drives like a rule-based controller, then raises at step ``fail_at_step``."""
+
+    def __init__(self, style: str, rng: np.random.Generator, limits: VehicleLimits,
+                 fail_at_step: int = FAIL_AT_STEP) -> None:
+        self.inner = RuleController(style, rng, limits)
+        self.fail_at_step = fail_at_step
+        self.steps = 0
+
+    def act(self, obs: Observation) -> Command:
+        """The rule-based command, or :class:`InjectedFault` at the failing step."""
+        self.steps += 1
+        if self.steps >= self.fail_at_step:
+            raise InjectedFault(f"injected fault at step {self.steps}")
+        return self.inner.act(obs)
+
+
+def flaky(style: str, rng: np.random.Generator, limits: VehicleLimits):
+    """Factory: episodes of :data:`FAILING_STYLE` raise, the others drive normally."""
+    if style == FAILING_STYLE:
+        return RaisingController(style, rng, limits)
+    return RuleController(style, rng, limits)

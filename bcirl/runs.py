@@ -641,7 +641,12 @@ def cluster_posterior(
 
 
 def grid_like_run(config: dict, dataset: Any) -> Any:
-    """Grid a dataset the way a run's config says (``config["gridding"]``).
+    """Grid a dataset the way a run's config says.
+
+    Uses the gridding options ``config["gridding"]`` and, where the run
+    recorded it (``config["gridding_result"]["grid"]``), the run's own grid
+    geometry and decision interval, so that new demonstrations get the same
+    states and features as the run's.
 
     Args:
         config: a run's config (``load_run(...).config``).
@@ -655,9 +660,15 @@ def grid_like_run(config: dict, dataset: Any) -> Any:
     """
     from bcirl.gridding import grid_dataset
 
-    options = config.get("gridding") or {}
-    if not isinstance(options, dict):
-        raise ValueError("the run's config has malformed gridding options")
+    options = dict(config.get("gridding") or {})
+    grid = (config.get("gridding_result") or {}).get("grid")
+    if grid is not None and "grid" not in options:
+        from bcirl.driving import DrivingGrid
+
+        try:
+            options["grid"] = DrivingGrid.from_dict(grid)
+        except (KeyError, TypeError) as exc:
+            raise ValueError(f"the run's config has a malformed grid ({exc})") from exc
     return grid_dataset(dataset, **options)
 
 

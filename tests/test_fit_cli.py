@@ -1,0 +1,242 @@
+"""bcirl fit -> bcirl report -> bcirl classify on a tiny scripted driving dataset."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from analysis.cli import main
+from bcirl.dataset import make_manifest, write_dataset
+
+gridding = pytest.importorskip("bcirl.gridding")
+scripted = pytest.importorskip("bcirl.driving_scripted")
+from bcirl.driving_scripted import (  # noqa: E402
+    ScriptedConfig,
+    episodes_to_tables,
+    generate_demonstrations,
+)
+
+WORLD = ScriptedConfig(n_cells=12, n_vehicles=3)
+
+
+def _write_scripted(path, styles: dict[str, int], seed: int):
+    """A dataset folder of scripted grid demonstrations (cell-centred ego)."""
+    rng = np.random.default_rng(seed)
+    episodes = generate_demonstrations(WORLD, styles, rng)
+    traj, eps = episodes_to_tables(WORLD, episodes, seed=seed)
+    manifest = make_manifest(
+        scenario={"world": "scripted-grid", "n_cells": 12},
+        generator={"styles": styles, "seed": seed},
+    )
+    return write_dataset(path, traj, eps, manifest)
+
+
+@pytest.fixture(scope="module")
+def datasets(tmp_path_factory):
+    root = tmp_path_factory.mktemp("fitcli")
+    train = _write_scripted(root / "train", {"aggressive": 5, "evasive": 5}, seed=1)
+    new = _write_scripted(root / "new", {"aggressive": 2, "evasive": 2}, seed=2)
+    return root, train.path, new.path
+
+
+@pytest.fixture(scope="module")
+def fitted_run(datasets):
+    root, train, _ = datasets
+    run = root / "run"
+    rc = main(
+        [
+            "fit",
+            str(train),
+            "--method",
+            "nonparametric",
+            "--seed",
+            "0",
+            "--max-iter",
+            "15",
+            "--out",
+            str(run),
+        ]
+    )
+    assert rc == 0
+    return run
+
+
+def test_fit_writes_a_run_folder_with_its_config(fitted_run, datasets) -> None:
+    _, train, _ = datasets
+    assert sorted(p.name for p in fitted_run.iterdir()) == [
+        "config.json",
+        "fit.json",
+        "fit.npz",
+    ]
+    config = json.loads((fitted_run / "config.json").read_text())
+    assert config["dataset"] == str(train.resolve())
+    assert config["gridding"] == {"feature_set": "paper"}
+    assert config["method"] == "nonparametric" and config["seed"] == 0
+    assert config["estimator_params"]["max_iter"] == 15
+    assert config["baseline_params"]["max_iter"] == 15
+    assert 0.0 < config["gridding_result"]["exact_step_share"] <= 1.0
+    fit = json.loads((fitted_run / "fit.json").read_text())
+    assert fit["n_demos"] == 10 and fit["feature_set"] == "paper"
+    assert len(fit["feature_names"]) == 19
+    assert (
+        len(fit["model"]["history"]) == 15
+        or fit["model"]["history"][-1]["iteration"] < 15
+    )
+
+
+def test_report_of_the_run(fitted_run, capsys) -> None:
+    assert main(["report", str(fitted_run)]) == 0
+    summary = json.loads((fitted_run / "summary.json").read_text())
+    assert summary["n_demos"] == 10 and summary["n_styles"] == 2
+    assert summary["feature_set"] == "paper"
+    assert 0.5 <= summary["purity"] <= 1.0
+    assert summary["iterations"] >= 10
+    assert summary["mean_loglik_bcirl"] >= summary["mean_loglik_maxent"] - 1e-6
+    assert "figures/road_grid.png" in summary["figures"]
+    assert (fitted_run / "figures" / "road_grid.png").stat().st_size > 1000
+    clusters = pd.read_csv(fitted_run / "clusters.csv")
+    assert sorted(clusters["style"].unique()) == ["aggressive", "evasive"]
+    assert clusters["cluster"].max() < summary["n_clusters"]
+
+
+def test_classify_new_demonstrations(fitted_run, datasets, capsys) -> None:
+    root, train, new = datasets
+    out = root / "posterior.csv"
+    capsys.readouterr()
+    assert main(["classify", str(fitted_run), str(new), "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    table = pd.read_csv(out)
+    assert len(table) == 4 and "episode_id" in printed
+    probs = table.filter(like="p_cluster_").to_numpy()
+    np.testing.assert_allclose(probs.sum(axis=1), 1.0, atol=1e-6)
+    assert (table["cluster"] == probs.argmax(axis=1)).all()
+    # classifying the training data reproduces the run's own assignments
+    assert main(["classify", str(fitted_run), str(train)]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()[1:]
+    run_clusters = pd.read_csv(fitted_run / "clusters.csv")["cluster"].tolist()
+    assert [int(line.split()[2]) for line in lines] == run_clusters
+    # refuses to overwrite its output
+    before = out.read_text()
+    assert main(["classify", str(fitted_run), str(new), "--out", str(out)]) == 2
+    assert out.read_text() == before
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--method", "kmeans"], "unknown method"),
+        (["--method", "parametric"], "needs the number of clusters"),
+        (["--method", "maxent", "--features", "fancy"], "unknown feature set"),
+        (["--method", "maxent", "--max-iter", "0"], "--max-iter"),
+    ],
+)
+def test_fit_bad_arguments_exit_2_and_write_nothing(
+    datasets, tmp_path, capsys, extra, message
+) -> None:
+    _, train, _ = datasets
+    out = tmp_path / "run"
+    assert main(["fit", str(train), "--seed", "0", "--out", str(out), *extra]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("bcirl: error:") and message in err and err.count("\n") == 1
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_fit_bad_data_exit_2_and_no_partial_run(datasets, tmp_path, capsys) -> None:
+    root, train, _ = datasets
+    # a dataset folder whose every episode failed: no demonstrations
+    traj, eps = episodes_to_tables(
+        WORLD, generate_demonstrations(WORLD, {"evasive": 1}, np.random.default_rng(0))
+    )
+    eps = eps.assign(status="failed", failure_reason="collision")
+    empty = write_dataset(
+        tmp_path / "empty", traj.iloc[:0], eps, make_manifest(scenario={}, generator={})
+    ).path
+    assert (
+        main(
+            [
+                "fit",
+                str(empty),
+                "--method",
+                "maxent",
+                "--seed",
+                "0",
+                "--out",
+                str(tmp_path / "run"),
+            ]
+        )
+        == 2
+    )
+    assert "bcirl: error:" in capsys.readouterr().err
+    assert not (tmp_path / "run").exists()
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".run")]
+    # an existing run is never overwritten
+    assert (
+        main(
+            [
+                "fit",
+                str(train),
+                "--method",
+                "maxent",
+                "--seed",
+                "0",
+                "--out",
+                str(root / "run"),
+            ]
+        )
+        == 2
+    )
+    assert "already exists" in capsys.readouterr().err
+    # a missing dataset
+    assert (
+        main(
+            [
+                "fit",
+                str(tmp_path / "nope"),
+                "--method",
+                "maxent",
+                "--seed",
+                "0",
+                "--out",
+                str(tmp_path / "run"),
+            ]
+        )
+        == 2
+    )
+    assert not (tmp_path / "run").exists()
+
+
+def test_run_from_another_schema_version_exits_2(
+    fitted_run, datasets, tmp_path, capsys
+) -> None:
+    _, _, new = datasets
+    other = tmp_path / "old"
+    other.mkdir()
+    for name in ("config.json", "fit.npz"):
+        (other / name).write_bytes((fitted_run / name).read_bytes())
+    fit = json.loads((fitted_run / "fit.json").read_text())
+    (other / "fit.json").write_text(json.dumps({**fit, "schema_version": "0"}))
+    for argv in (["report", str(other)], ["classify", str(other), str(new)]):
+        assert main(argv) == 2
+        assert "schema version" in capsys.readouterr().err
+    assert not (other / "report.md").exists()
+
+
+def test_new_data_is_gridded_on_the_runs_grid(fitted_run, tmp_path) -> None:
+    from bcirl.dataset import read_dataset
+    from bcirl.runs import grid_like_run, load_run
+
+    run = load_run(fitted_run)
+    longer = ScriptedConfig(n_cells=16, n_vehicles=3)
+    rng = np.random.default_rng(3)
+    traj, eps = episodes_to_tables(
+        longer, generate_demonstrations(longer, {"aggressive": 2}, rng)
+    )
+    path = write_dataset(
+        tmp_path / "long", traj, eps, make_manifest(scenario={}, generator={})
+    ).path
+    gridded = grid_like_run(run.config, read_dataset(path))
+    assert gridded.grid.to_dict() == run.config["gridding_result"]["grid"]
+    assert gridded.grid.n_cells == 12 and gridded.batch.n_states == 12 * 5

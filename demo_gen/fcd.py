@@ -1,0 +1,281 @@
+"""SUMO FCD XML export of a dataset, and the mapping between the two frames.
+
+The FCD file (SUMO's floating car data, ``<fcd-export>``) has one
+``<timestep time="...">`` per sampled time with one
+``<vehicle id x y angle type speed pos lane slope/>`` per vehicle, as
+``sumo --fcd-output`` writes it, so that a run can be replayed on top of the
+network (e.g. ``python $SUMO_HOME/tools/fcdReplay.py -k highway.sumocfg -f
+run.fcd.xml``, which opens sumo-gui) or passed to SUMO's own tools
+(``traceExporter.py``, ...). :func:`demo_gen.importers.import_fcd` reads it back.
+
+Frames (:class:`RoadFrame`). The dataset frame is the road frame of DESIGN.md:
+``x`` [m] along the road, increasing in the driving direction, ``y`` [m]
+lateral, increasing to the left, ``heading`` [rad] counter-clockwise from +x,
+positions of vehicle *centres*. SUMO's FCD gives network coordinates of the
+*front bumper* and ``angle`` in navigational degrees (0 = north, clockwise, so
+east = 90). For a straight road running west -> east (along +x) the mapping is::
+
+    x_net = x_origin_m + x + f * length / 2 * cos(heading)
+    y_net = y_origin_m + y + f * length / 2 * sin(heading)
+    angle = (90 - degrees(heading)) mod 360
+    pos   = x_net - x_origin_m          (lane position of the front bumper)
+    lane  = f"{edge_id}_{lane}"
+
+with ``f = 1`` when the dataset holds centres (``centre_positions=True``, the
+default) and ``f = 0`` when it holds front bumpers. With ``x_origin_m =
+y_origin_m = 0`` and ``f = 0`` the mapping is the identity (a road built from
+``(0, 0)`` whose dataset ``y`` is the network ``y``). The bundled highway
+(``sumo_scenarios``) runs from ``(0, 0)`` with its five lanes to the right of
+the edge line and measures ``y`` from the right road edge, so it uses
+``y_origin_m = -5 * lane_width_m`` (:func:`frame_for_manifest`).
+
+Vehicle types. The ego vehicle of an episode gets the episode's ``style`` as
+its ``type`` (``"ego"`` where the style is unknown), every other vehicle the
+type ``"other"``, so that ``bcirl import fcd ... --label-from vtype`` restores
+the labels. FCD has no size attributes; :func:`export_fcd` can write the sizes
+as ``<vType id length width/>`` definitions in a separate additional file
+(``vtypes_path``), which the importer reads back (``vtypes=``). A type whose
+vehicles have several sizes is split into ``"<type>@<length>x<width>"``.
+
+Several episodes in one file are played one after another: episode ``k``
+starts one step after episode ``k - 1`` ends, and its vehicle ids are
+prefixed with ``"<episode_id>/"``. Export a single episode
+(``episode_id=...``) for an exact round trip.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+from xml.sax.saxutils import quoteattr
+
+import numpy as np
+import pandas as pd
+
+from bcirl.dataset import Dataset, read_dataset
+
+logger = logging.getLogger(__name__)
+
+EGO_TYPE_UNLABELLED = "ego"
+OTHER_TYPE = "other"
+DEFAULT_EDGE_ID = "road"
+#: SUMO's default passenger car size [m], used where a type's size is unknown.
+DEFAULT_LENGTH_M = 5.0
+DEFAULT_WIDTH_M = 1.8
+_FCD_SCHEMA = "http://sumo.dlr.de/xsd/fcd_file.xsd"
+
+
+@dataclass(frozen=True)
+class RoadFrame:
+    """Mapping between the dataset road frame and SUMO network coordinates.
+
+    Attributes:
+        edge_id: SUMO edge of the straight road; FCD lanes are ``"<edge_id>_<k>"``.
+        x_origin_m: network x [m] of dataset ``x = 0``.
+        y_origin_m: network y [m] of dataset ``y = 0``.
+        centre_positions: the dataset holds vehicle centres (SUMO reports front
+            bumpers, so half a vehicle length is added along the heading);
+            ``False``: the dataset holds front bumpers as SUMO does.
+    """
+
+    edge_id: str = DEFAULT_EDGE_ID
+    x_origin_m: float = 0.0
+    y_origin_m: float = 0.0
+    centre_positions: bool = True
+
+    def _half(self, length: np.ndarray) -> np.ndarray:
+        return 0.5 * np.asarray(length, dtype=float) * float(self.centre_positions)
+
+    def to_network(self, x: np.ndarray, y: np.ndarray, heading: np.ndarray,
+                   length: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Dataset ``(x, y, heading [rad])`` -> network ``(x, y, angle [deg])``."""
+        half = self._half(length)
+        x_net = self.x_origin_m + np.asarray(x) + half * np.cos(heading)
+        y_net = self.y_origin_m + np.asarray(y) + half * np.sin(heading)
+        return x_net, y_net, heading_to_angle(heading)
+
+    def from_network(self, x_net: np.ndarray, y_net: np.ndarray, angle: np.ndarray,
+                     length: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Network ``(x, y, angle [deg])`` -> dataset ``(x, y, heading [rad])``."""
+        heading = angle_to_heading(angle)
+        half = self._half(length)
+        x = np.asarray(x_net) - self.x_origin_m - half * np.cos(heading)
+        y = np.asarray(y_net) - self.y_origin_m - half * np.sin(heading)
+        return x, y, heading
+
+
+def heading_to_angle(heading: np.ndarray) -> np.ndarray:
+    """Heading [rad, counter-clockwise from +x/east] -> SUMO angle [deg, 0 = north,
+    clockwise], in ``[0, 360)``."""
+    return np.mod(90.0 - np.degrees(np.asarray(heading, dtype=float)), 360.0)
+
+
+def angle_to_heading(angle: np.ndarray) -> np.ndarray:
+    """SUMO angle [deg, 0 = north, clockwise] -> heading [rad] in ``(-pi, pi]``."""
+    heading = np.radians(90.0 - np.asarray(angle, dtype=float))
+    return np.pi - np.mod(np.pi - heading, 2.0 * np.pi)
+
+
+def frame_for_manifest(manifest: Mapping[str, Any]) -> RoadFrame:
+    """The road frame of a dataset, from its manifest's scenario entries.
+
+    A scenario with ``lane_width_m`` (the bundled highway) measures ``y`` from
+    the right road edge of ``n_lanes`` (default 5) lanes lying to the right of
+    the edge line; otherwise the offsets are 0. ``edge_id`` defaults to
+    ``"road"``.
+
+    Args:
+        manifest: the dataset manifest.
+
+    Returns:
+        The :class:`RoadFrame`.
+    """
+    scenario = manifest.get("scenario") or {}
+    edge_id = str(scenario.get("edge_id", DEFAULT_EDGE_ID))
+    y_origin = 0.0
+    if "lane_width_m" in scenario:
+        y_origin = -float(scenario.get("n_lanes", 5)) * float(scenario["lane_width_m"])
+    return RoadFrame(edge_id=edge_id, y_origin_m=y_origin)
+
+
+def _fmt(value: float) -> str:
+    text = f"{value:.6f}".rstrip("0").rstrip(".")
+    return "0" if text in ("-0", "") else text
+
+
+def _vehicle_types(traj: pd.DataFrame, styles: Mapping[str, Any]) -> pd.Series:
+    """The FCD ``type`` of each trajectory row (see the module docstring)."""
+    style = traj["episode_id"].map(styles)
+    ego_type = style.where(style.notna(), EGO_TYPE_UNLABELLED).astype(str)
+    base = ego_type.where(traj["is_ego"], OTHER_TYPE)
+    sizes = traj["length"].map(_fmt) + "x" + traj["width"].map(_fmt)
+    n_sizes = sizes.groupby(base).transform("nunique")
+    return base.where(n_sizes == 1, base + "@" + sizes)
+
+
+def _layout(dataset: Dataset, episode_id: str | None) -> pd.DataFrame:
+    """Rows to export with their FCD ``time`` and ``id`` columns."""
+    traj = dataset.trajectories
+    if episode_id is not None:
+        if episode_id not in set(dataset.episodes["episode_id"]):
+            raise ValueError(f"dataset has no episode {episode_id!r}")
+        traj = traj[traj["episode_id"] == episode_id]
+        if traj.empty:
+            raise ValueError(f"episode {episode_id!r} has no trajectory rows")
+        out = traj.assign(time=traj["t"], fcd_id=traj["vehicle_id"])
+        return out.reset_index(drop=True)
+    if traj.empty:
+        raise ValueError("the dataset has no trajectory rows to export")
+    if traj["episode_id"].nunique() == 1:
+        return traj.assign(time=traj["t"], fcd_id=traj["vehicle_id"]).reset_index(
+            drop=True
+        )
+    parts = []
+    start = 0.0
+    for eid, part in traj.groupby("episode_id", sort=True):
+        times = np.unique(part["t"].to_numpy())
+        step = float(np.median(np.diff(times))) if len(times) > 1 else 1.0
+        offset = start - float(times[0])
+        parts.append(part.assign(time=part["t"] + offset,
+                                 fcd_id=f"{eid}/" + part["vehicle_id"]))
+        start = float(times[-1]) + offset + step
+    return pd.concat(parts, ignore_index=True)
+
+
+def export_fcd(dataset: Dataset | str | os.PathLike, out_path: str | os.PathLike, *,
+               episode_id: str | None = None, frame: RoadFrame | None = None,
+               vtypes_path: str | os.PathLike | None = None) -> Path:
+    """Write a dataset (or one episode of it) as SUMO FCD XML, atomically.
+
+    Args:
+        dataset: a :class:`~bcirl.dataset.Dataset` or a dataset folder.
+        out_path: the FCD file to write (``.xml``); it must not exist.
+        episode_id: export only this episode (exact round trip); ``None``
+            exports every episode, one after another (module docstring).
+        frame: the road frame; ``None`` = :func:`frame_for_manifest`.
+        vtypes_path: also write the vehicle types and their sizes as a SUMO
+            additional file here (must not exist); ``None`` skips it.
+
+    Returns:
+        ``out_path`` as a :class:`~pathlib.Path`.
+
+    Raises:
+        ValueError: an unknown or empty episode, an existing output file, or an
+            output path that is not ``.xml``.
+    """
+    if not isinstance(dataset, Dataset):
+        dataset = read_dataset(dataset)
+    out = Path(out_path)
+    targets = [out] + ([Path(vtypes_path)] if vtypes_path is not None else [])
+    for target in targets:
+        if target.suffix != ".xml":
+            raise ValueError(f"output {str(target)!r} must be an .xml file")
+        if target.exists():
+            raise ValueError(f"output {str(target)!r} already exists")
+        if not target.parent.is_dir():
+            raise ValueError(f"output folder {str(target.parent)!r} does not exist")
+    frame = frame_for_manifest(dataset.manifest) if frame is None else frame
+    rows = _layout(dataset, episode_id)
+    styles = dict(zip(dataset.episodes["episode_id"], dataset.episodes["style"],
+                      strict=True))
+    rows["type"] = _vehicle_types(rows, styles).to_numpy()
+    x_net, y_net, angle = frame.to_network(
+        rows["x"].to_numpy(), rows["y"].to_numpy(), rows["heading"].to_numpy(),
+        rows["length"].to_numpy())
+    rows["x_net"], rows["y_net"], rows["angle"] = x_net, y_net, angle
+    rows["pos"] = np.maximum(x_net - frame.x_origin_m, 0.0)
+    rows = rows.sort_values(["time", "fcd_id"], kind="mergesort")
+
+    lines = [
+        '<?xml version="1.0" encoding="UTF-8"?>',
+        f"<!-- exported by bcirl from {dataset.path} -->",
+        '<fcd-export xmlns:xsi="http://www.w3.org/2001/XMLSchema-instance" '
+        f'xsi:noNamespaceSchemaLocation="{_FCD_SCHEMA}">',
+    ]
+    for time, step in rows.groupby("time", sort=True):
+        lines.append(f'    <timestep time="{_fmt(float(time))}">')
+        for rec in step.itertuples(index=False):
+            lines.append(
+                f"        <vehicle id={quoteattr(rec.fcd_id)} x=\"{_fmt(rec.x_net)}\" "
+                f'y="{_fmt(rec.y_net)}" angle="{_fmt(rec.angle)}" '
+                f"type={quoteattr(rec.type)} speed=\"{_fmt(rec.speed)}\" "
+                f'pos="{_fmt(rec.pos)}" '
+                f"lane={quoteattr(f'{frame.edge_id}_{rec.lane}')} "
+                'slope="0"/>'
+            )
+        lines.append("    </timestep>")
+    lines.append("</fcd-export>")
+
+    vtype_text = None
+    if vtypes_path is not None:
+        types = rows.drop_duplicates("type").sort_values("type")
+        vtype_lines = ['<?xml version="1.0" encoding="UTF-8"?>', "<additional>"]
+        for rec in types.itertuples(index=False):
+            vtype_lines.append(
+                f"    <vType id={quoteattr(rec.type)} length=\"{_fmt(rec.length)}\" "
+                f'width="{_fmt(rec.width)}"/>'
+            )
+        vtype_lines.append("</additional>")
+        vtype_text = "\n".join(vtype_lines) + "\n"
+
+    _write_text(out, "\n".join(lines) + "\n")
+    if vtype_text is not None:
+        _write_text(Path(vtypes_path), vtype_text)
+    logger.info("wrote %s (%d vehicle rows)", out, len(rows))
+    return out
+
+
+def _write_text(path: Path, text: str) -> None:
+    """Write ``text`` atomically (temporary file in the same folder + rename)."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        tmp.write_text(text, encoding="utf-8")
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+

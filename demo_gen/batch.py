@@ -1,0 +1,363 @@
+"""Headless batch generation of labelled driving demonstrations.
+
+A batch is a list of :class:`EpisodeTask` (``episodes`` per style), run in worker
+processes -- one simulation per process at a time -- by the ``local`` executor
+(a :class:`concurrent.futures.ProcessPoolExecutor` on a ``forkserver`` context,
+``spawn`` where there is none) or by ``ray`` (the same tasks as Ray remote
+functions; the ``ray`` extra). The main process is the only writer: each finished
+episode goes to :class:`bcirl.dataset.EpisodeStore` as one atomic part, and
+:meth:`~bcirl.dataset.EpisodeStore.finalize` consolidates the dataset folder.
+
+Determinism: episode ``k`` of every style has the *episode seed*
+``SeedSequence(seed, spawn_key=(k,)).generate_state(1)[0]`` (the ``seed`` column);
+it places the traffic and seeds SUMO, so the styles meet the same traffic, and
+the controller's generator is ``default_rng([episode_seed, crc32(style)])``.
+Nothing depends on the worker that runs a task or on the order tasks finish, so
+the data are identical whatever ``workers`` or the executor.
+
+Faults: an episode whose controller or simulator raises is recorded with status
+``failed`` and ``failure_reason`` (``"<ExceptionType>: <message>"``) and no
+trajectory rows; the batch goes on. A killed batch keeps every finished part;
+running the same batch again (equal manifest) skips them, so nothing is
+duplicated. The manifest holds the data-defining settings only (not ``workers``
+or ``executor``), so a batch may be resumed with other ones.
+
+Simulators are a dispatch table (:data:`SIMULATORS`: name -> backend module with
+``run_episode(params, controller, seed)`` and ``limits_for(params)``); only
+``sumo`` exists so far.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import logging
+import multiprocessing
+import os
+import zlib
+from collections.abc import Callable, Iterable
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from bcirl.dataset import TRAJECTORY_COLUMNS, Dataset, EpisodeStore, make_manifest
+from demo_gen.controllers import CONTROLLERS, STYLES, make_controller, resolve_factory
+from sumo_scenarios import ScenarioParams
+
+logger = logging.getLogger(__name__)
+
+#: Simulator name -> backend module (a clean dispatch point for highway-env).
+SIMULATORS: dict[str, str] = {"sumo": "demo_gen.sumo_backend"}
+#: Simulators the command line knows but that have no backend yet.
+PLANNED_SIMULATORS = ("highway-env",)
+EXECUTORS = ("local", "ray")
+#: Longest failure_reason kept [characters].
+MAX_REASON_CHARS = 300
+
+
+@dataclass(frozen=True)
+class GenerateConfig:
+    """Configuration of one batch (the ``bcirl generate`` command).
+
+    Attributes:
+        sim: simulator (a key of :data:`SIMULATORS`).
+        styles: styles to demonstrate (each in :data:`demo_gen.controllers.STYLES`).
+        controller: controller family (``rule``, ``potential``) or a
+            ``"module:attribute"`` factory (test hook).
+        episodes: episodes per style.
+        seed: batch seed (>= 0).
+        scenario: scenario parameters.
+        workers: worker processes (local) or Ray CPUs when Ray is started here.
+        executor: ``local`` or ``ray``.
+    """
+
+    sim: str = "sumo"
+    styles: tuple[str, ...] = ("aggressive", "evasive")
+    controller: str = "rule"
+    episodes: int = 10
+    seed: int = 0
+    scenario: ScenarioParams = field(default_factory=ScenarioParams)
+    workers: int = 1
+    executor: str = "local"
+
+    def __post_init__(self) -> None:
+        validate_config(self)
+
+    def generator_dict(self) -> dict[str, Any]:
+        """The data-defining generator settings (for the manifest)."""
+        return {"sim": self.sim, "styles": list(self.styles),
+                "controller": self.controller, "episodes_per_style": self.episodes,
+                "seed": self.seed,
+                "episode_seed":
+                    "SeedSequence(seed, spawn_key=(k,)).generate_state(1)[0]",
+                "recorded_every_s": self.scenario.step_length_s}
+
+    def manifest(self) -> dict:
+        """The dataset manifest of this batch."""
+        return make_manifest(scenario=self.scenario.to_dict(),
+                             generator=self.generator_dict())
+
+
+def _positive_int(name: str, value: Any) -> None:
+    if (isinstance(value, bool) or not isinstance(value, (int, np.integer))
+            or value <= 0):
+        raise ValueError(f"{name} must be a positive integer, got {value!r}")
+
+
+def validate_config(config: GenerateConfig) -> None:
+    """Raise a one-line ``ValueError`` naming the first bad setting.
+
+    Raises:
+        ValueError: unknown simulator, executor, controller or style; no styles
+            or a repeated one; non-positive episodes or workers; a negative seed.
+    """
+    if config.sim in PLANNED_SIMULATORS and config.sim not in SIMULATORS:
+        raise ValueError(f"simulator {config.sim!r} is not available yet "
+                         f"(available: {', '.join(SIMULATORS)})")
+    if config.sim not in SIMULATORS:
+        raise ValueError(f"unknown simulator {config.sim!r} "
+                         f"(choose from {', '.join(SIMULATORS)})")
+    if config.executor not in EXECUTORS:
+        raise ValueError(f"unknown executor {config.executor!r} "
+                         f"(choose from {', '.join(EXECUTORS)})")
+    if config.controller not in CONTROLLERS and ":" not in config.controller:
+        raise ValueError(f"unknown controller {config.controller!r} "
+                         f"(choose from {', '.join(sorted(CONTROLLERS))})")
+    resolve_factory(config.controller)
+    if not config.styles:
+        raise ValueError("no styles given")
+    for style in config.styles:
+        if style not in STYLES:
+            raise ValueError(
+                f"unknown style {style!r} (choose from {', '.join(STYLES)})")
+    if len(set(config.styles)) != len(config.styles):
+        raise ValueError(f"styles repeat: {','.join(config.styles)}")
+    _positive_int("episodes", config.episodes)
+    _positive_int("workers", config.workers)
+    if isinstance(config.seed, bool) or not isinstance(config.seed, (int, np.integer)) \
+            or config.seed < 0:
+        raise ValueError(f"seed must be a non-negative integer, got {config.seed!r}")
+    if not isinstance(config.scenario, ScenarioParams):
+        raise ValueError("scenario must be a ScenarioParams")
+
+
+@dataclass(frozen=True)
+class EpisodeTask:
+    """One episode to simulate (picklable; sent to a worker).
+
+    Attributes:
+        episode_id: ``"{style}-{k:04d}"``.
+        index: ``k``, the episode's index within its style.
+        style: style name.
+        controller: controller family or factory name.
+        sim: simulator name.
+        seed: episode seed (see the module docstring).
+        scenario: scenario parameters as a dict.
+    """
+
+    episode_id: str
+    index: int
+    style: str
+    controller: str
+    sim: str
+    seed: int
+    scenario: dict
+
+
+def episode_seed(batch_seed: int, index: int) -> int:
+    """Seed of episode ``index`` of a batch (the same for every style)."""
+    ss = np.random.SeedSequence(int(batch_seed), spawn_key=(int(index),))
+    return int(ss.generate_state(1)[0])
+
+
+def controller_rng(seed: int, style: str) -> np.random.Generator:
+    """The controller's generator of an episode."""
+    return np.random.default_rng([int(seed), zlib.crc32(style.encode())])
+
+
+def episode_tasks(config: GenerateConfig) -> list[EpisodeTask]:
+    """All tasks of a batch, style by style, in index order."""
+    scenario = config.scenario.to_dict()
+    return [EpisodeTask(f"{style}-{k:04d}", k, style, config.controller, config.sim,
+                        episode_seed(config.seed, k), scenario)
+            for style in config.styles for k in range(config.episodes)]
+
+
+def _reason(exc: BaseException) -> str:
+    text = str(exc).strip().splitlines()
+    message = f"{type(exc).__name__}: {text[0] if text else repr(exc)}"
+    return message[:MAX_REASON_CHARS]
+
+
+def run_task(task: EpisodeTask) -> tuple[dict, dict[str, np.ndarray] | None]:
+    """Simulate one task; never raises for a controller or simulator error.
+
+    Args:
+        task: the episode.
+
+    Returns:
+        ``(episode_row, trajectory_columns)``; the columns are ``None`` for an
+        episode that raised.
+    """
+    row = {"episode_id": task.episode_id, "style": task.style,
+           "controller": task.controller, "simulator": task.sim,
+           "seed": int(task.seed), "status": "ok", "failure_reason": None,
+           "n_steps": 0, "n_collisions": 0}
+    backend = importlib.import_module(SIMULATORS[task.sim])
+    try:
+        params = ScenarioParams.from_dict(task.scenario)
+        controller = make_controller(task.controller, task.style,
+                                     controller_rng(task.seed, task.style),
+                                     backend.limits_for(params))
+        result = backend.run_episode(params, controller, task.seed)
+    except Exception as exc:  # a failed episode is data, not a crash
+        logger.warning("episode %s failed: %s", task.episode_id, _reason(exc))
+        row.update(status="failed", failure_reason=_reason(exc))
+        return row, None
+    row.update(n_steps=result.n_steps, n_collisions=result.n_collisions)
+    if not result.reached_goal:
+        row.update(status="failed", failure_reason=(
+            f"{backend.TIME_LIMIT_REASON}: ego at x={result.final_x_m:.1f} m of "
+            f"{params.course_length_m:g} m after {result.duration_s:g} s"))
+    return row, result.columns
+
+
+def trajectory_frame(episode_id: str, columns: dict[str, np.ndarray] | None
+                     ) -> pd.DataFrame:
+    """The trajectory rows of one episode as a DataFrame of DESIGN.md columns."""
+    if columns is None:
+        return pd.DataFrame({name: [] for name in TRAJECTORY_COLUMNS})
+    n = len(columns["t"])
+    data = {"episode_id": np.full(n, episode_id, dtype=object)}
+    data.update({name: columns[name] for name in TRAJECTORY_COLUMNS
+                 if name != "episode_id"})
+    return pd.DataFrame(data)
+
+
+@dataclass(frozen=True)
+class BatchSummary:
+    """What :func:`generate` did.
+
+    Attributes:
+        dataset: the finished dataset.
+        n_run: episodes simulated by this call.
+        n_resumed: episodes found finished from an earlier call.
+        n_failed: failed episodes in the dataset.
+    """
+
+    dataset: Dataset
+    n_run: int
+    n_resumed: int
+    n_failed: int
+
+
+def _mp_context() -> multiprocessing.context.BaseContext:
+    methods = multiprocessing.get_all_start_methods()
+    return multiprocessing.get_context("forkserver" if "forkserver" in methods
+                                       else "spawn")
+
+
+def _run_local(tasks: list[EpisodeTask], workers: int
+               ) -> Iterable[tuple[dict, dict | None]]:
+    with ProcessPoolExecutor(max_workers=min(workers, len(tasks)),
+                             mp_context=_mp_context()) as pool:
+        pending = {pool.submit(run_task, task) for task in tasks}
+        try:
+            while pending:
+                done, pending = wait(pending, return_when=FIRST_COMPLETED)
+                for future in done:
+                    yield future.result()
+        except BrokenProcessPool as exc:
+            raise RuntimeError("a worker process died; finished episodes are kept, "
+                               "run the same command again to resume") from exc
+        finally:
+            for future in pending:
+                future.cancel()
+
+
+def _run_ray(tasks: list[EpisodeTask], workers: int
+             ) -> Iterable[tuple[dict, dict | None]]:
+    try:
+        import ray
+    except ImportError as exc:  # pragma: no cover - ray is in the test extra
+        raise ValueError("executor 'ray' needs the ray extra "
+                         "(pip install 'bcirl-toolkit[ray]')") from exc
+    started = False
+    if not ray.is_initialized():
+        ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+        started = True
+    try:
+        remote = ray.remote(num_cpus=1, max_retries=0)(run_task)
+        pending = [remote.remote(task) for task in tasks]
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            for ref in done:
+                yield ray.get(ref)
+    finally:
+        if started:
+            ray.shutdown()
+
+
+def generate(config: GenerateConfig, out_dir: str | os.PathLike,
+             progress: Callable[[int, int], None] | None = None) -> BatchSummary:
+    """Run a batch into the dataset folder ``out_dir`` (resuming if possible).
+
+    Args:
+        config: the batch.
+        out_dir: dataset folder to create or resume.
+        progress: called as ``progress(done, total)`` after each episode
+            (``done`` counts resumed episodes too).
+
+    Returns:
+        A :class:`BatchSummary`.
+
+    Raises:
+        ValueError: bad configuration, or ``out_dir`` holds another dataset
+            (nothing is written then).
+    """
+    validate_config(config)
+    if config.executor == "ray":
+        try:
+            import ray  # noqa: F401
+        except ImportError as exc:  # pragma: no cover
+            raise ValueError("executor 'ray' needs the ray extra") from exc
+    tasks = episode_tasks(config)
+    store = EpisodeStore(Path(out_dir), config.manifest())
+    finished = store.open()
+    todo = [task for task in tasks if task.episode_id not in finished]
+    n_resumed = len(tasks) - len(todo)
+    if n_resumed:
+        logger.info("resuming: %d of %d episodes already finished", n_resumed,
+                    len(tasks))
+    done = n_resumed
+    if progress is not None:
+        progress(done, len(tasks))
+    if todo:
+        runner = _run_ray if config.executor == "ray" else _run_local
+        for row, columns in runner(todo, config.workers):
+            store.write_episode(row, trajectory_frame(row["episode_id"], columns))
+            done += 1
+            if progress is not None:
+                progress(done, len(tasks))
+    dataset = store.finalize()
+    n_failed = int((dataset.episodes["status"] == "failed").sum())
+    return BatchSummary(dataset, len(todo), n_resumed, n_failed)
+
+
+def config_from_dict(values: dict[str, Any]) -> GenerateConfig:
+    """Build a config from plain values (``scenario`` as a dict)."""
+    values = dict(values)
+    if "scenario" in values and isinstance(values["scenario"], dict):
+        values["scenario"] = ScenarioParams.from_dict(values["scenario"])
+    if "styles" in values:
+        values["styles"] = tuple(values["styles"])
+    names = {f.name for f in dataclasses.fields(GenerateConfig)}
+    unknown = sorted(set(values) - names)
+    if unknown:
+        raise ValueError(f"unknown generate setting(s): {', '.join(unknown)}")
+    return GenerateConfig(**values)

@@ -222,8 +222,16 @@ def reward_table(outcome: FitOutcome) -> pd.DataFrame:
     return table
 
 
-def summarize(outcome: FitOutcome) -> dict[str, Any]:
-    """The summary of a fit: the keys of :data:`SUMMARY_KEYS` and more."""
+def summarize(
+    outcome: FitOutcome, config: Mapping[str, Any] | None = None
+) -> dict[str, Any]:
+    """The summary of a fit: the keys of :data:`SUMMARY_KEYS` and more.
+
+    Args:
+        outcome: the fit.
+        config: the run's config; its ``gridding_result`` adds
+            ``exact_step_share`` and ``n_inexact_steps`` where recorded.
+    """
     model, base = outcome.model, outcome.baseline
     n = outcome.n_demos
     known = [i for i, s in enumerate(outcome.styles) if s is not None]
@@ -266,6 +274,10 @@ def summarize(outcome: FitOutcome) -> dict[str, Any]:
         "sec_per_iter_ratio": _json_num(sec_model / sec_base if sec_base else math.nan),
         "iterations_maxent": base.history.n_iterations,
     }
+    grid_res = (config or {}).get("gridding_result") or {}
+    for key in ("exact_step_share", "n_inexact_steps"):
+        if key in grid_res:
+            summary[key] = grid_res[key]
     return summary
 
 
@@ -412,7 +424,7 @@ def write_report(
             raise ValueError(f"extra table {title!r} is not a pandas DataFrame")
     outcome = run.outcome
     out = run.path
-    summary = summarize(outcome)
+    summary = summarize(outcome, run.config)
     tables: dict[str, tuple[str, pd.DataFrame, bool]] = {
         "clusters": (
             "Clusters: sizes and style composition",
@@ -531,6 +543,11 @@ def _markdown(
         f"- feature set: {outcome.feature_set} ({len(outcome.feature_names)} features)",
         f"- demonstrations: {outcome.n_demos}; seed: {outcome.seed}",
     ]
+    if "exact_step_share" in summary:
+        lines.append(
+            f"- gridding: {100 * summary['exact_step_share']:.1f}% of the steps map "
+            f"exactly to an action ({summary.get('n_inexact_steps')} inexact steps)"
+        )
     if summary["purity"] is None:
         lines.append("- no ground-truth styles: the report shows the clusters alone")
     else:

@@ -158,10 +158,9 @@ def fit_dataset(config: FitConfig) -> Path:
     Raises:
         ValueError: bad arguments or data; nothing is written then.
     """
-    from bcirl import __version__
     from bcirl.dataset import read_dataset
     from bcirl.gridding import grid_dataset
-    from bcirl.runs import fit_gridded, save_run
+    from bcirl.runs import fit_gridded, run_config, save_run
 
     config.validate()
     dataset = read_dataset(config.dataset)
@@ -176,28 +175,11 @@ def fit_dataset(config: FitConfig) -> Path:
         seed=config.seed,
         **config.estimator_params(),
     )
-    saved = {
-        "command": "fit",
-        **asdict(config),
-        "toolkit_version": __version__,
-        "gridding": config.gridding(),
-        "gridding_result": _gridding_result(gridded),
-        "estimator_params": outcome.model.params,
-        "baseline_params": outcome.baseline.params,
-    }
+    args = {k: v for k, v in asdict(config).items() if k != "dataset"}
+    saved = run_config(
+        config.dataset, config.gridding(), gridded, outcome, command="fit", **args
+    )
     return save_run(config.out, outcome, saved)
-
-
-def _gridding_result(gridded: Any) -> dict[str, Any]:
-    out: dict[str, Any] = {"n_demos": int(gridded.demos.n_demos)}
-    for name in ("exact_step_share", "n_inexact_steps"):
-        value = getattr(gridded, name, None)
-        if value is not None:
-            out[name] = float(value) if name == "exact_step_share" else int(value)
-    grid = getattr(gridded, "grid", None)
-    if grid is not None and hasattr(grid, "to_dict"):
-        out["grid"] = grid.to_dict()
-    return out
 
 
 def run_fit(args: argparse.Namespace) -> int:

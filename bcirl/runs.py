@@ -640,6 +640,60 @@ def cluster_posterior(
 # Gridding again (report figures, classification).
 
 
+def gridding_result(gridded: Any) -> dict[str, Any]:
+    """What the gridding produced, for a run's config: counts and the grid.
+
+    Returns:
+        ``{"n_demos", "exact_step_share", "n_inexact_steps", "n_steps",
+        "grid"}`` (the keys the gridded dataset has).
+    """
+    out: dict[str, Any] = {"n_demos": int(gridded.demos.n_demos)}
+    for name in ("exact_step_share", "n_inexact_steps", "n_steps"):
+        value = getattr(gridded, name, None)
+        if value is not None:
+            out[name] = float(value) if name == "exact_step_share" else int(value)
+    grid = getattr(gridded, "grid", None)
+    if grid is not None and hasattr(grid, "to_dict"):
+        out["grid"] = grid.to_dict()
+    return out
+
+
+def run_config(
+    dataset: str | os.PathLike | None,
+    gridding: dict[str, Any],
+    gridded: Any,
+    outcome: FitOutcome,
+    **extra: Any,
+) -> dict[str, Any]:
+    """The standard ``config.json`` of a run (what ``bcirl fit`` saves).
+
+    Experiments that call :func:`fit_gridded` and :func:`save_run` themselves
+    should save this too, so that ``bcirl report`` can re-grid the run (road
+    figure) and ``bcirl classify`` grids new data the same way.
+
+    Args:
+        dataset: the dataset folder the run was gridded from (``None``: none).
+        gridding: keyword arguments given to :func:`bcirl.gridding.grid_dataset`
+            (e.g. ``{"feature_set": "paper"}``).
+        gridded: the gridded dataset (its counts and grid are recorded).
+        outcome: the fit (its resolved estimator parameters are recorded).
+        **extra: further JSON-serialisable entries (command, seed, ...).
+    """
+    from bcirl import __version__
+
+    return {
+        "dataset": None if dataset is None else str(Path(dataset).resolve()),
+        "gridding": dict(gridding),
+        "gridding_result": gridding_result(gridded),
+        "toolkit_version": __version__,
+        "seed": outcome.seed,
+        "method": outcome.method,
+        "estimator_params": outcome.model.params,
+        "baseline_params": outcome.baseline.params,
+        **{k: _json_value(v) for k, v in extra.items()},
+    }
+
+
 def grid_like_run(config: dict, dataset: Any) -> Any:
     """Grid a dataset the way a run's config says.
 

@@ -96,6 +96,12 @@ def test_report_of_the_run(fitted_run, capsys) -> None:
     assert summary["iterations"] >= 10
     assert summary["mean_loglik_bcirl"] >= summary["mean_loglik_maxent"] - 1e-6
     assert "figures/road_grid.png" in summary["figures"]
+    config = json.loads((fitted_run / "config.json").read_text())
+    share = config["gridding_result"]["exact_step_share"]
+    assert summary["exact_step_share"] == share
+    assert f"{100 * share:.1f}% of the steps map exactly" in (
+        fitted_run / "report.md"
+    ).read_text()
     assert (fitted_run / "figures" / "road_grid.png").stat().st_size > 1000
     clusters = pd.read_csv(fitted_run / "clusters.csv")
     assert sorted(clusters["style"].unique()) == ["aggressive", "evasive"]

@@ -192,18 +192,28 @@ def demo_loglik_table(outcome: FitOutcome) -> pd.DataFrame:
     return table
 
 
-def timing_table(outcome: FitOutcome) -> pd.DataFrame:
-    """Iterations and seconds per iteration of the model and the baseline."""
+def timing_table(outcome: FitOutcome, window: int = 25) -> pd.DataFrame:
+    """Iterations and seconds per iteration of the model and the baseline.
+
+    Besides the mean and median, the means over the first and the last
+    ``window`` iterations (the paper reports both for BCIRL).
+    """
     rows = []
     for role, res in (("model", outcome.model), ("baseline", outcome.baseline)):
         sec = res.history.seconds
+
+        def mean(x: np.ndarray) -> float:
+            return float(x.mean()) if x.size else math.nan
+
         rows.append(
             {
                 "role": role,
                 "method": res.method,
                 "iterations": res.history.n_iterations,
-                "sec_per_iter_mean": float(sec.mean()) if sec.size else math.nan,
+                "sec_per_iter_mean": mean(sec),
                 "sec_per_iter_median": float(np.median(sec)) if sec.size else math.nan,
+                f"sec_per_iter_first_{window}": mean(sec[:window]),
+                f"sec_per_iter_last_{window}": mean(sec[-window:]),
                 "seconds_total": float(sec.sum()),
             }
         )
@@ -271,6 +281,9 @@ def summarize(
         "n_labelled_demos": len(known),
         "cluster_sizes": np.bincount(model.labels, minlength=model.n_clusters).tolist(),
         "loglik_gap": _json_num(ll_model - ll_base),
+        # the paper's way of quoting them: exp(mean log-likelihood) per demo
+        "likelihood_bcirl": _json_num(math.exp(ll_model)),
+        "likelihood_maxent": _json_num(math.exp(ll_base)),
         "sec_per_iter_ratio": _json_num(sec_model / sec_base if sec_base else math.nan),
         "iterations_maxent": base.history.n_iterations,
     }

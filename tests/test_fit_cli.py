@@ -99,9 +99,10 @@ def test_report_of_the_run(fitted_run, capsys) -> None:
     config = json.loads((fitted_run / "config.json").read_text())
     share = config["gridding_result"]["exact_step_share"]
     assert summary["exact_step_share"] == share
-    assert f"{100 * share:.1f}% of the steps map exactly" in (
-        fitted_run / "report.md"
-    ).read_text()
+    assert (
+        f"{100 * share:.1f}% of the steps map exactly"
+        in (fitted_run / "report.md").read_text()
+    )
     assert (fitted_run / "figures" / "road_grid.png").stat().st_size > 1000
     clusters = pd.read_csv(fitted_run / "clusters.csv")
     assert sorted(clusters["style"].unique()) == ["aggressive", "evasive"]
@@ -246,3 +247,61 @@ def test_new_data_is_gridded_on_the_runs_grid(fitted_run, tmp_path) -> None:
     gridded = grid_like_run(run.config, read_dataset(path))
     assert gridded.grid.to_dict() == run.config["gridding_result"]["grid"]
     assert gridded.grid.n_cells == 12 and gridded.batch.n_states == 12 * 5
+
+
+def _scripted_tables(n: int = 2, seed: int = 4):
+    rng = np.random.default_rng(seed)
+    eps = generate_demonstrations(WORLD, {"aggressive": n}, rng)
+    return episodes_to_tables(WORLD, eps, seed=seed)
+
+
+def _bad_nan(traj, eps, path):
+    write_dataset(path, traj, eps, make_manifest(scenario={}, generator={}))
+    traj = pd.read_parquet(path / "trajectories.parquet")
+    traj.loc[3, "x"] = np.nan
+    traj.to_parquet(path / "trajectories.parquet")
+
+
+def _bad_lane(traj, eps, path):
+    traj = traj.copy()
+    traj.loc[traj["is_ego"], "lane"] = 7
+    write_dataset(path, traj, eps, make_manifest(scenario={}, generator={}))
+
+
+def _bad_short(traj, eps, path):
+    first = traj.groupby("episode_id")["t"].transform("min")
+    write_dataset(
+        path,
+        traj[traj["t"] == first],
+        eps.assign(n_steps=0),
+        make_manifest(scenario={}, generator={}),
+    )
+
+
+@pytest.mark.parametrize(
+    "spoil",
+    [_bad_nan, _bad_lane, _bad_short],
+    ids=["nan-positions", "lane-outside-road", "one-sample"],
+)
+def test_fit_bad_demonstrations_exit_2(tmp_path, capsys, spoil) -> None:
+    traj, eps = _scripted_tables()
+    spoil(traj, eps, tmp_path / "data")
+    out = tmp_path / "run"
+    assert (
+        main(
+            [
+                "fit",
+                str(tmp_path / "data"),
+                "--method",
+                "maxent",
+                "--seed",
+                "0",
+                "--out",
+                str(out),
+            ]
+        )
+        == 2
+    )
+    err = capsys.readouterr().err
+    assert err.startswith("bcirl: error:") and err.count("\n") == 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["data"]

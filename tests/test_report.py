@@ -138,3 +138,23 @@ def test_to_markdown_renders_a_table() -> None:
     assert lines[1] == "| ---: | ---: | --- |"
     assert lines[2] == "| 3 | 1.5 | x\\|y |"
     assert lines[3] == "| 4 |  | z |"
+
+
+def test_report_of_a_maxent_run(tmp_path) -> None:
+    toy = toy_gridded(np.random.default_rng(7))
+    out = fit_gridded(toy, "maxent", max_iter=8)
+    summary = write_report(save_run(tmp_path / "run", out, {}))
+    assert summary["n_clusters"] == 1 and summary["main_clusters"] == 1
+    assert summary["mean_loglik_bcirl"] == summary["mean_loglik_maxent"]
+    assert summary["likelihood_maxent"] == pytest.approx(
+        np.exp(out.baseline.map_loglik.mean())
+    )
+    # one style per demo half, one cluster: purity 0.5, no true k reached
+    assert summary["purity"] == 0.5 and summary["iterations_to_true_k"] is None
+    weights = pd.read_csv(tmp_path / "run" / "tables" / "reward_weights.csv")
+    assert list(weights.columns) == ["feature", "cluster 0"]
+    timing = pd.read_csv(tmp_path / "run" / "tables" / "timing.csv", index_col="role")
+    assert timing.loc["model", "iterations"] == 8
+    assert timing.loc["model", "sec_per_iter_first_25"] == pytest.approx(
+        timing.loc["model", "sec_per_iter_mean"]
+    )

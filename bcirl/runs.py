@@ -35,6 +35,7 @@ from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
+import pandas as pd
 
 from bcirl.estimators import (
     IterationStats,
@@ -371,11 +372,20 @@ def fit_gridded(
         model=model,
         baseline=baseline,
         episode_ids=tuple(str(e) for e in gridded.episode_ids),
-        styles=tuple(None if s is None else str(s) for s in gridded.styles),
+        styles=tuple(_style(s) for s in gridded.styles),
         feature_names=tuple(str(f) for f in gridded.feature_names),
         feature_set=str(gridded.feature_set),
         seed=int(seed),
     )
+
+
+def _style(style: Any) -> str | None:
+    """A style label, ``None`` for unknown (``None``, NaN, pandas NA, ``""``)."""
+    if style is None or style is pd.NA or style == "":
+        return None
+    if isinstance(style, float) and math.isnan(style):
+        return None
+    return str(style)
 
 
 # --------------------------------------------------------------------------

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import pytest
@@ -156,6 +156,12 @@ def test_maxent_method_is_its_own_baseline(toy: ToyGridded) -> None:
 def test_bad_method_arguments(toy: ToyGridded, method, kwargs, message) -> None:
     with pytest.raises(ValueError, match=message):
         fit_gridded(toy, method, **kwargs)
+
+
+def test_unknown_styles_become_none(toy: ToyGridded) -> None:
+    styles = (None, float("nan"), "") + toy.styles[3:]
+    out = fit_gridded(replace(toy, styles=styles), "maxent", max_iter=2)
+    assert out.styles[:3] == (None, None, None) and out.styles[3:] == toy.styles[3:]
 
 
 def test_no_demonstrations_is_refused(toy: ToyGridded) -> None:

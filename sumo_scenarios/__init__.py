@@ -41,6 +41,7 @@ import dataclasses
 import hashlib
 import logging
 import os
+import re
 import shutil
 import subprocess
 import tempfile
@@ -100,7 +101,7 @@ class ScenarioParams:
 
     course_length_m: float = DEFAULT_COURSE_LENGTH_M
     lane_width_m: float = DEFAULT_LANE_WIDTH_M
-    n_vehicles: int = 30
+    n_vehicles: int = 15
     vehicle_speed_mps: float = 20.0
     traffic: str = "constant"
     ego_max_speed_mps: float = 30.0
@@ -362,15 +363,20 @@ def run_netconvert(nodes: Path, edges: Path, out: Path) -> None:
     Raises:
         RuntimeError: netconvert failed (its stderr in the message).
     """
-    tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp.net.xml")
-    cmd = [netconvert_binary(), "--node-files", str(nodes), "--edge-files",
-           str(edges), "--output-file", str(tmp), "--no-turnarounds", "true",
-           "--no-warnings", "true"]
-    proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
-    if proc.returncode != 0 or not tmp.exists():
-        tmp.unlink(missing_ok=True)
-        raise RuntimeError(f"netconvert failed: {proc.stderr.strip()[:500]}")
-    os.replace(tmp, out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=out.parent, prefix=".netconvert-") as tmp:
+        # run on copies with bare names, so the header comment names no folder
+        shutil.copyfile(nodes, Path(tmp) / nodes.name)
+        shutil.copyfile(edges, Path(tmp) / edges.name)
+        cmd = [netconvert_binary(), "--node-files", nodes.name, "--edge-files",
+               edges.name, "--output-file", out.name, "--no-turnarounds", "true",
+               "--no-warnings", "true"]
+        proc = subprocess.run(cmd, capture_output=True, text=True, check=False,
+                              cwd=tmp)
+        built = Path(tmp) / out.name
+        if proc.returncode != 0 or not built.exists():
+            raise RuntimeError(f"netconvert failed: {proc.stderr.strip()[:500]}")
+        os.replace(built, out)
 
 
 def default_cache_dir() -> Path:
@@ -411,6 +417,12 @@ def network_file(course_length_m: float = DEFAULT_COURSE_LENGTH_M,
     if out.exists():
         return out
     return build_network(folder, course_length_m, lane_width_m, stem=f"highway-{key}")
+
+
+def strip_comments(xml_text: str) -> str:
+    """XML text without comments and blank lines (to compare built networks)."""
+    text = re.sub(r"<!--.*?-->", "", xml_text, flags=re.DOTALL)
+    return "\n".join(line.rstrip() for line in text.splitlines() if line.strip())
 
 
 def build_network(out_dir: str | os.PathLike,

@@ -27,8 +27,9 @@ The command follows the negative gradient within the limits: target speed
 
 Styles (the paper): *aggressive* weakens the repulsion of the other cars and adds
 the attraction in front of each; *evasive* makes the repulsion stronger and
-wider; *passive* (a third style) has a strong, long repulsion ahead and little
-lateral push, so it follows the car ahead in its lane and rarely overtakes.
+wider; *passive* (a third style) has a strong, long repulsion ahead, a narrow
+lateral one and a lane-keeping potential ``L (1 + cos(2 pi y / b))`` (not in the
+paper), so it follows the car ahead in its lane and rarely overtakes.
 
 Variability: the parameters of each episode are drawn around the nominal ones
 (``jitter``), a constant lateral bias ``N(0, bias_std_mps)`` breaks the symmetry
@@ -59,6 +60,9 @@ class PotentialParams:
         sigma_y_m: lateral spread of a car's repulsion [m].
         road_amplitude: repulsion amplitude ``B`` of each road side [m^2/s].
         sigma_road_m: spread of a road side's repulsion [m].
+        lane_amplitude: amplitude ``L`` of the lane-keeping potential
+            ``L (1 + cos(2 pi y / b))`` (minimum at each lane centre, ``b`` the lane
+            width) [m^2/s]; 0 (the paper's potentials) except for *passive*.
         front_amplitude: attraction amplitude ``C`` in front of each car [m^2/s]
             (0 = none).
         front_offset_m: distance ``d`` of that attraction ahead of the car's
@@ -80,6 +84,7 @@ class PotentialParams:
     sigma_y_m: float
     road_amplitude: float = 300.0
     sigma_road_m: float = 0.5
+    lane_amplitude: float = 0.0
     front_amplitude: float = 0.0
     front_offset_m: float = 10.0
     sigma_front_x_m: float = 6.0
@@ -112,9 +117,39 @@ POTENTIAL_STYLES: dict[str, PotentialParams] = {
         goal_slope_mps=28.0, car_amplitude=900.0, sigma_x_ahead_m=30.0,
         sigma_x_behind_m=15.0, sigma_y_m=2.6),
     "passive": PotentialParams(
-        goal_slope_mps=26.0, car_amplitude=600.0, sigma_x_ahead_m=25.0,
-        sigma_x_behind_m=5.0, sigma_y_m=0.9, lateral_gain=0.05),
+        goal_slope_mps=25.0, car_amplitude=600.0, sigma_x_ahead_m=25.0,
+        sigma_x_behind_m=15.0, sigma_y_m=1.6, lane_amplitude=2.0,
+        bias_std_mps=0.05),
 }
+
+
+def potential_value(obs: Observation, p: PotentialParams, x_m: float,
+                    y_m: float) -> float:
+    """The potential ``U`` [m^2/s] at ``(x_m, y_m)`` among ``obs.others``.
+
+    :func:`potential_force` is its negative gradient at the ego's position
+    (the spread ``sigma_x`` is chosen by the side of each car the point is on).
+    """
+    road, others = obs.road, obs.others
+    width, s2 = road.width_m, p.sigma_road_m**2
+    u = -p.goal_slope_mps * x_m
+    u += p.road_amplitude * (np.exp(-(y_m**2) / (2 * s2))
+                             + np.exp(-((width - y_m) ** 2) / (2 * s2)))
+    if p.lane_amplitude > 0:
+        u += p.lane_amplitude * (1 + np.cos(2 * np.pi * y_m / road.lane_width_m))
+    if len(others):
+        dx = x_m - others.x_m
+        dy = y_m - others.y_m
+        near = np.abs(dx) < p.influence_range_m
+        dx, dy = dx[near], dy[near]
+        sx = np.where(dx < 0, p.sigma_x_ahead_m, p.sigma_x_behind_m)
+        u += float(np.sum(p.car_amplitude * np.exp(
+            -(dx**2) / (2 * sx**2) - dy**2 / (2 * p.sigma_y_m**2))))
+        if p.front_amplitude > 0:
+            u -= float(np.sum(p.front_amplitude * np.exp(
+                -((dx - p.front_offset_m) ** 2) / (2 * p.sigma_front_x_m**2)
+                - dy**2 / (2 * p.sigma_front_y_m**2))))
+    return float(u)
 
 
 def potential_force(obs: Observation, p: PotentialParams) -> tuple[float, float]:
@@ -136,6 +171,9 @@ def potential_force(obs: Observation, p: PotentialParams) -> tuple[float, float]
     gap_left = width - y
     fy = p.road_amplitude * (y / s2 * np.exp(-(y**2) / (2 * s2))
                              - gap_left / s2 * np.exp(-(gap_left**2) / (2 * s2)))
+    if p.lane_amplitude > 0:
+        k = 2 * np.pi / road.lane_width_m
+        fy += p.lane_amplitude * k * float(np.sin(k * y))
     if len(others):
         dx = ego.x_m - others.x_m  # ego relative to each car
         near = np.abs(dx) < p.influence_range_m

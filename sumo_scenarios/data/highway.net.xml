@@ -1,15 +1,15 @@
 <?xml version="1.0" encoding="UTF-8"?>
 
-<!-- generated on 2026-12-13T01:03:48.078339+00:00 by Eclipse SUMO netconvert 1.28.0
+<!-- generated on 2026-12-13T01:11:42.976379+00:00 by Eclipse SUMO netconvert 1.28.0
 <netconvertConfiguration xmlns:xsi="http://www.w3.org/2001/XMLSchema-instance" xsi:noNamespaceSchemaLocation="http://sumo.dlr.de/xsd/netconvertConfiguration.xsd">
 
     <input>
-        <node-files value="/work/main/sumo_scenarios/data/highway.nod.xml"/>
-        <edge-files value="/work/main/sumo_scenarios/data/highway.edg.xml"/>
+        <node-files value="highway.nod.xml"/>
+        <edge-files value="highway.edg.xml"/>
     </input>
 
     <output>
-        <output-file value="/work/main/sumo_scenarios/data/.highway.net.xml.6187.tmp.net.xml"/>
+        <output-file value="highway.net.xml"/>
     </output>
 
     <junctions>

@@ -59,6 +59,15 @@ SUMMARY_KEYS = (
     "iterations_to_true_k",
 )
 
+#: further summary keys shown in report.md's summary table (where present)
+_SUMMARY_EXTRA_KEYS = (
+    "loglik_gap",
+    "likelihood_bcirl",
+    "likelihood_maxent",
+    "sec_per_iter_ratio",
+    "exact_step_share",
+)
+
 #: share of the demonstrations a cluster needs to count as a main cluster
 MAIN_CLUSTER_SHARE = 0.1
 
@@ -565,9 +574,10 @@ def _markdown(
         lines.append("- no ground-truth styles: the report shows the clusters alone")
     else:
         lines.append(f"- true styles: {', '.join(summary['styles'])}")
+    keys = [k for k in (*SUMMARY_KEYS, *_SUMMARY_EXTRA_KEYS) if k in summary]
     summary_rows = pd.DataFrame(
-        {"value": [summary[k] for k in SUMMARY_KEYS]},
-        index=pd.Index(SUMMARY_KEYS, name="key"),
+        {"value": [summary[k] for k in keys]},
+        index=pd.Index(keys, name="key"),
     )
     lines += ["", "## Summary", "", to_markdown(summary_rows), ""]
     for title, table, index in tables.values():

@@ -152,9 +152,17 @@ def _vehicle_types(traj: pd.DataFrame, styles: Mapping[str, Any]) -> pd.Series:
     style = traj["episode_id"].map(styles)
     ego_type = style.where(style.notna(), EGO_TYPE_UNLABELLED).astype(str)
     base = ego_type.where(traj["is_ego"], OTHER_TYPE)
-    sizes = traj["length"].map(_fmt) + "x" + traj["width"].map(_fmt)
-    n_sizes = sizes.groupby(base).transform("nunique")
-    return base.where(n_sizes == 1, base + "@" + sizes)
+    sizes = pd.DataFrame({"base": base, "length": traj["length"],
+                          "width": traj["width"]})
+    combos = sizes.drop_duplicates()
+    n_sizes = combos.groupby("base")["length"].transform("size")
+    names = np.where(
+        n_sizes.to_numpy() == 1, combos["base"].to_numpy(),
+        [f"{b}@{_fmt(le)}x{_fmt(w)}" for b, le, w in zip(
+            combos["base"], combos["length"], combos["width"], strict=True)])
+    lookup = dict(zip(map(tuple, combos.to_numpy().tolist()), names, strict=True))
+    return pd.Series([lookup[key] for key in map(tuple, sizes.to_numpy().tolist())],
+                     index=traj.index, dtype=object)
 
 
 def _layout(dataset: Dataset, episode_id: str | None) -> pd.DataFrame:
@@ -211,6 +219,8 @@ def export_fcd(dataset: Dataset | str | os.PathLike, out_path: str | os.PathLike
         dataset = read_dataset(dataset)
     out = Path(out_path)
     targets = [out] + ([Path(vtypes_path)] if vtypes_path is not None else [])
+    if len(set(targets)) != len(targets):
+        raise ValueError("the FCD file and the vehicle-type file must differ")
     for target in targets:
         if target.suffix != ".xml":
             raise ValueError(f"output {str(target)!r} must be an .xml file")
@@ -236,17 +246,24 @@ def export_fcd(dataset: Dataset | str | os.PathLike, out_path: str | os.PathLike
         '<fcd-export xmlns:xsi="http://www.w3.org/2001/XMLSchema-instance" '
         f'xsi:noNamespaceSchemaLocation="{_FCD_SCHEMA}">',
     ]
-    for time, step in rows.groupby("time", sort=True):
-        lines.append(f'    <timestep time="{_fmt(float(time))}">')
-        for rec in step.itertuples(index=False):
-            lines.append(
-                f"        <vehicle id={quoteattr(rec.fcd_id)} x=\"{_fmt(rec.x_net)}\" "
-                f'y="{_fmt(rec.y_net)}" angle="{_fmt(rec.angle)}" '
-                f"type={quoteattr(rec.type)} speed=\"{_fmt(rec.speed)}\" "
-                f'pos="{_fmt(rec.pos)}" '
-                f"lane={quoteattr(f'{frame.edge_id}_{rec.lane}')} "
-                'slope="0"/>'
-            )
+    ids = rows["fcd_id"].map({v: quoteattr(v) for v in rows["fcd_id"].unique()})
+    types = rows["type"].map({v: quoteattr(v) for v in rows["type"].unique()})
+    lanes = rows["lane"].map(
+        {k: quoteattr(f"{frame.edge_id}_{k}") for k in rows["lane"].unique()})
+    template = ('        <vehicle id=%s x="%.6f" y="%.6f" angle="%.6f" type=%s '
+                'speed="%.6f" pos="%.6f" lane=%s slope="0"/>')
+    vehicle_lines = [
+        template % fields for fields in zip(
+            ids.tolist(), rows["x_net"].tolist(), rows["y_net"].tolist(),
+            rows["angle"].tolist(), types.tolist(), rows["speed"].tolist(),
+            rows["pos"].tolist(), lanes.tolist(), strict=True)
+    ]
+    times = rows["time"].to_numpy()
+    starts = np.flatnonzero(np.r_[True, times[1:] != times[:-1]])
+    ends = np.r_[starts[1:], len(times)]
+    for start, end in zip(starts, ends, strict=True):
+        lines.append(f'    <timestep time="{_fmt(float(times[start]))}">')
+        lines.extend(vehicle_lines[start:end])
         lines.append("    </timestep>")
     lines.append("</fcd-export>")
 
@@ -262,20 +279,23 @@ def export_fcd(dataset: Dataset | str | os.PathLike, out_path: str | os.PathLike
         vtype_lines.append("</additional>")
         vtype_text = "\n".join(vtype_lines) + "\n"
 
-    _write_text(out, "\n".join(lines) + "\n")
+    texts = {out: "\n".join(lines) + "\n"}
     if vtype_text is not None:
-        _write_text(Path(vtypes_path), vtype_text)
+        texts[Path(vtypes_path)] = vtype_text
+    _write_texts(texts)
     logger.info("wrote %s (%d vehicle rows)", out, len(rows))
     return out
 
 
-def _write_text(path: Path, text: str) -> None:
-    """Write ``text`` atomically (temporary file in the same folder + rename)."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+def _write_texts(texts: Mapping[Path, str]) -> None:
+    """Write every file to a temporary sibling first, then rename them all."""
+    tmps = {path: path.with_name(f".{path.name}.{os.getpid()}.tmp") for path in texts}
     try:
-        tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, path)
+        for path, text in texts.items():
+            tmps[path].write_text(text, encoding="utf-8")
+        for path, tmp in tmps.items():
+            os.replace(tmp, path)
     except BaseException:
-        tmp.unlink(missing_ok=True)
+        for tmp in tmps.values():
+            tmp.unlink(missing_ok=True)
         raise
-

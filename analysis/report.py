@@ -307,20 +307,23 @@ def summarize(
 # The driving-grid figure (needs the gridded dataset again).
 
 
-def _regrid(run: Run) -> Any | None:
-    """The run's gridded dataset, re-gridded from its config, or ``None``."""
+def _regrid(run: Run) -> tuple[Any | None, str]:
+    """The run's gridded dataset re-gridded from its config, or why not.
+
+    Returns:
+        ``(gridded or None, note for report.md when None)``.
+    """
     dataset_path = run.config.get("dataset")
     if not dataset_path:
-        return None
+        return None, "No road grid: the run names no dataset to re-grid."
+    from bcirl.runs import regrid
+
     try:
-        from bcirl.runs import regrid
-    except ImportError:
-        return None
-    try:
-        return regrid(run)
+        return regrid(run), ""
     except (ImportError, ValueError, OSError) as exc:
         log.warning("cannot re-grid %s for the road figure: %s", dataset_path, exc)
-        return None
+        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        return None, f"No road grid: cannot re-grid `{dataset_path}` ({reason})."
 
 
 def road_figure(
@@ -506,7 +509,8 @@ def write_report(
     )
     road_note = "No road grid: the run's data is not a gridded driving dataset."
     if gridded is None:
-        gridded = _regrid(run)
+        gridded, why = _regrid(run)
+        road_note = why or road_note
     if gridded is not None:
         road = road_figure(
             outcome,

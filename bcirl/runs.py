@@ -12,10 +12,13 @@ folder holds:
 * ``fit.npz``: the arrays (``model_*`` and ``baseline_*``: reward weights
   ``[m, K]``, cluster weights ``[m]``, responsibilities ``[N, m]``, labels
   ``[N]``, per-demonstration log-likelihoods ``[N, m]``, history columns).
-* ``config.json``: the resolved configuration. Keys this module and the
-  report read: ``dataset`` (path of the dataset folder, or ``None``) and
-  ``gridding`` (keyword arguments of :func:`bcirl.gridding.grid_dataset`), so
-  that the run can be re-gridded; ``seed``.
+* ``config.json``: the resolved configuration (:func:`run_config` builds the
+  standard one). Keys this module and the report read: ``dataset`` (path of
+  the dataset folder, or ``None``), ``gridding`` (keyword arguments of
+  :func:`bcirl.gridding.grid_dataset`) and ``gridding_result`` (exact-step
+  share, counts and the grid geometry ``grid``), so that the run can be
+  re-gridded (:func:`regrid`) and new data gridded the same way
+  (:func:`grid_like_run`); ``seed``.
 
 Axis conventions: ``N`` demonstrations, ``m`` clusters, ``K`` features, ``I``
 iterations. Log-likelihoods are natural logs of whole trajectories.

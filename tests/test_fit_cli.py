@@ -305,3 +305,18 @@ def test_fit_bad_demonstrations_exit_2(tmp_path, capsys, spoil) -> None:
     err = capsys.readouterr().err
     assert err.startswith("bcirl: error:") and err.count("\n") == 1
     assert sorted(p.name for p in tmp_path.iterdir()) == ["data"]
+
+
+def test_report_without_the_dataset_skips_the_road_figure(fitted_run, tmp_path):
+    moved = tmp_path / "run"
+    moved.mkdir()
+    for name in ("fit.json", "fit.npz"):
+        (moved / name).write_bytes((fitted_run / name).read_bytes())
+    config = json.loads((fitted_run / "config.json").read_text())
+    config["dataset"] = str(tmp_path / "gone")
+    (moved / "config.json").write_text(json.dumps(config))
+    assert main(["report", str(moved)]) == 0
+    summary = json.loads((moved / "summary.json").read_text())
+    assert "figures/road_grid.png" not in summary["figures"]
+    assert not (moved / "figures" / "road_grid.png").exists()
+    assert "No road grid: cannot re-grid" in (moved / "report.md").read_text()

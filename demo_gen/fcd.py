@@ -270,7 +270,11 @@ def export_fcd(dataset: Dataset | str | os.PathLike, out_path: str | os.PathLike
     vtype_text = None
     if vtypes_path is not None:
         types = rows.drop_duplicates("type").sort_values("type")
-        vtype_lines = ['<?xml version="1.0" encoding="UTF-8"?>', "<additional>"]
+        vtype_lines = [
+            '<?xml version="1.0" encoding="UTF-8"?>',
+            '<additional xmlns:xsi="http://www.w3.org/2001/XMLSchema-instance" '
+            'xsi:noNamespaceSchemaLocation="http://sumo.dlr.de/xsd/additional_file.xsd">',
+        ]
         for rec in types.itertuples(index=False):
             vtype_lines.append(
                 f"    <vType id={quoteattr(rec.type)} length=\"{_fmt(rec.length)}\" "

@@ -18,6 +18,7 @@ matplotlib.use("Agg")
 
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 from bcirl.runs import History  # noqa: E402
@@ -199,4 +200,40 @@ def plot_road_panels(
         draw_road_grid(ax, n_lanes, n_cells, cells, traffic, title)
     axes[-1, 0].set_xlabel("cell along the road (driving direction →)")
     fig.tight_layout()
+    return save_figure(fig, path)
+
+
+def plot_sweep(
+    table: pd.DataFrame,
+    x: str,
+    ys: Sequence[str],
+    path: str | os.PathLike,
+    title: str = "",
+) -> Path:
+    """Columns ``ys`` of a sweep table against column ``x`` (e.g. an alpha sweep).
+
+    Args:
+        table: one row per setting (several rows per ``x`` are averaged, with
+            their min-max range shaded).
+        x: the swept parameter's column.
+        ys: the result columns to draw, one line each.
+        path: the PNG file.
+        title: the figure title.
+
+    Raises:
+        ValueError: a column is missing.
+    """
+    missing = [c for c in (x, *ys) if c not in table.columns]
+    if missing:
+        raise ValueError(f"sweep table lacks the column(s) {', '.join(missing)}")
+    grouped = table.groupby(x)[list(ys)]
+    mean, lo, hi = grouped.mean(), grouped.min(), grouped.max()
+    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    for col in ys:
+        ax.plot(mean.index, mean[col], "-o", ms=4, label=col)
+        ax.fill_between(mean.index, lo[col], hi[col], alpha=0.2)
+    ax.set_xlabel(x)
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend()
     return save_figure(fig, path)

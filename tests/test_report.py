@@ -158,3 +158,14 @@ def test_report_of_a_maxent_run(tmp_path) -> None:
     assert timing.loc["model", "sec_per_iter_first_25"] == pytest.approx(
         timing.loc["model", "sec_per_iter_mean"]
     )
+
+
+def test_plot_sweep(tmp_path) -> None:
+    from analysis.figures import plot_sweep
+
+    sweep = pd.DataFrame({"alpha": [3, 3, 10, 10], "main_clusters": [2, 2, 2, 3]})
+    png = plot_sweep(sweep, "alpha", ["main_clusters"], tmp_path / "sweep.png")
+    assert png.read_bytes()[:4] == b"\x89PNG"
+    with pytest.raises(ValueError, match="purity"):
+        plot_sweep(sweep, "alpha", ["purity"], tmp_path / "bad.png")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["sweep.png"]

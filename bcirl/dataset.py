@@ -682,7 +682,13 @@ class EpisodeStore:
         folder = self.out_dir
         if folder.exists() and not folder.is_dir():
             raise ValueError(f"output {str(folder)!r} exists and is not a folder")
-        if folder.is_dir() and _holds_dataset(folder):
+        parts_manifest = self.parts_dir / MANIFEST_FILE
+        finished_dataset = (folder / MANIFEST_FILE).is_file()
+        if finished_dataset or (
+            folder.is_dir() and _holds_dataset(folder) and not parts_manifest.is_file()
+        ):
+            # a finished dataset; dataset files without manifest.json next to a
+            # parts folder are the leftovers of an interrupted finalize()
             final = folder / MANIFEST_FILE
             try:
                 existing = json.loads(final.read_text(encoding="utf-8"))
@@ -696,7 +702,6 @@ class EpisodeStore:
             finished = set(self._finished_parts())
             eps = pd.read_parquet(folder / EPISODE_FILE, columns=["episode_id"])
             return finished | set(eps["episode_id"].astype(str))
-        parts_manifest = self.parts_dir / MANIFEST_FILE
         if parts_manifest.is_file():
             try:
                 existing = json.loads(parts_manifest.read_text(encoding="utf-8"))
@@ -774,6 +779,7 @@ class EpisodeStore:
         traj, eps = coerce_tables(trajectory, pd.DataFrame([row]))
         record = {"episode": _episode_record(eps.iloc[0]), "n_rows": int(len(traj))}
         stem = _part_stem(episode_id)
+        self.parts_dir.mkdir(parents=True, exist_ok=True)
         _write_parquet(self.parts_dir / f"{stem}.parquet", traj)
         _write_json(self.parts_dir / f"{stem}.json", record)
 

@@ -253,6 +253,23 @@ def test_episode_store_resume_and_finalize(tmp_path: Path, rng) -> None:
         EpisodeStore(out, {**manifest, "scenario": {"n_lanes": 4}}).open()
 
 
+def test_episode_store_resumes_after_interrupted_finalize(tmp_path: Path, rng) -> None:
+    traj, eps = make_tables(rng, n_episodes=2)
+    store = EpisodeStore(tmp_path / "ds", MANIFEST)
+    store.open()
+    for episode, part in _split(traj, eps):
+        store.write_episode(episode, part)
+    # killed inside finalize(): trajectories written, no manifest.json yet
+    (tmp_path / "ds" / "trajectories.parquet").write_bytes(b"partial")
+    with pytest.raises(ValueError, match="no manifest.json"):
+        read_dataset(tmp_path / "ds")
+    again = EpisodeStore(tmp_path / "ds", MANIFEST)
+    assert again.open() == {"ep000", "ep001"}
+    ds = again.finalize()
+    assert read_dataset(tmp_path / "ds").episode_ids == ds.episode_ids
+    assert len(ds.trajectories) == len(traj)
+
+
 def test_episode_store_is_order_independent(tmp_path: Path, rng) -> None:
     traj, eps = make_tables(rng, n_episodes=3)
     outputs = []

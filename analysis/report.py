@@ -425,6 +425,7 @@ def write_report(
     run_dir: str | os.PathLike,
     extra_tables: Mapping[str, pd.DataFrame] | None = None,
     gridded: Any | None = None,
+    extra_figures: Mapping[str, str | os.PathLike] | None = None,
 ) -> dict[str, Any]:
     """Write the report files of a run folder; return the summary.
 
@@ -434,6 +435,10 @@ def write_report(
             into ``report.md`` and saved as ``tables/<slug>.csv``.
         gridded: the run's gridded dataset, if at hand (for the road figure);
             otherwise it is re-gridded from the run's config where possible.
+        extra_figures: further PNG files by caption (e.g. an alpha-sweep plot
+            from :func:`analysis.figures.plot_sweep`); copied into
+            ``figures/`` unless they are there already, and shown in
+            ``report.md``.
 
     Returns:
         The summary (also written to ``summary.json``).
@@ -447,6 +452,10 @@ def write_report(
     for title, table in extra.items():
         if not isinstance(table, pd.DataFrame):
             raise ValueError(f"extra table {title!r} is not a pandas DataFrame")
+    extra_figs = {str(k): Path(v) for k, v in (extra_figures or {}).items()}
+    for caption, png in extra_figs.items():
+        if not png.is_file():
+            raise ValueError(f"extra figure {caption!r}: no file {png}")
     outcome = run.outcome
     out = run.path
     summary = summarize(outcome, run.config)
@@ -520,6 +529,14 @@ def write_report(
         )
         if road is not None:
             figs["road_grid"] = road
+    captions = {}
+    for caption, png in extra_figs.items():
+        target = fig_dir / png.name
+        if png.resolve() != target.resolve():
+            _copy_atomic(png, target)
+        key = f"extra:{caption}"
+        figs[key] = target
+        captions[key] = caption
     summary["figures"] = sorted(f"figures/{p.name}" for p in figs.values())
 
     table_dir = out / "tables"
@@ -530,10 +547,22 @@ def write_report(
         out / "summary.json", json.dumps(summary, indent=2, allow_nan=False) + "\n"
     )
     write_text_atomic(
-        out / "report.md", _markdown(run, summary, tables, figs, road_note)
+        out / "report.md", _markdown(run, summary, tables, figs, road_note, captions)
     )
     log.info("wrote the report of %s", out)
     return summary
+
+
+def _copy_atomic(src: Path, dst: Path) -> None:
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{dst.name}.", dir=dst.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(src.read_bytes())
+        os.replace(tmp, dst)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
 
 
 def _method_label(method: str) -> str:
@@ -557,6 +586,7 @@ def _markdown(
     tables: dict[str, tuple[str, pd.DataFrame, bool]],
     figs: dict[str, Path],
     road_note: str,
+    extra_captions: Mapping[str, str] | None = None,
 ) -> str:
     outcome = run.outcome
     cfg = run.config
@@ -592,6 +622,7 @@ def _markdown(
         "n_clusters": "Number of clusters against iteration",
         "reward_weights": "Reward weights of each cluster",
         "road_grid": "Demonstrations and learned behaviours on the road grid",
+        **(extra_captions or {}),
     }
     for key, p in figs.items():
         lines += [f"![{captions.get(key, key)}](figures/{p.name})", ""]

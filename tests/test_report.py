@@ -10,6 +10,7 @@ import pytest
 from test_runs import toy_gridded
 
 from analysis.cli import main
+from analysis.figures import plot_sweep
 from analysis.report import SUMMARY_KEYS, to_markdown, write_report
 from bcirl.runs import fit_gridded, save_run
 
@@ -24,10 +25,15 @@ def toy_run(tmp_path_factory):
     return run_dir, out
 
 
-def test_report_files_summary_and_tables(toy_run) -> None:
+def test_report_files_summary_and_tables(toy_run, tmp_path) -> None:
     run_dir, out = toy_run
     sweep = pd.DataFrame({"alpha": [3.0, 10.0], "main_clusters": [2, 2]})
-    summary = write_report(run_dir, extra_tables={"Alpha sweep": sweep})
+    sweep_png = plot_sweep(sweep, "alpha", ["main_clusters"], tmp_path / "sweep.png")
+    summary = write_report(
+        run_dir,
+        extra_tables={"Alpha sweep": sweep},
+        extra_figures={"Main clusters against alpha": sweep_png},
+    )
     assert set(SUMMARY_KEYS) <= set(summary)
     on_disk = json.loads((run_dir / "summary.json").read_text())
     assert on_disk == summary
@@ -60,7 +66,9 @@ def test_report_files_summary_and_tables(toy_run) -> None:
         "figures/loglik.png",
         "figures/n_clusters.png",
         "figures/reward_weights.png",
+        "figures/sweep.png",
     ]
+    assert (run_dir / "figures" / "sweep.png").read_bytes() == sweep_png.read_bytes()
 
     report = (run_dir / "report.md").read_text()
     for text in (
@@ -72,6 +80,7 @@ def test_report_files_summary_and_tables(toy_run) -> None:
         "figures/loglik.png",
         "steer_left",
         "No road grid",
+        "![Main clusters against alpha](figures/sweep.png)",
     ):
         assert text in report
     tables = sorted(p.name for p in (run_dir / "tables").iterdir())

@@ -84,7 +84,7 @@ def reachable_levels(successors, log_prob, start, horizon):
     return time_ptr, level_ptr, states[:pos].copy()
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _reward(theta, ind, dense, n_ind, bi, ti, bd, td, s, a, scale):
     r = 0.0
     for g in range(ind.shape[4]):

@@ -1,10 +1,233 @@
-"""Placeholder: subcommands registered here are added by later work."""
+"""``bcirl bench``: speed of the library on a problem of the driving experiment's size.
+
+The synthetic problem: ``n_mdps`` (50) demonstration MDPs on a 5-lane road
+``n_cells`` (120) cells long, horizon 100, the six driving actions with two
+successors each (the intended cell w.p. 0.95, else stay), per-MDP
+time-indexed indicator features (18 context-action indicators) plus a dense
+distance-to-goal feature, and 3 planted clusters plus the fresh one.
+
+Figures (JSON on stdout):
+
+* state-action updates per second of batched soft value iteration and of the
+  forward occupancy pass, counted two ways: *actual* (the states really
+  updated, after pruning those unreachable from the start) and *effective*
+  (every state of every step);
+* seconds per nonparametric BCIRL iteration;
+* the same for the plain reference (:mod:`bcirl.reference`: dense numpy with
+  ``scipy.special.logsumexp``, one MDP and one cluster at a time), measured in
+  the same run on a few pairs and scaled per update, and the ratios.
+
+Everything runs on one core: numba kernels are single-threaded and BLAS is
+limited to one thread for the reference.
+"""
 
 from __future__ import annotations
 
 import argparse
+import json
+import time
+from dataclasses import asdict, dataclass
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+from bcirl import reference as ref
+from bcirl.estimators import NonparametricBCIRL
+from bcirl.mdp import Demonstrations, Features, MDPBatch, Transitions
+from bcirl.softvi import evaluate_pairs, policy, sample_trajectory
+
+#: (dx [cells], dlane [lanes]) of forward, brake, left, right, hard-left, hard-right
+BENCH_ACTIONS = ((1, 0), (0, 0), (1, 1), (1, -1), (0, 1), (0, -1))
+
+
+@dataclass(frozen=True)
+class BenchConfig:
+    """Size of the synthetic problem.
+
+    Attributes:
+        n_mdps: demonstration MDPs.
+        n_lanes: lanes of the road.
+        n_cells: cells along the road.
+        horizon: decisions per demonstration.
+        n_clusters: planted clusters (the fit adds a fresh one).
+        bcirl_iterations: nonparametric iterations timed.
+        reference_pairs: (MDP, cluster) pairs timed with the reference.
+        seed: seed of the problem.
+    """
+
+    n_mdps: int = 50
+    n_lanes: int = 5
+    n_cells: int = 120
+    horizon: int = 100
+    n_clusters: int = 3
+    bcirl_iterations: int = 5
+    reference_pairs: int = 3
+    seed: int = 0
+
+
+def road_transitions(n_lanes: int, n_cells: int, success: float = 0.95) -> Transitions:
+    """The driving actions on a road grid; state ``s = x * n_lanes + lane``."""
+    n_states = n_lanes * n_cells
+    x, lane = np.divmod(np.arange(n_states), n_lanes)
+    succ = np.empty((n_states, len(BENCH_ACTIONS), 2), dtype=np.int32)
+    logp = np.empty((n_states, len(BENCH_ACTIONS), 2))
+    for a, (dx, dl) in enumerate(BENCH_ACTIONS):
+        x2 = x + dx
+        l2 = lane + dl
+        ok = (x2 < n_cells) & (l2 >= 0) & (l2 < n_lanes) & (x < n_cells - 1)
+        target = np.where(ok, x2 * n_lanes + l2, np.arange(n_states))
+        succ[:, a, 0] = target
+        succ[:, a, 1] = np.arange(n_states)
+        same = target == np.arange(n_states)
+        logp[:, a, 0] = np.where(same, 0.0, np.log(success))
+        logp[:, a, 1] = np.where(same, -np.inf, np.log1p(-success))
+    return Transitions(succ, logp)
+
+
+def synthetic_problem(cfg: BenchConfig) -> tuple[MDPBatch, Demonstrations, np.ndarray]:
+    """The benchmark's batch, demonstrations and planted rewards."""
+    rng = np.random.default_rng(cfg.seed)
+    tr = road_transitions(cfg.n_lanes, cfg.n_cells)
+    n_states, n_actions = tr.n_states, tr.n_actions
+    context = rng.integers(0, 3, size=(cfg.n_mdps, cfg.horizon, n_states, 1))
+    ind = (context * n_actions + np.arange(n_actions)[None, None, None, :]).astype(
+        np.int8
+    )[..., None]
+    x = np.arange(n_states) // cfg.n_lanes
+    dist = ((cfg.n_cells - 1 - x) / cfg.n_cells)[None, None, :, None, None]
+    dense = np.broadcast_to(dist, (1, 1, n_states, n_actions, 1)).copy()
+    feats = Features(ind, dense, 3 * n_actions)
+    starts = rng.integers(0, cfg.n_lanes, size=cfg.n_mdps)  # x = 0, random lane
+    batch = MDPBatch(tr, feats, starts, np.full(cfg.n_mdps, cfg.horizon))
+    rewards = rng.normal(0.0, 1.0, size=(cfg.n_clusters, feats.n_features))
+    rewards[:, -1] = -2.0  # all make progress toward the goal
+    labels = np.arange(cfg.n_mdps) % cfg.n_clusters
+    state_seqs, action_seqs = [], []
+    for b in range(cfg.n_mdps):
+        pi = policy(batch, b, rewards[labels[b]])
+        s_seq, a_seq = sample_trajectory(rng, tr, pi, int(starts[b]))
+        state_seqs.append(s_seq)
+        action_seqs.append(a_seq)
+    return batch, Demonstrations.from_lists(state_seqs, action_seqs), rewards
+
+
+def _best_time(fn, repeats: int = 3) -> float:
+    best = np.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def run_bench(cfg: BenchConfig) -> dict:
+    """Measure the kernels, one BCIRL iteration and the reference; return figures."""
+    batch, demos, rewards = synthetic_problem(cfg)
+    rng = np.random.default_rng(cfg.seed + 1)
+    thetas = np.vstack([rewards, rng.normal(size=(1, batch.n_features))])
+    n_c = thetas.shape[0]
+    evaluate_pairs(batch.subset(np.arange(2)), thetas, demos=demos.subset(np.arange(2)))
+    t_vi = _best_time(
+        lambda: evaluate_pairs(batch, thetas, demos=demos, want_features=False)
+    )
+    ev = evaluate_pairs(batch, thetas, demos=demos, want_features=False)
+    t_both = _best_time(lambda: evaluate_pairs(batch, thetas, demos=demos))
+    t_fwd = max(t_both - t_vi, 1e-9)
+
+    est = NonparametricBCIRL(
+        max_iter=cfg.bcirl_iterations, min_iter=cfg.bcirl_iterations
+    )
+    est.fit(batch, demos, np.random.default_rng(cfg.seed + 2))
+    sec_iter = float(np.median([h.seconds for h in est.history_]))
+    clusters_seen = float(np.mean([h.n_clusters for h in est.history_]))
+
+    # Reference: dense numpy, one MDP and one cluster at a time.
+    p_dense = batch.transitions.to_dense()
+    ref_vi, ref_fwd = [], []
+    with threadpool_limits(limits=1):
+        for j in range(cfg.reference_pairs):
+            b, c = j % batch.n_mdps, j % n_c
+            phi = batch.features.to_dense_array(b)
+            reward = phi @ thetas[c]
+            t0 = time.perf_counter()
+            _, log_pi = ref.soft_value_iteration(p_dense, reward)
+            t1 = time.perf_counter()
+            d_tsa = ref.occupancy(p_dense, log_pi, int(batch.start_state[b]))
+            ref.feature_expectation(d_tsa, phi, batch.discount)
+            t2 = time.perf_counter()
+            ref_vi.append(t1 - t0)
+            ref_fwd.append(t2 - t1)
+    per_pair_updates = cfg.horizon * batch.n_states * batch.n_actions
+    ref_vi_rate = per_pair_updates / float(np.median(ref_vi))
+    ref_fwd_rate = per_pair_updates / float(np.median(ref_fwd))
+    # Reference seconds per BCIRL iteration: the same pair work, one at a time.
+    n = batch.n_mdps
+    ref_sec_iter = (n * (clusters_seen + 1)) * float(np.median(ref_vi)) + n * (
+        float(np.median(ref_vi)) + float(np.median(ref_fwd))
+    )
+    out = {
+        "config": asdict(cfg),
+        "n_states": batch.n_states,
+        "n_actions": batch.n_actions,
+        "n_pairs": n * n_c,
+        "reachable_share": ev.actual_updates / ev.effective_updates,
+        "soft_vi": {
+            "seconds": t_vi,
+            "actual_updates_per_s": ev.actual_updates / t_vi,
+            "effective_updates_per_s": ev.effective_updates / t_vi,
+        },
+        "forward": {
+            "seconds": t_fwd,
+            "actual_updates_per_s": ev.actual_updates / t_fwd,
+            "effective_updates_per_s": ev.effective_updates / t_fwd,
+        },
+        "bcirl": {
+            "sec_per_iter": sec_iter,
+            "mean_clusters": clusters_seen,
+        },
+        "reference": {
+            "soft_vi_updates_per_s": ref_vi_rate,
+            "forward_updates_per_s": ref_fwd_rate,
+            "sec_per_iter_estimate": ref_sec_iter,
+            "pairs_timed": cfg.reference_pairs,
+        },
+    }
+    out["ratios"] = {
+        "soft_vi_actual_vs_reference": out["soft_vi"]["actual_updates_per_s"]
+        / ref_vi_rate,
+        "soft_vi_effective_vs_reference": out["soft_vi"]["effective_updates_per_s"]
+        / ref_vi_rate,
+        "forward_effective_vs_reference": out["forward"]["effective_updates_per_s"]
+        / ref_fwd_rate,
+        "sec_per_iter_reference_vs_bcirl": ref_sec_iter / sec_iter,
+    }
+    return out
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    """Add this module's subcommands to the ``bcirl`` parser."""
-    return None
+    """Add ``bench`` to the ``bcirl`` parser."""
+    parser = sub.add_parser("bench", help="benchmark the library; prints JSON")
+    defaults = BenchConfig()
+    parser.add_argument("--n-mdps", type=int, default=defaults.n_mdps)
+    parser.add_argument("--n-cells", type=int, default=defaults.n_cells)
+    parser.add_argument("--horizon", type=int, default=defaults.horizon)
+    parser.add_argument("--iterations", type=int, default=defaults.bcirl_iterations)
+    parser.add_argument("--reference-pairs", type=int, default=defaults.reference_pairs)
+    parser.add_argument("--seed", type=int, default=defaults.seed)
+    parser.set_defaults(func=_main)
+
+
+def _main(args: argparse.Namespace) -> int:
+    for name in ("n_mdps", "n_cells", "horizon", "iterations", "reference_pairs"):
+        if getattr(args, name) < 1:
+            raise ValueError(f"--{name.replace('_', '-')} must be >= 1")
+    cfg = BenchConfig(
+        n_mdps=args.n_mdps,
+        n_cells=args.n_cells,
+        horizon=args.horizon,
+        bcirl_iterations=args.iterations,
+        reference_pairs=args.reference_pairs,
+        seed=args.seed,
+    )
+    print(json.dumps(run_bench(cfg), indent=2))
+    return 0

@@ -1,4 +1,4 @@
-"""Subcommands of the library: ``fit``, ``classify`` (``bcirl.fit_cli``) and ``bench``."""
+"""Library subcommands: ``fit``, ``classify`` (``bcirl.fit_cli``) and ``bench``."""
 
 from __future__ import annotations
 

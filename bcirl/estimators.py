@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.special import logsumexp
@@ -31,6 +31,8 @@ from bcirl.mdp import Demonstrations, MDPBatch, check_demonstrations
 from bcirl.softvi import demo_feature_counts, evaluate_pairs
 
 log = logging.getLogger(__name__)
+
+_EMPTY = 1e-12  # a cluster count at or below this is empty
 
 
 @dataclass(frozen=True)
@@ -47,6 +49,12 @@ class IterationStats:
         seconds: wall time of the iteration [s].
         cluster_sizes: demonstrations seated in each cluster (nonparametric:
             the bootstrap counts; parametric: the soft sums ``sum_i beta_ij``).
+        feature_error: mean over demonstrations of the squared norm of
+            ``phi(tau_i) - E_pi_j[phi]`` for their cluster(s) ``j`` (weighted by
+            ``beta_ij``), per step squared: the paper's Fig. 1 metric with the
+            empirical counts standing in for the expert's.
+        assignments: MAP cluster of each demonstration after the iteration.
+        reward_weights: ``[n_clusters, n_features]`` after the iteration.
     """
 
     iteration: int
@@ -55,6 +63,9 @@ class IterationStats:
     grad_norm: float
     seconds: float
     cluster_sizes: tuple[float, ...] = ()
+    feature_error: float = float("nan")
+    assignments: tuple[int, ...] = ()
+    reward_weights: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
 
 
 def _prepare(batch: MDPBatch, demos: Demonstrations) -> tuple[np.ndarray, float]:
@@ -152,6 +163,7 @@ class MaxEntIRL(_Base):
             grad = (phi_demo - ev.feature_expectation).mean(axis=0) / mean_h
             gnorm = float(np.max(np.abs(grad)))
             theta = theta + self.learning_rate * grad
+            fe_err = float(np.mean(np.sum((phi_demo - ev.feature_expectation) ** 2, 1)))
             history.append(
                 IterationStats(
                     it,
@@ -160,6 +172,9 @@ class MaxEntIRL(_Base):
                     gnorm,
                     time.perf_counter() - t0,
                     (float(n),),
+                    fe_err / mean_h**2,
+                    (0,) * n,
+                    theta[None, :].copy(),
                 )
             )
             if gnorm < self.tol:
@@ -242,6 +257,7 @@ class ParametricBCIRL(_Base):
             thetas = thetas + self.learning_rate * grad  # M-step (ascent)
             weights = np.maximum(sizes / n, 1e-300)  # Eq. 10
             gnorm = float(np.max(np.abs(grad)))
+            fe_err = float(np.sum(beta * np.sum(diff**2, axis=2)) / n)
             history.append(
                 IterationStats(
                     it,
@@ -250,6 +266,9 @@ class ParametricBCIRL(_Base):
                     gnorm,
                     time.perf_counter() - t0,
                     tuple(float(x) for x in sizes),
+                    fe_err / mean_h**2,
+                    tuple(int(x) for x in np.argmax(beta, axis=1)),
+                    thetas.copy(),
                 )
             )
             if gnorm < self.tol:
@@ -284,13 +303,19 @@ class NonparametricBCIRL(_Base):
     One more choice where Algorithm 1 is loose: the CRP prior of demonstration
     ``i`` uses the counts *without* ``i`` (lines 15-17 remove it before it is
     reseated), i.e. ``p_j = nc_j^{-i} / (n - 1 + alpha)`` and ``alpha / (n - 1
-    + alpha)`` for the fresh cluster (Eq. 11), updated as the sweep goes.
+    + alpha)`` for the fresh cluster (Eq. 11), updated as the sweep goes. As
+    in Neal's (2000) Algorithm 8, a cluster that ``i`` held alone is not
+    discarded when ``i`` is removed: it stays on offer as a new cluster,
+    sharing the mass ``alpha`` with the fresh draw. A cluster that empties
+    during the sweep is removed at once.
 
     Args:
         alpha: CRP concentration (paper: 3; 3..10 behave alike).
         learning_rate: step on the per-step gradient.
         n_bootstrap: draws from ``beta'_i`` per demonstration and iteration;
             1 gives hard stochastic-EM assignments.
+        n_steps: gradient steps per cluster and iteration (the paper's "one (or
+            multi-) step update"); each costs one forward pass per seated demo.
         prior_scale: standard deviation of a fresh cluster's weights,
             ``theta_new ~ N(0, prior_scale^2 I)``.
         max_iter: iteration budget.
@@ -307,6 +332,7 @@ class NonparametricBCIRL(_Base):
         alpha: float = 3.0,
         learning_rate: float = 0.5,
         n_bootstrap: int = 1,
+        n_steps: int = 1,
         prior_scale: float = 1.0,
         max_iter: int = 100,
         tol: float = 1e-3,
@@ -317,6 +343,7 @@ class NonparametricBCIRL(_Base):
         self.alpha = alpha
         self.learning_rate = learning_rate
         self.n_bootstrap = n_bootstrap
+        self.n_steps = n_steps
         self.prior_scale = prior_scale
         self.max_iter = max_iter
         self.tol = tol
@@ -331,6 +358,8 @@ class NonparametricBCIRL(_Base):
             raise ValueError("learning_rate must be > 0")
         if self.n_bootstrap < 1:
             raise ValueError("n_bootstrap must be >= 1")
+        if self.n_steps < 1:
+            raise ValueError("n_steps must be >= 1")
         if not self.prior_scale > 0:
             raise ValueError("prior_scale must be > 0")
         if self.max_iter < 1:
@@ -364,30 +393,43 @@ class NonparametricBCIRL(_Base):
             loglik = ev.loglik.reshape(n, m + 1)
             seat = np.hstack([seat, np.zeros((n, 1))])
             counts = seat.sum(axis=0)
+            alive = np.ones(m + 1, dtype=bool)
             for i in rng.permutation(n):  # lines 10-19
                 counts -= seat[i]
-                prior = counts.copy()
-                prior[m] = counts[m] if counts[m] > 0 else self.alpha  # Eq. 11
+                # Eq. 11 with leave-one-out counts; empty-but-alive clusters (the
+                # fresh one, and i's own if i sat alone) share the mass alpha.
+                aux = alive & (counts <= _EMPTY)
+                prior = np.where(alive, np.maximum(counts, 0.0), 0.0)
+                if aux.any():
+                    prior[aux] = self.alpha / aux.sum()
                 with np.errstate(divide="ignore"):
-                    logp = np.log(np.maximum(prior, 0.0)) + loglik[i]
+                    logp = np.log(prior) + loglik[i]
                 post = np.exp(logp - logsumexp(logp))
                 draws = rng.choice(m + 1, size=self.n_bootstrap, p=post)
                 seat[i] = np.bincount(draws, minlength=m + 1) / self.n_bootstrap
                 counts += seat[i]
-            keep = counts > 1e-12  # line 19: nc.sparsify()
+                alive &= counts > _EMPTY
+                alive[m] = True  # the fresh cluster stays on offer all sweep
+            keep = counts > _EMPTY  # line 19: nc.sparsify()
             cand, seat, loglik = cand[keep], seat[:, keep], loglik[:, keep]
             sizes = seat.sum(axis=0)
             weights = sizes / n  # Psi(c_j), line 26
-            # M-step: one gradient step per cluster, from the pairs it holds.
+            # M-step: n_steps gradient steps per cluster, from the pairs it holds.
             pair_i, pair_j = np.nonzero(seat > 0)
-            ev_fe = evaluate_pairs(batch, cand, pair_i, pair_j, demos=demos)
-            grad = np.zeros_like(cand)
-            diff = phi_demo[pair_i] - ev_fe.feature_expectation
-            np.add.at(grad, pair_j, seat[pair_i, pair_j][:, None] * diff)
-            grad /= sizes[:, None] * mean_h
-            thetas = cand + self.learning_rate * grad  # erratum 1: ascent
+            thetas = cand
+            for step in range(self.n_steps):
+                ev_fe = evaluate_pairs(batch, thetas, pair_i, pair_j, demos=demos)
+                grad = np.zeros_like(cand)
+                diff = phi_demo[pair_i] - ev_fe.feature_expectation
+                np.add.at(grad, pair_j, seat[pair_i, pair_j][:, None] * diff)
+                grad /= sizes[:, None] * mean_h
+                thetas = thetas + self.learning_rate * grad  # erratum 1: ascent
+                if step == 0:
+                    gnorm = float(np.max(np.abs(grad)))
+                    fe_err = float(
+                        np.sum(seat[pair_i, pair_j] * np.sum(diff**2, axis=1)) / n
+                    )
             mix = _mixture_loglik(loglik, weights)
-            gnorm = float(np.max(np.abs(grad)))
             history.append(
                 IterationStats(
                     it,
@@ -396,6 +438,9 @@ class NonparametricBCIRL(_Base):
                     gnorm,
                     time.perf_counter() - t0,
                     tuple(float(x) for x in sizes),
+                    fe_err / mean_h**2,
+                    tuple(int(x) for x in np.argmax(seat, axis=1)),
+                    thetas.copy(),
                 )
             )
             log.info(

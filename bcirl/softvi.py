@@ -262,6 +262,28 @@ def occupancy(batch: MDPBatch, b: int, pi: np.ndarray) -> np.ndarray:
     return out
 
 
+def sample_trajectory(
+    rng: np.random.Generator, transitions: Transitions, pi: np.ndarray, start: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Roll out a time-indexed policy ``pi[t, s, a]`` from ``start``.
+
+    Returns:
+        ``(states[H + 1], actions[H])``.
+    """
+    horizon = pi.shape[0]
+    states = np.empty(horizon + 1, dtype=np.int64)
+    actions = np.empty(horizon, dtype=np.int64)
+    states[0] = start
+    prob = transitions.prob
+    for t in range(horizon):
+        s = states[t]
+        a = rng.choice(pi.shape[2], p=pi[t, s])
+        k = rng.choice(prob.shape[2], p=prob[s, a])
+        actions[t] = a
+        states[t + 1] = transitions.successors[s, a, k]
+    return states, actions
+
+
 # --------------------------------------------------------------------------
 # Discounted infinite horizon (stationary policy, one MDP).
 

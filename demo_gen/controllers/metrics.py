@@ -35,7 +35,9 @@ def episode_metrics(trajectories: pd.DataFrame) -> pd.DataFrame:
     """One row per episode: how close the ego drove to the others.
 
     Columns: ``episode_id``; ``min_distance_m`` (smallest gap between the ego's
-    and any other car's bounding boxes); ``min_same_lane_gap_m`` (smallest
+    and any other car's bounding boxes); ``mean_nearest_distance_m`` (that gap
+    to the nearest car, averaged over the sampled steps with another car on the
+    road); ``min_same_lane_gap_m`` (smallest
     bumper-to-bumper gap to a car overlapping laterally); ``close_share``
     (share of sampled steps with such a car closer than :data:`CLOSE_GAP_M`);
     ``n_lane_changes``; ``n_cut_ins`` and ``min_cut_in_gap_m`` (lane changes
@@ -55,6 +57,8 @@ def episode_metrics(trajectories: pd.DataFrame) -> pd.DataFrame:
     per = pd.DataFrame({"episode_id": sorted(ego["episode_id"].unique())})
     per = per.set_index("episode_id")
     per["min_distance_m"] = m.groupby("episode_id")["distance_m"].min()
+    nearest_per_step = m.groupby(["episode_id", "t"])["distance_m"].min()
+    per["mean_nearest_distance_m"] = nearest_per_step.groupby("episode_id").mean()
     per["min_same_lane_gap_m"] = same.groupby("episode_id")["gap_long_m"].min()
     close = same[same["gap_long_m"] < CLOSE_GAP_M]
     close_t = close.groupby("episode_id")["t"].nunique()

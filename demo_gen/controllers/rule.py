@@ -46,6 +46,13 @@ class RuleParams:
             ego whose vehicles count for a lane's clearance [m] (0 = off).
         lane_switch_margin_m: evasive lane choice: a lane must offer this much more
             clearance than the current one to be chosen [m].
+        drop_back_after_s: stuck behind a slower leader this long with no lane
+            to move into, the ego slows down to open a gap beside it [s]
+            (0 = never; aggressive only).
+        drop_back_mps: how much slower than the leader it then drives [m/s].
+        side_bonus_m: evasive lane choice: a car in a neighbour lane counts as
+            this much farther than one in the lane itself [m].
+        lane_cost_m: evasive lane choice: clearance given up per lane crossed [m].
         side_clearance_m: evasive lateral shift away from a vehicle alongside in a
             neighbouring lane [m] (0 = none).
         slip_probability: probability of repeating the previous command [-].
@@ -65,6 +72,10 @@ class RuleParams:
     lateral_speed_mps: float
     clearance_window_m: float = 0.0
     lane_switch_margin_m: float = 10.0
+    drop_back_after_s: float = 0.0
+    drop_back_mps: float = 3.0
+    side_bonus_m: float = 20.0
+    lane_cost_m: float = 3.0
     side_clearance_m: float = 0.0
     slip_probability: float = 0.05
     jitter: float = 0.1
@@ -88,8 +99,8 @@ RULE_STYLES: dict[str, RuleParams] = {
     "aggressive": RuleParams(
         desired_speed_mps=30.0, headway_s=0.6, standstill_gap_m=2.0,
         lookahead_m=45.0, accept_ahead_m=6.0, accept_behind_m=3.0,
-        cut_in_gap_m=2.5, return_after_pass=True, patience_s=0.0,
-        lateral_speed_mps=2.5),
+        cut_in_gap_m=1.0, return_after_pass=True, patience_s=0.0,
+        lateral_speed_mps=2.5, drop_back_after_s=1.5),
     # keeps as far from the others as it can: picks early the lane with the most
     # clearance, large accepted gaps, never returns in front of a car
     "evasive": RuleParams(
@@ -146,20 +157,31 @@ class RuleController:
 
     def _choose_lane(self, obs: Observation, gaps, lane: int) -> int:
         p, road = self.params, obs.road
-        if self._passing_id is not None:
-            return self._continue_pass(obs, gaps, lane)
         leader_slow = (gaps.ahead_m[lane] < p.lookahead_m
                        and gaps.ahead_speed_mps[lane] < p.desired_speed_mps - 1.0)
+        if self._passing_id is not None:
+            chosen = self._continue_pass(obs, gaps, lane)
+            if chosen != lane or not leader_slow:
+                return chosen
+            # blocked in the passing lane: give the pass up, decide afresh
+            self._passing_id = self._return_lane = None
         self._stuck_s = self._stuck_s + obs.dt_s if leader_slow else 0.0
         if p.clearance_window_m > 0:
             best = self._clearest_lane(obs, gaps, lane)
             if best != lane:
                 return best
         if leader_slow and self._stuck_s >= p.patience_s:
-            for cand in (lane + 1, lane - 1):  # overtake on the left first
-                if 0 <= cand < road.n_lanes and self._safe(
-                        gaps, cand, max(p.accept_ahead_m, gaps.ahead_m[lane] + 5.0),
-                        p.accept_behind_m):
+            better = gaps.ahead_m > gaps.ahead_m[lane] + 10.0
+            cands = [c for c in (lane + 1, lane - 1) if 0 <= c < road.n_lanes]
+            # the side with more room ahead first; the left one on a tie
+            cands.sort(key=lambda c: -min(gaps.ahead_m[c], 1e6))
+            for cand in cands:
+                beyond = cand + (cand - lane)
+                # a lane with room ahead, or one on the way to such a lane
+                leads_on = better[cand] or (0 <= beyond < road.n_lanes
+                                            and better[beyond])
+                if leads_on and self._safe(gaps, cand, p.accept_ahead_m,
+                                           p.accept_behind_m):
                     if p.return_after_pass and gaps.ahead_index[lane] >= 0:
                         j = int(gaps.ahead_index[lane])
                         self._passing_id = obs.others.vehicle_ids[j]
@@ -185,17 +207,28 @@ class RuleController:
         return lane
 
     def _clearest_lane(self, obs: Observation, gaps, lane: int) -> int:
-        """Evasive: neighbour lane with clearly more clearance, if safe to enter."""
-        p, road = self.params, obs.road
+        """Evasive: the next lane toward the lane with clearly the most clearance.
+
+        A lane's clearance is the smaller of its own (gap ahead, 1.5 x gap behind,
+        capped at ``clearance_window_m``) and that of its neighbour lanes plus
+        ``side_bonus_m`` (a car alongside also counts); each lane to cross costs
+        ``lane_cost_m``. The move happens only if the next lane is safe to enter.
+        """
+        p, n_lanes = self.params, obs.road.n_lanes
         window = p.clearance_window_m
-        clearance = np.minimum(np.minimum(gaps.ahead_m, window),
-                               1.5 * np.minimum(gaps.behind_m, window))
-        best, best_value = lane, clearance[lane] + p.lane_switch_margin_m
-        for cand in (lane + 1, lane - 1):
-            if 0 <= cand < road.n_lanes and clearance[cand] > best_value and self._safe(
-                    gaps, cand, p.accept_ahead_m, p.accept_behind_m):
-                best, best_value = cand, clearance[cand]
-        return best
+        own = np.minimum(np.minimum(gaps.ahead_m, window),
+                         1.5 * np.minimum(gaps.behind_m, window))
+        padded = np.concatenate([[window], own, [window]])
+        side = np.minimum(padded[:-2], padded[2:]) + p.side_bonus_m
+        clearance = np.minimum(own, side)
+        score = clearance - p.lane_cost_m * np.abs(np.arange(n_lanes) - lane)
+        best = int(np.argmax(score))
+        if best == lane or clearance[best] < clearance[lane] + p.lane_switch_margin_m:
+            return lane
+        step = lane + int(np.sign(best - lane))
+        if self._safe(gaps, step, p.accept_ahead_m, p.accept_behind_m):
+            return step
+        return lane
 
     # -- the step -------------------------------------------------------------------
 
@@ -209,7 +242,7 @@ class RuleController:
         if self._target_lane is None:
             self._target_lane = lane
         settled = abs(ego.y_m - float(road.lane_center(self._target_lane))) < 0.4
-        if settled or self._passing_id is not None:
+        if settled:  # decide only once the last lane change is done
             self._target_lane = self._choose_lane(obs, gaps, self._target_lane)
         target = self._target_lane
         # follow the nearest leader of the lanes the ego occupies or enters
@@ -218,6 +251,9 @@ class RuleController:
         for k in lanes:
             speed = min(speed, follow_speed(gaps.ahead_m[k], gaps.ahead_speed_mps[k],
                                             speed, p.headway_s, p.standstill_gap_m))
+        if (p.drop_back_after_s > 0 and target == lane
+                and self._stuck_s > p.drop_back_after_s):
+            speed = min(speed, gaps.ahead_speed_mps[lane] - p.drop_back_mps)
         target_y = float(road.lane_center(target))
         if p.side_clearance_m > 0 and len(obs.others):
             target_y += self._side_shift(obs, target)

@@ -1,0 +1,252 @@
+"""Batch generation with the real SUMO: recording, determinism, faults, resume, CLI."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from analysis.cli import main
+from bcirl.dataset import read_dataset
+from demo_gen import batch
+from demo_gen.controllers.metrics import episode_metrics
+from sumo_scenarios import ScenarioParams
+
+pytestmark = pytest.mark.sumo
+
+#: A short course keeps the episodes short (about 15 simulated seconds).
+SMALL = ScenarioParams(course_length_m=400.0, n_vehicles=6, time_limit_s=40.0)
+SMALL_ARGS = ["--course-length", "400", "--vehicles", "6", "--time-limit", "40"]
+
+
+def _config(**changes) -> batch.GenerateConfig:
+    values = dict(styles=("aggressive", "evasive"), controller="rule", episodes=2,
+                  seed=11, scenario=SMALL, workers=2)
+    values.update(changes)
+    return batch.GenerateConfig(**values)
+
+
+@pytest.fixture(scope="module")
+def local_two_workers(tmp_path_factory):
+    out = tmp_path_factory.mktemp("gen") / "local2"
+    summary = batch.generate(_config(workers=2), out)
+    return summary.dataset
+
+
+def _same_data(a, b) -> None:
+    pd.testing.assert_frame_equal(a.trajectories, b.trajectories)
+    pd.testing.assert_frame_equal(a.episodes, b.episodes)
+
+
+def test_every_step_of_every_vehicle_is_recorded(local_two_workers):
+    ds = read_dataset(local_two_workers.path)
+    eps, traj = ds.episodes, ds.trajectories
+    assert list(eps["episode_id"]) == ["aggressive-0000", "aggressive-0001",
+                                       "evasive-0000", "evasive-0001"]
+    assert (eps["status"] == "ok").all()
+    assert set(eps["style"]) == {"aggressive", "evasive"}
+    assert (eps["controller"] == "rule").all() and (eps["simulator"] == "sumo").all()
+    # the styles meet the same traffic: episode k has one seed for every style
+    assert eps.set_index("episode_id")["seed"]["aggressive-0001"] == eps.set_index(
+        "episode_id")["seed"]["evasive-0001"]
+    for _, row in eps.iterrows():
+        rows = traj[traj["episode_id"] == row["episode_id"]]
+        ego = rows[rows["is_ego"]]
+        assert len(ego) == row["n_steps"]
+        np.testing.assert_allclose(np.diff(ego["t"].to_numpy()), 0.1, atol=1e-9)
+        first = rows[rows["t"] == 0.0]
+        assert len(first) == SMALL.n_vehicles + 1
+        assert first.loc[first["is_ego"], "x"].item() == pytest.approx(2.5)
+        # the ego reached the far end (SUMO removes it on arrival)
+        assert ego["x"].iloc[-1] > SMALL.course_length_m - 10.0
+    assert traj["y"].between(0.0, 5 * 3.2).all()
+    lane_of_y = np.floor(traj["y"] / 3.2).clip(0, 4).astype(int)
+    assert (lane_of_y == traj["lane"]).mean() > 0.99
+    assert traj["heading"].abs().max() < 0.3
+    np.testing.assert_allclose(traj.loc[~traj["is_ego"], "speed"], 20.0)
+
+
+def test_same_seed_same_data_whatever_the_workers(local_two_workers, tmp_path):
+    one = batch.generate(_config(workers=1), tmp_path / "one").dataset
+    _same_data(one, local_two_workers)
+    other_seed = batch.generate(_config(workers=2, seed=12, styles=("aggressive",),
+                                        episodes=1), tmp_path / "s12").dataset
+    assert not other_seed.trajectories["x"].equals(
+        local_two_workers.trajectories["x"].iloc[:len(other_seed.trajectories)])
+
+
+@pytest.mark.ray
+def test_ray_executor_gives_the_same_data(local_two_workers, tmp_path):
+    ray = pytest.importorskip("ray")
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        ds = batch.generate(_config(executor="ray"), tmp_path / "ray").dataset
+    finally:
+        ray.shutdown()
+    _same_data(ds, local_two_workers)
+
+
+def test_failed_episodes_are_recorded_and_the_batch_goes_on(tmp_path):
+    config = _config(controller="demo_gen.controllers.testing:flaky")
+    summary = batch.generate(config, tmp_path / "flaky")
+    eps = summary.dataset.episodes.set_index("episode_id")
+    failed = eps[eps["status"] == "failed"]
+    assert list(failed.index) == ["evasive-0000", "evasive-0001"]
+    assert (failed["failure_reason"] == "InjectedFault: injected fault at step 5").all()
+    assert (eps.loc[["aggressive-0000", "aggressive-0001"], "status"] == "ok").all()
+    traj = summary.dataset.trajectories
+    assert set(traj["episode_id"]) == {"aggressive-0000", "aggressive-0001"}
+    assert summary.n_failed == 2
+
+
+def test_time_limit_ends_an_episode_as_failed_with_its_trajectory(tmp_path):
+    scenario = ScenarioParams(course_length_m=400.0, n_vehicles=6, time_limit_s=3.0)
+    ds = batch.generate(_config(styles=("passive",), episodes=1, scenario=scenario,
+                                workers=1), tmp_path / "short").dataset
+    row = ds.episodes.iloc[0]
+    assert row["status"] == "failed"
+    assert row["failure_reason"].startswith("time limit: ego at x=")
+    assert row["n_steps"] == 31  # t = 0 .. 3 s
+    assert (ds.trajectories["is_ego"].sum()) == 31
+
+
+def _parts(out: Path) -> list[Path]:
+    return sorted((out / ".parts").glob("ep-*.json")) if (out / ".parts").is_dir() \
+        else []
+
+
+def test_resume_after_kill_keeps_finished_episodes_without_duplicates(tmp_path):
+    out = tmp_path / "killed"
+    base = ["generate", "--styles", "aggressive,evasive,passive", "--episodes", "4",
+            "--seed", "5", "--no-progress", "--out", str(out)]
+    args = [*base, "--workers", "1"]
+    code = "import sys; from analysis.cli import main; sys.exit(main(sys.argv[1:]))"
+    proc = subprocess.Popen([sys.executable, "-c", code, *args],
+                            start_new_session=True, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 120
+        while len(_parts(out)) < 3 and time.monotonic() < deadline:
+            assert proc.poll() is None, "the batch ended before it could be killed"
+            time.sleep(0.02)
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)  # the batch and its worker processes
+        proc.wait()
+    assert not (out / "manifest.json").exists(), "killed before it finished"
+    before = {p.stem: p.with_suffix(".parquet").read_bytes() for p in _parts(out)}
+    assert len(before) >= 3
+    assert main([*base, "--workers", "2"]) == 0  # resume on other workers
+    ds = read_dataset(out)
+    assert sorted(ds.episodes["episode_id"]) == sorted(
+        f"{s}-{k:04d}" for s in ("aggressive", "evasive", "passive") for k in range(4))
+    assert not ds.trajectories.duplicated(["episode_id", "t", "vehicle_id"]).any()
+    assert not (out / ".parts").exists()
+    # the episodes finished before the kill are kept as they were
+    for stem in before:
+        episode_id = stem.removeprefix("ep-")
+        assert episode_id in set(ds.episodes["episode_id"])
+    fresh = batch.generate(batch.GenerateConfig(
+        styles=("aggressive", "evasive", "passive"), episodes=4, seed=5, workers=2),
+        tmp_path / "fresh").dataset
+    _same_data(ds, fresh)
+
+
+def test_generate_cli_writes_a_dataset_and_resumes_a_finished_one(tmp_path, capsys):
+    out = tmp_path / "cli"
+    args = ["generate", "--sim", "sumo", "--styles", "passive", "--controller",
+            "potential", "--episodes", "2", "--seed", "3", "--workers", "2",
+            *SMALL_ARGS, "--out", str(out)]
+    assert main(args) == 0
+    ds = read_dataset(out)
+    assert set(ds.episodes["controller"]) == {"potential"}
+    assert ds.manifest["scenario"]["course_length_m"] == 400.0
+    assert ds.manifest["generator"]["styles"] == ["passive"]
+    assert "2 episodes" in capsys.readouterr().out
+    mtime = (out / "trajectories.parquet").stat().st_mtime_ns
+    assert main(args) == 0  # the same command on a finished dataset: nothing to do
+    assert "2 resumed" in capsys.readouterr().out
+    assert (out / "trajectories.parquet").stat().st_mtime_ns == mtime
+
+
+@pytest.mark.parametrize("changes, message", [
+    (["--styles", "aggressive,reckless"], "unknown style 'reckless'"),
+    (["--styles", ""], "no styles"),
+    (["--controller", "neural"], "unknown controller 'neural'"),
+    (["--controller", "demo_gen.controllers.testing:flaky"], "unknown controller"),
+    (["--sim", "carla"], "unknown simulator 'carla'"),
+    (["--sim", "highway-env"], "'highway-env' is not available yet"),
+    (["--executor", "dask"], "unknown executor"),
+    (["--episodes", "0"], "episodes must be a positive integer"),
+    (["--workers", "-1"], "workers must be a positive integer"),
+    (["--seed", "-4"], "seed must be a non-negative integer"),
+    (["--vehicles", "900"], "do not fit"),
+    (["--lane-width", "1.0"], "must exceed vehicle_width_m"),
+    (["--course-length", "-10"], "course_length_m must be positive"),
+    (["--vehicle-speed", "40"], "must be below ego_max_speed_mps"),
+    (["--traffic", "chaos"], "unknown traffic mode"),
+    (["--episodes", "many"], "invalid int value"),
+])
+def test_bad_input_exits_2_and_writes_nothing(changes, message, tmp_path, capsys):
+    out = tmp_path / "bad"
+    assert main(["generate", "--out", str(out), "--no-progress", *changes]) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err
+    assert len(err.splitlines()) == 1
+    assert not out.exists()
+
+
+def test_output_holding_another_dataset_is_refused_and_left_alone(tmp_path, capsys):
+    out = tmp_path / "taken"
+    base = ["generate", "--styles", "aggressive", "--episodes", "1", "--workers", "1",
+            "--no-progress", *SMALL_ARGS, "--out", str(out)]
+    assert main([*base, "--seed", "1"]) == 0
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    capsys.readouterr()
+    assert main([*base, "--seed", "2"]) == 2
+    assert "holds another dataset" in capsys.readouterr().err
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "notes.txt").write_text("mine")
+    assert main([*base[:-1], str(other)]) == 2
+    assert [p.name for p in other.iterdir()] == ["notes.txt"]
+
+
+def test_aggressive_and_evasive_demonstrations_differ_measurably(tmp_path):
+    tables = []
+    for family in ("rule", "potential"):
+        config = batch.GenerateConfig(styles=("aggressive", "evasive"),
+                                      controller=family, episodes=3, seed=21,
+                                      workers=2)
+        ds = batch.generate(config, tmp_path / family).dataset
+        assert (ds.episodes["status"] == "ok").all()
+        m = episode_metrics(ds.trajectories).merge(
+            ds.episodes[["episode_id", "style", "n_collisions"]], on="episode_id")
+        m["controller"] = family
+        tables.append(m)
+    metrics = pd.concat(tables, ignore_index=True)
+    summary = metrics.groupby(["controller", "style"]).agg(
+        min_distance_m=("min_distance_m", "mean"),
+        mean_nearest_m=("mean_nearest_distance_m", "mean"),
+        min_same_lane_gap_m=("min_same_lane_gap_m", "mean"),
+        close_share=("close_share", "mean"),
+        cut_ins=("n_cut_ins", "sum"),
+        min_cut_in_gap_m=("min_cut_in_gap_m", "min"),
+        mean_speed_mps=("mean_speed_mps", "mean"),
+        collisions=("n_collisions", "sum"))
+    print("\n" + summary.round(2).to_string())
+    for family in ("rule", "potential"):
+        agg, eva = summary.loc[(family, "aggressive")], summary.loc[(family, "evasive")]
+        # aggressive drivers come closer to the other cars ...
+        assert agg["min_same_lane_gap_m"] < 0.5 * eva["min_same_lane_gap_m"]
+        assert agg["close_share"] > eva["close_share"] == 0.0
+        # ... and cut in close in front of cars; evasive ones never cut in close
+        assert agg["cut_ins"] >= 1 and agg["min_cut_in_gap_m"] < 10.0
+        assert eva["cut_ins"] == 0 or eva["min_cut_in_gap_m"] >= 10.0

@@ -7,6 +7,7 @@ import importlib
 
 #: experiment name -> module in ``analysis.experiments`` (``add_arguments``, ``run``)
 EXPERIMENTS: dict[str, str] = {}
+EXPERIMENTS["driving-grid"] = "analysis.experiments.driving_grid"
 
 
 def register(sub: argparse._SubParsersAction) -> None:

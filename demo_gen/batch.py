@@ -257,9 +257,12 @@ class BatchSummary:
 
 
 def _mp_context() -> multiprocessing.context.BaseContext:
-    methods = multiprocessing.get_all_start_methods()
-    return multiprocessing.get_context("forkserver" if "forkserver" in methods
-                                       else "spawn")
+    if "forkserver" in multiprocessing.get_all_start_methods():
+        ctx = multiprocessing.get_context("forkserver")
+        # workers fork from a server that has imported the episode code already
+        ctx.set_forkserver_preload(["demo_gen.batch", "demo_gen.sumo_backend"])
+        return ctx
+    return multiprocessing.get_context("spawn")
 
 
 def _run_local(tasks: list[EpisodeTask], workers: int

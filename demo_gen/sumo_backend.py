@@ -35,7 +35,6 @@ from __future__ import annotations
 import contextlib
 import io
 import logging
-import math
 import os
 import tempfile
 from dataclasses import dataclass
@@ -183,6 +182,7 @@ def _drive(ls, tc, params: ScenarioParams, controller: Controller,
     road = Road(N_LANES, params.lane_width_m, params.course_length_m)
     y_shift = N_LANES * params.lane_width_m
     variables = (tc.VAR_POSITION, tc.VAR_ANGLE, tc.VAR_SPEED, tc.VAR_LANE_INDEX)
+    pos, ang, spd, lan = variables
     ls.simulationStep()  # inserts every vehicle at its place (t = 0)
     ids = ls.vehicle.getIDList()
     expected = len(files.traffic.vehicle_ids) + 1
@@ -214,23 +214,18 @@ def _drive(ls, tc, params: ScenarioParams, controller: Controller,
             break
         vids = list(results)
         n = len(vids)
+        raw = np.array([(*r[pos], r[ang], r[spd], r[lan])
+                        for r in results.values()], dtype=float).reshape(n, 5)
+        dims = np.array([sizes[v] for v in vids], dtype=float).reshape(n, 2)
+        length, width = dims[:, 0], dims[:, 1]
+        heading = np.radians(90.0 - raw[:, 2])
         state = np.empty((n, 4))
-        lane = np.empty(n, dtype=np.int64)
-        length = np.empty(n)
-        width = np.empty(n)
-        for i, vid in enumerate(vids):
-            r = results[vid]
-            fx, fy = r[tc.VAR_POSITION]
-            heading = math.radians(90.0 - r[tc.VAR_ANGLE])
-            ln, wd = sizes[vid]
-            half = ln / 2
-            state[i, 0] = fx - half * math.cos(heading)
-            state[i, 1] = fy - half * math.sin(heading) + y_shift
-            state[i, 2] = r[tc.VAR_SPEED]
-            state[i, 3] = heading
-            lane[i] = r[tc.VAR_LANE_INDEX]
-            length[i], width[i] = ln, wd
-        is_ego = np.fromiter((v == EGO_ID for v in vids), dtype=bool, count=n)
+        state[:, 0] = raw[:, 0] - length / 2 * np.cos(heading)
+        state[:, 1] = raw[:, 1] - length / 2 * np.sin(heading) + y_shift
+        state[:, 2] = raw[:, 3]
+        state[:, 3] = heading
+        lane = raw[:, 4].astype(np.int64)
+        is_ego = np.array([v == EGO_ID for v in vids], dtype=bool)
         recorder.add(t, vids, is_ego, state, lane, length, width)
         e = int(np.flatnonzero(is_ego)[0])
         last_x = float(state[e, 0])

@@ -61,20 +61,19 @@ def lane_gaps(obs: Observation) -> LaneGaps:
     occ = occupied_lanes(others.y_m, others.width_m, road.lane_width_m, n_lanes)
     gap_front = (others.x_m - others.length_m / 2) - (ego.x_m + ego.length_m / 2)
     gap_rear = (ego.x_m - ego.length_m / 2) - (others.x_m + others.length_m / 2)
-    is_ahead = others.x_m >= ego.x_m
-    for lane in range(n_lanes):
-        sel = occ[:, lane]
-        front = sel & is_ahead
-        if front.any():
-            idx = np.flatnonzero(front)
-            j = idx[np.argmin(gap_front[idx])]
-            ahead[lane], ahead_i[lane] = gap_front[j], j
-            ahead_v[lane] = others.speed_mps[j]
-        back = sel & ~is_ahead
-        if back.any():
-            idx = np.flatnonzero(back)
-            j = idx[np.argmin(gap_rear[idx])]
-            behind[lane], behind_v[lane] = gap_rear[j], others.speed_mps[j]
+    is_ahead = (others.x_m >= ego.x_m)[:, None]
+    front = np.where(occ & is_ahead, gap_front[:, None], INF)  # [n, n_lanes]
+    back = np.where(occ & ~is_ahead, gap_rear[:, None], INF)
+    j_front = np.argmin(front, axis=0)
+    j_back = np.argmin(back, axis=0)
+    lanes = np.arange(n_lanes)
+    ahead = front[j_front, lanes]
+    behind = back[j_back, lanes]
+    has_front = np.isfinite(ahead)
+    has_back = np.isfinite(behind)
+    ahead_v = np.where(has_front, others.speed_mps[j_front], INF)
+    ahead_i = np.where(has_front, j_front, -1).astype(np.int64)
+    behind_v = np.where(has_back, others.speed_mps[j_back], 0.0)
     return LaneGaps(ahead, ahead_v, ahead_i, behind, behind_v)
 
 

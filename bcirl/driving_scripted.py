@@ -61,9 +61,9 @@ class ScriptedConfig:
         dt_s: duration of a step [s].
     """
 
-    n_cells: int = 40
+    n_cells: int = 50
     n_lanes: int = 5
-    n_vehicles: int = 7
+    n_vehicles: int = 12
     min_speed: float = 0.2
     max_speed: float = 0.5
     max_steps: int | None = None
@@ -139,59 +139,63 @@ def _normalised(p: np.ndarray, scene: _Scene) -> np.ndarray:
     return p / p.sum()
 
 
+def _near(q: _Scene, d: int) -> bool:
+    """A vehicle near the ego's lane ``+ d``: within two cells behind to four ahead."""
+    return bool(q.cars(d, -2, 4))
+
+
 def _aggressive(q: _Scene) -> np.ndarray:
-    p = np.array([0.88, 0.02, 0.03, 0.03, 0.02, 0.02])
     cut = [d for d in (1, -1)
            if q.on_road(d) and q.cars(d, -2, -1) and not q.cars(d, 0, 1)]
-    if cut:
-        p = np.array([0.10, 0.01, 0.0, 0.0, 0.02, 0.02])
+    if cut:  # just overtook a car in an adjacent lane: cut in in front of it
+        p = np.array([0.06, 0.01, 0.0, 0.0, 0.02, 0.02])
         for d in cut:
-            p[_DIAG[d]] = 0.85 / len(cut)
+            p[_DIAG[d]] = 0.89 / len(cut)
         return _normalised(p, q)
-    if q.cars(0, 1, 2):
-        free = [d for d in (1, -1) if q.on_road(d) and not q.cars(d, 0, 2)]
+    if q.cars(0, 1, 2):  # blocked: overtake closely on a free side
+        free = [d for d in (1, -1) if q.on_road(d) and not q.cars(d, 1, 1)]
         if free:
-            p = np.array([0.10, 0.05, 0.0, 0.0, 0.02, 0.02])
+            p = np.array([0.06, 0.02, 0.0, 0.0, 0.01, 0.01])
             for d in free:
-                p[_DIAG[d]] = 0.81 / len(free)
+                p[_DIAG[d]] = 0.90 / len(free)
         else:
-            p = np.array([0.25, 0.65, 0.03, 0.03, 0.02, 0.02])
+            p = np.array([0.30, 0.60, 0.03, 0.03, 0.02, 0.02])
         return _normalised(p, q)
     towards = [d for d in (1, -1) if q.on_road(d) and q.cars(2 * d, 1, 6)
-               and not q.cars(d, -1, 2)]
-    if towards:
-        p = np.array([0.55, 0.02, 0.0, 0.0, 0.02, 0.02])
+               and not q.cars(d, -2, 6) and not q.cars(0, 1, 6)]
+    if towards:  # steer next to a car ahead so as to pass it closely
+        p = np.array([0.60, 0.02, 0.0, 0.0, 0.0, 0.0])
         for d in towards:
-            p[_DIAG[d]] = 0.39 / len(towards)
-    return _normalised(p, q)
+            p[_DIAG[d]] = 0.38 / len(towards)
+        return _normalised(p, q)
+    return _normalised(np.array([0.94, 0.01, 0.02, 0.02, 0.005, 0.005]), q)
 
 
 def _danger(q: _Scene, d: int) -> float:
-    """Cars near lane ``lane + d`` (own lane counts double)."""
+    """Vehicles near lane ``lane + d`` (in it count double)."""
     return 2.0 * q.cars(d, -2, 5) + q.cars(d - 1, -2, 5) + q.cars(d + 1, -2, 5)
 
 
 def _evasive(q: _Scene) -> np.ndarray:
+    if not (_near(q, 0) or _near(q, 1) or _near(q, -1)):
+        return _normalised(np.array([0.92, 0.04, 0.01, 0.01, 0.01, 0.01]), q)
     here = _danger(q, 0)
-    if here == 0:
-        return _normalised(np.array([0.90, 0.04, 0.015, 0.015, 0.015, 0.015]), q)
     sides = [(_danger(q, d), d) for d in (1, -1) if q.on_road(d)]
-    better = [d for dg, d in sides if dg < here]
-    if better:
-        best = min(_danger(q, d) for d in better)
-        best_sides = [d for d in better if _danger(q, d) == best]
-        p = np.array([0.15, 0.04, 0.0, 0.0, 0.0, 0.0])
+    best = min((dg for dg, _ in sides), default=np.inf)
+    if best < here:  # move away, towards the adjacent lane with the fewest cars
+        best_sides = [d for dg, d in sides if dg == best]
+        p = np.array([0.06, 0.04, 0.0, 0.0, 0.0, 0.0])
         for d in best_sides:
-            p[_DIAG[d]] = 0.64 / len(best_sides)
-            p[_HARD[d]] = 0.17 / len(best_sides)
+            p[_DIAG[d]] = 0.70 / len(best_sides)
+            p[_HARD[d]] = 0.20 / len(best_sides)
         return _normalised(p, q)
-    if q.cars(0, 1, 3):
-        return _normalised(np.array([0.25, 0.67, 0.02, 0.02, 0.02, 0.02]), q)
+    if q.cars(0, 1, 4) or q.cars(1, 0, 2) or q.cars(-1, 0, 2):  # hang back
+        return _normalised(np.array([0.12, 0.84, 0.01, 0.01, 0.01, 0.01]), q)
     return _normalised(np.array([0.85, 0.09, 0.015, 0.015, 0.015, 0.015]), q)
 
 
 def _passive(q: _Scene) -> np.ndarray:
-    if q.cars(0, 1, 2):
+    if q.cars(0, 1, 2):  # follow the slower car; rarely overtake it
         p = np.array([0.12, 0.80, 0.0, 0.0, 0.0, 0.0])
         free = [d for d in (1, -1) if q.on_road(d) and not q.cars(d, -1, 2)]
         for d in free or [1, -1]:

@@ -23,8 +23,8 @@ duplicated. The manifest holds the data-defining settings only (not ``workers``
 or ``executor``), so a batch may be resumed with other ones.
 
 Simulators are a dispatch table (:data:`SIMULATORS`: name -> backend module with
-``run_episode(params, controller, seed)`` and ``limits_for(params)``); only
-``sumo`` exists so far.
+``run_episode(params, controller, seed)`` and ``limits_for(params)``): ``sumo``
+and ``highway-env``.
 """
 
 from __future__ import annotations
@@ -52,7 +52,8 @@ from sumo_scenarios import ScenarioParams
 logger = logging.getLogger(__name__)
 
 #: Simulator name -> backend module (a clean dispatch point for highway-env).
-SIMULATORS: dict[str, str] = {"sumo": "demo_gen.sumo_backend"}
+SIMULATORS: dict[str, str] = {"sumo": "demo_gen.sumo_backend",
+                              "highway-env": "demo_gen.highway_backend"}
 #: Simulators the command line knows but that have no backend yet.
 PLANNED_SIMULATORS = ("highway-env",)
 EXECUTORS = ("local", "ray")

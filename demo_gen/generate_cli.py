@@ -33,7 +33,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("generate", help="generate labelled driving demonstrations",
                        description=__doc__,
                        formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--sim", default="sumo", help="simulator: sumo (highway-env: later)")
+    p.add_argument("--sim", default="sumo", help="simulator: sumo | highway-env")
     p.add_argument("--styles", default="aggressive,evasive",
                    help="comma-separated styles: aggressive, evasive, passive")
     p.add_argument("--controller", default="rule", help="controller family: rule | "

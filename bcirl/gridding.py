@@ -214,6 +214,8 @@ def grid_dataset(
     """
     feature_names(feature_set)  # validates the name
     trajectories, episodes = dataset.trajectories, dataset.episodes
+    if isinstance(trajectories, pd.DataFrame) and trajectories.empty:
+        raise ValueError("no demonstrations: the dataset has no trajectory rows")
     _check_tables(trajectories, episodes)
     if grid is not None:
         n_lanes = grid.n_lanes

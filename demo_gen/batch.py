@@ -22,6 +22,10 @@ running the same batch again (equal manifest) skips them, so nothing is
 duplicated. The manifest holds the data-defining settings only (not ``workers``
 or ``executor``), so a batch may be resumed with other ones.
 
+Worker processes start from a forkserver (or by spawn), which imports the
+caller's ``__main__`` module again: a script that calls :func:`generate` needs the
+usual ``if __name__ == "__main__":`` guard (the ``bcirl`` command has it).
+
 Simulators are a dispatch table (:data:`SIMULATORS`: name -> backend module with
 ``run_episode(params, controller, seed)`` and ``limits_for(params)``): ``sumo``
 and ``highway-env``.

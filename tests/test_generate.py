@@ -181,7 +181,6 @@ def test_generate_cli_writes_a_dataset_and_resumes_a_finished_one(tmp_path, caps
     (["--controller", "neural"], "unknown controller 'neural'"),
     (["--controller", "demo_gen.controllers.testing:flaky"], "unknown controller"),
     (["--sim", "carla"], "unknown simulator 'carla'"),
-    (["--sim", "highway-env"], "'highway-env' is not available yet"),
     (["--executor", "dask"], "unknown executor"),
     (["--episodes", "0"], "episodes must be a positive integer"),
     (["--workers", "-1"], "workers must be a positive integer"),
@@ -250,3 +249,15 @@ def test_aggressive_and_evasive_demonstrations_differ_measurably(tmp_path):
         # ... and cut in close in front of cars; evasive ones never cut in close
         assert agg["cut_ins"] >= 1 and agg["min_cut_in_gap_m"] < 10.0
         assert eva["cut_ins"] == 0 or eva["min_cut_in_gap_m"] >= 10.0
+
+
+def test_ordinary_sumo_drivers_react_instead_of_keeping_their_speed(tmp_path):
+    scenario = ScenarioParams(course_length_m=400.0, n_vehicles=6, time_limit_s=40.0,
+                              traffic="sumo")
+    ds = batch.generate(_config(styles=("aggressive",), episodes=1, workers=1,
+                                scenario=scenario), tmp_path / "drivers").dataset
+    assert (ds.episodes["status"] == "ok").all()
+    others = ds.trajectories[~ds.trajectories["is_ego"]]
+    # Krauss drivers with imperfection: speeds vary around (below) the desired one
+    assert others["speed"].std() > 0.1
+    assert others["speed"].max() <= 20.0 + 1e-6

@@ -261,3 +261,22 @@ def test_ordinary_sumo_drivers_react_instead_of_keeping_their_speed(tmp_path):
     # Krauss drivers with imperfection: speeds vary around (below) the desired one
     assert others["speed"].std() > 0.1
     assert others["speed"].max() <= 20.0 + 1e-6
+
+
+def test_collisions_are_counted_from_sumo_once_per_car_hit(tmp_path):
+    scenario = ScenarioParams(course_length_m=400.0, n_vehicles=20, time_limit_s=40.0)
+    blind = "demo_gen.controllers.testing:straight_ahead"
+    ds = batch.generate(_config(controller=blind, styles=("aggressive",), episodes=2,
+                                workers=1, scenario=scenario), tmp_path / "ram").dataset
+    traj = ds.trajectories
+    for _, row in ds.episodes.iterrows():
+        rows = traj[traj["episode_id"] == row["episode_id"]]
+        ego = rows[rows["is_ego"]].set_index("t")
+        assert (ego["lane"] == 2).all()
+        others = rows[~rows["is_ego"] & (rows["lane"] == 2)].join(
+            ego[["x"]].rename(columns={"x": "x_ego"}), on="t")
+        passed = others.groupby("vehicle_id").apply(
+            lambda g: bool((g["x_ego"] > g["x"]).any()), include_groups=False)
+        assert passed.sum() >= 1
+        # the blind ego drives through every car of its lane it catches up with
+        assert row["n_collisions"] == passed.sum()

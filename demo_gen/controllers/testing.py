@@ -43,3 +43,20 @@ def flaky(style: str, rng: np.random.Generator, limits: VehicleLimits):
     if style == FAILING_STYLE:
         return RaisingController(style, rng, limits)
     return RuleController(style, rng, limits)
+
+
+class StraightAhead:
+    """Drives at top speed straight along its lane, blind to the other cars."""
+
+    def __init__(self, style: str, rng: np.random.Generator,
+                 limits: VehicleLimits) -> None:
+        self.limits = limits
+
+    def act(self, obs: Observation) -> Command:
+        """Full acceleration, no lateral motion."""
+        return Command(self.limits.max_accel_mps2, 0.0)
+
+
+def straight_ahead(style: str, rng: np.random.Generator, limits: VehicleLimits):
+    """Factory of :class:`StraightAhead` (collides with every car in its lane)."""
+    return StraightAhead(style, rng, limits)

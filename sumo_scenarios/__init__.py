@@ -31,8 +31,9 @@ that every car is met. More vehicles than fit the zone is an impossible scenario
 (``ValueError``).
 
 Episode end: the episode ends with status ``ok`` when the ego reaches the far end
-(SUMO removes it on arrival); if ``time_limit_s`` passes first, it also ends with
-status ``ok`` and the backend records ``reached_goal = False`` in its result.
+(SUMO removes it on arrival); if ``time_limit_s`` passes first, the batch records
+it with status ``failed`` and a ``failure_reason`` starting with ``"time limit"``,
+and keeps its trajectory (see :mod:`demo_gen.sumo_backend`).
 """
 
 from __future__ import annotations

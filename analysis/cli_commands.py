@@ -1,4 +1,4 @@
-"""Subcommands of ``analysis``: ``report`` (``analysis.report_cli``) and ``reproduce``."""
+"""Subcommands of ``analysis``: ``report`` and ``reproduce``."""
 
 from __future__ import annotations
 

@@ -303,11 +303,11 @@ class NonparametricBCIRL(_Base):
     One more choice where Algorithm 1 is loose: the CRP prior of demonstration
     ``i`` uses the counts *without* ``i`` (lines 15-17 remove it before it is
     reseated), i.e. ``p_j = nc_j^{-i} / (n - 1 + alpha)`` and ``alpha / (n - 1
-    + alpha)`` for the fresh cluster (Eq. 11), updated as the sweep goes. As
-    in Neal's (2000) Algorithm 8, a cluster that ``i`` held alone is not
-    discarded when ``i`` is removed: it stays on offer as a new cluster,
-    sharing the mass ``alpha`` with the fresh draw. A cluster that empties
-    during the sweep is removed at once.
+    + alpha)`` for the fresh cluster (Eq. 11), updated as the sweep goes. A
+    cluster that ``i`` held alone is therefore empty while ``i`` is reseated
+    and is removed unless ``i`` returns to it; keeping it on offer instead (as
+    Neal's Algorithm 8 does with integrated likelihoods) lets a reward fitted
+    to that one demonstration hold on to it, so spurious singletons survive.
 
     Args:
         alpha: CRP concentration (paper: 3; 3..10 behave alike).
@@ -318,6 +318,10 @@ class NonparametricBCIRL(_Base):
             multi-) step update"); each costs one forward pass per seated demo.
         prior_scale: standard deviation of a fresh cluster's weights,
             ``theta_new ~ N(0, prior_scale^2 I)``.
+        map_prior: also use the fresh-cluster prior ``N(0, prior_scale^2 I)``
+            in the M-step (MAP instead of maximum-likelihood rewards), which
+            keeps clusters of few demonstrations from over-fitting them. The
+            paper's algorithm is ``False``.
         max_iter: iteration budget.
         tol: gradient threshold of the stopping rule (per step, inf-norm).
         loglik_tol: also stop when the mean log-likelihood changed by less than
@@ -334,6 +338,7 @@ class NonparametricBCIRL(_Base):
         n_bootstrap: int = 1,
         n_steps: int = 1,
         prior_scale: float = 1.0,
+        map_prior: bool = False,
         max_iter: int = 100,
         tol: float = 1e-3,
         loglik_tol: float = 1e-4,
@@ -345,6 +350,7 @@ class NonparametricBCIRL(_Base):
         self.n_bootstrap = n_bootstrap
         self.n_steps = n_steps
         self.prior_scale = prior_scale
+        self.map_prior = map_prior
         self.max_iter = max_iter
         self.tol = tol
         self.loglik_tol = loglik_tol
@@ -393,23 +399,19 @@ class NonparametricBCIRL(_Base):
             loglik = ev.loglik.reshape(n, m + 1)
             seat = np.hstack([seat, np.zeros((n, 1))])
             counts = seat.sum(axis=0)
-            alive = np.ones(m + 1, dtype=bool)
             for i in rng.permutation(n):  # lines 10-19
                 counts -= seat[i]
-                # Eq. 11 with leave-one-out counts; empty-but-alive clusters (the
-                # fresh one, and i's own if i sat alone) share the mass alpha.
-                aux = alive & (counts <= _EMPTY)
-                prior = np.where(alive, np.maximum(counts, 0.0), 0.0)
-                if aux.any():
-                    prior[aux] = self.alpha / aux.sum()
+                # Eq. 11 with leave-one-out counts: a cluster that held i alone
+                # is empty now and no longer on offer; the fresh one has alpha.
+                prior = np.maximum(counts, 0.0)
+                if prior[m] <= _EMPTY:
+                    prior[m] = self.alpha
                 with np.errstate(divide="ignore"):
                     logp = np.log(prior) + loglik[i]
                 post = np.exp(logp - logsumexp(logp))
                 draws = rng.choice(m + 1, size=self.n_bootstrap, p=post)
                 seat[i] = np.bincount(draws, minlength=m + 1) / self.n_bootstrap
                 counts += seat[i]
-                alive &= counts > _EMPTY
-                alive[m] = True  # the fresh cluster stays on offer all sweep
             keep = counts > _EMPTY  # line 19: nc.sparsify()
             cand, seat, loglik = cand[keep], seat[:, keep], loglik[:, keep]
             sizes = seat.sum(axis=0)
@@ -422,6 +424,8 @@ class NonparametricBCIRL(_Base):
                 grad = np.zeros_like(cand)
                 diff = phi_demo[pair_i] - ev_fe.feature_expectation
                 np.add.at(grad, pair_j, seat[pair_i, pair_j][:, None] * diff)
+                if self.map_prior:  # gradient of log N(theta; 0, prior_scale^2 I)
+                    grad -= thetas / self.prior_scale**2
                 grad /= sizes[:, None] * mean_h
                 thetas = thetas + self.learning_rate * grad  # erratum 1: ascent
                 if step == 0:

@@ -110,9 +110,9 @@ class PotentialParams:
 #: Nominal parameters of each style.
 POTENTIAL_STYLES: dict[str, PotentialParams] = {
     "aggressive": PotentialParams(
-        goal_slope_mps=30.0, car_amplitude=60.0, sigma_x_ahead_m=8.0,
-        sigma_x_behind_m=4.0, sigma_y_m=1.2, front_amplitude=50.0,
-        front_offset_m=9.0, sigma_front_x_m=5.0, sigma_front_y_m=2.5),
+        goal_slope_mps=30.0, car_amplitude=120.0, sigma_x_ahead_m=8.0,
+        sigma_x_behind_m=4.0, sigma_y_m=1.6, front_amplitude=50.0,
+        front_offset_m=12.0, sigma_front_x_m=4.0, sigma_front_y_m=2.5),
     "evasive": PotentialParams(
         goal_slope_mps=28.0, car_amplitude=900.0, sigma_x_ahead_m=30.0,
         sigma_x_behind_m=15.0, sigma_y_m=2.6),

@@ -241,7 +241,8 @@ class RuleController:
         lane = int(road.lane_of(ego.y_m))
         if self._target_lane is None:
             self._target_lane = lane
-        settled = abs(ego.y_m - float(road.lane_center(self._target_lane))) < 0.4
+        offset = abs(ego.y_m - float(road.lane_center(self._target_lane)))
+        settled = offset < 0.4 + p.side_clearance_m  # (within its side shift)
         if settled:  # decide only once the last lane change is done
             self._target_lane = self._choose_lane(obs, gaps, self._target_lane)
         target = self._target_lane

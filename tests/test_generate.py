@@ -85,6 +85,8 @@ def test_same_seed_same_data_whatever_the_workers(local_two_workers, tmp_path):
 @pytest.mark.ray
 def test_ray_executor_gives_the_same_data(local_two_workers, tmp_path):
     ray = pytest.importorskip("ray")
+    if ray.is_initialized():  # another test's instance
+        ray.shutdown()
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
     try:
         ds = batch.generate(_config(executor="ray"), tmp_path / "ray").dataset

@@ -9,6 +9,7 @@ import importlib
 EXPERIMENTS: dict[str, str] = {}
 EXPERIMENTS["gridworld"] = "analysis.experiments.gridworld"
 EXPERIMENTS["driving-grid"] = "analysis.experiments.driving_grid"
+EXPERIMENTS["cross-sim"] = "analysis.experiments.cross_sim"
 
 
 def register(sub: argparse._SubParsersAction) -> None:

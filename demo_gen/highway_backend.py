@@ -315,6 +315,7 @@ def _highway() -> dict[str, Any]:
                                                                width)],
                 0.0, params.ego_start_speed_mps)
             _shape(ego, params, EGO_ID)
+            ego.color = (50, 200, 0)
             self.controlled_vehicles = [ego]
             self.road.vehicles.append(ego)
             for vid, lane, x, v in zip(self.traffic.vehicle_ids, self.traffic.lane,
@@ -470,7 +471,7 @@ def _drive(env: Any, params: ScenarioParams, controller: Controller,
         e = int(np.flatnonzero(is_ego)[0])
         last_x = float(x[e])
         if frame_at_s is not None and frame is None and t >= frame_at_s - 1e-9:
-            frame = np.asarray(env.render(), dtype=np.uint8).copy()
+            frame = _render(env)
         if steps >= params.max_steps:
             break
         other = ~is_ego
@@ -505,6 +506,19 @@ def _drive(env: Any, params: ScenarioParams, controller: Controller,
     n_ego = int(columns["is_ego"].sum())
     return EpisodeResult(columns, n_ego, n_collisions, reached, last_x,
                          float(round(steps * dt, 9)), frame)
+
+
+def _render(env: Any) -> np.ndarray:
+    """Render the current state offscreen as an RGB array.
+
+    highway-env's viewer draws nothing when ``SDL_VIDEODRIVER`` is ``dummy``;
+    with offscreen rendering it needs no display, so the viewer is enabled
+    again after it was created headless.
+    """
+    if env.viewer is None:
+        env.render()
+    env.viewer.enabled = True
+    return np.asarray(env.render(), dtype=np.uint8).copy()
 
 
 def render_frame(params: ScenarioParams, controller: Controller, seed: int,

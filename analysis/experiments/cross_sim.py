@@ -1,0 +1,396 @@
+"""Cross-simulator check: do clusters learned in SUMO transfer to highway-env?
+
+For each controller family (``rule``, ``potential``) the same styles are
+demonstrated in SUMO and in highway-env (:func:`demo_gen.batch.generate`, the
+same scenario parameters, seed and controllers, so episode ``k`` meets the same
+traffic in both). Then, in each direction ``train -> test``:
+
+1. Nonparametric BCIRL (and the MaxEnt baseline) is fitted to the ``train``
+   simulator's demonstrations (:func:`bcirl.runs.fit_gridded`, saved as a run
+   folder with :func:`bcirl.runs.save_run`);
+2. the ``test`` simulator's demonstrations are gridded like the run
+   (:func:`bcirl.runs.grid_like_run`, the run's grid and decision interval) and
+   classified by their posterior over the run's clusters
+   (:func:`bcirl.runs.cluster_posterior`, the machinery of ``bcirl classify``);
+3. each cluster is mapped to the majority style of its ``train``
+   demonstrations (MAP labels; a cluster no train demonstration has is
+   ``unmapped`` and counts as wrong), and the *accuracy* is the share of
+   ``test`` demonstrations whose mapped style is their true style.
+
+The *purity* of each fit on its own simulator is reported too (the
+"highway-env alone" figure is the purity of the highway-env fit).
+
+Output folder ``OUT`` (must not exist or be empty): ``report.md``,
+``summary.json``, ``accuracy.csv`` (one row per controller and direction),
+``confusion/<controller>_<train>-to-<test>.csv`` (true style x predicted
+cluster, with the mapped style), ``datasets/<sim>-<controller>/`` and
+``runs/<controller>-<train>/`` (run folders ``bcirl report`` and
+``bcirl classify`` read), ``figures/highway_frame.png`` (a highway-env frame).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import shutil
+import tempfile
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+log = logging.getLogger(__name__)
+
+SIMS: tuple[str, ...] = ("sumo", "highway-env")
+UNMAPPED = "unmapped"
+
+
+@dataclass(frozen=True)
+class CrossSimConfig:
+    """Resolved configuration of ``bcirl reproduce cross-sim``.
+
+    Attributes:
+        out: results folder.
+        seed: batch seed of the demonstrations (fits use ``seed + 1``).
+        styles: demonstrated styles.
+        controllers: controller families, each checked on its own.
+        n_per_style: demonstrations per style and simulator.
+        course_length_m: course length of both simulators [m].
+        n_vehicles: other vehicles per episode.
+        features: gridding feature set (``paper`` or ``rich``).
+        alpha: CRP concentration.
+        learning_rate: gradient step of BCIRL and MaxEnt.
+        max_iter: iteration budget of every fit.
+        workers: generation worker processes.
+    """
+
+    out: str = "results/cross-sim"
+    seed: int = 0
+    styles: tuple[str, ...] = ("aggressive", "evasive")
+    controllers: tuple[str, ...] = ("rule", "potential")
+    n_per_style: int = 10
+    course_length_m: float = 400.0
+    n_vehicles: int = 10
+    features: str = "rich"
+    alpha: float = 1.0
+    learning_rate: float = 0.5
+    max_iter: int = 40
+    workers: int = 2
+
+    def scenario(self) -> Any:
+        """The scenario parameters of both simulators (``ValueError`` if bad)."""
+        from sumo_scenarios import ScenarioParams
+
+        return ScenarioParams(course_length_m=float(self.course_length_m),
+                              n_vehicles=int(self.n_vehicles))
+
+    def validate(self) -> None:
+        """Raise ``ValueError`` naming the first impossible setting."""
+        from bcirl.driving import FEATURE_SETS
+        from demo_gen.controllers import CONTROLLERS, STYLES
+
+        if len(self.styles) < 2:
+            raise ValueError("cross-sim needs at least two styles")
+        for style in self.styles:
+            if style not in STYLES:
+                raise ValueError(f"unknown style {style!r} "
+                                 f"(choose from {', '.join(STYLES)})")
+        if not self.controllers:
+            raise ValueError("no controllers given")
+        for name in self.controllers:
+            if name not in CONTROLLERS:
+                raise ValueError(f"unknown controller {name!r} "
+                                 f"(choose from {', '.join(sorted(CONTROLLERS))})")
+        if len(set(self.styles)) != len(self.styles) or len(
+                set(self.controllers)) != len(self.controllers):
+            raise ValueError("each style and controller may be named once")
+        if self.features not in FEATURE_SETS:
+            raise ValueError(f"unknown feature set {self.features!r}")
+        for name in ("n_per_style", "max_iter", "workers"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"{name.replace('_', '-')} must be >= 1")
+        if self.seed < 0:
+            raise ValueError("seed must be >= 0")
+        for name in ("alpha", "learning_rate"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0")
+        self.scenario()
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``bcirl reproduce cross-sim``."""
+    d = CrossSimConfig()
+    parser.add_argument("--out", default=d.out, help="results folder (new or empty)")
+    parser.add_argument("--seed", type=int, default=d.seed, help="random seed")
+    parser.add_argument("--styles", default=",".join(d.styles),
+                        help="comma-separated styles (aggressive,evasive[,passive])")
+    parser.add_argument("--controllers", default=",".join(d.controllers),
+                        help="comma-separated controller families (rule,potential)")
+    parser.add_argument("--n-per-style", type=int, default=d.n_per_style,
+                        help="demonstrations per style and simulator")
+    parser.add_argument("--course-length", type=float, default=d.course_length_m,
+                        help="course length of both simulators [m]")
+    parser.add_argument("--vehicles", type=int, default=d.n_vehicles,
+                        help="other vehicles per episode")
+    parser.add_argument("--features", default=d.features, help="paper or rich")
+    parser.add_argument("--alpha", type=float, default=d.alpha,
+                        help="CRP concentration")
+    parser.add_argument("--lr", type=float, default=d.learning_rate,
+                        help="learning rate")
+    parser.add_argument("--max-iter", type=int, default=d.max_iter,
+                        help="iteration budget per fit")
+    parser.add_argument("--workers", type=int, default=d.workers,
+                        help="generation worker processes")
+
+
+def _names(text: str) -> tuple[str, ...]:
+    return tuple(s.strip() for s in str(text).split(",") if s.strip())
+
+
+def config_from_args(args: argparse.Namespace) -> CrossSimConfig:
+    """The resolved config of the parsed arguments (validated)."""
+    config = CrossSimConfig(
+        out=args.out, seed=args.seed, styles=_names(args.styles),
+        controllers=_names(args.controllers), n_per_style=args.n_per_style,
+        course_length_m=args.course_length, n_vehicles=args.vehicles,
+        features=args.features, alpha=args.alpha, learning_rate=args.lr,
+        max_iter=args.max_iter, workers=args.workers)
+    config.validate()
+    return config
+
+
+def run(args: argparse.Namespace) -> int:
+    """Handler of ``bcirl reproduce cross-sim``; prints the accuracy table."""
+    summary = run_experiment(config_from_args(args))
+    print(json.dumps({"accuracy": summary["accuracy"], "purity": summary["purity"]},
+                     indent=1))
+    return 0
+
+
+# ---------------------------------------------------------------------------
+# The computation (pure functions over labels)
+
+
+def cluster_styles(train_styles: list[str], train_labels: np.ndarray,
+                   n_clusters: int) -> list[str]:
+    """Majority style of each cluster's train demonstrations.
+
+    Ties go to the style first in sorted order; a cluster without train
+    demonstrations is :data:`UNMAPPED`.
+
+    Args:
+        train_styles: ``N`` true styles of the train demonstrations.
+        train_labels: ``[N]`` their MAP clusters.
+        n_clusters: number of clusters ``m``.
+
+    Returns:
+        ``m`` style names.
+    """
+    table = pd.crosstab(pd.Series(np.asarray(train_labels), name="cluster"),
+                        pd.Series(list(train_styles), name="style"))
+    out = []
+    for j in range(n_clusters):
+        if j not in table.index or table.loc[j].sum() == 0:
+            out.append(UNMAPPED)
+            continue
+        counts = table.loc[j].sort_index()
+        out.append(str(counts.idxmax()))
+    return out
+
+
+def transfer_accuracy(test_styles: list[str], test_labels: np.ndarray,
+                      mapping: list[str]) -> float:
+    """Share of test demonstrations whose cluster maps to their own style."""
+    predicted = np.asarray([mapping[int(j)] for j in test_labels], dtype=object)
+    return float(np.mean(predicted == np.asarray(test_styles, dtype=object)))
+
+
+def confusion(test_styles: list[str], test_labels: np.ndarray, mapping: list[str],
+              styles: tuple[str, ...]) -> pd.DataFrame:
+    """Counts of true style (rows) x predicted cluster (columns ``c<j>:<style>``)."""
+    columns = [f"c{j}:{s}" for j, s in enumerate(mapping)]
+    table = pd.DataFrame(0, index=pd.Index(list(styles), name="true_style"),
+                         columns=columns, dtype=np.int64)
+    for style, j in zip(test_styles, test_labels, strict=True):
+        table.loc[style, columns[int(j)]] += 1
+    return table
+
+
+# ---------------------------------------------------------------------------
+# The experiment
+
+
+def _generate(config: CrossSimConfig, sim: str, controller: str, out: Path) -> Any:
+    from demo_gen import batch
+
+    gen = batch.GenerateConfig(sim=sim, styles=config.styles, controller=controller,
+                               episodes=config.n_per_style, seed=config.seed,
+                               scenario=config.scenario(), workers=config.workers)
+    t0 = time.perf_counter()
+    summary = batch.generate(gen, out)
+    log.info("%s/%s: %d episodes (%d failed) in %.1f s", sim, controller,
+             len(summary.dataset.episodes), summary.n_failed,
+             time.perf_counter() - t0)
+    return summary.dataset
+
+
+def _fit(config: CrossSimConfig, dataset: Any, dataset_dir: Path, run_dir: Path
+         ) -> tuple[Any, dict]:
+    from bcirl.gridding import grid_dataset
+    from bcirl.runs import fit_gridded, run_config, save_run
+
+    gridding = {"feature_set": config.features}
+    gridded = grid_dataset(dataset, **gridding)
+    outcome = fit_gridded(gridded, "nonparametric", alpha=config.alpha,
+                          seed=config.seed + 1, learning_rate=config.learning_rate,
+                          max_iter=config.max_iter)
+    saved = run_config(dataset_dir, gridding, gridded, outcome,
+                       experiment="cross-sim")
+    save_run(run_dir, outcome, saved)
+    return outcome, saved
+
+
+def _classify(outcome: Any, saved: dict, dataset: Any) -> tuple[np.ndarray, list]:
+    from bcirl.runs import cluster_posterior, grid_like_run
+
+    gridded = grid_like_run(saved, dataset)
+    if tuple(gridded.feature_names) != outcome.feature_names:
+        raise ValueError("test data gridded into other features than the run's")
+    post = cluster_posterior(gridded.batch, gridded.demos, outcome)
+    return np.argmax(post, axis=1), list(gridded.styles)
+
+
+def run_experiment(config: CrossSimConfig) -> dict[str, Any]:
+    """Generate, fit, classify across simulators and report; return the summary.
+
+    Raises:
+        ValueError: bad settings, or an output folder that holds something.
+    """
+    from analysis.metrics import purity
+    from bcirl.runs import check_run_dir_free
+
+    config.validate()
+    out = check_run_dir_free(config.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    work = Path(tempfile.mkdtemp(prefix=f".{out.name}.work-", dir=out.parent))
+    t_start = time.perf_counter()
+    try:
+        rows, tables, datasets = [], {}, {}
+        for controller in config.controllers:
+            for sim in SIMS:
+                path = work / "datasets" / f"{sim}-{controller}"
+                datasets[sim, controller] = (_generate(config, sim, controller, path),
+                                             out / "datasets" / path.name)
+            for train in SIMS:
+                dataset, final_dir = datasets[train, controller]
+                outcome, saved = _fit(config, dataset, final_dir,
+                                      work / "runs" / f"{controller}-{train}")
+                model = outcome.model
+                train_styles = list(outcome.styles)
+                mapping = cluster_styles(train_styles, model.labels, model.n_clusters)
+                for test in SIMS:
+                    test_labels, test_styles = _classify(
+                        outcome, saved, datasets[test, controller][0])
+                    row = {"controller": controller, "train_sim": train,
+                           "test_sim": test,
+                           "train_purity": purity(train_styles, model.labels),
+                           "accuracy": transfer_accuracy(test_styles, test_labels,
+                                                         mapping),
+                           "n_train": len(train_styles), "n_test": len(test_styles),
+                           "n_clusters": int(model.n_clusters),
+                           "cluster_styles": ",".join(mapping)}
+                    rows.append(row)
+                    tables[f"{controller}_{train}-to-{test}"] = confusion(
+                        test_styles, test_labels, mapping, config.styles)
+                    log.info("%s %s -> %s: accuracy %.3f", controller, train, test,
+                             row["accuracy"])
+        accuracy = pd.DataFrame(rows)
+        frame_png = _frame(config, work / "figures" / "highway_frame.png")
+        summary = _summary(config, accuracy, time.perf_counter() - t_start)
+        _write(work, config, accuracy, tables, summary, frame_png)
+        if out.exists():
+            out.rmdir()  # check_run_dir_free allows an empty folder
+        os.replace(work, out)
+        return summary
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+
+
+def _frame(config: CrossSimConfig, path: Path) -> Path | None:
+    """A highway-env frame of the first episode of the first style, mid-course."""
+    from demo_gen import batch
+    from demo_gen import highway_backend as hb
+    from demo_gen.controllers import make_controller
+
+    params = config.scenario()
+    style, controller = config.styles[0], config.controllers[0]
+    seed = batch.episode_seed(config.seed, 0)
+    ctrl = make_controller(controller, style, batch.controller_rng(seed, style),
+                           hb.limits_for(params))
+    try:
+        frame = hb.render_frame(params, ctrl, seed, at_s=5.0)
+    except (ValueError, ImportError, OSError) as exc:  # a figure is optional
+        log.warning("no highway-env frame: %s", exc)
+        return None
+    hb.save_frame_png(frame, path)
+    return path
+
+
+def _summary(config: CrossSimConfig, accuracy: pd.DataFrame, seconds: float
+             ) -> dict[str, Any]:
+    acc: dict[str, dict[str, float]] = {}
+    pur: dict[str, dict[str, float]] = {}
+    for _, r in accuracy.iterrows():
+        if r["train_sim"] != r["test_sim"]:
+            acc.setdefault(r["controller"], {})[
+                f"{r['train_sim']}->{r['test_sim']}"] = float(r["accuracy"])
+        else:
+            pur.setdefault(r["controller"], {})[r["train_sim"]] = float(
+                r["train_purity"])
+            acc.setdefault(r["controller"], {})[
+                f"{r['train_sim']}->{r['test_sim']}"] = float(r["accuracy"])
+    clusters = {f"{r['controller']}/{r['train_sim']}": int(r["n_clusters"])
+                for _, r in accuracy.iterrows()}
+    return {"experiment": "cross-sim", "config": _plain(asdict(config)),
+            "accuracy": acc, "purity": pur, "n_clusters": clusters,
+            "seconds": round(seconds, 1)}
+
+
+def _write(folder: Path, config: CrossSimConfig, accuracy: pd.DataFrame,
+           tables: dict[str, pd.DataFrame], summary: dict, frame: Path | None
+           ) -> None:
+    from analysis.report import to_markdown, write_csv_atomic, write_text_atomic
+
+    write_csv_atomic(folder / "accuracy.csv", accuracy, index=False)
+    for name, table in tables.items():
+        write_csv_atomic(folder / "confusion" / f"{name}.csv", table, index=True)
+    write_text_atomic(folder / "summary.json", json.dumps(summary, indent=2) + "\n")
+    lines = ["# Cross-simulator check (SUMO <-> highway-env)", "",
+             f"Styles {', '.join(config.styles)}; {config.n_per_style} "
+             f"demonstrations per style and simulator; course "
+             f"{config.course_length_m:g} m, {config.n_vehicles} other vehicles; "
+             f"Nonparametric BCIRL (alpha {config.alpha:g}, lr "
+             f"{config.learning_rate:g}, {config.max_iter} iterations), "
+             f"`{config.features}` features; seed {config.seed}.", "",
+             "Each cluster of a fit is mapped to the majority style of its "
+             "training demonstrations; *accuracy* is the share of test "
+             "demonstrations whose MAP cluster maps to their own style "
+             "(train = test: the fit's own data).", "",
+             "## Accuracy", "", to_markdown(accuracy, index=False, floatfmt=".3f"),
+             ""]
+    for name, table in tables.items():
+        lines += [f"## Confusion {name}", "", to_markdown(table), ""]
+    if frame is not None:
+        lines += ["## highway-env", "", "![highway-env frame](figures/"
+                  "highway_frame.png)", ""]
+    lines += [f"Total time {summary['seconds']:g} s.", ""]
+    write_text_atomic(folder / "report.md", "\n".join(lines))
+
+
+def _plain(d: dict[str, Any]) -> dict[str, Any]:
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}

@@ -46,7 +46,7 @@ Feature sets (see :func:`driving_features`):
     or in its own lane with ``-2 <= dx <= 0`` (in the cell or just behind);
   - ``far``: otherwise.
 
-* ``rich`` (25 features): the 18 ``paper`` indicators, plus
+* ``rich`` (29 features): the 18 ``paper`` indicators, plus
 
   - ``lat:*`` (lateral actions that really change lane only): ``cut_in`` when
     the cell moved into has a vehicle one to three cells behind it in that lane
@@ -56,6 +56,10 @@ Feature sets (see :func:`driving_features`):
     ``occupied`` (a vehicle in it), ``touching`` (a vehicle with
     ``|dlane| <= 1`` and ``|dx| <= 1``), ``near`` (``|dlane| <= 1`` and
     ``|dx| <= 3``); no feature when it is clear;
+  - ``gap:*``, the headway the action aims at: the distance in cells from
+    the aimed cell to the nearest vehicle ahead of it in its lane, in the
+    bins ``1-2``, ``3-5``, ``6-11``, ``12-24`` (no feature beyond or without
+    a vehicle ahead);
   - the distance to the goal.
 
 The distance to the goal is ``(n_cells - 1 - x_cell) / (n_cells - 1)`` (1 at
@@ -87,6 +91,10 @@ N_ACTIONS = len(ACTIONS)
 SUCCESS_PROB = 0.95
 FEATURE_SETS: tuple[str, ...] = ("paper", "rich")
 CONTEXTS: tuple[str, ...] = ("far", "vicinity", "overtaking")
+#: headway bins of the ``rich`` ``gap:*`` features [cells, inclusive]
+GAP_BINS: tuple[tuple[int, int], ...] = ((1, 2), (3, 5), (6, 11), (12, 24))
+#: headway of a cell with no vehicle ahead of it on the grid [cells]
+NO_VEHICLE_AHEAD = 2**30
 
 _PAD_LANE = 2  # lane padding of the occupancy grid for window queries
 _PAD_X = 8  # x padding [cells]
@@ -224,6 +232,7 @@ def feature_names(feature_set: str) -> tuple[str, ...]:
     if feature_set == "rich":
         names += ["lat:cut_in", "lat:closer", "lat:farther"]
         names += ["next:occupied", "next:touching", "next:near"]
+        names += [f"gap:{lo}-{hi}" for lo, hi in GAP_BINS]
     return tuple(names + ["dist_to_goal"])
 
 
@@ -273,6 +282,36 @@ def _moves(n_lanes: int, n_cells: int, a: int) -> np.ndarray:
     out = np.zeros((n_lanes, n_cells), dtype=bool)
     if dl or dx:
         out[max(0, -dl):n_lanes - max(0, dl), : n_cells - 1] = True
+    return out
+
+
+def headway_cells(occupancy: np.ndarray) -> np.ndarray:
+    """Distance [cells] from each cell to the nearest vehicle ahead in its lane.
+
+    Args:
+        occupancy: bool ``[B, T, n_lanes, n_cells]``.
+
+    Returns:
+        int32 ``[B, T, n_lanes, n_cells]``; :data:`NO_VEHICLE_AHEAD` where no
+        vehicle is ahead on the grid.
+    """
+    n_x = occupancy.shape[-1]
+    x = np.arange(n_x, dtype=np.int64)
+    far = np.int64(NO_VEHICLE_AHEAD) + n_x
+    pos = np.where(occupancy, x, far)
+    # nearest occupied column strictly ahead: reverse running minimum, shifted
+    nearest = np.minimum.accumulate(pos[..., ::-1], axis=-1)[..., ::-1]
+    ahead = np.full(occupancy.shape, far, dtype=np.int64)
+    ahead[..., :-1] = nearest[..., 1:]
+    return np.minimum(ahead - x, NO_VEHICLE_AHEAD).astype(np.int32)
+
+
+def _gap_bins(occupancy: np.ndarray, first_index: int) -> np.ndarray:
+    """int8 ``gap:*`` feature index of every cell (``-1`` beyond the bins)."""
+    gap = headway_cells(occupancy)
+    out = np.full(gap.shape, -1, dtype=np.int8)
+    for k, (lo, hi) in enumerate(GAP_BINS):
+        out[(gap >= lo) & (gap <= hi)] = first_index + k
     return out
 
 
@@ -326,7 +365,7 @@ def driving_features(
 
     Returns:
         :class:`bcirl.mdp.Features` with int8 indicators ``[B, T, S, A, G]``
-        (``G`` = 1 for ``paper``, 3 for ``rich``) and one dense feature
+        (``G`` = 1 for ``paper``, 4 for ``rich``) and one dense feature
         ``[1, 1, S, A, 1]``.
 
     Raises:
@@ -341,7 +380,7 @@ def driving_features(
         )
     n_b, n_t = occupancy.shape[:2]
     n_l, n_x, n_a = grid.n_lanes, grid.n_cells, N_ACTIONS
-    n_groups = 1 if feature_set == "paper" else 3
+    n_groups = 1 if feature_set == "paper" else 4
     ind = np.empty((n_b, n_t, n_l, n_x, n_a, n_groups), dtype=np.int8)
     ctx = cell_contexts(occupancy) * np.int8(n_a)
     for a in range(n_a):
@@ -350,7 +389,9 @@ def driving_features(
         base = len(CONTEXTS) * n_a
         level = proximity_levels(occupancy)
         behind = _any_vehicle(_padded(occupancy), (0,), -3, -1, (n_l, n_x))
+        gap_bin = _gap_bins(occupancy, base + 6)
         for a in range(n_a):
+            ind[..., a, 3] = _at_target(gap_bin, a)
             level_next = _at_target(level, a)
             ind[..., a, 2] = np.where(level_next < 3, base + 3 + level_next, -1)
             lat = np.full(level.shape, -1, dtype=np.int8)

@@ -9,6 +9,7 @@ from bcirl.driving import (
     ACTION_DLANE,
     ACTION_DX,
     ACTIONS,
+    NO_VEHICLE_AHEAD,
     SUCCESS_PROB,
     DrivingGrid,
     action_of_displacement,
@@ -18,6 +19,7 @@ from bcirl.driving import (
     driving_features,
     driving_transitions,
     feature_names,
+    headway_cells,
     proximity_levels,
     rollout,
 )
@@ -90,6 +92,15 @@ def test_contexts_follow_their_definitions():
     assert ctx[2, 8] == 1 and ctx[2, 9] == 0  # just ahead in its lane / further
 
 
+def test_headway_cells():
+    grid = small_grid(30)
+    occ = one_car(grid, lane=1, x=20)
+    occ[0, 0, 1, 25] = True
+    hw = headway_cells(occ)[0, 0]
+    assert hw[1, 19] == 1 and hw[1, 5] == 15 and hw[1, 20] == 5
+    assert hw[1, 26] == NO_VEHICLE_AHEAD and hw[0, 5] == NO_VEHICLE_AHEAD
+
+
 def test_proximity_levels():
     grid = small_grid()
     lv = proximity_levels(one_car(grid, lane=2, x=6))[0, 0]
@@ -123,7 +134,7 @@ def test_rich_features_cut_in_and_proximity():
     occ = one_car(grid, lane=2, x=6)
     feats = driving_features(grid, occ, "rich")
     names = feats.names
-    assert len(names) == 25 and feats.indicator.shape[-1] == 3
+    assert len(names) == 29 and feats.indicator.shape[-1] == 4
     ind = feats.indicator[0, 0]
     # ego in lane 3, two cells past the car: moving right lands in front of it
     s = int(grid.state(3, 7))
@@ -141,9 +152,15 @@ def test_rich_features_cut_in_and_proximity():
     s = int(grid.state(3, 6))  # beside the car -> left to (4, 7): clear
     assert names[ind[s, 2, 1]] == "lat:farther"
     assert ind[s, 2, 2] == -1
-    # far from everything: no lateral or proximity feature
+    # headway aimed at: forward from (2, 2) aims at (2, 3), three cells behind
+    s = int(grid.state(2, 2))
+    assert names[ind[s, 0, 3]] == "gap:3-5"
+    assert names[ind[s, 1, 3]] == "gap:3-5"  # brake: stays at (2, 2), gap 4
+    assert ind[s, 2, 3] == -1  # left: nobody ahead in lane 3
+    assert names[ind[int(grid.state(2, 4)), 0, 3]] == "gap:1-2"
+    # far from everything: no lateral, proximity or headway feature
     s = int(grid.state(0, 0))
-    assert ind[s, 0, 1] == -1 and ind[s, 0, 2] == -1
+    assert ind[s, 0, 1] == -1 and ind[s, 0, 2] == -1 and ind[s, 0, 3] == -1
     # moving off the road is not a lateral move
     s = int(grid.state(4, 6))
     assert ind[s, 2, 1] == -1

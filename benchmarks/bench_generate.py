@@ -9,7 +9,10 @@ the time limit, which the dataset records as status ``failed`` / "time limit").
 
 Prints one JSON object: wall seconds of both, per-episode seconds (wall x
 parallel runs / episodes) and the ratio. Targets: generation <= 10 s and
-<= 3x bare SUMO.
+<= 3x bare SUMO. On a shared machine wall times depend on the load, so it also
+prints CPU seconds per episode of both, measured one at a time on the first
+``--cpu-episodes`` episodes (the toolkit: simulation + control + recording in
+this process, without the dataset writes; bare SUMO: its child processes).
 
 Usage: ``.venv/bin/python benchmarks/bench_generate.py [--episodes 50] [--workers 2]``
 """
@@ -20,6 +23,7 @@ import argparse
 import json
 import os
 import platform
+import resource
 import subprocess
 import sys
 import tempfile
@@ -48,6 +52,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--episodes", type=int, default=50, help="episodes in total")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--controller", default="rule")
+    parser.add_argument("--cpu-episodes", type=int, default=10)
     args = parser.parse_args(argv)
     per_style = args.episodes // 2
     config = batch.GenerateConfig(styles=("aggressive", "evasive"),
@@ -69,6 +74,19 @@ def main(argv: list[str] | None = None) -> int:
         with ThreadPoolExecutor(max_workers=args.workers) as pool:
             single = list(pool.map(_bare_sumo, cfgs))
         bare_wall = time.perf_counter() - t0
+        # CPU seconds, one episode at a time
+        tasks = batch.episode_tasks(config)[:args.cpu_episodes]
+        batch.run_task(tasks[0])  # imports, network cache
+        c0 = time.process_time()
+        for task in tasks:
+            batch.run_task(task)
+        gen_cpu = (time.process_time() - c0) / len(tasks)
+        r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        for cfg in cfgs[:len(tasks)]:
+            _bare_sumo(cfg)
+        r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        bare_cpu = ((r1.ru_utime + r1.ru_stime) - (r0.ru_utime + r0.ru_stime)) / len(
+            tasks)
     result = {
         "benchmark": "generate",
         "episodes": n,
@@ -85,6 +103,9 @@ def main(argv: list[str] | None = None) -> int:
         "bare_sumo_s_per_episode": round(bare_wall * args.workers / n, 4),
         "bare_sumo_mean_single_run_s": round(sum(single) / len(single), 4),
         "ratio_generate_to_bare": round(gen_wall / bare_wall, 3),
+        "generate_cpu_s_per_episode": round(gen_cpu, 4),
+        "bare_sumo_cpu_s_per_episode": round(bare_cpu, 4),
+        "cpu_ratio_generate_to_bare": round(gen_cpu / bare_cpu, 3),
         "target_generate_wall_s": 10.0,
         "target_ratio": 3.0,
         "meets_wall_target": gen_wall <= 10.0,

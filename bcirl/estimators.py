@@ -300,14 +300,14 @@ class NonparametricBCIRL(_Base):
        demonstration;
     5. every likelihood stays in log space.
 
-    One more choice where Algorithm 1 is loose: the CRP prior of demonstration
-    ``i`` uses the counts *without* ``i`` (lines 15-17 remove it before it is
-    reseated), i.e. ``p_j = nc_j^{-i} / (n - 1 + alpha)`` and ``alpha / (n - 1
-    + alpha)`` for the fresh cluster (Eq. 11), updated as the sweep goes. A
-    cluster that ``i`` held alone is therefore empty while ``i`` is reseated
-    and is removed unless ``i`` returns to it; keeping it on offer instead (as
-    Neal's Algorithm 8 does with integrated likelihoods) lets a reward fitted
-    to that one demonstration hold on to it, so spurious singletons survive.
+    The CRP prior of a reseated demonstration (``reseat``): ``"paper"``
+    follows line 9 literally, ``p = normalize(nc + [alpha])`` computed once per
+    iteration from the seats at its start (so it counts the demonstration
+    itself, and a cluster it holds alone keeps prior ``1 / (n + alpha)``);
+    ``"sequential"`` uses the leave-one-out counts ``nc_j^{-i}`` of Eq. 11,
+    updated as the sweep goes, as a collapsed Gibbs sweep would (a cluster
+    that ``i`` held alone then has prior 0 and only the fresh cluster, with
+    ``alpha``, can take it back: singleton clusters cannot persist).
 
     Args:
         alpha: CRP concentration (paper: 3; 3..10 behave alike).
@@ -318,6 +318,7 @@ class NonparametricBCIRL(_Base):
             multi-) step update"); each costs one forward pass per seated demo.
         prior_scale: standard deviation of a fresh cluster's weights,
             ``theta_new ~ N(0, prior_scale^2 I)``.
+        reseat: ``"paper"`` or ``"sequential"``, see above.
         map_prior: also use the fresh-cluster prior ``N(0, prior_scale^2 I)``
             in the M-step (MAP instead of maximum-likelihood rewards), which
             keeps clusters of few demonstrations from over-fitting them. The
@@ -339,6 +340,7 @@ class NonparametricBCIRL(_Base):
         n_steps: int = 1,
         prior_scale: float = 1.0,
         map_prior: bool = False,
+        reseat: str = "paper",
         max_iter: int = 100,
         tol: float = 1e-3,
         loglik_tol: float = 1e-4,
@@ -351,6 +353,7 @@ class NonparametricBCIRL(_Base):
         self.n_steps = n_steps
         self.prior_scale = prior_scale
         self.map_prior = map_prior
+        self.reseat = reseat
         self.max_iter = max_iter
         self.tol = tol
         self.loglik_tol = loglik_tol
@@ -366,6 +369,8 @@ class NonparametricBCIRL(_Base):
             raise ValueError("n_bootstrap must be >= 1")
         if self.n_steps < 1:
             raise ValueError("n_steps must be >= 1")
+        if self.reseat not in ("paper", "sequential"):
+            raise ValueError("reseat must be 'paper' or 'sequential'")
         if not self.prior_scale > 0:
             raise ValueError("prior_scale must be > 0")
         if self.max_iter < 1:
@@ -399,17 +404,21 @@ class NonparametricBCIRL(_Base):
             loglik = ev.loglik.reshape(n, m + 1)
             seat = np.hstack([seat, np.zeros((n, 1))])
             counts = seat.sum(axis=0)
+            # Line 9: p = normalize(merge(nc, [alpha])), once per iteration.
+            p_sweep = counts.copy()
+            p_sweep[m] = self.alpha
             for i in rng.permutation(n):  # lines 10-19
                 counts -= seat[i]
-                # Eq. 11 with leave-one-out counts: a cluster that held i alone
-                # is empty now and no longer on offer; the fresh one has alpha.
-                prior = np.maximum(counts, 0.0)
-                if prior[m] <= _EMPTY:
-                    prior[m] = self.alpha
+                if self.reseat == "paper":
+                    prior = p_sweep
+                else:  # "sequential": leave-one-out counts, updated as we go
+                    prior = np.maximum(counts, 0.0)
+                    if prior[m] <= _EMPTY:
+                        prior[m] = self.alpha
                 with np.errstate(divide="ignore"):
                     logp = np.log(prior) + loglik[i]
                 post = np.exp(logp - logsumexp(logp))
-                draws = rng.choice(m + 1, size=self.n_bootstrap, p=post)
+                draws = rng.choice(m + 1, size=self.n_bootstrap, p=post)  # bootStrap
                 seat[i] = np.bincount(draws, minlength=m + 1) / self.n_bootstrap
                 counts += seat[i]
             keep = counts > _EMPTY  # line 19: nc.sparsify()

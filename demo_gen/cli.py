@@ -1,4 +1,4 @@
-"""Subcommands of ``demo_gen``: ``generate`` (batch generation) and ``import``/``export``."""
+"""Subcommands of ``demo_gen``: ``generate``, ``import`` and ``export``."""
 
 from __future__ import annotations
 

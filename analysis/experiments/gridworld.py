@@ -54,6 +54,7 @@ class GridworldConfig:
         prior_scale: std of a fresh cluster's reward weights.
         n_steps: BCIRL gradient steps per cluster and iteration.
         map_prior: BCIRL uses the reward prior in its M-step.
+        reseat: BCIRL's CRP prior when reseating (``paper`` or ``sequential``).
     """
 
     out: str = "results/gridworld"
@@ -69,6 +70,7 @@ class GridworldConfig:
     prior_scale: float = 0.3
     n_steps: int = 3
     map_prior: bool = True
+    reseat: str = "paper"
 
 
 @dataclass(frozen=True)
@@ -100,6 +102,7 @@ def run_bcirl(
         prior_scale=cfg.prior_scale,
         n_steps=cfg.n_steps,
         map_prior=cfg.map_prior,
+        reseat=cfg.reseat,
         max_iter=cfg.max_iter,
         min_iter=cfg.max_iter,
     ).fit(problem.batch, problem.demos, rng)
@@ -336,6 +339,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--prior-scale", type=float, default=d.prior_scale)
     parser.add_argument("--n-steps", type=int, default=d.n_steps)
     parser.add_argument(
+        "--reseat", choices=("paper", "sequential"), default=d.reseat,
+        help="CRP prior when reseating a demonstration",
+    )
+    parser.add_argument(
         "--no-map-prior",
         action="store_true",
         help="the paper's maximum-likelihood M-step",
@@ -372,6 +379,7 @@ def config_from_args(args: argparse.Namespace) -> GridworldConfig:
         prior_scale=args.prior_scale,
         n_steps=args.n_steps,
         map_prior=not args.no_map_prior,
+        reseat=args.reseat,
     )
 
 

@@ -29,6 +29,7 @@ import numpy as np
 import pandas as pd
 
 from analysis.metrics import cluster_scores, iterations_to_true_k
+from bcirl.baselines.dpm_birl import DPMBIRL
 from bcirl.estimators import NonparametricBCIRL
 from bcirl.gridworld import GridworldProblem, expert_feature_error, make_problem
 
@@ -55,6 +56,11 @@ class GridworldConfig:
         n_steps: BCIRL gradient steps per cluster and iteration.
         map_prior: BCIRL uses the reward prior in its M-step.
         reseat: BCIRL's CRP prior when reseating (``paper`` or ``sequential``).
+        dpm_iterations: DPM-BIRL sweeps; ``None``: ``max_iter``.
+        dpm_proposal_scale: DPM-BIRL Langevin proposal scale per decision.
+        dpm_mh_steps: DPM-BIRL MH steps per cluster and sweep.
+        dpm_prior_scale: std of DPM-BIRL's Gaussian reward prior; ``None``:
+            ``prior_scale`` (BCIRL's fresh-cluster prior).
     """
 
     out: str = "results/gridworld"
@@ -71,6 +77,10 @@ class GridworldConfig:
     n_steps: int = 3
     map_prior: bool = True
     reseat: str = "paper"
+    dpm_iterations: int | None = None
+    dpm_proposal_scale: float = 1.0
+    dpm_mh_steps: int = 3
+    dpm_prior_scale: float | None = None
 
 
 @dataclass(frozen=True)
@@ -119,10 +129,35 @@ def run_bcirl(
     return Trace(tuple(mains), tuple(counts), tuple(errors), tuple(secs), est.labels_)
 
 
+def run_dpm_birl(
+    problem: GridworldProblem, rng: np.random.Generator, cfg: GridworldConfig
+) -> Trace:
+    """DPM-BIRL (Choi & Kim 2012) on one trial; one iteration is one sweep."""
+    prior = cfg.prior_scale if cfg.dpm_prior_scale is None else cfg.dpm_prior_scale
+    est = DPMBIRL(
+        alpha=cfg.alpha,
+        n_iter=cfg.max_iter if cfg.dpm_iterations is None else cfg.dpm_iterations,
+        n_mh_steps=cfg.dpm_mh_steps,
+        proposal_scale=cfg.dpm_proposal_scale,
+        prior_scale=prior,
+    ).fit(problem.batch, problem.demos, rng)
+    n = problem.demos.n_demos
+    mains, counts, errors, secs = [], [], [], []
+    for h in est.history_:
+        sizes = np.asarray(h.cluster_sizes)
+        mains.append(int(np.sum(sizes >= 0.1 * n)))
+        counts.append(h.n_clusters)
+        errors.append(
+            expert_feature_error(problem, h.reward_weights, np.asarray(h.assignments))
+        )
+        secs.append(h.seconds)
+    return Trace(tuple(mains), tuple(counts), tuple(errors), tuple(secs), est.labels_)
+
+
 #: method name -> trial runner
 METHODS: dict[
     str, Callable[[GridworldProblem, np.random.Generator, GridworldConfig], Trace]
-] = {"bcirl": run_bcirl}
+] = {"bcirl": run_bcirl, "dpm-birl": run_dpm_birl}
 
 
 def run_trials(cfg: GridworldConfig) -> tuple[pd.DataFrame, pd.DataFrame]:
@@ -299,6 +334,19 @@ def write_results(
         f"{cfg.prior_scale}, {cfg.n_steps} gradient step(s) per iteration, MAP prior "
         f"{'on' if cfg.map_prior else 'off'}, {cfg.max_iter} iterations.",
         "",
+        *(
+            [
+                f"DPM-BIRL (Choi & Kim 2012): alpha {cfg.alpha}, Gaussian reward prior "
+                f"std {cfg.dpm_prior_scale or cfg.prior_scale}, "
+                f"{cfg.dpm_mh_steps} Langevin MH step(s) per cluster and sweep, "
+                f"proposal scale {cfg.dpm_proposal_scale}, "
+                f"{cfg.dpm_iterations or cfg.max_iter} sweeps "
+                "(one iteration = one sweep: Algorithm 8 reassignment + MH).",
+                "",
+            ]
+            if "dpm-birl" in cfg.methods
+            else []
+        ),
         "## Summary",
         "",
         _markdown(table),
@@ -347,6 +395,30 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="the paper's maximum-likelihood M-step",
     )
+    parser.add_argument(
+        "--dpm-iterations",
+        type=int,
+        default=d.dpm_iterations,
+        help="DPM-BIRL sweeps (default: --max-iter)",
+    )
+    parser.add_argument(
+        "--dpm-proposal-scale",
+        type=float,
+        default=d.dpm_proposal_scale,
+        help="DPM-BIRL Langevin proposal scale per decision",
+    )
+    parser.add_argument(
+        "--dpm-mh-steps",
+        type=int,
+        default=d.dpm_mh_steps,
+        help="DPM-BIRL MH steps per cluster and sweep",
+    )
+    parser.add_argument(
+        "--dpm-prior-scale",
+        type=float,
+        default=d.dpm_prior_scale,
+        help="std of DPM-BIRL's reward prior (default: --prior-scale)",
+    )
 
 
 def config_from_args(args: argparse.Namespace) -> GridworldConfig:
@@ -366,6 +438,12 @@ def config_from_args(args: argparse.Namespace) -> GridworldConfig:
             raise ValueError(f"--{name.replace('_', '-')} must be >= 1")
     if args.alpha <= 0 or args.lr <= 0 or args.prior_scale <= 0:
         raise ValueError("--alpha, --lr and --prior-scale must be > 0")
+    if args.dpm_iterations is not None and args.dpm_iterations < 1:
+        raise ValueError("--dpm-iterations must be >= 1")
+    if args.dpm_mh_steps < 0 or args.dpm_proposal_scale <= 0:
+        raise ValueError("--dpm-mh-steps must be >= 0, --dpm-proposal-scale > 0")
+    if args.dpm_prior_scale is not None and args.dpm_prior_scale <= 0:
+        raise ValueError("--dpm-prior-scale must be > 0")
     return GridworldConfig(
         out=args.out,
         seed=args.seed,
@@ -380,6 +458,10 @@ def config_from_args(args: argparse.Namespace) -> GridworldConfig:
         n_steps=args.n_steps,
         map_prior=not args.no_map_prior,
         reseat=args.reseat,
+        dpm_iterations=args.dpm_iterations,
+        dpm_proposal_scale=args.dpm_proposal_scale,
+        dpm_mh_steps=args.dpm_mh_steps,
+        dpm_prior_scale=args.dpm_prior_scale,
     )
 
 

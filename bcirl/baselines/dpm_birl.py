@@ -24,6 +24,11 @@ One iteration of the sampler (:meth:`DPMBIRL.fit`) is one sweep:
    clusters' proposals of one step are evaluated in one
    :func:`~bcirl.softvi.evaluate_pairs` call.
 
+The point estimate (``labels_``, ``reward_weights_``) is the post-burn-in
+sample closest to the posterior co-assignment matrix (Dahl 2006), not the
+last sample: a DP mixture's chain keeps opening and closing small clusters,
+and the last sample is one random draw of that.
+
 Where this differs from the published algorithm, on purpose:
 
 * **Langevin acceptance ratio.** Choi & Kim's Algorithm 1 accepts the

@@ -230,6 +230,23 @@ def _highway() -> dict[str, Any]:
             """Keep the null action even after a contact."""
             self.action = {"steering": 0.0, "acceleration": 0.0}
 
+    class CourseNetwork(RoadNetwork):
+        """Five parallel straight lanes; the closest lane found by arithmetic.
+
+        highway-env's ``get_closest_lane_index`` scores every lane by distance
+        and heading (half of an episode's time); for parallel straight lanes of
+        one heading its answer is the lane whose band holds ``y``, computed
+        here directly.
+        """
+
+        lane_width_m: float = 1.0
+
+        def get_closest_lane_index(self, position: np.ndarray,
+                                   heading: float | None = None) -> tuple:
+            """``("start", "end", i)``: the lane whose band holds ``position[1]``."""
+            i = int(position[1] // self.lane_width_m)
+            return ("start", "end", min(max(i, 0), N_LANES - 1))
+
     class ContactRoad(HwRoad):
         """A highway-env road that records contacts instead of crashing.
 
@@ -297,7 +314,8 @@ def _highway() -> dict[str, Any]:
         def _reset(self) -> None:
             params = self.params
             width = params.lane_width_m
-            network = RoadNetwork()
+            network = CourseNetwork()
+            network.lane_width_m = width
             start, end = -ROAD_MARGIN_M, params.course_length_m + ROAD_MARGIN_M
             for i in range(N_LANES):
                 y_c = (i + 0.5) * width
@@ -344,6 +362,7 @@ def _highway() -> dict[str, Any]:
             return False
 
     _classes.update(ConstantSpeedVehicle=ConstantSpeedVehicle,
+                    CourseNetwork=CourseNetwork,
                     ContactRoad=ContactRoad, CourseEnv=CourseEnv,
                     IDMVehicle=IDMVehicle)
     return _classes

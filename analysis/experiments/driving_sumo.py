@@ -1,0 +1,207 @@
+"""Simulator driving task: SUMO demonstrations, gridded, clustered by BCIRL.
+
+The paper's "Simulator Driving Task" (Sec. 5) with SUMO in place of Gazebo:
+``n_per_style`` demonstrations per style generated headless by
+:func:`demo_gen.batch.generate` (``potential`` field or ``rule``-based ego
+controllers, constant-speed traffic), gridded into per-demonstration MDPs
+(:func:`bcirl.gridding.grid_dataset`), fitted with Nonparametric BCIRL and
+the single-reward MaxEnt baseline (:func:`bcirl.runs.fit_gridded`) and
+reported (:func:`analysis.report.write_report`).
+
+The scenario is a short version of the toolkit's highway (a 300 m course
+with 16 slower cars) so that the whole experiment runs in a few minutes on two
+cores; every scenario parameter can be changed on the command line.
+
+Output folder ``OUT``: the run folder (``report.md``, ``summary.json``,
+``clusters.csv``, ``figures/``, ``tables/``, ``fit.*``, ``config.json``) and
+``OUT/dataset`` (the generated demonstrations). ``OUT`` must not exist or be
+empty. While the demonstrations are generated they live in the hidden
+sibling folder ``.OUT.dataset-partial``; a run that is interrupted resumes
+from it when started again with the same settings.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class DrivingSumoConfig:
+    """Resolved configuration of ``bcirl reproduce driving-sumo``.
+
+    Attributes:
+        out: results folder.
+        seed: batch seed of the generation; the fit uses ``seed + 1``.
+        controller: ``potential`` (the paper's) or ``rule``.
+        styles: styles to demonstrate.
+        n_per_style: demonstrations per style.
+        workers: simulation processes.
+        features: ``paper`` or ``rich``.
+        alpha: CRP concentration.
+        learning_rate: step on the per-step gradient (BCIRL and MaxEnt).
+        prior_scale: standard deviation of a fresh cluster's weights.
+        max_iter: iteration budget of both fits.
+        course_length_m: length of the course [m].
+        n_vehicles: other vehicles.
+        vehicle_speed_mps: their constant speed [m/s].
+    """
+
+    out: str = "results/driving-sumo"
+    seed: int = 0
+    controller: str = "potential"
+    styles: tuple[str, ...] = ("aggressive", "evasive")
+    n_per_style: int = 25
+    workers: int = 2
+    features: str = "rich"
+    alpha: float = 3.0
+    learning_rate: float = 0.3
+    prior_scale: float = 0.5
+    max_iter: int = 60
+    course_length_m: float = 300.0
+    n_vehicles: int = 16
+    vehicle_speed_mps: float = 12.0
+
+    def validate(self) -> None:
+        """Raise ``ValueError`` on impossible settings (before any work)."""
+        from bcirl.driving import FEATURE_SETS
+        from demo_gen.controllers import CONTROLLERS, STYLES
+
+        if self.controller not in CONTROLLERS:
+            raise ValueError(f"unknown controller {self.controller!r}; choose from "
+                             f"{', '.join(sorted(CONTROLLERS))}")
+        unknown = [s for s in self.styles if s not in STYLES]
+        if unknown or not self.styles:
+            raise ValueError(f"unknown or no styles {','.join(unknown)}; choose from "
+                             f"{','.join(STYLES)}")
+        if len(set(self.styles)) != len(self.styles):
+            raise ValueError("each style may be named once")
+        if self.features not in FEATURE_SETS:
+            raise ValueError(f"unknown feature set {self.features!r}")
+        if self.n_per_style < 1 or self.workers < 1 or self.max_iter < 1:
+            raise ValueError("n-per-style, workers and max-iter must be >= 1")
+        for name in ("alpha", "learning_rate", "prior_scale"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0")
+        self.generate_config()  # validates the scenario and generator settings
+
+    def scenario_dict(self) -> dict[str, Any]:
+        return {"course_length_m": float(self.course_length_m),
+                "n_vehicles": int(self.n_vehicles),
+                "vehicle_speed_mps": float(self.vehicle_speed_mps)}
+
+    def generate_config(self) -> Any:
+        """The :class:`demo_gen.batch.GenerateConfig` of the demonstrations."""
+        from demo_gen.batch import GenerateConfig
+        from sumo_scenarios import ScenarioParams
+
+        return GenerateConfig(
+            sim="sumo", styles=tuple(self.styles), controller=self.controller,
+            episodes=int(self.n_per_style), seed=int(self.seed),
+            scenario=ScenarioParams(**self.scenario_dict()), workers=int(self.workers),
+        )
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``bcirl reproduce driving-sumo``."""
+    d = DrivingSumoConfig()
+    parser.add_argument("--out", default=d.out, help="results folder (new or empty)")
+    parser.add_argument("--seed", type=int, default=d.seed, help="random seed")
+    parser.add_argument("--controller", default=d.controller,
+                        help="ego controllers: potential or rule")
+    parser.add_argument("--styles", default=",".join(d.styles),
+                        help="comma-separated styles (aggressive,evasive[,passive])")
+    parser.add_argument("--n-per-style", type=int, default=d.n_per_style,
+                        help="demonstrations per style")
+    parser.add_argument("--workers", type=int, default=d.workers,
+                        help="simulation processes")
+    parser.add_argument("--features", default=d.features, help="paper or rich")
+    parser.add_argument("--alpha", type=float, default=d.alpha,
+                        help="CRP concentration")
+    parser.add_argument("--lr", type=float, default=d.learning_rate,
+                        help="learning rate")
+    parser.add_argument("--prior-scale", type=float, default=d.prior_scale,
+                        help="std of a fresh cluster's reward weights")
+    parser.add_argument("--max-iter", type=int, default=d.max_iter,
+                        help="iteration budget per fit")
+    parser.add_argument("--course-length", type=float, default=d.course_length_m,
+                        help="course length [m]")
+    parser.add_argument("--n-vehicles", type=int, default=d.n_vehicles,
+                        help="other vehicles")
+    parser.add_argument("--vehicle-speed", type=float, default=d.vehicle_speed_mps,
+                        help="speed of the other vehicles [m/s]")
+
+
+def config_from_args(args: argparse.Namespace) -> DrivingSumoConfig:
+    """The resolved config of the parsed arguments (validated)."""
+    config = DrivingSumoConfig(
+        out=args.out, seed=args.seed, controller=args.controller,
+        styles=tuple(s.strip() for s in args.styles.split(",") if s.strip()),
+        n_per_style=args.n_per_style, workers=args.workers, features=args.features,
+        alpha=args.alpha, learning_rate=args.lr, prior_scale=args.prior_scale,
+        max_iter=args.max_iter, course_length_m=args.course_length,
+        n_vehicles=args.n_vehicles, vehicle_speed_mps=args.vehicle_speed,
+    )
+    config.validate()
+    return config
+
+
+def run(args: argparse.Namespace) -> int:
+    """Handler of ``bcirl reproduce driving-sumo``; prints the summary."""
+    import json
+
+    summary = run_experiment(config_from_args(args))
+    keys = ("n_demos", "main_clusters", "n_clusters", "cluster_sizes", "purity",
+            "ari", "mean_loglik_bcirl", "mean_loglik_maxent", "sec_per_iter_bcirl",
+            "sec_per_iter_maxent", "iterations", "exact_step_share")
+    print(json.dumps({k: summary.get(k) for k in keys}))
+    return 0
+
+
+def partial_dataset_dir(out: Path) -> Path:
+    """Where the demonstrations are generated before they move into ``out``."""
+    return out.parent / f".{out.name}.dataset-partial"
+
+
+def run_experiment(config: DrivingSumoConfig) -> dict[str, Any]:
+    """Generate, grid, fit and report; return the summary.
+
+    Raises:
+        ValueError: bad settings or an output folder that holds something.
+    """
+    from analysis.report import write_report
+    from bcirl.gridding import grid_dataset
+    from bcirl.runs import check_run_dir_free, fit_gridded, run_config, save_run
+    from demo_gen.batch import generate
+
+    config.validate()
+    out = check_run_dir_free(config.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    partial = partial_dataset_dir(out)
+    summary = generate(config.generate_config(), partial)
+    if summary.n_failed:
+        log.warning("%d episodes failed and are left out", summary.n_failed)
+    gridding = {"feature_set": config.features}
+    gridded = grid_dataset(summary.dataset, **gridding)
+    log.info("gridded %d demonstrations: %.1f%% of the steps exact",
+             gridded.n_demos, 100 * gridded.exact_step_share)
+    outcome = fit_gridded(
+        gridded, "nonparametric", alpha=config.alpha, seed=config.seed + 1,
+        learning_rate=config.learning_rate, prior_scale=config.prior_scale,
+        max_iter=config.max_iter,
+    )
+    dataset_dir = out / "dataset"
+    record = {"experiment": "driving-sumo",
+              "reproduce": {k: list(v) if isinstance(v, tuple) else v
+                            for k, v in asdict(config).items()},
+              "n_failed_episodes": int(summary.n_failed)}
+    save_run(out, outcome, run_config(dataset_dir, gridding, gridded, outcome,
+                                      **record))
+    os.replace(partial, dataset_dir)
+    return write_report(out, gridded=gridded)

@@ -9,6 +9,7 @@ import importlib
 EXPERIMENTS: dict[str, str] = {}
 EXPERIMENTS["gridworld"] = "analysis.experiments.gridworld"
 EXPERIMENTS["driving-grid"] = "analysis.experiments.driving_grid"
+EXPERIMENTS["driving-sumo"] = "analysis.experiments.driving_sumo"
 EXPERIMENTS["cross-sim"] = "analysis.experiments.cross_sim"
 
 

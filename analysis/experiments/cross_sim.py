@@ -62,9 +62,11 @@ class CrossSimConfig:
         n_per_style: demonstrations per style and simulator.
         course_length_m: course length of both simulators [m].
         n_vehicles: other vehicles per episode.
+        vehicle_speed_mps: their speed [m/s] (slow traffic: many overtakes).
         features: gridding feature set (``paper`` or ``rich``).
         alpha: CRP concentration.
         learning_rate: gradient step of BCIRL and MaxEnt.
+        prior_scale: standard deviation of a fresh cluster's weights.
         max_iter: iteration budget of every fit.
         workers: generation worker processes.
     """
@@ -74,12 +76,14 @@ class CrossSimConfig:
     styles: tuple[str, ...] = ("aggressive", "evasive")
     controllers: tuple[str, ...] = ("rule", "potential")
     n_per_style: int = 10
-    course_length_m: float = 400.0
-    n_vehicles: int = 10
+    course_length_m: float = 300.0
+    n_vehicles: int = 16
+    vehicle_speed_mps: float = 12.0
     features: str = "rich"
-    alpha: float = 1.0
-    learning_rate: float = 0.5
-    max_iter: int = 40
+    alpha: float = 3.0
+    learning_rate: float = 0.3
+    prior_scale: float = 0.5
+    max_iter: int = 60
     workers: int = 2
 
     def scenario(self) -> Any:
@@ -87,7 +91,8 @@ class CrossSimConfig:
         from sumo_scenarios import ScenarioParams
 
         return ScenarioParams(course_length_m=float(self.course_length_m),
-                              n_vehicles=int(self.n_vehicles))
+                              n_vehicles=int(self.n_vehicles),
+                              vehicle_speed_mps=float(self.vehicle_speed_mps))
 
     def validate(self) -> None:
         """Raise ``ValueError`` naming the first impossible setting."""
@@ -116,7 +121,7 @@ class CrossSimConfig:
                 raise ValueError(f"{name.replace('_', '-')} must be >= 1")
         if self.seed < 0:
             raise ValueError("seed must be >= 0")
-        for name in ("alpha", "learning_rate"):
+        for name in ("alpha", "learning_rate", "prior_scale"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0")
         self.scenario()
@@ -137,11 +142,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="course length of both simulators [m]")
     parser.add_argument("--vehicles", type=int, default=d.n_vehicles,
                         help="other vehicles per episode")
+    parser.add_argument("--vehicle-speed", type=float, default=d.vehicle_speed_mps,
+                        help="speed of the other vehicles [m/s]")
     parser.add_argument("--features", default=d.features, help="paper or rich")
     parser.add_argument("--alpha", type=float, default=d.alpha,
                         help="CRP concentration")
     parser.add_argument("--lr", type=float, default=d.learning_rate,
                         help="learning rate")
+    parser.add_argument("--prior-scale", type=float, default=d.prior_scale,
+                        help="std of a fresh cluster's reward weights")
     parser.add_argument("--max-iter", type=int, default=d.max_iter,
                         help="iteration budget per fit")
     parser.add_argument("--workers", type=int, default=d.workers,
@@ -158,7 +167,8 @@ def config_from_args(args: argparse.Namespace) -> CrossSimConfig:
         out=args.out, seed=args.seed, styles=_names(args.styles),
         controllers=_names(args.controllers), n_per_style=args.n_per_style,
         course_length_m=args.course_length, n_vehicles=args.vehicles,
-        features=args.features, alpha=args.alpha, learning_rate=args.lr,
+        vehicle_speed_mps=args.vehicle_speed, features=args.features,
+        alpha=args.alpha, learning_rate=args.lr, prior_scale=args.prior_scale,
         max_iter=args.max_iter, workers=args.workers)
     config.validate()
     return config
@@ -248,7 +258,7 @@ def _fit(config: CrossSimConfig, dataset: Any, dataset_dir: Path, run_dir: Path
     gridded = grid_dataset(dataset, **gridding)
     outcome = fit_gridded(gridded, "nonparametric", alpha=config.alpha,
                           seed=config.seed + 1, learning_rate=config.learning_rate,
-                          max_iter=config.max_iter)
+                          prior_scale=config.prior_scale, max_iter=config.max_iter)
     saved = run_config(dataset_dir, gridding, gridded, outcome,
                        experiment="cross-sim")
     save_run(run_dir, outcome, saved)
@@ -373,7 +383,8 @@ def _write(folder: Path, config: CrossSimConfig, accuracy: pd.DataFrame,
     lines = ["# Cross-simulator check (SUMO <-> highway-env)", "",
              f"Styles {', '.join(config.styles)}; {config.n_per_style} "
              f"demonstrations per style and simulator; course "
-             f"{config.course_length_m:g} m, {config.n_vehicles} other vehicles; "
+             f"{config.course_length_m:g} m, {config.n_vehicles} other vehicles at "
+             f"{config.vehicle_speed_mps:g} m/s; "
              f"Nonparametric BCIRL (alpha {config.alpha:g}, lr "
              f"{config.learning_rate:g}, {config.max_iter} iterations), "
              f"`{config.features}` features; seed {config.seed}.", "",

@@ -17,7 +17,7 @@ $(STAMP): pyproject.toml
 venv: $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/bcirl reproduce gridworld --out results/gridworld
+	$(BIN)/bcirl reproduce driving-sumo --out results/driving-sumo
 
 test: $(STAMP)
 	$(BIN)/ruff check .

@@ -1,0 +1,89 @@
+"""bcirl reproduce cross-sim: majority-style mapping, and a small real run."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from analysis.cli import main
+from analysis.experiments.cross_sim import (
+    UNMAPPED,
+    cluster_styles,
+    confusion,
+    transfer_accuracy,
+)
+
+
+def test_clusters_map_to_the_majority_style_of_their_train_demos():
+    styles = ["a", "a", "a", "e", "e", "e", "e"]
+    labels = np.array([0, 0, 1, 1, 1, 1, 0])
+    assert cluster_styles(styles, labels, 3) == ["a", "e", UNMAPPED]
+    # a tie goes to the first style in sorted order
+    assert cluster_styles(["e", "a"], np.array([0, 0]), 1) == ["a"]
+
+
+def test_accuracy_and_confusion_count_the_mapped_styles():
+    mapping = ["a", "e", UNMAPPED]
+    test_styles = ["a", "a", "e", "e", "e"]
+    test_labels = np.array([0, 1, 1, 2, 1])
+    assert transfer_accuracy(test_styles, test_labels, mapping) == pytest.approx(3 / 5)
+    table = confusion(test_styles, test_labels, mapping, ("a", "e"))
+    expected = pd.DataFrame([[1, 1, 0], [0, 2, 1]],
+                            index=pd.Index(["a", "e"], name="true_style"),
+                            columns=["c0:a", "c1:e", f"c2:{UNMAPPED}"])
+    pd.testing.assert_frame_equal(table, expected)
+
+
+SMALL = ["--controllers", "potential", "--n-per-style", "3", "--max-iter", "25",
+         "--course-length", "250", "--vehicles", "12"]
+
+
+@pytest.mark.highway
+@pytest.mark.sumo
+def test_small_cross_sim_run_reports_both_directions(tmp_path, capsys):
+    out = tmp_path / "xs"
+    assert main(["reproduce", "cross-sim", "--out", str(out), *SMALL]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    acc = summary["accuracy"]["potential"]
+    for key in ("sumo->highway-env", "highway-env->sumo", "sumo->sumo",
+                "highway-env->highway-env"):
+        assert 0.0 <= acc[key] <= 1.0
+    # relaxed thresholds (the full-size targets are 0.9 / 0.85)
+    assert summary["purity"]["potential"]["highway-env"] >= 0.6
+    assert acc["sumo->highway-env"] >= 0.6 and acc["highway-env->sumo"] >= 0.6
+    # the same episodes in the other simulator are classified about as well
+    assert abs(acc["sumo->highway-env"] - acc["sumo->sumo"]) <= 0.34
+    table = pd.read_csv(out / "accuracy.csv")
+    assert len(table) == 4 and set(table["test_sim"]) == {"sumo", "highway-env"}
+    for name in ("potential_sumo-to-highway-env", "potential_highway-env-to-sumo"):
+        counts = pd.read_csv(out / "confusion" / f"{name}.csv", index_col=0)
+        assert counts.to_numpy().sum() == 6
+        assert list(counts.index) == ["aggressive", "evasive"]
+    assert "## Confusion potential_sumo-to-highway-env" in (
+        out / "report.md").read_text()
+    from bcirl.runs import load_run
+
+    run = load_run(out / "runs" / "potential-highway-env")
+    assert set(run.outcome.episode_ids) == {
+        f"{s}-{k:04d}" for s in ("aggressive", "evasive") for k in range(3)}
+    # a finished result is never overwritten
+    assert main(["reproduce", "cross-sim", "--out", str(out), *SMALL]) == 2
+    assert json.loads((out / "summary.json").read_text()) == summary
+
+
+@pytest.mark.parametrize("changes, message", [
+    (["--styles", "aggressive"], "at least two styles"),
+    (["--controllers", "neural"], "unknown controller"),
+    (["--n-per-style", "0"], "n-per-style"),
+    (["--lr", "-1"], "learning_rate"),
+    (["--vehicles", "500"], "do not fit"),
+])
+def test_bad_input_exits_2_and_writes_nothing(changes, message, tmp_path, capsys):
+    out = tmp_path / "bad"
+    assert main(["reproduce", "cross-sim", "--out", str(out), *changes]) == 2
+    assert message in capsys.readouterr().err
+    assert not out.exists()
+    assert not list(tmp_path.iterdir())

@@ -37,8 +37,10 @@ def test_accuracy_and_confusion_count_the_mapped_styles():
     pd.testing.assert_frame_equal(table, expected)
 
 
-SMALL = ["--controllers", "potential", "--n-per-style", "3", "--max-iter", "25",
-         "--course-length", "250", "--vehicles", "12"]
+#: Potential-field styles, 4 demonstrations per style and simulator, the default
+#: road (300 m, 16 cars at 12 m/s): about 30 s on two cores.
+SMALL = ["--controllers", "potential", "--n-per-style", "4", "--max-iter", "40",
+         "--seed", "0"]
 
 
 @pytest.mark.highway
@@ -52,15 +54,16 @@ def test_small_cross_sim_run_reports_both_directions(tmp_path, capsys):
                 "highway-env->highway-env"):
         assert 0.0 <= acc[key] <= 1.0
     # relaxed thresholds (the full-size targets are 0.9 / 0.85)
-    assert summary["purity"]["potential"]["highway-env"] >= 0.6
-    assert acc["sumo->highway-env"] >= 0.6 and acc["highway-env->sumo"] >= 0.6
+    assert summary["purity"]["potential"]["highway-env"] >= 0.75
+    assert acc["sumo->highway-env"] >= 0.75 and acc["highway-env->sumo"] >= 0.75
     # the same episodes in the other simulator are classified about as well
-    assert abs(acc["sumo->highway-env"] - acc["sumo->sumo"]) <= 0.34
+    assert abs(acc["sumo->highway-env"] - acc["sumo->sumo"]) <= 0.25
+    assert abs(acc["highway-env->sumo"] - acc["highway-env->highway-env"]) <= 0.25
     table = pd.read_csv(out / "accuracy.csv")
     assert len(table) == 4 and set(table["test_sim"]) == {"sumo", "highway-env"}
     for name in ("potential_sumo-to-highway-env", "potential_highway-env-to-sumo"):
         counts = pd.read_csv(out / "confusion" / f"{name}.csv", index_col=0)
-        assert counts.to_numpy().sum() == 6
+        assert counts.to_numpy().sum() == 8
         assert list(counts.index) == ["aggressive", "evasive"]
     assert "## Confusion potential_sumo-to-highway-env" in (
         out / "report.md").read_text()
@@ -68,7 +71,7 @@ def test_small_cross_sim_run_reports_both_directions(tmp_path, capsys):
 
     run = load_run(out / "runs" / "potential-highway-env")
     assert set(run.outcome.episode_ids) == {
-        f"{s}-{k:04d}" for s in ("aggressive", "evasive") for k in range(3)}
+        f"{s}-{k:04d}" for s in ("aggressive", "evasive") for k in range(4)}
     # a finished result is never overwritten
     assert main(["reproduce", "cross-sim", "--out", str(out), *SMALL]) == 2
     assert json.loads((out / "summary.json").read_text()) == summary

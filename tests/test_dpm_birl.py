@@ -5,6 +5,7 @@ from __future__ import annotations
 import itertools
 import math
 
+import numba
 import numpy as np
 import pytest
 from scipy.special import logsumexp
@@ -27,6 +28,20 @@ from bcirl.baselines.dpm_birl import (
 )
 from bcirl.gridworld import gridworld_transitions, macro_cell_features
 from bcirl.softvi import demo_feature_counts, sample_trajectory
+
+
+@pytest.fixture(autouse=True)
+def one_numba_thread():
+    """Run these many tiny evaluations on one thread (restored afterwards).
+
+    Each MH step here evaluates a handful of pairs; on the shared, loaded
+    2-core machine a parallel kernel launch then costs ~10x a serial one.
+    Results do not depend on the thread count.
+    """
+    before = numba.get_num_threads()
+    numba.set_num_threads(1)
+    yield
+    numba.set_num_threads(before)
 
 
 def coin_problem(ones: list[int], horizon: int) -> tuple[MDPBatch, Demonstrations]:

@@ -389,7 +389,7 @@ class DPMBIRL(_Base):
     def fit(
         self, batch: MDPBatch, demos: Demonstrations, rng: np.random.Generator
     ) -> DPMBIRL:
-        """Run the sampler; keep the final sample and posterior summaries.
+        """Run the sampler; keep every sweep's sample and a point estimate.
 
         Args:
             batch: one MDP per demonstration.

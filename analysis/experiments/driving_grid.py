@@ -9,6 +9,12 @@ single-reward MaxEnt baseline (:func:`bcirl.runs.fit_gridded`) and reported
 (:func:`analysis.report.write_report`) with an alpha-sweep table (``alpha``
 from 3 to 10 -> ``main_clusters``).
 
+The defaults are the paper's setting (two styles, ``paper`` features). For
+the three-style variant use ``--styles aggressive,evasive,passive --features
+rich --lr 0.5``: the ``paper`` contexts do not tell the passive driver from
+the evasive one well, and the ``rich`` set, with its larger feature counts per
+step, needs the smaller step.
+
 Output folder ``OUT``: the run folder (``report.md``, ``summary.json``,
 ``clusters.csv``, ``figures/``, ``tables/``, ``fit.*``, ``config.json``) and
 ``OUT/dataset`` (the demonstrations). ``OUT`` must not exist or be empty.

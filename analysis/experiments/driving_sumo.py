@@ -8,9 +8,12 @@ controllers, constant-speed traffic), gridded into per-demonstration MDPs
 the single-reward MaxEnt baseline (:func:`bcirl.runs.fit_gridded`) and
 reported (:func:`analysis.report.write_report`).
 
-The scenario is a short version of the toolkit's highway (a 300 m course
-with 16 slower cars) so that the whole experiment runs in a few minutes on two
-cores; every scenario parameter can be changed on the command line.
+The scenario is a short version of the toolkit's highway (a 200 m course,
+40 cells, with 11 cars at 12 m/s) so that the whole experiment runs in a few
+minutes on two cores and a BCIRL iteration stays cheap (the cost grows with
+the reachable (time, cell) pairs, about course length times horizon); every
+scenario parameter can be changed on the command line (``--course-length 300
+--n-vehicles 16`` gives longer demonstrations with more interactions).
 
 Output folder ``OUT``: the run folder (``report.md``, ``summary.json``,
 ``clusters.csv``, ``figures/``, ``tables/``, ``fit.*``, ``config.json``) and
@@ -64,8 +67,8 @@ class DrivingSumoConfig:
     learning_rate: float = 0.3
     prior_scale: float = 0.5
     max_iter: int = 60
-    course_length_m: float = 300.0
-    n_vehicles: int = 16
+    course_length_m: float = 200.0
+    n_vehicles: int = 11
     vehicle_speed_mps: float = 12.0
 
     def validate(self) -> None:

@@ -381,27 +381,30 @@ def driving_features(
     n_b, n_t = occupancy.shape[:2]
     n_l, n_x, n_a = grid.n_lanes, grid.n_cells, N_ACTIONS
     n_groups = 1 if feature_set == "paper" else 4
-    ind = np.empty((n_b, n_t, n_l, n_x, n_a, n_groups), dtype=np.int8)
+    # built as [G, A, B, T, L, X] (contiguous writes), transposed once at the end
+    by_group = np.empty((n_groups, n_a, n_b, n_t, n_l, n_x), dtype=np.int8)
     ctx = cell_contexts(occupancy) * np.int8(n_a)
     for a in range(n_a):
-        ind[..., a, 0] = ctx + np.int8(a)
+        np.add(ctx, np.int8(a), out=by_group[0, a])
     if feature_set == "rich":
         base = len(CONTEXTS) * n_a
         level = proximity_levels(occupancy)
         behind = _any_vehicle(_padded(occupancy), (0,), -3, -1, (n_l, n_x))
         gap_bin = _gap_bins(occupancy, base + 6)
         for a in range(n_a):
-            ind[..., a, 3] = _at_target(gap_bin, a)
+            by_group[3, a] = _at_target(gap_bin, a)
             level_next = _at_target(level, a)
-            ind[..., a, 2] = np.where(level_next < 3, base + 3 + level_next, -1)
-            lat = np.full(level.shape, -1, dtype=np.int8)
+            by_group[2, a] = np.where(level_next < 3, base + 3 + level_next, -1)
+            lat = by_group[1, a]
+            lat[...] = -1
             if ACTION_DLANE[a] != 0:
                 moved = _moves(n_l, n_x, a)
                 lat[(level_next > level) & moved] = base + 2
                 lat[(level_next < level) & moved] = base + 1
                 lat[_at_target(behind, a) & (level_next > 0) & moved] = base
-            ind[..., a, 1] = lat
-    ind[:, :, :, grid.goal_column] = -1
+    by_group[..., grid.goal_column] = -1
+    ind = np.ascontiguousarray(by_group.transpose(2, 3, 4, 5, 1, 0))
+    del by_group
     indicator = ind.reshape(n_b, n_t, grid.n_states, n_a, n_groups)
     n_s = grid.n_states
     x = np.arange(n_s) % grid.n_cells

@@ -23,7 +23,7 @@ magnitude. Log-likelihoods of demonstrated actions are formed as
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 
 @njit(cache=True)
@@ -249,7 +249,7 @@ def _forward_pair(
         d_next = tmp
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def evaluate_pairs(
     successors,
     prob,
@@ -273,6 +273,7 @@ def evaluate_pairs(
     fe_out,
     loglik_out,
     log_z_out,
+    n_threads,
 ):
     """Log-likelihood (and optionally feature expectations) of many pairs.
 
@@ -284,6 +285,7 @@ def evaluate_pairs(
         fe_out: ``[n_pairs, n_features]`` expected discounted feature counts.
         loglik_out: ``[n_pairs]`` log P(demo_b | theta_c).
         log_z_out: ``[n_pairs]`` soft value ``V_0(start_b)``.
+        n_threads: chunks of pairs to spread over numba's threads.
     """
     n_states, n_actions, _ = successors.shape
     n_mdps = start.shape[0]
@@ -292,13 +294,80 @@ def evaluate_pairs(
         span = level_ptr[time_ptr[b] + horizon[b]] - level_ptr[time_ptr[b]]
         if span > max_slots:
             max_slots = span
+    n_pairs = pair_b.shape[0]
+    n_chunks = min(n_pairs, n_threads)
+    # Pairs are independent: each chunk of pairs runs on its own thread with
+    # its own scratch, and every pair writes only its own output rows, so the
+    # result does not depend on the number of threads.
+    for chunk in prange(n_chunks):
+        lo = chunk * n_pairs // n_chunks
+        hi = (chunk + 1) * n_pairs // n_chunks
+        _evaluate_chunk(
+            successors,
+            prob,
+            log_prob,
+            ind,
+            dense,
+            n_ind,
+            gamma,
+            start,
+            horizon,
+            time_ptr,
+            level_ptr,
+            reach,
+            demo_states,
+            demo_actions,
+            demo_len,
+            thetas,
+            pair_b,
+            pair_c,
+            want_fe,
+            fe_out,
+            loglik_out,
+            log_z_out,
+            lo,
+            hi,
+            max_slots,
+        )
+
+
+@njit(cache=True)
+def _evaluate_chunk(
+    successors,
+    prob,
+    log_prob,
+    ind,
+    dense,
+    n_ind,
+    gamma,
+    start,
+    horizon,
+    time_ptr,
+    level_ptr,
+    reach,
+    demo_states,
+    demo_actions,
+    demo_len,
+    thetas,
+    pair_b,
+    pair_c,
+    want_fe,
+    fe_out,
+    loglik_out,
+    log_z_out,
+    p_lo,
+    p_hi,
+    max_slots,
+):
+    """Pairs ``p_lo..p_hi - 1`` of :func:`evaluate_pairs`, with one scratch set."""
+    n_states, n_actions, _ = successors.shape
     pi = np.empty((max_slots, n_actions))
     v_next = np.zeros(n_states)
     v_cur = np.zeros(n_states)
     d_cur = np.zeros(n_states)
     d_next = np.zeros(n_states)
     q = np.empty(n_actions)
-    for p in range(pair_b.shape[0]):
+    for p in range(p_lo, p_hi):
         b = pair_b[p]
         theta = thetas[pair_c[p]]
         base = time_ptr[b]

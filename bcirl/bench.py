@@ -17,8 +17,9 @@ Figures (JSON on stdout):
   ``scipy.special.logsumexp``, one MDP and one cluster at a time), measured in
   the same run on a few pairs and scaled per update, and the ratios.
 
-Everything runs on one core: numba kernels are single-threaded and BLAS is
-limited to one thread for the reference.
+Everything runs on one core: numba runs one thread (the library spreads
+(MDP, cluster) pairs over ``numba.get_num_threads()`` threads otherwise) and
+BLAS is limited to one thread for the reference.
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ import json
 import time
 from dataclasses import asdict, dataclass
 
+import numba
 import numpy as np
 from threadpoolctl import threadpool_limits
 
@@ -121,7 +123,20 @@ def _best_time(fn, repeats: int = 3) -> float:
 
 
 def run_bench(cfg: BenchConfig) -> dict:
-    """Measure the kernels, one BCIRL iteration and the reference; return figures."""
+    """Measure the kernels, one BCIRL iteration and the reference; return figures.
+
+    The kernel and BCIRL figures are for one thread (numba's thread count is
+    set to 1 for the measurement and restored afterwards).
+    """
+    threads = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        return _run_bench(cfg)
+    finally:
+        numba.set_num_threads(threads)
+
+
+def _run_bench(cfg: BenchConfig) -> dict:
     batch, demos, rewards = synthetic_problem(cfg)
     rng = np.random.default_rng(cfg.seed + 1)
     thetas = np.vstack([rewards, rng.normal(size=(1, batch.n_features))])

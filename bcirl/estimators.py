@@ -316,6 +316,18 @@ class NonparametricBCIRL(_Base):
             1 gives hard stochastic-EM assignments.
         n_steps: gradient steps per cluster and iteration (the paper's "one (or
             multi-) step update"); each costs one forward pass per seated demo.
+        n_fresh: fresh clusters drawn from the prior each iteration, each with
+            CRP mass ``alpha / n_fresh`` (Neal's Algorithm 8 with ``m``
+            auxiliary components); 1 is Algorithm 1. More draws make it likelier
+            that one of them explains a group of demonstrations that the current
+            clusters lump together, at the cost of one value iteration each.
+        fresh_from: ``"prior"`` draws a fresh reward from ``N(0, prior_scale^2
+            I)`` (Algorithm 1 line 8); ``"cluster"`` centres that draw on an
+            existing cluster's reward, chosen with probability proportional
+            to its size (an empirical-Bayes prior that proposes to split a
+            cluster). A draw from the zero-mean prior can rarely compete with
+            a fitted cluster on long demonstrations, so clusters that lump
+            two styles together are then seldom split.
         prior_scale: standard deviation of a fresh cluster's weights,
             ``theta_new ~ N(0, prior_scale^2 I)``.
         reseat: ``"paper"`` or ``"sequential"``, see above.
@@ -338,9 +350,11 @@ class NonparametricBCIRL(_Base):
         learning_rate: float = 0.5,
         n_bootstrap: int = 1,
         n_steps: int = 1,
+        n_fresh: int = 1,
+        fresh_from: str = "prior",
         prior_scale: float = 1.0,
         map_prior: bool = False,
-        reseat: str = "paper",
+        reseat: str = "sequential",
         max_iter: int = 100,
         tol: float = 1e-3,
         loglik_tol: float = 1e-4,
@@ -351,6 +365,8 @@ class NonparametricBCIRL(_Base):
         self.learning_rate = learning_rate
         self.n_bootstrap = n_bootstrap
         self.n_steps = n_steps
+        self.n_fresh = n_fresh
+        self.fresh_from = fresh_from
         self.prior_scale = prior_scale
         self.map_prior = map_prior
         self.reseat = reseat
@@ -369,6 +385,10 @@ class NonparametricBCIRL(_Base):
             raise ValueError("n_bootstrap must be >= 1")
         if self.n_steps < 1:
             raise ValueError("n_steps must be >= 1")
+        if self.n_fresh < 1:
+            raise ValueError("n_fresh must be >= 1")
+        if self.fresh_from not in ("prior", "cluster"):
+            raise ValueError("fresh_from must be 'prior' or 'cluster'")
         if self.reseat not in ("paper", "sequential"):
             raise ValueError("reseat must be 'paper' or 'sequential'")
         if not self.prior_scale > 0:
@@ -397,29 +417,38 @@ class NonparametricBCIRL(_Base):
         for it in range(1, self.max_iter + 1):
             t0 = time.perf_counter()
             m = thetas.shape[0]
-            fresh = rng.normal(0.0, self.prior_scale, size=(1, n_feat))
+            n_new = self.n_fresh
+            fresh = rng.normal(0.0, self.prior_scale, size=(n_new, n_feat))
+            if self.fresh_from == "cluster" and m > 0:
+                # a perturbation of an existing reward, picked by size: it
+                # proposes to split that cluster along a random direction
+                held = seat.sum(axis=0)
+                parent = rng.choice(m, size=n_new, p=held / held.sum())
+                fresh += thetas[parent]
             cand = np.vstack([thetas, fresh])  # line 8: theta_(m+1) from the prior
+            n_cand = m + n_new
             # Erratum 4: every pi_j once per iteration, for all demonstrations.
             ev = evaluate_pairs(batch, cand, demos=demos, want_features=False)
-            loglik = ev.loglik.reshape(n, m + 1)
-            seat = np.hstack([seat, np.zeros((n, 1))])
+            loglik = ev.loglik.reshape(n, n_cand)
+            seat = np.hstack([seat, np.zeros((n, n_new))])
             counts = seat.sum(axis=0)
+            new_mass = self.alpha / n_new  # each fresh draw gets alpha / n_fresh
             # Line 9: p = normalize(merge(nc, [alpha])), once per iteration.
             p_sweep = counts.copy()
-            p_sweep[m] = self.alpha
+            p_sweep[m:] = new_mass
             for i in rng.permutation(n):  # lines 10-19
                 counts -= seat[i]
                 if self.reseat == "paper":
                     prior = p_sweep
                 else:  # "sequential": leave-one-out counts, updated as we go
                     prior = np.maximum(counts, 0.0)
-                    if prior[m] <= _EMPTY:
-                        prior[m] = self.alpha
+                    empty_new = prior[m:] <= _EMPTY
+                    prior[m:][empty_new] = new_mass
                 with np.errstate(divide="ignore"):
                     logp = np.log(prior) + loglik[i]
                 post = np.exp(logp - logsumexp(logp))
-                draws = rng.choice(m + 1, size=self.n_bootstrap, p=post)  # bootStrap
-                seat[i] = np.bincount(draws, minlength=m + 1) / self.n_bootstrap
+                draws = rng.choice(n_cand, size=self.n_bootstrap, p=post)  # bootStrap
+                seat[i] = np.bincount(draws, minlength=n_cand) / self.n_bootstrap
                 counts += seat[i]
             keep = counts > _EMPTY  # line 19: nc.sparsify()
             cand, seat, loglik = cand[keep], seat[:, keep], loglik[:, keep]

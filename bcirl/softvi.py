@@ -24,6 +24,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
@@ -150,6 +151,7 @@ def evaluate_pairs(
         fe,
         loglik,
         log_z,
+        numba.get_num_threads(),
     )
     counts = batch.reachable_counts()
     actual = int(counts[pair_mdp].sum()) * batch.n_actions

@@ -76,7 +76,9 @@ class GridworldConfig:
     prior_scale: float = 0.3
     n_steps: int = 3
     map_prior: bool = True
-    reseat: str = "paper"
+    reseat: str = "sequential"
+    n_fresh: int = 4
+    fresh_from: str = "prior"
     dpm_iterations: int | None = None
     dpm_proposal_scale: float = 1.0
     dpm_mh_steps: int = 3
@@ -113,6 +115,8 @@ def run_bcirl(
         n_steps=cfg.n_steps,
         map_prior=cfg.map_prior,
         reseat=cfg.reseat,
+        n_fresh=cfg.n_fresh,
+        fresh_from=cfg.fresh_from,
         max_iter=cfg.max_iter,
         min_iter=cfg.max_iter,
     ).fit(problem.batch, problem.demos, rng)
@@ -390,6 +394,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--reseat", choices=("paper", "sequential"), default=d.reseat,
         help="CRP prior when reseating a demonstration",
     )
+    parser.add_argument("--n-fresh", type=int, default=d.n_fresh)
+    parser.add_argument(
+        "--fresh-from", choices=("prior", "cluster"), default=d.fresh_from
+    )
     parser.add_argument(
         "--no-map-prior",
         action="store_true",
@@ -433,7 +441,7 @@ def config_from_args(args: argparse.Namespace) -> GridworldConfig:
             raise ValueError(f"unknown method {m!r}; choose from {sorted(METHODS)}")
     if not settings or not methods:
         raise ValueError("at least one setting and one method are needed")
-    for name in ("trials", "horizon", "max_iter", "n_steps"):
+    for name in ("trials", "horizon", "max_iter", "n_steps", "n_fresh"):
         if getattr(args, name) < 1:
             raise ValueError(f"--{name.replace('_', '-')} must be >= 1")
     if args.alpha <= 0 or args.lr <= 0 or args.prior_scale <= 0:
@@ -458,6 +466,8 @@ def config_from_args(args: argparse.Namespace) -> GridworldConfig:
         n_steps=args.n_steps,
         map_prior=not args.no_map_prior,
         reseat=args.reseat,
+        n_fresh=args.n_fresh,
+        fresh_from=args.fresh_from,
         dpm_iterations=args.dpm_iterations,
         dpm_proposal_scale=args.dpm_proposal_scale,
         dpm_mh_steps=args.dpm_mh_steps,

@@ -274,6 +274,8 @@ def evaluate_pairs(
     loglik_out,
     log_z_out,
     n_threads,
+    pi_store,
+    pi_offsets,
 ):
     """Log-likelihood (and optionally feature expectations) of many pairs.
 
@@ -286,6 +288,10 @@ def evaluate_pairs(
         loglik_out: ``[n_pairs]`` log P(demo_b | theta_c).
         log_z_out: ``[n_pairs]`` soft value ``V_0(start_b)``.
         n_threads: chunks of pairs to spread over numba's threads.
+        pi_store: ``[sum of spans, n_actions]`` where pair ``p``'s policy is
+            kept, rows ``pi_offsets[p]:pi_offsets[p + 1]`` (shape ``(0, A)``:
+            keep nothing).
+        pi_offsets: ``[n_pairs + 1]`` row offsets into ``pi_store``.
     """
     n_states, n_actions, _ = successors.shape
     n_mdps = start.shape[0]
@@ -328,6 +334,8 @@ def evaluate_pairs(
             lo,
             hi,
             max_slots,
+            pi_store,
+            pi_offsets,
         )
 
 
@@ -358,10 +366,13 @@ def _evaluate_chunk(
     p_lo,
     p_hi,
     max_slots,
+    pi_store,
+    pi_offsets,
 ):
     """Pairs ``p_lo..p_hi - 1`` of :func:`evaluate_pairs`, with one scratch set."""
     n_states, n_actions, _ = successors.shape
-    pi = np.empty((max_slots, n_actions))
+    keep = pi_store.shape[0] > 0
+    scratch = np.empty((max_slots if not keep else 1, n_actions))
     v_next = np.zeros(n_states)
     v_cur = np.zeros(n_states)
     d_cur = np.zeros(n_states)
@@ -373,6 +384,7 @@ def _evaluate_chunk(
         base = time_ptr[b]
         bi = b if ind.shape[0] > 1 else 0
         bd = b if dense.shape[0] > 1 else 0
+        pi = pi_store[pi_offsets[p] : pi_offsets[p + 1]] if keep else scratch[:]
         ll, vz = _backward_core(
             successors,
             prob,
@@ -466,3 +478,56 @@ def policy_pair(
         np.empty(n_actions),
     )
     return pi, vz
+
+
+@njit(cache=True, parallel=True)
+def forward_stored(
+    successors,
+    prob,
+    ind,
+    dense,
+    n_ind,
+    gamma,
+    start,
+    horizon,
+    time_ptr,
+    level_ptr,
+    reach,
+    pair_b,
+    pi_store,
+    pi_offsets,
+    which,
+    fe_out,
+    n_threads,
+):
+    """Feature expectations of stored pairs ``which`` (rows of ``fe_out``)."""
+    n_states = successors.shape[0]
+    n_out = which.shape[0]
+    n_chunks = min(n_out, n_threads)
+    for chunk in prange(n_chunks):
+        lo = chunk * n_out // n_chunks
+        hi = (chunk + 1) * n_out // n_chunks
+        d_cur = np.zeros(n_states)
+        d_next = np.zeros(n_states)
+        for r in range(lo, hi):
+            p = which[r]
+            b = pair_b[p]
+            _forward_pair(
+                successors,
+                prob,
+                ind,
+                dense,
+                n_ind,
+                gamma,
+                level_ptr,
+                reach,
+                time_ptr[b],
+                horizon[b],
+                start[b],
+                b if ind.shape[0] > 1 else 0,
+                b if dense.shape[0] > 1 else 0,
+                pi_store[pi_offsets[p] : pi_offsets[p + 1]],
+                d_cur,
+                d_next,
+                fe_out[r],
+            )

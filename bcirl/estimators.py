@@ -28,11 +28,16 @@ import numpy as np
 from scipy.special import logsumexp
 
 from bcirl.mdp import Demonstrations, MDPBatch, check_demonstrations
-from bcirl.softvi import demo_feature_counts, evaluate_pairs
+from bcirl.softvi import (
+    demo_feature_counts,
+    evaluate_pairs,
+    stored_feature_expectations,
+)
 
 log = logging.getLogger(__name__)
 
 _EMPTY = 1e-12  # a cluster count at or below this is empty
+_POLICY_BYTES = 1 << 30  # keep the E-step's policies for the M-step up to 1 GiB
 
 
 @dataclass(frozen=True)
@@ -409,6 +414,7 @@ class NonparametricBCIRL(_Base):
         self._check_params()
         phi_demo, mean_h = _prepare(batch, demos)
         n, n_feat = demos.n_demos, batch.n_features
+        span_rows = float(batch.reachable_counts().mean())
         thetas = np.zeros((0, n_feat))
         seat = np.zeros((n, 0))  # beta_i after bootstrap: [n, m]
         history: list[IterationStats] = []
@@ -428,7 +434,10 @@ class NonparametricBCIRL(_Base):
             cand = np.vstack([thetas, fresh])  # line 8: theta_(m+1) from the prior
             n_cand = m + n_new
             # Erratum 4: every pi_j once per iteration, for all demonstrations.
-            ev = evaluate_pairs(batch, cand, demos=demos, want_features=False)
+            keep_pi = n * n_cand * span_rows * batch.n_actions * 8 <= _POLICY_BYTES
+            ev = evaluate_pairs(
+                batch, cand, demos=demos, want_features=False, keep_policies=keep_pi
+            )
             loglik = ev.loglik.reshape(n, n_cand)
             seat = np.hstack([seat, np.zeros((n, n_new))])
             counts = seat.sum(axis=0)
@@ -451,6 +460,7 @@ class NonparametricBCIRL(_Base):
                 seat[i] = np.bincount(draws, minlength=n_cand) / self.n_bootstrap
                 counts += seat[i]
             keep = counts > _EMPTY  # line 19: nc.sparsify()
+            cand_index = np.flatnonzero(keep)
             cand, seat, loglik = cand[keep], seat[:, keep], loglik[:, keep]
             sizes = seat.sum(axis=0)
             weights = sizes / n  # Psi(c_j), line 26
@@ -458,9 +468,16 @@ class NonparametricBCIRL(_Base):
             pair_i, pair_j = np.nonzero(seat > 0)
             thetas = cand
             for step in range(self.n_steps):
-                ev_fe = evaluate_pairs(batch, thetas, pair_i, pair_j, demos=demos)
+                if step == 0 and ev.policies is not None:
+                    # the E-step's policies of these pairs: no second backward pass
+                    which = pair_i * n_cand + cand_index[pair_j]
+                    fe = stored_feature_expectations(batch, ev.policies, which)
+                else:
+                    fe = evaluate_pairs(
+                        batch, thetas, pair_i, pair_j, demos=demos
+                    ).feature_expectation
                 grad = np.zeros_like(cand)
-                diff = phi_demo[pair_i] - ev_fe.feature_expectation
+                diff = phi_demo[pair_i] - fe
                 np.add.at(grad, pair_j, seat[pair_i, pair_j][:, None] * diff)
                 if self.map_prior:  # gradient of log N(theta; 0, prior_scale^2 I)
                     grad -= thetas / self.prior_scale**2

@@ -54,6 +54,23 @@ class PairEvaluation:
     feature_expectation: np.ndarray | None
     actual_updates: int
     effective_updates: int
+    policies: StoredPolicies | None = None
+
+
+@dataclass(frozen=True)
+class StoredPolicies:
+    """The policies of evaluated pairs, kept for a later forward pass.
+
+    Attributes:
+        pair_mdp: ``[n_pairs]`` MDP of each pair.
+        offsets: ``[n_pairs + 1]`` row offsets into ``pi``.
+        pi: ``[sum of reachable (t, s), n_actions]`` policy rows of each pair,
+            in the order of its reachable levels.
+    """
+
+    pair_mdp: np.ndarray
+    offsets: np.ndarray
+    pi: np.ndarray
 
 
 def _check_thetas(batch: MDPBatch, thetas: np.ndarray) -> np.ndarray:
@@ -86,6 +103,7 @@ def evaluate_pairs(
     pair_cluster: np.ndarray | None = None,
     demos: Demonstrations | None = None,
     want_features: bool = True,
+    keep_policies: bool = False,
 ) -> PairEvaluation:
     """Batched soft value iteration (and forward pass) over (MDP, cluster) pairs.
 
@@ -97,6 +115,9 @@ def evaluate_pairs(
         demos: the demonstration of each MDP, for the log-likelihoods
             (``loglik`` is 0 without them).
         want_features: also compute the expected feature counts.
+        keep_policies: keep every pair's policy (``PairEvaluation.policies``)
+            for :func:`stored_feature_expectations`; memory is
+            ``sum_pairs reachable (t, s) * n_actions`` floats.
 
     Returns:
         A :class:`PairEvaluation`.
@@ -128,6 +149,14 @@ def evaluate_pairs(
     log_z = np.zeros(n_pairs)
     time_ptr, level_ptr, reach = batch.reach
     tr, feats = batch.transitions, batch.features
+    counts = batch.reachable_counts()
+    if keep_policies:
+        offsets = np.zeros(n_pairs + 1, dtype=np.int64)
+        np.cumsum(counts[pair_mdp], out=offsets[1:])
+        pi_store = np.empty((int(offsets[-1]), batch.n_actions))
+    else:
+        offsets = np.zeros(1, dtype=np.int64)
+        pi_store = np.empty((0, batch.n_actions))
     _kernels.evaluate_pairs(
         tr.successors,
         tr.prob,
@@ -152,13 +181,53 @@ def evaluate_pairs(
         loglik,
         log_z,
         numba.get_num_threads(),
+        pi_store,
+        offsets,
     )
-    counts = batch.reachable_counts()
     actual = int(counts[pair_mdp].sum()) * batch.n_actions
     effective = int(batch.horizon[pair_mdp].sum()) * batch.n_states * batch.n_actions
+    stored = StoredPolicies(pair_mdp, offsets, pi_store) if keep_policies else None
     return PairEvaluation(
-        loglik, log_z, fe if want_features else None, actual, effective
+        loglik, log_z, fe if want_features else None, actual, effective, stored
     )
+
+
+def stored_feature_expectations(
+    batch: MDPBatch, stored: StoredPolicies, which: np.ndarray
+) -> np.ndarray:
+    """Expected feature counts of stored pairs ``which``, without a new backward pass.
+
+    Returns:
+        ``[len(which), n_features]``, equal to what :func:`evaluate_pairs` with
+        ``want_features=True`` gives for those pairs.
+    """
+    which = np.ascontiguousarray(which, dtype=np.int64)
+    n_pairs = stored.pair_mdp.shape[0]
+    if which.size and (which.min() < 0 or which.max() >= n_pairs):
+        raise ValueError("stored pair index out of range")
+    fe = np.zeros((which.shape[0], batch.n_features))
+    time_ptr, level_ptr, reach = batch.reach
+    tr, feats = batch.transitions, batch.features
+    _kernels.forward_stored(
+        tr.successors,
+        tr.prob,
+        feats.indicator,
+        feats.dense,
+        feats.n_indicator,
+        batch.discount,
+        batch.start_state,
+        batch.horizon,
+        time_ptr,
+        level_ptr,
+        reach,
+        stored.pair_mdp,
+        stored.pi,
+        stored.offsets,
+        which,
+        fe,
+        numba.get_num_threads(),
+    )
+    return fe
 
 
 def policy(batch: MDPBatch, b: int, theta: np.ndarray) -> np.ndarray:

@@ -307,3 +307,20 @@ def test_enumeration_helper_is_complete(rng):
         for _ in np.flatnonzero(p[s1, a1] > 0)
     )
     assert n_paths == expected
+
+
+def test_stored_policies_give_the_same_feature_expectations(rng):
+    p = random_mdp(rng, n_states=7, n_actions=3)
+    phi = rng.normal(size=(3, 5, 7, 3, 4))
+    batch = MDPBatch(
+        Transitions.from_dense(p), Features.from_dense_array(phi), [0, 3, 5], [5, 4, 2]
+    )
+    thetas = rng.normal(size=(2, 4))
+    full = evaluate_pairs(batch, thetas)
+    kept = evaluate_pairs(batch, thetas, want_features=False, keep_policies=True)
+    which = np.array([5, 0, 3])
+    from bcirl.softvi import stored_feature_expectations
+
+    fe = stored_feature_expectations(batch, kept.policies, which)
+    np.testing.assert_array_equal(fe, full.feature_expectation[which])
+    np.testing.assert_array_equal(kept.loglik, full.loglik)

@@ -531,3 +531,121 @@ def forward_stored(
                 d_next,
                 fe_out[r],
             )
+
+
+# Serial entry points. Threads pay off on large batches only (a parallel
+# region costs ~1 ms to start, far more on a loaded machine), so
+# :mod:`bcirl.softvi` calls these for small work. They are separate functions,
+# not a second build of the parallel ones, because numba's cache is keyed by
+# function: two builds of one function would share (and swap) cached code.
+@njit(cache=True)
+def evaluate_pairs_serial(
+    successors,
+    prob,
+    log_prob,
+    ind,
+    dense,
+    n_ind,
+    gamma,
+    start,
+    horizon,
+    time_ptr,
+    level_ptr,
+    reach,
+    demo_states,
+    demo_actions,
+    demo_len,
+    thetas,
+    pair_b,
+    pair_c,
+    want_fe,
+    fe_out,
+    loglik_out,
+    log_z_out,
+    n_threads,
+    pi_store,
+    pi_offsets,
+):
+    """:func:`evaluate_pairs` on the calling thread (``n_threads`` is ignored)."""
+    max_slots = 1
+    for b in range(start.shape[0]):
+        span = level_ptr[time_ptr[b] + horizon[b]] - level_ptr[time_ptr[b]]
+        if span > max_slots:
+            max_slots = span
+    _evaluate_chunk(
+        successors,
+        prob,
+        log_prob,
+        ind,
+        dense,
+        n_ind,
+        gamma,
+        start,
+        horizon,
+        time_ptr,
+        level_ptr,
+        reach,
+        demo_states,
+        demo_actions,
+        demo_len,
+        thetas,
+        pair_b,
+        pair_c,
+        want_fe,
+        fe_out,
+        loglik_out,
+        log_z_out,
+        0,
+        pair_b.shape[0],
+        max_slots,
+        pi_store,
+        pi_offsets,
+    )
+
+
+@njit(cache=True)
+def forward_stored_serial(
+    successors,
+    prob,
+    ind,
+    dense,
+    n_ind,
+    gamma,
+    start,
+    horizon,
+    time_ptr,
+    level_ptr,
+    reach,
+    pair_b,
+    pi_store,
+    pi_offsets,
+    which,
+    fe_out,
+    n_threads,
+):
+    """:func:`forward_stored` on the calling thread (``n_threads`` is ignored)."""
+    n_states = successors.shape[0]
+    d_cur = np.zeros(n_states)
+    d_next = np.zeros(n_states)
+    for r in range(which.shape[0]):
+        p = which[r]
+        b = pair_b[p]
+        _forward_pair(
+            successors,
+            prob,
+            ind,
+            dense,
+            n_ind,
+            gamma,
+            level_ptr,
+            reach,
+            time_ptr[b],
+            horizon[b],
+            start[b],
+            b if ind.shape[0] > 1 else 0,
+            b if dense.shape[0] > 1 else 0,
+            pi_store[pi_offsets[p] : pi_offsets[p + 1]],
+            d_cur,
+            d_next,
+            fe_out[r],
+        )

@@ -96,6 +96,18 @@ def _no_demos(batch: MDPBatch) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return states, actions, np.zeros(n, dtype=np.int64)
 
 
+#: state-action updates below which the kernels run on one thread
+PARALLEL_MIN_UPDATES = 2_000_000
+
+
+def _pick(parallel, serial, updates: int):
+    """The kernel build and thread count for ``updates`` state-action updates."""
+    threads = numba.get_num_threads()
+    if threads > 1 and updates >= PARALLEL_MIN_UPDATES:
+        return parallel, threads
+    return serial, 1
+
+
 def evaluate_pairs(
     batch: MDPBatch,
     thetas: np.ndarray,
@@ -157,7 +169,12 @@ def evaluate_pairs(
     else:
         offsets = np.zeros(1, dtype=np.int64)
         pi_store = np.empty((0, batch.n_actions))
-    _kernels.evaluate_pairs(
+    kernel, n_threads = _pick(
+        _kernels.evaluate_pairs,
+        _kernels.evaluate_pairs_serial,
+        int(counts[pair_mdp].sum()) * batch.n_actions,
+    )
+    kernel(
         tr.successors,
         tr.prob,
         tr.log_prob,
@@ -180,7 +197,7 @@ def evaluate_pairs(
         fe,
         loglik,
         log_z,
-        numba.get_num_threads(),
+        n_threads,
         pi_store,
         offsets,
     )
@@ -208,7 +225,13 @@ def stored_feature_expectations(
     fe = np.zeros((which.shape[0], batch.n_features))
     time_ptr, level_ptr, reach = batch.reach
     tr, feats = batch.transitions, batch.features
-    _kernels.forward_stored(
+    counts = batch.reachable_counts()
+    kernel, n_threads = _pick(
+        _kernels.forward_stored,
+        _kernels.forward_stored_serial,
+        int(counts[stored.pair_mdp[which]].sum()) * batch.n_actions,
+    )
+    kernel(
         tr.successors,
         tr.prob,
         feats.indicator,
@@ -225,7 +248,7 @@ def stored_feature_expectations(
         stored.offsets,
         which,
         fe,
-        numba.get_num_threads(),
+        n_threads,
     )
     return fe
 

@@ -324,3 +324,36 @@ def test_stored_policies_give_the_same_feature_expectations(rng):
     fe = stored_feature_expectations(batch, kept.policies, which)
     np.testing.assert_array_equal(fe, full.feature_expectation[which])
     np.testing.assert_array_equal(kept.loglik, full.loglik)
+
+
+def test_threaded_and_serial_kernels_agree(rng, monkeypatch):
+    import numba
+
+    from bcirl import softvi
+
+    p = random_mdp(rng, n_states=9, n_actions=3)
+    phi = rng.normal(size=(6, 7, 9, 3, 4))
+    batch = MDPBatch(
+        Transitions.from_dense(p), Features.from_dense_array(phi), np.arange(6), [7] * 6
+    )
+    thetas = rng.normal(size=(3, 4))
+    monkeypatch.setattr(softvi, "PARALLEL_MIN_UPDATES", 10**12)
+    serial = evaluate_pairs(batch, thetas, keep_policies=True)
+    which = np.array([17, 2, 9])
+    fe_serial = softvi.stored_feature_expectations(batch, serial.policies, which)
+    monkeypatch.setattr(softvi, "PARALLEL_MIN_UPDATES", 0)
+    threads = numba.get_num_threads()
+    numba.set_num_threads(min(2, numba.config.NUMBA_NUM_THREADS))
+    try:
+        threaded = evaluate_pairs(batch, thetas, keep_policies=True)
+        fe_threaded = softvi.stored_feature_expectations(
+            batch, threaded.policies, which
+        )
+    finally:
+        numba.set_num_threads(threads)
+    np.testing.assert_array_equal(serial.loglik, threaded.loglik)
+    np.testing.assert_array_equal(
+        serial.feature_expectation, threaded.feature_expectation
+    )
+    np.testing.assert_array_equal(serial.policies.pi, threaded.policies.pi)
+    np.testing.assert_array_equal(fe_serial, fe_threaded)

@@ -22,7 +22,7 @@ import shutil
 import tempfile
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -67,7 +67,7 @@ class GridworldConfig:
     seed: int = 0
     trials: int = 20
     settings: tuple[str, ...] = ("paper", "ten")
-    methods: tuple[str, ...] = ("bcirl",)
+    methods: tuple[str, ...] = ("bcirl", "bcirl-paper")
     n_rewards: int = 3
     horizon: int = 200
     max_iter: int = 30
@@ -159,9 +159,25 @@ def run_dpm_birl(
 
 
 #: method name -> trial runner
+def run_bcirl_paper_reseat(
+    problem: GridworldProblem, rng: np.random.Generator, cfg: GridworldConfig
+) -> Trace:
+    """Nonparametric BCIRL with Algorithm 1's literal CRP prior (``reseat="paper"``).
+
+    With leave-one-out counts (``sequential``) a cluster that holds a single
+    demonstration cannot persist, which is the right answer when every reward
+    has one demonstration (the paper's setting); the literal prior keeps it.
+    """
+    return run_bcirl(problem, rng, replace(cfg, reseat="paper"))
+
+
 METHODS: dict[
     str, Callable[[GridworldProblem, np.random.Generator, GridworldConfig], Trace]
-] = {"bcirl": run_bcirl, "dpm-birl": run_dpm_birl}
+] = {
+    "bcirl": run_bcirl,
+    "bcirl-paper": run_bcirl_paper_reseat,
+    "dpm-birl": run_dpm_birl,
+}
 
 
 def run_trials(cfg: GridworldConfig) -> tuple[pd.DataFrame, pd.DataFrame]:
@@ -391,7 +407,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--prior-scale", type=float, default=d.prior_scale)
     parser.add_argument("--n-steps", type=int, default=d.n_steps)
     parser.add_argument(
-        "--reseat", choices=("paper", "sequential"), default=d.reseat,
+        "--reseat",
+        choices=("paper", "sequential"),
+        default=d.reseat,
         help="CRP prior when reseating a demonstration",
     )
     parser.add_argument("--n-fresh", type=int, default=d.n_fresh)

@@ -17,7 +17,11 @@ $(STAMP): pyproject.toml
 venv: $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/bcirl reproduce driving-sumo --out results/driving-sumo
+	@if [ -e results/driving-sumo/summary.json ]; then \
+	  echo "results/driving-sumo is finished (see report.md); remove it to run again"; \
+	else \
+	  $(BIN)/bcirl reproduce driving-sumo --out results/driving-sumo; \
+	fi
 
 test: $(STAMP)
 	$(BIN)/ruff check .

@@ -30,7 +30,7 @@ import pandas as pd
 
 from analysis.metrics import cluster_scores, iterations_to_true_k
 from bcirl.baselines.dpm_birl import DPMBIRL
-from bcirl.estimators import NonparametricBCIRL
+from bcirl.estimators import IterationStats, NonparametricBCIRL
 from bcirl.gridworld import GridworldProblem, expert_feature_error, make_problem
 
 #: setting name -> demonstrations per planted reward
@@ -104,6 +104,23 @@ class Trace:
     labels: np.ndarray
 
 
+def trace_of(
+    problem: GridworldProblem, history: list[IterationStats], labels: np.ndarray
+) -> Trace:
+    """A fit's :class:`Trace` from its per-iteration history."""
+    n = problem.demos.n_demos
+    mains, counts, errors, secs = [], [], [], []
+    for h in history:
+        sizes = np.asarray(h.cluster_sizes)
+        mains.append(int(np.sum(sizes >= 0.1 * n)))
+        counts.append(h.n_clusters)
+        errors.append(
+            expert_feature_error(problem, h.reward_weights, np.asarray(h.assignments))
+        )
+        secs.append(h.seconds)
+    return Trace(tuple(mains), tuple(counts), tuple(errors), tuple(secs), labels)
+
+
 def run_bcirl(
     problem: GridworldProblem, rng: np.random.Generator, cfg: GridworldConfig
 ) -> Trace:
@@ -120,17 +137,7 @@ def run_bcirl(
         max_iter=cfg.max_iter,
         min_iter=cfg.max_iter,
     ).fit(problem.batch, problem.demos, rng)
-    n = problem.demos.n_demos
-    mains, counts, errors, secs = [], [], [], []
-    for h in est.history_:
-        sizes = np.asarray(h.cluster_sizes)
-        mains.append(int(np.sum(sizes >= 0.1 * n)))
-        counts.append(h.n_clusters)
-        errors.append(
-            expert_feature_error(problem, h.reward_weights, np.asarray(h.assignments))
-        )
-        secs.append(h.seconds)
-    return Trace(tuple(mains), tuple(counts), tuple(errors), tuple(secs), est.labels_)
+    return trace_of(problem, est.history_, est.labels_)
 
 
 def run_dpm_birl(
@@ -145,20 +152,9 @@ def run_dpm_birl(
         proposal_scale=cfg.dpm_proposal_scale,
         prior_scale=prior,
     ).fit(problem.batch, problem.demos, rng)
-    n = problem.demos.n_demos
-    mains, counts, errors, secs = [], [], [], []
-    for h in est.history_:
-        sizes = np.asarray(h.cluster_sizes)
-        mains.append(int(np.sum(sizes >= 0.1 * n)))
-        counts.append(h.n_clusters)
-        errors.append(
-            expert_feature_error(problem, h.reward_weights, np.asarray(h.assignments))
-        )
-        secs.append(h.seconds)
-    return Trace(tuple(mains), tuple(counts), tuple(errors), tuple(secs), est.labels_)
+    return trace_of(problem, est.history_, est.labels_)
 
 
-#: method name -> trial runner
 def run_bcirl_paper_reseat(
     problem: GridworldProblem, rng: np.random.Generator, cfg: GridworldConfig
 ) -> Trace:
@@ -171,6 +167,7 @@ def run_bcirl_paper_reseat(
     return run_bcirl(problem, rng, replace(cfg, reseat="paper"))
 
 
+#: method name -> trial runner
 METHODS: dict[
     str, Callable[[GridworldProblem, np.random.Generator, GridworldConfig], Trace]
 ] = {

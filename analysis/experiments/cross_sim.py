@@ -44,6 +44,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from analysis.experiments._common import add_fit_arguments
+
 log = logging.getLogger(__name__)
 
 SIMS: tuple[str, ...] = ("sumo", "highway-env")
@@ -144,15 +146,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="other vehicles per episode")
     parser.add_argument("--vehicle-speed", type=float, default=d.vehicle_speed_mps,
                         help="speed of the other vehicles [m/s]")
-    parser.add_argument("--features", default=d.features, help="paper or rich")
-    parser.add_argument("--alpha", type=float, default=d.alpha,
-                        help="CRP concentration")
-    parser.add_argument("--lr", type=float, default=d.learning_rate,
-                        help="learning rate")
-    parser.add_argument("--prior-scale", type=float, default=d.prior_scale,
-                        help="std of a fresh cluster's reward weights")
-    parser.add_argument("--max-iter", type=int, default=d.max_iter,
-                        help="iteration budget per fit")
+    add_fit_arguments(parser, d)
     parser.add_argument("--workers", type=int, default=d.workers,
                         help="generation worker processes")
 

@@ -35,6 +35,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from analysis.experiments._common import add_fit_arguments
+
 log = logging.getLogger(__name__)
 
 DEFAULT_ALPHAS: tuple[float, ...] = (3, 4, 5, 6, 7, 8, 9, 10)
@@ -109,15 +111,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "[,passive])")
     parser.add_argument("--n-per-style", type=int, default=d.n_per_style,
                         help="demonstrations per style")
-    parser.add_argument("--features", default=d.features, help="paper or rich")
-    parser.add_argument("--alpha", type=float, default=d.alpha,
-                        help="CRP concentration")
-    parser.add_argument("--lr", type=float, default=d.learning_rate,
-                        help="learning rate")
-    parser.add_argument("--prior-scale", type=float, default=d.prior_scale,
-                        help="std of a fresh cluster's reward weights")
-    parser.add_argument("--max-iter", type=int, default=d.max_iter,
-                        help="iteration budget per fit")
+    add_fit_arguments(parser, d)
     parser.add_argument("--alphas", default=",".join(f"{a:g}" for a in d.alphas),
                         help="alpha sweep, comma-separated ('' for none)")
     parser.add_argument("--n-cells", type=int, default=d.n_cells,

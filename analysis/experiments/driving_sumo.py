@@ -32,6 +32,8 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+from analysis.experiments._common import add_fit_arguments
+
 log = logging.getLogger(__name__)
 
 
@@ -124,15 +126,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="demonstrations per style")
     parser.add_argument("--workers", type=int, default=d.workers,
                         help="simulation processes")
-    parser.add_argument("--features", default=d.features, help="paper or rich")
-    parser.add_argument("--alpha", type=float, default=d.alpha,
-                        help="CRP concentration")
-    parser.add_argument("--lr", type=float, default=d.learning_rate,
-                        help="learning rate")
-    parser.add_argument("--prior-scale", type=float, default=d.prior_scale,
-                        help="std of a fresh cluster's reward weights")
-    parser.add_argument("--max-iter", type=int, default=d.max_iter,
-                        help="iteration budget per fit")
+    add_fit_arguments(parser, d)
     parser.add_argument("--course-length", type=float, default=d.course_length_m,
                         help="course length [m]")
     parser.add_argument("--n-vehicles", type=int, default=d.n_vehicles,

@@ -22,10 +22,10 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
-from scipy.special import logsumexp
+from scipy.special import gammaln, logsumexp
 
 from bcirl.mdp import Demonstrations, MDPBatch, check_demonstrations
 from bcirl.softvi import (
@@ -38,6 +38,7 @@ log = logging.getLogger(__name__)
 
 _EMPTY = 1e-12  # a cluster count at or below this is empty
 _POLICY_BYTES = 1 << 30  # keep the E-step's policies for the M-step up to 1 GiB
+_SPLIT_ROUNDS = 3  # restricted-EM rounds of a split proposal
 
 
 @dataclass(frozen=True)
@@ -60,6 +61,8 @@ class IterationStats:
             empirical counts standing in for the expert's.
         assignments: MAP cluster of each demonstration after the iteration.
         reward_weights: ``[n_clusters, n_features]`` after the iteration.
+        moves: split-merge moves taken in the iteration (nonparametric BCIRL
+            with ``split_merge``), e.g. ``"split 2 -> 12 + 9"``.
     """
 
     iteration: int
@@ -71,6 +74,7 @@ class IterationStats:
     feature_error: float = float("nan")
     assignments: tuple[int, ...] = ()
     reward_weights: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    moves: tuple[str, ...] = ()
 
 
 def _prepare(batch: MDPBatch, demos: Demonstrations) -> tuple[np.ndarray, float]:
@@ -340,6 +344,29 @@ class NonparametricBCIRL(_Base):
             in the M-step (MAP instead of maximum-likelihood rewards), which
             keeps clusters of few demonstrations from over-fitting them. The
             paper's algorithm is ``False``.
+        split_merge: after each M-step, propose one split and one merge
+            (not in Algorithm 1; ``False`` is the paper's algorithm). A fresh
+            reward drawn from the prior can seldom beat a fitted cluster on
+            long demonstrations, so a cluster that lumps two styles together is
+            split late, and clusters born of fresh draws that hold one style
+            between them are merged late. The *split* picks a cluster (with
+            probability proportional to the scatter of its demonstrations'
+            per-step gradient terms ``phi(tau_i) - E_pi[phi]``), bisects its
+            demonstrations along the principal direction of those terms
+            (refined by 2-means), and gives each half ``n_steps`` gradient
+            steps from the cluster's reward. The *merge* picks the pair of
+            clusters whose demonstrations lose least log-likelihood under each
+            other's reward and gives their size-weighted mean reward
+            ``n_steps`` steps on the union. The merged alternative of either
+            move is the M-step's own result, so both sides took the same
+            number of steps from the same start. A move is kept if it raises
+            ``sum_j [log P(D_j | theta_j) - d/2 log N_j] + log CRP(z)``, a BIC
+            approximation of the log evidence (``d`` features, ``N_j``
+            decisions of cluster ``j``) plus the CRP's log prior of the
+            partition (``K log alpha + sum_j log Gamma(n_j)``). Demonstrations
+            move with their whole seat (the argmax cluster when
+            ``n_bootstrap > 1``). A move costs about one value iteration and
+            ``n_steps`` forward passes per demonstration it touches.
         max_iter: iteration budget.
         tol: gradient threshold of the stopping rule (per step, inf-norm).
         loglik_tol: also stop when the mean log-likelihood changed by less than
@@ -360,6 +387,8 @@ class NonparametricBCIRL(_Base):
         prior_scale: float = 1.0,
         map_prior: bool = False,
         reseat: str = "sequential",
+        split_merge: bool = False,
+        split_criterion: str = "aic",
         max_iter: int = 100,
         tol: float = 1e-3,
         loglik_tol: float = 1e-4,
@@ -375,6 +404,8 @@ class NonparametricBCIRL(_Base):
         self.prior_scale = prior_scale
         self.map_prior = map_prior
         self.reseat = reseat
+        self.split_merge = split_merge
+        self.split_criterion = split_criterion
         self.max_iter = max_iter
         self.tol = tol
         self.loglik_tol = loglik_tol
@@ -400,6 +431,10 @@ class NonparametricBCIRL(_Base):
             raise ValueError("prior_scale must be > 0")
         if self.max_iter < 1:
             raise ValueError("max_iter must be >= 1")
+        if not isinstance(self.split_merge, bool):
+            raise ValueError("split_merge must be True or False")
+        if self.split_criterion not in ("aic", "bic"):
+            raise ValueError("split_criterion must be 'aic' or 'bic'")
 
     def fit(
         self, batch: MDPBatch, demos: Demonstrations, rng: np.random.Generator
@@ -415,6 +450,7 @@ class NonparametricBCIRL(_Base):
         phi_demo, mean_h = _prepare(batch, demos)
         n, n_feat = demos.n_demos, batch.n_features
         span_rows = float(batch.reachable_counts().mean())
+        ctx = _MoveContext(batch, demos, phi_demo, mean_h)
         thetas = np.zeros((0, n_feat))
         seat = np.zeros((n, 0))  # beta_i after bootstrap: [n, m]
         history: list[IterationStats] = []
@@ -484,11 +520,22 @@ class NonparametricBCIRL(_Base):
                 grad /= sizes[:, None] * mean_h
                 thetas = thetas + self.learning_rate * grad  # erratum 1: ascent
                 if step == 0:
+                    diff0 = diff
                     gnorm = float(np.max(np.abs(grad)))
                     fe_err = float(
                         np.sum(seat[pair_i, pair_j] * np.sum(diff**2, axis=1)) / n
                     )
             mix = _mixture_loglik(loglik, weights)
+            moves: tuple[str, ...] = ()
+            if self.split_merge:
+                own = np.argmax(seat, axis=1)
+                mine = pair_j == own[pair_i]
+                resid = np.zeros((n, n_feat))
+                resid[pair_i[mine]] = diff0[mine] / demos.lengths[pair_i[mine], None]
+                thetas, seat, moves = self._split_merge(
+                    ctx, cand, thetas, seat, loglik, resid, rng
+                )
+                sizes = seat.sum(axis=0)
             history.append(
                 IterationStats(
                     it,
@@ -500,6 +547,7 @@ class NonparametricBCIRL(_Base):
                     fe_err / mean_h**2,
                     tuple(int(x) for x in np.argmax(seat, axis=1)),
                     thetas.copy(),
+                    moves,
                 )
             )
             log.info(
@@ -514,6 +562,10 @@ class NonparametricBCIRL(_Base):
             prev_ll = mix
             if it >= self.min_iter and (gnorm < self.tol or calm >= self.patience):
                 break  # erratum 3: all clusters converged, or the likelihood has
+        if self.split_merge and history:
+            thetas, seat, final = self._final_merges(ctx, thetas, seat)
+            if final:
+                history[-1] = replace(history[-1], moves=history[-1].moves + final)
         order = np.argsort(-seat.sum(axis=0), kind="stable")
         self.reward_weights_ = thetas[order]
         self.cluster_weights_ = seat.sum(axis=0)[order] / n
@@ -523,3 +575,271 @@ class NonparametricBCIRL(_Base):
         self.labels_ = np.argmax(self.responsibilities_, axis=1)
         self.history_ = history
         return self
+
+    def _evidence(self, ctx: _MoveContext, ll_sum: float, members: np.ndarray) -> float:
+        """Penalised log-likelihood of one cluster plus its CRP factor."""
+        d = ctx.batch.n_features
+        if self.split_criterion == "aic":
+            penalty = float(d)
+        else:
+            decisions = float(ctx.demos.lengths[members].sum())
+            penalty = 0.5 * d * float(np.log(decisions))
+        crp = float(gammaln(members.size)) + float(np.log(self.alpha))
+        return ll_sum - penalty + crp
+
+    def _refine(self, ctx: _MoveContext, theta0: np.ndarray, groups: list[np.ndarray]):
+        return _refine(
+            ctx.batch,
+            ctx.demos,
+            ctx.phi_demo,
+            theta0,
+            groups,
+            self.n_steps,
+            self.learning_rate,
+            self.prior_scale if self.map_prior else None,
+            ctx.mean_h,
+        )
+
+    def _propose_split(
+        self,
+        ctx: _MoveContext,
+        start: np.ndarray,
+        z: np.ndarray,
+        own: np.ndarray,
+        resid: np.ndarray,
+        rng: np.random.Generator,
+    ) -> tuple[int, np.ndarray, np.ndarray, np.ndarray] | None:
+        """A kept split ``(cluster, half A, half B, [2, d] rewards)``, or None."""
+        hard = np.bincount(z, minlength=start.shape[0])
+        able = np.flatnonzero(hard >= 2)
+        scatter = np.array(
+            [np.sum((resid[z == c] - resid[z == c].mean(axis=0)) ** 2) for c in able]
+        )
+        if not able.size or not scatter.sum() > 0:
+            return None
+        c = int(rng.choice(able, p=scatter / scatter.sum()))
+        members = np.flatnonzero(z == c)
+        side = _bisect(resid[members])
+        if side is None:
+            return None
+        for _ in range(_SPLIT_ROUNDS):
+            # restricted EM: fit both halves from the cluster's reward, then
+            # reseat the cluster's demonstrations between the two
+            two = self._refine(
+                ctx, np.vstack([start[c], start[c]]), [members[side], members[~side]]
+            )
+            both = evaluate_pairs(
+                ctx.batch,
+                two,
+                np.repeat(members, 2),
+                np.tile([0, 1], members.size),
+                demos=ctx.demos,
+                want_features=False,
+            ).loglik.reshape(-1, 2)
+            new = both[:, 0] >= both[:, 1]
+            if np.array_equal(new, side) or new.all() or not new.any():
+                break
+            side = new
+        ll = np.where(side, both[:, 0], both[:, 1])
+        ga, gb = members[side], members[~side]
+        gain = (
+            self._evidence(ctx, float(ll[side].sum()), ga)
+            + self._evidence(ctx, float(ll[~side].sum()), gb)
+            - self._evidence(ctx, float(own[members].sum()), members)
+        )
+        log.debug("split proposal %d -> %d + %d: gain %.1f", c, ga.size, gb.size, gain)
+        return (c, ga, gb, two) if gain > 0 else None
+
+    def _propose_merge(
+        self,
+        ctx: _MoveContext,
+        start: np.ndarray,
+        z: np.ndarray,
+        own: np.ndarray,
+        loglik: np.ndarray,
+    ) -> tuple[int, int, np.ndarray] | None:
+        """A merge ``(j, k, merged reward)`` with ``j < k`` that is kept, or None."""
+        n, m = loglik.shape
+        alive = np.flatnonzero(np.bincount(z, minlength=m) >= 1)
+        if alive.size < 2:
+            return None
+        # log-likelihood each cluster's demonstrations lose under another's reward
+        loss = np.zeros((m, m))
+        np.add.at(loss, z, loglik - loglik[np.arange(n), z][:, None])
+        cross = np.full((m, m), -np.inf)
+        sub = np.ix_(alive, alive)
+        cross[sub] = (loss + loss.T)[sub]
+        np.fill_diagonal(cross, -np.inf)
+        j, k = sorted(int(x) for x in np.unravel_index(np.argmax(cross), cross.shape))
+        gj, gk = np.flatnonzero(z == j), np.flatnonzero(z == k)
+        union = np.concatenate([gj, gk])
+        theta0 = (gj.size * start[j] + gk.size * start[k]) / union.size
+        one = self._refine(ctx, theta0[None, :], [union])
+        ll = evaluate_pairs(
+            ctx.batch,
+            one,
+            union,
+            np.zeros(union.size, dtype=np.int64),
+            demos=ctx.demos,
+            want_features=False,
+        ).loglik
+        gain = (
+            self._evidence(ctx, float(ll.sum()), union)
+            - self._evidence(ctx, float(own[gj].sum()), gj)
+            - self._evidence(ctx, float(own[gk].sum()), gk)
+        )
+        log.debug("merge proposal %d + %d: gain %.1f", j, k, gain)
+        return (j, k, one[0]) if gain > 0 else None
+
+    def _split_merge(
+        self,
+        ctx: _MoveContext,
+        start: np.ndarray,
+        thetas: np.ndarray,
+        seat: np.ndarray,
+        loglik: np.ndarray,
+        resid: np.ndarray,
+        rng: np.random.Generator,
+    ) -> tuple[np.ndarray, np.ndarray, tuple[str, ...]]:
+        """One split and one merge proposal (see ``split_merge``).
+
+        Args:
+            ctx: the data.
+            start: ``[m, d]`` rewards before the M-step.
+            thetas: ``[m, d]`` rewards after it.
+            seat: ``[n, m]`` seats after the E-step.
+            loglik: ``[n, m]`` E-step log-likelihoods (under ``start``).
+            resid: ``[n, d]`` per-step ``phi(tau_i) - E_pi[phi]`` of each
+                demonstration under its argmax cluster's ``start`` reward.
+
+        Returns:
+            The rewards, the seats and a description of each move kept.
+        """
+        n = seat.shape[0]
+        z = np.argmax(seat, axis=1)
+        hard = np.bincount(z, minlength=seat.shape[1])
+        # each demonstration under its own cluster's M-step reward
+        own = evaluate_pairs(
+            ctx.batch, thetas, np.arange(n), z, demos=ctx.demos, want_features=False
+        ).loglik
+        split = self._propose_split(ctx, start, z, own, resid, rng)
+        merge = self._propose_merge(ctx, start, z, own, loglik)
+        if merge is not None and split is not None and split[0] in merge[:2]:
+            merge = None
+        moves = []
+        if split is not None:
+            c, ga, gb, two = split
+            thetas = np.vstack([thetas, two[1]])
+            thetas[c] = two[0]
+            seat = np.hstack([seat, np.zeros((n, 1))])
+            seat[gb] = 0.0
+            seat[gb, -1] = 1.0
+            moves.append(f"split {c} -> {ga.size} + {gb.size}")
+        if merge is not None:
+            j, k, theta = merge
+            thetas, seat = _merge_columns(thetas, seat, j, k, theta)
+            moves.append(f"merge {j} + {k} -> {int(hard[j] + hard[k])}")
+        for mv in moves:
+            log.info("%s", mv)
+        return thetas, seat, tuple(moves)
+
+    def _final_merges(
+        self, ctx: _MoveContext, thetas: np.ndarray, seat: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, tuple[str, ...]]:
+        """Merge proposals on the fitted clusters until one is refused.
+
+        The last E-step may have seated a demonstration in a fresh cluster that
+        no later iteration could merge back; these merges use the same
+        criterion as the moves during the fit.
+        """
+        moves = []
+        n = seat.shape[0]
+        while seat.shape[1] >= 2:
+            z = np.argmax(seat, axis=1)
+            loglik = evaluate_pairs(
+                ctx.batch, thetas, demos=ctx.demos, want_features=False
+            ).loglik.reshape(n, -1)
+            merge = self._propose_merge(ctx, thetas, z, loglik[np.arange(n), z], loglik)
+            if merge is None:
+                break
+            j, k, theta = merge
+            size = int(np.sum((z == j) | (z == k)))
+            thetas, seat = _merge_columns(thetas, seat, j, k, theta)
+            moves.append(f"final merge {j} + {k} -> {size}")
+            log.info("%s", moves[-1])
+        return thetas, seat, tuple(moves)
+
+
+@dataclass(frozen=True)
+class _MoveContext:
+    """The data a split or merge proposal works on."""
+
+    batch: MDPBatch
+    demos: Demonstrations
+    phi_demo: np.ndarray
+    mean_h: float
+
+
+def _merge_columns(
+    thetas: np.ndarray, seat: np.ndarray, j: int, k: int, theta: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Cluster ``j`` takes ``k``'s seats and the merged reward; ``k`` goes."""
+    thetas = thetas.copy()
+    seat = seat.copy()
+    thetas[j] = theta
+    seat[:, j] += seat[:, k]
+    return np.delete(thetas, k, axis=0), np.delete(seat, k, axis=1)
+
+
+def _refine(
+    batch: MDPBatch,
+    demos: Demonstrations,
+    phi_demo: np.ndarray,
+    theta0: np.ndarray,
+    groups: list[np.ndarray],
+    n_steps: int,
+    learning_rate: float,
+    prior_scale: float | None,
+    mean_h: float,
+) -> np.ndarray:
+    """Gradient-ascent steps of reward ``theta0[g]`` on demonstrations ``groups[g]``.
+
+    The step is the M-step's: per-step gradient, the prior's gradient when
+    ``prior_scale`` is given. Returns the rewards.
+    """
+    pair_i = np.concatenate(groups)
+    pair_j = np.repeat(np.arange(len(groups)), [g.size for g in groups])
+    sizes = np.array([g.size for g in groups], dtype=float)
+    thetas = np.array(theta0, dtype=float)
+    for _ in range(n_steps):
+        fe = evaluate_pairs(batch, thetas, pair_i, pair_j).feature_expectation
+        grad = np.zeros_like(thetas)
+        np.add.at(grad, pair_j, phi_demo[pair_i] - fe)
+        if prior_scale is not None:
+            grad -= thetas / prior_scale**2
+        grad /= sizes[:, None] * mean_h
+        thetas = thetas + learning_rate * grad
+    return thetas
+
+
+def _bisect(resid: np.ndarray, max_iter: int = 10) -> np.ndarray | None:
+    """Two groups of rows: the sign along the principal direction, then 2-means.
+
+    Returns a boolean side per row, or ``None`` when the rows do not split.
+    """
+    centred = resid - resid.mean(axis=0)
+    if not np.any(centred):
+        return None
+    _, _, vt = np.linalg.svd(centred, full_matrices=False)
+    side = centred @ vt[0] > 0
+    for _ in range(max_iter):
+        if side.all() or not side.any():
+            return None
+        a, b = resid[side].mean(axis=0), resid[~side].mean(axis=0)
+        new = np.sum((resid - a) ** 2, axis=1) < np.sum((resid - b) ** 2, axis=1)
+        if np.array_equal(new, side):
+            break
+        side = new
+    if side.all() or not side.any():
+        return None
+    return side

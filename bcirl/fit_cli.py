@@ -46,6 +46,8 @@ class FitConfig:
         features: feature set of the gridding, ``paper`` or ``rich``.
         learning_rate: gradient step (``None``: the estimator's default).
         max_iter: iteration budget (``None``: the estimator's default).
+        split_merge: nonparametric BCIRL proposes a split and a merge per
+            iteration (:class:`bcirl.estimators.NonparametricBCIRL`).
     """
 
     dataset: str
@@ -57,6 +59,7 @@ class FitConfig:
     features: str = "paper"
     learning_rate: float | None = None
     max_iter: int | None = None
+    split_merge: bool = False
 
     def validate(self) -> None:
         """Raise ``ValueError`` on impossible arguments (before any work)."""
@@ -73,6 +76,8 @@ class FitConfig:
             raise ValueError(f"--lr must be > 0, got {self.learning_rate}")
         if self.max_iter is not None and self.max_iter < 1:
             raise ValueError(f"--max-iter must be >= 1, got {self.max_iter}")
+        if self.split_merge and self.method != "nonparametric":
+            raise ValueError("--split-merge needs --method nonparametric")
         check_run_dir_free(self.out)
 
     def gridding(self) -> dict[str, Any]:
@@ -86,6 +91,8 @@ class FitConfig:
             params["learning_rate"] = self.learning_rate
         if self.max_iter is not None:
             params["max_iter"] = self.max_iter
+        if self.split_merge:
+            params["split_merge"] = True
         return params
 
 
@@ -121,6 +128,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     fit.add_argument("--features", default="paper", help="feature set: paper or rich")
     fit.add_argument("--lr", type=float, default=None, help="learning rate")
     fit.add_argument("--max-iter", type=int, default=None, help="iteration budget")
+    fit.add_argument(
+        "--split-merge",
+        action="store_true",
+        help="nonparametric: propose a split and a merge of clusters per iteration",
+    )
     fit.add_argument("--seed", type=int, required=True, help="random seed")
     fit.add_argument("--out", required=True, metavar="RUN", help="run folder to create")
     fit.set_defaults(func=run_fit)
@@ -149,6 +161,7 @@ def fit_config_from_args(args: argparse.Namespace) -> FitConfig:
         features=str(args.features),
         learning_rate=args.lr,
         max_iter=args.max_iter,
+        split_merge=bool(args.split_merge),
     )
 
 

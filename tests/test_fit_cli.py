@@ -87,6 +87,22 @@ def test_fit_writes_a_run_folder_with_its_config(fitted_run, datasets) -> None:
     )
 
 
+def test_fit_with_split_merge_records_it(datasets, tmp_path, capsys) -> None:
+    _, train, _ = datasets
+    run = tmp_path / "run"
+    argv = ["fit", str(train), "--method", "nonparametric", "--split-merge"]
+    argv += ["--seed", "0", "--max-iter", "15", "--out", str(run)]
+    assert main(argv) == 0
+    config = json.loads((run / "config.json").read_text())
+    assert config["split_merge"] is True
+    assert config["estimator_params"]["split_merge"] is True
+    assert "split_merge" not in config["baseline_params"]
+    assert main(["report", str(run)]) == 0
+    capsys.readouterr()
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["n_demos"] == 10 and summary["n_clusters"] >= 1
+
+
 def test_report_of_the_run(fitted_run, capsys) -> None:
     assert main(["report", str(fitted_run)]) == 0
     summary = json.loads((fitted_run / "summary.json").read_text())
@@ -138,6 +154,7 @@ def test_classify_new_demonstrations(fitted_run, datasets, capsys) -> None:
         (["--method", "parametric"], "needs the number of clusters"),
         (["--method", "maxent", "--features", "fancy"], "unknown feature set"),
         (["--method", "maxent", "--max-iter", "0"], "--max-iter"),
+        (["--method", "maxent", "--split-merge"], "--split-merge needs"),
     ],
 )
 def test_fit_bad_arguments_exit_2_and_write_nothing(

@@ -56,6 +56,11 @@ class GridworldConfig:
         n_steps: BCIRL gradient steps per cluster and iteration.
         map_prior: BCIRL uses the reward prior in its M-step.
         reseat: BCIRL's CRP prior when reseating (``paper`` or ``sequential``).
+        n_fresh: BCIRL fresh clusters drawn from the prior per iteration.
+        fresh_from: where BCIRL's fresh draws are centred (``prior``/``cluster``).
+        split_merge: method ``bcirl`` proposes a split and a merge per
+            iteration (``bcirl-paper`` never does: it is Algorithm 1).
+        split_criterion: ``aic`` or ``bic`` penalty of those moves.
         dpm_iterations: DPM-BIRL sweeps; ``None``: ``max_iter``.
         dpm_proposal_scale: DPM-BIRL Langevin proposal scale per decision.
         dpm_mh_steps: DPM-BIRL MH steps per cluster and sweep.
@@ -79,6 +84,8 @@ class GridworldConfig:
     reseat: str = "sequential"
     n_fresh: int = 4
     fresh_from: str = "prior"
+    split_merge: bool = True
+    split_criterion: str = "aic"
     dpm_iterations: int | None = None
     dpm_proposal_scale: float = 1.0
     dpm_mh_steps: int = 3
@@ -134,6 +141,8 @@ def run_bcirl(
         reseat=cfg.reseat,
         n_fresh=cfg.n_fresh,
         fresh_from=cfg.fresh_from,
+        split_merge=cfg.split_merge,
+        split_criterion=cfg.split_criterion,
         max_iter=cfg.max_iter,
         min_iter=cfg.max_iter,
     ).fit(problem.batch, problem.demos, rng)
@@ -158,13 +167,14 @@ def run_dpm_birl(
 def run_bcirl_paper_reseat(
     problem: GridworldProblem, rng: np.random.Generator, cfg: GridworldConfig
 ) -> Trace:
-    """Nonparametric BCIRL with Algorithm 1's literal CRP prior (``reseat="paper"``).
+    """Nonparametric BCIRL as Algorithm 1 has it: its literal CRP prior, no split-merge.
 
     With leave-one-out counts (``sequential``) a cluster that holds a single
     demonstration cannot persist, which is the right answer when every reward
-    has one demonstration (the paper's setting); the literal prior keeps it.
+    has one demonstration (the paper's setting); the literal prior
+    (``reseat="paper"``) keeps it.
     """
-    return run_bcirl(problem, rng, replace(cfg, reseat="paper"))
+    return run_bcirl(problem, rng, replace(cfg, reseat="paper", split_merge=False))
 
 
 #: method name -> trial runner
@@ -414,6 +424,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--fresh-from", choices=("prior", "cluster"), default=d.fresh_from
     )
     parser.add_argument(
+        "--no-split-merge",
+        action="store_true",
+        help="method bcirl without its split and merge moves",
+    )
+    parser.add_argument(
+        "--split-criterion",
+        choices=("aic", "bic"),
+        default=d.split_criterion,
+        help="penalty that a split or merge must beat",
+    )
+    parser.add_argument(
         "--no-map-prior",
         action="store_true",
         help="the paper's maximum-likelihood M-step",
@@ -483,6 +504,8 @@ def config_from_args(args: argparse.Namespace) -> GridworldConfig:
         reseat=args.reseat,
         n_fresh=args.n_fresh,
         fresh_from=args.fresh_from,
+        split_merge=not args.no_split_merge,
+        split_criterion=args.split_criterion,
         dpm_iterations=args.dpm_iterations,
         dpm_proposal_scale=args.dpm_proposal_scale,
         dpm_mh_steps=args.dpm_mh_steps,

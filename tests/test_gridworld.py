@@ -86,6 +86,9 @@ def test_reproduce_gridworld_quick(tmp_path, capsys):
     # relaxed: the quick run clusters the 30 demonstrations far better than chance
     assert ten["purity"].mean() > 0.7
     assert ten["ari"].mean() > 0.4
+    # the oracle labels each demonstration by its most likely planted reward
+    assert (trials["oracle_ari"] > 0.5).all() and (trials["oracle_ari"] <= 1.0).all()
+    assert res["mean_oracle_ari"] == pytest.approx(ten["oracle_ari"].mean())
     iters = pd.read_csv(out / "iterations.csv")
     fe = iters[iters["method"] == "bcirl"].groupby("iteration")["feature_error"].mean()
     assert fe.iloc[-1] < fe.iloc[0]  # the learned behaviour approaches the experts'
@@ -106,3 +109,20 @@ def test_reproduce_gridworld_quick(tmp_path, capsys):
         == 2
     )
     assert not (tmp_path / "x").exists()
+
+
+def test_gridworld_split_merge_options():
+    import argparse
+
+    from analysis.experiments.gridworld import add_arguments, config_from_args
+
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    cfg = config_from_args(parser.parse_args([]))
+    assert cfg.split_merge and cfg.split_criterion == "aic"
+    cfg = config_from_args(
+        parser.parse_args(["--no-split-merge", "--split-criterion", "bic"])
+    )
+    assert not cfg.split_merge and cfg.split_criterion == "bic"
+    with pytest.raises(SystemExit):
+        parser.parse_args(["--split-criterion", "aicc"])

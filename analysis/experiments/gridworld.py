@@ -32,6 +32,7 @@ from analysis.metrics import cluster_scores, iterations_to_true_k
 from bcirl.baselines.dpm_birl import DPMBIRL
 from bcirl.estimators import IterationStats, NonparametricBCIRL
 from bcirl.gridworld import GridworldProblem, expert_feature_error, make_problem
+from bcirl.softvi import evaluate_pairs
 
 #: setting name -> demonstrations per planted reward
 SETTINGS: dict[str, int] = {"paper": 1, "ten": 10}
@@ -198,6 +199,7 @@ def run_trials(cfg: GridworldConfig) -> tuple[pd.DataFrame, pd.DataFrame]:
                 n_per_reward=SETTINGS[setting],
                 horizon=cfg.horizon,
             )
+            oracle = cluster_scores(problem.true_labels, oracle_labels(problem))["ari"]
             for m_idx, method in enumerate(cfg.methods):
                 rng = np.random.default_rng([cfg.seed, s_idx, trial, 1000 + m_idx])
                 t0 = time.perf_counter()
@@ -217,6 +219,7 @@ def run_trials(cfg: GridworldConfig) -> tuple[pd.DataFrame, pd.DataFrame]:
                         "final_main_clusters": trace.main_clusters[-1],
                         "purity": scores["purity"],
                         "ari": scores["ari"],
+                        "oracle_ari": oracle,
                         "nmi": scores["nmi"],
                         "sec_per_iter": float(np.mean(trace.seconds)),
                         "sec_to_true_k": float(np.sum(trace.seconds[:converge_iter]))
@@ -251,6 +254,25 @@ def run_trials(cfg: GridworldConfig) -> tuple[pd.DataFrame, pd.DataFrame]:
     return pd.DataFrame(trial_rows), pd.DataFrame(iter_rows)
 
 
+def oracle_labels(problem: GridworldProblem) -> np.ndarray:
+    """Each demonstration's most likely planted reward: what knowing them gives.
+
+    The ARI of these labels is the ceiling for any method on the trial; two
+    planted rewards that are nearly alike keep it below 1.
+    """
+    n, k = problem.demos.n_demos, problem.true_rewards.shape[0]
+    loglik = evaluate_pairs(
+        problem.batch, problem.true_rewards, demos=problem.demos, want_features=False
+    ).loglik.reshape(n, k)
+    return np.argmax(loglik, axis=1)
+
+
+def _median_or_none(values: pd.Series) -> float | None:
+    """Median, or None when it is infinite (most trials never got there)."""
+    med = float(values.median()) if len(values) else np.inf
+    return med if np.isfinite(med) else None
+
+
 def summarise(trials: pd.DataFrame) -> pd.DataFrame:
     """Median and spread of iterations to the true k, and scores, per setting/method."""
     rows = []
@@ -265,10 +287,14 @@ def summarise(trials: pd.DataFrame) -> pd.DataFrame:
                 "median_iterations_to_true_k": float(its.median())
                 if len(its)
                 else None,
+                "median_iterations_all_trials": _median_or_none(
+                    grp["iterations_to_true_k"].astype(float).fillna(np.inf)
+                ),
                 "q25_iterations": float(its.quantile(0.25)) if len(its) else None,
                 "q75_iterations": float(its.quantile(0.75)) if len(its) else None,
                 "mean_ari": float(grp["ari"].mean()),
                 "median_ari": float(grp["ari"].median()),
+                "mean_oracle_ari": float(grp["oracle_ari"].mean()),
                 "mean_purity": float(grp["purity"].mean()),
                 "mean_sec_per_iter": float(grp["sec_per_iter"].mean()),
                 "median_sec_to_true_k": float(grp["sec_to_true_k"].dropna().median())
@@ -359,7 +385,16 @@ def write_results(
         "",
         f"BCIRL: alpha {cfg.alpha}, learning rate {cfg.learning_rate}, prior scale "
         f"{cfg.prior_scale}, {cfg.n_steps} gradient step(s) per iteration, MAP prior "
-        f"{'on' if cfg.map_prior else 'off'}, {cfg.max_iter} iterations.",
+        f"{'on' if cfg.map_prior else 'off'}, {cfg.max_iter} iterations, "
+        f"{cfg.n_fresh} fresh draw(s) per iteration. `bcirl`: {cfg.reseat} "
+        "reseating"
+        + (
+            f", with a split and a merge proposal per iteration ({cfg.split_criterion} "
+            "+ CRP criterion)"
+            if cfg.split_merge
+            else ""
+        )
+        + ". `bcirl-paper`: Algorithm 1's literal CRP prior, no split-merge.",
         "",
         *(
             [
@@ -380,7 +415,11 @@ def write_results(
         "",
         "`iterations_to_true_k`: first iteration from which the number of clusters "
         "holding at least 10% of the demonstrations equals the number of planted "
-        "rewards and stays so. The paper reports 7 (BCIRL) against 13 (DPM-BIRL).",
+        "rewards and stays so; `median_iterations_to_true_k` is over the trials "
+        "that got there, `median_iterations_all_trials` counts the others as never "
+        "(empty when most never did). The paper reports 7 (BCIRL) against 13 "
+        "(DPM-BIRL). `mean_oracle_ari`: the ARI of labelling each demonstration "
+        "by its most likely planted reward, the ceiling for any method.",
         "",
         "## Figures",
         "",

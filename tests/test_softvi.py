@@ -357,3 +357,14 @@ def test_threaded_and_serial_kernels_agree(rng, monkeypatch):
     )
     np.testing.assert_array_equal(serial.policies.pi, threaded.policies.pi)
     np.testing.assert_array_equal(fe_serial, fe_threaded)
+
+
+def test_vectorised_exp_matches_numpy():
+    from bcirl._kernels import _exp_inplace_test
+
+    x = -np.abs(np.random.default_rng(0).normal(0.0, 30.0, 5000))
+    x[:4] = [0.0, -1e-300, -700.0, -708.0]
+    got = _exp_inplace_test(x.copy())
+    np.testing.assert_allclose(got, np.exp(x), rtol=5e-14, atol=0.0)
+    far = _exp_inplace_test(np.array([-709.0, -1e4, -np.inf]))
+    assert np.all(far > 0) and np.all(far <= np.exp(-708.0) * (1 + 1e-14))

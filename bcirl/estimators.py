@@ -365,8 +365,15 @@ class NonparametricBCIRL(_Base):
             decisions of cluster ``j``) plus the CRP's log prior of the
             partition (``K log alpha + sum_j log Gamma(n_j)``). Demonstrations
             move with their whole seat (the argmax cluster when
-            ``n_bootstrap > 1``). A move costs about one value iteration and
-            ``n_steps`` forward passes per demonstration it touches.
+            ``n_bootstrap > 1``). After the last iteration, merges are
+            proposed until one is refused, so that a demonstration the last
+            E-step seated in a fresh cluster is not left there alone. A move
+            costs about one value iteration and ``n_steps`` forward passes per
+            demonstration it touches (on the gridworld, iterations take about
+            twice as long). It cannot keep clusters of one demonstration: their
+            likelihood gain seldom pays the penalty.
+        split_criterion: ``"aic"`` (default; penalty ``d`` per cluster) or
+            ``"bic"`` (``d/2 log N_j``, more conservative).
         max_iter: iteration budget.
         tol: gradient threshold of the stopping rule (per step, inf-norm).
         loglik_tol: also stop when the mean log-likelihood changed by less than

@@ -126,3 +126,19 @@ def test_gridworld_split_merge_options():
     assert not cfg.split_merge and cfg.split_criterion == "bic"
     with pytest.raises(SystemExit):
         parser.parse_args(["--split-criterion", "aicc"])
+
+
+def test_a_trial_does_not_depend_on_what_else_runs():
+    from analysis.experiments.gridworld import GridworldConfig, run_trials
+
+    small = dict(trials=1, horizon=20, max_iter=3)
+    both, _ = run_trials(GridworldConfig(**small))
+    alone, _ = run_trials(
+        GridworldConfig(settings=("ten",), methods=("bcirl-paper",), **small)
+    )
+    row = both[(both["setting"] == "ten") & (both["method"] == "bcirl-paper")]
+    cols = ["ari", "purity", "final_feature_error", "iterations_to_true_k"]
+    pd.testing.assert_frame_equal(
+        row[cols].reset_index(drop=True).astype(float),
+        alone[cols].reset_index(drop=True).astype(float),
+    )

@@ -44,7 +44,8 @@ class GridworldConfig:
 
     Attributes:
         out: results folder.
-        seed: master seed; trial ``k`` of setting ``s`` uses ``[seed, s, k]``.
+        seed: master seed; trial ``k`` of setting ``s`` uses ``[seed, s, k]``,
+            ``s`` the setting's index in :data:`SETTINGS` (paper 0, ten 1).
         trials: trials per setting.
         settings: names from :data:`SETTINGS`.
         methods: names from :data:`METHODS`.
@@ -191,7 +192,10 @@ METHODS: dict[
 def run_trials(cfg: GridworldConfig) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Run every (setting, method, trial); return per-trial and per-iteration tables."""
     trial_rows, iter_rows = [], []
-    for s_idx, setting in enumerate(cfg.settings):
+    for setting in cfg.settings:
+        # the setting's place in SETTINGS, not in cfg.settings: a trial's
+        # problem does not depend on which other settings run with it
+        s_idx = list(SETTINGS).index(setting)
         for trial in range(cfg.trials):
             problem = make_problem(
                 np.random.default_rng([cfg.seed, s_idx, trial]),
@@ -200,7 +204,8 @@ def run_trials(cfg: GridworldConfig) -> tuple[pd.DataFrame, pd.DataFrame]:
                 horizon=cfg.horizon,
             )
             oracle = cluster_scores(problem.true_labels, oracle_labels(problem))["ari"]
-            for m_idx, method in enumerate(cfg.methods):
+            for method in cfg.methods:
+                m_idx = list(METHODS).index(method)
                 rng = np.random.default_rng([cfg.seed, s_idx, trial, 1000 + m_idx])
                 t0 = time.perf_counter()
                 trace = METHODS[method](problem, rng, cfg)

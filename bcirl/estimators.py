@@ -39,6 +39,7 @@ log = logging.getLogger(__name__)
 _EMPTY = 1e-12  # a cluster count at or below this is empty
 _POLICY_BYTES = 1 << 30  # keep the E-step's policies for the M-step up to 1 GiB
 _SPLIT_ROUNDS = 3  # restricted-EM rounds of a split proposal
+_PRECOND_FLOOR = 0.3  # precondition: occupancy floor, as a share of the mean
 
 
 @dataclass(frozen=True)
@@ -374,6 +375,14 @@ class NonparametricBCIRL(_Base):
             likelihood gain seldom pays the penalty.
         split_criterion: ``"aic"`` (default; penalty ``d`` per cluster) or
             ``"bic"`` (``d/2 log N_j``, more conservative).
+        precondition: scale each indicator feature's gradient step by the
+            inverse of its occupancy per step (:func:`_precondition`, a
+            diagonal natural-gradient step; dense features keep the plain
+            step). The plain gradient is slow on rarely visited features: a
+            style whose demonstrations reach one of two rewarding places,
+            depending on where they start, is then fitted better by two
+            clusters than by one for many iterations. Not in the paper;
+            ``False`` is its step. About half the plain learning rate suits.
         max_iter: iteration budget.
         tol: gradient threshold of the stopping rule (per step, inf-norm).
         loglik_tol: also stop when the mean log-likelihood changed by less than
@@ -396,6 +405,7 @@ class NonparametricBCIRL(_Base):
         reseat: str = "sequential",
         split_merge: bool = False,
         split_criterion: str = "aic",
+        precondition: bool = False,
         max_iter: int = 100,
         tol: float = 1e-3,
         loglik_tol: float = 1e-4,
@@ -413,6 +423,7 @@ class NonparametricBCIRL(_Base):
         self.reseat = reseat
         self.split_merge = split_merge
         self.split_criterion = split_criterion
+        self.precondition = precondition
         self.max_iter = max_iter
         self.tol = tol
         self.loglik_tol = loglik_tol
@@ -458,6 +469,7 @@ class NonparametricBCIRL(_Base):
         n, n_feat = demos.n_demos, batch.n_features
         span_rows = float(batch.reachable_counts().mean())
         ctx = _MoveContext(batch, demos, phi_demo, mean_h)
+        n_ind = batch.features.n_indicator
         thetas = np.zeros((0, n_feat))
         seat = np.zeros((n, 0))  # beta_i after bootstrap: [n, m]
         history: list[IterationStats] = []
@@ -525,10 +537,18 @@ class NonparametricBCIRL(_Base):
                 if self.map_prior:  # gradient of log N(theta; 0, prior_scale^2 I)
                     grad -= thetas / self.prior_scale**2
                 grad /= sizes[:, None] * mean_h
+                raw = grad  # the stopping rule looks at the plain gradient
+                if self.precondition:
+                    occ = np.zeros_like(cand)
+                    w = seat[pair_i, pair_j][:, None]
+                    np.add.at(occ, pair_j, w * (phi_demo[pair_i] + fe))
+                    grad = _precondition(
+                        grad, occ / (2.0 * sizes[:, None] * mean_h), n_ind
+                    )
                 thetas = thetas + self.learning_rate * grad  # erratum 1: ascent
                 if step == 0:
                     diff0 = diff
-                    gnorm = float(np.max(np.abs(grad)))
+                    gnorm = float(np.max(np.abs(raw)))
                     fe_err = float(
                         np.sum(seat[pair_i, pair_j] * np.sum(diff**2, axis=1)) / n
                     )
@@ -594,7 +614,9 @@ class NonparametricBCIRL(_Base):
         crp = float(gammaln(members.size)) + float(np.log(self.alpha))
         return ll_sum - penalty + crp
 
-    def _refine(self, ctx: _MoveContext, theta0: np.ndarray, groups: list[np.ndarray]):
+    def _refine(
+        self, ctx: _MoveContext, theta0: np.ndarray, groups: list[np.ndarray]
+    ) -> np.ndarray:
         return _refine(
             ctx.batch,
             ctx.demos,
@@ -605,6 +627,7 @@ class NonparametricBCIRL(_Base):
             self.learning_rate,
             self.prior_scale if self.map_prior else None,
             ctx.mean_h,
+            self.precondition,
         )
 
     def _propose_split(
@@ -808,11 +831,13 @@ def _refine(
     learning_rate: float,
     prior_scale: float | None,
     mean_h: float,
+    precondition: bool = False,
 ) -> np.ndarray:
     """Gradient-ascent steps of reward ``theta0[g]`` on demonstrations ``groups[g]``.
 
     The step is the M-step's: per-step gradient, the prior's gradient when
-    ``prior_scale`` is given. Returns the rewards.
+    ``prior_scale`` is given, :func:`_precondition` when asked. Returns the
+    rewards.
     """
     pair_i = np.concatenate(groups)
     pair_j = np.repeat(np.arange(len(groups)), [g.size for g in groups])
@@ -825,8 +850,34 @@ def _refine(
         if prior_scale is not None:
             grad -= thetas / prior_scale**2
         grad /= sizes[:, None] * mean_h
+        if precondition:
+            occ = np.zeros_like(thetas)
+            np.add.at(occ, pair_j, phi_demo[pair_i] + fe)
+            grad = _precondition(
+                grad, occ / (2.0 * sizes[:, None] * mean_h), batch.features.n_indicator
+            )
         thetas = thetas + learning_rate * grad
     return thetas
+
+
+def _precondition(grad: np.ndarray, occ: np.ndarray, n_ind: int) -> np.ndarray:
+    """Scale each indicator feature's step by the inverse of its occupancy.
+
+    ``occ[j, k]`` is feature ``k``'s mean count per step in cluster ``j`` (the
+    mean of the demonstrations' and the policy's). For an indicator feature
+    that is about its Fisher information per step, so this is a diagonal
+    natural-gradient step: rarely visited features, whose gradient is small,
+    move as fast as common ones. Scaled to the mean occupancy, so the step
+    size stays comparable with the plain gradient; floored at
+    ``_PRECOND_FLOOR`` of the mean. Dense features keep the plain step.
+    """
+    out = grad.copy()
+    if n_ind == 0:
+        return out
+    ind = occ[:, :n_ind]
+    mean = ind.mean(axis=1, keepdims=True)
+    out[:, :n_ind] *= mean / np.maximum(ind, _PRECOND_FLOOR * mean)
+    return out
 
 
 def _bisect(resid: np.ndarray, max_iter: int = 10) -> np.ndarray | None:

@@ -81,3 +81,63 @@ def test_split_criterion_is_checked():
     problem = make_problem(np.random.default_rng(1), n_rewards=1, n_per_reward=2)
     with pytest.raises(ValueError, match="split_criterion"):
         _fit(problem, 0, split_merge=True, split_criterion="aicc")
+
+
+def test_precondition_scales_indicator_steps_by_occupancy():
+    from bcirl.estimators import _PRECOND_FLOOR, _precondition
+
+    grad = np.ones((2, 4))
+    occ = np.array([[0.5, 0.3, 0.2, 7.0], [0.25, 0.25, 0.5, -1.0]])
+    out = _precondition(grad, occ, n_ind=3)
+    mean0 = occ[0, :3].mean()
+    np.testing.assert_allclose(out[0, :3], mean0 / occ[0, :3])  # above the floor
+    floor = _PRECOND_FLOOR * occ[1, :3].mean()
+    assert floor < 0.25
+    np.testing.assert_allclose(out[1, :3], occ[1, :3].mean() / occ[1, :3])
+    np.testing.assert_array_equal(out[:, 3], grad[:, 3])  # dense: plain step
+    rare = _precondition(np.ones((1, 2)), np.array([[1.0, 0.0]]), n_ind=2)
+    np.testing.assert_allclose(rare, [[0.5, 0.5 / (_PRECOND_FLOOR * 0.5)]])
+
+
+def test_precondition_fits_a_rarely_visited_feature_faster():
+    # style 1 of this trial goes to one of two rewarding macro-cells depending
+    # on its start; the plain gradient is slow to raise the rarer one
+    from bcirl.estimators import _refine
+    from bcirl.softvi import demo_feature_counts, evaluate_pairs
+
+    problem = make_problem(
+        np.random.default_rng([0, 0, 11]), n_rewards=3, n_per_reward=10, horizon=200
+    )
+    batch, demos = problem.batch, problem.demos
+    group = np.flatnonzero(problem.true_labels == 1)
+    phi = demo_feature_counts(batch, demos)
+
+    def loglik(precondition, lr):
+        theta = _refine(
+            batch,
+            demos,
+            phi,
+            np.zeros((1, 16)),
+            [group],
+            30,
+            lr,
+            0.3,
+            200.0,
+            precondition,
+        )
+        zero = np.zeros(group.size, dtype=np.int64)
+        return evaluate_pairs(
+            batch, theta, group, zero, demos=demos, want_features=False
+        ).loglik.sum()
+
+    plain, fast = loglik(False, 1.0), loglik(True, 0.5)
+    truth = evaluate_pairs(
+        batch,
+        problem.true_rewards[1:2],
+        group,
+        np.zeros(group.size, dtype=np.int64),
+        demos=demos,
+        want_features=False,
+    ).loglik.sum()
+    assert fast > plain + 50.0
+    assert fast > truth - 40.0

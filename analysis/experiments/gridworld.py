@@ -63,6 +63,8 @@ class GridworldConfig:
         split_merge: method ``bcirl`` proposes a split and a merge per
             iteration (``bcirl-paper`` never does: it is Algorithm 1).
         split_criterion: ``aic`` or ``bic`` penalty of those moves.
+        precondition: BCIRL's diagonal natural-gradient step
+            (:class:`bcirl.estimators.NonparametricBCIRL`).
         dpm_iterations: DPM-BIRL sweeps; ``None``: ``max_iter``.
         dpm_proposal_scale: DPM-BIRL Langevin proposal scale per decision.
         dpm_mh_steps: DPM-BIRL MH steps per cluster and sweep.
@@ -88,6 +90,7 @@ class GridworldConfig:
     fresh_from: str = "prior"
     split_merge: bool = True
     split_criterion: str = "aic"
+    precondition: bool = False
     dpm_iterations: int | None = None
     dpm_proposal_scale: float = 1.0
     dpm_mh_steps: int = 3
@@ -145,6 +148,7 @@ def run_bcirl(
         fresh_from=cfg.fresh_from,
         split_merge=cfg.split_merge,
         split_criterion=cfg.split_criterion,
+        precondition=cfg.precondition,
         max_iter=cfg.max_iter,
         min_iter=cfg.max_iter,
     ).fit(problem.batch, problem.demos, rng)
@@ -479,6 +483,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="penalty that a split or merge must beat",
     )
     parser.add_argument(
+        "--precondition",
+        action="store_true",
+        help="BCIRL: diagonal natural-gradient steps (by feature occupancy)",
+    )
+    parser.add_argument(
         "--no-map-prior",
         action="store_true",
         help="the paper's maximum-likelihood M-step",
@@ -550,6 +559,7 @@ def config_from_args(args: argparse.Namespace) -> GridworldConfig:
         fresh_from=args.fresh_from,
         split_merge=not args.no_split_merge,
         split_criterion=args.split_criterion,
+        precondition=args.precondition,
         dpm_iterations=args.dpm_iterations,
         dpm_proposal_scale=args.dpm_proposal_scale,
         dpm_mh_steps=args.dpm_mh_steps,

@@ -531,20 +531,18 @@ class NonparametricBCIRL(_Base):
                     fe = evaluate_pairs(
                         batch, thetas, pair_i, pair_j, demos=demos
                     ).feature_expectation
-                grad = np.zeros_like(cand)
                 diff = phi_demo[pair_i] - fe
-                np.add.at(grad, pair_j, seat[pair_i, pair_j][:, None] * diff)
-                if self.map_prior:  # gradient of log N(theta; 0, prior_scale^2 I)
-                    grad -= thetas / self.prior_scale**2
-                grad /= sizes[:, None] * mean_h
-                raw = grad  # the stopping rule looks at the plain gradient
-                if self.precondition:
-                    occ = np.zeros_like(cand)
-                    w = seat[pair_i, pair_j][:, None]
-                    np.add.at(occ, pair_j, w * (phi_demo[pair_i] + fe))
-                    grad = _precondition(
-                        grad, occ / (2.0 * sizes[:, None] * mean_h), n_ind
-                    )
+                raw, grad = _cluster_step(
+                    thetas,
+                    pair_j,
+                    seat[pair_i, pair_j],
+                    phi_demo[pair_i],
+                    fe,
+                    sizes,
+                    mean_h,
+                    self.prior_scale if self.map_prior else None,
+                    n_ind if self.precondition else None,
+                )
                 thetas = thetas + self.learning_rate * grad  # erratum 1: ascent
                 if step == 0:
                     diff0 = diff
@@ -845,19 +843,57 @@ def _refine(
     thetas = np.array(theta0, dtype=float)
     for _ in range(n_steps):
         fe = evaluate_pairs(batch, thetas, pair_i, pair_j).feature_expectation
-        grad = np.zeros_like(thetas)
-        np.add.at(grad, pair_j, phi_demo[pair_i] - fe)
-        if prior_scale is not None:
-            grad -= thetas / prior_scale**2
-        grad /= sizes[:, None] * mean_h
-        if precondition:
-            occ = np.zeros_like(thetas)
-            np.add.at(occ, pair_j, phi_demo[pair_i] + fe)
-            grad = _precondition(
-                grad, occ / (2.0 * sizes[:, None] * mean_h), batch.features.n_indicator
-            )
+        _, grad = _cluster_step(
+            thetas,
+            pair_j,
+            np.ones(pair_i.size),
+            phi_demo[pair_i],
+            fe,
+            sizes,
+            mean_h,
+            prior_scale,
+            batch.features.n_indicator if precondition else None,
+        )
         thetas = thetas + learning_rate * grad
     return thetas
+
+
+def _cluster_step(
+    thetas: np.ndarray,
+    pair_j: np.ndarray,
+    weight: np.ndarray,
+    phi: np.ndarray,
+    fe: np.ndarray,
+    sizes: np.ndarray,
+    mean_h: float,
+    prior_scale: float | None,
+    n_ind: int | None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per-step gradient of each cluster's log-likelihood, and the step to take.
+
+    Args:
+        thetas: ``[m, d]`` the clusters' rewards.
+        pair_j, weight: cluster and seat weight of each (demo, cluster) pair.
+        phi, fe: ``[n_pairs, d]`` the pair's demonstration feature counts and
+            its policy's expected counts.
+        sizes: ``[m]`` total seat weight of each cluster.
+        mean_h: mean horizon (the gradient is per step).
+        prior_scale: add the gradient of ``log N(theta; 0, prior_scale^2 I)``.
+        n_ind: precondition the first ``n_ind`` features (:func:`_precondition`).
+
+    Returns:
+        The plain gradient (for the stopping rule) and the ascent direction.
+    """
+    grad = np.zeros_like(thetas)
+    np.add.at(grad, pair_j, weight[:, None] * (phi - fe))
+    if prior_scale is not None:
+        grad -= thetas / prior_scale**2
+    grad /= sizes[:, None] * mean_h
+    if n_ind is None:
+        return grad, grad
+    occ = np.zeros_like(thetas)
+    np.add.at(occ, pair_j, weight[:, None] * (phi + fe))
+    return grad, _precondition(grad, occ / (2.0 * sizes[:, None] * mean_h), n_ind)
 
 
 def _precondition(grad: np.ndarray, occ: np.ndarray, n_ind: int) -> np.ndarray:

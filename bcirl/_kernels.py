@@ -15,9 +15,11 @@ maximum-entropy backup of Ziebart 2010, which the paper cites)::
 
 ``Q`` is a plain weighted sum, so the only transcendental functions are one
 ``exp`` per (state, action) and one ``log`` per state, with the usual
-max-shift. The ``exp`` of a whole time level runs in one branch-free loop
-that the compiler vectorises (:func:`_exp_inplace`, about 5x cheaper than
-``np.exp`` per call here, which made soft value iteration about 15% faster).
+max-shift. Consecutive pairs of one MDP run as one backward pass with the
+clusters as the innermost axis (:func:`_backward_group`). The ``exp`` of a
+whole time level runs in one branch-free loop that the compiler vectorises
+(:func:`_exp_inplace`, about 5x cheaper than ``np.exp`` per call here, which
+made soft value iteration about 15% faster).
 Values stay finite and policies normalised for any reward magnitude.
 Log-likelihoods of demonstrated actions are formed as
 ``Q - V``, never from a rounded ``pi``.
@@ -174,7 +176,7 @@ def _exp_inplace_test(x):
 
 
 @njit(cache=True)
-def _backward_core(
+def _backward_group(
     successors,
     prob,
     log_prob,
@@ -189,30 +191,57 @@ def _backward_core(
     demo_states,
     demo_actions,
     demo_len,
-    theta,
+    theta_t,
     bi,
     bd,
-    pi,
+    pi_rows,
+    pi_first,
+    write_pi,
     v_next,
     v_cur,
+    qf,
+    tot,
+    loglik,
+    v_start,
 ):
-    """Soft value iteration of one (MDP, cluster) pair; fills ``pi[slot, a]``.
+    """Soft value iteration of one MDP under ``C`` rewards at once.
 
-    ``bi`` / ``bd`` are the MDP's rows of the indicator / dense features.
-    Returns the demonstration's log-likelihood (policy and transition terms)
-    and ``V_0(start)``.
+    The clusters are the innermost axis: the MDP's features, successors and
+    demonstration are read once for all ``C`` rewards, and each cluster's
+    values sit next to the others'. Each cluster's arithmetic runs in the
+    same order whatever ``C`` is, so a pair's results are bitwise the same
+    alone or in a group (tested). On the bench problem (4 clusters) this made
+    soft value iteration about 1.4x faster than one pair at a time.
+
+    Args:
+        successors, prob, log_prob, ind, dense, n_ind, gamma: the batch.
+        level_ptr, reach: reachable states per level (:func:`reachable_levels`).
+        base, horizon: the MDP's first level and horizon.
+        demo_states, demo_actions, demo_len: its demonstration (``demo_len``
+            0: none).
+        theta_t: ``[n_features, C]`` the rewards, cluster-minor.
+        bi, bd: the MDP's rows of the indicator / dense features.
+        pi_rows: ``[rows, n_actions]``; cluster ``c``'s policy goes to rows
+            ``pi_first[c] + slot`` when ``write_pi``.
+        v_next, v_cur: ``[n_states, >= C]`` scratch.
+        qf: scratch of at least (widest level) * ``n_actions * C`` floats.
+        tot: scratch of at least ``C`` floats.
+        loglik, v_start: ``[C]`` outputs: the demonstration's log-likelihood
+            (policy and transition terms) and ``V_0(start)``.
     """
+    n_c = theta_t.shape[1]
     n_actions = successors.shape[1]
     n_succ = successors.shape[2]
     multi_t_i = ind.shape[1] > 1
     multi_t_d = dense.shape[1] > 1
     slot0 = level_ptr[base]
-    flat = pi.reshape(pi.shape[0] * pi.shape[1])  # a view: pi is C-contiguous
-    demo_dq = 0.0
+    for c in range(n_c):
+        loglik[c] = 0.0
+        v_start[c] = 0.0
     for j in range(level_ptr[base + horizon], level_ptr[base + horizon + 1]):
-        v_next[reach[j]] = 0.0
-    loglik = 0.0
-    v_start = 0.0
+        for c in range(n_c):
+            v_next[reach[j], c] = 0.0
+    dq_off = -1
     for t in range(horizon - 1, -1, -1):
         lo = level_ptr[base + t]
         hi = level_ptr[base + t + 1]
@@ -225,56 +254,69 @@ def _backward_core(
         else:
             ds = -1
             da = -1
-        row_lo = (lo - slot0) * n_actions
         for j in range(lo, hi):
             s = reach[j]
-            row = row_lo + (j - lo) * n_actions
-            qmax = -np.inf
+            row = (j - lo) * n_actions
             for a in range(n_actions):
-                qa = _reward(theta, ind, dense, n_ind, bi, ti, bd, td, s, a, scale)
-                for k in range(n_succ):
-                    qa += prob[s, a, k] * v_next[successors[s, a, k]]
-                flat[row + a] = qa
-                if qa > qmax:
-                    qmax = qa
-            v_cur[s] = qmax
+                off = (row + a) * n_c
+                for c in range(n_c):
+                    r = 0.0
+                    for g in range(ind.shape[4]):
+                        k = ind[bi, ti, s, a, g]
+                        if k >= 0:
+                            r += theta_t[k, c]
+                    for d in range(dense.shape[4]):
+                        r += theta_t[n_ind + d, c] * dense[bd, td, s, a, d]
+                    qa = r * scale
+                    for k in range(n_succ):
+                        qa += prob[s, a, k] * v_next[successors[s, a, k], c]
+                    qf[off + c] = qa
+            for c in range(n_c):
+                qmax = qf[row * n_c + c]
+                for a in range(1, n_actions):
+                    qmax = max(qmax, qf[(row + a) * n_c + c])
+                v_cur[s, c] = qmax
+                for a in range(n_actions):
+                    qf[(row + a) * n_c + c] -= qmax
             if s == ds:
-                demo_dq = flat[row + da] - qmax
+                dq_off = (row + da) * n_c
                 s_next = demo_states[t + 1]
                 found = False
                 for k in range(n_succ):
                     if successors[s, da, k] == s_next and log_prob[s, da, k] > -np.inf:
-                        loglik += log_prob[s, da, k]
+                        for c in range(n_c):
+                            loglik[c] += log_prob[s, da, k]
                         found = True
                         break
                 if not found:
-                    loglik = -np.inf
+                    for c in range(n_c):
+                        loglik[c] = -np.inf
+                for c in range(n_c):
+                    tot[c] = qf[dq_off + c]  # Q - max Q of the demonstrated action
         # exp(Q - max Q) of the whole level in one branch-free, vectorisable loop
-        for j in range(lo, hi):
-            row = row_lo + (j - lo) * n_actions
-            qmax = v_cur[reach[j]]
-            for a in range(n_actions):
-                flat[row + a] -= qmax
-        _exp_inplace(flat, row_lo, (hi - slot0) * n_actions)
+        _exp_inplace(qf, 0, (hi - lo) * n_actions * n_c)
         for j in range(lo, hi):
             s = reach[j]
-            row = row_lo + (j - lo) * n_actions
-            tot = 0.0
-            for a in range(n_actions):
-                tot += flat[row + a]
-            inv = 1.0 / tot
-            for a in range(n_actions):
-                flat[row + a] *= inv
-            log_tot = np.log(tot)
-            v_cur[s] += log_tot
-            if s == ds:
-                loglik += demo_dq - log_tot
-        for j in range(lo, hi):
-            s = reach[j]
-            v_next[s] = v_cur[s]
+            row = (j - lo) * n_actions
+            slot = j - slot0
+            for c in range(n_c):
+                acc = 0.0
+                for a in range(n_actions):
+                    acc += qf[(row + a) * n_c + c]
+                log_acc = np.log(acc)
+                if write_pi:
+                    inv = 1.0 / acc
+                    r_pi = pi_first[c] + slot
+                    for a in range(n_actions):
+                        pi_rows[r_pi, a] = qf[(row + a) * n_c + c] * inv
+                v_cur[s, c] += log_acc
+                if s == ds:
+                    loglik[c] += tot[c] - log_acc
         if t == 0:
-            v_start = v_cur[reach[lo]]
-    return loglik, v_start
+            for c in range(n_c):
+                v_start[c] = v_cur[reach[lo], c]
+        # level t + 1's values are no longer read: v_cur becomes v_next
+        v_next, v_cur = v_cur, v_next
 
 
 @njit(cache=True)
@@ -429,6 +471,10 @@ def evaluate_pairs(
         )
 
 
+#: most clusters of one MDP that :func:`_evaluate_chunk` evaluates at once
+_GROUP_MAX = 16
+
+
 @njit(cache=True)
 def _evaluate_chunk(
     successors,
@@ -459,22 +505,59 @@ def _evaluate_chunk(
     pi_store,
     pi_offsets,
 ):
-    """Pairs ``p_lo..p_hi - 1`` of :func:`evaluate_pairs`, with one scratch set."""
+    """Pairs ``p_lo..p_hi - 1`` of :func:`evaluate_pairs`, with one scratch set.
+
+    Consecutive pairs of one MDP (up to :data:`_GROUP_MAX`) run their backward
+    passes together (:func:`_backward_group`); the results are bitwise those
+    of one pair at a time, so they do not depend on how pairs are chunked.
+    """
     n_states, n_actions, _ = successors.shape
+    n_feat = thetas.shape[1]
     keep = pi_store.shape[0] > 0
-    scratch = np.empty((max_slots if not keep else 1, n_actions))
-    v_next = np.zeros(n_states)
-    v_cur = np.zeros(n_states)
+    # the longest run of one MDP's pairs, and the widest level
+    g_max = 1
+    run = 1
+    for p in range(p_lo + 1, p_hi):
+        run = run + 1 if pair_b[p] == pair_b[p - 1] else 1
+        if run > g_max:
+            g_max = run
+    g_max = min(g_max, _GROUP_MAX)
+    width = 1
+    for b in range(start.shape[0]):
+        for t in range(horizon[b]):
+            w = level_ptr[time_ptr[b] + t + 1] - level_ptr[time_ptr[b] + t]
+            if w > width:
+                width = w
+    n_scratch = 1 if keep else (max_slots * g_max if want_fe else 1)
+    scratch = np.empty((n_scratch, n_actions))
+    v_next = np.zeros((n_states, g_max))
+    v_cur = np.zeros((n_states, g_max))
+    qf = np.empty(width * n_actions * g_max)
+    tot = np.empty(g_max)
+    ll_g = np.empty(g_max)
+    vz_g = np.empty(g_max)
+    pi_first = np.zeros(g_max, dtype=np.int64)
+    theta_t = np.empty((n_feat, g_max))
     d_cur = np.zeros(n_states)
     d_next = np.zeros(n_states)
-    for p in range(p_lo, p_hi):
+    p = p_lo
+    while p < p_hi:
         b = pair_b[p]
-        theta = thetas[pair_c[p]]
+        e = p + 1
+        while e < p_hi and e - p < g_max and pair_b[e] == b:
+            e += 1
+        n_c = e - p
         base = time_ptr[b]
+        span = level_ptr[base + horizon[b]] - level_ptr[base]
         bi = b if ind.shape[0] > 1 else 0
         bd = b if dense.shape[0] > 1 else 0
-        pi = pi_store[pi_offsets[p] : pi_offsets[p + 1]] if keep else scratch[:]
-        ll, vz = _backward_core(
+        for c in range(n_c):
+            for k in range(n_feat):
+                theta_t[k, c] = thetas[pair_c[p + c], k]
+            pi_first[c] = pi_offsets[p + c] if keep else c * span
+        pi_rows = pi_store if keep else scratch
+        write_pi = keep or want_fe
+        _backward_group(
             successors,
             prob,
             log_prob,
@@ -489,35 +572,43 @@ def _evaluate_chunk(
             demo_states[b],
             demo_actions[b],
             demo_len[b],
-            theta,
+            theta_t[:, :n_c],
             bi,
             bd,
-            pi,
-            v_next,
-            v_cur,
+            pi_rows,
+            pi_first[:n_c],
+            write_pi,
+            v_next[:, :n_c],
+            v_cur[:, :n_c],
+            qf,
+            tot,
+            ll_g[:n_c],
+            vz_g[:n_c],
         )
-        loglik_out[p] = ll
-        log_z_out[p] = vz
-        if want_fe:
-            _forward_pair(
-                successors,
-                prob,
-                ind,
-                dense,
-                n_ind,
-                gamma,
-                level_ptr,
-                reach,
-                base,
-                horizon[b],
-                start[b],
-                bi,
-                bd,
-                pi,
-                d_cur,
-                d_next,
-                fe_out[p],
-            )
+        for c in range(n_c):
+            loglik_out[p + c] = ll_g[c]
+            log_z_out[p + c] = vz_g[c]
+            if want_fe:
+                _forward_pair(
+                    successors,
+                    prob,
+                    ind,
+                    dense,
+                    n_ind,
+                    gamma,
+                    level_ptr,
+                    reach,
+                    base,
+                    horizon[b],
+                    start[b],
+                    bi,
+                    bd,
+                    pi_rows[pi_first[c] : pi_first[c] + span],
+                    d_cur,
+                    d_next,
+                    fe_out[p + c],
+                )
+        p = e
 
 
 @njit(cache=True)
@@ -541,8 +632,17 @@ def policy_pair(
     n_states, n_actions, _ = successors.shape
     span = level_ptr[base + horizon] - level_ptr[base]
     pi = np.empty((max(span, 1), n_actions))
+    width = 1
+    for t in range(horizon):
+        width = max(width, level_ptr[base + t + 1] - level_ptr[base + t])
     dummy = np.full(1, -1, dtype=np.int64)
-    ll, vz = _backward_core(
+    # the same (non-contiguous) array types as in _evaluate_chunk: one build
+    theta_t = np.empty((theta.shape[0], 2))
+    theta_t[:, 0] = theta
+    out = np.zeros(2)
+    v_next = np.zeros((n_states, 2))
+    v_cur = np.zeros((n_states, 2))
+    _backward_group(
         successors,
         prob,
         log_prob,
@@ -557,13 +657,20 @@ def policy_pair(
         dummy,
         dummy,
         0,
-        theta,
+        theta_t[:, :1],
         bi,
         bd,
         pi,
-        np.zeros(n_states),
-        np.zeros(n_states),
+        np.zeros(2, dtype=np.int64)[:1],
+        True,
+        v_next[:, :1],
+        v_cur[:, :1],
+        np.empty(width * n_actions),
+        np.empty(1),
+        out[:1],
+        out[1:],
     )
+    vz = out[1]
     return pi, vz
 
 

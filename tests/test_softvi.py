@@ -22,6 +22,7 @@ from bcirl import (
     trajectory_loglik,
 )
 from bcirl import reference as ref
+from bcirl.softvi import sample_trajectory
 
 
 def random_mdp(rng, n_states=5, n_actions=3, sparsity=3.0):
@@ -324,6 +325,54 @@ def test_stored_policies_give_the_same_feature_expectations(rng):
     fe = stored_feature_expectations(batch, kept.policies, which)
     np.testing.assert_array_equal(fe, full.feature_expectation[which])
     np.testing.assert_array_equal(kept.loglik, full.loglik)
+
+
+def test_clusters_of_one_mdp_together_equal_one_pair_at_a_time(rng):
+    # Consecutive pairs of one MDP share one backward pass (the clusters are
+    # the kernel's innermost axis); every figure must be bitwise that of one
+    # pair at a time, in any pair order.
+    p = random_mdp(rng, n_states=8, n_actions=3)
+    n_mdps, horizon = 3, 6
+    phi = rng.normal(size=(n_mdps, horizon, 8, 3, 2))
+    ind = rng.integers(-1, 4, size=(n_mdps, horizon, 8, 3, 2)).astype(np.int16)
+    batch = MDPBatch(
+        Transitions.from_dense(p), Features(ind, phi, 4), [0, 4, 6], [6, 4, 5], 0.9
+    )
+    states, actions = [], []
+    for b in range(n_mdps):
+        pi = policy(batch, b, rng.normal(size=6))
+        s_seq, a_seq = sample_trajectory(
+            rng, batch.transitions, pi, batch.start_state[b]
+        )
+        states.append(s_seq)
+        actions.append(a_seq)
+    demos = Demonstrations.from_lists(states, actions)
+    thetas = rng.normal(size=(5, 6)) * 3.0
+    pair_b = np.array([0, 0, 0, 0, 0, 1, 2, 2, 1, 1, 1, 2])
+    pair_c = np.array([0, 1, 2, 3, 4, 2, 4, 0, 0, 1, 1, 3])
+    together = evaluate_pairs(
+        batch, thetas, pair_b, pair_c, demos=demos, keep_policies=True
+    )
+    assert np.all(np.isfinite(together.loglik)) and np.all(together.loglik < 0)
+    for q, (b, c) in enumerate(zip(pair_b, pair_c, strict=True)):
+        one = evaluate_pairs(
+            batch,
+            thetas,
+            pair_b[q : q + 1],
+            pair_c[q : q + 1],
+            demos=demos,
+            keep_policies=True,
+        )
+        assert one.loglik[0] == together.loglik[q]
+        assert one.log_z[0] == together.log_z[q]
+        np.testing.assert_array_equal(
+            one.feature_expectation[0], together.feature_expectation[q]
+        )
+        lo, hi = together.policies.offsets[q : q + 2]
+        np.testing.assert_array_equal(one.policies.pi, together.policies.pi[lo:hi])
+        assert trajectory_loglik(batch, demos, thetas[c])[b, 0] == pytest.approx(
+            together.loglik[q], abs=1e-9
+        )
 
 
 def test_threaded_and_serial_kernels_agree(rng, monkeypatch):

@@ -25,6 +25,7 @@ import time
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+from scipy.optimize import minimize
 from scipy.special import gammaln, logsumexp
 
 from bcirl.mdp import Demonstrations, MDPBatch, check_demonstrations
@@ -84,6 +85,108 @@ def _prepare(batch: MDPBatch, demos: Demonstrations) -> tuple[np.ndarray, float]
         raise ValueError("no demonstrations to fit")
     check_demonstrations(batch, demos)
     return demo_feature_counts(batch, demos), float(np.mean(demos.lengths))
+
+
+@dataclass(frozen=True)
+class RewardFit:
+    """A reward fitted to convergence to a group of demonstrations.
+
+    Attributes:
+        theta: ``[n_features]`` the weights.
+        loglik: ``sum_i log P(tau_i | theta)`` over the group [nats].
+        iterations: L-BFGS iterations.
+        converged: whether L-BFGS met its tolerance.
+    """
+
+    theta: np.ndarray
+    loglik: float
+    iterations: int
+    converged: bool
+
+
+def fit_reward(
+    batch: MDPBatch,
+    demos: Demonstrations,
+    members: np.ndarray,
+    prior_scale: float | None = None,
+    theta0: np.ndarray | None = None,
+    gtol: float = 1e-5,
+    max_iter: int = 500,
+) -> RewardFit:
+    """The reward that the M-step's gradient ascent converges to, by L-BFGS.
+
+    Maximises the MaxEnt dual ``sum_i [theta . phi(tau_i) - V_0^theta(s_0,i)]``
+    over demonstrations ``members`` (minus ``|theta|^2 / (2 prior_scale^2)``
+    when ``prior_scale`` is given). Its gradient is exactly the M-step's
+    ``sum_i phi(tau_i) - E_pi[phi]`` and it is concave, so the optimum is
+    unique and L-BFGS reaches in tens of iterations what plain gradient steps
+    approach over hundreds. (Under stochastic dynamics this is not the maximum
+    of the log-likelihood itself, whose gradient that is only in expectation.)
+    Without a prior the optimum is finite only if no feature's demonstrated
+    count lies at the edge of what a policy can produce: a feature the group
+    never touches drives its weight to minus infinity. Give small groups a
+    prior.
+
+    Args:
+        batch, demos: the data.
+        members: the demonstrations of the group.
+        prior_scale: MAP under ``N(0, prior_scale^2 I)``; ``None``: none.
+        theta0: starting weights (zeros by default).
+        gtol: tolerance on the per-step gradient's largest component.
+        max_iter: L-BFGS iteration budget.
+    """
+    members = np.asarray(members, dtype=np.int64)
+    if members.size == 0:
+        raise ValueError("fit_reward needs at least one demonstration")
+    sub_b, sub_d = batch.subset(members), demos.subset(members)
+    phi = demo_feature_counts(sub_b, sub_d).sum(axis=0)
+    scale = float(sub_d.lengths.sum())  # per step, as the M-step's gradient
+
+    def negative(theta: np.ndarray) -> tuple[float, np.ndarray]:
+        ev = evaluate_pairs(sub_b, theta[None])
+        value = theta @ phi - ev.log_z.sum()
+        grad = phi - ev.feature_expectation.sum(axis=0)
+        if prior_scale is not None:
+            value -= theta @ theta / (2.0 * prior_scale**2)
+            grad = grad - theta / prior_scale**2
+        return -value / scale, -grad / scale
+
+    start = np.zeros(batch.n_features) if theta0 is None else np.asarray(theta0, float)
+    res = minimize(
+        negative,
+        start,
+        jac=True,
+        method="L-BFGS-B",
+        options={"maxiter": max_iter, "gtol": gtol, "ftol": 1e-14},
+    )
+    ll = evaluate_pairs(sub_b, res.x[None], demos=sub_d, want_features=False).loglik
+    return RewardFit(res.x, float(ll.sum()), int(res.nit), bool(res.success))
+
+
+def cluster_evidence(
+    loglik: float,
+    n_members: int,
+    n_decisions: float,
+    n_features: int,
+    alpha: float,
+    criterion: str = "aic",
+) -> float:
+    """One cluster's term of the split-merge score of a partition.
+
+    ``loglik - penalty + log alpha + log Gamma(n_members)``: the cluster's
+    log-likelihood, less ``n_features`` (``"aic"``) or
+    ``n_features / 2 * log(n_decisions)`` (``"bic"``), plus its factor of the
+    CRP prior of the partition. Summed over the clusters, this is what
+    :class:`NonparametricBCIRL`'s split-merge moves raise.
+    """
+    if criterion == "aic":
+        penalty = float(n_features)
+    elif criterion == "bic":
+        penalty = 0.5 * n_features * float(np.log(n_decisions))
+    else:
+        raise ValueError("criterion must be 'aic' or 'bic'")
+    crp = float(gammaln(n_members)) + float(np.log(alpha))
+    return loglik - penalty + crp
 
 
 class _Base:
@@ -603,14 +706,14 @@ class NonparametricBCIRL(_Base):
 
     def _evidence(self, ctx: _MoveContext, ll_sum: float, members: np.ndarray) -> float:
         """Penalised log-likelihood of one cluster plus its CRP factor."""
-        d = ctx.batch.n_features
-        if self.split_criterion == "aic":
-            penalty = float(d)
-        else:
-            decisions = float(ctx.demos.lengths[members].sum())
-            penalty = 0.5 * d * float(np.log(decisions))
-        crp = float(gammaln(members.size)) + float(np.log(self.alpha))
-        return ll_sum - penalty + crp
+        return cluster_evidence(
+            ll_sum,
+            members.size,
+            float(ctx.demos.lengths[members].sum()),
+            ctx.batch.n_features,
+            self.alpha,
+            self.split_criterion,
+        )
 
     def _refine(
         self, ctx: _MoveContext, theta0: np.ndarray, groups: list[np.ndarray]

@@ -114,13 +114,26 @@ def make_problem(
     size: int = 8,
     macro: int = 2,
     fail_prob: float = 0.2,
+    rewards: np.ndarray | None = None,
 ) -> GridworldProblem:
-    """Draw planted rewards and sample ``n_per_reward`` demonstrations of each."""
+    """Draw planted rewards and sample ``n_per_reward`` demonstrations of each.
+
+    ``rewards`` (``[n_rewards, n_macro_cells]``) plants given rewards instead
+    of drawing them with :func:`sample_rewards`.
+    """
     if n_rewards < 1 or n_per_reward < 1 or horizon < 1:
         raise ValueError("n_rewards, n_per_reward and horizon must be >= 1")
     transitions = gridworld_transitions(size, fail_prob)
     features = macro_cell_features(size, macro)
-    rewards = sample_rewards(rng, n_rewards, features.n_features)
+    if rewards is None:
+        rewards = sample_rewards(rng, n_rewards, features.n_features)
+    else:
+        rewards = np.array(rewards, dtype=float)
+        if rewards.shape != (n_rewards, features.n_features):
+            raise ValueError(
+                f"rewards must be [{n_rewards}, {features.n_features}], "
+                f"got {list(rewards.shape)}"
+            )
     labels = np.repeat(np.arange(n_rewards), n_per_reward)
     starts = rng.integers(0, size * size, size=labels.size)
     full = MDPBatch(transitions, features, starts, np.full(labels.size, horizon))

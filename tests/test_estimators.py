@@ -132,3 +132,40 @@ def test_estimators_reject_bad_input(rng):
     bad.states[0, 1] = (bad.states[0, 0] + 20) % batch.n_states  # impossible jump
     with pytest.raises(ValueError, match="probability 0"):
         MaxEntIRL().fit(batch, bad)
+
+
+@pytest.mark.parametrize("prior_scale", [None, 0.5])
+def test_fit_reward_reaches_the_m_step_fixed_point(prior_scale):
+    from bcirl.estimators import fit_reward
+    from bcirl.gridworld import make_problem
+    from bcirl.softvi import demo_feature_counts, evaluate_pairs
+
+    # without a prior the optimum is finite only if the demonstrations visit
+    # every macro-cell: long ones
+    problem = make_problem(np.random.default_rng(5), 2, 4, horizon=150)
+    members = np.array([0, 1, 2, 3, 5])
+    assert np.all(demo_feature_counts(problem.batch, problem.demos)[members].sum(0) > 0)
+    fit = fit_reward(problem.batch, problem.demos, members, prior_scale)
+    assert fit.converged
+    sub_b, sub_d = problem.batch.subset(members), problem.demos.subset(members)
+    ev = evaluate_pairs(sub_b, fit.theta[None], demos=sub_d)
+    # stationary: the demonstrations' feature counts match the policy's (less
+    # the prior's pull), i.e. where the M-step's gradient ascent stops
+    grad = (demo_feature_counts(sub_b, sub_d) - ev.feature_expectation).sum(axis=0)
+    if prior_scale is not None:
+        grad -= fit.theta / prior_scale**2
+    assert np.max(np.abs(grad)) / sub_d.lengths.sum() < 1e-4
+    assert fit.loglik == pytest.approx(ev.loglik.sum())
+
+    # the objective is concave: no nearby reward has a larger value
+    def objective(theta):
+        e = evaluate_pairs(sub_b, theta[None], want_features=False)
+        value = theta @ demo_feature_counts(sub_b, sub_d).sum(axis=0) - e.log_z.sum()
+        return value - (
+            0 if prior_scale is None else theta @ theta / (2 * prior_scale**2)
+        )
+
+    best = objective(fit.theta)
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        assert objective(fit.theta + 0.05 * rng.normal(size=fit.theta.size)) < best

@@ -89,6 +89,10 @@ def test_reproduce_gridworld_quick(tmp_path, capsys):
     # the oracle labels each demonstration by its most likely planted reward
     assert (trials["oracle_ari"] > 0.5).all() and (trials["oracle_ari"] <= 1.0).all()
     assert res["mean_oracle_ari"] == pytest.approx(ten["oracle_ari"].mean())
+    # the planted partition's margin over its best merge, one per trial
+    assert np.isfinite(trials["planted_margin"]).all()
+    assert (trials.groupby("trial")["planted_margin"].nunique() == 1).all()
+    assert res["planted_supported"] == pytest.approx((ten["planted_margin"] > 0).mean())
     iters = pd.read_csv(out / "iterations.csv")
     fe = iters[iters["method"] == "bcirl"].groupby("iteration")["feature_error"].mean()
     assert fe.iloc[-1] < fe.iloc[0]  # the learned behaviour approaches the experts'
@@ -142,3 +146,25 @@ def test_a_trial_does_not_depend_on_what_else_runs():
         row[cols].reset_index(drop=True).astype(float),
         alone[cols].reset_index(drop=True).astype(float),
     )
+
+
+def test_planted_margin_tells_alike_rewards_from_distinct_ones():
+    from analysis.experiments.gridworld import GridworldConfig, planted_margin
+
+    cfg = GridworldConfig()
+    distinct = np.zeros((3, 16))
+    distinct[0, 0], distinct[1, 15], distinct[2, 5] = 2.0, 2.0, 2.0
+    alike = distinct.copy()
+    alike[1] = alike[0]  # two planted "styles" with one reward
+    margins = {}
+    for name, rewards in (("distinct", distinct), ("alike", alike)):
+        problem = make_problem(
+            np.random.default_rng(3), 3, 8, horizon=100, rewards=rewards
+        )
+        margins[name] = planted_margin(problem, cfg)
+    # distinct rewards: the planted partition beats every merge by far; two
+    # groups of one reward: merging them scores better than keeping them
+    assert margins["distinct"] > 15.0
+    assert margins["alike"] < 0.0
+    with pytest.raises(ValueError, match="rewards must be"):
+        make_problem(np.random.default_rng(0), 3, 1, rewards=np.zeros((2, 16)))

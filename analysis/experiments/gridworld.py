@@ -30,7 +30,12 @@ import pandas as pd
 
 from analysis.metrics import cluster_scores, iterations_to_true_k
 from bcirl.baselines.dpm_birl import DPMBIRL
-from bcirl.estimators import IterationStats, NonparametricBCIRL
+from bcirl.estimators import (
+    IterationStats,
+    NonparametricBCIRL,
+    cluster_evidence,
+    fit_reward,
+)
 from bcirl.gridworld import GridworldProblem, expert_feature_error, make_problem
 from bcirl.softvi import evaluate_pairs
 
@@ -208,6 +213,7 @@ def run_trials(cfg: GridworldConfig) -> tuple[pd.DataFrame, pd.DataFrame]:
                 horizon=cfg.horizon,
             )
             oracle = cluster_scores(problem.true_labels, oracle_labels(problem))["ari"]
+            margin = planted_margin(problem, cfg)
             for method in cfg.methods:
                 m_idx = list(METHODS).index(method)
                 rng = np.random.default_rng([cfg.seed, s_idx, trial, 1000 + m_idx])
@@ -229,6 +235,7 @@ def run_trials(cfg: GridworldConfig) -> tuple[pd.DataFrame, pd.DataFrame]:
                         "purity": scores["purity"],
                         "ari": scores["ari"],
                         "oracle_ari": oracle,
+                        "planted_margin": margin,
                         "nmi": scores["nmi"],
                         "sec_per_iter": float(np.mean(trace.seconds)),
                         "sec_to_true_k": float(np.sum(trace.seconds[:converge_iter]))
@@ -266,14 +273,61 @@ def run_trials(cfg: GridworldConfig) -> tuple[pd.DataFrame, pd.DataFrame]:
 def oracle_labels(problem: GridworldProblem) -> np.ndarray:
     """Each demonstration's most likely planted reward: what knowing them gives.
 
-    The ARI of these labels is the ceiling for any method on the trial; two
-    planted rewards that are nearly alike keep it below 1.
+    Two planted rewards that are nearly alike keep the ARI of these labels
+    below 1. It is not a bound a method can be expected to reach: it uses the
+    planted rewards, which a fit must estimate (see :func:`planted_margin`).
     """
     n, k = problem.demos.n_demos, problem.true_rewards.shape[0]
     loglik = evaluate_pairs(
         problem.batch, problem.true_rewards, demos=problem.demos, want_features=False
     ).loglik.reshape(n, k)
     return np.argmax(loglik, axis=1)
+
+
+def planted_margin(problem: GridworldProblem, cfg: GridworldConfig) -> float:
+    """How far the data prefer the planted partition to its best merge [nats].
+
+    Each planted group's reward, and that of each union of two groups, is
+    fitted to convergence (:func:`bcirl.estimators.fit_reward`, MAP when
+    ``cfg.map_prior``). The margin is the split-merge score
+    (:func:`bcirl.estimators.cluster_evidence`: log-likelihood, less the
+    ``cfg.split_criterion`` penalty, plus the CRP prior) of the planted
+    partition less that of the best partition with two groups merged.
+    Negative: by the score that BCIRL's moves raise, the demonstrations are
+    better explained by fewer clusters than were planted, so no fit that
+    follows that score can be expected to find them. NaN with one reward.
+    """
+    labels = problem.true_labels
+    groups = [np.flatnonzero(labels == k) for k in np.unique(labels)]
+    if len(groups) < 2:
+        return float("nan")
+    prior = cfg.prior_scale if cfg.map_prior else None
+    lengths = problem.demos.lengths
+    n_feat = problem.batch.n_features
+
+    def score(fit, members) -> float:
+        return cluster_evidence(
+            fit.loglik,
+            members.size,
+            float(lengths[members].sum()),
+            n_feat,
+            cfg.alpha,
+            cfg.split_criterion,
+        )
+
+    fits = [fit_reward(problem.batch, problem.demos, g, prior) for g in groups]
+    own = [score(f, g) for f, g in zip(fits, groups, strict=True)]
+    best_merge = -np.inf
+    for j in range(len(groups)):
+        for k in range(j + 1, len(groups)):
+            union = np.concatenate([groups[j], groups[k]])
+            start = (
+                groups[j].size * fits[j].theta + groups[k].size * fits[k].theta
+            ) / union.size
+            merged = fit_reward(problem.batch, problem.demos, union, prior, start)
+            rest = sum(own) - own[j] - own[k]
+            best_merge = max(best_merge, rest + score(merged, union))
+    return float(sum(own) - best_merge)
 
 
 def _median_or_none(values: pd.Series) -> float | None:
@@ -304,6 +358,12 @@ def summarise(trials: pd.DataFrame) -> pd.DataFrame:
                 "mean_ari": float(grp["ari"].mean()),
                 "median_ari": float(grp["ari"].median()),
                 "mean_oracle_ari": float(grp["oracle_ari"].mean()),
+                "planted_supported": float((grp["planted_margin"] > 0).mean()),
+                "mean_ari_supported": float(
+                    grp.loc[grp["planted_margin"] > 0, "ari"].mean()
+                )
+                if (grp["planted_margin"] > 0).any()
+                else None,
                 "mean_purity": float(grp["purity"].mean()),
                 "mean_sec_per_iter": float(grp["sec_per_iter"].mean()),
                 "median_sec_to_true_k": float(grp["sec_to_true_k"].dropna().median())
@@ -428,7 +488,16 @@ def write_results(
         "that got there, `median_iterations_all_trials` counts the others as never "
         "(empty when most never did). The paper reports 7 (BCIRL) against 13 "
         "(DPM-BIRL). `mean_oracle_ari`: the ARI of labelling each demonstration "
-        "by its most likely planted reward, the ceiling for any method.",
+        "by its most likely planted reward, which needs the planted rewards. "
+        "`planted_margin` (per trial): how many nats the planted partition beats "
+        "its best merge of two groups by, with every group's reward fitted to "
+        f"convergence, on the score the split-merge moves raise "
+        f"({cfg.split_criterion} penalty + CRP prior, alpha {cfg.alpha}); "
+        "`planted_supported`: the share of trials where it is positive, and "
+        "`mean_ari_supported` the mean ARI over them. Where it is negative the "
+        "data themselves favour fewer clusters than were planted (two planted "
+        "rewards nearly alike), and no fit that follows that score can be "
+        "expected to separate them.",
         "",
         "## Figures",
         "",

@@ -9,7 +9,8 @@ distance-to-goal feature, and 3 planted clusters plus the fresh one.
 Figures (JSON on stdout):
 
 * state-action updates per second of batched soft value iteration and of the
-  forward occupancy pass, counted two ways: *actual* (the states really
+  forward occupancy pass (from the stored policies, as BCIRL's M-step runs
+  it), counted two ways: *actual* (the states really
   updated, after pruning those unreachable from the start) and *effective*
   (every state of every step);
 * seconds per nonparametric BCIRL iteration;
@@ -36,7 +37,12 @@ from threadpoolctl import threadpool_limits
 from bcirl import reference as ref
 from bcirl.estimators import NonparametricBCIRL
 from bcirl.mdp import Demonstrations, Features, MDPBatch, Transitions
-from bcirl.softvi import evaluate_pairs, policy, sample_trajectory
+from bcirl.softvi import (
+    evaluate_pairs,
+    policy,
+    sample_trajectory,
+    stored_feature_expectations,
+)
 
 #: (dx [cells], dlane [lanes]) of forward, brake, left, right, hard-left, hard-right
 BENCH_ACTIONS = ((1, 0), (0, 0), (1, 1), (1, -1), (0, 1), (0, -1))
@@ -145,9 +151,11 @@ def _run_bench(cfg: BenchConfig) -> dict:
     t_vi = _best_time(
         lambda: evaluate_pairs(batch, thetas, demos=demos, want_features=False)
     )
-    ev = evaluate_pairs(batch, thetas, demos=demos, want_features=False)
-    t_both = _best_time(lambda: evaluate_pairs(batch, thetas, demos=demos))
-    t_fwd = max(t_both - t_vi, 1e-9)
+    ev = evaluate_pairs(
+        batch, thetas, demos=demos, want_features=False, keep_policies=True
+    )
+    every = np.arange(n_c * batch.n_mdps)
+    t_fwd = _best_time(lambda: stored_feature_expectations(batch, ev.policies, every))
 
     est = NonparametricBCIRL(
         max_iter=cfg.bcirl_iterations, min_iter=cfg.bcirl_iterations

@@ -41,6 +41,7 @@ _EMPTY = 1e-12  # a cluster count at or below this is empty
 _POLICY_BYTES = 1 << 30  # keep the E-step's policies for the M-step up to 1 GiB
 _SPLIT_ROUNDS = 3  # restricted-EM rounds of a split proposal
 _PRECOND_FLOOR = 0.3  # precondition: occupancy floor, as a share of the mean
+_VERIFY_ITER = 100  # converged_moves: L-BFGS iterations per refit
 
 
 @dataclass(frozen=True)
@@ -478,6 +479,17 @@ class NonparametricBCIRL(_Base):
             likelihood gain seldom pays the penalty.
         split_criterion: ``"aic"`` (default; penalty ``d`` per cluster) or
             ``"bic"`` (``d/2 log N_j``, more conservative).
+        converged_moves: a split or merge that the proposal's few gradient
+            steps accept must also raise the score when every group it
+            touches is fitted to convergence (:func:`fit_reward`, warm-started,
+            cached by membership); a kept move's clusters take those rewards.
+            Rewards a few steps from their start can misjudge a move by tens
+            of nats either way on ill-conditioned problems, so that styles
+            whose demonstrations reach different places are split and
+            distinct styles merged. Costs a few L-BFGS fits per accepted move
+            (on the gridworld about twice the time per iteration). Use it with
+            ``map_prior`` unless every group visits every feature (see
+            :func:`fit_reward`).
         precondition: scale each indicator feature's gradient step by the
             inverse of its occupancy per step (:func:`_precondition`, a
             diagonal natural-gradient step; dense features keep the plain
@@ -509,6 +521,7 @@ class NonparametricBCIRL(_Base):
         split_merge: bool = False,
         split_criterion: str = "aic",
         precondition: bool = False,
+        converged_moves: bool = False,
         max_iter: int = 100,
         tol: float = 1e-3,
         loglik_tol: float = 1e-4,
@@ -527,6 +540,7 @@ class NonparametricBCIRL(_Base):
         self.split_merge = split_merge
         self.split_criterion = split_criterion
         self.precondition = precondition
+        self.converged_moves = converged_moves
         self.max_iter = max_iter
         self.tol = tol
         self.loglik_tol = loglik_tol
@@ -556,6 +570,8 @@ class NonparametricBCIRL(_Base):
             raise ValueError("split_merge must be True or False")
         if self.split_criterion not in ("aic", "bic"):
             raise ValueError("split_criterion must be 'aic' or 'bic'")
+        if not isinstance(self.converged_moves, bool):
+            raise ValueError("converged_moves must be True or False")
 
     def fit(
         self, batch: MDPBatch, demos: Demonstrations, rng: np.random.Generator
@@ -855,6 +871,8 @@ class NonparametricBCIRL(_Base):
         ).loglik
         split = self._propose_split(ctx, start, z, own, resid, rng)
         merge = self._propose_merge(ctx, start, z, own, loglik)
+        if self.converged_moves:
+            split, merge = self._verify(ctx, thetas, z, split, merge)
         if merge is not None and split is not None and split[0] in merge[:2]:
             merge = None
         moves = []
@@ -874,6 +892,70 @@ class NonparametricBCIRL(_Base):
             log.info("%s", mv)
         return thetas, seat, tuple(moves)
 
+    def _converged(
+        self, ctx: _MoveContext, members: np.ndarray, theta0: np.ndarray
+    ) -> RewardFit:
+        """``fit_reward`` of a group, remembered for the rest of the fit."""
+        key = tuple(int(i) for i in np.sort(members))
+        hit = ctx.fits.get(key)
+        if hit is None:
+            hit = fit_reward(
+                ctx.batch,
+                ctx.demos,
+                members,
+                self.prior_scale if self.map_prior else None,
+                theta0,
+                max_iter=_VERIFY_ITER,
+            )
+            ctx.fits[key] = hit
+        return hit
+
+    def _verify(
+        self,
+        ctx: _MoveContext,
+        thetas: np.ndarray,
+        z: np.ndarray,
+        split: tuple | None,
+        merge: tuple | None,
+    ) -> tuple[tuple | None, tuple | None]:
+        """Keep a proposed move only if it also raises the score at converged fits.
+
+        The proposals compare rewards a few gradient steps from where they
+        started, which are far from converged on this ill-conditioned problem;
+        their gains then mislead by tens of nats either way. Every group the
+        accepted proposals touch is refitted by L-BFGS (warm-started, and
+        cached by membership), and the move must raise the score again; a kept
+        move's clusters take the converged rewards.
+        """
+        if split is not None:
+            c, ga, gb, two = split
+            members = np.flatnonzero(z == c)
+            fa = self._converged(ctx, ga, two[0])
+            fb = self._converged(ctx, gb, two[1])
+            fc = self._converged(ctx, members, thetas[c])
+            gain = (
+                self._evidence(ctx, fa.loglik, ga)
+                + self._evidence(ctx, fb.loglik, gb)
+                - self._evidence(ctx, fc.loglik, members)
+            )
+            log.debug("converged split gain %.1f", gain)
+            split = (c, ga, gb, np.vstack([fa.theta, fb.theta])) if gain > 0 else None
+        if merge is not None:
+            j, k, theta = merge
+            gj, gk = np.flatnonzero(z == j), np.flatnonzero(z == k)
+            union = np.concatenate([gj, gk])
+            fu = self._converged(ctx, union, theta)
+            fj = self._converged(ctx, gj, thetas[j])
+            fk = self._converged(ctx, gk, thetas[k])
+            gain = (
+                self._evidence(ctx, fu.loglik, union)
+                - self._evidence(ctx, fj.loglik, gj)
+                - self._evidence(ctx, fk.loglik, gk)
+            )
+            log.debug("converged merge gain %.1f", gain)
+            merge = (j, k, fu.theta) if gain > 0 else None
+        return split, merge
+
     def _final_merges(
         self, ctx: _MoveContext, thetas: np.ndarray, seat: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, tuple[str, ...]]:
@@ -891,6 +973,8 @@ class NonparametricBCIRL(_Base):
                 ctx.batch, thetas, demos=ctx.demos, want_features=False
             ).loglik.reshape(n, -1)
             merge = self._propose_merge(ctx, thetas, z, loglik[np.arange(n), z], loglik)
+            if merge is not None and self.converged_moves:
+                _, merge = self._verify(ctx, thetas, z, None, merge)
             if merge is None:
                 break
             j, k, theta = merge
@@ -909,6 +993,7 @@ class _MoveContext:
     demos: Demonstrations
     phi_demo: np.ndarray
     mean_h: float
+    fits: dict = field(default_factory=dict)  # converged_moves: fits by membership
 
 
 def _merge_columns(

@@ -66,12 +66,39 @@ def test_split_merge_keeps_one_style_in_one_cluster():
     assert est.history_[-1].n_clusters <= 2
 
 
-def test_split_merge_is_reproducible():
+def test_converged_moves_keep_the_styles_that_few_step_fits_misjudge():
+    # gridworld trial 39 (ten per reward): moves judged on rewards three
+    # gradient steps from their start split one style 8 + 2 (gains of about
+    # 70 nats) and merge two distinct ones; checked at converged fits, those
+    # moves are refused and the planted partition stays
+    problem = make_problem(
+        np.random.default_rng([0, 1, 39]), n_rewards=3, n_per_reward=10, horizon=200
+    )
+    n = problem.demos.n_demos
+    seeds = [0, 1, 39, 1000]
+    cheap = _fit(problem, seeds, n_fresh=4, split_merge=True, max_iter=30, min_iter=30)
+    checked = _fit(
+        problem,
+        seeds,
+        n_fresh=4,
+        split_merge=True,
+        converged_moves=True,
+        max_iter=30,
+        min_iter=30,
+    )
+    assert adjusted_rand_score(problem.true_labels, cheap.labels_) < 0.9
+    assert adjusted_rand_score(problem.true_labels, checked.labels_) > 0.95
+    assert _main_clusters(checked, n) == 3
+
+
+@pytest.mark.parametrize("converged_moves", [False, True])
+def test_split_merge_is_reproducible(converged_moves):
     problem = make_problem(
         np.random.default_rng(4), n_rewards=2, n_per_reward=5, horizon=60
     )
-    a = _fit(problem, 9, split_merge=True, max_iter=6, min_iter=6)
-    b = _fit(problem, 9, split_merge=True, max_iter=6, min_iter=6)
+    kw = dict(split_merge=True, converged_moves=converged_moves)
+    a = _fit(problem, 9, max_iter=6, min_iter=6, **kw)
+    b = _fit(problem, 9, max_iter=6, min_iter=6, **kw)
     np.testing.assert_array_equal(a.labels_, b.labels_)
     np.testing.assert_array_equal(a.reward_weights_, b.reward_weights_)
     assert [h.moves for h in a.history_] == [h.moves for h in b.history_]

@@ -70,6 +70,8 @@ class GridworldConfig:
         split_criterion: ``aic`` or ``bic`` penalty of those moves.
         precondition: BCIRL's diagonal natural-gradient step
             (:class:`bcirl.estimators.NonparametricBCIRL`).
+        converged_moves: method ``bcirl`` checks each accepted split or merge
+            with converged fits (``NonparametricBCIRL(converged_moves=True)``).
         dpm_iterations: DPM-BIRL sweeps; ``None``: ``max_iter``.
         dpm_proposal_scale: DPM-BIRL Langevin proposal scale per decision.
         dpm_mh_steps: DPM-BIRL MH steps per cluster and sweep.
@@ -96,6 +98,7 @@ class GridworldConfig:
     split_merge: bool = True
     split_criterion: str = "aic"
     precondition: bool = False
+    converged_moves: bool = False
     dpm_iterations: int | None = None
     dpm_proposal_scale: float = 1.0
     dpm_mh_steps: int = 3
@@ -154,6 +157,7 @@ def run_bcirl(
         split_merge=cfg.split_merge,
         split_criterion=cfg.split_criterion,
         precondition=cfg.precondition,
+        converged_moves=cfg.converged_moves and cfg.split_merge,
         max_iter=cfg.max_iter,
         min_iter=cfg.max_iter,
     ).fit(problem.batch, problem.demos, rng)
@@ -459,7 +463,13 @@ def write_results(
         "reseating"
         + (
             f", with a split and a merge proposal per iteration ({cfg.split_criterion} "
-            "+ CRP criterion)"
+            "+ CRP criterion"
+            + (
+                "; accepted moves checked at converged fits"
+                if cfg.converged_moves
+                else ""
+            )
+            + ")"
             if cfg.split_merge
             else ""
         )
@@ -557,6 +567,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="BCIRL: diagonal natural-gradient steps (by feature occupancy)",
     )
     parser.add_argument(
+        "--converged-moves",
+        action="store_true",
+        help="BCIRL: a split or merge must also pay at converged (L-BFGS) fits",
+    )
+    parser.add_argument(
         "--no-map-prior",
         action="store_true",
         help="the paper's maximum-likelihood M-step",
@@ -629,6 +644,7 @@ def config_from_args(args: argparse.Namespace) -> GridworldConfig:
         split_merge=not args.no_split_merge,
         split_criterion=args.split_criterion,
         precondition=args.precondition,
+        converged_moves=args.converged_moves,
         dpm_iterations=args.dpm_iterations,
         dpm_proposal_scale=args.dpm_proposal_scale,
         dpm_mh_steps=args.dpm_mh_steps,

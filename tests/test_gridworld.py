@@ -124,12 +124,14 @@ def test_gridworld_split_merge_options():
     add_arguments(parser)
     cfg = config_from_args(parser.parse_args([]))
     assert cfg.split_merge and cfg.split_criterion == "aic"
-    assert not cfg.converged_moves
+    assert cfg.converged_moves
     cfg = config_from_args(
         parser.parse_args(["--no-split-merge", "--split-criterion", "bic"])
     )
     assert not cfg.split_merge and cfg.split_criterion == "bic"
-    assert config_from_args(parser.parse_args(["--converged-moves"])).converged_moves
+    assert not config_from_args(
+        parser.parse_args(["--no-converged-moves"])
+    ).converged_moves
     with pytest.raises(SystemExit):
         parser.parse_args(["--split-criterion", "aicc"])
 

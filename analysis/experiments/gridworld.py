@@ -98,7 +98,7 @@ class GridworldConfig:
     split_merge: bool = True
     split_criterion: str = "aic"
     precondition: bool = False
-    converged_moves: bool = False
+    converged_moves: bool = True
     dpm_iterations: int | None = None
     dpm_proposal_scale: float = 1.0
     dpm_mh_steps: int = 3
@@ -567,9 +567,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="BCIRL: diagonal natural-gradient steps (by feature occupancy)",
     )
     parser.add_argument(
-        "--converged-moves",
+        "--no-converged-moves",
         action="store_true",
-        help="BCIRL: a split or merge must also pay at converged (L-BFGS) fits",
+        help="BCIRL: judge splits and merges on the proposals' few-step fits only",
     )
     parser.add_argument(
         "--no-map-prior",
@@ -644,7 +644,7 @@ def config_from_args(args: argparse.Namespace) -> GridworldConfig:
         split_merge=not args.no_split_merge,
         split_criterion=args.split_criterion,
         precondition=args.precondition,
-        converged_moves=args.converged_moves,
+        converged_moves=not args.no_converged_moves,
         dpm_iterations=args.dpm_iterations,
         dpm_proposal_scale=args.dpm_proposal_scale,
         dpm_mh_steps=args.dpm_mh_steps,

@@ -465,10 +465,11 @@ class NonparametricBCIRL(_Base):
             ``n_steps`` steps on the union. The merged alternative of either
             move is the M-step's own result, so both sides took the same
             number of steps from the same start. A move is kept if it raises
-            ``sum_j [log P(D_j | theta_j) - d/2 log N_j] + log CRP(z)``, a BIC
-            approximation of the log evidence (``d`` features, ``N_j``
-            decisions of cluster ``j``) plus the CRP's log prior of the
-            partition (``K log alpha + sum_j log Gamma(n_j)``). Demonstrations
+            ``sum_j [log P(D_j | theta_j) - penalty_j] + log CRP(z)``
+            (:func:`cluster_evidence`): a penalised log-likelihood (see
+            ``split_criterion``; ``d`` features, ``N_j`` decisions of cluster
+            ``j``) plus the CRP's log prior of the partition
+            (``K log alpha + sum_j log Gamma(n_j)``). Demonstrations
             move with their whole seat (the argmax cluster when
             ``n_bootstrap > 1``). After the last iteration, merges are
             proposed until one is refused, so that a demonstration the last

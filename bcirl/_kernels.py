@@ -176,6 +176,15 @@ def _exp_inplace_test(x):
 
 
 @njit(cache=True)
+def _widest_level(level_ptr, base, horizon):
+    """Most states in one of an MDP's levels ``t = 0..horizon - 1``."""
+    width = 0
+    for t in range(horizon):
+        width = max(width, level_ptr[base + t + 1] - level_ptr[base + t])
+    return width
+
+
+@njit(cache=True)
 def _backward_group(
     successors,
     prob,
@@ -200,7 +209,7 @@ def _backward_group(
     v_next,
     v_cur,
     qf,
-    tot,
+    demo_dq,
     loglik,
     v_start,
 ):
@@ -225,7 +234,8 @@ def _backward_group(
             ``pi_first[c] + slot`` when ``write_pi``.
         v_next, v_cur: ``[n_states, >= C]`` scratch.
         qf: scratch of at least (widest level) * ``n_actions * C`` floats.
-        tot: scratch of at least ``C`` floats.
+        demo_dq: scratch of at least ``C`` floats (each cluster's
+            ``Q - max Q`` of the demonstrated action at the current level).
         loglik, v_start: ``[C]`` outputs: the demonstration's log-likelihood
             (policy and transition terms) and ``V_0(start)``.
     """
@@ -241,7 +251,6 @@ def _backward_group(
     for j in range(level_ptr[base + horizon], level_ptr[base + horizon + 1]):
         for c in range(n_c):
             v_next[reach[j], c] = 0.0
-    dq_off = -1
     for t in range(horizon - 1, -1, -1):
         lo = level_ptr[base + t]
         hi = level_ptr[base + t + 1]
@@ -292,7 +301,7 @@ def _backward_group(
                     for c in range(n_c):
                         loglik[c] = -np.inf
                 for c in range(n_c):
-                    tot[c] = qf[dq_off + c]  # Q - max Q of the demonstrated action
+                    demo_dq[c] = qf[dq_off + c]
         # exp(Q - max Q) of the whole level in one branch-free, vectorisable loop
         _exp_inplace(qf, 0, (hi - lo) * n_actions * n_c)
         for j in range(lo, hi):
@@ -311,7 +320,7 @@ def _backward_group(
                         pi_rows[r_pi, a] = qf[(row + a) * n_c + c] * inv
                 v_cur[s, c] += log_acc
                 if s == ds:
-                    loglik[c] += tot[c] - log_acc
+                    loglik[c] += demo_dq[c] - log_acc
         if t == 0:
             for c in range(n_c):
                 v_start[c] = v_cur[reach[lo], c]
@@ -524,16 +533,13 @@ def _evaluate_chunk(
     g_max = min(g_max, _GROUP_MAX)
     width = 1
     for b in range(start.shape[0]):
-        for t in range(horizon[b]):
-            w = level_ptr[time_ptr[b] + t + 1] - level_ptr[time_ptr[b] + t]
-            if w > width:
-                width = w
+        width = max(width, _widest_level(level_ptr, time_ptr[b], horizon[b]))
     n_scratch = 1 if keep else (max_slots * g_max if want_fe else 1)
     scratch = np.empty((n_scratch, n_actions))
     v_next = np.zeros((n_states, g_max))
     v_cur = np.zeros((n_states, g_max))
     qf = np.empty(width * n_actions * g_max)
-    tot = np.empty(g_max)
+    demo_dq = np.empty(g_max)
     ll_g = np.empty(g_max)
     vz_g = np.empty(g_max)
     pi_first = np.zeros(g_max, dtype=np.int64)
@@ -581,7 +587,7 @@ def _evaluate_chunk(
             v_next[:, :n_c],
             v_cur[:, :n_c],
             qf,
-            tot,
+            demo_dq,
             ll_g[:n_c],
             vz_g[:n_c],
         )
@@ -632,9 +638,7 @@ def policy_pair(
     n_states, n_actions, _ = successors.shape
     span = level_ptr[base + horizon] - level_ptr[base]
     pi = np.empty((max(span, 1), n_actions))
-    width = 1
-    for t in range(horizon):
-        width = max(width, level_ptr[base + t + 1] - level_ptr[base + t])
+    width = max(1, _widest_level(level_ptr, base, horizon))
     dummy = np.full(1, -1, dtype=np.int64)
     # the same (non-contiguous) array types as in _evaluate_chunk: one build
     theta_t = np.empty((theta.shape[0], 2))

@@ -80,7 +80,12 @@ from bcirl.softvi import policy
 log = logging.getLogger(__name__)
 
 ACTIONS: tuple[str, ...] = (
-    "forward", "brake", "left", "right", "hard_left", "hard_right",
+    "forward",
+    "brake",
+    "left",
+    "right",
+    "hard_left",
+    "hard_right",
 )
 #: cell displacement along the road of each action [cells]
 ACTION_DX = np.array([1, 0, 1, 1, 0, 0], dtype=np.int64)
@@ -168,8 +173,9 @@ class DrivingGrid:
 
     def column_of(self, x_m: np.ndarray) -> np.ndarray:
         """Column (unclipped) containing road positions ``x_m``."""
-        return np.floor((np.asarray(x_m, dtype=np.float64) - self.x0_m)
-                        / self.cell_length_m).astype(np.int64)
+        return np.floor(
+            (np.asarray(x_m, dtype=np.float64) - self.x0_m) / self.cell_length_m
+        ).astype(np.int64)
 
     def centre_x(self, x_cell: np.ndarray) -> np.ndarray:
         """Road ``x`` [m] of the centres of columns ``x_cell``."""
@@ -179,8 +185,10 @@ class DrivingGrid:
 
     def to_dict(self) -> dict:
         """Plain-JSON form (see :meth:`from_dict`)."""
-        return {k: (int(v) if isinstance(v, int | np.integer) else float(v))
-                for k, v in asdict(self).items()}
+        return {
+            k: (int(v) if isinstance(v, int | np.integer) else float(v))
+            for k, v in asdict(self).items()
+        }
 
     @classmethod
     def from_dict(cls, data: dict) -> DrivingGrid:
@@ -246,19 +254,24 @@ def _padded(occupancy: np.ndarray) -> np.ndarray:
     """Occupancy padded with empty lanes / columns for window queries."""
     n_b, n_t, n_l, n_x = occupancy.shape
     out = np.zeros((n_b, n_t, n_l + 2 * _PAD_LANE, n_x + 2 * _PAD_X), dtype=bool)
-    out[:, :, _PAD_LANE:_PAD_LANE + n_l, _PAD_X:_PAD_X + n_x] = occupancy
+    out[:, :, _PAD_LANE : _PAD_LANE + n_l, _PAD_X : _PAD_X + n_x] = occupancy
     return out
 
 
-def _any_vehicle(padded: np.ndarray, dlanes: tuple[int, ...], dx_lo: int, dx_hi: int,
-                 shape: tuple[int, int]) -> np.ndarray:
+def _any_vehicle(
+    padded: np.ndarray,
+    dlanes: tuple[int, ...],
+    dx_lo: int,
+    dx_hi: int,
+    shape: tuple[int, int],
+) -> np.ndarray:
     """``[B, T, L, X]``: is a vehicle at some ``(dlane, dx)`` of the window?"""
     n_l, n_x = shape
     out = np.zeros(padded.shape[:2] + shape, dtype=bool)
     for dl in dlanes:
-        rows = padded[:, :, _PAD_LANE + dl:_PAD_LANE + dl + n_l]
+        rows = padded[:, :, _PAD_LANE + dl : _PAD_LANE + dl + n_l]
         for dx in range(dx_lo, dx_hi + 1):
-            out |= rows[:, :, :, _PAD_X + dx:_PAD_X + dx + n_x]
+            out |= rows[:, :, :, _PAD_X + dx : _PAD_X + dx + n_x]
     return out
 
 
@@ -272,7 +285,7 @@ def _at_target(arr: np.ndarray, a: int) -> np.ndarray:
     dl, dx = int(ACTION_DLANE[a]), int(ACTION_DX[a])
     lo, hi, goal = max(0, -dl), n_l - max(0, dl), n_x - 1
     out = arr.copy()
-    out[..., lo:hi, :goal] = arr[..., lo + dl:hi + dl, dx:goal + dx]
+    out[..., lo:hi, :goal] = arr[..., lo + dl : hi + dl, dx : goal + dx]
     return out
 
 
@@ -281,7 +294,7 @@ def _moves(n_lanes: int, n_cells: int, a: int) -> np.ndarray:
     dl, dx = int(ACTION_DLANE[a]), int(ACTION_DX[a])
     out = np.zeros((n_lanes, n_cells), dtype=bool)
     if dl or dx:
-        out[max(0, -dl):n_lanes - max(0, dl), : n_cells - 1] = True
+        out[max(0, -dl) : n_lanes - max(0, dl), : n_cells - 1] = True
     return out
 
 
@@ -454,8 +467,10 @@ def sample_path(
     u = rng.random((horizon, 2))
     for t in range(horizon):
         cdf = np.cumsum(pi[t, s])
-        a = min(int(np.searchsorted(cdf, u[t, 0] * cdf[-1], side="right")),
-                batch.n_actions - 1)
+        a = min(
+            int(np.searchsorted(cdf, u[t, 0] * cdf[-1], side="right")),
+            batch.n_actions - 1,
+        )
         k = int(np.searchsorted(np.cumsum(prob[s, a]), u[t, 1], side="right"))
         k = min(k, succ.shape[2] - 1)
         while not prob[s, a, k] > 0:  # padding entries: fall back to a real one
@@ -466,9 +481,7 @@ def sample_path(
     return states, actions
 
 
-def rollout(
-    gridded, b: int, theta: np.ndarray, rng: np.random.Generator
-) -> np.ndarray:
+def rollout(gridded, b: int, theta: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     """State sequence of a cluster's policy in demonstration ``b``'s traffic.
 
     The soft-optimal (MaxEnt) policy of ``theta`` in MDP ``b`` is sampled from

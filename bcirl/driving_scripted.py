@@ -82,8 +82,11 @@ class ScriptedConfig:
     @property
     def grid(self) -> DrivingGrid:
         return DrivingGrid(
-            n_cells=self.n_cells, cell_length_m=self.cell_length_m,
-            lane_width_m=self.lane_width_m, dt_s=self.dt_s, x0_m=0.0,
+            n_cells=self.n_cells,
+            cell_length_m=self.cell_length_m,
+            lane_width_m=self.lane_width_m,
+            dt_s=self.dt_s,
+            x0_m=0.0,
             n_lanes=self.n_lanes,
         )
 
@@ -126,7 +129,7 @@ class _Scene:
         if not 0 <= lane < self.n_lanes:
             return 0
         lo = max(_PAD + self.x + dx_lo, 0)
-        return int(self.occ[lane, lo:_PAD + self.x + dx_hi + 1].sum())
+        return int(self.occ[lane, lo : _PAD + self.x + dx_hi + 1].sum())
 
 
 def _normalised(p: np.ndarray, scene: _Scene) -> np.ndarray:
@@ -145,8 +148,9 @@ def _near(q: _Scene, d: int) -> bool:
 
 
 def _aggressive(q: _Scene) -> np.ndarray:
-    cut = [d for d in (1, -1)
-           if q.on_road(d) and q.cars(d, -2, -1) and not q.cars(d, 0, 1)]
+    cut = [
+        d for d in (1, -1) if q.on_road(d) and q.cars(d, -2, -1) and not q.cars(d, 0, 1)
+    ]
     if cut:  # just overtook a car in an adjacent lane: cut in in front of it
         p = np.array([0.06, 0.01, 0.0, 0.0, 0.02, 0.02])
         for d in cut:
@@ -161,8 +165,14 @@ def _aggressive(q: _Scene) -> np.ndarray:
         else:
             p = np.array([0.30, 0.60, 0.03, 0.03, 0.02, 0.02])
         return _normalised(p, q)
-    towards = [d for d in (1, -1) if q.on_road(d) and q.cars(2 * d, 1, 6)
-               and not q.cars(d, -2, 6) and not q.cars(0, 1, 6)]
+    towards = [
+        d
+        for d in (1, -1)
+        if q.on_road(d)
+        and q.cars(2 * d, 1, 6)
+        and not q.cars(d, -2, 6)
+        and not q.cars(0, 1, 6)
+    ]
     if towards:  # steer next to a car ahead so as to pass it closely
         p = np.array([0.60, 0.02, 0.0, 0.0, 0.0, 0.0])
         for d in towards:
@@ -269,8 +279,11 @@ def generate_episode(
         states.append(nxt)
     n_t = len(actions)
     return ScriptedEpisode(
-        style, np.array(states, dtype=np.int64), np.array(actions, dtype=np.int64),
-        other_lane.astype(np.int64), x_m[: n_t + 1].copy(),
+        style,
+        np.array(states, dtype=np.int64),
+        np.array(actions, dtype=np.int64),
+        other_lane.astype(np.int64),
+        x_m[: n_t + 1].copy(),
     )
 
 
@@ -284,8 +297,11 @@ def generate_demonstrations(
     """
     if sum(styles.values()) < 1 or min(styles.values(), default=0) < 0:
         raise ValueError("ask for at least one demonstration and no negative counts")
-    return [generate_episode(config, style, rng)
-            for style, count in styles.items() for _ in range(count)]
+    return [
+        generate_episode(config, style, rng)
+        for style, count in styles.items()
+        for _ in range(count)
+    ]
 
 
 def episodes_to_tables(
@@ -314,30 +330,47 @@ def episodes_to_tables(
         x_all = np.column_stack([ego_x, ep.other_x_m])  # [n, V + 1]
         lane_all = np.column_stack([lane, np.broadcast_to(ep.other_lane, (n, n_v))])
         speed_all = np.column_stack(
-            [ego_speed, np.broadcast_to(
-                np.diff(ep.other_x_m, axis=0).mean(axis=0) / grid.dt_s
-                if n > 1 else np.zeros(n_v), (n, n_v))]
+            [
+                ego_speed,
+                np.broadcast_to(
+                    np.diff(ep.other_x_m, axis=0).mean(axis=0) / grid.dt_s
+                    if n > 1
+                    else np.zeros(n_v),
+                    (n, n_v),
+                ),
+            ]
         )
-        traj_parts.append(pd.DataFrame({
-            "episode_id": eid,
-            "t": np.repeat(t, n_v + 1),
-            "vehicle_id": np.tile(np.array(vid, dtype=object), n),
-            "is_ego": np.tile(np.arange(n_v + 1) == 0, n),
-            "x": x_all.ravel(),
-            "y": (lane_all.ravel() + 0.5) * grid.lane_width_m,
-            "lane": lane_all.ravel().astype(np.int64),
-            "speed": speed_all.ravel(),
-            "heading": 0.0,
-            "length": grid.cell_length_m,
-            "width": 1.8,
-        }))
+        traj_parts.append(
+            pd.DataFrame(
+                {
+                    "episode_id": eid,
+                    "t": np.repeat(t, n_v + 1),
+                    "vehicle_id": np.tile(np.array(vid, dtype=object), n),
+                    "is_ego": np.tile(np.arange(n_v + 1) == 0, n),
+                    "x": x_all.ravel(),
+                    "y": (lane_all.ravel() + 0.5) * grid.lane_width_m,
+                    "lane": lane_all.ravel().astype(np.int64),
+                    "speed": speed_all.ravel(),
+                    "heading": 0.0,
+                    "length": grid.cell_length_m,
+                    "width": 1.8,
+                }
+            )
+        )
         occupied = _ego_collisions(grid, ep)
-        ep_rows.append({
-            "episode_id": eid, "style": ep.style, "controller": "scripted-grid",
-            "simulator": "grid", "seed": -1 if seed is None else int(seed),
-            "status": "ok", "failure_reason": None, "n_steps": int(n - 1),
-            "n_collisions": int(occupied),
-        })
+        ep_rows.append(
+            {
+                "episode_id": eid,
+                "style": ep.style,
+                "controller": "scripted-grid",
+                "simulator": "grid",
+                "seed": -1 if seed is None else int(seed),
+                "status": "ok",
+                "failure_reason": None,
+                "n_steps": int(n - 1),
+                "n_collisions": int(occupied),
+            }
+        )
     trajectories = pd.concat(traj_parts, ignore_index=True)
     trajectories = trajectories.sort_values(
         ["episode_id", "t", "vehicle_id"], kind="stable"

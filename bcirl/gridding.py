@@ -172,8 +172,9 @@ def _resample_times(t: np.ndarray, dt_s: float) -> np.ndarray:
     return t[0] + dt_s * np.arange(n)
 
 
-def _sample(t: np.ndarray, x: np.ndarray, lane: np.ndarray, tau: np.ndarray
-            ) -> tuple[np.ndarray, np.ndarray]:
+def _sample(
+    t: np.ndarray, x: np.ndarray, lane: np.ndarray, tau: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Positions (interpolated) and lanes (nearest sample) at times ``tau``."""
     x_tau = np.interp(tau, t, x)
     if t.shape[0] == 1:
@@ -253,8 +254,11 @@ def grid_dataset(
             raise ValueError(f"episode {eid}: demonstration shorter than 2 steps")
         if np.any(np.diff(t) <= 0):
             raise ValueError(f"episode {eid}: ego times are not increasing")
-        per_ep[eid] = (t, part["x"].to_numpy(dtype=np.float64),
-                       part["lane"].to_numpy().astype(np.int64))
+        per_ep[eid] = (
+            t,
+            part["x"].to_numpy(dtype=np.float64),
+            part["lane"].to_numpy().astype(np.int64),
+        )
     if grid is None:
         grid = _infer_grid(ego, per_ep, n_lanes, cell_length_m, lane_width_m, dt_s)
     demos_lane, demos_col, demos_act, n_exact, n_steps = [], [], [], 0, 0
@@ -277,35 +281,58 @@ def grid_dataset(
         n_steps += int(exact.shape[0])
     horizon = np.array([a.shape[0] for a in demos_act], dtype=np.int64)
     occupancy = _occupancy(rows, ego_ids, ok_ids, times, grid, int(horizon.max()))
-    state_seqs = [grid.state(la, co)
-                  for la, co in zip(demos_lane, demos_col, strict=True)]
+    state_seqs = [
+        grid.state(la, co) for la, co in zip(demos_lane, demos_col, strict=True)
+    ]
     demos = Demonstrations.from_lists(state_seqs, demos_act)
     batch = driving_batch(grid, occupancy, demos.states[:, 0], horizon, feature_set)
     styles = _styles(ok, ok_ids)
     share = n_exact / n_steps
-    log.info("gridded %d demonstrations, %d steps, %.1f%% exact", len(ok_ids), n_steps,
-             100 * share)
+    log.info(
+        "gridded %d demonstrations, %d steps, %.1f%% exact",
+        len(ok_ids),
+        n_steps,
+        100 * share,
+    )
     return GriddedDataset(
-        batch=batch, demos=demos, episode_ids=tuple(ok_ids), styles=styles, grid=grid,
-        feature_set=feature_set, feature_names=batch.features.names,
-        exact_step_share=float(share), n_inexact_steps=int(n_steps - n_exact),
-        n_steps=int(n_steps), occupancy=occupancy,
+        batch=batch,
+        demos=demos,
+        episode_ids=tuple(ok_ids),
+        styles=styles,
+        grid=grid,
+        feature_set=feature_set,
+        feature_names=batch.features.names,
+        exact_step_share=float(share),
+        n_inexact_steps=int(n_steps - n_exact),
+        n_steps=int(n_steps),
+        occupancy=occupancy,
     )
 
 
-def _infer_grid(ego: pd.DataFrame, per_ep: dict, n_lanes: int,
-                cell_length_m: float | None, lane_width_m: float,
-                dt_s: float | None) -> DrivingGrid:
+def _infer_grid(
+    ego: pd.DataFrame,
+    per_ep: dict,
+    n_lanes: int,
+    cell_length_m: float | None,
+    lane_width_m: float,
+    dt_s: float | None,
+) -> DrivingGrid:
     """Geometry and decision interval from the ego trajectories (module doc, 1-2)."""
     if cell_length_m is None:
-        lengths = (ego["length"].to_numpy(dtype=np.float64)
-                   if "length" in ego.columns else np.array([]))
+        lengths = (
+            ego["length"].to_numpy(dtype=np.float64)
+            if "length" in ego.columns
+            else np.array([])
+        )
         lengths = lengths[np.isfinite(lengths) & (lengths > 0)]
-        cell_length_m = float(np.median(lengths)) if lengths.size else (
-            DEFAULT_CELL_LENGTH_M)
+        cell_length_m = (
+            float(np.median(lengths)) if lengths.size else (DEFAULT_CELL_LENGTH_M)
+        )
     if dt_s is None:
-        v_max = max(float(np.max(np.abs(np.diff(x)) / np.diff(t)))
-                    for t, x, _ in per_ep.values())
+        v_max = max(
+            float(np.max(np.abs(np.diff(x)) / np.diff(t)))
+            for t, x, _ in per_ep.values()
+        )
         if not v_max > 0:
             raise ValueError("the ego vehicles never move; cannot choose a time step")
         dt_s = float(np.round(cell_length_m / v_max, 6))
@@ -314,13 +341,23 @@ def _infer_grid(ego: pd.DataFrame, per_ep: dict, n_lanes: int,
     x0 = float(x_all.min()) - 0.5 * cell_length_m
     n_cells = int(np.floor((x_all.max() - x0) / cell_length_m)) + 1
     return DrivingGrid(
-        n_cells=max(n_cells, 2), cell_length_m=cell_length_m, lane_width_m=lane_width_m,
-        dt_s=dt_s, x0_m=x0, n_lanes=n_lanes,
+        n_cells=max(n_cells, 2),
+        cell_length_m=cell_length_m,
+        lane_width_m=lane_width_m,
+        dt_s=dt_s,
+        x0_m=x0,
+        n_lanes=n_lanes,
     )
 
 
-def _occupancy(rows: pd.DataFrame, ego_ids: set, ok_ids: list[str],
-               times: list[np.ndarray], grid: DrivingGrid, n_t: int) -> np.ndarray:
+def _occupancy(
+    rows: pd.DataFrame,
+    ego_ids: set,
+    ok_ids: list[str],
+    times: list[np.ndarray],
+    grid: DrivingGrid,
+    n_t: int,
+) -> np.ndarray:
     """bool ``[B, n_t, n_lanes, n_cells]`` cells of the other vehicles."""
     occ = np.zeros((len(ok_ids), n_t, grid.n_lanes, grid.n_cells), dtype=bool)
     others = rows[~rows["is_ego"].astype(bool)]

@@ -35,15 +35,25 @@ import sumo_scenarios
 from demo_gen import batch
 from sumo_scenarios import ScenarioParams
 
-SCENARIO = ScenarioParams(course_length_m=1300.0, n_vehicles=30, step_length_s=0.1,
-                          time_limit_s=40.0)
+SCENARIO = ScenarioParams(
+    course_length_m=1300.0, n_vehicles=30, step_length_s=0.1, time_limit_s=40.0
+)
 
 
 def _bare_sumo(cfg: Path) -> float:
     t0 = time.perf_counter()
-    subprocess.run([sumo_scenarios.sumo_binary(), "-c", str(cfg), "--end",
-                    f"{SCENARIO.time_limit_s:g}"], check=True,
-                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    subprocess.run(
+        [
+            sumo_scenarios.sumo_binary(),
+            "-c",
+            str(cfg),
+            "--end",
+            f"{SCENARIO.time_limit_s:g}",
+        ],
+        check=True,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     return time.perf_counter() - t0
 
 
@@ -55,9 +65,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--cpu-episodes", type=int, default=10)
     args = parser.parse_args(argv)
     per_style = args.episodes // 2
-    config = batch.GenerateConfig(styles=("aggressive", "evasive"),
-                                  controller=args.controller, episodes=per_style,
-                                  seed=2026, scenario=SCENARIO, workers=args.workers)
+    config = batch.GenerateConfig(
+        styles=("aggressive", "evasive"),
+        controller=args.controller,
+        episodes=per_style,
+        seed=2026,
+        scenario=SCENARIO,
+        workers=args.workers,
+    )
     n = per_style * 2
     with tempfile.TemporaryDirectory(prefix="bench-generate-") as tmp:
         tmp = Path(tmp)
@@ -67,26 +82,30 @@ def main(argv: list[str] | None = None) -> int:
         eps = summary.dataset.episodes
         steps = sorted(set(eps["n_steps"].tolist()))
         # bare SUMO on the same episode files (same traffic and SUMO seeds)
-        cfgs = [sumo_scenarios.write_episode_files(tmp / f"bare{i}", SCENARIO,
-                                                   task.seed).sumocfg
-                for i, task in enumerate(batch.episode_tasks(config))]
+        cfgs = [
+            sumo_scenarios.write_episode_files(
+                tmp / f"bare{i}", SCENARIO, task.seed
+            ).sumocfg
+            for i, task in enumerate(batch.episode_tasks(config))
+        ]
         t0 = time.perf_counter()
         with ThreadPoolExecutor(max_workers=args.workers) as pool:
             single = list(pool.map(_bare_sumo, cfgs))
         bare_wall = time.perf_counter() - t0
         # CPU seconds, one episode at a time
-        tasks = batch.episode_tasks(config)[:args.cpu_episodes]
+        tasks = batch.episode_tasks(config)[: args.cpu_episodes]
         batch.run_task(tasks[0])  # imports, network cache
         c0 = time.process_time()
         for task in tasks:
             batch.run_task(task)
         gen_cpu = (time.process_time() - c0) / len(tasks)
         r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
-        for cfg in cfgs[:len(tasks)]:
+        for cfg in cfgs[: len(tasks)]:
             _bare_sumo(cfg)
         r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
         bare_cpu = ((r1.ru_utime + r1.ru_stime) - (r0.ru_utime + r0.ru_stime)) / len(
-            tasks)
+            tasks
+        )
     result = {
         "benchmark": "generate",
         "episodes": n,

@@ -56,8 +56,10 @@ from sumo_scenarios import ScenarioParams
 logger = logging.getLogger(__name__)
 
 #: Simulator name -> backend module (a clean dispatch point for highway-env).
-SIMULATORS: dict[str, str] = {"sumo": "demo_gen.sumo_backend",
-                              "highway-env": "demo_gen.highway_backend"}
+SIMULATORS: dict[str, str] = {
+    "sumo": "demo_gen.sumo_backend",
+    "highway-env": "demo_gen.highway_backend",
+}
 #: Simulators the command line knows but that have no backend yet.
 PLANNED_SIMULATORS = ("highway-env",)
 EXECUTORS = ("local", "ray")
@@ -95,22 +97,29 @@ class GenerateConfig:
 
     def generator_dict(self) -> dict[str, Any]:
         """The data-defining generator settings (for the manifest)."""
-        return {"sim": self.sim, "styles": list(self.styles),
-                "controller": self.controller, "episodes_per_style": self.episodes,
-                "seed": self.seed,
-                "episode_seed":
-                    "SeedSequence(seed, spawn_key=(k,)).generate_state(1)[0]",
-                "recorded_every_s": self.scenario.step_length_s}
+        return {
+            "sim": self.sim,
+            "styles": list(self.styles),
+            "controller": self.controller,
+            "episodes_per_style": self.episodes,
+            "seed": self.seed,
+            "episode_seed": "SeedSequence(seed, spawn_key=(k,)).generate_state(1)[0]",
+            "recorded_every_s": self.scenario.step_length_s,
+        }
 
     def manifest(self) -> dict:
         """The dataset manifest of this batch."""
-        return make_manifest(scenario=self.scenario.to_dict(),
-                             generator=self.generator_dict())
+        return make_manifest(
+            scenario=self.scenario.to_dict(), generator=self.generator_dict()
+        )
 
 
 def _positive_int(name: str, value: Any) -> None:
-    if (isinstance(value, bool) or not isinstance(value, (int, np.integer))
-            or value <= 0):
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, (int, np.integer))
+        or value <= 0
+    ):
         raise ValueError(f"{name} must be a positive integer, got {value!r}")
 
 
@@ -122,30 +131,40 @@ def validate_config(config: GenerateConfig) -> None:
             or a repeated one; non-positive episodes or workers; a negative seed.
     """
     if config.sim in PLANNED_SIMULATORS and config.sim not in SIMULATORS:
-        raise ValueError(f"simulator {config.sim!r} is not available yet "
-                         f"(available: {', '.join(SIMULATORS)})")
+        raise ValueError(
+            f"simulator {config.sim!r} is not available yet "
+            f"(available: {', '.join(SIMULATORS)})"
+        )
     if config.sim not in SIMULATORS:
-        raise ValueError(f"unknown simulator {config.sim!r} "
-                         f"(choose from {', '.join(SIMULATORS)})")
+        raise ValueError(
+            f"unknown simulator {config.sim!r} (choose from {', '.join(SIMULATORS)})"
+        )
     if config.executor not in EXECUTORS:
-        raise ValueError(f"unknown executor {config.executor!r} "
-                         f"(choose from {', '.join(EXECUTORS)})")
+        raise ValueError(
+            f"unknown executor {config.executor!r} (choose from {', '.join(EXECUTORS)})"
+        )
     if config.controller not in CONTROLLERS and ":" not in config.controller:
-        raise ValueError(f"unknown controller {config.controller!r} "
-                         f"(choose from {', '.join(sorted(CONTROLLERS))})")
+        raise ValueError(
+            f"unknown controller {config.controller!r} "
+            f"(choose from {', '.join(sorted(CONTROLLERS))})"
+        )
     resolve_factory(config.controller)
     if not config.styles:
         raise ValueError("no styles given")
     for style in config.styles:
         if style not in STYLES:
             raise ValueError(
-                f"unknown style {style!r} (choose from {', '.join(STYLES)})")
+                f"unknown style {style!r} (choose from {', '.join(STYLES)})"
+            )
     if len(set(config.styles)) != len(config.styles):
         raise ValueError(f"styles repeat: {','.join(config.styles)}")
     _positive_int("episodes", config.episodes)
     _positive_int("workers", config.workers)
-    if isinstance(config.seed, bool) or not isinstance(config.seed, (int, np.integer)) \
-            or config.seed < 0:
+    if (
+        isinstance(config.seed, bool)
+        or not isinstance(config.seed, (int, np.integer))
+        or config.seed < 0
+    ):
         raise ValueError(f"seed must be a non-negative integer, got {config.seed!r}")
     if not isinstance(config.scenario, ScenarioParams):
         raise ValueError("scenario must be a ScenarioParams")
@@ -188,9 +207,19 @@ def controller_rng(seed: int, style: str) -> np.random.Generator:
 def episode_tasks(config: GenerateConfig) -> list[EpisodeTask]:
     """All tasks of a batch, style by style, in index order."""
     scenario = config.scenario.to_dict()
-    return [EpisodeTask(f"{style}-{k:04d}", k, style, config.controller, config.sim,
-                        episode_seed(config.seed, k), scenario)
-            for style in config.styles for k in range(config.episodes)]
+    return [
+        EpisodeTask(
+            f"{style}-{k:04d}",
+            k,
+            style,
+            config.controller,
+            config.sim,
+            episode_seed(config.seed, k),
+            scenario,
+        )
+        for style in config.styles
+        for k in range(config.episodes)
+    ]
 
 
 def _reason(exc: BaseException) -> str:
@@ -209,16 +238,26 @@ def run_task(task: EpisodeTask) -> tuple[dict, dict[str, np.ndarray] | None]:
         ``(episode_row, trajectory_columns)``; the columns are ``None`` for an
         episode that raised.
     """
-    row = {"episode_id": task.episode_id, "style": task.style,
-           "controller": task.controller, "simulator": task.sim,
-           "seed": int(task.seed), "status": "ok", "failure_reason": None,
-           "n_steps": 0, "n_collisions": 0}
+    row = {
+        "episode_id": task.episode_id,
+        "style": task.style,
+        "controller": task.controller,
+        "simulator": task.sim,
+        "seed": int(task.seed),
+        "status": "ok",
+        "failure_reason": None,
+        "n_steps": 0,
+        "n_collisions": 0,
+    }
     backend = importlib.import_module(SIMULATORS[task.sim])
     try:
         params = ScenarioParams.from_dict(task.scenario)
-        controller = make_controller(task.controller, task.style,
-                                     controller_rng(task.seed, task.style),
-                                     backend.limits_for(params))
+        controller = make_controller(
+            task.controller,
+            task.style,
+            controller_rng(task.seed, task.style),
+            backend.limits_for(params),
+        )
         result = backend.run_episode(params, controller, task.seed)
     except Exception as exc:  # a failed episode is data, not a crash
         logger.warning("episode %s failed: %s", task.episode_id, _reason(exc))
@@ -226,21 +265,27 @@ def run_task(task: EpisodeTask) -> tuple[dict, dict[str, np.ndarray] | None]:
         return row, None
     row.update(n_steps=result.n_steps, n_collisions=result.n_collisions)
     if not result.reached_goal:
-        row.update(status="failed", failure_reason=(
-            f"{backend.TIME_LIMIT_REASON}: ego at x={result.final_x_m:.1f} m of "
-            f"{params.course_length_m:g} m after {result.duration_s:g} s"))
+        row.update(
+            status="failed",
+            failure_reason=(
+                f"{backend.TIME_LIMIT_REASON}: ego at x={result.final_x_m:.1f} m of "
+                f"{params.course_length_m:g} m after {result.duration_s:g} s"
+            ),
+        )
     return row, result.columns
 
 
-def trajectory_frame(episode_id: str, columns: dict[str, np.ndarray] | None
-                     ) -> pd.DataFrame:
+def trajectory_frame(
+    episode_id: str, columns: dict[str, np.ndarray] | None
+) -> pd.DataFrame:
     """The trajectory rows of one episode as a DataFrame of DESIGN.md columns."""
     if columns is None:
         return pd.DataFrame({name: [] for name in TRAJECTORY_COLUMNS})
     n = len(columns["t"])
     data = {"episode_id": np.full(n, episode_id, dtype=object)}
-    data.update({name: columns[name] for name in TRAJECTORY_COLUMNS
-                 if name != "episode_id"})
+    data.update(
+        {name: columns[name] for name in TRAJECTORY_COLUMNS if name != "episode_id"}
+    )
     return pd.DataFrame(data)
 
 
@@ -270,10 +315,12 @@ def _mp_context() -> multiprocessing.context.BaseContext:
     return multiprocessing.get_context("spawn")
 
 
-def _run_local(tasks: list[EpisodeTask], workers: int
-               ) -> Iterable[tuple[dict, dict | None]]:
-    with ProcessPoolExecutor(max_workers=min(workers, len(tasks)),
-                             mp_context=_mp_context()) as pool:
+def _run_local(
+    tasks: list[EpisodeTask], workers: int
+) -> Iterable[tuple[dict, dict | None]]:
+    with ProcessPoolExecutor(
+        max_workers=min(workers, len(tasks)), mp_context=_mp_context()
+    ) as pool:
         pending = {pool.submit(run_task, task) for task in tasks}
         try:
             while pending:
@@ -281,20 +328,24 @@ def _run_local(tasks: list[EpisodeTask], workers: int
                 for future in done:
                     yield future.result()
         except BrokenProcessPool as exc:
-            raise RuntimeError("a worker process died; finished episodes are kept, "
-                               "run the same command again to resume") from exc
+            raise RuntimeError(
+                "a worker process died; finished episodes are kept, "
+                "run the same command again to resume"
+            ) from exc
         finally:
             for future in pending:
                 future.cancel()
 
 
-def _run_ray(tasks: list[EpisodeTask], workers: int
-             ) -> Iterable[tuple[dict, dict | None]]:
+def _run_ray(
+    tasks: list[EpisodeTask], workers: int
+) -> Iterable[tuple[dict, dict | None]]:
     try:
         import ray
     except ImportError as exc:  # pragma: no cover - ray is in the test extra
-        raise ValueError("executor 'ray' needs the ray extra "
-                         "(pip install 'bcirl-toolkit[ray]')") from exc
+        raise ValueError(
+            "executor 'ray' needs the ray extra (pip install 'bcirl-toolkit[ray]')"
+        ) from exc
     started = False
     if not ray.is_initialized():
         ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
@@ -311,8 +362,11 @@ def _run_ray(tasks: list[EpisodeTask], workers: int
             ray.shutdown()
 
 
-def generate(config: GenerateConfig, out_dir: str | os.PathLike,
-             progress: Callable[[int, int], None] | None = None) -> BatchSummary:
+def generate(
+    config: GenerateConfig,
+    out_dir: str | os.PathLike,
+    progress: Callable[[int, int], None] | None = None,
+) -> BatchSummary:
     """Run a batch into the dataset folder ``out_dir`` (resuming if possible).
 
     Args:
@@ -340,8 +394,9 @@ def generate(config: GenerateConfig, out_dir: str | os.PathLike,
     todo = [task for task in tasks if task.episode_id not in finished]
     n_resumed = len(tasks) - len(todo)
     if n_resumed:
-        logger.info("resuming: %d of %d episodes already finished", n_resumed,
-                    len(tasks))
+        logger.info(
+            "resuming: %d of %d episodes already finished", n_resumed, len(tasks)
+        )
     done = n_resumed
     if progress is not None:
         progress(done, len(tasks))

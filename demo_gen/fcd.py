@@ -90,16 +90,22 @@ class RoadFrame:
     def _half(self, length: np.ndarray) -> np.ndarray:
         return 0.5 * np.asarray(length, dtype=float) * float(self.centre_positions)
 
-    def to_network(self, x: np.ndarray, y: np.ndarray, heading: np.ndarray,
-                   length: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def to_network(
+        self, x: np.ndarray, y: np.ndarray, heading: np.ndarray, length: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Dataset ``(x, y, heading [rad])`` -> network ``(x, y, angle [deg])``."""
         half = self._half(length)
         x_net = self.x_origin_m + np.asarray(x) + half * np.cos(heading)
         y_net = self.y_origin_m + np.asarray(y) + half * np.sin(heading)
         return x_net, y_net, heading_to_angle(heading)
 
-    def from_network(self, x_net: np.ndarray, y_net: np.ndarray, angle: np.ndarray,
-                     length: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def from_network(
+        self,
+        x_net: np.ndarray,
+        y_net: np.ndarray,
+        angle: np.ndarray,
+        length: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Network ``(x, y, angle [deg])`` -> dataset ``(x, y, heading [rad])``."""
         heading = angle_to_heading(angle)
         half = self._half(length)
@@ -152,17 +158,27 @@ def _vehicle_types(traj: pd.DataFrame, styles: Mapping[str, Any]) -> pd.Series:
     style = traj["episode_id"].map(styles)
     ego_type = style.where(style.notna(), EGO_TYPE_UNLABELLED).astype(str)
     base = ego_type.where(traj["is_ego"], OTHER_TYPE)
-    sizes = pd.DataFrame({"base": base, "length": traj["length"],
-                          "width": traj["width"]})
+    sizes = pd.DataFrame(
+        {"base": base, "length": traj["length"], "width": traj["width"]}
+    )
     combos = sizes.drop_duplicates()
     n_sizes = combos.groupby("base")["length"].transform("size")
     names = np.where(
-        n_sizes.to_numpy() == 1, combos["base"].to_numpy(),
-        [f"{b}@{_fmt(le)}x{_fmt(w)}" for b, le, w in zip(
-            combos["base"], combos["length"], combos["width"], strict=True)])
+        n_sizes.to_numpy() == 1,
+        combos["base"].to_numpy(),
+        [
+            f"{b}@{_fmt(le)}x{_fmt(w)}"
+            for b, le, w in zip(
+                combos["base"], combos["length"], combos["width"], strict=True
+            )
+        ],
+    )
     lookup = dict(zip(map(tuple, combos.to_numpy().tolist()), names, strict=True))
-    return pd.Series([lookup[key] for key in map(tuple, sizes.to_numpy().tolist())],
-                     index=traj.index, dtype=object)
+    return pd.Series(
+        [lookup[key] for key in map(tuple, sizes.to_numpy().tolist())],
+        index=traj.index,
+        dtype=object,
+    )
 
 
 def _layout(dataset: Dataset, episode_id: str | None) -> pd.DataFrame:
@@ -188,15 +204,21 @@ def _layout(dataset: Dataset, episode_id: str | None) -> pd.DataFrame:
         times = np.unique(part["t"].to_numpy())
         step = float(np.median(np.diff(times))) if len(times) > 1 else 1.0
         offset = start - float(times[0])
-        parts.append(part.assign(time=part["t"] + offset,
-                                 fcd_id=f"{eid}/" + part["vehicle_id"]))
+        parts.append(
+            part.assign(time=part["t"] + offset, fcd_id=f"{eid}/" + part["vehicle_id"])
+        )
         start = float(times[-1]) + offset + step
     return pd.concat(parts, ignore_index=True)
 
 
-def export_fcd(dataset: Dataset | str | os.PathLike, out_path: str | os.PathLike, *,
-               episode_id: str | None = None, frame: RoadFrame | None = None,
-               vtypes_path: str | os.PathLike | None = None) -> Path:
+def export_fcd(
+    dataset: Dataset | str | os.PathLike,
+    out_path: str | os.PathLike,
+    *,
+    episode_id: str | None = None,
+    frame: RoadFrame | None = None,
+    vtypes_path: str | os.PathLike | None = None,
+) -> Path:
     """Write a dataset (or one episode of it) as SUMO FCD XML, atomically.
 
     Args:
@@ -230,12 +252,16 @@ def export_fcd(dataset: Dataset | str | os.PathLike, out_path: str | os.PathLike
             raise ValueError(f"output folder {str(target.parent)!r} does not exist")
     frame = frame_for_manifest(dataset.manifest) if frame is None else frame
     rows = _layout(dataset, episode_id)
-    styles = dict(zip(dataset.episodes["episode_id"], dataset.episodes["style"],
-                      strict=True))
+    styles = dict(
+        zip(dataset.episodes["episode_id"], dataset.episodes["style"], strict=True)
+    )
     rows["type"] = _vehicle_types(rows, styles).to_numpy()
     x_net, y_net, angle = frame.to_network(
-        rows["x"].to_numpy(), rows["y"].to_numpy(), rows["heading"].to_numpy(),
-        rows["length"].to_numpy())
+        rows["x"].to_numpy(),
+        rows["y"].to_numpy(),
+        rows["heading"].to_numpy(),
+        rows["length"].to_numpy(),
+    )
     rows["x_net"], rows["y_net"], rows["angle"] = x_net, y_net, angle
     rows["pos"] = np.maximum(x_net - frame.x_origin_m, 0.0)
     rows = rows.sort_values(["time", "fcd_id"], kind="mergesort")
@@ -249,14 +275,25 @@ def export_fcd(dataset: Dataset | str | os.PathLike, out_path: str | os.PathLike
     ids = rows["fcd_id"].map({v: quoteattr(v) for v in rows["fcd_id"].unique()})
     types = rows["type"].map({v: quoteattr(v) for v in rows["type"].unique()})
     lanes = rows["lane"].map(
-        {k: quoteattr(f"{frame.edge_id}_{k}") for k in rows["lane"].unique()})
-    template = ('        <vehicle id=%s x="%.6f" y="%.6f" angle="%.6f" type=%s '
-                'speed="%.6f" pos="%.6f" lane=%s slope="0"/>')
+        {k: quoteattr(f"{frame.edge_id}_{k}") for k in rows["lane"].unique()}
+    )
+    template = (
+        '        <vehicle id=%s x="%.6f" y="%.6f" angle="%.6f" type=%s '
+        'speed="%.6f" pos="%.6f" lane=%s slope="0"/>'
+    )
     vehicle_lines = [
-        template % fields for fields in zip(
-            ids.tolist(), rows["x_net"].tolist(), rows["y_net"].tolist(),
-            rows["angle"].tolist(), types.tolist(), rows["speed"].tolist(),
-            rows["pos"].tolist(), lanes.tolist(), strict=True)
+        template % fields
+        for fields in zip(
+            ids.tolist(),
+            rows["x_net"].tolist(),
+            rows["y_net"].tolist(),
+            rows["angle"].tolist(),
+            types.tolist(),
+            rows["speed"].tolist(),
+            rows["pos"].tolist(),
+            lanes.tolist(),
+            strict=True,
+        )
     ]
     times = rows["time"].to_numpy()
     starts = np.flatnonzero(np.r_[True, times[1:] != times[:-1]])
@@ -277,7 +314,7 @@ def export_fcd(dataset: Dataset | str | os.PathLike, out_path: str | os.PathLike
         ]
         for rec in types.itertuples(index=False):
             vtype_lines.append(
-                f"    <vType id={quoteattr(rec.type)} length=\"{_fmt(rec.length)}\" "
+                f'    <vType id={quoteattr(rec.type)} length="{_fmt(rec.length)}" '
                 f'width="{_fmt(rec.width)}"/>'
             )
         vtype_lines.append("</additional>")

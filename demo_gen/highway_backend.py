@@ -125,13 +125,22 @@ class EpisodeResult:
 
 def limits_for(params: ScenarioParams) -> VehicleLimits:
     """The ego's kinematic limits: the same as in SUMO (its vType's values)."""
-    return VehicleLimits(max_speed_mps=params.ego_max_speed_mps, max_accel_mps2=3.0,
-                         max_decel_mps2=6.0, max_lateral_speed_mps=3.0)
+    return VehicleLimits(
+        max_speed_mps=params.ego_max_speed_mps,
+        max_accel_mps2=3.0,
+        max_decel_mps2=6.0,
+        max_lateral_speed_mps=3.0,
+    )
 
 
-def to_road_frame(x_hw: np.ndarray, y_hw: np.ndarray, heading_hw: np.ndarray,
-                  lane_hw: np.ndarray, lane_width_m: float, n_lanes: int = N_LANES
-                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def to_road_frame(
+    x_hw: np.ndarray,
+    y_hw: np.ndarray,
+    heading_hw: np.ndarray,
+    lane_hw: np.ndarray,
+    lane_width_m: float,
+    n_lanes: int = N_LANES,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Convert highway-env world coordinates to the toolkit's road frame.
 
     Args:
@@ -153,9 +162,13 @@ def to_road_frame(x_hw: np.ndarray, y_hw: np.ndarray, heading_hw: np.ndarray,
     return x, y, heading, lane
 
 
-def steering_for(lateral_speed_mps: float, speed_mps: float, heading_rad: float,
-                 length_m: float, max_steering_rad: float = MAX_STEERING_RAD
-                 ) -> float:
+def steering_for(
+    lateral_speed_mps: float,
+    speed_mps: float,
+    heading_rad: float,
+    length_m: float,
+    max_steering_rad: float = MAX_STEERING_RAD,
+) -> float:
     """Front-wheel steering angle (highway-env frame) that tracks a lateral speed.
 
     highway-env's kinematic bicycle moves along ``heading + beta`` with
@@ -181,8 +194,7 @@ def steering_for(lateral_speed_mps: float, speed_mps: float, heading_rad: float,
         course = heading_rad
     else:
         ratio = min(max(lateral_speed_mps / speed_mps, -1.0), 1.0)
-        course = min(max(math.asin(ratio), -MAX_COURSE_ANGLE_RAD),
-                     MAX_COURSE_ANGLE_RAD)
+        course = min(max(math.asin(ratio), -MAX_COURSE_ANGLE_RAD), MAX_COURSE_ANGLE_RAD)
     beta_road = course - heading_rad
     beta_max = math.atan(0.5 * math.tan(max_steering_rad))
     beta_road = min(max(beta_road, -beta_max), beta_max)
@@ -241,8 +253,9 @@ def _highway() -> dict[str, Any]:
 
         lane_width_m: float = 1.0
 
-        def get_closest_lane_index(self, position: np.ndarray,
-                                   heading: float | None = None) -> tuple:
+        def get_closest_lane_index(
+            self, position: np.ndarray, heading: float | None = None
+        ) -> tuple:
             """``("start", "end", i)``: the lane whose band holds ``position[1]``."""
             i = int(position[1] // self.lane_width_m)
             return ("start", "end", min(max(i, 0), N_LANES - 1))
@@ -287,20 +300,30 @@ def _highway() -> dict[str, Any]:
             render_mode: ``None`` (generation) or ``"rgb_array"`` (frames).
         """
 
-        def __init__(self, params: ScenarioParams, traffic: Traffic,
-                     render_mode: str | None = None) -> None:
+        def __init__(
+            self,
+            params: ScenarioParams,
+            traffic: Traffic,
+            render_mode: str | None = None,
+        ) -> None:
             self.params = params
             self.traffic = traffic
             self.limits = limits_for(params)
             freq = 1.0 / params.step_length_s
             config = {
-                "observation": {"type": "AttributesObservation",
-                                "attributes": ["time"]},
-                "action": {"type": "ContinuousAction",
-                           "acceleration_range": (-self.limits.max_decel_mps2,
-                                                  self.limits.max_accel_mps2),
-                           "steering_range": (-MAX_STEERING_RAD, MAX_STEERING_RAD),
-                           "clip": True},
+                "observation": {
+                    "type": "AttributesObservation",
+                    "attributes": ["time"],
+                },
+                "action": {
+                    "type": "ContinuousAction",
+                    "acceleration_range": (
+                        -self.limits.max_decel_mps2,
+                        self.limits.max_accel_mps2,
+                    ),
+                    "steering_range": (-MAX_STEERING_RAD, MAX_STEERING_RAD),
+                    "clip": True,
+                },
                 "simulation_frequency": freq,
                 "policy_frequency": freq,
                 "offscreen_rendering": True,
@@ -320,31 +343,52 @@ def _highway() -> dict[str, Any]:
             for i in range(N_LANES):
                 y_c = (i + 0.5) * width
                 line_left = LineType.CONTINUOUS_LINE if i == 0 else LineType.STRIPED
-                line_right = (LineType.CONTINUOUS_LINE if i == N_LANES - 1
-                              else LineType.NONE)
-                network.add_lane("start", "end", StraightLane(
-                    [start, y_c], [end, y_c], width=width,
-                    line_types=(line_left, line_right), speed_limit=40.0))
-            self.road = ContactRoad(network=network, np_random=self.np_random,
-                                    record_history=False)
+                line_right = (
+                    LineType.CONTINUOUS_LINE if i == N_LANES - 1 else LineType.NONE
+                )
+                network.add_lane(
+                    "start",
+                    "end",
+                    StraightLane(
+                        [start, y_c],
+                        [end, y_c],
+                        width=width,
+                        line_types=(line_left, line_right),
+                        speed_limit=40.0,
+                    ),
+                )
+            self.road = ContactRoad(
+                network=network, np_random=self.np_random, record_history=False
+            )
             self.road.contacts = set()
             ego = self.action_type.vehicle_class(
-                self.road, [params.vehicle_length_m / 2, _hw_y(params.ego_start_lane,
-                                                               width)],
-                0.0, params.ego_start_speed_mps)
+                self.road,
+                [params.vehicle_length_m / 2, _hw_y(params.ego_start_lane, width)],
+                0.0,
+                params.ego_start_speed_mps,
+            )
             _shape(ego, params, EGO_ID)
             ego.color = (50, 200, 0)
             self.controlled_vehicles = [ego]
             self.road.vehicles.append(ego)
-            for vid, lane, x, v in zip(self.traffic.vehicle_ids, self.traffic.lane,
-                                       self.traffic.x_m, self.traffic.speed_mps,
-                                       strict=True):
+            for vid, lane, x, v in zip(
+                self.traffic.vehicle_ids,
+                self.traffic.lane,
+                self.traffic.x_m,
+                self.traffic.speed_mps,
+                strict=True,
+            ):
                 position = [float(x), _hw_y(int(lane), width)]
                 if params.traffic == "constant":
                     other = ConstantSpeedVehicle(self.road, position, 0.0, float(v))
                 else:
-                    other = IDMVehicle(self.road, position, 0.0, float(v),
-                                       target_speed=float(params.vehicle_speed_mps))
+                    other = IDMVehicle(
+                        self.road,
+                        position,
+                        0.0,
+                        float(v),
+                        target_speed=float(params.vehicle_speed_mps),
+                    )
                     other.randomize_behavior()
                 _shape(other, params, vid)
                 self.road.vehicles.append(other)
@@ -361,10 +405,13 @@ def _highway() -> dict[str, Any]:
         def _is_truncated(self) -> bool:
             return False
 
-    _classes.update(ConstantSpeedVehicle=ConstantSpeedVehicle,
-                    CourseNetwork=CourseNetwork,
-                    ContactRoad=ContactRoad, CourseEnv=CourseEnv,
-                    IDMVehicle=IDMVehicle)
+    _classes.update(
+        ConstantSpeedVehicle=ConstantSpeedVehicle,
+        CourseNetwork=CourseNetwork,
+        ContactRoad=ContactRoad,
+        CourseEnv=CourseEnv,
+        IDMVehicle=IDMVehicle,
+    )
     return _classes
 
 
@@ -387,8 +434,7 @@ def constant_speed_vehicle_class() -> type:
     return _highway()["ConstantSpeedVehicle"]
 
 
-def make_env(params: ScenarioParams, seed: int, render_mode: str | None = None
-             ) -> Any:
+def make_env(params: ScenarioParams, seed: int, render_mode: str | None = None) -> Any:
     """The reset :class:`CourseEnv` of one episode.
 
     The episode seed places the traffic (``np.random.default_rng(seed)``, as in
@@ -419,9 +465,13 @@ def make_env(params: ScenarioParams, seed: int, render_mode: str | None = None
     return env
 
 
-def run_episode(params: ScenarioParams, controller: Controller, seed: int,
-                limits: VehicleLimits | None = None,
-                frame_at_s: float | None = None) -> EpisodeResult:
+def run_episode(
+    params: ScenarioParams,
+    controller: Controller,
+    seed: int,
+    limits: VehicleLimits | None = None,
+    frame_at_s: float | None = None,
+) -> EpisodeResult:
     """Simulate one episode in highway-env with ``controller`` driving the ego.
 
     Args:
@@ -439,25 +489,43 @@ def run_episode(params: ScenarioParams, controller: Controller, seed: int,
         Exception: whatever the controller or highway-env raises.
     """
     limits = limits or limits_for(params)
-    env = make_env(params, seed, render_mode=None if frame_at_s is None
-                   else "rgb_array")
+    env = make_env(
+        params, seed, render_mode=None if frame_at_s is None else "rgb_array"
+    )
     try:
         return _drive(env, params, controller, limits, frame_at_s)
     finally:
         env.close()
 
 
-def _drive(env: Any, params: ScenarioParams, controller: Controller,
-           limits: VehicleLimits, frame_at_s: float | None) -> EpisodeResult:
+def _drive(
+    env: Any,
+    params: ScenarioParams,
+    controller: Controller,
+    limits: VehicleLimits,
+    frame_at_s: float | None,
+) -> EpisodeResult:
     dt = params.step_length_s
     width = params.lane_width_m
     road = Road(N_LANES, width, params.course_length_m)
     hw_road = env.road
     ego = env.vehicle
     accel_range = (-limits.max_decel_mps2, limits.max_accel_mps2)
-    parts: dict[str, list[np.ndarray]] = {k: [] for k in (
-        "t", "vehicle_id", "is_ego", "x", "y", "lane", "speed", "heading",
-        "length", "width")}
+    parts: dict[str, list[np.ndarray]] = {
+        k: []
+        for k in (
+            "t",
+            "vehicle_id",
+            "is_ego",
+            "x",
+            "y",
+            "lane",
+            "speed",
+            "heading",
+            "length",
+            "width",
+        )
+    }
     active: set[tuple[str, str]] = set()
     n_collisions = 0
     reached = False
@@ -475,17 +543,26 @@ def _drive(env: Any, params: ScenarioParams, controller: Controller,
             np.fromiter((v.position[0] for v in vehicles), float, n),
             np.fromiter((v.position[1] for v in vehicles), float, n),
             np.fromiter((v.heading for v in vehicles), float, n),
-            np.fromiter((v.lane_index[2] for v in vehicles), np.int64, n), width)
+            np.fromiter((v.lane_index[2] for v in vehicles), np.int64, n),
+            width,
+        )
         speed = np.fromiter((v.speed for v in vehicles), float, n)
         length = np.fromiter((v.LENGTH for v in vehicles), float, n)
         wid = np.fromiter((v.WIDTH for v in vehicles), float, n)
         ids = [v.vehicle_id for v in vehicles]
         is_ego = np.fromiter((v is ego for v in vehicles), bool, n)
-        for key, value in (("t", np.full(n, t)), ("vehicle_id",
-                           np.asarray(ids, dtype=object)), ("is_ego", is_ego),
-                           ("x", x), ("y", y), ("lane", lane), ("speed", speed),
-                           ("heading", heading), ("length", length),
-                           ("width", wid)):
+        for key, value in (
+            ("t", np.full(n, t)),
+            ("vehicle_id", np.asarray(ids, dtype=object)),
+            ("is_ego", is_ego),
+            ("x", x),
+            ("y", y),
+            ("lane", lane),
+            ("speed", speed),
+            ("heading", heading),
+            ("length", length),
+            ("width", wid),
+        ):
             parts[key].append(value)
         e = int(np.flatnonzero(is_ego)[0])
         last_x = float(x[e])
@@ -495,36 +572,76 @@ def _drive(env: Any, params: ScenarioParams, controller: Controller,
             break
         other = ~is_ego
         obs = Observation(
-            t_s=t, dt_s=dt,
-            ego=VehicleState(float(x[e]), float(y[e]), int(lane[e]), float(speed[e]),
-                             float(heading[e]), float(length[e]), float(wid[e])),
-            others=Others(tuple(i for i, o in zip(ids, other, strict=True) if o),
-                          x[other], y[other], lane[other], speed[other],
-                          heading[other], length[other], wid[other]),
-            road=road)
+            t_s=t,
+            dt_s=dt,
+            ego=VehicleState(
+                float(x[e]),
+                float(y[e]),
+                int(lane[e]),
+                float(speed[e]),
+                float(heading[e]),
+                float(length[e]),
+                float(wid[e]),
+            ),
+            others=Others(
+                tuple(i for i, o in zip(ids, other, strict=True) if o),
+                x[other],
+                y[other],
+                lane[other],
+                speed[other],
+                heading[other],
+                length[other],
+                wid[other],
+            ),
+            road=road,
+        )
         command = controller.act(obs)
         if not isinstance(command, Command):
-            raise TypeError(f"controller returned {type(command).__name__}, "
-                            "not a Command")
+            raise TypeError(
+                f"controller returned {type(command).__name__}, not a Command"
+            )
         command = apply_limits(command, obs, limits)
-        steer = steering_for(command.lateral_speed_mps, obs.ego.speed_mps,
-                             obs.ego.heading_rad, obs.ego.length_m)
-        env.step(np.array([_normalised(command.acceleration_mps2, *accel_range),
-                           _normalised(steer, -MAX_STEERING_RAD, MAX_STEERING_RAD)]))
+        steer = steering_for(
+            command.lateral_speed_mps,
+            obs.ego.speed_mps,
+            obs.ego.heading_rad,
+            obs.ego.length_m,
+        )
+        env.step(
+            np.array(
+                [
+                    _normalised(command.acceleration_mps2, *accel_range),
+                    _normalised(steer, -MAX_STEERING_RAD, MAX_STEERING_RAD),
+                ]
+            )
+        )
         steps += 1
         n_collisions += len(hw_road.contacts - active)
         active = hw_road.contacts
-        hw_road.vehicles = [v for v in hw_road.vehicles if v is ego
-                            or v.position[0] + v.LENGTH / 2 < params.course_length_m]
+        hw_road.vehicles = [
+            v
+            for v in hw_road.vehicles
+            if v is ego or v.position[0] + v.LENGTH / 2 < params.course_length_m
+        ]
     columns = {}
     for key, chunks in parts.items():
-        columns[key] = np.concatenate(chunks) if chunks else np.zeros(
-            0, dtype=object if key == "vehicle_id" else float)
+        columns[key] = (
+            np.concatenate(chunks)
+            if chunks
+            else np.zeros(0, dtype=object if key == "vehicle_id" else float)
+        )
     columns["lane"] = columns["lane"].astype(np.int64)
     columns["is_ego"] = columns["is_ego"].astype(bool)
     n_ego = int(columns["is_ego"].sum())
-    return EpisodeResult(columns, n_ego, n_collisions, reached, last_x,
-                         float(round(steps * dt, 9)), frame)
+    return EpisodeResult(
+        columns,
+        n_ego,
+        n_collisions,
+        reached,
+        last_x,
+        float(round(steps * dt, 9)),
+        frame,
+    )
 
 
 def _render(env: Any) -> np.ndarray:
@@ -540,8 +657,9 @@ def _render(env: Any) -> np.ndarray:
     return np.asarray(env.render(), dtype=np.uint8).copy()
 
 
-def render_frame(params: ScenarioParams, controller: Controller, seed: int,
-                 at_s: float) -> np.ndarray:
+def render_frame(
+    params: ScenarioParams, controller: Controller, seed: int, at_s: float
+) -> np.ndarray:
     """One headless ``rgb_array`` frame of an episode at time ``at_s`` (figures).
 
     Args:
@@ -558,8 +676,10 @@ def render_frame(params: ScenarioParams, controller: Controller, seed: int,
     """
     result = run_episode(params, controller, seed, frame_at_s=at_s)
     if result.frame is None:
-        raise ValueError(f"the episode ended at {result.duration_s:g} s, "
-                         f"before the frame time {at_s:g} s")
+        raise ValueError(
+            f"the episode ended at {result.duration_s:g} s, "
+            f"before the frame time {at_s:g} s"
+        )
     return result.frame
 
 

@@ -50,15 +50,26 @@ class ExportFcdConfig:
 
 
 def _add_frame_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--net", metavar="NET.xml", default=None,
-                        help="the SUMO network: the road frame (x = 0 at the edge "
-                        "start, y = 0 at its right road edge) is taken from it")
-    parser.add_argument("--edge", metavar="ID", default=None,
-                        help="the road's SUMO edge id (default: from the data, "
-                        "or 'road')")
-    parser.add_argument("--positions", choices=("centre", "front"), default="centre",
-                        help="dataset positions are vehicle centres (default) or "
-                        "front bumpers as in SUMO")
+    parser.add_argument(
+        "--net",
+        metavar="NET.xml",
+        default=None,
+        help="the SUMO network: the road frame (x = 0 at the edge "
+        "start, y = 0 at its right road edge) is taken from it",
+    )
+    parser.add_argument(
+        "--edge",
+        metavar="ID",
+        default=None,
+        help="the road's SUMO edge id (default: from the data, or 'road')",
+    )
+    parser.add_argument(
+        "--positions",
+        choices=("centre", "front"),
+        default="centre",
+        help="dataset positions are vehicle centres (default) or "
+        "front bumpers as in SUMO",
+    )
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -69,12 +80,25 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     fcd = imp_sub.add_parser("fcd", help="SUMO FCD XML (sumo --fcd-output)")
     fcd.add_argument("file", metavar="FILE.xml")
-    fcd.add_argument("--demonstrators", required=True, metavar="REGEX",
-                     help="vehicles whose ids match (re.search) are demonstrations")
-    fcd.add_argument("--label-from", choices=("vtype",), default=None,
-                     help="take each demonstration's style from its vehicle type")
-    fcd.add_argument("--vtypes", nargs="+", default=[], metavar="FILE.xml",
-                     help="route/additional files whose <vType>s give the sizes")
+    fcd.add_argument(
+        "--demonstrators",
+        required=True,
+        metavar="REGEX",
+        help="vehicles whose ids match (re.search) are demonstrations",
+    )
+    fcd.add_argument(
+        "--label-from",
+        choices=("vtype",),
+        default=None,
+        help="take each demonstration's style from its vehicle type",
+    )
+    fcd.add_argument(
+        "--vtypes",
+        nargs="+",
+        default=[],
+        metavar="FILE.xml",
+        help="route/additional files whose <vType>s give the sizes",
+    )
     _add_frame_arguments(fcd)
     fcd.add_argument("--out", required=True, metavar="DATASET")
     fcd.set_defaults(func=_run_import_fcd)
@@ -90,11 +114,18 @@ def register(sub: argparse._SubParsersAction) -> None:
     efcd = exp_sub.add_parser("fcd", help="SUMO FCD XML, e.g. for fcdReplay.py")
     efcd.add_argument("dataset", metavar="DATASET")
     efcd.add_argument("--out", required=True, metavar="FILE.xml")
-    efcd.add_argument("--episode", default=None, metavar="ID",
-                      help="export only this episode (default: all, one after "
-                      "another)")
-    efcd.add_argument("--vtypes-out", default=None, metavar="FILE.xml",
-                      help="also write the vehicle types with their sizes")
+    efcd.add_argument(
+        "--episode",
+        default=None,
+        metavar="ID",
+        help="export only this episode (default: all, one after another)",
+    )
+    efcd.add_argument(
+        "--vtypes-out",
+        default=None,
+        metavar="FILE.xml",
+        help="also write the vehicle types with their sizes",
+    )
     _add_frame_arguments(efcd)
     efcd.set_defaults(func=_run_export_fcd)
 
@@ -103,13 +134,23 @@ def _run_import_fcd(args: argparse.Namespace) -> int:
     from demo_gen.importers import import_fcd
 
     config = ImportFcdConfig(
-        file=args.file, demonstrators=args.demonstrators, out=args.out,
-        label_from=args.label_from, vtypes=tuple(args.vtypes), net=args.net,
-        edge=args.edge, positions=args.positions,
+        file=args.file,
+        demonstrators=args.demonstrators,
+        out=args.out,
+        label_from=args.label_from,
+        vtypes=tuple(args.vtypes),
+        net=args.net,
+        edge=args.edge,
+        positions=args.positions,
     )
     dataset = import_fcd(
-        config.file, config.demonstrators, config.label_from, config.out,
-        vtypes=config.vtypes, net=config.net, edge_id=config.edge,
+        config.file,
+        config.demonstrators,
+        config.label_from,
+        config.out,
+        vtypes=config.vtypes,
+        net=config.net,
+        edge_id=config.edge,
         centre_positions=config.positions == "centre",
     )
     _print_summary(dataset)
@@ -129,8 +170,12 @@ def _run_export_fcd(args: argparse.Namespace) -> int:
     from demo_gen.importers import frame_from_net
 
     config = ExportFcdConfig(
-        dataset=args.dataset, out=args.out, episode=args.episode,
-        vtypes_out=args.vtypes_out, net=args.net, edge=args.edge,
+        dataset=args.dataset,
+        out=args.out,
+        episode=args.episode,
+        vtypes_out=args.vtypes_out,
+        net=args.net,
+        edge=args.edge,
         positions=args.positions,
     )
     dataset = read_dataset(config.dataset)
@@ -140,8 +185,13 @@ def _run_export_fcd(args: argparse.Namespace) -> int:
     if config.net is not None:
         frame = frame_from_net(config.net, frame.edge_id)
     frame = replace(frame, centre_positions=config.positions == "centre")
-    path = export_fcd(dataset, config.out, episode_id=config.episode, frame=frame,
-                      vtypes_path=config.vtypes_out)
+    path = export_fcd(
+        dataset,
+        config.out,
+        episode_id=config.episode,
+        frame=frame,
+        vtypes_path=config.vtypes_out,
+    )
     print(f"wrote {path} ({Path(path).stat().st_size} bytes)")
     return 0
 
@@ -149,7 +199,10 @@ def _run_export_fcd(args: argparse.Namespace) -> int:
 def _print_summary(dataset) -> None:
     episodes = dataset.episodes
     styles = episodes["style"].value_counts(dropna=False)
-    labels = ", ".join(f"{'unlabelled' if k != k else k}: {n}"
-                       for k, n in styles.items())
-    print(f"wrote {dataset.path}: {len(episodes)} episodes ({labels}), "
-          f"{len(dataset.trajectories)} trajectory rows")
+    labels = ", ".join(
+        f"{'unlabelled' if k != k else k}: {n}" for k, n in styles.items()
+    )
+    print(
+        f"wrote {dataset.path}: {len(episodes)} episodes ({labels}), "
+        f"{len(dataset.trajectories)} trajectory rows"
+    )

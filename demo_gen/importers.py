@@ -139,8 +139,9 @@ def read_vtypes(paths: Iterable[str | os.PathLike]) -> dict[str, tuple[float, fl
     return sizes
 
 
-def frame_from_net(net_path: str | os.PathLike, edge_id: str,
-                   centre_positions: bool = True) -> RoadFrame:
+def frame_from_net(
+    net_path: str | os.PathLike, edge_id: str, centre_positions: bool = True
+) -> RoadFrame:
     """The road frame of a straight west -> east edge of a SUMO network.
 
     Dataset ``x = 0`` is the start of the edge and ``y = 0`` its right road
@@ -208,12 +209,24 @@ def read_fcd(path: str | os.PathLike) -> pd.DataFrame:
 
     src = Path(path)
     _check_input(src)
-    columns: dict[str, list] = {name: [] for name in (
-        "t", "vehicle_id", "type", "x_net", "y_net", "angle", "speed", "lane_id")}
+    columns: dict[str, list] = {
+        name: []
+        for name in (
+            "t",
+            "vehicle_id",
+            "type",
+            "x_net",
+            "y_net",
+            "angle",
+            "speed",
+            "lane_id",
+        )
+    }
     n_steps = 0
     try:
         for step in sumolib.xml.parse(
-            str(src), "timestep",
+            str(src),
+            "timestep",
             element_attrs={"timestep": ["time"], "vehicle": _FCD_VEHICLE_ATTRS},
             heterogeneous=False,
         ):
@@ -262,8 +275,9 @@ def read_fcd(path: str | os.PathLike) -> pd.DataFrame:
     return frame
 
 
-def _number(src: Path, text: str | None, name: str, vehicle: str | None,
-            time: float | None) -> float:
+def _number(
+    src: Path, text: str | None, name: str, vehicle: str | None, time: float | None
+) -> float:
     try:
         value = float(text)  # type: ignore[arg-type]
     except (TypeError, ValueError):
@@ -275,9 +289,13 @@ def _number(src: Path, text: str | None, name: str, vehicle: str | None,
     return value
 
 
-def fcd_tables(fcd: pd.DataFrame, demonstrators: str, label_from: str | None,
-               sizes: dict[str, tuple[float, float]],
-               frame: RoadFrame) -> tuple[pd.DataFrame, pd.DataFrame]:
+def fcd_tables(
+    fcd: pd.DataFrame,
+    demonstrators: str,
+    label_from: str | None,
+    sizes: dict[str, tuple[float, float]],
+    frame: RoadFrame,
+) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Turn parsed FCD rows into dataset tables (one episode per demonstrator).
 
     Args:
@@ -314,19 +332,34 @@ def fcd_tables(fcd: pd.DataFrame, demonstrators: str, label_from: str | None,
         )
     unknown = sorted(set(fcd["type"].dropna()) - set(sizes))
     if unknown:
-        logger.warning("no size for vehicle type(s) %s; using %.1f m x %.1f m",
-                       ", ".join(unknown), DEFAULT_LENGTH_M, DEFAULT_WIDTH_M)
+        logger.warning(
+            "no size for vehicle type(s) %s; using %.1f m x %.1f m",
+            ", ".join(unknown),
+            DEFAULT_LENGTH_M,
+            DEFAULT_WIDTH_M,
+        )
     types = fcd["type"]
     length = types.map(lambda k: sizes.get(k, (DEFAULT_LENGTH_M, DEFAULT_WIDTH_M))[0])
     width = types.map(lambda k: sizes.get(k, (DEFAULT_LENGTH_M, DEFAULT_WIDTH_M))[1])
     x, y, heading = frame.from_network(
-        fcd["x_net"].to_numpy(), fcd["y_net"].to_numpy(), fcd["angle"].to_numpy(),
-        length.to_numpy(dtype=float))
-    base = pd.DataFrame({
-        "t": fcd["t"], "vehicle_id": fcd["vehicle_id"], "x": x, "y": y,
-        "lane": fcd["lane"], "speed": fcd["speed"], "heading": heading,
-        "length": length.astype(float), "width": width.astype(float),
-    })
+        fcd["x_net"].to_numpy(),
+        fcd["y_net"].to_numpy(),
+        fcd["angle"].to_numpy(),
+        length.to_numpy(dtype=float),
+    )
+    base = pd.DataFrame(
+        {
+            "t": fcd["t"],
+            "vehicle_id": fcd["vehicle_id"],
+            "x": x,
+            "y": y,
+            "lane": fcd["lane"],
+            "speed": fcd["speed"],
+            "heading": heading,
+            "length": length.astype(float),
+            "width": width.astype(float),
+        }
+    )
     parts, episodes = [], []
     for vid in chosen:
         own = fcd["vehicle_id"] == vid
@@ -343,22 +376,35 @@ def fcd_tables(fcd: pd.DataFrame, demonstrators: str, label_from: str | None,
             style = str(own_types.iloc[0])
             if own_types.nunique() > 1:
                 logger.warning("demonstrator %s changes type; labelled %s", vid, style)
-        episodes.append({
-            "episode_id": vid, "style": style, "controller": None,
-            "simulator": "sumo", "seed": None, "status": "ok",
-            "failure_reason": None, "n_steps": int(times.nunique()),
-            "n_collisions": 0,
-        })
+        episodes.append(
+            {
+                "episode_id": vid,
+                "style": style,
+                "controller": None,
+                "simulator": "sumo",
+                "seed": None,
+                "status": "ok",
+                "failure_reason": None,
+                "n_steps": int(times.nunique()),
+                "n_collisions": 0,
+            }
+        )
     trajectories = pd.concat(parts, ignore_index=True)[list(TRAJECTORY_COLUMNS)]
     return coerce_tables(trajectories, pd.DataFrame(episodes))
 
 
-def import_fcd(path: str | os.PathLike, demonstrators: str,
-               label_from: str | None = None, out: str | os.PathLike | None = None,
-               *, vtypes: Sequence[str | os.PathLike] = (),
-               net: str | os.PathLike | None = None, edge_id: str | None = None,
-               centre_positions: bool = True,
-               frame: RoadFrame | None = None) -> Dataset:
+def import_fcd(
+    path: str | os.PathLike,
+    demonstrators: str,
+    label_from: str | None = None,
+    out: str | os.PathLike | None = None,
+    *,
+    vtypes: Sequence[str | os.PathLike] = (),
+    net: str | os.PathLike | None = None,
+    edge_id: str | None = None,
+    centre_positions: bool = True,
+    frame: RoadFrame | None = None,
+) -> Dataset:
     """Import the FCD output of a SUMO simulation as a dataset.
 
     Args:
@@ -399,7 +445,8 @@ def import_fcd(path: str | os.PathLike, demonstrators: str,
                 pattern = re.compile(demonstrators)
             except re.error as exc:
                 raise ValueError(
-                    f"bad --demonstrators pattern {demonstrators!r}: {exc}") from None
+                    f"bad --demonstrators pattern {demonstrators!r}: {exc}"
+                ) from None
             matching = fcd[fcd["vehicle_id"].map(lambda v: bool(pattern.search(v)))]
             source = matching if len(matching) else fcd
             edge_id = str(source["lane_id"].iloc[0]).rsplit("_", 1)[0]
@@ -410,15 +457,19 @@ def import_fcd(path: str | os.PathLike, demonstrators: str,
     manifest = make_manifest(
         scenario={"source": "sumo-fcd", "frame": dataclasses.asdict(frame)},
         generator={
-            "importer": "fcd", "file": src.name, "sha256": _sha256(src),
-            "demonstrators": demonstrators, "label_from": label_from,
+            "importer": "fcd",
+            "file": src.name,
+            "sha256": _sha256(src),
+            "demonstrators": demonstrators,
+            "label_from": label_from,
             "vtypes": [Path(p).name for p in vtypes],
             "net": None if net is None else Path(net).name,
         },
     )
     if out is None:
-        return Dataset(path=None, trajectories=trajectories, episodes=episodes,
-                       manifest=manifest)
+        return Dataset(
+            path=None, trajectories=trajectories, episodes=episodes, manifest=manifest
+        )
     return write_dataset(out, trajectories, episodes, manifest)
 
 
@@ -431,8 +482,11 @@ def _read_table(src: Path) -> pd.DataFrame:
     if name.endswith((".csv", ".csv.gz")):
         try:
             return pd.read_csv(src, dtype=str, keep_default_na=True)
-        except (pd.errors.ParserError, pd.errors.EmptyDataError,
-                UnicodeDecodeError) as exc:
+        except (
+            pd.errors.ParserError,
+            pd.errors.EmptyDataError,
+            UnicodeDecodeError,
+        ) as exc:
             message = str(exc).strip().splitlines()[0] if str(exc).strip() else "empty"
             raise ValueError(f"{src}: unreadable CSV ({message})") from None
     if name.endswith((".parquet", ".pq")):
@@ -447,8 +501,9 @@ def _read_table(src: Path) -> pd.DataFrame:
     )
 
 
-def table_tables(table: pd.DataFrame,
-                 source: str = "table") -> tuple[pd.DataFrame, pd.DataFrame]:
+def table_tables(
+    table: pd.DataFrame, source: str = "table"
+) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Split a long-format table into dataset tables (see the module docstring).
 
     Args:
@@ -482,7 +537,8 @@ def table_tables(table: pd.DataFrame,
         try:
             dtype = EPISODE_COLUMNS[name]
             per_episode[name] = coerce_column(
-                source, name, values, "Int64" if dtype == "int64" else dtype, True)
+                source, name, values, "Int64" if dtype == "int64" else dtype, True
+            )
         except ValueError as exc:
             problems.append(str(exc).removeprefix(f"{source}: "))
     if problems:
@@ -491,10 +547,12 @@ def table_tables(table: pd.DataFrame,
     if trajectories.empty:
         raise ValueError(f"{source}: the table has no rows")
     groups = trajectories.groupby("episode_id", sort=True)
-    episodes = pd.DataFrame({
-        "episode_id": list(groups.groups),
-        "n_steps": groups["t"].nunique().to_numpy(),
-    })
+    episodes = pd.DataFrame(
+        {
+            "episode_id": list(groups.groups),
+            "n_steps": groups["t"].nunique().to_numpy(),
+        }
+    )
     for name, default in TABLE_EPISODE_COLUMNS.items():
         if name not in per_episode:
             episodes[name] = default
@@ -546,6 +604,7 @@ def import_table(
         generator={"importer": "table", "file": src.name, "sha256": _sha256(src)},
     )
     if out is None:
-        return Dataset(path=None, trajectories=trajectories, episodes=episodes,
-                       manifest=manifest)
+        return Dataset(
+            path=None, trajectories=trajectories, episodes=episodes, manifest=manifest
+        )
     return write_dataset(out, trajectories, episodes, manifest)

@@ -97,20 +97,44 @@ class EpisodeResult:
 
 def limits_for(params: ScenarioParams) -> VehicleLimits:
     """The ego's kinematic limits in a scenario (its vType's values)."""
-    return VehicleLimits(max_speed_mps=params.ego_max_speed_mps, max_accel_mps2=3.0,
-                         max_decel_mps2=6.0, max_lateral_speed_mps=3.0)
+    return VehicleLimits(
+        max_speed_mps=params.ego_max_speed_mps,
+        max_accel_mps2=3.0,
+        max_decel_mps2=6.0,
+        max_lateral_speed_mps=3.0,
+    )
 
 
 class _Recorder:
     """Per-step columns, concatenated at the end."""
 
     def __init__(self) -> None:
-        self.parts: dict[str, list[np.ndarray]] = {k: [] for k in (
-            "t", "vehicle_id", "is_ego", "x", "y", "lane", "speed", "heading",
-            "length", "width")}
+        self.parts: dict[str, list[np.ndarray]] = {
+            k: []
+            for k in (
+                "t",
+                "vehicle_id",
+                "is_ego",
+                "x",
+                "y",
+                "lane",
+                "speed",
+                "heading",
+                "length",
+                "width",
+            )
+        }
 
-    def add(self, t: float, ids: list[str], is_ego: np.ndarray, state: np.ndarray,
-            lane: np.ndarray, length: np.ndarray, width: np.ndarray) -> None:
+    def add(
+        self,
+        t: float,
+        ids: list[str],
+        is_ego: np.ndarray,
+        state: np.ndarray,
+        lane: np.ndarray,
+        length: np.ndarray,
+        width: np.ndarray,
+    ) -> None:
         n = len(ids)
         p = self.parts
         p["t"].append(np.full(n, t))
@@ -136,9 +160,13 @@ class _Recorder:
         return out
 
 
-def run_episode(params: ScenarioParams, controller: Controller, seed: int,
-                workdir: str | os.PathLike | None = None,
-                limits: VehicleLimits | None = None) -> EpisodeResult:
+def run_episode(
+    params: ScenarioParams,
+    controller: Controller,
+    seed: int,
+    workdir: str | os.PathLike | None = None,
+    limits: VehicleLimits | None = None,
+) -> EpisodeResult:
     """Simulate one episode in SUMO with ``controller`` driving the ego.
 
     Args:
@@ -164,8 +192,13 @@ def run_episode(params: ScenarioParams, controller: Controller, seed: int,
     return _run(params, controller, seed, Path(workdir), limits)
 
 
-def _run(params: ScenarioParams, controller: Controller, seed: int, workdir: Path,
-         limits: VehicleLimits) -> EpisodeResult:
+def _run(
+    params: ScenarioParams,
+    controller: Controller,
+    seed: int,
+    workdir: Path,
+    limits: VehicleLimits,
+) -> EpisodeResult:
     ls = _sumo()
     tc = ls.constants
     files = sumo_scenarios.write_episode_files(workdir, params, seed)
@@ -176,8 +209,14 @@ def _run(params: ScenarioParams, controller: Controller, seed: int, workdir: Pat
         ls.close()
 
 
-def _drive(ls, tc, params: ScenarioParams, controller: Controller,
-           files: sumo_scenarios.EpisodeFiles, limits: VehicleLimits) -> EpisodeResult:
+def _drive(
+    ls,
+    tc,
+    params: ScenarioParams,
+    controller: Controller,
+    files: sumo_scenarios.EpisodeFiles,
+    limits: VehicleLimits,
+) -> EpisodeResult:
     dt = params.step_length_s
     road = Road(N_LANES, params.lane_width_m, params.course_length_m)
     y_shift = N_LANES * params.lane_width_m
@@ -214,8 +253,9 @@ def _drive(ls, tc, params: ScenarioParams, controller: Controller,
             break
         vids = list(results)
         n = len(vids)
-        raw = np.array([(*r[pos], r[ang], r[spd], r[lan])
-                        for r in results.values()], dtype=float).reshape(n, 5)
+        raw = np.array(
+            [(*r[pos], r[ang], r[spd], r[lan]) for r in results.values()], dtype=float
+        ).reshape(n, 5)
         dims = np.array([sizes[v] for v in vids], dtype=float).reshape(n, 2)
         length, width = dims[:, 0], dims[:, 1]
         heading = np.radians(90.0 - raw[:, 2])
@@ -234,18 +274,34 @@ def _drive(ls, tc, params: ScenarioParams, controller: Controller,
         other = ~is_ego
         other_ids = tuple(v for v in vids if v != EGO_ID)
         obs = Observation(
-            t_s=t, dt_s=dt,
-            ego=VehicleState(float(state[e, 0]), float(state[e, 1]), int(lane[e]),
-                             float(state[e, 2]), float(state[e, 3]),
-                             float(length[e]), float(width[e])),
-            others=Others(other_ids, state[other, 0], state[other, 1], lane[other],
-                          state[other, 2], state[other, 3], length[other],
-                          width[other]),
-            road=road)
+            t_s=t,
+            dt_s=dt,
+            ego=VehicleState(
+                float(state[e, 0]),
+                float(state[e, 1]),
+                int(lane[e]),
+                float(state[e, 2]),
+                float(state[e, 3]),
+                float(length[e]),
+                float(width[e]),
+            ),
+            others=Others(
+                other_ids,
+                state[other, 0],
+                state[other, 1],
+                lane[other],
+                state[other, 2],
+                state[other, 3],
+                length[other],
+                width[other],
+            ),
+            road=road,
+        )
         command = controller.act(obs)
         if not isinstance(command, Command):
-            raise TypeError(f"controller returned {type(command).__name__}, "
-                            "not a Command")
+            raise TypeError(
+                f"controller returned {type(command).__name__}, not a Command"
+            )
         command = apply_limits(command, obs, limits)
         ls.vehicle.setSpeed(EGO_ID, obs.ego.speed_mps + command.acceleration_mps2 * dt)
         lat = command.lateral_speed_mps * dt
@@ -259,5 +315,6 @@ def _drive(ls, tc, params: ScenarioParams, controller: Controller,
         results = ls.vehicle.getAllSubscriptionResults()
     duration = ls.simulation.getTime() - t0
     n_ego = int(sum(int(chunk.sum()) for chunk in recorder.parts["is_ego"]))
-    return EpisodeResult(recorder.columns(), n_ego, n_collisions, reached, last_x,
-                         float(duration))
+    return EpisodeResult(
+        recorder.columns(), n_ego, n_collisions, reached, last_x, float(duration)
+    )

@@ -181,57 +181,85 @@ def validate_params(params: ScenarioParams) -> None:
             top speed; more vehicles than fit the traffic zone; a traffic zone
             outside the course.
     """
-    for name in ("course_length_m", "lane_width_m", "vehicle_speed_mps",
-                 "ego_max_speed_mps", "vehicle_length_m", "vehicle_width_m",
-                 "step_length_s", "time_limit_s", "lateral_resolution_m"):
+    for name in (
+        "course_length_m",
+        "lane_width_m",
+        "vehicle_speed_mps",
+        "ego_max_speed_mps",
+        "vehicle_length_m",
+        "vehicle_width_m",
+        "step_length_s",
+        "time_limit_s",
+        "lateral_resolution_m",
+    ):
         _positive(name, float(getattr(params, name)))
     n = params.n_vehicles
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)):
-        raise ValueError(f"scenario parameter n_vehicles must be an integer, "
-                         f"got {params.n_vehicles!r}")
+        raise ValueError(
+            f"scenario parameter n_vehicles must be an integer, "
+            f"got {params.n_vehicles!r}"
+        )
     if params.n_vehicles < 0:
-        raise ValueError(f"scenario parameter n_vehicles must be >= 0, "
-                         f"got {params.n_vehicles}")
+        raise ValueError(
+            f"scenario parameter n_vehicles must be >= 0, got {params.n_vehicles}"
+        )
     if params.traffic not in TRAFFIC_MODES:
-        raise ValueError(f"unknown traffic mode {params.traffic!r} "
-                         f"(choose from {', '.join(TRAFFIC_MODES)})")
+        raise ValueError(
+            f"unknown traffic mode {params.traffic!r} "
+            f"(choose from {', '.join(TRAFFIC_MODES)})"
+        )
     if params.ego_start_lane not in range(N_LANES):
-        raise ValueError(f"ego_start_lane must be in 0..{N_LANES - 1}, "
-                         f"got {params.ego_start_lane!r}")
+        raise ValueError(
+            f"ego_start_lane must be in 0..{N_LANES - 1}, got {params.ego_start_lane!r}"
+        )
     if not 0 <= params.ego_start_speed_mps <= params.ego_max_speed_mps:
-        raise ValueError("ego_start_speed_mps must be in [0, ego_max_speed_mps], "
-                         f"got {params.ego_start_speed_mps!r}")
+        raise ValueError(
+            "ego_start_speed_mps must be in [0, ego_max_speed_mps], "
+            f"got {params.ego_start_speed_mps!r}"
+        )
     if params.min_gap_m < 0:
         raise ValueError(f"min_gap_m must be >= 0, got {params.min_gap_m!r}")
     if params.vehicle_width_m >= params.lane_width_m:
-        raise ValueError(f"lane_width_m {params.lane_width_m} must exceed "
-                         f"vehicle_width_m {params.vehicle_width_m}")
+        raise ValueError(
+            f"lane_width_m {params.lane_width_m} must exceed "
+            f"vehicle_width_m {params.vehicle_width_m}"
+        )
     if params.vehicle_speed_mps >= params.ego_max_speed_mps:
-        raise ValueError(f"vehicle_speed_mps {params.vehicle_speed_mps} must be below "
-                         f"ego_max_speed_mps {params.ego_max_speed_mps} "
-                         "(the ego is the faster vehicle)")
+        raise ValueError(
+            f"vehicle_speed_mps {params.vehicle_speed_mps} must be below "
+            f"ego_max_speed_mps {params.ego_max_speed_mps} "
+            "(the ego is the faster vehicle)"
+        )
     if params.course_length_m < 10 * params.vehicle_length_m:
-        raise ValueError(f"course_length_m {params.course_length_m} is shorter than "
-                         f"ten vehicle lengths")
+        raise ValueError(
+            f"course_length_m {params.course_length_m} is shorter than "
+            f"ten vehicle lengths"
+        )
     if params.lateral_resolution_m > params.lane_width_m:
         raise ValueError("lateral_resolution_m must not exceed lane_width_m")
     steps = params.time_limit_s / params.step_length_s
     if abs(steps - round(steps)) > 1e-6:
-        raise ValueError(f"time_limit_s {params.time_limit_s} is not a whole number "
-                         f"of steps of {params.step_length_s} s")
+        raise ValueError(
+            f"time_limit_s {params.time_limit_s} is not a whole number "
+            f"of steps of {params.step_length_s} s"
+        )
     if params.n_vehicles > 0:
         first, last = params.traffic_zone_m
         half = params.vehicle_length_m / 2
-        if (first < params.vehicle_length_m + half
-                or last > params.course_length_m - half):
+        if (
+            first < params.vehicle_length_m + half
+            or last > params.course_length_m - half
+        ):
             raise ValueError(
                 f"traffic zone [{first:g}, {last:g}] m must lie inside the course, "
-                "ahead of the ego's start")
+                "ahead of the ego's start"
+            )
         if params.n_vehicles > params.capacity:
             raise ValueError(
                 f"{params.n_vehicles} vehicles do not fit the traffic zone "
                 f"[{first:g}, {last:g}] m with min_gap_m {params.min_gap_m:g} "
-                f"(at most {params.capacity})")
+                f"(at most {params.capacity})"
+            )
 
 
 # ---------------------------------------------------------------------------
@@ -293,8 +321,9 @@ def place_traffic(params: ScenarioParams, rng: np.random.Generator) -> Traffic:
     x_arr = np.concatenate(xs)
     order = np.lexsort((lane_arr, x_arr))
     ids = tuple(OTHER_ID_FORMAT.format(i) for i in range(n))
-    return Traffic(ids, lane_arr[order], x_arr[order],
-                   np.full(n, float(params.vehicle_speed_mps)))
+    return Traffic(
+        ids, lane_arr[order], x_arr[order], np.full(n, float(params.vehicle_speed_mps))
+    )
 
 
 # ---------------------------------------------------------------------------
@@ -369,11 +398,20 @@ def run_netconvert(nodes: Path, edges: Path, out: Path) -> None:
         # run on copies with bare names, so the header comment names no folder
         shutil.copyfile(nodes, Path(tmp) / nodes.name)
         shutil.copyfile(edges, Path(tmp) / edges.name)
-        cmd = [netconvert_binary(), "--node-files", nodes.name, "--edge-files",
-               edges.name, "--output-file", out.name, "--no-turnarounds", "true",
-               "--no-warnings", "true"]
-        proc = subprocess.run(cmd, capture_output=True, text=True, check=False,
-                              cwd=tmp)
+        cmd = [
+            netconvert_binary(),
+            "--node-files",
+            nodes.name,
+            "--edge-files",
+            edges.name,
+            "--output-file",
+            out.name,
+            "--no-turnarounds",
+            "true",
+            "--no-warnings",
+            "true",
+        ]
+        proc = subprocess.run(cmd, capture_output=True, text=True, check=False, cwd=tmp)
         built = Path(tmp) / out.name
         if proc.returncode != 0 or not built.exists():
             raise RuntimeError(f"netconvert failed: {proc.stderr.strip()[:500]}")
@@ -384,13 +422,16 @@ def default_cache_dir() -> Path:
     """Folder for networks built for non-default geometries."""
     user = os.getuid() if hasattr(os, "getuid") else 0
     root = os.environ.get("BCIRL_CACHE_DIR") or os.path.join(
-        tempfile.gettempdir(), f"bcirl-cache-{user}")
+        tempfile.gettempdir(), f"bcirl-cache-{user}"
+    )
     return Path(root) / "sumo_networks"
 
 
-def network_file(course_length_m: float = DEFAULT_COURSE_LENGTH_M,
-                 lane_width_m: float = DEFAULT_LANE_WIDTH_M,
-                 cache_dir: str | os.PathLike | None = None) -> Path:
+def network_file(
+    course_length_m: float = DEFAULT_COURSE_LENGTH_M,
+    lane_width_m: float = DEFAULT_LANE_WIDTH_M,
+    cache_dir: str | os.PathLike | None = None,
+) -> Path:
     """Locate (or build once) the network of a course length and lane width.
 
     The default geometry is the committed ``data/highway.net.xml``; any other is
@@ -407,8 +448,9 @@ def network_file(course_length_m: float = DEFAULT_COURSE_LENGTH_M,
     """
     _positive("course_length_m", course_length_m)
     _positive("lane_width_m", lane_width_m)
-    if (_f(course_length_m) == _f(DEFAULT_COURSE_LENGTH_M)
-            and _f(lane_width_m) == _f(DEFAULT_LANE_WIDTH_M)):
+    if _f(course_length_m) == _f(DEFAULT_COURSE_LENGTH_M) and _f(lane_width_m) == _f(
+        DEFAULT_LANE_WIDTH_M
+    ):
         return DATA_DIR / "highway.net.xml"
     folder = Path(cache_dir) if cache_dir is not None else default_cache_dir()
     key = hashlib.sha1(
@@ -426,10 +468,12 @@ def strip_comments(xml_text: str) -> str:
     return "\n".join(line.rstrip() for line in text.splitlines() if line.strip())
 
 
-def build_network(out_dir: str | os.PathLike,
-                  course_length_m: float = DEFAULT_COURSE_LENGTH_M,
-                  lane_width_m: float = DEFAULT_LANE_WIDTH_M,
-                  stem: str = "highway") -> Path:
+def build_network(
+    out_dir: str | os.PathLike,
+    course_length_m: float = DEFAULT_COURSE_LENGTH_M,
+    lane_width_m: float = DEFAULT_LANE_WIDTH_M,
+    stem: str = "highway",
+) -> Path:
     """Write ``{stem}.nod.xml``, ``{stem}.edg.xml`` and build ``{stem}.net.xml``.
 
     Args:
@@ -504,8 +548,11 @@ def routes_xml(params: ScenarioParams, traffic: Traffic, ego_type: str = "ego") 
     """
     half = params.vehicle_length_m / 2
     other_type = "other" if params.traffic == "constant" else "other_driver"
-    lines = ['<?xml version="1.0" encoding="UTF-8"?>', "<routes>",
-             f'    <route id="{ROUTE_ID}" edges="{EDGE_ID}"/>']
+    lines = [
+        '<?xml version="1.0" encoding="UTF-8"?>',
+        "<routes>",
+        f'    <route id="{ROUTE_ID}" edges="{EDGE_ID}"/>',
+    ]
     lines.append(
         f'    <vehicle id="{EGO_ID}" type={quoteattr(ego_type)} route="{ROUTE_ID}" '
         f'depart="0.00" departPos="{_f(params.vehicle_length_m)}" '
@@ -513,8 +560,9 @@ def routes_xml(params: ScenarioParams, traffic: Traffic, ego_type: str = "ego") 
         f'departSpeed="{_f(params.ego_start_speed_mps)}" arrivalPos="max" '
         'insertionChecks="none"/>'
     )
-    for vid, lane, x, v in zip(traffic.vehicle_ids, traffic.lane, traffic.x_m,
-                               traffic.speed_mps, strict=True):
+    for vid, lane, x, v in zip(
+        traffic.vehicle_ids, traffic.lane, traffic.x_m, traffic.speed_mps, strict=True
+    ):
         lines.append(
             f'    <vehicle id="{vid}" type="{other_type}" route="{ROUTE_ID}" '
             f'depart="0.00" departPos="{x + half:.3f}" departLane="{int(lane)}" '
@@ -540,16 +588,24 @@ def sumo_options(params: ScenarioParams) -> dict[str, str]:
     }
 
 
-def sumocfg_xml(net: str, vtypes: str, routes: str, params: ScenarioParams,
-                seed: int = 0) -> str:
+def sumocfg_xml(
+    net: str, vtypes: str, routes: str, params: ScenarioParams, seed: int = 0
+) -> str:
     """``.sumocfg`` text pointing at the given files (paths as written)."""
     groups = {
         "input": {"net-file": net, "additional-files": vtypes, "route-files": routes},
         "time": {"step-length": None, "end": None},
-        "processing": {"lateral-resolution": None, "time-to-teleport": None,
-                       "collision.action": None, "collision.mingap-factor": None},
-        "report": {"no-step-log": None, "no-warnings": None,
-                   "duration-log.disable": None},
+        "processing": {
+            "lateral-resolution": None,
+            "time-to-teleport": None,
+            "collision.action": None,
+            "collision.mingap-factor": None,
+        },
+        "report": {
+            "no-step-log": None,
+            "no-warnings": None,
+            "duration-log.disable": None,
+        },
         "random_number": {"seed": str(int(seed))},
     }
     options = sumo_options(params)
@@ -586,9 +642,13 @@ class EpisodeFiles:
     sumo_seed: int
 
 
-def write_episode_files(out_dir: str | os.PathLike, params: ScenarioParams,
-                        seed: int, cache_dir: str | os.PathLike | None = None,
-                        ego_type: str = "ego") -> EpisodeFiles:
+def write_episode_files(
+    out_dir: str | os.PathLike,
+    params: ScenarioParams,
+    seed: int,
+    cache_dir: str | os.PathLike | None = None,
+    ego_type: str = "ego",
+) -> EpisodeFiles:
     """Write the vehicle types, route file and ``.sumocfg`` of one episode.
 
     Args:
@@ -615,16 +675,22 @@ def write_episode_files(out_dir: str | os.PathLike, params: ScenarioParams,
     cfg = folder / "episode.sumocfg"
     _atomic_text(vtypes, vtypes_xml(params))
     _atomic_text(routes, routes_xml(params, traffic, ego_type))
-    _atomic_text(cfg, sumocfg_xml(str(net), vtypes.name, routes.name, params,
-                                  sumo_seed))
+    _atomic_text(
+        cfg, sumocfg_xml(str(net), vtypes.name, routes.name, params, sumo_seed)
+    )
     return EpisodeFiles(cfg, net, vtypes, routes, traffic, sumo_seed)
 
 
 def default_files() -> dict[str, Path]:
     """Paths of the committed scenario files in ``data/``."""
-    names = {"nodes": "highway.nod.xml", "edges": "highway.edg.xml",
-             "net": "highway.net.xml", "vtypes": "highway.vtypes.xml",
-             "routes": "highway.rou.xml", "sumocfg": "highway.sumocfg"}
+    names = {
+        "nodes": "highway.nod.xml",
+        "edges": "highway.edg.xml",
+        "net": "highway.net.xml",
+        "vtypes": "highway.vtypes.xml",
+        "routes": "highway.rou.xml",
+        "sumocfg": "highway.sumocfg",
+    }
     return {key: DATA_DIR / name for key, name in names.items()}
 
 
@@ -640,16 +706,37 @@ def write_default_files(out_dir: str | os.PathLike = DATA_DIR) -> dict[str, Path
     traffic = place_traffic(params, np.random.default_rng(0))
     _atomic_text(folder / "highway.vtypes.xml", vtypes_xml(params))
     _atomic_text(folder / "highway.rou.xml", routes_xml(params, traffic))
-    _atomic_text(folder / "highway.sumocfg",
-                 sumocfg_xml("highway.net.xml", "highway.vtypes.xml",
-                             "highway.rou.xml", params, seed=0))
+    _atomic_text(
+        folder / "highway.sumocfg",
+        sumocfg_xml(
+            "highway.net.xml", "highway.vtypes.xml", "highway.rou.xml", params, seed=0
+        ),
+    )
     return {key: folder / path.name for key, path in default_files().items()}
 
 
 __all__ = [
-    "DATA_DIR", "EGO_ID", "EDGE_ID", "N_LANES", "TRAFFIC_MODES", "EpisodeFiles",
-    "ScenarioParams", "Traffic", "build_network", "default_files", "edges_xml",
-    "network_file", "nodes_xml", "place_traffic", "routes_xml", "run_netconvert",
-    "sumo_binary", "sumo_options", "sumocfg_xml", "validate_params", "vtypes_xml",
-    "write_default_files", "write_episode_files",
+    "DATA_DIR",
+    "EGO_ID",
+    "EDGE_ID",
+    "N_LANES",
+    "TRAFFIC_MODES",
+    "EpisodeFiles",
+    "ScenarioParams",
+    "Traffic",
+    "build_network",
+    "default_files",
+    "edges_xml",
+    "network_file",
+    "nodes_xml",
+    "place_traffic",
+    "routes_xml",
+    "run_netconvert",
+    "sumo_binary",
+    "sumo_options",
+    "sumocfg_xml",
+    "validate_params",
+    "vtypes_xml",
+    "write_default_files",
+    "write_episode_files",
 ]

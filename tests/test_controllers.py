@@ -34,9 +34,16 @@ def _obs(ego_x=0.0, ego_lane=2, ego_speed=25.0, ego_y=None, cars=(), t=0.0):
     cars = [c if len(c) == 4 else (*c, float(ROAD.lane_center(c[1]))) for c in cars]
     x, lane, v, yy = (np.array(col, dtype=float) for col in zip(*cars, strict=True))
     n = len(cars)
-    others = Others(tuple(f"veh{i:03d}" for i in range(n)), x, yy,
-                    lane.astype(np.int64), v, np.zeros(n), np.full(n, 5.0),
-                    np.full(n, 1.8))
+    others = Others(
+        tuple(f"veh{i:03d}" for i in range(n)),
+        x,
+        yy,
+        lane.astype(np.int64),
+        v,
+        np.zeros(n),
+        np.full(n, 5.0),
+        np.full(n, 1.8),
+    )
     return Observation(t, DT, ego, others, ROAD)
 
 
@@ -70,14 +77,17 @@ def test_apply_limits_clips_every_component():
     assert cmd.lateral_speed_mps == -LIMITS.max_lateral_speed_mps
     slow = _obs(ego_speed=0.2)
     assert apply_limits(Command(-50.0, 0.0), slow, LIMITS).acceleration_mps2 == (
-        pytest.approx(-2.0))  # never below zero speed
+        pytest.approx(-2.0)
+    )  # never below zero speed
     with pytest.raises(ValueError, match="non-finite"):
         apply_limits(Command(float("nan"), 0.0), obs, LIMITS)
 
 
 def test_lane_gaps_find_leaders_and_followers():
-    obs = _obs(ego_x=100.0, cars=[(130.0, 2, 20.0), (160.0, 2, 20.0), (90.0, 3, 22.0),
-                                  (300.0, 4, 20.0)])
+    obs = _obs(
+        ego_x=100.0,
+        cars=[(130.0, 2, 20.0), (160.0, 2, 20.0), (90.0, 3, 22.0), (300.0, 4, 20.0)],
+    )
     gaps = lane_gaps(obs)
     assert gaps.ahead_m[2] == pytest.approx(25.0)  # 130 - 2.5 - (100 + 2.5)
     assert gaps.ahead_index[2] == 0
@@ -91,16 +101,18 @@ def test_lane_gaps_find_leaders_and_followers():
 @pytest.mark.parametrize("style", STYLES)
 def test_potential_force_is_the_negative_gradient(style, rng):
     params = POTENTIAL_STYLES[style]
-    cars = [(float(rng.uniform(-40, 60)), int(rng.integers(0, 5)), 20.0)
-            for _ in range(6)]
+    cars = [
+        (float(rng.uniform(-40, 60)), int(rng.integers(0, 5)), 20.0) for _ in range(6)
+    ]
     for _ in range(5):
         y = float(rng.uniform(0.5, 15.5))
         obs = _obs(ego_x=0.0, ego_y=y, cars=cars)
         fx, fy = potential_force(obs, params)
         h = 1e-5
-        gx = (potential_value(obs, params, h, y) - potential_value(obs, params, -h, y))
-        gy = (potential_value(obs, params, 0.0, y + h)
-              - potential_value(obs, params, 0.0, y - h))
+        gx = potential_value(obs, params, h, y) - potential_value(obs, params, -h, y)
+        gy = potential_value(obs, params, 0.0, y + h) - potential_value(
+            obs, params, 0.0, y - h
+        )
         assert fx == pytest.approx(-gx / (2 * h), rel=1e-4, abs=1e-4)
         assert fy == pytest.approx(-gy / (2 * h), rel=1e-4, abs=1e-4)
 
@@ -109,11 +121,17 @@ def test_potential_force_is_the_negative_gradient(style, rng):
 @pytest.mark.parametrize("style", STYLES)
 def test_commands_stay_within_limits_and_are_seeded(family, style, rng):
     observations = [
-        _obs(ego_x=float(rng.uniform(0, 500)), ego_y=float(rng.uniform(1, 15)),
-             ego_speed=float(rng.uniform(0, 30)),
-             cars=[(float(rng.uniform(0, 600)), int(rng.integers(0, 5)), 20.0)
-                   for _ in range(8)])
-        for _ in range(30)]
+        _obs(
+            ego_x=float(rng.uniform(0, 500)),
+            ego_y=float(rng.uniform(1, 15)),
+            ego_speed=float(rng.uniform(0, 30)),
+            cars=[
+                (float(rng.uniform(0, 600)), int(rng.integers(0, 5)), 20.0)
+                for _ in range(8)
+            ],
+        )
+        for _ in range(30)
+    ]
     runs = []
     for seed in (1, 1, 2):
         controller = make_controller(family, style, np.random.default_rng(seed), LIMITS)
@@ -160,8 +178,9 @@ def test_potential_styles_keep_different_distances():
     cars = [(60.0, 2, 20.0), (120.0, 1, 20.0), (150.0, 3, 20.0)]
     closest = {}
     for style in ("aggressive", "evasive"):
-        controller = make_controller("potential", style, np.random.default_rng(3),
-                                     LIMITS)
+        controller = make_controller(
+            "potential", style, np.random.default_rng(3), LIMITS
+        )
         xs, ys, car_xs = _simulate(controller, cars, seconds=25.0)
         assert np.all((ys > 0) & (ys < ROAD.width_m)), "stays on the road"
         car_ys = np.array([ROAD.lane_center(c[1]) for c in cars])

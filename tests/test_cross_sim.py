@@ -31,16 +31,26 @@ def test_accuracy_and_confusion_count_the_mapped_styles():
     test_labels = np.array([0, 1, 1, 2, 1])
     assert transfer_accuracy(test_styles, test_labels, mapping) == pytest.approx(3 / 5)
     table = confusion(test_styles, test_labels, mapping, ("a", "e"))
-    expected = pd.DataFrame([[1, 1, 0], [0, 2, 1]],
-                            index=pd.Index(["a", "e"], name="true_style"),
-                            columns=["c0:a", "c1:e", f"c2:{UNMAPPED}"])
+    expected = pd.DataFrame(
+        [[1, 1, 0], [0, 2, 1]],
+        index=pd.Index(["a", "e"], name="true_style"),
+        columns=["c0:a", "c1:e", f"c2:{UNMAPPED}"],
+    )
     pd.testing.assert_frame_equal(table, expected)
 
 
 #: Potential-field styles, 4 demonstrations per style and simulator, the default
 #: road (300 m, 16 cars at 12 m/s): about 30 s on two cores.
-SMALL = ["--controllers", "potential", "--n-per-style", "4", "--max-iter", "40",
-         "--seed", "0"]
+SMALL = [
+    "--controllers",
+    "potential",
+    "--n-per-style",
+    "4",
+    "--max-iter",
+    "40",
+    "--seed",
+    "0",
+]
 
 
 @pytest.mark.highway
@@ -50,8 +60,12 @@ def test_small_cross_sim_run_reports_both_directions(tmp_path, capsys):
     assert main(["reproduce", "cross-sim", "--out", str(out), *SMALL]) == 0
     summary = json.loads((out / "summary.json").read_text())
     acc = summary["accuracy"]["potential"]
-    for key in ("sumo->highway-env", "highway-env->sumo", "sumo->sumo",
-                "highway-env->highway-env"):
+    for key in (
+        "sumo->highway-env",
+        "highway-env->sumo",
+        "sumo->sumo",
+        "highway-env->highway-env",
+    ):
         assert 0.0 <= acc[key] <= 1.0
     # relaxed thresholds (the full-size targets are 0.9 / 0.85)
     assert summary["purity"]["potential"]["highway-env"] >= 0.75
@@ -65,25 +79,30 @@ def test_small_cross_sim_run_reports_both_directions(tmp_path, capsys):
         counts = pd.read_csv(out / "confusion" / f"{name}.csv", index_col=0)
         assert counts.to_numpy().sum() == 8
         assert list(counts.index) == ["aggressive", "evasive"]
-    assert "## Confusion potential_sumo-to-highway-env" in (
-        out / "report.md").read_text()
+    assert (
+        "## Confusion potential_sumo-to-highway-env" in (out / "report.md").read_text()
+    )
     from bcirl.runs import load_run
 
     run = load_run(out / "runs" / "potential-highway-env")
     assert set(run.outcome.episode_ids) == {
-        f"{s}-{k:04d}" for s in ("aggressive", "evasive") for k in range(4)}
+        f"{s}-{k:04d}" for s in ("aggressive", "evasive") for k in range(4)
+    }
     # a finished result is never overwritten
     assert main(["reproduce", "cross-sim", "--out", str(out), *SMALL]) == 2
     assert json.loads((out / "summary.json").read_text()) == summary
 
 
-@pytest.mark.parametrize("changes, message", [
-    (["--styles", "aggressive"], "at least two styles"),
-    (["--controllers", "neural"], "unknown controller"),
-    (["--n-per-style", "0"], "n-per-style"),
-    (["--lr", "-1"], "learning_rate"),
-    (["--vehicles", "500"], "do not fit"),
-])
+@pytest.mark.parametrize(
+    "changes, message",
+    [
+        (["--styles", "aggressive"], "at least two styles"),
+        (["--controllers", "neural"], "unknown controller"),
+        (["--n-per-style", "0"], "n-per-style"),
+        (["--lr", "-1"], "learning_rate"),
+        (["--vehicles", "500"], "do not fit"),
+    ],
+)
 def test_bad_input_exits_2_and_writes_nothing(changes, message, tmp_path, capsys):
     out = tmp_path / "bad"
     assert main(["reproduce", "cross-sim", "--out", str(out), *changes]) == 2

@@ -198,10 +198,12 @@ def test_rollout_stays_on_grid_and_follows_reward(rng):
 def test_scripted_episodes_are_feasible_and_seeded():
     config = ScriptedConfig(n_cells=20, n_vehicles=5)
     grid = config.grid
-    a = generate_demonstrations(config, {"aggressive": 2, "evasive": 2},
-                                np.random.default_rng(3))
-    b = generate_demonstrations(config, {"aggressive": 2, "evasive": 2},
-                                np.random.default_rng(3))
+    a = generate_demonstrations(
+        config, {"aggressive": 2, "evasive": 2}, np.random.default_rng(3)
+    )
+    b = generate_demonstrations(
+        config, {"aggressive": 2, "evasive": 2}, np.random.default_rng(3)
+    )
     assert [e.style for e in a] == ["aggressive"] * 2 + ["evasive"] * 2
     for ea, eb in zip(a, b, strict=True):
         assert np.array_equal(ea.states, eb.states)

@@ -21,8 +21,7 @@ def test_quick_reproduction_separates_the_two_styles(tmp_path):
     assert summary["purity"] >= 0.85 and summary["ari"] >= 0.5
     assert summary["mean_loglik_bcirl"] - summary["mean_loglik_maxent"] > 1.0
     assert summary["exact_step_share"] == 1.0
-    for name in ("report.md", "summary.json", "clusters.csv", "fit.npz",
-                 "config.json"):
+    for name in ("report.md", "summary.json", "clusters.csv", "fit.npz", "config.json"):
         assert (out / name).is_file(), name
     assert json.loads((out / "summary.json").read_text())["purity"] == summary["purity"]
     assert (out / "figures" / "road_grid.png").is_file()
@@ -39,18 +38,47 @@ def test_quick_reproduction_separates_the_two_styles(tmp_path):
 
 def test_cli_bad_input_writes_nothing(tmp_path, capsys):
     out = tmp_path / "bad"
-    assert main(["reproduce", "driving-grid", "--out", str(out),
-                 "--styles", "aggressive,reckless"]) == 2
+    assert (
+        main(
+            [
+                "reproduce",
+                "driving-grid",
+                "--out",
+                str(out),
+                "--styles",
+                "aggressive,reckless",
+            ]
+        )
+        == 2
+    )
     assert "reckless" in capsys.readouterr().err
     assert not out.exists()
-    assert main(["reproduce", "driving-grid", "--out", str(out),
-                 "--features", "fancy"]) == 2
-    assert main(["reproduce", "driving-grid", "--out", str(out),
-                 "--alphas", "3,x"]) == 2
+    assert (
+        main(["reproduce", "driving-grid", "--out", str(out), "--features", "fancy"])
+        == 2
+    )
+    assert (
+        main(["reproduce", "driving-grid", "--out", str(out), "--alphas", "3,x"]) == 2
+    )
     assert not out.exists()
     out.mkdir()
     (out / "keep.txt").write_text("finished result")
-    assert main(["reproduce", "driving-grid", "--out", str(out),
-                 "--n-per-style", "2", "--max-iter", "2", "--alphas", ""]) == 2
+    assert (
+        main(
+            [
+                "reproduce",
+                "driving-grid",
+                "--out",
+                str(out),
+                "--n-per-style",
+                "2",
+                "--max-iter",
+                "2",
+                "--alphas",
+                "",
+            ]
+        )
+        == 2
+    )
     assert [p.name for p in out.iterdir()] == ["keep.txt"]
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]

@@ -35,11 +35,26 @@ def test_quick_sumo_reproduction(tmp_path):
 
 def test_cli_bad_input_writes_nothing(tmp_path, capsys):
     out = tmp_path / "bad"
-    assert main(["reproduce", "driving-sumo", "--out", str(out),
-                 "--controller", "magic"]) == 2
+    assert (
+        main(["reproduce", "driving-sumo", "--out", str(out), "--controller", "magic"])
+        == 2
+    )
     assert "magic" in capsys.readouterr().err
-    assert main(["reproduce", "driving-sumo", "--out", str(out),
-                 "--styles", "aggressive,sleepy"]) == 2
-    assert main(["reproduce", "driving-sumo", "--out", str(out),
-                 "--course-length", "-5"]) == 2
+    assert (
+        main(
+            [
+                "reproduce",
+                "driving-sumo",
+                "--out",
+                str(out),
+                "--styles",
+                "aggressive,sleepy",
+            ]
+        )
+        == 2
+    )
+    assert (
+        main(["reproduce", "driving-sumo", "--out", str(out), "--course-length", "-5"])
+        == 2
+    )
     assert not out.exists() and not partial_dataset_dir(out).exists()

@@ -41,10 +41,26 @@ def run_sumo(folder: Path) -> tuple[Path, Path, Path]:
     routes.write_text(ROUTES)
     fcd = folder / "demo.fcd.xml"
     subprocess.run(
-        [str(Path(sumo.SUMO_HOME) / "bin" / "sumo"), "-n", str(net), "-r",
-         str(routes), "--fcd-output", str(fcd), "--step-length", "0.5", "--end",
-         "12", "--no-step-log", "true", "--seed", "1"],
-        check=True, capture_output=True, timeout=60,
+        [
+            str(Path(sumo.SUMO_HOME) / "bin" / "sumo"),
+            "-n",
+            str(net),
+            "-r",
+            str(routes),
+            "--fcd-output",
+            str(fcd),
+            "--step-length",
+            "0.5",
+            "--end",
+            "12",
+            "--no-step-log",
+            "true",
+            "--seed",
+            "1",
+        ],
+        check=True,
+        capture_output=True,
+        timeout=60,
     )
     return fcd, routes, net
 
@@ -55,9 +71,26 @@ def test_import_real_sumo_fcd_with_vtype_labels(tmp_path: Path, capsys) -> None:
     assert {"demo_a0", "demo_e0", "car0", "car1"} <= set(raw["vehicle_id"])
 
     out = tmp_path / "ds"
-    assert main(["import", "fcd", str(fcd_path), "--demonstrators", "^demo_",
-                 "--label-from", "vtype", "--vtypes", str(routes), "--net", str(net),
-                 "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "import",
+                "fcd",
+                str(fcd_path),
+                "--demonstrators",
+                "^demo_",
+                "--label-from",
+                "vtype",
+                "--vtypes",
+                str(routes),
+                "--net",
+                str(net),
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     assert "2 episodes" in capsys.readouterr().out
     ds = read_dataset(out)
     assert ds.episode_ids == ("demo_a0", "demo_e0")
@@ -81,8 +114,9 @@ def test_import_real_sumo_fcd_with_vtype_labels(tmp_path: Path, capsys) -> None:
     assert tuple(sizes.loc["car1"]) == (5.0, 1.8)  # SUMO's default type
 
     # road frame: lane k centred at (k + 0.5) * lane width, x = front - length / 2
-    np.testing.assert_allclose(traj["y"], (traj["lane"] + 0.5) * LANE_WIDTH_M,
-                               atol=1e-2)
+    np.testing.assert_allclose(
+        traj["y"], (traj["lane"] + 0.5) * LANE_WIDTH_M, atol=1e-2
+    )
     merged = traj[traj["episode_id"] == "demo_a0"].merge(raw, on=["t", "vehicle_id"])
     pos = merged["x_net"]  # the road starts at x = 0
     np.testing.assert_allclose(merged["x"], pos - merged["length"] / 2, atol=1e-2)
@@ -90,8 +124,22 @@ def test_import_real_sumo_fcd_with_vtype_labels(tmp_path: Path, capsys) -> None:
     assert np.abs(traj["heading"]).max() < 1e-6  # no lane changes on a free road
 
     # exporting the imported episode reproduces SUMO's own FCD numbers
-    assert main(["export", "fcd", str(out), "--out", str(tmp_path / "again.xml"),
-                 "--episode", "demo_a0", "--net", str(net)]) == 0
+    assert (
+        main(
+            [
+                "export",
+                "fcd",
+                str(out),
+                "--out",
+                str(tmp_path / "again.xml"),
+                "--episode",
+                "demo_a0",
+                "--net",
+                str(net),
+            ]
+        )
+        == 0
+    )
     again = read_fcd(tmp_path / "again.xml")
     sumo_rows = raw[raw["t"].isin(set(again["t"]))]
     left = again.sort_values(["t", "vehicle_id"]).reset_index(drop=True)

@@ -27,8 +27,14 @@ SMALL_ARGS = ["--course-length", "400", "--vehicles", "6", "--time-limit", "40"]
 
 
 def _config(**changes) -> batch.GenerateConfig:
-    values = dict(styles=("aggressive", "evasive"), controller="rule", episodes=2,
-                  seed=11, scenario=SMALL, workers=2)
+    values = dict(
+        styles=("aggressive", "evasive"),
+        controller="rule",
+        episodes=2,
+        seed=11,
+        scenario=SMALL,
+        workers=2,
+    )
     values.update(changes)
     return batch.GenerateConfig(**values)
 
@@ -48,14 +54,20 @@ def _same_data(a, b) -> None:
 def test_every_step_of_every_vehicle_is_recorded(local_two_workers):
     ds = read_dataset(local_two_workers.path)
     eps, traj = ds.episodes, ds.trajectories
-    assert list(eps["episode_id"]) == ["aggressive-0000", "aggressive-0001",
-                                       "evasive-0000", "evasive-0001"]
+    assert list(eps["episode_id"]) == [
+        "aggressive-0000",
+        "aggressive-0001",
+        "evasive-0000",
+        "evasive-0001",
+    ]
     assert (eps["status"] == "ok").all()
     assert set(eps["style"]) == {"aggressive", "evasive"}
     assert (eps["controller"] == "rule").all() and (eps["simulator"] == "sumo").all()
     # the styles meet the same traffic: episode k has one seed for every style
-    assert eps.set_index("episode_id")["seed"]["aggressive-0001"] == eps.set_index(
-        "episode_id")["seed"]["evasive-0001"]
+    assert (
+        eps.set_index("episode_id")["seed"]["aggressive-0001"]
+        == eps.set_index("episode_id")["seed"]["evasive-0001"]
+    )
     for _, row in eps.iterrows():
         rows = traj[traj["episode_id"] == row["episode_id"]]
         ego = rows[rows["is_ego"]]
@@ -76,10 +88,13 @@ def test_every_step_of_every_vehicle_is_recorded(local_two_workers):
 def test_same_seed_same_data_whatever_the_workers(local_two_workers, tmp_path):
     one = batch.generate(_config(workers=1), tmp_path / "one").dataset
     _same_data(one, local_two_workers)
-    other_seed = batch.generate(_config(workers=2, seed=12, styles=("aggressive",),
-                                        episodes=1), tmp_path / "s12").dataset
+    other_seed = batch.generate(
+        _config(workers=2, seed=12, styles=("aggressive",), episodes=1),
+        tmp_path / "s12",
+    ).dataset
     assert not other_seed.trajectories["x"].equals(
-        local_two_workers.trajectories["x"].iloc[:len(other_seed.trajectories)])
+        local_two_workers.trajectories["x"].iloc[: len(other_seed.trajectories)]
+    )
 
 
 @pytest.mark.ray
@@ -110,8 +125,10 @@ def test_failed_episodes_are_recorded_and_the_batch_goes_on(tmp_path):
 
 def test_time_limit_ends_an_episode_as_failed_with_its_trajectory(tmp_path):
     scenario = ScenarioParams(course_length_m=400.0, n_vehicles=6, time_limit_s=3.0)
-    ds = batch.generate(_config(styles=("passive",), episodes=1, scenario=scenario,
-                                workers=1), tmp_path / "short").dataset
+    ds = batch.generate(
+        _config(styles=("passive",), episodes=1, scenario=scenario, workers=1),
+        tmp_path / "short",
+    ).dataset
     row = ds.episodes.iloc[0]
     assert row["status"] == "failed"
     assert row["failure_reason"].startswith("time limit: ego at x=")
@@ -120,19 +137,33 @@ def test_time_limit_ends_an_episode_as_failed_with_its_trajectory(tmp_path):
 
 
 def _parts(out: Path) -> list[Path]:
-    return sorted((out / ".parts").glob("ep-*.json")) if (out / ".parts").is_dir() \
-        else []
+    return (
+        sorted((out / ".parts").glob("ep-*.json")) if (out / ".parts").is_dir() else []
+    )
 
 
 def test_resume_after_kill_keeps_finished_episodes_without_duplicates(tmp_path):
     out = tmp_path / "killed"
-    base = ["generate", "--styles", "aggressive,evasive,passive", "--episodes", "4",
-            "--seed", "5", "--no-progress", "--out", str(out)]
+    base = [
+        "generate",
+        "--styles",
+        "aggressive,evasive,passive",
+        "--episodes",
+        "4",
+        "--seed",
+        "5",
+        "--no-progress",
+        "--out",
+        str(out),
+    ]
     args = [*base, "--workers", "1"]
     code = "import sys; from analysis.cli import main; sys.exit(main(sys.argv[1:]))"
-    proc = subprocess.Popen([sys.executable, "-c", code, *args],
-                            start_new_session=True, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        [sys.executable, "-c", code, *args],
+        start_new_session=True,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     try:
         deadline = time.monotonic() + 120
         while len(_parts(out)) < 3 and time.monotonic() < deadline:
@@ -147,24 +178,43 @@ def test_resume_after_kill_keeps_finished_episodes_without_duplicates(tmp_path):
     assert main([*base, "--workers", "2"]) == 0  # resume on other workers
     ds = read_dataset(out)
     assert sorted(ds.episodes["episode_id"]) == sorted(
-        f"{s}-{k:04d}" for s in ("aggressive", "evasive", "passive") for k in range(4))
+        f"{s}-{k:04d}" for s in ("aggressive", "evasive", "passive") for k in range(4)
+    )
     assert not ds.trajectories.duplicated(["episode_id", "t", "vehicle_id"]).any()
     assert not (out / ".parts").exists()
     # the episodes finished before the kill are kept as they were
     for stem in before:
         episode_id = stem.removeprefix("ep-")
         assert episode_id in set(ds.episodes["episode_id"])
-    fresh = batch.generate(batch.GenerateConfig(
-        styles=("aggressive", "evasive", "passive"), episodes=4, seed=5, workers=2),
-        tmp_path / "fresh").dataset
+    fresh = batch.generate(
+        batch.GenerateConfig(
+            styles=("aggressive", "evasive", "passive"), episodes=4, seed=5, workers=2
+        ),
+        tmp_path / "fresh",
+    ).dataset
     _same_data(ds, fresh)
 
 
 def test_generate_cli_writes_a_dataset_and_resumes_a_finished_one(tmp_path, capsys):
     out = tmp_path / "cli"
-    args = ["generate", "--sim", "sumo", "--styles", "passive", "--controller",
-            "potential", "--episodes", "2", "--seed", "3", "--workers", "2",
-            *SMALL_ARGS, "--out", str(out)]
+    args = [
+        "generate",
+        "--sim",
+        "sumo",
+        "--styles",
+        "passive",
+        "--controller",
+        "potential",
+        "--episodes",
+        "2",
+        "--seed",
+        "3",
+        "--workers",
+        "2",
+        *SMALL_ARGS,
+        "--out",
+        str(out),
+    ]
     assert main(args) == 0
     ds = read_dataset(out)
     assert set(ds.episodes["controller"]) == {"potential"}
@@ -177,23 +227,26 @@ def test_generate_cli_writes_a_dataset_and_resumes_a_finished_one(tmp_path, caps
     assert (out / "trajectories.parquet").stat().st_mtime_ns == mtime
 
 
-@pytest.mark.parametrize("changes, message", [
-    (["--styles", "aggressive,reckless"], "unknown style 'reckless'"),
-    (["--styles", ""], "no styles"),
-    (["--controller", "neural"], "unknown controller 'neural'"),
-    (["--controller", "demo_gen.controllers.testing:flaky"], "unknown controller"),
-    (["--sim", "carla"], "unknown simulator 'carla'"),
-    (["--executor", "dask"], "unknown executor"),
-    (["--episodes", "0"], "episodes must be a positive integer"),
-    (["--workers", "-1"], "workers must be a positive integer"),
-    (["--seed", "-4"], "seed must be a non-negative integer"),
-    (["--vehicles", "900"], "do not fit"),
-    (["--lane-width", "1.0"], "must exceed vehicle_width_m"),
-    (["--course-length", "-10"], "course_length_m must be positive"),
-    (["--vehicle-speed", "40"], "must be below ego_max_speed_mps"),
-    (["--traffic", "chaos"], "unknown traffic mode"),
-    (["--episodes", "many"], "invalid int value"),
-])
+@pytest.mark.parametrize(
+    "changes, message",
+    [
+        (["--styles", "aggressive,reckless"], "unknown style 'reckless'"),
+        (["--styles", ""], "no styles"),
+        (["--controller", "neural"], "unknown controller 'neural'"),
+        (["--controller", "demo_gen.controllers.testing:flaky"], "unknown controller"),
+        (["--sim", "carla"], "unknown simulator 'carla'"),
+        (["--executor", "dask"], "unknown executor"),
+        (["--episodes", "0"], "episodes must be a positive integer"),
+        (["--workers", "-1"], "workers must be a positive integer"),
+        (["--seed", "-4"], "seed must be a non-negative integer"),
+        (["--vehicles", "900"], "do not fit"),
+        (["--lane-width", "1.0"], "must exceed vehicle_width_m"),
+        (["--course-length", "-10"], "course_length_m must be positive"),
+        (["--vehicle-speed", "40"], "must be below ego_max_speed_mps"),
+        (["--traffic", "chaos"], "unknown traffic mode"),
+        (["--episodes", "many"], "invalid int value"),
+    ],
+)
 def test_bad_input_exits_2_and_writes_nothing(changes, message, tmp_path, capsys):
     out = tmp_path / "bad"
     assert main(["generate", "--out", str(out), "--no-progress", *changes]) == 2
@@ -205,8 +258,19 @@ def test_bad_input_exits_2_and_writes_nothing(changes, message, tmp_path, capsys
 
 def test_output_holding_another_dataset_is_refused_and_left_alone(tmp_path, capsys):
     out = tmp_path / "taken"
-    base = ["generate", "--styles", "aggressive", "--episodes", "1", "--workers", "1",
-            "--no-progress", *SMALL_ARGS, "--out", str(out)]
+    base = [
+        "generate",
+        "--styles",
+        "aggressive",
+        "--episodes",
+        "1",
+        "--workers",
+        "1",
+        "--no-progress",
+        *SMALL_ARGS,
+        "--out",
+        str(out),
+    ]
     assert main([*base, "--seed", "1"]) == 0
     before = {p.name: p.read_bytes() for p in out.iterdir()}
     capsys.readouterr()
@@ -223,13 +287,18 @@ def test_output_holding_another_dataset_is_refused_and_left_alone(tmp_path, caps
 def test_aggressive_and_evasive_demonstrations_differ_measurably(tmp_path):
     tables = []
     for family in ("rule", "potential"):
-        config = batch.GenerateConfig(styles=("aggressive", "evasive"),
-                                      controller=family, episodes=3, seed=21,
-                                      workers=2)
+        config = batch.GenerateConfig(
+            styles=("aggressive", "evasive"),
+            controller=family,
+            episodes=3,
+            seed=21,
+            workers=2,
+        )
         ds = batch.generate(config, tmp_path / family).dataset
         assert (ds.episodes["status"] == "ok").all()
         m = episode_metrics(ds.trajectories).merge(
-            ds.episodes[["episode_id", "style", "n_collisions"]], on="episode_id")
+            ds.episodes[["episode_id", "style", "n_collisions"]], on="episode_id"
+        )
         m["controller"] = family
         tables.append(m)
     metrics = pd.concat(tables, ignore_index=True)
@@ -241,7 +310,8 @@ def test_aggressive_and_evasive_demonstrations_differ_measurably(tmp_path):
         cut_ins=("n_cut_ins", "sum"),
         min_cut_in_gap_m=("min_cut_in_gap_m", "min"),
         mean_speed_mps=("mean_speed_mps", "mean"),
-        collisions=("n_collisions", "sum"))
+        collisions=("n_collisions", "sum"),
+    )
     print("\n" + summary.round(2).to_string())
     for family in ("rule", "potential"):
         agg, eva = summary.loc[(family, "aggressive")], summary.loc[(family, "evasive")]
@@ -254,10 +324,13 @@ def test_aggressive_and_evasive_demonstrations_differ_measurably(tmp_path):
 
 
 def test_ordinary_sumo_drivers_react_instead_of_keeping_their_speed(tmp_path):
-    scenario = ScenarioParams(course_length_m=400.0, n_vehicles=6, time_limit_s=40.0,
-                              traffic="sumo")
-    ds = batch.generate(_config(styles=("aggressive",), episodes=1, workers=1,
-                                scenario=scenario), tmp_path / "drivers").dataset
+    scenario = ScenarioParams(
+        course_length_m=400.0, n_vehicles=6, time_limit_s=40.0, traffic="sumo"
+    )
+    ds = batch.generate(
+        _config(styles=("aggressive",), episodes=1, workers=1, scenario=scenario),
+        tmp_path / "drivers",
+    ).dataset
     assert (ds.episodes["status"] == "ok").all()
     others = ds.trajectories[~ds.trajectories["is_ego"]]
     # Krauss drivers with imperfection: speeds vary around (below) the desired one
@@ -268,17 +341,27 @@ def test_ordinary_sumo_drivers_react_instead_of_keeping_their_speed(tmp_path):
 def test_collisions_are_counted_from_sumo_once_per_car_hit(tmp_path):
     scenario = ScenarioParams(course_length_m=400.0, n_vehicles=20, time_limit_s=40.0)
     blind = "demo_gen.controllers.testing:straight_ahead"
-    ds = batch.generate(_config(controller=blind, styles=("aggressive",), episodes=2,
-                                workers=1, scenario=scenario), tmp_path / "ram").dataset
+    ds = batch.generate(
+        _config(
+            controller=blind,
+            styles=("aggressive",),
+            episodes=2,
+            workers=1,
+            scenario=scenario,
+        ),
+        tmp_path / "ram",
+    ).dataset
     traj = ds.trajectories
     for _, row in ds.episodes.iterrows():
         rows = traj[traj["episode_id"] == row["episode_id"]]
         ego = rows[rows["is_ego"]].set_index("t")
         assert (ego["lane"] == 2).all()
         others = rows[~rows["is_ego"] & (rows["lane"] == 2)].join(
-            ego[["x"]].rename(columns={"x": "x_ego"}), on="t")
+            ego[["x"]].rename(columns={"x": "x_ego"}), on="t"
+        )
         passed = others.groupby("vehicle_id").apply(
-            lambda g: bool((g["x_ego"] > g["x"]).any()), include_groups=False)
+            lambda g: bool((g["x_ego"] > g["x"]).any()), include_groups=False
+        )
         assert passed.sum() >= 1
         # the blind ego drives through every car of its lane it catches up with
         assert row["n_collisions"] == passed.sum()

@@ -25,17 +25,33 @@ def table(rows: list[dict]) -> pd.DataFrame:
 
 
 def episodes(ids: list[str], status: str = "ok") -> pd.DataFrame:
-    return pd.DataFrame({
-        "episode_id": ids, "style": ["aggressive"] * len(ids), "controller": "rule",
-        "simulator": "sumo", "seed": 0, "status": status, "failure_reason": None,
-        "n_steps": 10, "n_collisions": 0,
-    })
+    return pd.DataFrame(
+        {
+            "episode_id": ids,
+            "style": ["aggressive"] * len(ids),
+            "controller": "rule",
+            "simulator": "sumo",
+            "seed": 0,
+            "status": status,
+            "failure_reason": None,
+            "n_steps": 10,
+            "n_collisions": 0,
+        }
+    )
 
 
 def ego_rows(eid: str, t: np.ndarray, x: np.ndarray, lane: np.ndarray) -> list[dict]:
-    return [{"episode_id": eid, "t": float(ti), "vehicle_id": "ego", "is_ego": True,
-             "x": float(xi), "lane": int(li)}
-            for ti, xi, li in zip(t, x, lane, strict=True)]
+    return [
+        {
+            "episode_id": eid,
+            "t": float(ti),
+            "vehicle_id": "ego",
+            "is_ego": True,
+            "x": float(xi),
+            "lane": int(li),
+        }
+        for ti, xi, li in zip(t, x, lane, strict=True)
+    ]
 
 
 def dataset(rows: list[dict], ids: list[str], status: str = "ok") -> SimpleNamespace:
@@ -50,8 +66,16 @@ def test_exact_mapping_at_l_over_vmax():
     rows = ego_rows("e0", t, x, lane)
     # a slow car in lane 2 that only appears at t = 1 s
     for ti in t[t >= 1.0]:
-        rows.append({"episode_id": "e0", "t": float(ti), "vehicle_id": "car",
-                     "is_ego": False, "x": 150.0 + 10.0 * (ti - 1.0), "lane": 2})
+        rows.append(
+            {
+                "episode_id": "e0",
+                "t": float(ti),
+                "vehicle_id": "car",
+                "is_ego": False,
+                "x": 150.0 + 10.0 * (ti - 1.0),
+                "lane": 2,
+            }
+        )
     g = grid_dataset(dataset(rows, ["e0"]))
     assert g.grid.dt_s == pytest.approx(0.2)
     assert g.grid.cell_length_m == 5.0 and g.grid.x0_m == pytest.approx(97.5)
@@ -93,8 +117,12 @@ def test_inexact_steps_follow_the_rule_and_are_counted():
     check_demonstrations(g.batch, g.demos)
     # a path that catches up: two-cell skip, then standing still
     _, p_col, _, exact = grid_path(np.zeros(5, int), np.array([0, 2, 2, 2, 2]), 19)
-    assert p_col.tolist() == [0, 1, 2, 2, 2] and exact.tolist() == [False, False, True,
-                                                                  True]
+    assert p_col.tolist() == [0, 1, 2, 2, 2] and exact.tolist() == [
+        False,
+        False,
+        True,
+        True,
+    ]
     # backwards motion maps to brake
     _, p_col, actions, _ = grid_path(np.zeros(3, int), np.array([3, 2, 2]), 19)
     assert p_col.tolist() == [3, 3, 3] and actions.tolist() == [1, 1]
@@ -116,17 +144,40 @@ def straight(eid: str, n: int = 10) -> list[dict]:
         (lambda: dataset(straight("e0"), ["e0"], status="failed"), "no demonstrations"),
         (lambda: dataset([], ["e0"]), "no demonstrations"),
         (lambda: dataset(straight("e0", 1), ["e0"]), "shorter than 2 steps"),
-        (lambda: dataset(straight("e0")[:1] + straight("e1"), ["e0", "e1"]),
-         "shorter than 2 steps"),
-        (lambda: dataset([{**r, "x": np.nan} if i == 3 else r
-                          for i, r in enumerate(straight("e0"))], ["e0"]),
-         "NaN positions"),
-        (lambda: dataset([{**r, "lane": 5} if i == 3 else r
-                          for i, r in enumerate(straight("e0"))], ["e0"]),
-         "outside the road"),
-        (lambda: dataset([{**r, "lane": -1} if i == 3 else r
-                          for i, r in enumerate(straight("e0"))], ["e0"]),
-         "outside the road"),
+        (
+            lambda: dataset(straight("e0")[:1] + straight("e1"), ["e0", "e1"]),
+            "shorter than 2 steps",
+        ),
+        (
+            lambda: dataset(
+                [
+                    {**r, "x": np.nan} if i == 3 else r
+                    for i, r in enumerate(straight("e0"))
+                ],
+                ["e0"],
+            ),
+            "NaN positions",
+        ),
+        (
+            lambda: dataset(
+                [
+                    {**r, "lane": 5} if i == 3 else r
+                    for i, r in enumerate(straight("e0"))
+                ],
+                ["e0"],
+            ),
+            "outside the road",
+        ),
+        (
+            lambda: dataset(
+                [
+                    {**r, "lane": -1} if i == 3 else r
+                    for i, r in enumerate(straight("e0"))
+                ],
+                ["e0"],
+            ),
+            "outside the road",
+        ),
     ],
 )
 def test_bad_input_is_a_one_line_value_error(make, message):
@@ -143,8 +194,16 @@ def test_bad_input_other():
     with pytest.raises(ValueError, match="lane"):
         grid_dataset(data)
     # a NaN in another vehicle's row is bad input too
-    rows = straight("e0") + [{"episode_id": "e0", "t": 0.0, "vehicle_id": "c",
-                              "is_ego": False, "x": np.nan, "lane": 0}]
+    rows = straight("e0") + [
+        {
+            "episode_id": "e0",
+            "t": 0.0,
+            "vehicle_id": "c",
+            "is_ego": False,
+            "x": np.nan,
+            "lane": 0,
+        }
+    ]
     with pytest.raises(ValueError, match="NaN positions"):
         grid_dataset(dataset(rows, ["e0"]))
 
@@ -161,7 +220,8 @@ def test_round_trip_grid_to_continuous_and_back(tmp_path, feature_set):
     """Scripted grid demos -> dataset folder (cell centres) -> the same cells."""
     config = ScriptedConfig(n_cells=25, n_vehicles=6)
     demos = generate_demonstrations(
-        config, {"aggressive": 3, "evasive": 3, "passive": 2}, np.random.default_rng(5))
+        config, {"aggressive": 3, "evasive": 3, "passive": 2}, np.random.default_rng(5)
+    )
     traj, eps = episodes_to_tables(config, demos, seed=5)
     written = write_dataset(tmp_path / "ds", traj, eps, make_manifest({"k": 1}, {}))
     data = read_dataset(written.path)

@@ -28,8 +28,15 @@ SMALL_ARGS = ["--course-length", "300", "--vehicles", "4", "--time-limit", "30"]
 
 
 def _config(**changes) -> batch.GenerateConfig:
-    values = dict(sim="highway-env", styles=("aggressive", "evasive"),
-                  controller="rule", episodes=2, seed=5, scenario=SMALL, workers=2)
+    values = dict(
+        sim="highway-env",
+        styles=("aggressive", "evasive"),
+        controller="rule",
+        episodes=2,
+        seed=5,
+        scenario=SMALL,
+        workers=2,
+    )
     values.update(changes)
     return batch.GenerateConfig(**values)
 
@@ -57,8 +64,9 @@ def test_rule_dataset_is_valid_and_records_every_vehicle(two_workers):
         ego = rows[rows["is_ego"]]
         assert len(ego) == row["n_steps"]
         # one sample per policy step, at SUMO's step length
-        np.testing.assert_allclose(np.diff(ego["t"].to_numpy()), SMALL.step_length_s,
-                                   atol=1e-9)
+        np.testing.assert_allclose(
+            np.diff(ego["t"].to_numpy()), SMALL.step_length_s, atol=1e-9
+        )
         # the ego arrives: its last recorded front is within one step of the end
         last = ego.iloc[-1]
         front = last["x"] + last["length"] / 2
@@ -78,10 +86,12 @@ def test_traffic_is_placed_as_in_sumo_and_keeps_speed_and_lane(two_workers):
     seed = int(ds.episodes["seed"].iloc[0])
     traffic = place_traffic(SMALL, np.random.default_rng(seed))
     traj = ds.trajectories
-    rows = traj[(traj["episode_id"] == ds.episodes["episode_id"].iloc[0])
-                & ~traj["is_ego"]]
-    start = rows[rows["t"] == 0.0].set_index("vehicle_id").loc[
-        list(traffic.vehicle_ids)]
+    rows = traj[
+        (traj["episode_id"] == ds.episodes["episode_id"].iloc[0]) & ~traj["is_ego"]
+    ]
+    start = (
+        rows[rows["t"] == 0.0].set_index("vehicle_id").loc[list(traffic.vehicle_ids)]
+    )
     np.testing.assert_allclose(start["x"], traffic.x_m, atol=1e-9)
     np.testing.assert_array_equal(start["lane"], traffic.lane)
     np.testing.assert_allclose(start["y"], (traffic.lane + 0.5) * SMALL.lane_width_m)
@@ -104,9 +114,14 @@ def test_ray_executor_gives_the_same_data(two_workers, tmp_path):
 
 
 def test_potential_controllers_of_every_style_give_valid_episodes(tmp_path):
-    ds = batch.generate(_config(controller="potential",
-                                styles=("aggressive", "evasive", "passive"),
-                                episodes=1), tmp_path / "pot").dataset
+    ds = batch.generate(
+        _config(
+            controller="potential",
+            styles=("aggressive", "evasive", "passive"),
+            episodes=1,
+        ),
+        tmp_path / "pot",
+    ).dataset
     assert list(ds.episodes["style"]) == ["aggressive", "evasive", "passive"]
     assert (ds.episodes["status"] == "ok").all()
     assert (ds.episodes["controller"] == "potential").all()
@@ -151,8 +166,12 @@ def test_lateral_command_moves_the_ego_to_the_left_with_positive_y(direction):
 
 def test_coordinate_conversion_flips_y_lane_and_heading():
     x, y, heading, lane = hb.to_road_frame(
-        np.array([10.0, 20.0]), np.array([0.5 * 3.2, 4.5 * 3.2]),
-        np.array([0.1, -0.2]), np.array([0, 4]), 3.2)
+        np.array([10.0, 20.0]),
+        np.array([0.5 * 3.2, 4.5 * 3.2]),
+        np.array([0.1, -0.2]),
+        np.array([0, 4]),
+        3.2,
+    )
     np.testing.assert_allclose(x, [10.0, 20.0])
     np.testing.assert_allclose(y, [4.5 * 3.2, 0.5 * 3.2])  # leftmost lane: top y
     np.testing.assert_array_equal(lane, [4, 0])
@@ -161,25 +180,37 @@ def test_coordinate_conversion_flips_y_lane_and_heading():
 
 def test_collisions_come_from_highway_env_crash_detection():
     # the ego drives straight, at 25 m/s, into the slower car ahead in its lane
-    params = ScenarioParams(course_length_m=300.0, n_vehicles=1, time_limit_s=30.0,
-                            traffic_start_m=60.0, traffic_end_m=60.0)
+    params = ScenarioParams(
+        course_length_m=300.0,
+        n_vehicles=1,
+        time_limit_s=30.0,
+        traffic_start_m=60.0,
+        traffic_end_m=60.0,
+    )
     traffic = place_traffic(params, np.random.default_rng(2))
     lane = int(traffic.lane[0])
-    params = ScenarioParams(course_length_m=300.0, n_vehicles=1, time_limit_s=30.0,
-                            traffic_start_m=60.0, traffic_end_m=60.0,
-                            ego_start_lane=lane)
+    params = ScenarioParams(
+        course_length_m=300.0,
+        n_vehicles=1,
+        time_limit_s=30.0,
+        traffic_start_m=60.0,
+        traffic_end_m=60.0,
+        ego_start_lane=lane,
+    )
     result = hb.run_episode(params, _Drift(0.0, 0.0), seed=2)
     assert result.n_collisions == 1  # one contact event, they pass through
     assert result.reached_goal
 
 
 def test_idm_traffic_option_reacts(tmp_path):
-    params = ScenarioParams(course_length_m=300.0, n_vehicles=8, time_limit_s=30.0,
-                            traffic="sumo")
+    params = ScenarioParams(
+        course_length_m=300.0, n_vehicles=8, time_limit_s=30.0, traffic="sumo"
+    )
     from demo_gen.controllers import make_controller
 
-    ctrl = make_controller("rule", "aggressive", np.random.default_rng(0),
-                           hb.limits_for(params))
+    ctrl = make_controller(
+        "rule", "aggressive", np.random.default_rng(0), hb.limits_for(params)
+    )
     result = hb.run_episode(params, ctrl, seed=3)
     c = result.columns
     others = ~c["is_ego"]
@@ -190,8 +221,9 @@ def test_idm_traffic_option_reacts(tmp_path):
 def test_rendered_frame_is_an_rgb_image(tmp_path):
     from demo_gen.controllers import make_controller
 
-    ctrl = make_controller("rule", "evasive", np.random.default_rng(0),
-                           hb.limits_for(SMALL))
+    ctrl = make_controller(
+        "rule", "evasive", np.random.default_rng(0), hb.limits_for(SMALL)
+    )
     frame = hb.render_frame(SMALL, ctrl, seed=1, at_s=2.0)
     assert frame.ndim == 3 and frame.shape[2] == 3 and frame.dtype == np.uint8
     assert frame.std() > 5  # road, markings and cars, not a blank surface
@@ -202,8 +234,9 @@ def test_rendered_frame_is_an_rgb_image(tmp_path):
 
 
 def test_failed_episodes_are_recorded_and_the_batch_goes_on(tmp_path):
-    ds = batch.generate(_config(controller="demo_gen.controllers.testing:flaky"),
-                        tmp_path / "flaky").dataset
+    ds = batch.generate(
+        _config(controller="demo_gen.controllers.testing:flaky"), tmp_path / "flaky"
+    ).dataset
     eps = ds.episodes.set_index("episode_id")
     assert (eps.loc[["evasive-0000", "evasive-0001"], "status"] == "failed").all()
     assert eps.loc["evasive-0000", "failure_reason"].startswith("InjectedFault")
@@ -214,8 +247,9 @@ def test_failed_episodes_are_recorded_and_the_batch_goes_on(tmp_path):
 
 def test_time_limit_ends_an_episode_as_failed_with_its_trajectory(tmp_path):
     short = ScenarioParams(course_length_m=300.0, n_vehicles=4, time_limit_s=3.0)
-    ds = batch.generate(_config(scenario=short, episodes=1, styles=("passive",)),
-                        tmp_path / "short").dataset
+    ds = batch.generate(
+        _config(scenario=short, episodes=1, styles=("passive",)), tmp_path / "short"
+    ).dataset
     row = ds.episodes.iloc[0]
     assert row["status"] == "failed" and row["failure_reason"].startswith("time limit")
     assert row["n_steps"] == 31
@@ -228,12 +262,34 @@ def _parts(out: Path) -> list[Path]:
 
 def test_resume_after_kill_keeps_finished_episodes_without_duplicates(tmp_path):
     out = tmp_path / "killed"
-    args = [sys.executable, "-m", "analysis.cli", "generate", "--sim", "highway-env",
-            "--styles", "aggressive,evasive", "--episodes", "6", "--seed", "5",
-            "--workers", "1", "--no-progress", "--out", str(out), *SMALL_ARGS]
+    args = [
+        sys.executable,
+        "-m",
+        "analysis.cli",
+        "generate",
+        "--sim",
+        "highway-env",
+        "--styles",
+        "aggressive,evasive",
+        "--episodes",
+        "6",
+        "--seed",
+        "5",
+        "--workers",
+        "1",
+        "--no-progress",
+        "--out",
+        str(out),
+        *SMALL_ARGS,
+    ]
     env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]))
-    proc = subprocess.Popen(args, env=env, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL, start_new_session=True)
+    proc = subprocess.Popen(
+        args,
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
     deadline = time.monotonic() + 60
     try:
         while len(_parts(out)) < 2 and time.monotonic() < deadline:
@@ -253,17 +309,29 @@ def test_resume_after_kill_keeps_finished_episodes_without_duplicates(tmp_path):
     _same_data(summary.dataset, fresh)
 
 
-@pytest.mark.parametrize("changes, message", [
-    (["--styles", "aggressive,reckless"], "unknown style"),
-    (["--controller", "neural"], "unknown controller"),
-    (["--episodes", "0"], "episodes"),
-    (["--lane-width", "1.0"], "lane_width_m"),
-    (["--sim", "carla"], "unknown simulator"),
-])
+@pytest.mark.parametrize(
+    "changes, message",
+    [
+        (["--styles", "aggressive,reckless"], "unknown style"),
+        (["--controller", "neural"], "unknown controller"),
+        (["--episodes", "0"], "episodes"),
+        (["--lane-width", "1.0"], "lane_width_m"),
+        (["--sim", "carla"], "unknown simulator"),
+    ],
+)
 def test_bad_input_exits_2_and_writes_nothing(changes, message, tmp_path, capsys):
     out = tmp_path / "bad"
-    args = ["generate", "--sim", "highway-env", "--episodes", "1", "--no-progress",
-            "--out", str(out), *SMALL_ARGS]
+    args = [
+        "generate",
+        "--sim",
+        "highway-env",
+        "--episodes",
+        "1",
+        "--no-progress",
+        "--out",
+        str(out),
+        *SMALL_ARGS,
+    ]
     # later options win in argparse
     assert main([*args, *changes]) == 2
     assert message in capsys.readouterr().err
@@ -272,9 +340,26 @@ def test_bad_input_exits_2_and_writes_nothing(changes, message, tmp_path, capsys
 
 def test_cli_generates_highway_env_dataset(tmp_path, capsys):
     out = tmp_path / "cli"
-    assert main(["generate", "--sim", "highway-env", "--styles", "passive",
-                 "--episodes", "1", "--seed", "2", "--no-progress", "--out", str(out),
-                 *SMALL_ARGS]) == 0
+    assert (
+        main(
+            [
+                "generate",
+                "--sim",
+                "highway-env",
+                "--styles",
+                "passive",
+                "--episodes",
+                "1",
+                "--seed",
+                "2",
+                "--no-progress",
+                "--out",
+                str(out),
+                *SMALL_ARGS,
+            ]
+        )
+        == 0
+    )
     ds = read_dataset(out)
     assert ds.episodes["simulator"].tolist() == ["highway-env"]
     assert "1 episodes" in capsys.readouterr().out

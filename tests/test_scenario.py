@@ -19,7 +19,8 @@ def test_committed_sources_are_what_the_api_writes():
     assert files["edges"].read_text() == sc.edges_xml(params.lane_width_m)
     assert files["vtypes"].read_text() == sc.vtypes_xml(params)
     assert files["sumocfg"].read_text() == sc.sumocfg_xml(
-        "highway.net.xml", "highway.vtypes.xml", "highway.rou.xml", params, seed=0)
+        "highway.net.xml", "highway.vtypes.xml", "highway.rou.xml", params, seed=0
+    )
 
 
 @pytest.mark.sumo
@@ -28,14 +29,16 @@ def test_committed_network_matches_its_sources_when_rebuilt(tmp_path):
     rebuilt = tmp_path / "highway.net.xml"
     sc.run_netconvert(files["nodes"], files["edges"], rebuilt)
     assert sc.strip_comments(rebuilt.read_text()) == sc.strip_comments(
-        files["net"].read_text())
+        files["net"].read_text()
+    )
 
 
 @pytest.mark.sumo
 def test_network_geometry_follows_the_conventions(tmp_path):
     params = ScenarioParams(course_length_m=400.0, lane_width_m=3.5, n_vehicles=3)
-    path = sc.network_file(params.course_length_m, params.lane_width_m,
-                           cache_dir=tmp_path)
+    path = sc.network_file(
+        params.course_length_m, params.lane_width_m, cache_dir=tmp_path
+    )
     assert path.parent == tmp_path
     net = sumolib.net.readNet(str(path))
     edge = net.getEdge(sc.EDGE_ID)
@@ -55,8 +58,12 @@ def test_network_geometry_follows_the_conventions(tmp_path):
 @pytest.mark.sumo
 def test_sumo_opens_the_committed_configuration_as_it_is():
     cfg = sc.default_files()["sumocfg"]
-    proc = subprocess.run([sc.sumo_binary(), "-c", str(cfg), "--end", "5"],
-                          capture_output=True, text=True, check=False)
+    proc = subprocess.run(
+        [sc.sumo_binary(), "-c", str(cfg), "--end", "5"],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
     assert proc.returncode == 0, proc.stderr
 
 
@@ -65,12 +72,26 @@ def test_episode_files_run_in_bare_sumo(tmp_path):
     params = ScenarioParams(n_vehicles=8)
     files = sc.write_episode_files(tmp_path, params, seed=3)
     fcd = tmp_path / "fcd.xml"
-    proc = subprocess.run([sc.sumo_binary(), "-c", str(files.sumocfg), "--end", "1",
-                           "--fcd-output", str(fcd)], capture_output=True, text=True,
-                          check=False)
+    proc = subprocess.run(
+        [
+            sc.sumo_binary(),
+            "-c",
+            str(files.sumocfg),
+            "--end",
+            "1",
+            "--fcd-output",
+            str(fcd),
+        ],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
     assert proc.returncode == 0, proc.stderr
-    ids = {v.id for step in sumolib.xml.parse(str(fcd), "timestep")
-           for v in (step.vehicle or [])}
+    ids = {
+        v.id
+        for step in sumolib.xml.parse(str(fcd), "timestep")
+        for v in (step.vehicle or [])
+    }
     assert ids == {sc.EGO_ID, *files.traffic.vehicle_ids}
 
 
@@ -111,25 +132,34 @@ def test_traffic_placement_depends_only_on_the_seed():
 
 def test_defaults_are_the_documented_ones():
     p = ScenarioParams()
-    assert (p.course_length_m, p.lane_width_m, p.n_vehicles, p.vehicle_speed_mps,
-            p.step_length_s, p.vehicle_length_m) == (1000.0, 3.2, 15, 20.0, 0.1, 5.0)
+    assert (
+        p.course_length_m,
+        p.lane_width_m,
+        p.n_vehicles,
+        p.vehicle_speed_mps,
+        p.step_length_s,
+        p.vehicle_length_m,
+    ) == (1000.0, 3.2, 15, 20.0, 0.1, 5.0)
     assert p.traffic_zone_m == pytest.approx((40.0, 1000.0 / 3))
     assert ScenarioParams.from_dict(p.to_dict()) == p
 
 
-@pytest.mark.parametrize("changes, message", [
-    ({"course_length_m": -5.0}, "course_length_m must be positive"),
-    ({"lane_width_m": 0.0}, "lane_width_m must be positive"),
-    ({"lane_width_m": 1.5}, "must exceed vehicle_width_m"),
-    ({"n_vehicles": -1}, "n_vehicles must be >= 0"),
-    ({"n_vehicles": 1000}, "do not fit"),
-    ({"vehicle_speed_mps": 35.0}, "must be below ego_max_speed_mps"),
-    ({"vehicle_speed_mps": float("nan")}, "must be positive"),
-    ({"traffic": "chaos"}, "unknown traffic mode"),
-    ({"ego_start_lane": 5}, "ego_start_lane"),
-    ({"time_limit_s": 10.05}, "whole number of steps"),
-    ({"traffic_end_m": 2000.0}, "inside the course"),
-])
+@pytest.mark.parametrize(
+    "changes, message",
+    [
+        ({"course_length_m": -5.0}, "course_length_m must be positive"),
+        ({"lane_width_m": 0.0}, "lane_width_m must be positive"),
+        ({"lane_width_m": 1.5}, "must exceed vehicle_width_m"),
+        ({"n_vehicles": -1}, "n_vehicles must be >= 0"),
+        ({"n_vehicles": 1000}, "do not fit"),
+        ({"vehicle_speed_mps": 35.0}, "must be below ego_max_speed_mps"),
+        ({"vehicle_speed_mps": float("nan")}, "must be positive"),
+        ({"traffic": "chaos"}, "unknown traffic mode"),
+        ({"ego_start_lane": 5}, "ego_start_lane"),
+        ({"time_limit_s": 10.05}, "whole number of steps"),
+        ({"traffic_end_m": 2000.0}, "inside the course"),
+    ],
+)
 def test_impossible_parameters_are_rejected(changes, message):
     with pytest.raises(ValueError, match=message):
         ScenarioParams(**changes)

@@ -92,9 +92,11 @@ class CrossSimConfig:
         """The scenario parameters of both simulators (``ValueError`` if bad)."""
         from sumo_scenarios import ScenarioParams
 
-        return ScenarioParams(course_length_m=float(self.course_length_m),
-                              n_vehicles=int(self.n_vehicles),
-                              vehicle_speed_mps=float(self.vehicle_speed_mps))
+        return ScenarioParams(
+            course_length_m=float(self.course_length_m),
+            n_vehicles=int(self.n_vehicles),
+            vehicle_speed_mps=float(self.vehicle_speed_mps),
+        )
 
     def validate(self) -> None:
         """Raise ``ValueError`` naming the first impossible setting."""
@@ -105,16 +107,20 @@ class CrossSimConfig:
             raise ValueError("cross-sim needs at least two styles")
         for style in self.styles:
             if style not in STYLES:
-                raise ValueError(f"unknown style {style!r} "
-                                 f"(choose from {', '.join(STYLES)})")
+                raise ValueError(
+                    f"unknown style {style!r} (choose from {', '.join(STYLES)})"
+                )
         if not self.controllers:
             raise ValueError("no controllers given")
         for name in self.controllers:
             if name not in CONTROLLERS:
-                raise ValueError(f"unknown controller {name!r} "
-                                 f"(choose from {', '.join(sorted(CONTROLLERS))})")
+                raise ValueError(
+                    f"unknown controller {name!r} "
+                    f"(choose from {', '.join(sorted(CONTROLLERS))})"
+                )
         if len(set(self.styles)) != len(self.styles) or len(
-                set(self.controllers)) != len(self.controllers):
+            set(self.controllers)
+        ) != len(self.controllers):
             raise ValueError("each style and controller may be named once")
         if self.features not in FEATURE_SETS:
             raise ValueError(f"unknown feature set {self.features!r}")
@@ -134,21 +140,41 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     d = CrossSimConfig()
     parser.add_argument("--out", default=d.out, help="results folder (new or empty)")
     parser.add_argument("--seed", type=int, default=d.seed, help="random seed")
-    parser.add_argument("--styles", default=",".join(d.styles),
-                        help="comma-separated styles (aggressive,evasive[,passive])")
-    parser.add_argument("--controllers", default=",".join(d.controllers),
-                        help="comma-separated controller families (rule,potential)")
-    parser.add_argument("--n-per-style", type=int, default=d.n_per_style,
-                        help="demonstrations per style and simulator")
-    parser.add_argument("--course-length", type=float, default=d.course_length_m,
-                        help="course length of both simulators [m]")
-    parser.add_argument("--vehicles", type=int, default=d.n_vehicles,
-                        help="other vehicles per episode")
-    parser.add_argument("--vehicle-speed", type=float, default=d.vehicle_speed_mps,
-                        help="speed of the other vehicles [m/s]")
+    parser.add_argument(
+        "--styles",
+        default=",".join(d.styles),
+        help="comma-separated styles (aggressive,evasive[,passive])",
+    )
+    parser.add_argument(
+        "--controllers",
+        default=",".join(d.controllers),
+        help="comma-separated controller families (rule,potential)",
+    )
+    parser.add_argument(
+        "--n-per-style",
+        type=int,
+        default=d.n_per_style,
+        help="demonstrations per style and simulator",
+    )
+    parser.add_argument(
+        "--course-length",
+        type=float,
+        default=d.course_length_m,
+        help="course length of both simulators [m]",
+    )
+    parser.add_argument(
+        "--vehicles", type=int, default=d.n_vehicles, help="other vehicles per episode"
+    )
+    parser.add_argument(
+        "--vehicle-speed",
+        type=float,
+        default=d.vehicle_speed_mps,
+        help="speed of the other vehicles [m/s]",
+    )
     add_fit_arguments(parser, d)
-    parser.add_argument("--workers", type=int, default=d.workers,
-                        help="generation worker processes")
+    parser.add_argument(
+        "--workers", type=int, default=d.workers, help="generation worker processes"
+    )
 
 
 def _names(text: str) -> tuple[str, ...]:
@@ -158,12 +184,21 @@ def _names(text: str) -> tuple[str, ...]:
 def config_from_args(args: argparse.Namespace) -> CrossSimConfig:
     """The resolved config of the parsed arguments (validated)."""
     config = CrossSimConfig(
-        out=args.out, seed=args.seed, styles=_names(args.styles),
-        controllers=_names(args.controllers), n_per_style=args.n_per_style,
-        course_length_m=args.course_length, n_vehicles=args.vehicles,
-        vehicle_speed_mps=args.vehicle_speed, features=args.features,
-        alpha=args.alpha, learning_rate=args.lr, prior_scale=args.prior_scale,
-        max_iter=args.max_iter, workers=args.workers)
+        out=args.out,
+        seed=args.seed,
+        styles=_names(args.styles),
+        controllers=_names(args.controllers),
+        n_per_style=args.n_per_style,
+        course_length_m=args.course_length,
+        n_vehicles=args.vehicles,
+        vehicle_speed_mps=args.vehicle_speed,
+        features=args.features,
+        alpha=args.alpha,
+        learning_rate=args.lr,
+        prior_scale=args.prior_scale,
+        max_iter=args.max_iter,
+        workers=args.workers,
+    )
     config.validate()
     return config
 
@@ -171,8 +206,11 @@ def config_from_args(args: argparse.Namespace) -> CrossSimConfig:
 def run(args: argparse.Namespace) -> int:
     """Handler of ``bcirl reproduce cross-sim``; prints the accuracy table."""
     summary = run_experiment(config_from_args(args))
-    print(json.dumps({"accuracy": summary["accuracy"], "purity": summary["purity"]},
-                     indent=1))
+    print(
+        json.dumps(
+            {"accuracy": summary["accuracy"], "purity": summary["purity"]}, indent=1
+        )
+    )
     return 0
 
 
@@ -180,8 +218,9 @@ def run(args: argparse.Namespace) -> int:
 # The computation (pure functions over labels)
 
 
-def cluster_styles(train_styles: list[str], train_labels: np.ndarray,
-                   n_clusters: int) -> list[str]:
+def cluster_styles(
+    train_styles: list[str], train_labels: np.ndarray, n_clusters: int
+) -> list[str]:
     """Majority style of each cluster's train demonstrations.
 
     Ties go to the style first in sorted order; a cluster without train
@@ -195,8 +234,10 @@ def cluster_styles(train_styles: list[str], train_labels: np.ndarray,
     Returns:
         ``m`` style names.
     """
-    table = pd.crosstab(pd.Series(np.asarray(train_labels), name="cluster"),
-                        pd.Series(list(train_styles), name="style"))
+    table = pd.crosstab(
+        pd.Series(np.asarray(train_labels), name="cluster"),
+        pd.Series(list(train_styles), name="style"),
+    )
     out = []
     for j in range(n_clusters):
         if j not in table.index or table.loc[j].sum() == 0:
@@ -207,19 +248,28 @@ def cluster_styles(train_styles: list[str], train_labels: np.ndarray,
     return out
 
 
-def transfer_accuracy(test_styles: list[str], test_labels: np.ndarray,
-                      mapping: list[str]) -> float:
+def transfer_accuracy(
+    test_styles: list[str], test_labels: np.ndarray, mapping: list[str]
+) -> float:
     """Share of test demonstrations whose cluster maps to their own style."""
     predicted = np.asarray([mapping[int(j)] for j in test_labels], dtype=object)
     return float(np.mean(predicted == np.asarray(test_styles, dtype=object)))
 
 
-def confusion(test_styles: list[str], test_labels: np.ndarray, mapping: list[str],
-              styles: tuple[str, ...]) -> pd.DataFrame:
+def confusion(
+    test_styles: list[str],
+    test_labels: np.ndarray,
+    mapping: list[str],
+    styles: tuple[str, ...],
+) -> pd.DataFrame:
     """Counts of true style (rows) x predicted cluster (columns ``c<j>:<style>``)."""
     columns = [f"c{j}:{s}" for j, s in enumerate(mapping)]
-    table = pd.DataFrame(0, index=pd.Index(list(styles), name="true_style"),
-                         columns=columns, dtype=np.int64)
+    table = pd.DataFrame(
+        0,
+        index=pd.Index(list(styles), name="true_style"),
+        columns=columns,
+        dtype=np.int64,
+    )
     for style, j in zip(test_styles, test_labels, strict=True):
         table.loc[style, columns[int(j)]] += 1
     return table
@@ -232,29 +282,46 @@ def confusion(test_styles: list[str], test_labels: np.ndarray, mapping: list[str
 def _generate(config: CrossSimConfig, sim: str, controller: str, out: Path) -> Any:
     from demo_gen import batch
 
-    gen = batch.GenerateConfig(sim=sim, styles=config.styles, controller=controller,
-                               episodes=config.n_per_style, seed=config.seed,
-                               scenario=config.scenario(), workers=config.workers)
+    gen = batch.GenerateConfig(
+        sim=sim,
+        styles=config.styles,
+        controller=controller,
+        episodes=config.n_per_style,
+        seed=config.seed,
+        scenario=config.scenario(),
+        workers=config.workers,
+    )
     t0 = time.perf_counter()
     summary = batch.generate(gen, out)
-    log.info("%s/%s: %d episodes (%d failed) in %.1f s", sim, controller,
-             len(summary.dataset.episodes), summary.n_failed,
-             time.perf_counter() - t0)
+    log.info(
+        "%s/%s: %d episodes (%d failed) in %.1f s",
+        sim,
+        controller,
+        len(summary.dataset.episodes),
+        summary.n_failed,
+        time.perf_counter() - t0,
+    )
     return summary.dataset
 
 
-def _fit(config: CrossSimConfig, dataset: Any, dataset_dir: Path, run_dir: Path
-         ) -> tuple[Any, dict]:
+def _fit(
+    config: CrossSimConfig, dataset: Any, dataset_dir: Path, run_dir: Path
+) -> tuple[Any, dict]:
     from bcirl.gridding import grid_dataset
     from bcirl.runs import fit_gridded, run_config, save_run
 
     gridding = {"feature_set": config.features}
     gridded = grid_dataset(dataset, **gridding)
-    outcome = fit_gridded(gridded, "nonparametric", alpha=config.alpha,
-                          seed=config.seed + 1, learning_rate=config.learning_rate,
-                          prior_scale=config.prior_scale, max_iter=config.max_iter)
-    saved = run_config(dataset_dir, gridding, gridded, outcome,
-                       experiment="cross-sim")
+    outcome = fit_gridded(
+        gridded,
+        "nonparametric",
+        alpha=config.alpha,
+        seed=config.seed + 1,
+        learning_rate=config.learning_rate,
+        prior_scale=config.prior_scale,
+        max_iter=config.max_iter,
+    )
+    saved = run_config(dataset_dir, gridding, gridded, outcome, experiment="cross-sim")
     save_run(run_dir, outcome, saved)
     return outcome, saved
 
@@ -288,31 +355,46 @@ def run_experiment(config: CrossSimConfig) -> dict[str, Any]:
         for controller in config.controllers:
             for sim in SIMS:
                 path = work / "datasets" / f"{sim}-{controller}"
-                datasets[sim, controller] = (_generate(config, sim, controller, path),
-                                             out / "datasets" / path.name)
+                datasets[sim, controller] = (
+                    _generate(config, sim, controller, path),
+                    out / "datasets" / path.name,
+                )
             for train in SIMS:
                 dataset, final_dir = datasets[train, controller]
-                outcome, saved = _fit(config, dataset, final_dir,
-                                      work / "runs" / f"{controller}-{train}")
+                outcome, saved = _fit(
+                    config, dataset, final_dir, work / "runs" / f"{controller}-{train}"
+                )
                 model = outcome.model
                 train_styles = list(outcome.styles)
                 mapping = cluster_styles(train_styles, model.labels, model.n_clusters)
                 for test in SIMS:
                     test_labels, test_styles = _classify(
-                        outcome, saved, datasets[test, controller][0])
-                    row = {"controller": controller, "train_sim": train,
-                           "test_sim": test,
-                           "train_purity": purity(train_styles, model.labels),
-                           "accuracy": transfer_accuracy(test_styles, test_labels,
-                                                         mapping),
-                           "n_train": len(train_styles), "n_test": len(test_styles),
-                           "n_clusters": int(model.n_clusters),
-                           "cluster_styles": ",".join(mapping)}
+                        outcome, saved, datasets[test, controller][0]
+                    )
+                    row = {
+                        "controller": controller,
+                        "train_sim": train,
+                        "test_sim": test,
+                        "train_purity": purity(train_styles, model.labels),
+                        "accuracy": transfer_accuracy(
+                            test_styles, test_labels, mapping
+                        ),
+                        "n_train": len(train_styles),
+                        "n_test": len(test_styles),
+                        "n_clusters": int(model.n_clusters),
+                        "cluster_styles": ",".join(mapping),
+                    }
                     rows.append(row)
                     tables[f"{controller}_{train}-to-{test}"] = confusion(
-                        test_styles, test_labels, mapping, config.styles)
-                    log.info("%s %s -> %s: accuracy %.3f", controller, train, test,
-                             row["accuracy"])
+                        test_styles, test_labels, mapping, config.styles
+                    )
+                    log.info(
+                        "%s %s -> %s: accuracy %.3f",
+                        controller,
+                        train,
+                        test,
+                        row["accuracy"],
+                    )
         accuracy = pd.DataFrame(rows)
         frame_png = _frame(config, work / "figures" / "highway_frame.png")
         summary = _summary(config, accuracy, time.perf_counter() - t_start)
@@ -334,8 +416,9 @@ def _frame(config: CrossSimConfig, path: Path) -> Path | None:
     params = config.scenario()
     style, controller = config.styles[0], config.controllers[0]
     seed = batch.episode_seed(config.seed, 0)
-    ctrl = make_controller(controller, style, batch.controller_rng(seed, style),
-                           hb.limits_for(params))
+    ctrl = make_controller(
+        controller, style, batch.controller_rng(seed, style), hb.limits_for(params)
+    )
     try:
         frame = hb.render_frame(params, ctrl, seed, at_s=5.0)
     except (ValueError, ImportError, OSError) as exc:  # a figure is optional
@@ -345,54 +428,81 @@ def _frame(config: CrossSimConfig, path: Path) -> Path | None:
     return path
 
 
-def _summary(config: CrossSimConfig, accuracy: pd.DataFrame, seconds: float
-             ) -> dict[str, Any]:
+def _summary(
+    config: CrossSimConfig, accuracy: pd.DataFrame, seconds: float
+) -> dict[str, Any]:
     acc: dict[str, dict[str, float]] = {}
     pur: dict[str, dict[str, float]] = {}
     for _, r in accuracy.iterrows():
         if r["train_sim"] != r["test_sim"]:
             acc.setdefault(r["controller"], {})[
-                f"{r['train_sim']}->{r['test_sim']}"] = float(r["accuracy"])
+                f"{r['train_sim']}->{r['test_sim']}"
+            ] = float(r["accuracy"])
         else:
             pur.setdefault(r["controller"], {})[r["train_sim"]] = float(
-                r["train_purity"])
+                r["train_purity"]
+            )
             acc.setdefault(r["controller"], {})[
-                f"{r['train_sim']}->{r['test_sim']}"] = float(r["accuracy"])
-    clusters = {f"{r['controller']}/{r['train_sim']}": int(r["n_clusters"])
-                for _, r in accuracy.iterrows()}
-    return {"experiment": "cross-sim", "config": _plain(asdict(config)),
-            "accuracy": acc, "purity": pur, "n_clusters": clusters,
-            "seconds": round(seconds, 1)}
+                f"{r['train_sim']}->{r['test_sim']}"
+            ] = float(r["accuracy"])
+    clusters = {
+        f"{r['controller']}/{r['train_sim']}": int(r["n_clusters"])
+        for _, r in accuracy.iterrows()
+    }
+    return {
+        "experiment": "cross-sim",
+        "config": _plain(asdict(config)),
+        "accuracy": acc,
+        "purity": pur,
+        "n_clusters": clusters,
+        "seconds": round(seconds, 1),
+    }
 
 
-def _write(folder: Path, config: CrossSimConfig, accuracy: pd.DataFrame,
-           tables: dict[str, pd.DataFrame], summary: dict, frame: Path | None
-           ) -> None:
+def _write(
+    folder: Path,
+    config: CrossSimConfig,
+    accuracy: pd.DataFrame,
+    tables: dict[str, pd.DataFrame],
+    summary: dict,
+    frame: Path | None,
+) -> None:
     from analysis.report import to_markdown, write_csv_atomic, write_text_atomic
 
     write_csv_atomic(folder / "accuracy.csv", accuracy, index=False)
     for name, table in tables.items():
         write_csv_atomic(folder / "confusion" / f"{name}.csv", table, index=True)
     write_text_atomic(folder / "summary.json", json.dumps(summary, indent=2) + "\n")
-    lines = ["# Cross-simulator check (SUMO <-> highway-env)", "",
-             f"Styles {', '.join(config.styles)}; {config.n_per_style} "
-             f"demonstrations per style and simulator; course "
-             f"{config.course_length_m:g} m, {config.n_vehicles} other vehicles at "
-             f"{config.vehicle_speed_mps:g} m/s; "
-             f"Nonparametric BCIRL (alpha {config.alpha:g}, lr "
-             f"{config.learning_rate:g}, {config.max_iter} iterations), "
-             f"`{config.features}` features; seed {config.seed}.", "",
-             "Each cluster of a fit is mapped to the majority style of its "
-             "training demonstrations; *accuracy* is the share of test "
-             "demonstrations whose MAP cluster maps to their own style "
-             "(train = test: the fit's own data).", "",
-             "## Accuracy", "", to_markdown(accuracy, index=False, floatfmt=".3f"),
-             ""]
+    lines = [
+        "# Cross-simulator check (SUMO <-> highway-env)",
+        "",
+        f"Styles {', '.join(config.styles)}; {config.n_per_style} "
+        f"demonstrations per style and simulator; course "
+        f"{config.course_length_m:g} m, {config.n_vehicles} other vehicles at "
+        f"{config.vehicle_speed_mps:g} m/s; "
+        f"Nonparametric BCIRL (alpha {config.alpha:g}, lr "
+        f"{config.learning_rate:g}, {config.max_iter} iterations), "
+        f"`{config.features}` features; seed {config.seed}.",
+        "",
+        "Each cluster of a fit is mapped to the majority style of its "
+        "training demonstrations; *accuracy* is the share of test "
+        "demonstrations whose MAP cluster maps to their own style "
+        "(train = test: the fit's own data).",
+        "",
+        "## Accuracy",
+        "",
+        to_markdown(accuracy, index=False, floatfmt=".3f"),
+        "",
+    ]
     for name, table in tables.items():
         lines += [f"## Confusion {name}", "", to_markdown(table), ""]
     if frame is not None:
-        lines += ["## highway-env", "", "![highway-env frame](figures/"
-                  "highway_frame.png)", ""]
+        lines += [
+            "## highway-env",
+            "",
+            "![highway-env frame](figures/highway_frame.png)",
+            "",
+        ]
     lines += [f"Total time {summary['seconds']:g} s.", ""]
     write_text_atomic(folder / "report.md", "\n".join(lines))
 

@@ -106,18 +106,32 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     d = DrivingGridConfig()
     parser.add_argument("--out", default=d.out, help="results folder (new or empty)")
     parser.add_argument("--seed", type=int, default=d.seed, help="random seed")
-    parser.add_argument("--styles", default=",".join(d.styles),
-                        help="comma-separated scripted styles (aggressive,evasive"
-                             "[,passive])")
-    parser.add_argument("--n-per-style", type=int, default=d.n_per_style,
-                        help="demonstrations per style")
+    parser.add_argument(
+        "--styles",
+        default=",".join(d.styles),
+        help="comma-separated scripted styles (aggressive,evasive[,passive])",
+    )
+    parser.add_argument(
+        "--n-per-style",
+        type=int,
+        default=d.n_per_style,
+        help="demonstrations per style",
+    )
     add_fit_arguments(parser, d)
-    parser.add_argument("--alphas", default=",".join(f"{a:g}" for a in d.alphas),
-                        help="alpha sweep, comma-separated ('' for none)")
-    parser.add_argument("--n-cells", type=int, default=d.n_cells,
-                        help="columns of the course")
-    parser.add_argument("--n-vehicles", type=int, default=d.n_vehicles,
-                        help="other vehicles per episode")
+    parser.add_argument(
+        "--alphas",
+        default=",".join(f"{a:g}" for a in d.alphas),
+        help="alpha sweep, comma-separated ('' for none)",
+    )
+    parser.add_argument(
+        "--n-cells", type=int, default=d.n_cells, help="columns of the course"
+    )
+    parser.add_argument(
+        "--n-vehicles",
+        type=int,
+        default=d.n_vehicles,
+        help="other vehicles per episode",
+    )
 
 
 def _floats(text: str, name: str) -> tuple[float, ...]:
@@ -130,11 +144,17 @@ def _floats(text: str, name: str) -> tuple[float, ...]:
 def config_from_args(args: argparse.Namespace) -> DrivingGridConfig:
     """The resolved config of the parsed arguments (validated)."""
     config = DrivingGridConfig(
-        out=args.out, seed=args.seed,
+        out=args.out,
+        seed=args.seed,
         styles=tuple(s.strip() for s in args.styles.split(",") if s.strip()),
-        n_per_style=args.n_per_style, features=args.features, alpha=args.alpha,
-        learning_rate=args.lr, prior_scale=args.prior_scale, max_iter=args.max_iter,
-        alphas=_floats(args.alphas, "alphas"), n_cells=args.n_cells,
+        n_per_style=args.n_per_style,
+        features=args.features,
+        alpha=args.alpha,
+        learning_rate=args.lr,
+        prior_scale=args.prior_scale,
+        max_iter=args.max_iter,
+        alphas=_floats(args.alphas, "alphas"),
+        n_cells=args.n_cells,
         n_vehicles=args.n_vehicles,
     )
     config.validate()
@@ -146,22 +166,39 @@ def run(args: argparse.Namespace) -> int:
     import json
 
     summary = run_experiment(config_from_args(args))
-    keys = ("n_demos", "main_clusters", "n_clusters", "purity", "ari",
-            "mean_loglik_bcirl", "mean_loglik_maxent", "sec_per_iter_bcirl",
-            "sec_per_iter_maxent", "iterations", "exact_step_share")
+    keys = (
+        "n_demos",
+        "main_clusters",
+        "n_clusters",
+        "purity",
+        "ari",
+        "mean_loglik_bcirl",
+        "mean_loglik_maxent",
+        "sec_per_iter_bcirl",
+        "sec_per_iter_maxent",
+        "iterations",
+        "exact_step_share",
+    )
     print(json.dumps({k: summary.get(k) for k in keys}, indent=1))
     return 0
 
 
 def estimator_params(config: Any) -> dict[str, Any]:
     """Nonparametric-BCIRL parameters shared by the main fit and the sweep."""
-    return {"learning_rate": config.learning_rate, "prior_scale": config.prior_scale,
-            "max_iter": config.max_iter}
+    return {
+        "learning_rate": config.learning_rate,
+        "prior_scale": config.prior_scale,
+        "max_iter": config.max_iter,
+    }
 
 
-def alpha_sweep(gridded: Any, alphas: tuple[float, ...], seed: int,
-                params: dict[str, Any], done: dict[float, Any] | None = None
-                ) -> pd.DataFrame:
+def alpha_sweep(
+    gridded: Any,
+    alphas: tuple[float, ...],
+    seed: int,
+    params: dict[str, Any],
+    done: dict[float, Any] | None = None,
+) -> pd.DataFrame:
     """One Nonparametric-BCIRL fit per ``alpha``: main clusters and scores.
 
     Args:
@@ -192,8 +229,11 @@ def alpha_sweep(gridded: Any, alphas: tuple[float, ...], seed: int,
             )
             labels, loglik = est.labels_, est.demo_loglik_
             n_clusters, n_iter = int(est.reward_weights_.shape[0]), len(est.history_)
-        row = {"alpha": float(alpha), "main_clusters": main_cluster_count(labels),
-               "n_clusters": n_clusters}
+        row = {
+            "alpha": float(alpha),
+            "main_clusters": main_cluster_count(labels),
+            "n_clusters": n_clusters,
+        }
         if known:
             scores = cluster_scores(truth, labels[known])
             row.update(purity=scores["purity"], ari=scores["ari"])
@@ -204,9 +244,15 @@ def alpha_sweep(gridded: Any, alphas: tuple[float, ...], seed: int,
     return pd.DataFrame(rows)
 
 
-def finish_run(out: Path, dataset_tmp: Path, gridded: Any, outcome: Any,
-               config: dict[str, Any], gridding: dict[str, Any],
-               sweep: pd.DataFrame | None) -> dict[str, Any]:
+def finish_run(
+    out: Path,
+    dataset_tmp: Path,
+    gridded: Any,
+    outcome: Any,
+    config: dict[str, Any],
+    gridding: dict[str, Any],
+    sweep: pd.DataFrame | None,
+) -> dict[str, Any]:
     """Save the run folder at ``out``, move the dataset into it, write the report."""
     from analysis.figures import plot_sweep
     from analysis.report import write_report
@@ -220,12 +266,17 @@ def finish_run(out: Path, dataset_tmp: Path, gridded: Any, outcome: Any,
     if sweep is not None and len(sweep):
         tables["Alpha sweep (main clusters against the CRP concentration)"] = sweep
         with tempfile.TemporaryDirectory() as tmp:
-            png = plot_sweep(sweep, "alpha", ["main_clusters", "n_clusters"],
-                             Path(tmp) / "alpha_sweep.png",
-                             title="Nonparametric BCIRL: clusters against alpha")
+            png = plot_sweep(
+                sweep,
+                "alpha",
+                ["main_clusters", "n_clusters"],
+                Path(tmp) / "alpha_sweep.png",
+                title="Nonparametric BCIRL: clusters against alpha",
+            )
             figures["Clusters against alpha"] = png
-            return write_report(out, extra_tables=tables, gridded=gridded,
-                                extra_figures=figures)
+            return write_report(
+                out, extra_tables=tables, gridded=gridded, extra_figures=figures
+            )
     return write_report(out, extra_tables=tables, gridded=gridded)
 
 
@@ -250,12 +301,16 @@ def run_experiment(config: DrivingGridConfig) -> dict[str, Any]:
     rng = np.random.default_rng(config.seed)
     t0 = time.perf_counter()
     episodes = generate_demonstrations(
-        world, {s: config.n_per_style for s in config.styles}, rng)
+        world, {s: config.n_per_style for s in config.styles}, rng
+    )
     trajectories, table = episodes_to_tables(world, episodes, seed=config.seed)
     manifest = make_manifest(
         scenario={"kind": "scripted-grid", **asdict(world)},
-        generator={"styles": list(config.styles), "n_per_style": config.n_per_style,
-                   "seed": config.seed},
+        generator={
+            "styles": list(config.styles),
+            "n_per_style": config.n_per_style,
+            "seed": config.seed,
+        },
     )
     out.parent.mkdir(parents=True, exist_ok=True)
     dataset_tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.dataset-", dir=out.parent))
@@ -264,18 +319,28 @@ def run_experiment(config: DrivingGridConfig) -> dict[str, Any]:
         dataset = read_dataset(dataset_tmp / "dataset")
         gridding = {"feature_set": config.features}
         gridded = grid_dataset(dataset, **gridding)
-        log.info("generated and gridded %d demonstrations in %.1f s",
-                 gridded.n_demos, time.perf_counter() - t0)
+        log.info(
+            "generated and gridded %d demonstrations in %.1f s",
+            gridded.n_demos,
+            time.perf_counter() - t0,
+        )
         params = estimator_params(config)
-        outcome = fit_gridded(gridded, "nonparametric", alpha=config.alpha,
-                              seed=config.seed + 1, **params)
+        outcome = fit_gridded(
+            gridded, "nonparametric", alpha=config.alpha, seed=config.seed + 1, **params
+        )
         sweep = None
         if config.alphas:
-            sweep = alpha_sweep(gridded, config.alphas, config.seed + 1, params,
-                                done={float(config.alpha): outcome.model})
+            sweep = alpha_sweep(
+                gridded,
+                config.alphas,
+                config.seed + 1,
+                params,
+                done={float(config.alpha): outcome.model},
+            )
         record = {"experiment": "driving-grid", "reproduce": _plain(asdict(config))}
-        return finish_run(out, dataset_tmp / "dataset", gridded, outcome, record,
-                          gridding, sweep)
+        return finish_run(
+            out, dataset_tmp / "dataset", gridded, outcome, record, gridding, sweep
+        )
     finally:
         shutil.rmtree(dataset_tmp, ignore_errors=True)
 

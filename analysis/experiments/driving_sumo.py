@@ -79,12 +79,16 @@ class DrivingSumoConfig:
         from demo_gen.controllers import CONTROLLERS, STYLES
 
         if self.controller not in CONTROLLERS:
-            raise ValueError(f"unknown controller {self.controller!r}; choose from "
-                             f"{', '.join(sorted(CONTROLLERS))}")
+            raise ValueError(
+                f"unknown controller {self.controller!r}; choose from "
+                f"{', '.join(sorted(CONTROLLERS))}"
+            )
         unknown = [s for s in self.styles if s not in STYLES]
         if unknown or not self.styles:
-            raise ValueError(f"unknown or no styles {','.join(unknown)}; choose from "
-                             f"{','.join(STYLES)}")
+            raise ValueError(
+                f"unknown or no styles {','.join(unknown)}; choose from "
+                f"{','.join(STYLES)}"
+            )
         if len(set(self.styles)) != len(self.styles):
             raise ValueError("each style may be named once")
         if self.features not in FEATURE_SETS:
@@ -97,9 +101,11 @@ class DrivingSumoConfig:
         self.generate_config()  # validates the scenario and generator settings
 
     def scenario_dict(self) -> dict[str, Any]:
-        return {"course_length_m": float(self.course_length_m),
-                "n_vehicles": int(self.n_vehicles),
-                "vehicle_speed_mps": float(self.vehicle_speed_mps)}
+        return {
+            "course_length_m": float(self.course_length_m),
+            "n_vehicles": int(self.n_vehicles),
+            "vehicle_speed_mps": float(self.vehicle_speed_mps),
+        }
 
     def generate_config(self) -> Any:
         """The :class:`demo_gen.batch.GenerateConfig` of the demonstrations."""
@@ -107,9 +113,13 @@ class DrivingSumoConfig:
         from sumo_scenarios import ScenarioParams
 
         return GenerateConfig(
-            sim="sumo", styles=tuple(self.styles), controller=self.controller,
-            episodes=int(self.n_per_style), seed=int(self.seed),
-            scenario=ScenarioParams(**self.scenario_dict()), workers=int(self.workers),
+            sim="sumo",
+            styles=tuple(self.styles),
+            controller=self.controller,
+            episodes=int(self.n_per_style),
+            seed=int(self.seed),
+            scenario=ScenarioParams(**self.scenario_dict()),
+            workers=int(self.workers),
         )
 
 
@@ -118,32 +128,58 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     d = DrivingSumoConfig()
     parser.add_argument("--out", default=d.out, help="results folder (new or empty)")
     parser.add_argument("--seed", type=int, default=d.seed, help="random seed")
-    parser.add_argument("--controller", default=d.controller,
-                        help="ego controllers: potential or rule")
-    parser.add_argument("--styles", default=",".join(d.styles),
-                        help="comma-separated styles (aggressive,evasive[,passive])")
-    parser.add_argument("--n-per-style", type=int, default=d.n_per_style,
-                        help="demonstrations per style")
-    parser.add_argument("--workers", type=int, default=d.workers,
-                        help="simulation processes")
+    parser.add_argument(
+        "--controller", default=d.controller, help="ego controllers: potential or rule"
+    )
+    parser.add_argument(
+        "--styles",
+        default=",".join(d.styles),
+        help="comma-separated styles (aggressive,evasive[,passive])",
+    )
+    parser.add_argument(
+        "--n-per-style",
+        type=int,
+        default=d.n_per_style,
+        help="demonstrations per style",
+    )
+    parser.add_argument(
+        "--workers", type=int, default=d.workers, help="simulation processes"
+    )
     add_fit_arguments(parser, d)
-    parser.add_argument("--course-length", type=float, default=d.course_length_m,
-                        help="course length [m]")
-    parser.add_argument("--n-vehicles", type=int, default=d.n_vehicles,
-                        help="other vehicles")
-    parser.add_argument("--vehicle-speed", type=float, default=d.vehicle_speed_mps,
-                        help="speed of the other vehicles [m/s]")
+    parser.add_argument(
+        "--course-length",
+        type=float,
+        default=d.course_length_m,
+        help="course length [m]",
+    )
+    parser.add_argument(
+        "--n-vehicles", type=int, default=d.n_vehicles, help="other vehicles"
+    )
+    parser.add_argument(
+        "--vehicle-speed",
+        type=float,
+        default=d.vehicle_speed_mps,
+        help="speed of the other vehicles [m/s]",
+    )
 
 
 def config_from_args(args: argparse.Namespace) -> DrivingSumoConfig:
     """The resolved config of the parsed arguments (validated)."""
     config = DrivingSumoConfig(
-        out=args.out, seed=args.seed, controller=args.controller,
+        out=args.out,
+        seed=args.seed,
+        controller=args.controller,
         styles=tuple(s.strip() for s in args.styles.split(",") if s.strip()),
-        n_per_style=args.n_per_style, workers=args.workers, features=args.features,
-        alpha=args.alpha, learning_rate=args.lr, prior_scale=args.prior_scale,
-        max_iter=args.max_iter, course_length_m=args.course_length,
-        n_vehicles=args.n_vehicles, vehicle_speed_mps=args.vehicle_speed,
+        n_per_style=args.n_per_style,
+        workers=args.workers,
+        features=args.features,
+        alpha=args.alpha,
+        learning_rate=args.lr,
+        prior_scale=args.prior_scale,
+        max_iter=args.max_iter,
+        course_length_m=args.course_length,
+        n_vehicles=args.n_vehicles,
+        vehicle_speed_mps=args.vehicle_speed,
     )
     config.validate()
     return config
@@ -154,9 +190,20 @@ def run(args: argparse.Namespace) -> int:
     import json
 
     summary = run_experiment(config_from_args(args))
-    keys = ("n_demos", "main_clusters", "n_clusters", "cluster_sizes", "purity",
-            "ari", "mean_loglik_bcirl", "mean_loglik_maxent", "sec_per_iter_bcirl",
-            "sec_per_iter_maxent", "iterations", "exact_step_share")
+    keys = (
+        "n_demos",
+        "main_clusters",
+        "n_clusters",
+        "cluster_sizes",
+        "purity",
+        "ari",
+        "mean_loglik_bcirl",
+        "mean_loglik_maxent",
+        "sec_per_iter_bcirl",
+        "sec_per_iter_maxent",
+        "iterations",
+        "exact_step_share",
+    )
     print(json.dumps({k: summary.get(k) for k in keys}))
     return 0
 
@@ -186,19 +233,30 @@ def run_experiment(config: DrivingSumoConfig) -> dict[str, Any]:
         log.warning("%d episodes failed and are left out", summary.n_failed)
     gridding = {"feature_set": config.features}
     gridded = grid_dataset(summary.dataset, **gridding)
-    log.info("gridded %d demonstrations: %.1f%% of the steps exact",
-             gridded.n_demos, 100 * gridded.exact_step_share)
+    log.info(
+        "gridded %d demonstrations: %.1f%% of the steps exact",
+        gridded.n_demos,
+        100 * gridded.exact_step_share,
+    )
     outcome = fit_gridded(
-        gridded, "nonparametric", alpha=config.alpha, seed=config.seed + 1,
-        learning_rate=config.learning_rate, prior_scale=config.prior_scale,
+        gridded,
+        "nonparametric",
+        alpha=config.alpha,
+        seed=config.seed + 1,
+        learning_rate=config.learning_rate,
+        prior_scale=config.prior_scale,
         max_iter=config.max_iter,
     )
     dataset_dir = out / "dataset"
-    record = {"experiment": "driving-sumo",
-              "reproduce": {k: list(v) if isinstance(v, tuple) else v
-                            for k, v in asdict(config).items()},
-              "n_failed_episodes": int(summary.n_failed)}
-    save_run(out, outcome, run_config(dataset_dir, gridding, gridded, outcome,
-                                      **record))
+    record = {
+        "experiment": "driving-sumo",
+        "reproduce": {
+            k: list(v) if isinstance(v, tuple) else v for k, v in asdict(config).items()
+        },
+        "n_failed_episodes": int(summary.n_failed),
+    }
+    save_run(
+        out, outcome, run_config(dataset_dir, gridding, gridded, outcome, **record)
+    )
     os.replace(partial, dataset_dir)
     return write_report(out, gridded=gridded)

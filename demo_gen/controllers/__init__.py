@@ -43,7 +43,8 @@ STYLES: tuple[str, ...] = ("aggressive", "evasive", "passive")
 CONTROLLERS: dict[str, Factory] = {
     "rule": lambda style, rng, limits: RuleController(style, rng, limits),
     "potential": lambda style, rng, limits: PotentialFieldController(
-        style, rng, limits),
+        style, rng, limits
+    ),
 }
 
 
@@ -69,13 +70,16 @@ def resolve_factory(name: str) -> Factory:
             return getattr(importlib.import_module(module), attr)
         except (ImportError, AttributeError) as exc:
             raise ValueError(
-                f"cannot import controller factory {name!r}: {exc}") from exc
-    raise ValueError(f"unknown controller {name!r} "
-                     f"(choose from {', '.join(sorted(CONTROLLERS))})")
+                f"cannot import controller factory {name!r}: {exc}"
+            ) from exc
+    raise ValueError(
+        f"unknown controller {name!r} (choose from {', '.join(sorted(CONTROLLERS))})"
+    )
 
 
-def make_controller(name: str, style: str, rng: np.random.Generator,
-                    limits: VehicleLimits | None = None) -> Controller:
+def make_controller(
+    name: str, style: str, rng: np.random.Generator, limits: VehicleLimits | None = None
+) -> Controller:
     """Build a controller of family ``name`` and ``style`` for one episode.
 
     Args:
@@ -91,9 +95,24 @@ def make_controller(name: str, style: str, rng: np.random.Generator,
 
 
 __all__ = [
-    "CONTROLLERS", "POTENTIAL_STYLES", "RULE_STYLES", "STYLES", "Command",
-    "Controller", "Observation", "Others", "PotentialFieldController",
-    "PotentialParams", "Road", "RuleController", "RuleParams", "VehicleLimits",
-    "VehicleState", "apply_limits", "make_controller", "register_controller",
-    "resolve_factory", "track",
+    "CONTROLLERS",
+    "POTENTIAL_STYLES",
+    "RULE_STYLES",
+    "STYLES",
+    "Command",
+    "Controller",
+    "Observation",
+    "Others",
+    "PotentialFieldController",
+    "PotentialParams",
+    "Road",
+    "RuleController",
+    "RuleParams",
+    "VehicleLimits",
+    "VehicleState",
+    "apply_limits",
+    "make_controller",
+    "register_controller",
+    "resolve_factory",
+    "track",
 ]

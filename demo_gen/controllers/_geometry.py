@@ -32,8 +32,9 @@ class LaneGaps:
     behind_speed_mps: np.ndarray
 
 
-def occupied_lanes(y_m: np.ndarray, width_m: np.ndarray, lane_width_m: float,
-                   n_lanes: int) -> np.ndarray:
+def occupied_lanes(
+    y_m: np.ndarray, width_m: np.ndarray, lane_width_m: float, n_lanes: int
+) -> np.ndarray:
     """Boolean ``[n, n_lanes]``: which lanes each vehicle's body overlaps."""
     left = np.asarray(y_m) + np.asarray(width_m) / 2
     right = np.asarray(y_m) - np.asarray(width_m) / 2
@@ -77,9 +78,14 @@ def lane_gaps(obs: Observation) -> LaneGaps:
     return LaneGaps(ahead, ahead_v, ahead_i, behind, behind_v)
 
 
-def follow_speed(gap_m: float, leader_speed_mps: float, desired_speed_mps: float,
-                 headway_s: float, standstill_m: float,
-                 closing_time_s: float = 2.0) -> float:
+def follow_speed(
+    gap_m: float,
+    leader_speed_mps: float,
+    desired_speed_mps: float,
+    headway_s: float,
+    standstill_m: float,
+    closing_time_s: float = 2.0,
+) -> float:
     """Target speed that settles at ``standstill + headway * v_leader`` behind a leader.
 
     ``v* = min(desired, v_leader + (gap - standstill - headway * v_leader) / T)``

@@ -104,8 +104,15 @@ class Others:
 
     def __post_init__(self) -> None:
         n = len(self.vehicle_ids)
-        for name in ("x_m", "y_m", "lane", "speed_mps", "heading_rad", "length_m",
-                     "width_m"):
+        for name in (
+            "x_m",
+            "y_m",
+            "lane",
+            "speed_mps",
+            "heading_rad",
+            "length_m",
+            "width_m",
+        ):
             if np.shape(getattr(self, name)) != (n,):
                 raise ValueError(f"Others.{name} must have shape ({n},)")
 
@@ -151,9 +158,14 @@ class Command:
     lateral_speed_mps: float
 
 
-def track(obs: Observation, target_speed_mps: float, target_y_m: float,
-          limits: VehicleLimits, speed_time_constant_s: float = 0.5,
-          lateral_time_constant_s: float = 0.6) -> Command:
+def track(
+    obs: Observation,
+    target_speed_mps: float,
+    target_y_m: float,
+    limits: VehicleLimits,
+    speed_time_constant_s: float = 0.5,
+    lateral_time_constant_s: float = 0.6,
+) -> Command:
     """Command that moves toward a target speed and lateral position.
 
     First-order tracking: ``a = (v* - v) / tau_v`` and ``v_lat = (y* - y) / tau_y``,

@@ -25,8 +25,9 @@ def _pairs(trajectories: pd.DataFrame) -> pd.DataFrame:
     m["gap_long_m"] = dx.abs() - (m["length"] + m["length_ego"]) / 2
     m["gap_lat_m"] = (m["y"] - m["y_ego"]).abs() - (m["width"] + m["width_ego"]) / 2
     m["dx_m"] = dx
-    m["distance_m"] = np.hypot(m["gap_long_m"].clip(lower=0),
-                               m["gap_lat_m"].clip(lower=0))
+    m["distance_m"] = np.hypot(
+        m["gap_long_m"].clip(lower=0), m["gap_lat_m"].clip(lower=0)
+    )
     m["same_lane"] = m["gap_lat_m"] < 0
     return m
 
@@ -63,14 +64,18 @@ def episode_metrics(trajectories: pd.DataFrame) -> pd.DataFrame:
     close = same[same["gap_long_m"] < CLOSE_GAP_M]
     close_t = close.groupby("episode_id")["t"].nunique()
     n_t = ego.groupby("episode_id")["t"].nunique()
-    per["close_share"] = (close_t.reindex(n_t.index).fillna(0) / n_t)
+    per["close_share"] = close_t.reindex(n_t.index).fillna(0) / n_t
     changed = ego["lane"].ne(ego.groupby("episode_id")["lane"].shift()) & ego[
-        "episode_id"].eq(ego["episode_id"].shift())
+        "episode_id"
+    ].eq(ego["episode_id"].shift())
     per["n_lane_changes"] = changed.groupby(ego["episode_id"]).sum()
     moments = ego.loc[changed, ["episode_id", "t", "lane"]]
     behind = m.merge(moments, on=["episode_id", "t"], suffixes=("", "_new"))
-    behind = behind[(behind["lane"] == behind["lane_new"]) & (behind["dx_m"] < 0)
-                    & (behind["gap_long_m"] < CUT_IN_RANGE_M)]
+    behind = behind[
+        (behind["lane"] == behind["lane_new"])
+        & (behind["dx_m"] < 0)
+        & (behind["gap_long_m"] < CUT_IN_RANGE_M)
+    ]
     nearest = behind.groupby(["episode_id", "t"])["gap_long_m"].min()
     per["n_cut_ins"] = nearest.groupby("episode_id").size()
     per["min_cut_in_gap_m"] = nearest.groupby("episode_id").min()

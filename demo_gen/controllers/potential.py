@@ -103,28 +103,46 @@ class PotentialParams:
             if f.name in _NO_JITTER:
                 continue
             changes[f.name] = float(getattr(self, f.name)) * float(
-                rng.uniform(1 - self.jitter, 1 + self.jitter))
+                rng.uniform(1 - self.jitter, 1 + self.jitter)
+            )
         return replace(self, **changes)
 
 
 #: Nominal parameters of each style.
 POTENTIAL_STYLES: dict[str, PotentialParams] = {
     "aggressive": PotentialParams(
-        goal_slope_mps=30.0, car_amplitude=120.0, sigma_x_ahead_m=8.0,
-        sigma_x_behind_m=4.0, sigma_y_m=1.6, front_amplitude=50.0,
-        front_offset_m=12.0, sigma_front_x_m=4.0, sigma_front_y_m=2.5),
+        goal_slope_mps=30.0,
+        car_amplitude=120.0,
+        sigma_x_ahead_m=8.0,
+        sigma_x_behind_m=4.0,
+        sigma_y_m=1.6,
+        front_amplitude=50.0,
+        front_offset_m=12.0,
+        sigma_front_x_m=4.0,
+        sigma_front_y_m=2.5,
+    ),
     "evasive": PotentialParams(
-        goal_slope_mps=28.0, car_amplitude=900.0, sigma_x_ahead_m=30.0,
-        sigma_x_behind_m=15.0, sigma_y_m=2.6),
+        goal_slope_mps=28.0,
+        car_amplitude=900.0,
+        sigma_x_ahead_m=30.0,
+        sigma_x_behind_m=15.0,
+        sigma_y_m=2.6,
+    ),
     "passive": PotentialParams(
-        goal_slope_mps=25.0, car_amplitude=600.0, sigma_x_ahead_m=25.0,
-        sigma_x_behind_m=15.0, sigma_y_m=1.6, lane_amplitude=2.0,
-        bias_std_mps=0.05),
+        goal_slope_mps=25.0,
+        car_amplitude=600.0,
+        sigma_x_ahead_m=25.0,
+        sigma_x_behind_m=15.0,
+        sigma_y_m=1.6,
+        lane_amplitude=2.0,
+        bias_std_mps=0.05,
+    ),
 }
 
 
-def potential_value(obs: Observation, p: PotentialParams, x_m: float,
-                    y_m: float) -> float:
+def potential_value(
+    obs: Observation, p: PotentialParams, x_m: float, y_m: float
+) -> float:
     """The potential ``U`` [m^2/s] at ``(x_m, y_m)`` among ``obs.others``.
 
     :func:`potential_force` is its negative gradient at the ego's position
@@ -133,8 +151,9 @@ def potential_value(obs: Observation, p: PotentialParams, x_m: float,
     road, others = obs.road, obs.others
     width, s2 = road.width_m, p.sigma_road_m**2
     u = -p.goal_slope_mps * x_m
-    u += p.road_amplitude * (np.exp(-(y_m**2) / (2 * s2))
-                             + np.exp(-((width - y_m) ** 2) / (2 * s2)))
+    u += p.road_amplitude * (
+        np.exp(-(y_m**2) / (2 * s2)) + np.exp(-((width - y_m) ** 2) / (2 * s2))
+    )
     if p.lane_amplitude > 0:
         u += p.lane_amplitude * (1 + np.cos(2 * np.pi * y_m / road.lane_width_m))
     if len(others):
@@ -143,12 +162,22 @@ def potential_value(obs: Observation, p: PotentialParams, x_m: float,
         near = np.abs(dx) < p.influence_range_m
         dx, dy = dx[near], dy[near]
         sx = np.where(dx < 0, p.sigma_x_ahead_m, p.sigma_x_behind_m)
-        u += float(np.sum(p.car_amplitude * np.exp(
-            -(dx**2) / (2 * sx**2) - dy**2 / (2 * p.sigma_y_m**2))))
+        u += float(
+            np.sum(
+                p.car_amplitude
+                * np.exp(-(dx**2) / (2 * sx**2) - dy**2 / (2 * p.sigma_y_m**2))
+            )
+        )
         if p.front_amplitude > 0:
-            u -= float(np.sum(p.front_amplitude * np.exp(
-                -((dx - p.front_offset_m) ** 2) / (2 * p.sigma_front_x_m**2)
-                - dy**2 / (2 * p.sigma_front_y_m**2))))
+            u -= float(
+                np.sum(
+                    p.front_amplitude
+                    * np.exp(
+                        -((dx - p.front_offset_m) ** 2) / (2 * p.sigma_front_x_m**2)
+                        - dy**2 / (2 * p.sigma_front_y_m**2)
+                    )
+                )
+            )
     return float(u)
 
 
@@ -169,8 +198,10 @@ def potential_force(obs: Observation, p: PotentialParams) -> tuple[float, float]
     s2 = p.sigma_road_m**2
     # road sides: U = B exp(-y^2 / 2s^2) + B exp(-(W-y)^2 / 2s^2)
     gap_left = width - y
-    fy = p.road_amplitude * (y / s2 * np.exp(-(y**2) / (2 * s2))
-                             - gap_left / s2 * np.exp(-(gap_left**2) / (2 * s2)))
+    fy = p.road_amplitude * (
+        y / s2 * np.exp(-(y**2) / (2 * s2))
+        - gap_left / s2 * np.exp(-(gap_left**2) / (2 * s2))
+    )
     if p.lane_amplitude > 0:
         k = 2 * np.pi / road.lane_width_m
         fy += p.lane_amplitude * k * float(np.sin(k * y))
@@ -181,15 +212,17 @@ def potential_force(obs: Observation, p: PotentialParams) -> tuple[float, float]
             dx = dx[near]
             dy = y - others.y_m[near]
             sx = np.where(dx < 0, p.sigma_x_ahead_m, p.sigma_x_behind_m)
-            u = p.car_amplitude * np.exp(-(dx**2) / (2 * sx**2)
-                                         - dy**2 / (2 * p.sigma_y_m**2))
+            u = p.car_amplitude * np.exp(
+                -(dx**2) / (2 * sx**2) - dy**2 / (2 * p.sigma_y_m**2)
+            )
             fx += float(np.sum(u * dx / sx**2))
             fy += float(np.sum(u * dy / p.sigma_y_m**2))
             if p.front_amplitude > 0:
                 ddx = dx - p.front_offset_m
                 w = p.front_amplitude * np.exp(
                     -(ddx**2) / (2 * p.sigma_front_x_m**2)
-                    - dy**2 / (2 * p.sigma_front_y_m**2))
+                    - dy**2 / (2 * p.sigma_front_y_m**2)
+                )
                 fx -= float(np.sum(w * ddx / p.sigma_front_x_m**2))
                 fy -= float(np.sum(w * dy / p.sigma_front_y_m**2))
     return float(fx), float(fy)
@@ -209,9 +242,13 @@ class PotentialFieldController:
         ValueError: unknown style.
     """
 
-    def __init__(self, style: str, rng: np.random.Generator,
-                 limits: VehicleLimits | None = None,
-                 params: PotentialParams | None = None) -> None:
+    def __init__(
+        self,
+        style: str,
+        rng: np.random.Generator,
+        limits: VehicleLimits | None = None,
+        params: PotentialParams | None = None,
+    ) -> None:
         if params is None:
             if style not in POTENTIAL_STYLES:
                 raise ValueError(f"unknown potential-field style {style!r}")
@@ -228,6 +265,9 @@ class PotentialFieldController:
         fx, fy = potential_force(obs, p)
         target_speed = min(max(fx, 0.0), self.limits.max_speed_mps)
         accel = (target_speed - obs.ego.speed_mps) / p.speed_time_constant_s
-        lateral = (p.lateral_gain * fy + self.bias_mps
-                   + float(self.rng.normal(0.0, p.noise_std_mps)))
+        lateral = (
+            p.lateral_gain * fy
+            + self.bias_mps
+            + float(self.rng.normal(0.0, p.noise_std_mps))
+        )
         return apply_limits(Command(accel, lateral), obs, self.limits)

@@ -88,7 +88,8 @@ class RuleParams:
             if f.name in _NO_JITTER or isinstance(value, bool):
                 continue
             changes[f.name] = float(value) * float(
-                rng.uniform(1 - self.jitter, 1 + self.jitter))
+                rng.uniform(1 - self.jitter, 1 + self.jitter)
+            )
         return replace(self, **changes)
 
 
@@ -97,24 +98,48 @@ RULE_STYLES: dict[str, RuleParams] = {
     # fast, short headway, small accepted gaps, cuts in close in front of the
     # car it overtook
     "aggressive": RuleParams(
-        desired_speed_mps=30.0, headway_s=0.6, standstill_gap_m=2.0,
-        lookahead_m=45.0, accept_ahead_m=6.0, accept_behind_m=3.0,
-        cut_in_gap_m=1.0, return_after_pass=True, patience_s=0.0,
-        lateral_speed_mps=2.5, drop_back_after_s=1.5),
+        desired_speed_mps=30.0,
+        headway_s=0.6,
+        standstill_gap_m=2.0,
+        lookahead_m=45.0,
+        accept_ahead_m=6.0,
+        accept_behind_m=3.0,
+        cut_in_gap_m=1.0,
+        return_after_pass=True,
+        patience_s=0.0,
+        lateral_speed_mps=2.5,
+        drop_back_after_s=1.5,
+    ),
     # keeps as far from the others as it can: picks early the lane with the most
     # clearance, large accepted gaps, never returns in front of a car
     "evasive": RuleParams(
-        desired_speed_mps=27.0, headway_s=2.0, standstill_gap_m=8.0,
-        lookahead_m=120.0, accept_ahead_m=35.0, accept_behind_m=25.0,
-        cut_in_gap_m=30.0, return_after_pass=False, patience_s=0.0,
-        lateral_speed_mps=1.5, clearance_window_m=150.0, lane_switch_margin_m=15.0,
-        side_clearance_m=0.5),
+        desired_speed_mps=27.0,
+        headway_s=2.0,
+        standstill_gap_m=8.0,
+        lookahead_m=120.0,
+        accept_ahead_m=35.0,
+        accept_behind_m=25.0,
+        cut_in_gap_m=30.0,
+        return_after_pass=False,
+        patience_s=0.0,
+        lateral_speed_mps=1.5,
+        clearance_window_m=150.0,
+        lane_switch_margin_m=15.0,
+        side_clearance_m=0.5,
+    ),
     # keeps its lane and follows; overtakes only after a long wait, never returns
     "passive": RuleParams(
-        desired_speed_mps=25.0, headway_s=1.8, standstill_gap_m=5.0,
-        lookahead_m=40.0, accept_ahead_m=40.0, accept_behind_m=30.0,
-        cut_in_gap_m=30.0, return_after_pass=False, patience_s=12.0,
-        lateral_speed_mps=1.0),
+        desired_speed_mps=25.0,
+        headway_s=1.8,
+        standstill_gap_m=5.0,
+        lookahead_m=40.0,
+        accept_ahead_m=40.0,
+        accept_behind_m=30.0,
+        cut_in_gap_m=30.0,
+        return_after_pass=False,
+        patience_s=12.0,
+        lateral_speed_mps=1.0,
+    ),
 }
 
 
@@ -131,9 +156,13 @@ class RuleController:
         ValueError: unknown style.
     """
 
-    def __init__(self, style: str, rng: np.random.Generator,
-                 limits: VehicleLimits | None = None,
-                 params: RuleParams | None = None) -> None:
+    def __init__(
+        self,
+        style: str,
+        rng: np.random.Generator,
+        limits: VehicleLimits | None = None,
+        params: RuleParams | None = None,
+    ) -> None:
         if params is None:
             if style not in RULE_STYLES:
                 raise ValueError(f"unknown rule-based style {style!r}")
@@ -142,8 +171,12 @@ class RuleController:
         self.rng = rng
         self.limits = limits or VehicleLimits()
         self.params = params.sample(rng)
-        self._limits = replace(self.limits, max_lateral_speed_mps=min(
-            self.params.lateral_speed_mps, self.limits.max_lateral_speed_mps))
+        self._limits = replace(
+            self.limits,
+            max_lateral_speed_mps=min(
+                self.params.lateral_speed_mps, self.limits.max_lateral_speed_mps
+            ),
+        )
         self._target_lane: int | None = None
         self._return_lane: int | None = None
         self._passing_id: str | None = None
@@ -157,8 +190,10 @@ class RuleController:
 
     def _choose_lane(self, obs: Observation, gaps, lane: int) -> int:
         p, road = self.params, obs.road
-        leader_slow = (gaps.ahead_m[lane] < p.lookahead_m
-                       and gaps.ahead_speed_mps[lane] < p.desired_speed_mps - 1.0)
+        leader_slow = (
+            gaps.ahead_m[lane] < p.lookahead_m
+            and gaps.ahead_speed_mps[lane] < p.desired_speed_mps - 1.0
+        )
         if self._passing_id is not None:
             chosen = self._continue_pass(obs, gaps, lane)
             if chosen != lane or not leader_slow:
@@ -178,10 +213,12 @@ class RuleController:
             for cand in cands:
                 beyond = cand + (cand - lane)
                 # a lane with room ahead, or one on the way to such a lane
-                leads_on = better[cand] or (0 <= beyond < road.n_lanes
-                                            and better[beyond])
-                if leads_on and self._safe(gaps, cand, p.accept_ahead_m,
-                                           p.accept_behind_m):
+                leads_on = better[cand] or (
+                    0 <= beyond < road.n_lanes and better[beyond]
+                )
+                if leads_on and self._safe(
+                    gaps, cand, p.accept_ahead_m, p.accept_behind_m
+                ):
                     if p.return_after_pass and gaps.ahead_index[lane] >= 0:
                         j = int(gaps.ahead_index[lane])
                         self._passing_id = obs.others.vehicle_ids[j]
@@ -198,7 +235,8 @@ class RuleController:
             return lane
         j = ids.index(self._passing_id)
         margin = (obs.ego.x_m - obs.ego.length_m / 2) - (
-            others.x_m[j] + others.length_m[j] / 2)
+            others.x_m[j] + others.length_m[j] / 2
+        )
         ret = self._return_lane
         if margin >= p.cut_in_gap_m and ret is not None:
             if gaps.ahead_m[ret] >= p.accept_ahead_m:
@@ -216,8 +254,9 @@ class RuleController:
         """
         p, n_lanes = self.params, obs.road.n_lanes
         window = p.clearance_window_m
-        own = np.minimum(np.minimum(gaps.ahead_m, window),
-                         1.5 * np.minimum(gaps.behind_m, window))
+        own = np.minimum(
+            np.minimum(gaps.ahead_m, window), 1.5 * np.minimum(gaps.behind_m, window)
+        )
         padded = np.concatenate([[window], own, [window]])
         side = np.minimum(padded[:-2], padded[2:]) + p.side_bonus_m
         clearance = np.minimum(own, side)
@@ -250,10 +289,21 @@ class RuleController:
         lanes = {lane, target}
         speed = min(p.desired_speed_mps, self.limits.max_speed_mps)
         for k in lanes:
-            speed = min(speed, follow_speed(gaps.ahead_m[k], gaps.ahead_speed_mps[k],
-                                            speed, p.headway_s, p.standstill_gap_m))
-        if (p.drop_back_after_s > 0 and target == lane
-                and self._stuck_s > p.drop_back_after_s):
+            speed = min(
+                speed,
+                follow_speed(
+                    gaps.ahead_m[k],
+                    gaps.ahead_speed_mps[k],
+                    speed,
+                    p.headway_s,
+                    p.standstill_gap_m,
+                ),
+            )
+        if (
+            p.drop_back_after_s > 0
+            and target == lane
+            and self._stuck_s > p.drop_back_after_s
+        ):
             speed = min(speed, gaps.ahead_speed_mps[lane] - p.drop_back_mps)
         target_y = float(road.lane_center(target))
         if p.side_clearance_m > 0 and len(obs.others):

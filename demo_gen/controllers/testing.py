@@ -24,8 +24,13 @@ class InjectedFault(RuntimeError):
 class RaisingController:
     """Drives like a rule-based controller, then raises at step ``fail_at_step``."""
 
-    def __init__(self, style: str, rng: np.random.Generator, limits: VehicleLimits,
-                 fail_at_step: int = FAIL_AT_STEP) -> None:
+    def __init__(
+        self,
+        style: str,
+        rng: np.random.Generator,
+        limits: VehicleLimits,
+        fail_at_step: int = FAIL_AT_STEP,
+    ) -> None:
         self.inner = RuleController(style, rng, limits)
         self.fail_at_step = fail_at_step
         self.steps = 0
@@ -48,8 +53,9 @@ def flaky(style: str, rng: np.random.Generator, limits: VehicleLimits):
 class StraightAhead:
     """Drives at top speed straight along its lane, blind to the other cars."""
 
-    def __init__(self, style: str, rng: np.random.Generator,
-                 limits: VehicleLimits) -> None:
+    def __init__(
+        self, style: str, rng: np.random.Generator, limits: VehicleLimits
+    ) -> None:
         self.limits = limits
 
     def act(self, obs: Observation) -> Command:

@@ -2,7 +2,7 @@
 
 Every function draws into a new figure, saves it atomically to ``path`` and
 closes it; it returns the path. Histories are
-:class:`bcirl.runs.History` objects (columns per iteration).
+:class:`analysis.runs.History` objects (columns per iteration).
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-from bcirl.runs import History  # noqa: E402
+from analysis.runs import History  # noqa: E402
 
 #: colour of demonstrated paths and of learned behaviours (the paper's maroon)
 PATH_COLOUR = "#800000"

@@ -1,6 +1,6 @@
 """The report of a run folder: tables (pandas), summary.json, figures, report.md.
 
-:func:`write_report` reads a run folder (:func:`bcirl.runs.load_run`) and writes
+:func:`write_report` reads a run folder (:func:`analysis.runs.load_run`) and writes
 into it:
 
 * ``report.md``: the tables below rendered as Markdown, and the figures;
@@ -33,13 +33,14 @@ import numpy as np
 import pandas as pd
 
 from analysis import figures
+from analysis.markdown import to_markdown
 from analysis.metrics import (
     cluster_scores,
     confusion_table,
     iterations_to_true_k,
     main_cluster_count,
 )
-from bcirl.runs import FitOutcome, Run, load_run
+from analysis.runs import FitOutcome, Run, load_run
 
 log = logging.getLogger(__name__)
 
@@ -94,52 +95,6 @@ def write_text_atomic(path: str | os.PathLike, text: str) -> Path:
 def write_csv_atomic(path: str | os.PathLike, table: pd.DataFrame, index: bool) -> Path:
     """Write a DataFrame as CSV atomically."""
     return write_text_atomic(path, table.to_csv(index=index))
-
-
-# --------------------------------------------------------------------------
-# Markdown.
-
-
-def _cell(value: Any, floatfmt: str) -> str:
-    if value is None or (isinstance(value, float) and math.isnan(value)):
-        return ""
-    if isinstance(value, float | np.floating):
-        return format(float(value), floatfmt)
-    return str(value).replace("|", "\\|").replace("\n", " ")
-
-
-def to_markdown(table: pd.DataFrame, index: bool = True, floatfmt: str = ".4g") -> str:
-    """Render a DataFrame as a GitHub Markdown table (no extra dependency).
-
-    Args:
-        table: the table; a named index becomes the first column.
-        index: include the index.
-        floatfmt: format of floating-point cells.
-    """
-    cols = [str(c) for c in table.columns]
-    rows = [[_cell(v, floatfmt) for v in row] for row in table.itertuples(index=False)]
-    if index:
-        name = table.index.name if table.index.name is not None else ""
-        cols = [str(name)] + cols
-        rows = [
-            [_cell(i, floatfmt)] + r for i, r in zip(table.index, rows, strict=True)
-        ]
-    numeric = [
-        bool(len(rows)) and all(_is_number(r[k]) or r[k] == "" for r in rows)
-        for k in range(len(cols))
-    ]
-    head = "| " + " | ".join(cols) + " |"
-    rule = "| " + " | ".join("---:" if n else "---" for n in numeric) + " |"
-    body = ["| " + " | ".join(r) + " |" for r in rows]
-    return "\n".join([head, rule, *body])
-
-
-def _is_number(text: str) -> bool:
-    try:
-        float(text)
-    except ValueError:
-        return False
-    return True
 
 
 # --------------------------------------------------------------------------
@@ -316,7 +271,7 @@ def _regrid(run: Run) -> tuple[Any | None, str]:
     dataset_path = run.config.get("dataset")
     if not dataset_path:
         return None, "No road grid: the run names no dataset to re-grid."
-    from bcirl.runs import regrid
+    from analysis.runs import regrid
 
     try:
         return regrid(run), ""
@@ -337,13 +292,13 @@ def road_figure(
 
     Returns:
         The PNG path, or ``None`` when ``gridded`` has no driving grid or
-        :mod:`bcirl.driving` lacks ``rollout`` / ``cell_to_lane_x``.
+        :mod:`bcirl.driving.grid` lacks ``rollout`` / ``cell_to_lane_x``.
     """
     grid = getattr(gridded, "grid", None)
     if grid is None:
         return None
     try:
-        from bcirl import driving
+        from bcirl.driving import grid as driving
     except ImportError:
         return None
     cell_to_lane_x = getattr(driving, "cell_to_lane_x", None)
@@ -430,7 +385,7 @@ def write_report(
     """Write the report files of a run folder; return the summary.
 
     Args:
-        run_dir: a run folder written by :func:`bcirl.runs.save_run`.
+        run_dir: a run folder written by :func:`analysis.runs.save_run`.
         extra_tables: further tables by title (e.g. an alpha sweep), rendered
             into ``report.md`` and saved as ``tables/<slug>.csv``.
         gridded: the run's gridded dataset, if at hand (for the road figure);

@@ -5,8 +5,8 @@ processes -- one simulation per process at a time -- by the ``local`` executor
 (a :class:`concurrent.futures.ProcessPoolExecutor` on a ``forkserver`` context,
 ``spawn`` where there is none) or by ``ray`` (the same tasks as Ray remote
 functions; the ``ray`` extra). The main process is the only writer: each finished
-episode goes to :class:`bcirl.dataset.EpisodeStore` as one atomic part, and
-:meth:`~bcirl.dataset.EpisodeStore.finalize` consolidates the dataset folder.
+episode goes to :class:`bcirl.driving.dataset.EpisodeStore` as one atomic part, and
+:meth:`~bcirl.driving.dataset.EpisodeStore.finalize` consolidates the dataset folder.
 
 Determinism: episode ``k`` of every style has the *episode seed*
 ``SeedSequence(seed, spawn_key=(k,)).generate_state(1)[0]`` (the ``seed`` column);
@@ -49,7 +49,12 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from bcirl.dataset import TRAJECTORY_COLUMNS, Dataset, EpisodeStore, make_manifest
+from bcirl.driving.dataset import (
+    TRAJECTORY_COLUMNS,
+    Dataset,
+    EpisodeStore,
+    make_manifest,
+)
 from demo_gen.controllers import CONTROLLERS, STYLES, make_controller, resolve_factory
 from sumo_scenarios import ScenarioParams
 

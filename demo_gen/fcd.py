@@ -48,7 +48,6 @@ from __future__ import annotations
 import logging
 import os
 from collections.abc import Mapping
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 from xml.sax.saxutils import quoteattr
@@ -56,74 +55,22 @@ from xml.sax.saxutils import quoteattr
 import numpy as np
 import pandas as pd
 
-from bcirl.dataset import Dataset, read_dataset
+from bcirl.driving.dataset import Dataset, read_dataset
+from bcirl.driving.road import (
+    DEFAULT_EDGE_ID,
+    VEHICLE_LENGTH_M,
+    VEHICLE_WIDTH_M,
+    RoadFrame,
+)
 
 logger = logging.getLogger(__name__)
 
 EGO_TYPE_UNLABELLED = "ego"
 OTHER_TYPE = "other"
-DEFAULT_EDGE_ID = "road"
-#: SUMO's default passenger car size [m], used where a type's size is unknown.
-DEFAULT_LENGTH_M = 5.0
-DEFAULT_WIDTH_M = 1.8
+#: size of a vehicle whose type's size is unknown [m] (SUMO's passenger default)
+DEFAULT_LENGTH_M = VEHICLE_LENGTH_M
+DEFAULT_WIDTH_M = VEHICLE_WIDTH_M
 _FCD_SCHEMA = "http://sumo.dlr.de/xsd/fcd_file.xsd"
-
-
-@dataclass(frozen=True)
-class RoadFrame:
-    """Mapping between the dataset road frame and SUMO network coordinates.
-
-    Attributes:
-        edge_id: SUMO edge of the straight road; FCD lanes are ``"<edge_id>_<k>"``.
-        x_origin_m: network x [m] of dataset ``x = 0``.
-        y_origin_m: network y [m] of dataset ``y = 0``.
-        centre_positions: the dataset holds vehicle centres (SUMO reports front
-            bumpers, so half a vehicle length is added along the heading);
-            ``False``: the dataset holds front bumpers as SUMO does.
-    """
-
-    edge_id: str = DEFAULT_EDGE_ID
-    x_origin_m: float = 0.0
-    y_origin_m: float = 0.0
-    centre_positions: bool = True
-
-    def _half(self, length: np.ndarray) -> np.ndarray:
-        return 0.5 * np.asarray(length, dtype=float) * float(self.centre_positions)
-
-    def to_network(
-        self, x: np.ndarray, y: np.ndarray, heading: np.ndarray, length: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Dataset ``(x, y, heading [rad])`` -> network ``(x, y, angle [deg])``."""
-        half = self._half(length)
-        x_net = self.x_origin_m + np.asarray(x) + half * np.cos(heading)
-        y_net = self.y_origin_m + np.asarray(y) + half * np.sin(heading)
-        return x_net, y_net, heading_to_angle(heading)
-
-    def from_network(
-        self,
-        x_net: np.ndarray,
-        y_net: np.ndarray,
-        angle: np.ndarray,
-        length: np.ndarray,
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Network ``(x, y, angle [deg])`` -> dataset ``(x, y, heading [rad])``."""
-        heading = angle_to_heading(angle)
-        half = self._half(length)
-        x = np.asarray(x_net) - self.x_origin_m - half * np.cos(heading)
-        y = np.asarray(y_net) - self.y_origin_m - half * np.sin(heading)
-        return x, y, heading
-
-
-def heading_to_angle(heading: np.ndarray) -> np.ndarray:
-    """Heading [rad, counter-clockwise from +x/east] -> SUMO angle [deg, 0 = north,
-    clockwise], in ``[0, 360)``."""
-    return np.mod(90.0 - np.degrees(np.asarray(heading, dtype=float)), 360.0)
-
-
-def angle_to_heading(angle: np.ndarray) -> np.ndarray:
-    """SUMO angle [deg, 0 = north, clockwise] -> heading [rad] in ``(-pi, pi]``."""
-    heading = np.radians(90.0 - np.asarray(angle, dtype=float))
-    return np.pi - np.mod(np.pi - heading, 2.0 * np.pi)
 
 
 def frame_for_manifest(manifest: Mapping[str, Any]) -> RoadFrame:
@@ -222,7 +169,7 @@ def export_fcd(
     """Write a dataset (or one episode of it) as SUMO FCD XML, atomically.
 
     Args:
-        dataset: a :class:`~bcirl.dataset.Dataset` or a dataset folder.
+        dataset: a :class:`~bcirl.driving.dataset.Dataset` or a dataset folder.
         out_path: the FCD file to write (``.xml``); it must not exist.
         episode_id: export only this episode (exact round trip); ``None``
             exports every episode, one after another (module docstring).

@@ -60,7 +60,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from bcirl.dataset import (
+from bcirl.driving.dataset import (
     EPISODE_COLUMNS,
     TRAJECTORY_COLUMNS,
     Dataset,
@@ -70,7 +70,8 @@ from bcirl.dataset import (
     make_manifest,
     write_dataset,
 )
-from demo_gen.fcd import DEFAULT_LENGTH_M, DEFAULT_WIDTH_M, RoadFrame
+from bcirl.driving.road import RoadFrame
+from demo_gen.fcd import DEFAULT_LENGTH_M, DEFAULT_WIDTH_M
 
 logger = logging.getLogger(__name__)
 
@@ -426,7 +427,7 @@ def import_fcd(
             ``centre_positions``).
 
     Returns:
-        The :class:`~bcirl.dataset.Dataset` (``path`` is ``out``).
+        The :class:`~bcirl.driving.dataset.Dataset` (``path`` is ``out``).
 
     Raises:
         ValueError: bad input (one line naming the problem); nothing is written.
@@ -587,7 +588,7 @@ def import_table(
             result in memory only.
 
     Returns:
-        The :class:`~bcirl.dataset.Dataset`.
+        The :class:`~bcirl.driving.dataset.Dataset`.
 
     Raises:
         ValueError: an unknown file type, an unreadable file, or missing /

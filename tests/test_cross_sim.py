@@ -82,7 +82,7 @@ def test_small_cross_sim_run_reports_both_directions(tmp_path, capsys):
     assert (
         "## Confusion potential_sumo-to-highway-env" in (out / "report.md").read_text()
     )
-    from bcirl.runs import load_run
+    from analysis.runs import load_run
 
     run = load_run(out / "runs" / "potential-highway-env")
     assert set(run.outcome.episode_ids) == {

@@ -11,7 +11,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from bcirl.dataset import (
+from bcirl.driving.dataset import (
     EPISODE_COLUMNS,
     SCHEMA_VERSION,
     TRAJECTORY_COLUMNS,

@@ -20,7 +20,7 @@ from bcirl import (
     evaluate_pairs,
     policy,
 )
-from bcirl.baselines.dpm_birl import (
+from bcirl.estimators.dpm_birl import (
     DPMBIRL,
     evaluate_rewards,
     langevin_log_q,
@@ -192,7 +192,7 @@ def test_langevin_without_the_proposal_ratio_is_biased(monkeypatch):
 
     This shows the previous test can tell a wrong acceptance ratio apart.
     """
-    import bcirl.baselines.dpm_birl as dpm
+    import bcirl.estimators.dpm_birl as dpm
 
     monkeypatch.setattr(dpm, "langevin_log_q", lambda *a: np.zeros(1))
     ks, _, sd_err = _distance(*_reward_chain("langevin"))

@@ -5,33 +5,32 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from bcirl.driving import (
-    ACTION_DLANE,
-    ACTION_DX,
-    ACTIONS,
+from bcirl.driving.features import (
     NO_VEHICLE_AHEAD,
-    SUCCESS_PROB,
-    DrivingGrid,
-    action_of_displacement,
     cell_contexts,
-    cell_to_lane_x,
     driving_batch,
     driving_features,
-    driving_transitions,
     feature_names,
     headway_cells,
     proximity_levels,
+)
+from bcirl.driving.grid import (
+    SUCCESS_PROB,
+    DrivingGrid,
+    cell_to_lane_x,
+    driving_transitions,
     rollout,
 )
-from bcirl.driving_scripted import (
+from bcirl.driving.road import ACTION_DLANE, ACTION_DX, ACTIONS, action_of_displacement
+from bcirl.mdp import Demonstrations, check_demonstrations
+from bcirl.softvi import demo_feature_counts
+from demo_gen.scripted import (
     STYLES,
     ScriptedConfig,
     generate_demonstrations,
     generate_episode,
     style_policy,
 )
-from bcirl.mdp import Demonstrations, check_demonstrations
-from bcirl.softvi import demo_feature_counts
 
 
 def small_grid(n_cells: int = 12) -> DrivingGrid:

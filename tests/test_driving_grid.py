@@ -8,7 +8,7 @@ import pandas as pd
 
 from analysis.cli import main
 from analysis.experiments.driving_grid import DrivingGridConfig, run_experiment
-from bcirl.dataset import read_dataset
+from bcirl.driving.dataset import read_dataset
 
 SMALL = dict(n_per_style=8, n_cells=30, n_vehicles=8, max_iter=30, alphas=(3.0, 8.0))
 

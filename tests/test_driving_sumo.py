@@ -10,7 +10,7 @@ from analysis.experiments.driving_sumo import (
     partial_dataset_dir,
     run_experiment,
 )
-from bcirl.dataset import read_dataset
+from bcirl.driving.dataset import read_dataset
 
 pytestmark = pytest.mark.sumo
 

@@ -136,7 +136,7 @@ def test_estimators_reject_bad_input(rng):
 
 @pytest.mark.parametrize("prior_scale", [None, 0.5])
 def test_fit_reward_reaches_the_m_step_fixed_point(prior_scale):
-    from bcirl.estimators import fit_reward
+    from bcirl.estimators.core import fit_reward
     from bcirl.gridworld import make_problem
     from bcirl.softvi import demo_feature_counts, evaluate_pairs
 

@@ -10,14 +10,9 @@ import pandas as pd
 import pytest
 
 from analysis.cli import main
-from bcirl.dataset import read_dataset, write_dataset
-from demo_gen.fcd import (
-    RoadFrame,
-    angle_to_heading,
-    export_fcd,
-    frame_for_manifest,
-    heading_to_angle,
-)
+from bcirl.driving.dataset import read_dataset, write_dataset
+from bcirl.driving.road import RoadFrame, angle_to_heading, heading_to_angle
+from demo_gen.fcd import export_fcd, frame_for_manifest
 from demo_gen.importers import frame_from_net, import_fcd, read_fcd
 
 LANE_WIDTH_M = 3.2

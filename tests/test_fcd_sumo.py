@@ -10,7 +10,7 @@ import pytest
 from test_fcd import LANE_WIDTH_M, build_net
 
 from analysis.cli import main
-from bcirl.dataset import read_dataset
+from bcirl.driving.dataset import read_dataset
 from demo_gen.importers import read_fcd
 
 pytestmark = pytest.mark.sumo

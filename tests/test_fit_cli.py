@@ -9,11 +9,11 @@ import pandas as pd
 import pytest
 
 from analysis.cli import main
-from bcirl.dataset import make_manifest, write_dataset
+from bcirl.driving.dataset import make_manifest, write_dataset
 
-gridding = pytest.importorskip("bcirl.gridding")
-scripted = pytest.importorskip("bcirl.driving_scripted")
-from bcirl.driving_scripted import (  # noqa: E402
+gridding = pytest.importorskip("bcirl.driving.gridding")
+scripted = pytest.importorskip("demo_gen.scripted")
+from demo_gen.scripted import (  # noqa: E402
     ScriptedConfig,
     episodes_to_tables,
     generate_demonstrations,
@@ -249,8 +249,8 @@ def test_run_from_another_schema_version_exits_2(
 
 
 def test_new_data_is_gridded_on_the_runs_grid(fitted_run, tmp_path) -> None:
-    from bcirl.dataset import read_dataset
-    from bcirl.runs import grid_like_run, load_run
+    from analysis.runs import grid_like_run, load_run
+    from bcirl.driving.dataset import read_dataset
 
     run = load_run(fitted_run)
     longer = ScriptedConfig(n_cells=16, n_vehicles=3)

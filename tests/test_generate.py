@@ -14,7 +14,7 @@ import pandas as pd
 import pytest
 
 from analysis.cli import main
-from bcirl.dataset import read_dataset
+from bcirl.driving.dataset import read_dataset
 from demo_gen import batch
 from demo_gen.controllers.metrics import episode_metrics
 from sumo_scenarios import ScenarioParams

@@ -8,15 +8,16 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from bcirl.dataset import make_manifest, read_dataset, write_dataset
-from bcirl.driving import ACTION_DLANE, ACTION_DX, DrivingGrid, cell_to_lane_x
-from bcirl.driving_scripted import (
+from bcirl.driving.dataset import make_manifest, read_dataset, write_dataset
+from bcirl.driving.grid import DrivingGrid, cell_to_lane_x
+from bcirl.driving.gridding import grid_dataset, grid_path
+from bcirl.driving.road import ACTION_DLANE, ACTION_DX
+from bcirl.mdp import check_demonstrations
+from demo_gen.scripted import (
     ScriptedConfig,
     episodes_to_tables,
     generate_demonstrations,
 )
-from bcirl.gridding import grid_dataset, grid_path
-from bcirl.mdp import check_demonstrations
 
 
 def table(rows: list[dict]) -> pd.DataFrame:

@@ -12,7 +12,7 @@ from test_runs import toy_gridded
 from analysis.cli import main
 from analysis.figures import plot_sweep
 from analysis.report import SUMMARY_KEYS, to_markdown, write_report
-from bcirl.runs import fit_gridded, save_run
+from analysis.runs import fit_gridded, save_run
 
 
 @pytest.fixture(scope="module")

@@ -1,4 +1,4 @@
-"""bcirl.runs: fit_gridded on a toy two-style road, the run folder round trip."""
+"""analysis.runs: fit_gridded on a toy two-style road, the run folder round trip."""
 
 from __future__ import annotations
 
@@ -8,8 +8,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 import pytest
 
-from bcirl.mdp import Demonstrations, Features, MDPBatch, Transitions
-from bcirl.runs import (
+from analysis.runs import (
     RUN_SCHEMA_VERSION,
     FitOutcome,
     cluster_posterior,
@@ -17,6 +16,7 @@ from bcirl.runs import (
     load_run,
     save_run,
 )
+from bcirl.mdp import Demonstrations, Features, MDPBatch, Transitions
 from bcirl.softvi import policy
 
 N_LANES = 3
@@ -28,7 +28,7 @@ STYLE_THETA = {"left": np.array([2.0, 0.0, -2.0]), "right": np.array([-2.0, 0.0,
 
 @dataclass(frozen=True)
 class ToyGridded:
-    """Stand-in for bcirl.gridding.GriddedDataset (the duck-typed fields)."""
+    """Stand-in for bcirl.driving.gridding.GriddedDataset (the duck-typed fields)."""
 
     batch: MDPBatch
     demos: Demonstrations

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from sklearn.metrics import adjusted_rand_score
 
-from bcirl.estimators import NonparametricBCIRL, _bisect
+from bcirl.estimators.core import NonparametricBCIRL, _bisect
 from bcirl.gridworld import make_problem
 
 
@@ -111,7 +111,7 @@ def test_split_criterion_is_checked():
 
 
 def test_precondition_scales_indicator_steps_by_occupancy():
-    from bcirl.estimators import _PRECOND_FLOOR, _precondition
+    from bcirl.estimators.core import _PRECOND_FLOOR, _precondition
 
     grad = np.ones((2, 4))
     occ = np.array([[0.5, 0.3, 0.2, 7.0], [0.25, 0.25, 0.5, -1.0]])
@@ -129,7 +129,7 @@ def test_precondition_scales_indicator_steps_by_occupancy():
 def test_precondition_fits_a_rarely_visited_feature_faster():
     # style 1 of this trial goes to one of two rewarding macro-cells depending
     # on its start; the plain gradient is slow to raise the rarer one
-    from bcirl.estimators import _refine
+    from bcirl.estimators.core import _refine
     from bcirl.softvi import demo_feature_counts, evaluate_pairs
 
     problem = make_problem(

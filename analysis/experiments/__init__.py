@@ -1,5 +1,5 @@
 """One module per ``bcirl reproduce NAME`` experiment.
 
 Each module defines ``add_arguments(parser)`` and ``run(args) -> int``;
-:mod:`analysis.reproduce` lists them in ``EXPERIMENTS``.
+:mod:`analysis.cli.reproduce` lists them in ``EXPERIMENTS``.
 """

@@ -6,12 +6,12 @@ same scenario parameters, seed and controllers, so episode ``k`` meets the same
 traffic in both). Then, in each direction ``train -> test``:
 
 1. Nonparametric BCIRL (and the MaxEnt baseline) is fitted to the ``train``
-   simulator's demonstrations (:func:`bcirl.runs.fit_gridded`, saved as a run
-   folder with :func:`bcirl.runs.save_run`);
+   simulator's demonstrations (:func:`analysis.runs.fit_gridded`, saved as a run
+   folder with :func:`analysis.runs.save_run`);
 2. the ``test`` simulator's demonstrations are gridded like the run
-   (:func:`bcirl.runs.grid_like_run`, the run's grid and decision interval) and
+   (:func:`analysis.runs.grid_like_run`, the run's grid and decision interval) and
    classified by their posterior over the run's clusters
-   (:func:`bcirl.runs.cluster_posterior`, the machinery of ``bcirl classify``);
+   (:func:`analysis.runs.cluster_posterior`, the machinery of ``bcirl classify``);
 3. each cluster is mapped to the majority style of its ``train``
    demonstrations (MAP labels; a cluster no train demonstration has is
    ``unmapped`` and counts as wrong), and the *accuracy* is the share of
@@ -100,7 +100,7 @@ class CrossSimConfig:
 
     def validate(self) -> None:
         """Raise ``ValueError`` naming the first impossible setting."""
-        from bcirl.driving import FEATURE_SETS
+        from bcirl.driving.features import FEATURE_SETS
         from demo_gen.controllers import CONTROLLERS, STYLES
 
         if len(self.styles) < 2:
@@ -307,8 +307,8 @@ def _generate(config: CrossSimConfig, sim: str, controller: str, out: Path) -> A
 def _fit(
     config: CrossSimConfig, dataset: Any, dataset_dir: Path, run_dir: Path
 ) -> tuple[Any, dict]:
-    from bcirl.gridding import grid_dataset
-    from bcirl.runs import fit_gridded, run_config, save_run
+    from analysis.runs import fit_gridded, run_config, save_run
+    from bcirl.driving.gridding import grid_dataset
 
     gridding = {"feature_set": config.features}
     gridded = grid_dataset(dataset, **gridding)
@@ -327,7 +327,7 @@ def _fit(
 
 
 def _classify(outcome: Any, saved: dict, dataset: Any) -> tuple[np.ndarray, list]:
-    from bcirl.runs import cluster_posterior, grid_like_run
+    from analysis.runs import cluster_posterior, grid_like_run
 
     gridded = grid_like_run(saved, dataset)
     if tuple(gridded.feature_names) != outcome.feature_names:
@@ -343,7 +343,7 @@ def run_experiment(config: CrossSimConfig) -> dict[str, Any]:
         ValueError: bad settings, or an output folder that holds something.
     """
     from analysis.metrics import purity
-    from bcirl.runs import check_run_dir_free
+    from analysis.runs import check_run_dir_free
 
     config.validate()
     out = check_run_dir_free(config.out)
@@ -467,7 +467,8 @@ def _write(
     summary: dict,
     frame: Path | None,
 ) -> None:
-    from analysis.report import to_markdown, write_csv_atomic, write_text_atomic
+    from analysis.markdown import to_markdown
+    from analysis.report import write_csv_atomic, write_text_atomic
 
     write_csv_atomic(folder / "accuracy.csv", accuracy, index=False)
     for name, table in tables.items():

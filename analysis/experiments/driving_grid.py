@@ -2,10 +2,10 @@
 
 The paper's "Gridworld Driving Task" (Sec. 5): 25 aggressive and 25 evasive
 demonstrations from the scripted stochastic policies of
-:mod:`bcirl.driving_scripted`, no simulator. They are written as a dataset
+:mod:`demo_gen.scripted`, no simulator. They are written as a dataset
 folder (ego at cell centres, with the traffic), gridded back with
-:func:`bcirl.gridding.grid_dataset`, fitted with Nonparametric BCIRL and the
-single-reward MaxEnt baseline (:func:`bcirl.runs.fit_gridded`) and reported
+:func:`bcirl.driving.gridding.grid_dataset`, fitted with Nonparametric BCIRL and the
+single-reward MaxEnt baseline (:func:`analysis.runs.fit_gridded`) and reported
 (:func:`analysis.report.write_report`) with an alpha-sweep table (``alpha``
 from 3 to 10 -> ``main_clusters``).
 
@@ -49,7 +49,7 @@ class DrivingGridConfig:
     Attributes:
         out: results folder.
         seed: seeds the demonstrations (``seed``) and the fits (``seed + 1``).
-        styles: scripted styles (``bcirl.driving_scripted.STYLES``).
+        styles: scripted styles (``demo_gen.scripted.STYLES``).
         n_per_style: demonstrations per style.
         features: ``paper`` or ``rich``.
         alpha: CRP concentration of the main fit.
@@ -76,8 +76,8 @@ class DrivingGridConfig:
 
     def validate(self) -> None:
         """Raise ``ValueError`` on impossible settings (before any work)."""
-        from bcirl.driving import FEATURE_SETS
-        from bcirl.driving_scripted import STYLES
+        from bcirl.driving.features import FEATURE_SETS
+        from demo_gen.scripted import STYLES
 
         unknown = [s for s in self.styles if s not in STYLES]
         if unknown or not self.styles:
@@ -206,7 +206,7 @@ def alpha_sweep(
         alphas: the CRP concentrations.
         seed: seed of every fit's generator.
         params: further estimator parameters.
-        done: fits already made, by alpha (``bcirl.runs.EstimatorResult``).
+        done: fits already made, by alpha (``analysis.runs.EstimatorResult``).
 
     Returns:
         One row per alpha: ``alpha``, ``main_clusters``, ``n_clusters``,
@@ -256,7 +256,7 @@ def finish_run(
     """Save the run folder at ``out``, move the dataset into it, write the report."""
     from analysis.figures import plot_sweep
     from analysis.report import write_report
-    from bcirl.runs import run_config, save_run
+    from analysis.runs import run_config, save_run
 
     dataset_dir = out / "dataset"
     saved = run_config(dataset_dir, gridding, gridded, outcome, **config)
@@ -286,14 +286,14 @@ def run_experiment(config: DrivingGridConfig) -> dict[str, Any]:
     Raises:
         ValueError: bad settings or an output folder that holds something.
     """
-    from bcirl.dataset import make_manifest, read_dataset, write_dataset
-    from bcirl.driving_scripted import (
+    from analysis.runs import check_run_dir_free, fit_gridded
+    from bcirl.driving.dataset import make_manifest, read_dataset, write_dataset
+    from bcirl.driving.gridding import grid_dataset
+    from demo_gen.scripted import (
         ScriptedConfig,
         episodes_to_tables,
         generate_demonstrations,
     )
-    from bcirl.gridding import grid_dataset
-    from bcirl.runs import check_run_dir_free, fit_gridded
 
     config.validate()
     out = check_run_dir_free(config.out)

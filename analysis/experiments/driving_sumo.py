@@ -4,8 +4,8 @@ The paper's "Simulator Driving Task" (Sec. 5) with SUMO in place of Gazebo:
 ``n_per_style`` demonstrations per style generated headless by
 :func:`demo_gen.batch.generate` (``potential`` field or ``rule``-based ego
 controllers, constant-speed traffic), gridded into per-demonstration MDPs
-(:func:`bcirl.gridding.grid_dataset`), fitted with Nonparametric BCIRL and
-the single-reward MaxEnt baseline (:func:`bcirl.runs.fit_gridded`) and
+(:func:`bcirl.driving.gridding.grid_dataset`), fitted with Nonparametric BCIRL and
+the single-reward MaxEnt baseline (:func:`analysis.runs.fit_gridded`) and
 reported (:func:`analysis.report.write_report`).
 
 The scenario is a short version of the toolkit's highway (a 200 m course,
@@ -75,7 +75,7 @@ class DrivingSumoConfig:
 
     def validate(self) -> None:
         """Raise ``ValueError`` on impossible settings (before any work)."""
-        from bcirl.driving import FEATURE_SETS
+        from bcirl.driving.features import FEATURE_SETS
         from demo_gen.controllers import CONTROLLERS, STYLES
 
         if self.controller not in CONTROLLERS:
@@ -220,8 +220,8 @@ def run_experiment(config: DrivingSumoConfig) -> dict[str, Any]:
         ValueError: bad settings or an output folder that holds something.
     """
     from analysis.report import write_report
-    from bcirl.gridding import grid_dataset
-    from bcirl.runs import check_run_dir_free, fit_gridded, run_config, save_run
+    from analysis.runs import check_run_dir_free, fit_gridded, run_config, save_run
+    from bcirl.driving.gridding import grid_dataset
     from demo_gen.batch import generate
 
     config.validate()

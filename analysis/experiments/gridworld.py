@@ -29,8 +29,8 @@ import numpy as np
 import pandas as pd
 
 from analysis.metrics import cluster_scores, iterations_to_true_k
-from bcirl.baselines.dpm_birl import DPMBIRL
 from bcirl.estimators import (
+    DPMBIRL,
     IterationStats,
     NonparametricBCIRL,
     cluster_evidence,

@@ -15,7 +15,7 @@ folder holds:
 * ``config.json``: the resolved configuration (:func:`run_config` builds the
   standard one). Keys this module and the report read: ``dataset`` (path of
   the dataset folder, or ``None``), ``gridding`` (keyword arguments of
-  :func:`bcirl.gridding.grid_dataset`) and ``gridding_result`` (exact-step
+  :func:`bcirl.driving.gridding.grid_dataset`) and ``gridding_result`` (exact-step
   share, counts and the grid geometry ``grid``), so that the run can be
   re-gridded (:func:`regrid`) and new data gridded the same way
   (:func:`grid_like_run`); ``seed``.
@@ -40,6 +40,7 @@ from typing import Any, Protocol
 import numpy as np
 import pandas as pd
 
+from bcirl import __version__
 from bcirl.estimators import (
     IterationStats,
     MaxEntIRL,
@@ -71,7 +72,7 @@ _ESTIMATORS = {
 class GriddedLike(Protocol):
     """What :func:`fit_gridded` needs of a gridded dataset (duck-typed).
 
-    :class:`bcirl.gridding.GriddedDataset` is one; tests use small stand-ins.
+    :class:`bcirl.driving.gridding.GriddedDataset` is one; tests use small stand-ins.
     """
 
     batch: MDPBatch
@@ -686,14 +687,12 @@ def run_config(
 
     Args:
         dataset: the dataset folder the run was gridded from (``None``: none).
-        gridding: keyword arguments given to :func:`bcirl.gridding.grid_dataset`
+        gridding: keyword arguments given to :func:`bcirl.driving.gridding.grid_dataset`
             (e.g. ``{"feature_set": "paper"}``).
         gridded: the gridded dataset (its counts and grid are recorded).
         outcome: the fit (its resolved estimator parameters are recorded).
         **extra: further JSON-serialisable entries (command, seed, ...).
     """
-    from bcirl import __version__
-
     return {
         "dataset": None if dataset is None else str(Path(dataset).resolve()),
         "gridding": dict(gridding),
@@ -717,20 +716,20 @@ def grid_like_run(config: dict, dataset: Any) -> Any:
 
     Args:
         config: a run's config (``load_run(...).config``).
-        dataset: a :class:`bcirl.dataset.Dataset`.
+        dataset: a :class:`bcirl.driving.dataset.Dataset`.
 
     Returns:
-        The :class:`bcirl.gridding.GriddedDataset`.
+        The :class:`bcirl.driving.gridding.GriddedDataset`.
 
     Raises:
         ValueError: bad dataset or gridding options.
     """
-    from bcirl.gridding import grid_dataset
+    from bcirl.driving.gridding import grid_dataset
 
     options = dict(config.get("gridding") or {})
     grid = (config.get("gridding_result") or {}).get("grid")
     if grid is not None and "grid" not in options:
-        from bcirl.driving import DrivingGrid
+        from bcirl.driving.grid import DrivingGrid
 
         try:
             options["grid"] = DrivingGrid.from_dict(grid)
@@ -745,7 +744,7 @@ def regrid(run: Run, dataset_path: str | os.PathLike | None = None) -> Any:
     Raises:
         ValueError: the run names no dataset, or it cannot be read or gridded.
     """
-    from bcirl.dataset import read_dataset
+    from bcirl.driving.dataset import read_dataset
 
     path = dataset_path if dataset_path is not None else run.config.get("dataset")
     if not path:

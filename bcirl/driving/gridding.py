@@ -1,6 +1,6 @@
 """Gridding of continuous driving trajectories into a batch of driving MDPs.
 
-Input: a dataset (``bcirl.dataset.Dataset`` or anything with the DataFrames
+Input: a dataset (``bcirl.driving.dataset.Dataset`` or anything with the DataFrames
 ``trajectories`` and ``episodes`` of DESIGN.md's dataset folder). Only
 episodes with ``status == "ok"`` are used, one demonstration per episode (its
 ``is_ego`` vehicle).
@@ -20,7 +20,7 @@ Procedure (:func:`grid_dataset`):
    ``grid`` (e.g. the one a model was fitted on) is used as is; positions
    outside it are clipped to its first / goal column.
 3. **Cells and actions.** Each resampled ego position maps to a cell ``(lane,
-   column)``; each step to the action of :mod:`bcirl.driving` whose target cell
+   column)``; each step to the action of :mod:`bcirl.driving.grid` whose target cell
    is the next cell. A step is *exact* when its displacement is one of the six
    actions' (``dx`` in {0, 1}, ``|dlane| <= 1``). **Rule for the others:** the
    gridded path takes the action whose displacement is the real one clipped to
@@ -46,16 +46,9 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from bcirl.driving import (
-    ACTION_DLANE,
-    ACTION_DX,
-    DrivingGrid,
-    action_of_displacement,
-    cell_to_lane_x,
-    driving_batch,
-    feature_names,
-    rollout,
-)
+from bcirl.driving.features import driving_batch, feature_names
+from bcirl.driving.grid import DrivingGrid, cell_to_lane_x, rollout
+from bcirl.driving.road import ACTION_DLANE, ACTION_DX, action_of_displacement
 from bcirl.mdp import Demonstrations, MDPBatch
 
 log = logging.getLogger(__name__)
@@ -197,9 +190,9 @@ def grid_dataset(
     """Grid a dataset's ok episodes into driving MDPs (module docstring).
 
     Args:
-        dataset: a ``bcirl.dataset.Dataset`` (or an object with the DataFrames
+        dataset: a ``bcirl.driving.dataset.Dataset`` (or an object with the DataFrames
             ``trajectories`` and ``episodes``).
-        feature_set: ``"paper"`` or ``"rich"`` (:mod:`bcirl.driving`).
+        feature_set: ``"paper"`` or ``"rich"`` (:mod:`bcirl.driving.grid`).
         grid: reuse this geometry and decision interval (ignores the next
             four arguments).
         n_lanes: lanes of the road.

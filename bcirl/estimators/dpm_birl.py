@@ -66,7 +66,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bcirl.estimators import IterationStats, _Base, _posterior, _prepare
+from bcirl.estimators.core import IterationStats, _Base, _posterior, _prepare
 from bcirl.mdp import Demonstrations, MDPBatch
 from bcirl.softvi import evaluate_pairs
 

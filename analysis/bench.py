@@ -1,4 +1,4 @@
-"""``bcirl bench``: speed of the library on a problem of the driving experiment's size.
+"""Speed of the library (``bcirl bench``) on a problem of the driving experiment's size.
 
 The synthetic problem: ``n_mdps`` (50) demonstration MDPs on a 5-lane road
 ``n_cells`` (120) cells long, horizon 100, the six driving actions with two
@@ -25,8 +25,6 @@ BLAS is limited to one thread for the reference.
 
 from __future__ import annotations
 
-import argparse
-import json
 import time
 from dataclasses import asdict, dataclass
 
@@ -225,32 +223,3 @@ def _run_bench(cfg: BenchConfig) -> dict:
         "sec_per_iter_reference_vs_bcirl": ref_sec_iter / sec_iter,
     }
     return out
-
-
-def register(sub: argparse._SubParsersAction) -> None:
-    """Add ``bench`` to the ``bcirl`` parser."""
-    parser = sub.add_parser("bench", help="benchmark the library; prints JSON")
-    defaults = BenchConfig()
-    parser.add_argument("--n-mdps", type=int, default=defaults.n_mdps)
-    parser.add_argument("--n-cells", type=int, default=defaults.n_cells)
-    parser.add_argument("--horizon", type=int, default=defaults.horizon)
-    parser.add_argument("--iterations", type=int, default=defaults.bcirl_iterations)
-    parser.add_argument("--reference-pairs", type=int, default=defaults.reference_pairs)
-    parser.add_argument("--seed", type=int, default=defaults.seed)
-    parser.set_defaults(func=_main)
-
-
-def _main(args: argparse.Namespace) -> int:
-    for name in ("n_mdps", "n_cells", "horizon", "iterations", "reference_pairs"):
-        if getattr(args, name) < 1:
-            raise ValueError(f"--{name.replace('_', '-')} must be >= 1")
-    cfg = BenchConfig(
-        n_mdps=args.n_mdps,
-        n_cells=args.n_cells,
-        horizon=args.horizon,
-        bcirl_iterations=args.iterations,
-        reference_pairs=args.reference_pairs,
-        seed=args.seed,
-    )
-    print(json.dumps(run_bench(cfg), indent=2))
-    return 0

@@ -20,7 +20,7 @@ Styles (probabilities in :func:`style_policy`; ``d`` = +1 left, -1 right):
 * ``passive``: keeps its lane; behind a slower car it mostly brakes and only
   rarely (probability 0.08 per step) changes lane to overtake.
 
-Relative positions are as in :mod:`bcirl.driving`: ``dlane = lane_v - lane``,
+Relative positions are as in :mod:`bcirl.driving.grid`: ``dlane = lane_v - lane``,
 ``dx = x_v - x`` in cells (positive ahead).
 """
 
@@ -31,12 +31,8 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from bcirl.driving import (
-    N_ACTIONS,
-    SUCCESS_PROB,
-    DrivingGrid,
-    intended_successors,
-)
+from bcirl.driving.grid import SUCCESS_PROB, DrivingGrid, intended_successors
+from bcirl.driving.road import N_ACTIONS
 
 STYLES: tuple[str, ...] = ("aggressive", "evasive", "passive")
 FORWARD, BRAKE, LEFT, RIGHT, HARD_LEFT, HARD_RIGHT = range(N_ACTIONS)
@@ -101,7 +97,7 @@ class ScriptedEpisode:
 
     Attributes:
         style: the style that generated it.
-        states: int64 ``[T + 1]`` ego states (``bcirl.driving`` indices).
+        states: int64 ``[T + 1]`` ego states (``bcirl.driving.grid`` indices).
         actions: int64 ``[T]`` actions chosen (executed with success 0.95).
         other_lane: int64 ``[V]`` lane of each other vehicle.
         other_x_m: float64 ``[T + 1, V]`` road ``x`` of each other vehicle [m].

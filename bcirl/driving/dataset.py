@@ -49,6 +49,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from bcirl import __version__
+
 logger = logging.getLogger(__name__)
 
 SCHEMA_VERSION = "1"
@@ -397,8 +399,6 @@ def make_manifest(
     Returns:
         ``{"schema_version", "toolkit_version", "scenario", "generator", ...}``.
     """
-    from bcirl import __version__
-
     manifest = {
         "schema_version": SCHEMA_VERSION,
         "toolkit_version": __version__,
@@ -440,8 +440,6 @@ def _check_manifest(manifest: Mapping[str, Any]) -> dict:
         )
     out["schema_version"] = SCHEMA_VERSION
     if "toolkit_version" not in out:
-        from bcirl import __version__
-
         out["toolkit_version"] = __version__
     for key in ("scenario", "generator"):
         out.setdefault(key, {})

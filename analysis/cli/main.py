@@ -1,17 +1,15 @@
-"""The ``bcirl`` console script: one entry point, subcommands from each package.
+"""The ``bcirl`` console script: one parser, one module per command.
 
-Each package owns its subcommands in its own ``cli.py`` with a
-``register(subparsers)`` function; this module only assembles them, so that
-``bcirl`` (the library) never imports a simulator:
-
-* ``bcirl.cli``: ``fit``, ``classify``, ``bench``
-* ``demo_gen.cli``: ``generate``, ``import``
-* ``analysis.cli_commands``: ``report``, ``reproduce``
+* :mod:`analysis.cli.generate`: ``generate``
+* :mod:`analysis.cli.imports`: ``import``, ``export``
+* :mod:`analysis.cli.fit`: ``fit``, ``classify``
+* :mod:`analysis.cli.bench`: ``bench``
+* :mod:`analysis.cli.report`: ``report``
+* :mod:`analysis.cli.reproduce`: ``reproduce``
 
 Every handler takes the parsed ``argparse.Namespace`` and returns an exit
 status. Bad input raises ``ValueError`` (or a subclass); :func:`main` turns it
-into a one-line error on stderr and exit status 2.
-"""
+into a one-line error on stderr and exit status 2."""
 
 from __future__ import annotations
 
@@ -19,6 +17,8 @@ import argparse
 import logging
 import sys
 from collections.abc import Sequence
+
+from analysis.cli import bench, fit, generate, imports, report, reproduce
 
 EXIT_BAD_INPUT = 2
 
@@ -33,10 +33,6 @@ class _Parser(argparse.ArgumentParser):
 
 def build_parser() -> argparse.ArgumentParser:
     """Build the full ``bcirl`` parser with every package's subcommands."""
-    from analysis import cli_commands
-    from bcirl import cli as bcirl_cli
-    from demo_gen import cli as demo_cli
-
     parser = _Parser(
         prog="bcirl",
         description="Driving demonstrations, behaviour-clustering IRL and reports.",
@@ -44,9 +40,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("-v", "--verbose", action="store_true", help="log INFO")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
-    demo_cli.register(sub)
-    bcirl_cli.register(sub)
-    cli_commands.register(sub)
+    for command in (generate, imports, fit, bench, report, reproduce):
+        command.register(sub)
     return parser
 
 
@@ -74,7 +69,3 @@ def main(argv: Sequence[str] | None = None) -> int:
         message = str(exc).strip().splitlines()[0] if str(exc).strip() else repr(exc)
         sys.stderr.write(f"bcirl: error: {message}\n")
         return EXIT_BAD_INPUT
-
-
-if __name__ == "__main__":  # pragma: no cover
-    raise SystemExit(main())

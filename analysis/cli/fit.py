@@ -1,8 +1,9 @@
 """``bcirl fit`` and ``bcirl classify``: dataset folder -> grid -> fit -> run folder.
 
 * ``bcirl fit DATASET --method M --seed S --out RUN``:
-  :func:`bcirl.dataset.read_dataset` -> :func:`bcirl.gridding.grid_dataset` ->
-  :func:`bcirl.runs.fit_gridded` -> :func:`bcirl.runs.save_run`. The resolved
+  :func:`~bcirl.driving.dataset.read_dataset` ->
+  :func:`~bcirl.driving.gridding.grid_dataset` ->
+  :func:`analysis.runs.fit_gridded` -> :func:`analysis.runs.save_run`. The resolved
   :class:`FitConfig` (plus the dataset path and gridding options, so that the
   run can be re-gridded) is saved as the run's ``config.json``.
 * ``bcirl classify RUN DATASET [--out FILE.csv]``: grids the new
@@ -63,7 +64,7 @@ class FitConfig:
 
     def validate(self) -> None:
         """Raise ``ValueError`` on impossible arguments (before any work)."""
-        from bcirl.runs import check_run_dir_free, validate_method
+        from analysis.runs import check_run_dir_free, validate_method
 
         validate_method(self.method, self.k)
         if self.features not in FEATURE_SETS:
@@ -81,7 +82,7 @@ class FitConfig:
         check_run_dir_free(self.out)
 
     def gridding(self) -> dict[str, Any]:
-        """Keyword arguments of :func:`bcirl.gridding.grid_dataset`."""
+        """Keyword arguments of :func:`bcirl.driving.gridding.grid_dataset`."""
         return {"feature_set": self.features}
 
     def estimator_params(self) -> dict[str, Any]:
@@ -171,9 +172,9 @@ def fit_dataset(config: FitConfig) -> Path:
     Raises:
         ValueError: bad arguments or data; nothing is written then.
     """
-    from bcirl.dataset import read_dataset
-    from bcirl.gridding import grid_dataset
-    from bcirl.runs import fit_gridded, run_config, save_run
+    from analysis.runs import fit_gridded, run_config, save_run
+    from bcirl.driving.dataset import read_dataset
+    from bcirl.driving.gridding import grid_dataset
 
     config.validate()
     dataset = read_dataset(config.dataset)
@@ -197,7 +198,7 @@ def fit_dataset(config: FitConfig) -> Path:
 
 def run_fit(args: argparse.Namespace) -> int:
     """Handler of ``bcirl fit``; returns the exit status."""
-    from bcirl.runs import load_run
+    from analysis.runs import load_run
 
     config = fit_config_from_args(args)
     run_dir = fit_dataset(config)
@@ -222,8 +223,8 @@ def classify_dataset(config: ClassifyConfig) -> pd.DataFrame:
     Raises:
         ValueError: bad run or dataset, or features that differ from the run's.
     """
-    from bcirl.dataset import read_dataset
-    from bcirl.runs import cluster_posterior, grid_like_run, load_run
+    from analysis.runs import cluster_posterior, grid_like_run, load_run
+    from bcirl.driving.dataset import read_dataset
 
     if config.out is not None and Path(config.out).exists():
         raise ValueError(

@@ -19,7 +19,7 @@ import argparse
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-from bcirl.dataset import read_dataset
+from bcirl.driving.dataset import read_dataset
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,37 @@
+"""``bcirl bench``: speed of the library; prints JSON (see :mod:`analysis.bench`)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from analysis.bench import BenchConfig, run_bench
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add ``bench`` to the ``bcirl`` parser."""
+    parser = sub.add_parser("bench", help="benchmark the library; prints JSON")
+    defaults = BenchConfig()
+    parser.add_argument("--n-mdps", type=int, default=defaults.n_mdps)
+    parser.add_argument("--n-cells", type=int, default=defaults.n_cells)
+    parser.add_argument("--horizon", type=int, default=defaults.horizon)
+    parser.add_argument("--iterations", type=int, default=defaults.bcirl_iterations)
+    parser.add_argument("--reference-pairs", type=int, default=defaults.reference_pairs)
+    parser.add_argument("--seed", type=int, default=defaults.seed)
+    parser.set_defaults(func=_main)
+
+
+def _main(args: argparse.Namespace) -> int:
+    for name in ("n_mdps", "n_cells", "horizon", "iterations", "reference_pairs"):
+        if getattr(args, name) < 1:
+            raise ValueError(f"--{name.replace('_', '-')} must be >= 1")
+    cfg = BenchConfig(
+        n_mdps=args.n_mdps,
+        n_cells=args.n_cells,
+        horizon=args.horizon,
+        bcirl_iterations=args.iterations,
+        reference_pairs=args.reference_pairs,
+        seed=args.seed,
+    )
+    print(json.dumps(run_bench(cfg), indent=2))
+    return 0

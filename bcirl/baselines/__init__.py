@@ -1,1 +1,0 @@
-"""Baselines to compare BCIRL against (single-reward MaxEnt IRL lives in ``bcirl``)."""

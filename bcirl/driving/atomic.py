@@ -1,0 +1,129 @@
+"""The toolkit's one atomic-write helper: files and folders appear whole or not at all.
+
+Every file or folder the toolkit writes goes through here: a temporary sibling
+(same folder, so the final ``os.replace`` is a rename on one file system),
+then the rename. A failure or Ctrl-C removes the temporary and leaves the
+target as it was. :mod:`tempfile` creates its files ``0600`` and its folders
+``0700``; here they get the modes an ordinary ``open``/``mkdir`` would give
+under the process's umask (``0666 & ~umask``, ``0777 & ~umask``).
+
+It lives in the road domain's package because that is the lowest layer that
+writes files (the algorithm core in :mod:`bcirl` never does); the simulators,
+the scenario files and :mod:`analysis` all write through it.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+__all__ = ["atomic_folder", "current_umask", "write_atomic"]
+
+
+def current_umask() -> int:
+    """The process's umask (read without changing it where the OS allows)."""
+    try:
+        with open("/proc/self/status", encoding="ascii") as status:
+            for line in status:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except OSError:
+        pass
+    mask = os.umask(0o022)  # no race-free read elsewhere: set it back at once
+    os.umask(mask)
+    return mask
+
+
+def write_atomic(
+    path: str | os.PathLike,
+    content: str | bytes | Callable[[Path], object],
+    *,
+    overwrite: bool = True,
+) -> Path:
+    """Write one file atomically, with the umask's permissions.
+
+    Args:
+        path: the file to write; its folder must exist.
+        content: text (written as UTF-8), bytes, or a function that writes the
+            temporary file whose path it is given (e.g. ``frame.to_parquet``).
+        overwrite: replace an existing ``path``; ``False`` raises
+            ``FileExistsError`` instead (checked again just before the rename).
+
+    Returns:
+        ``path`` as a :class:`~pathlib.Path`.
+
+    Raises:
+        FileExistsError: ``overwrite=False`` and ``path`` exists.
+        OSError: the write failed (nothing is left behind).
+    """
+    path = Path(path)
+    if not overwrite and path.exists():
+        raise FileExistsError(f"{str(path)!r} exists; not overwriting it")
+    fd, tmp_name = tempfile.mkstemp(
+        dir=path.parent, prefix=f".{path.name}.", suffix=".tmp"
+    )
+    tmp = Path(tmp_name)
+    try:
+        if callable(content):
+            os.close(fd)
+            content(tmp)
+        else:
+            data = content.encode("utf-8") if isinstance(content, str) else content
+            with os.fdopen(fd, "wb") as handle:
+                handle.write(data)
+        os.chmod(tmp, 0o666 & ~current_umask())
+        if not overwrite and path.exists():
+            raise FileExistsError(
+                f"{str(path)!r} appeared meanwhile; not overwriting it"
+            )
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return path
+
+
+@contextmanager
+def atomic_folder(path: str | os.PathLike) -> Iterator[Path]:
+    """Build a folder in a temporary sibling and rename it into place on success.
+
+    ``path`` must not exist, or be an empty folder (which is replaced). The
+    body writes into the yielded temporary folder; if it raises, the
+    temporary folder is removed and ``path`` is untouched.
+
+    Args:
+        path: the folder to create.
+
+    Yields:
+        The temporary folder to fill.
+
+    Raises:
+        FileExistsError: ``path`` exists and is not an empty folder (before
+            the body runs, or when it appeared meanwhile).
+    """
+    path = Path(path)
+    _check_free(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(
+        tempfile.mkdtemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    )
+    try:
+        os.chmod(tmp, 0o777 & ~current_umask())
+        yield tmp
+        _check_free(path)
+        os.replace(tmp, path)  # atomic; replaces an empty folder
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
+def _check_free(path: Path) -> None:
+    if path.is_dir():
+        if any(path.iterdir()):
+            raise FileExistsError(f"{str(path)!r} exists and is not empty")
+    elif path.exists() or path.is_symlink():
+        raise FileExistsError(f"{str(path)!r} exists and is not a folder")

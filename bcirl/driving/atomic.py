@@ -61,7 +61,7 @@ def write_atomic(
         OSError: the write failed (nothing is left behind).
     """
     path = Path(path)
-    if not overwrite and path.exists():
+    if not overwrite and os.path.lexists(path):  # a dangling link counts too
         raise FileExistsError(f"{str(path)!r} exists; not overwriting it")
     fd, tmp_name = tempfile.mkstemp(
         dir=path.parent, prefix=f".{path.name}.", suffix=".tmp"
@@ -76,7 +76,7 @@ def write_atomic(
             with os.fdopen(fd, "wb") as handle:
                 handle.write(data)
         os.chmod(tmp, 0o666 & ~current_umask())
-        if not overwrite and path.exists():
+        if not overwrite and os.path.lexists(path):
             raise FileExistsError(
                 f"{str(path)!r} appeared meanwhile; not overwriting it"
             )

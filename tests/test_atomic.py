@@ -1,0 +1,167 @@
+"""The atomic-write helper: whole files and folders, the umask, no leftovers."""
+
+from __future__ import annotations
+
+import os
+import stat
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from bcirl.driving.atomic import atomic_folder, current_umask, write_atomic
+
+
+@pytest.fixture
+def umask_027() -> Iterator[None]:
+    """Run the test under umask 027 (restored afterwards)."""
+    old = os.umask(0o027)
+    try:
+        yield
+    finally:
+        os.umask(old)
+
+
+def _mode(path: Path) -> int:
+    return stat.S_IMODE(path.stat().st_mode)
+
+
+def test_current_umask_reads_without_changing(umask_027) -> None:
+    assert current_umask() == 0o027
+    assert current_umask() == 0o027
+    assert os.umask(0o027) == 0o027  # it was left as it was
+
+
+@pytest.mark.parametrize("umask", [0o022, 0o077, 0o002])
+def test_files_get_the_umask_permissions(tmp_path: Path, umask: int) -> None:
+    old = os.umask(umask)
+    try:
+        text = write_atomic(tmp_path / "a.txt", "x")
+        data = write_atomic(tmp_path / "b.bin", b"x")
+        called = write_atomic(tmp_path / "c.txt", lambda tmp: tmp.write_text("x"))
+        with atomic_folder(tmp_path / "folder") as folder:
+            write_atomic(folder / "inner.txt", "x")
+    finally:
+        os.umask(old)
+    for path in (text, data, called, tmp_path / "folder" / "inner.txt"):
+        assert _mode(path) == 0o666 & ~umask, path.name
+    assert _mode(tmp_path / "folder") == 0o777 & ~umask
+
+
+def test_str_bytes_and_callable_content(tmp_path: Path) -> None:
+    assert write_atomic(tmp_path / "s.txt", "évasif\n") == tmp_path / "s.txt"
+    assert (tmp_path / "s.txt").read_bytes() == "évasif\n".encode()
+    payload = bytes(range(256))
+    write_atomic(str(tmp_path / "b.bin"), payload)  # a str path works too
+    assert (tmp_path / "b.bin").read_bytes() == payload
+    seen = []
+
+    def write(tmp: Path) -> None:
+        seen.append(tmp)
+        tmp.write_text("via callable")
+
+    write_atomic(tmp_path / "c.txt", write)
+    assert (tmp_path / "c.txt").read_text() == "via callable"
+    # the callable wrote a hidden temporary sibling, renamed into place
+    assert seen[0].parent == tmp_path and seen[0].name.startswith(".c.txt.")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["b.bin", "c.txt", "s.txt"]
+
+
+def test_overwrite(tmp_path: Path) -> None:
+    target = tmp_path / "t.txt"
+    write_atomic(target, "old")
+    write_atomic(target, "new")
+    assert target.read_text() == "new"
+    with pytest.raises(FileExistsError, match="not overwriting"):
+        write_atomic(target, "newer", overwrite=False)
+    assert target.read_text() == "new"
+    dangling = tmp_path / "link.txt"
+    dangling.symlink_to(tmp_path / "nowhere")
+    with pytest.raises(FileExistsError):
+        write_atomic(dangling, "x", overwrite=False)
+    assert dangling.is_symlink()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["link.txt", "t.txt"]
+
+
+def test_overwrite_false_refuses_a_file_that_appears_meanwhile(tmp_path: Path) -> None:
+    target = tmp_path / "t.txt"
+
+    def write(tmp: Path) -> None:
+        tmp.write_text("mine")
+        target.write_text("theirs")  # another process got there first
+
+    with pytest.raises(FileExistsError, match="appeared meanwhile"):
+        write_atomic(target, write, overwrite=False)
+    assert target.read_text() == "theirs"
+    assert [p.name for p in tmp_path.iterdir()] == ["t.txt"]
+
+
+def test_a_failed_write_leaves_the_target_and_no_temporary(tmp_path: Path) -> None:
+    target = tmp_path / "t.txt"
+    target.write_text("keep")
+
+    def fail(tmp: Path) -> None:
+        tmp.write_text("half")
+        raise RuntimeError("disk full")
+
+    with pytest.raises(RuntimeError, match="disk full"):
+        write_atomic(target, fail)
+    with pytest.raises(TypeError):
+        write_atomic(target, 42)  # neither text, bytes nor a callable
+    assert target.read_text() == "keep"
+    assert [p.name for p in tmp_path.iterdir()] == ["t.txt"]
+    with pytest.raises(FileNotFoundError):
+        write_atomic(tmp_path / "missing" / "t.txt", "x")  # its folder must exist
+
+
+def test_atomic_folder_appears_whole(tmp_path: Path) -> None:
+    target = tmp_path / "sub" / "out"  # missing parents are made
+    with atomic_folder(target) as tmp:
+        assert tmp.parent == target.parent and tmp.name.startswith(".out.")
+        (tmp / "a.txt").write_text("a")
+        assert not target.exists()  # nothing at the target until the end
+    assert [p.name for p in target.iterdir()] == ["a.txt"]
+    assert [p.name for p in target.parent.iterdir()] == ["out"]
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    with atomic_folder(empty) as tmp:  # an empty folder is replaced
+        (tmp / "b.txt").write_text("b")
+    assert [p.name for p in empty.iterdir()] == ["b.txt"]
+
+
+def test_atomic_folder_refuses_a_non_empty_target(tmp_path: Path) -> None:
+    target = tmp_path / "out"
+    target.mkdir()
+    (target / "theirs.txt").write_text("keep")
+    ran = []
+    with pytest.raises(FileExistsError, match="not empty"), atomic_folder(target):
+        ran.append(True)
+    assert not ran  # refused before the body
+    (tmp_path / "file").write_text("keep")
+    with pytest.raises(FileExistsError, match="not a folder"):
+        with atomic_folder(tmp_path / "file"):
+            ran.append(True)
+    assert not ran
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file", "out"]
+    assert [p.name for p in target.iterdir()] == ["theirs.txt"]
+
+
+def test_atomic_folder_refuses_a_target_filled_meanwhile(tmp_path: Path) -> None:
+    target = tmp_path / "out"
+    with pytest.raises(FileExistsError, match="not empty"):
+        with atomic_folder(target) as tmp:
+            (tmp / "mine.txt").write_text("mine")
+            target.mkdir()
+            (target / "theirs.txt").write_text("theirs")
+    assert [p.name for p in target.iterdir()] == ["theirs.txt"]
+    assert [p.name for p in tmp_path.iterdir()] == ["out"]
+
+
+def test_atomic_folder_removes_everything_on_an_exception(tmp_path: Path) -> None:
+    target = tmp_path / "out"
+    with pytest.raises(KeyboardInterrupt):
+        with atomic_folder(target) as tmp:
+            (tmp / "half.txt").write_text("half")
+            (tmp / "deep").mkdir()
+            raise KeyboardInterrupt
+    assert list(tmp_path.iterdir()) == []

@@ -49,12 +49,9 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from bcirl.driving.dataset import (
-    TRAJECTORY_COLUMNS,
-    Dataset,
-    EpisodeStore,
-    make_manifest,
-)
+from bcirl.driving.dataset import Dataset, make_manifest
+from bcirl.driving.episode_store import EpisodeStore
+from bcirl.driving.schema import TRAJECTORY_COLUMNS
 from demo_gen.controllers import CONTROLLERS, STYLES, make_controller, resolve_factory
 from sumo_scenarios import ScenarioParams
 

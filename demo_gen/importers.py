@@ -61,16 +61,18 @@ import numpy as np
 import pandas as pd
 
 from bcirl.driving.dataset import (
-    EPISODE_COLUMNS,
-    TRAJECTORY_COLUMNS,
     Dataset,
     check_output_folder,
-    coerce_column,
-    coerce_tables,
     make_manifest,
     write_dataset,
 )
 from bcirl.driving.road import RoadFrame
+from bcirl.driving.schema import (
+    EPISODE_COLUMNS,
+    TRAJECTORY_COLUMNS,
+    coerce_column,
+    coerce_tables,
+)
 from demo_gen.fcd import DEFAULT_LENGTH_M, DEFAULT_WIDTH_M
 
 logger = logging.getLogger(__name__)

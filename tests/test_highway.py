@@ -14,7 +14,8 @@ import pandas as pd
 import pytest
 
 from analysis.cli import main
-from bcirl.driving.dataset import TRAJECTORY_COLUMNS, read_dataset
+from bcirl.driving.dataset import read_dataset
+from bcirl.driving.schema import TRAJECTORY_COLUMNS
 from demo_gen import batch
 from demo_gen import highway_backend as hb
 from demo_gen.controllers import Command, Observation

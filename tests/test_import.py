@@ -11,7 +11,8 @@ import pytest
 from test_fcd import MANIFEST, road_dataset
 
 from analysis.cli import main
-from bcirl.driving.dataset import TRAJECTORY_COLUMNS, read_dataset, write_dataset
+from bcirl.driving.dataset import read_dataset, write_dataset
+from bcirl.driving.schema import TRAJECTORY_COLUMNS
 from demo_gen.fcd import export_fcd
 from demo_gen.importers import import_table
 

@@ -1,4 +1,4 @@
-"""SUMO FCD XML export of a dataset, and the mapping between the two frames.
+"""SUMO FCD XML export of a dataset, in SUMO's network frame.
 
 The FCD file (SUMO's floating car data, ``<fcd-export>``) has one
 ``<timestep time="...">`` per sampled time with one
@@ -8,26 +8,18 @@ network (e.g. ``python $SUMO_HOME/tools/fcdReplay.py -k highway.sumocfg -f
 run.fcd.xml``, which opens sumo-gui) or passed to SUMO's own tools
 (``traceExporter.py``, ...). :func:`demo_gen.importers.import_fcd` reads it back.
 
-Frames (:class:`RoadFrame`). The dataset frame is the road frame of DESIGN.md:
-``x`` [m] along the road, increasing in the driving direction, ``y`` [m]
-lateral, increasing to the left, ``heading`` [rad] counter-clockwise from +x,
-positions of vehicle *centres*. SUMO's FCD gives network coordinates of the
-*front bumper* and ``angle`` in navigational degrees (0 = north, clockwise, so
-east = 90). For a straight road running west -> east (along +x) the mapping is::
-
-    x_net = x_origin_m + x + f * length / 2 * cos(heading)
-    y_net = y_origin_m + y + f * length / 2 * sin(heading)
-    angle = (90 - degrees(heading)) mod 360
-    pos   = x_net - x_origin_m          (lane position of the front bumper)
-    lane  = f"{edge_id}_{lane}"
-
-with ``f = 1`` when the dataset holds centres (``centre_positions=True``, the
-default) and ``f = 0`` when it holds front bumpers. With ``x_origin_m =
-y_origin_m = 0`` and ``f = 0`` the mapping is the identity (a road built from
+Frames (:class:`~bcirl.driving.road.RoadFrame`, whose docstring has the
+mapping). The dataset holds vehicle centres in the road frame of
+:mod:`bcirl.driving.road` (``docs/ARCHITECTURE.md``); SUMO's FCD gives network
+coordinates of the *front bumper* and ``angle`` in navigational degrees. The
+exported ``pos`` is ``x_net - x_origin_m`` (lane position of the front bumper)
+and ``lane`` is ``f"{edge_id}_{lane}"``. With ``x_origin_m = y_origin_m = 0``
+and ``centre_positions=False`` the mapping is the identity (a road built from
 ``(0, 0)`` whose dataset ``y`` is the network ``y``). The bundled highway
-(``sumo_scenarios``) runs from ``(0, 0)`` with its five lanes to the right of
-the edge line and measures ``y`` from the right road edge, so it uses
-``y_origin_m = -5 * lane_width_m`` (:func:`frame_for_manifest`).
+(``sumo_scenarios``) runs from ``(0, 0)`` with its
+:data:`~bcirl.driving.road.N_LANES` lanes to the right of the edge line and
+measures ``y`` from the right road edge, so it uses
+``y_origin_m = -n_lanes * lane_width_m`` (:func:`frame_for_manifest`).
 
 Vehicle types. The ego vehicle of an episode gets the episode's ``style`` as
 its ``type`` (``"ego"`` where the style is unknown), every other vehicle the
@@ -55,21 +47,14 @@ from xml.sax.saxutils import quoteattr
 import numpy as np
 import pandas as pd
 
+from bcirl.driving.atomic import write_atomic
 from bcirl.driving.dataset import Dataset, read_dataset
-from bcirl.driving.road import (
-    DEFAULT_EDGE_ID,
-    VEHICLE_LENGTH_M,
-    VEHICLE_WIDTH_M,
-    RoadFrame,
-)
+from bcirl.driving.road import DEFAULT_EDGE_ID, N_LANES, RoadFrame
 
 logger = logging.getLogger(__name__)
 
 EGO_TYPE_UNLABELLED = "ego"
 OTHER_TYPE = "other"
-#: size of a vehicle whose type's size is unknown [m] (SUMO's passenger default)
-DEFAULT_LENGTH_M = VEHICLE_LENGTH_M
-DEFAULT_WIDTH_M = VEHICLE_WIDTH_M
 _FCD_SCHEMA = "http://sumo.dlr.de/xsd/fcd_file.xsd"
 
 
@@ -77,9 +62,10 @@ def frame_for_manifest(manifest: Mapping[str, Any]) -> RoadFrame:
     """The road frame of a dataset, from its manifest's scenario entries.
 
     A scenario with ``lane_width_m`` (the bundled highway) measures ``y`` from
-    the right road edge of ``n_lanes`` (default 5) lanes lying to the right of
-    the edge line; otherwise the offsets are 0. ``edge_id`` defaults to
-    ``"road"``.
+    the right road edge of ``n_lanes`` (default
+    :data:`~bcirl.driving.road.N_LANES`) lanes lying to the right of the edge
+    line; otherwise the offsets are 0. ``edge_id`` defaults to
+    :data:`~bcirl.driving.road.DEFAULT_EDGE_ID`.
 
     Args:
         manifest: the dataset manifest.
@@ -91,7 +77,9 @@ def frame_for_manifest(manifest: Mapping[str, Any]) -> RoadFrame:
     edge_id = str(scenario.get("edge_id", DEFAULT_EDGE_ID))
     y_origin = 0.0
     if "lane_width_m" in scenario:
-        y_origin = -float(scenario.get("n_lanes", 5)) * float(scenario["lane_width_m"])
+        y_origin = -float(scenario.get("n_lanes", N_LANES)) * float(
+            scenario["lane_width_m"]
+        )
     return RoadFrame(edge_id=edge_id, y_origin_m=y_origin)
 
 
@@ -183,6 +171,8 @@ def export_fcd(
     Raises:
         ValueError: an unknown or empty episode, an existing output file, or an
             output path that is not ``.xml``.
+        FileExistsError: an output file appeared while the export ran (the
+            files already written are removed).
     """
     if not isinstance(dataset, Dataset):
         dataset = read_dataset(dataset)
@@ -276,14 +266,12 @@ def export_fcd(
 
 
 def _write_texts(texts: Mapping[Path, str]) -> None:
-    """Write every file to a temporary sibling first, then rename them all."""
-    tmps = {path: path.with_name(f".{path.name}.{os.getpid()}.tmp") for path in texts}
+    """Write every file atomically; on a failure remove those already written."""
+    written: list[Path] = []
     try:
         for path, text in texts.items():
-            tmps[path].write_text(text, encoding="utf-8")
-        for path, tmp in tmps.items():
-            os.replace(tmp, path)
+            written.append(write_atomic(path, text, overwrite=False))
     except BaseException:
-        for tmp in tmps.values():
-            tmp.unlink(missing_ok=True)
+        for path in written:
+            path.unlink(missing_ok=True)
         raise

@@ -9,11 +9,13 @@ present, with every other vehicle present at those times as its traffic
 (other demonstrators included). ``label_from="vtype"`` takes the
 ground-truth ``style`` from the demonstrator's vehicle type (its first
 ``type``). Positions are converted from network coordinates with a
-:class:`demo_gen.fcd.RoadFrame` (see :mod:`demo_gen.fcd`); ``net=`` derives it
-from the network of the simulation (the road's start and right edge). FCD has
-no vehicle sizes: they come from ``<vType id length width>`` definitions in
-the given ``vtypes`` files (route or additional files), otherwise SUMO's
-passenger default of 5.0 m x 1.8 m. FCD records no collisions, so
+:class:`~bcirl.driving.road.RoadFrame` (see :mod:`demo_gen.fcd`); ``net=``
+derives it from the network of the simulation (the road's start and right
+edge). FCD has no vehicle sizes: they come from ``<vType id length width>``
+definitions in the given ``vtypes`` files (route or additional files),
+otherwise SUMO's passenger default, the road's
+:data:`~bcirl.driving.road.VEHICLE_LENGTH_M` x
+:data:`~bcirl.driving.road.VEHICLE_WIDTH_M`. FCD records no collisions, so
 ``n_collisions`` is 0; ``simulator`` is ``"sumo"``; ``controller`` and
 ``seed`` are null.
 
@@ -59,6 +61,7 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+import sumolib
 
 from bcirl.driving.dataset import (
     Dataset,
@@ -66,14 +69,18 @@ from bcirl.driving.dataset import (
     make_manifest,
     write_dataset,
 )
-from bcirl.driving.road import RoadFrame
+from bcirl.driving.road import (
+    DEFAULT_EDGE_ID,
+    VEHICLE_LENGTH_M,
+    VEHICLE_WIDTH_M,
+    RoadFrame,
+)
 from bcirl.driving.schema import (
     EPISODE_COLUMNS,
     TRAJECTORY_COLUMNS,
     coerce_column,
     coerce_tables,
 )
-from demo_gen.fcd import DEFAULT_LENGTH_M, DEFAULT_WIDTH_M
 
 logger = logging.getLogger(__name__)
 
@@ -116,21 +123,20 @@ def read_vtypes(paths: Iterable[str | os.PathLike]) -> dict[str, tuple[float, fl
 
     Returns:
         ``{type id: (length [m], width [m])}``; a missing attribute takes SUMO's
-        passenger default (5.0 m, 1.8 m).
+        passenger default (:data:`~bcirl.driving.road.VEHICLE_LENGTH_M`,
+        :data:`~bcirl.driving.road.VEHICLE_WIDTH_M`).
 
     Raises:
         ValueError: a missing or malformed file, or a non-numeric size.
     """
-    import sumolib
-
     sizes: dict[str, tuple[float, float]] = {}
     for raw in paths:
         path = Path(raw)
         _check_input(path)
         try:
             for vtype in sumolib.xml.parse(str(path), "vType"):
-                length = vtype.getAttributeSecure("length") or DEFAULT_LENGTH_M
-                width = vtype.getAttributeSecure("width") or DEFAULT_WIDTH_M
+                length = vtype.getAttributeSecure("length") or VEHICLE_LENGTH_M
+                width = vtype.getAttributeSecure("width") or VEHICLE_WIDTH_M
                 try:
                     sizes[vtype.id] = (float(length), float(width))
                 except ValueError:
@@ -153,17 +159,15 @@ def frame_from_net(
     Args:
         net_path: the ``.net.xml`` file.
         edge_id: the road's edge.
-        centre_positions: see :class:`demo_gen.fcd.RoadFrame`.
+        centre_positions: see :class:`~bcirl.driving.road.RoadFrame`.
 
     Returns:
-        The :class:`demo_gen.fcd.RoadFrame`.
+        The :class:`~bcirl.driving.road.RoadFrame`.
 
     Raises:
         ValueError: a missing file, an unknown edge, or an edge that is not a
             straight road along +x.
     """
-    import sumolib
-
     path = Path(net_path)
     _check_input(path)
     try:
@@ -208,8 +212,6 @@ def read_fcd(path: str | os.PathLike) -> pd.DataFrame:
             a required attribute, a malformed number or lane id, or a vehicle
             twice in one time step.
     """
-    import sumolib
-
     src = Path(path)
     _check_input(src)
     columns: dict[str, list] = {
@@ -305,7 +307,9 @@ def fcd_tables(
         fcd: output of :func:`read_fcd`.
         demonstrators: regular expression (``re.search``) on vehicle ids.
         label_from: ``None`` or ``"vtype"``.
-        sizes: ``{type: (length, width)}``; unknown types get 5.0 m x 1.8 m.
+        sizes: ``{type: (length, width)}``; unknown types get SUMO's passenger
+            default (:data:`~bcirl.driving.road.VEHICLE_LENGTH_M` x
+            :data:`~bcirl.driving.road.VEHICLE_WIDTH_M`).
         frame: the road frame.
 
     Returns:
@@ -338,12 +342,12 @@ def fcd_tables(
         logger.warning(
             "no size for vehicle type(s) %s; using %.1f m x %.1f m",
             ", ".join(unknown),
-            DEFAULT_LENGTH_M,
-            DEFAULT_WIDTH_M,
+            VEHICLE_LENGTH_M,
+            VEHICLE_WIDTH_M,
         )
     types = fcd["type"]
-    length = types.map(lambda k: sizes.get(k, (DEFAULT_LENGTH_M, DEFAULT_WIDTH_M))[0])
-    width = types.map(lambda k: sizes.get(k, (DEFAULT_LENGTH_M, DEFAULT_WIDTH_M))[1])
+    length = types.map(lambda k: sizes.get(k, (VEHICLE_LENGTH_M, VEHICLE_WIDTH_M))[0])
+    width = types.map(lambda k: sizes.get(k, (VEHICLE_LENGTH_M, VEHICLE_WIDTH_M))[1])
     x, y, heading = frame.from_network(
         fcd["x_net"].to_numpy(),
         fcd["y_net"].to_numpy(),
@@ -455,7 +459,9 @@ def import_fcd(
             edge_id = str(source["lane_id"].iloc[0]).rsplit("_", 1)[0]
         frame = frame_from_net(net, edge_id, centre_positions)
     else:
-        frame = RoadFrame(edge_id=edge_id or "road", centre_positions=centre_positions)
+        frame = RoadFrame(
+            edge_id=edge_id or DEFAULT_EDGE_ID, centre_positions=centre_positions
+        )
     trajectories, episodes = fcd_tables(fcd, demonstrators, label_from, sizes, frame)
     manifest = make_manifest(
         scenario={"source": "sumo-fcd", "frame": dataclasses.asdict(frame)},

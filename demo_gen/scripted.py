@@ -5,7 +5,7 @@ random speeds slower than the ego (which moves at most one cell per step),
 each in its own lane. The ego starts in column 0 of a random lane and follows
 a stochastic scripted policy, a function of where the other vehicles are
 relative to it *at the current step*; every action succeeds with probability
-:data:`bcirl.driving.SUCCESS_PROB` and otherwise the ego stays put. An
+:data:`bcirl.driving.grid.SUCCESS_PROB` and otherwise the ego stays put. An
 episode ends when the ego reaches the goal column or after ``max_steps``.
 
 Styles (probabilities in :func:`style_policy`; ``d`` = +1 left, -1 right):
@@ -32,7 +32,14 @@ import numpy as np
 import pandas as pd
 
 from bcirl.driving.grid import SUCCESS_PROB, DrivingGrid, intended_successors
-from bcirl.driving.road import N_ACTIONS
+from bcirl.driving.road import (
+    LANE_WIDTH_M,
+    N_ACTIONS,
+    N_LANES,
+    VEHICLE_LENGTH_M,
+    VEHICLE_WIDTH_M,
+    lane_centre_y,
+)
 
 STYLES: tuple[str, ...] = ("aggressive", "evasive", "passive")
 FORWARD, BRAKE, LEFT, RIGHT, HARD_LEFT, HARD_RIGHT = range(N_ACTIONS)
@@ -58,13 +65,13 @@ class ScriptedConfig:
     """
 
     n_cells: int = 50
-    n_lanes: int = 5
+    n_lanes: int = N_LANES
     n_vehicles: int = 12
     min_speed: float = 0.2
     max_speed: float = 0.5
     max_steps: int | None = None
-    cell_length_m: float = 5.0
-    lane_width_m: float = 3.2
+    cell_length_m: float = VEHICLE_LENGTH_M
+    lane_width_m: float = LANE_WIDTH_M
     dt_s: float = 0.2
 
     def __post_init__(self) -> None:
@@ -223,7 +230,7 @@ def style_policy(style: str, occ: np.ndarray, lane: int, x: int) -> np.ndarray:
         lane, x: the ego cell.
 
     Returns:
-        ``[6]`` probabilities (``bcirl.driving.ACTIONS`` order).
+        ``[6]`` probabilities (:data:`bcirl.driving.road.ACTIONS` order).
     """
     if style not in _POLICIES:
         raise ValueError(f"unknown style {style!r}; choose from {', '.join(STYLES)}")
@@ -305,9 +312,11 @@ def episodes_to_tables(
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Continuous trajectories (ego at cell centres) and the episode table.
 
-    The tables follow the dataset folder of DESIGN.md: one row per vehicle
-    per step, times ``t = k * dt_s``; the ego is drawn at the centre of its
-    cell, the other vehicles at their real positions.
+    The tables follow :mod:`bcirl.driving.schema`: one row per vehicle per
+    step, times ``t = k * dt_s``; the ego is drawn at the centre of its cell,
+    the other vehicles at their real positions, every vehicle
+    :data:`~bcirl.driving.road.VEHICLE_WIDTH_M` wide and one cell long, at the
+    centre of its lane.
 
     Returns:
         ``(trajectories, episodes)`` DataFrames.
@@ -344,12 +353,12 @@ def episodes_to_tables(
                     "vehicle_id": np.tile(np.array(vid, dtype=object), n),
                     "is_ego": np.tile(np.arange(n_v + 1) == 0, n),
                     "x": x_all.ravel(),
-                    "y": (lane_all.ravel() + 0.5) * grid.lane_width_m,
+                    "y": lane_centre_y(lane_all.ravel(), grid.lane_width_m),
                     "lane": lane_all.ravel().astype(np.int64),
                     "speed": speed_all.ravel(),
                     "heading": 0.0,
                     "length": grid.cell_length_m,
-                    "width": 1.8,
+                    "width": VEHICLE_WIDTH_M,
                 }
             )
         )

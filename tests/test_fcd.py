@@ -9,7 +9,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
+import demo_gen.fcd as fcd_module
 from analysis.cli import main
+from bcirl.driving import atomic
 from bcirl.driving.dataset import read_dataset, write_dataset
 from bcirl.driving.road import RoadFrame, angle_to_heading, heading_to_angle
 from demo_gen.fcd import export_fcd, frame_for_manifest
@@ -296,3 +298,23 @@ def test_export_bad_input_writes_nothing(tmp_path: Path, rng, capsys) -> None:
     err = capsys.readouterr().err
     assert err.startswith("bcirl: error:") and err.count("\n") == 1
     assert sorted(p.name for p in tmp_path.iterdir()) == ["ds", "out.xml"]
+
+
+def test_export_failure_removes_the_files_already_written(
+    tmp_path: Path, rng, monkeypatch
+) -> None:
+    traj, eps = road_dataset(rng)
+    dataset = write_dataset(tmp_path / "ds", traj, eps, MANIFEST)
+    calls = []
+
+    def second_fails(path, content, **kwargs):
+        calls.append(Path(path).name)
+        if len(calls) == 2:
+            raise OSError("disk full")
+        return atomic.write_atomic(path, content, **kwargs)
+
+    monkeypatch.setattr(fcd_module, "write_atomic", second_fails)
+    with pytest.raises(OSError, match="disk full"):
+        export_fcd(dataset, tmp_path / "run.xml", vtypes_path=tmp_path / "types.xml")
+    assert calls == ["run.xml", "types.xml"]  # the FCD file was written first
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ds"]

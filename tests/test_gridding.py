@@ -11,7 +11,13 @@ import pytest
 from bcirl.driving.dataset import make_manifest, read_dataset, write_dataset
 from bcirl.driving.grid import DrivingGrid, cell_to_lane_x
 from bcirl.driving.gridding import grid_dataset, grid_path
-from bcirl.driving.road import ACTION_DLANE, ACTION_DX
+from bcirl.driving.road import (
+    ACTION_DLANE,
+    ACTION_DX,
+    N_LANES,
+    VEHICLE_LENGTH_M,
+    VEHICLE_WIDTH_M,
+)
 from bcirl.mdp import check_demonstrations
 from demo_gen.scripted import (
     ScriptedConfig,
@@ -21,7 +27,13 @@ from demo_gen.scripted import (
 
 
 def table(rows: list[dict]) -> pd.DataFrame:
-    base = {"speed": 0.0, "heading": 0.0, "length": 5.0, "width": 1.8, "y": 0.0}
+    base = {
+        "speed": 0.0,
+        "heading": 0.0,
+        "length": VEHICLE_LENGTH_M,
+        "width": VEHICLE_WIDTH_M,
+        "y": 0.0,
+    }
     return pd.DataFrame([{**base, **r} for r in rows])
 
 
@@ -79,7 +91,8 @@ def test_exact_mapping_at_l_over_vmax():
         )
     g = grid_dataset(dataset(rows, ["e0"]))
     assert g.grid.dt_s == pytest.approx(0.2)
-    assert g.grid.cell_length_m == 5.0 and g.grid.x0_m == pytest.approx(97.5)
+    assert g.grid.cell_length_m == VEHICLE_LENGTH_M  # the ego's length
+    assert g.grid.x0_m == pytest.approx(97.5)
     assert g.exact_step_share == 1.0 and g.n_inexact_steps == 0
     lanes, cols = cell_to_lane_x(g.grid, g.demos.states[0, : g.demos.lengths[0] + 1])
     assert np.array_equal(np.diff(cols), np.ones(len(cols) - 1))  # one cell per step
@@ -100,7 +113,7 @@ def test_exact_mapping_at_l_over_vmax():
 
 
 def test_inexact_steps_follow_the_rule_and_are_counted():
-    grid = DrivingGrid(n_cells=20, cell_length_m=5.0, dt_s=1.0)
+    grid = DrivingGrid(n_cells=20, dt_s=1.0)
     # real columns 0, 1, 3, 4, 5 (a skip of two cells) and a jump of two lanes
     lane = np.array([0, 0, 0, 2, 2, 2])
     col = np.array([0, 1, 3, 4, 5, 6])
@@ -162,7 +175,7 @@ def straight(eid: str, n: int = 10) -> list[dict]:
         (
             lambda: dataset(
                 [
-                    {**r, "lane": 5} if i == 3 else r
+                    {**r, "lane": N_LANES} if i == 3 else r
                     for i, r in enumerate(straight("e0"))
                 ],
                 ["e0"],

@@ -19,7 +19,9 @@ import argparse
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-from bcirl.driving.dataset import read_dataset
+from bcirl.driving.dataset import Dataset, read_dataset
+from demo_gen.fcd import export_fcd, frame_for_manifest
+from demo_gen.importers import frame_from_net, import_fcd, import_table
 
 
 @dataclass(frozen=True)
@@ -131,8 +133,6 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _run_import_fcd(args: argparse.Namespace) -> int:
-    from demo_gen.importers import import_fcd
-
     config = ImportFcdConfig(
         file=args.file,
         demonstrators=args.demonstrators,
@@ -158,17 +158,12 @@ def _run_import_fcd(args: argparse.Namespace) -> int:
 
 
 def _run_import_table(args: argparse.Namespace) -> int:
-    from demo_gen.importers import import_table
-
     dataset = import_table(args.file, args.out)
     _print_summary(dataset)
     return 0
 
 
 def _run_export_fcd(args: argparse.Namespace) -> int:
-    from demo_gen.fcd import export_fcd, frame_for_manifest
-    from demo_gen.importers import frame_from_net
-
     config = ExportFcdConfig(
         dataset=args.dataset,
         out=args.out,
@@ -196,7 +191,7 @@ def _run_export_fcd(args: argparse.Namespace) -> int:
     return 0
 
 
-def _print_summary(dataset) -> None:
+def _print_summary(dataset: Dataset) -> None:
     episodes = dataset.episodes
     styles = episodes["style"].value_counts(dropna=False)
     labels = ", ".join(

@@ -1,9 +1,11 @@
 """Gridding of continuous driving trajectories into a batch of driving MDPs.
 
-Input: a dataset (``bcirl.driving.dataset.Dataset`` or anything with the DataFrames
-``trajectories`` and ``episodes`` of DESIGN.md's dataset folder). Only
-episodes with ``status == "ok"`` are used, one demonstration per episode (its
-``is_ego`` vehicle).
+Input: a dataset (:class:`bcirl.driving.dataset.Dataset`, or anything with the
+DataFrames ``trajectories`` and ``episodes`` of :mod:`bcirl.driving.schema`;
+``docs/ARCHITECTURE.md``). Only episodes with ``status == "ok"`` are used, one
+demonstration per episode (its ``is_ego`` vehicle). Axes: the batch axis ``b``
+is the demonstration, ``t`` the decision; cells are ``(lane, column)`` of
+:mod:`bcirl.driving.grid`.
 
 Procedure (:func:`grid_dataset`):
 
@@ -14,23 +16,27 @@ Procedure (:func:`grid_dataset`):
    interpolated; lanes are those of the nearest sample in time. The
    other vehicles are resampled at the same times, only within the span in
    which they were recorded.
-2. **Geometry.** Cells are ``l x b`` with ``l`` the median ego length (5 m if
-   unknown). Column 0 starts half a cell behind the rearmost ego position;
-   the goal column is the one holding the foremost ego position. A given
-   ``grid`` (e.g. the one a model was fitted on) is used as is; positions
-   outside it are clipped to its first / goal column.
+2. **Geometry.** Cells are ``l x b`` with ``l`` the median ego length
+   (:data:`~bcirl.driving.road.VEHICLE_LENGTH_M` if unknown) and ``b`` the lane
+   width (default :data:`~bcirl.driving.road.LANE_WIDTH_M`). Column 0 starts
+   half a cell behind the rearmost ego position; the goal column is the one
+   holding the foremost ego position. A given ``grid`` (e.g. the one a model
+   was fitted on) is used as is; positions outside it are clipped to its
+   first / goal column.
 3. **Cells and actions.** Each resampled ego position maps to a cell ``(lane,
-   column)``; each step to the action of :mod:`bcirl.driving.grid` whose target cell
-   is the next cell. A step is *exact* when its displacement is one of the six
-   actions' (``dx`` in {0, 1}, ``|dlane| <= 1``). **Rule for the others:** the
-   gridded path takes the action whose displacement is the real one clipped to
-   ``dx`` in [0, 1] and ``dlane`` in [-1, 1], and continues from the cell that
-   action reaches; later steps are measured from that cell, so the path
-   catches up with the real one. Every step whose start or end cell differs
-   from the real one is counted as inexact. A demonstration ends when its
-   path first enters the goal column (or at its last sample).
+   column)``; each step to the action of :mod:`bcirl.driving.road` whose
+   target cell is the next cell. A step is *exact* when its displacement is
+   one of the six actions' (``dx`` in {0, 1}, ``|dlane| <= 1``). **Rule for
+   the others:** the gridded path takes the action whose displacement is the
+   real one clipped to ``dx`` in [0, 1] and ``dlane`` in [-1, 1], and
+   continues from the cell that action reaches; later steps are measured from
+   that cell, so the path catches up with the real one. Every step whose
+   start or end cell differs from the real one is counted as inexact. A
+   demonstration ends when its path first enters the goal column (or at its
+   last sample).
 4. **Traffic.** The features of step ``t`` use the cells of the other
-   vehicles at that step's time (:func:`bcirl.driving.driving_features`).
+   vehicles at that step's time
+   (:func:`bcirl.driving.features.driving_features`).
 
 Bad input raises ``ValueError`` with a one-line message: no demonstrations,
 demonstrations shorter than 2 steps, NaN positions, lanes outside the road,
@@ -47,24 +53,23 @@ import numpy as np
 import pandas as pd
 
 from bcirl.driving.features import driving_batch, feature_names
-from bcirl.driving.grid import DrivingGrid, cell_to_lane_x, rollout
-from bcirl.driving.road import ACTION_DLANE, ACTION_DX, action_of_displacement
+from bcirl.driving.grid import DrivingGrid
+from bcirl.driving.road import (
+    ACTION_DLANE,
+    ACTION_DX,
+    LANE_WIDTH_M,
+    N_LANES,
+    VEHICLE_LENGTH_M,
+    action_of_displacement,
+)
 from bcirl.mdp import Demonstrations, MDPBatch
 
 log = logging.getLogger(__name__)
 
-__all__ = [
-    "GriddedDataset",
-    "cell_to_lane_x",
-    "grid_dataset",
-    "grid_path",
-    "rollout",
-]
+__all__ = ["GriddedDataset", "grid_dataset", "grid_path"]
 
 REQUIRED_TRAJECTORY_COLUMNS = ("episode_id", "t", "vehicle_id", "is_ego", "x", "lane")
 REQUIRED_EPISODE_COLUMNS = ("episode_id", "status")
-DEFAULT_CELL_LENGTH_M = 5.0
-DEFAULT_LANE_WIDTH_M = 3.2
 _TIME_TOL = 1e-9  # [s] tolerance of the resampling times
 
 
@@ -182,17 +187,17 @@ def grid_dataset(
     feature_set: str = "paper",
     *,
     grid: DrivingGrid | None = None,
-    n_lanes: int = 5,
+    n_lanes: int = N_LANES,
     cell_length_m: float | None = None,
-    lane_width_m: float = DEFAULT_LANE_WIDTH_M,
+    lane_width_m: float = LANE_WIDTH_M,
     dt_s: float | None = None,
 ) -> GriddedDataset:
     """Grid a dataset's ok episodes into driving MDPs (module docstring).
 
     Args:
-        dataset: a ``bcirl.driving.dataset.Dataset`` (or an object with the DataFrames
-            ``trajectories`` and ``episodes``).
-        feature_set: ``"paper"`` or ``"rich"`` (:mod:`bcirl.driving.grid`).
+        dataset: a :class:`bcirl.driving.dataset.Dataset` (or an object with the
+            DataFrames ``trajectories`` and ``episodes``).
+        feature_set: ``"paper"`` or ``"rich"`` (:mod:`bcirl.driving.features`).
         grid: reuse this geometry and decision interval (ignores the next
             four arguments).
         n_lanes: lanes of the road.
@@ -318,9 +323,7 @@ def _infer_grid(
             else np.array([])
         )
         lengths = lengths[np.isfinite(lengths) & (lengths > 0)]
-        cell_length_m = (
-            float(np.median(lengths)) if lengths.size else (DEFAULT_CELL_LENGTH_M)
-        )
+        cell_length_m = float(np.median(lengths)) if lengths.size else VEHICLE_LENGTH_M
     if dt_s is None:
         v_max = max(
             float(np.max(np.abs(np.diff(x)) / np.diff(t)))

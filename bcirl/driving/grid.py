@@ -1,25 +1,20 @@
-"""The driving grid MDP: a five-lane road cut into car-length cells.
+"""The driving grid MDP: a multi-lane road cut into car-length cells.
 
-Geometry (road frame). Cells are ``l x b`` (``l`` the ego car's length along
-the road, ``b`` the lane width). A cell is ``(lane, x_cell)`` with ``lane = 0``
-the rightmost lane (SUMO's convention, ``y`` grows to the left) and
-``x_cell = 0..n_cells - 1`` along the driving direction; the state index is
-``s = lane * n_cells + x_cell``. The last column ``x_cell = n_cells - 1`` is
-the goal (the end of the course): it is absorbing and has zero features.
+Geometry (road frame of :mod:`bcirl.driving.road`; ``docs/ARCHITECTURE.md``).
+Cells are ``l x b`` (``l`` the ego car's length along the road, ``b`` the lane
+width; by default :data:`~bcirl.driving.road.VEHICLE_LENGTH_M` and
+:data:`~bcirl.driving.road.LANE_WIDTH_M` on :data:`~bcirl.driving.road.N_LANES`
+lanes). A cell is ``(lane, x_cell)`` with ``lane = 0`` the rightmost lane
+(SUMO's convention, ``y`` grows to the left) and ``x_cell = 0..n_cells - 1``
+along the driving direction; the state index is ``s = lane * n_cells +
+x_cell``. The last column ``x_cell = n_cells - 1`` is the goal (the end of the
+course): it is absorbing and has zero features.
 
-Actions (fixed once, used by the discrete task and by gridded trajectories)::
-
-    index  name         dx [cells]  dlane
-    0      forward      +1           0
-    1      brake         0           0
-    2      left         +1          +1
-    3      right        +1          -1
-    4      hard_left     0          +1
-    5      hard_right    0          -1
-
-An action succeeds with probability :data:`SUCCESS_PROB`; otherwise the agent
-stays put. A move off the road (``lane + dlane`` outside ``0..n_lanes - 1``)
-stays put with probability 1, and so does every action in the goal column.
+Actions: the six of :data:`bcirl.driving.road.ACTIONS` (their displacements
+``ACTION_DX`` [cells] and ``ACTION_DLANE`` are tabled there). An action
+succeeds with probability :data:`SUCCESS_PROB`; otherwise the agent stays put.
+A move off the road (``lane + dlane`` outside ``0..n_lanes - 1``) stays put
+with probability 1, and so does every action in the goal column.
 
 Time. The MDP of a demonstration is finite-horizon and time-indexed: the
 decision ``t`` happens at time ``t0 + t * dt_s`` and its features use where
@@ -49,8 +44,8 @@ from bcirl.driving.road import (
     N_LANES,
     VEHICLE_LENGTH_M,
 )
-from bcirl.mdp import MDPBatch, Transitions
-from bcirl.softvi import policy
+from bcirl.mdp import Transitions
+from bcirl.softvi import policy, sample_trajectory
 
 log = logging.getLogger(__name__)
 
@@ -166,37 +161,6 @@ def driving_transitions(grid: DrivingGrid) -> Transitions:
     return Transitions(successors, log_prob)
 
 
-def sample_path(
-    batch: MDPBatch, b: int, pi: np.ndarray, rng: np.random.Generator
-) -> tuple[np.ndarray, np.ndarray]:
-    """Sample a state-action path of policy ``pi[t, s, a]`` in MDP ``b``.
-
-    Returns:
-        ``(states[H + 1], actions[H])``.
-    """
-    horizon = int(batch.horizon[b])
-    succ, prob = batch.transitions.successors, batch.transitions.prob
-    states = np.empty(horizon + 1, dtype=np.int64)
-    actions = np.empty(horizon, dtype=np.int64)
-    s = int(batch.start_state[b])
-    states[0] = s
-    u = rng.random((horizon, 2))
-    for t in range(horizon):
-        cdf = np.cumsum(pi[t, s])
-        a = min(
-            int(np.searchsorted(cdf, u[t, 0] * cdf[-1], side="right")),
-            batch.n_actions - 1,
-        )
-        k = int(np.searchsorted(np.cumsum(prob[s, a]), u[t, 1], side="right"))
-        k = min(k, succ.shape[2] - 1)
-        while not prob[s, a, k] > 0:  # padding entries: fall back to a real one
-            k -= 1
-        s = int(succ[s, a, k])
-        actions[t] = a
-        states[t + 1] = s
-    return states, actions
-
-
 def rollout(gridded, b: int, theta: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     """State sequence of a cluster's policy in demonstration ``b``'s traffic.
 
@@ -216,6 +180,6 @@ def rollout(gridded, b: int, theta: np.ndarray, rng: np.random.Generator) -> np.
     batch = gridded.batch
     if not 0 <= b < batch.n_mdps:
         raise ValueError(f"demonstration index {b} outside 0..{batch.n_mdps - 1}")
-    pi = policy(batch, b, np.asarray(theta, dtype=np.float64))
-    states, _ = sample_path(batch, b, pi, rng)
+    pi = policy(batch, b, np.asarray(theta, dtype=np.float64))  # [H_b, S, A]
+    states, _ = sample_trajectory(rng, batch.transitions, pi, int(batch.start_state[b]))
     return states

@@ -2,13 +2,23 @@
 
 from __future__ import annotations
 
+import subprocess
 from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
+import sumo  # the eclipse-sumo wheel: netconvert for build_net
 
-from bcirl.driving.road import N_LANES, VEHICLE_LENGTH_M, VEHICLE_WIDTH_M
+from bcirl.driving.grid import DrivingGrid
+from bcirl.driving.road import (
+    LANE_WIDTH_M,
+    N_LANES,
+    VEHICLE_LENGTH_M,
+    VEHICLE_WIDTH_M,
+    lane_centre_y,
+)
 
 
 @pytest.fixture
@@ -77,3 +87,118 @@ def dataset_manifest() -> dict:
         "scenario": {"n_lanes": N_LANES, "length_m": 500.0},
         "generator": {"seed": 1},
     }
+
+
+def _road_dataset(
+    rng: np.random.Generator, n_episodes: int = 2, n_steps: int = 5, n_traffic: int = 3
+) -> tuple[pd.DataFrame, pd.DataFrame]:
+    rows, episodes = [], []
+    for e in range(n_episodes):
+        episode_id = f"run{e}"
+        lanes = rng.integers(0, N_LANES, size=n_traffic + 1)
+        x0 = rng.uniform(10.0, 400.0, size=n_traffic + 1)
+        for k in range(n_steps):
+            t = round(0.1 * k, 10)
+            for v in range(n_traffic + 1):
+                is_ego = v == 0
+                rows.append(
+                    {
+                        "episode_id": episode_id,
+                        "t": t,
+                        "vehicle_id": "ego" if is_ego else f"veh{v:03d}",
+                        "is_ego": is_ego,
+                        "x": x0[v] + 20.0 * t + rng.uniform(0, 1),
+                        "y": lane_centre_y(lanes[v]) + rng.uniform(-0.5, 0.5),
+                        "lane": int(lanes[v]),
+                        "speed": rng.uniform(15.0, 30.0),
+                        "heading": rng.uniform(-0.3, 0.3),
+                        "length": VEHICLE_LENGTH_M if (is_ego or v % 2) else 12.0,
+                        "width": VEHICLE_WIDTH_M,
+                    }
+                )
+        episodes.append(
+            {
+                "episode_id": episode_id,
+                "style": ["aggressive", "evasive"][e % 2],
+                "controller": "rule",
+                "simulator": "sumo",
+                "seed": e,
+                "status": "ok",
+                "failure_reason": None,
+                "n_steps": n_steps,
+                "n_collisions": 0,
+            }
+        )
+    return pd.DataFrame(rows), pd.DataFrame(episodes)
+
+
+@pytest.fixture
+def road_dataset() -> Callable[..., tuple[pd.DataFrame, pd.DataFrame]]:
+    """``make(rng, n_episodes=2, n_steps=5, n_traffic=3) -> (trajectories,
+    episodes)``: tables in the bundled highway's frame (``y`` from the right
+    road edge), episodes ``run0, run1, ...`` with an ``ego`` each, every other
+    vehicle of the traffic a 12 m truck."""
+    return _road_dataset
+
+
+@pytest.fixture
+def road_manifest() -> dict:
+    """The manifest of :func:`road_dataset` data: the bundled highway's frame."""
+    return {"scenario": {"lane_width_m": LANE_WIDTH_M}, "generator": {"test": 1}}
+
+
+def _build_net(
+    folder: Path,
+    n_lanes: int = N_LANES,
+    length_m: float = 600.0,
+    lane_width_m: float = LANE_WIDTH_M,
+) -> Path:
+    (folder / "road.nod.xml").write_text(
+        '<nodes>\n  <node id="start" x="0" y="0"/>\n'
+        f'  <node id="end" x="{length_m}" y="0"/>\n</nodes>\n'
+    )
+    (folder / "road.edg.xml").write_text(
+        f'<edges>\n  <edge id="road" from="start" to="end" numLanes="{n_lanes}" '
+        f'speed="40" width="{lane_width_m}"/>\n</edges>\n'
+    )
+    net = folder / "road.net.xml"
+    subprocess.run(
+        [
+            str(Path(sumo.SUMO_HOME) / "bin" / "netconvert"),
+            "--node-files",
+            str(folder / "road.nod.xml"),
+            "--edge-files",
+            str(folder / "road.edg.xml"),
+            "--output-file",
+            str(net),
+            "--no-turnarounds",
+            "true",
+        ],
+        check=True,
+        capture_output=True,
+        timeout=60,
+    )
+    return net
+
+
+@pytest.fixture
+def build_net() -> Callable[..., Path]:
+    """``build(folder, n_lanes=N_LANES, length_m=600.0, lane_width_m=LANE_WIDTH_M)
+    -> net path``: a straight west -> east edge ``road`` from (0, 0), built by
+    SUMO's netconvert in ``folder``."""
+    return _build_net
+
+
+@pytest.fixture
+def small_grid() -> Callable[..., DrivingGrid]:
+    """``make(n_cells=12) -> DrivingGrid`` of the default road, 0.2 s steps."""
+
+    def make(n_cells: int = 12) -> DrivingGrid:
+        return DrivingGrid(
+            n_cells=n_cells,
+            cell_length_m=VEHICLE_LENGTH_M,
+            lane_width_m=LANE_WIDTH_M,
+            dt_s=0.2,
+        )
+
+    return make

@@ -1,8 +1,7 @@
-"""FCD export and import: conventions, round trips, bad input."""
+"""FCD export (demo_gen.fcd): round trips through the importer, bad input."""
 
 from __future__ import annotations
 
-import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -13,108 +12,9 @@ import demo_gen.fcd as fcd_module
 from analysis.cli import main
 from bcirl.driving import atomic
 from bcirl.driving.dataset import read_dataset, write_dataset
-from bcirl.driving.road import RoadFrame, angle_to_heading, heading_to_angle
+from bcirl.driving.road import LANE_WIDTH_M, N_LANES
 from demo_gen.fcd import export_fcd, frame_for_manifest
 from demo_gen.importers import frame_from_net, import_fcd, read_fcd
-
-LANE_WIDTH_M = 3.2
-N_LANES = 5
-COLUMNS = [
-    "t",
-    "vehicle_id",
-    "is_ego",
-    "x",
-    "y",
-    "lane",
-    "speed",
-    "heading",
-    "length",
-    "width",
-]
-
-
-def road_dataset(
-    rng: np.random.Generator, n_episodes: int = 2, n_steps: int = 5, n_traffic: int = 3
-) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """Tables in the bundled highway's frame (y from the right road edge)."""
-    rows, episodes = [], []
-    for e in range(n_episodes):
-        episode_id = f"run{e}"
-        lanes = rng.integers(0, N_LANES, size=n_traffic + 1)
-        x0 = rng.uniform(10.0, 400.0, size=n_traffic + 1)
-        for k in range(n_steps):
-            t = round(0.1 * k, 10)
-            for v in range(n_traffic + 1):
-                is_ego = v == 0
-                rows.append(
-                    {
-                        "episode_id": episode_id,
-                        "t": t,
-                        "vehicle_id": "ego" if is_ego else f"veh{v:03d}",
-                        "is_ego": is_ego,
-                        "x": x0[v] + 20.0 * t + rng.uniform(0, 1),
-                        "y": (lanes[v] + 0.5) * LANE_WIDTH_M + rng.uniform(-0.5, 0.5),
-                        "lane": int(lanes[v]),
-                        "speed": rng.uniform(15.0, 30.0),
-                        "heading": rng.uniform(-0.3, 0.3),
-                        "length": 5.0 if (is_ego or v % 2) else 12.0,
-                        "width": 1.8,
-                    }
-                )
-        episodes.append(
-            {
-                "episode_id": episode_id,
-                "style": ["aggressive", "evasive"][e % 2],
-                "controller": "rule",
-                "simulator": "sumo",
-                "seed": e,
-                "status": "ok",
-                "failure_reason": None,
-                "n_steps": n_steps,
-                "n_collisions": 0,
-            }
-        )
-    return pd.DataFrame(rows), pd.DataFrame(episodes)
-
-
-MANIFEST = {"scenario": {"lane_width_m": LANE_WIDTH_M}, "generator": {"test": 1}}
-
-
-def build_net(
-    folder: Path,
-    n_lanes: int = N_LANES,
-    length_m: float = 600.0,
-    lane_width_m: float = LANE_WIDTH_M,
-) -> Path:
-    """A straight west -> east edge ``road`` from (0, 0), built by netconvert."""
-    import sumo
-
-    (folder / "road.nod.xml").write_text(
-        '<nodes>\n  <node id="start" x="0" y="0"/>\n'
-        f'  <node id="end" x="{length_m}" y="0"/>\n</nodes>\n'
-    )
-    (folder / "road.edg.xml").write_text(
-        f'<edges>\n  <edge id="road" from="start" to="end" numLanes="{n_lanes}" '
-        f'speed="40" width="{lane_width_m}"/>\n</edges>\n'
-    )
-    net = folder / "road.net.xml"
-    subprocess.run(
-        [
-            str(Path(sumo.SUMO_HOME) / "bin" / "netconvert"),
-            "--node-files",
-            str(folder / "road.nod.xml"),
-            "--edge-files",
-            str(folder / "road.edg.xml"),
-            "--output-file",
-            str(net),
-            "--no-turnarounds",
-            "true",
-        ],
-        check=True,
-        capture_output=True,
-        timeout=60,
-    )
-    return net
 
 
 def _same_trajectories(got: pd.DataFrame, want: pd.DataFrame) -> None:
@@ -129,33 +29,11 @@ def _same_trajectories(got: pd.DataFrame, want: pd.DataFrame) -> None:
         )
 
 
-def test_angle_conventions() -> None:
-    # east (along the road) = 90 deg, north (to the left) = 0, south = 180
-    np.testing.assert_allclose(
-        heading_to_angle([0.0, np.pi / 2, -np.pi / 2, np.pi]), [90.0, 0.0, 180.0, 270.0]
-    )
-    headings = np.linspace(-np.pi + 1e-9, np.pi, 37)
-    np.testing.assert_allclose(
-        angle_to_heading(heading_to_angle(headings)), headings, atol=1e-12
-    )
-
-
-def test_frame_maps_centre_to_front_bumper() -> None:
-    frame = RoadFrame(x_origin_m=100.0, y_origin_m=-16.0)
-    x_net, y_net, angle = frame.to_network(
-        np.array([10.0]), np.array([4.8]), np.array([np.pi / 2]), np.array([5.0])
-    )
-    # heading north: the front bumper is 2.5 m to the left of the centre
-    np.testing.assert_allclose(
-        [x_net[0], y_net[0], angle[0]], [110.0, -8.7, 0.0], atol=1e-12
-    )
-    back = frame.from_network(x_net, y_net, angle, np.array([5.0]))
-    np.testing.assert_allclose([b[0] for b in back], [10.0, 4.8, np.pi / 2])
-
-
-def test_roundtrip_one_episode(tmp_path: Path, rng) -> None:
+def test_roundtrip_one_episode(
+    tmp_path: Path, rng, road_dataset, road_manifest
+) -> None:
     traj, eps = road_dataset(rng)
-    dataset = write_dataset(tmp_path / "ds", traj, eps, MANIFEST)
+    dataset = write_dataset(tmp_path / "ds", traj, eps, road_manifest)
     frame = frame_for_manifest(dataset.manifest)
     assert frame.y_origin_m == pytest.approx(-N_LANES * LANE_WIDTH_M)
     export_fcd(
@@ -183,9 +61,11 @@ def test_roundtrip_one_episode(tmp_path: Path, rng) -> None:
     assert read_dataset(tmp_path / "back").manifest["generator"]["importer"] == "fcd"
 
 
-def test_roundtrip_cli_with_netconvert_network(tmp_path: Path, rng, capsys) -> None:
+def test_roundtrip_cli_with_netconvert_network(
+    tmp_path: Path, rng, capsys, road_dataset, road_manifest, build_net
+) -> None:
     traj, eps = road_dataset(rng)
-    write_dataset(tmp_path / "ds", traj, eps, MANIFEST)
+    write_dataset(tmp_path / "ds", traj, eps, road_manifest)
     net = build_net(tmp_path)
     frame = frame_from_net(net, "road")
     # lanes lie to the right of the edge line: right road edge at y = -5 * 3.2
@@ -234,9 +114,11 @@ def test_roundtrip_cli_with_netconvert_network(tmp_path: Path, rng, capsys) -> N
     _same_trajectories(back.trajectories, want)
 
 
-def test_export_all_episodes_one_after_another(tmp_path: Path, rng) -> None:
+def test_export_all_episodes_one_after_another(
+    tmp_path: Path, rng, road_dataset, road_manifest
+) -> None:
     traj, eps = road_dataset(rng, n_episodes=3, n_steps=4)
-    dataset = write_dataset(tmp_path / "ds", traj, eps, MANIFEST)
+    dataset = write_dataset(tmp_path / "ds", traj, eps, road_manifest)
     export_fcd(dataset, tmp_path / "all.xml", vtypes_path=tmp_path / "types.xml")
     fcd = read_fcd(tmp_path / "all.xml")
     assert fcd["t"].nunique() == 12  # 3 episodes x 4 steps, no overlap
@@ -259,9 +141,11 @@ def test_export_all_episodes_one_after_another(tmp_path: Path, rng) -> None:
         )
 
 
-def test_export_bad_input_writes_nothing(tmp_path: Path, rng, capsys) -> None:
+def test_export_bad_input_writes_nothing(
+    tmp_path: Path, rng, capsys, road_dataset, road_manifest
+) -> None:
     traj, eps = road_dataset(rng)
-    write_dataset(tmp_path / "ds", traj, eps, MANIFEST)
+    write_dataset(tmp_path / "ds", traj, eps, road_manifest)
     out = tmp_path / "out.xml"
     assert (
         main(
@@ -301,10 +185,10 @@ def test_export_bad_input_writes_nothing(tmp_path: Path, rng, capsys) -> None:
 
 
 def test_export_failure_removes_the_files_already_written(
-    tmp_path: Path, rng, monkeypatch
+    tmp_path: Path, rng, monkeypatch, road_dataset, road_manifest
 ) -> None:
     traj, eps = road_dataset(rng)
-    dataset = write_dataset(tmp_path / "ds", traj, eps, MANIFEST)
+    dataset = write_dataset(tmp_path / "ds", traj, eps, road_manifest)
     calls = []
 
     def second_fails(path, content, **kwargs):

@@ -1,23 +1,29 @@
-"""``bcirl import table`` (CSV and Parquet) and bad input of the importers."""
+"""The importers: ``bcirl import table`` (CSV, Parquet), real SUMO FCD, bad input."""
 
 from __future__ import annotations
 
 import re
+import subprocess
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
-from test_fcd import MANIFEST, road_dataset
+import sumo
 
 from analysis.cli import main
 from bcirl.driving.dataset import read_dataset, write_dataset
+from bcirl.driving.road import (
+    VEHICLE_LENGTH_M,
+    VEHICLE_WIDTH_M,
+    lane_centre_y,
+)
 from bcirl.driving.schema import TRAJECTORY_COLUMNS
 from demo_gen.fcd import export_fcd
-from demo_gen.importers import import_table
+from demo_gen.importers import import_table, read_fcd
 
 
-def long_table(rng: np.random.Generator) -> pd.DataFrame:
+def long_table(road_dataset, rng: np.random.Generator) -> pd.DataFrame:
     """A long-format table: trajectory columns plus per-episode style/seed."""
     traj, _ = road_dataset(rng, n_episodes=3, n_steps=4)
     styles = {"run0": "aggressive", "run1": "evasive", "run2": None}
@@ -47,8 +53,8 @@ def _check_imported(out: Path, table: pd.DataFrame) -> None:
     )
 
 
-def test_import_table_csv(tmp_path: Path, rng, capsys) -> None:
-    table = long_table(rng)
+def test_import_table_csv(tmp_path: Path, rng, capsys, road_dataset) -> None:
+    table = long_table(road_dataset, rng)
     table.to_csv(tmp_path / "demos.csv", index=False, float_format="%.17g")
     assert (
         main(
@@ -66,16 +72,17 @@ def test_import_table_csv(tmp_path: Path, rng, capsys) -> None:
     _check_imported(tmp_path / "ds", table)
 
 
-def test_import_table_parquet(tmp_path: Path, rng) -> None:
-    table = long_table(rng).sample(frac=1.0, random_state=3)  # any row order
+def test_import_table_parquet(tmp_path: Path, rng, road_dataset) -> None:
+    table = long_table(road_dataset, rng)
+    table = table.sample(frac=1.0, random_state=3)  # any row order
     table.to_parquet(tmp_path / "demos.parquet", index=False)
     ds = import_table(tmp_path / "demos.parquet", tmp_path / "ds")
     assert ds.path == tmp_path / "ds"
     _check_imported(tmp_path / "ds", table)
 
 
-def _bad_csv(tmp_path: Path, rng, change: str) -> Path:
-    table = long_table(rng)
+def _bad_csv(tmp_path: Path, road_dataset, rng, change: str) -> Path:
+    table = long_table(road_dataset, rng)
     if change == "missing":
         table = table.drop(columns=["heading", "width"])
         table["speed"] = table["speed"].astype(object)
@@ -112,9 +119,9 @@ def _bad_csv(tmp_path: Path, rng, change: str) -> Path:
     ],
 )
 def test_import_table_bad_input(
-    tmp_path: Path, rng, capsys, change: str, message: str
+    tmp_path: Path, rng, capsys, change: str, message: str, road_dataset
 ) -> None:
-    path = _bad_csv(tmp_path, rng, change)
+    path = _bad_csv(tmp_path, road_dataset, rng, change)
     assert main(["import", "table", str(path), "--out", str(tmp_path / "ds")]) == 2
     err = capsys.readouterr().err
     assert err.startswith("bcirl: error:") and err.count("\n") == 1
@@ -153,11 +160,13 @@ def test_import_unknown_file_type_and_missing_file(tmp_path: Path, capsys) -> No
     assert sorted(p.name for p in tmp_path.iterdir()) == ["demos.txt"]
 
 
-def test_import_refuses_folder_holding_a_dataset(tmp_path: Path, rng, capsys) -> None:
+def test_import_refuses_folder_holding_a_dataset(
+    tmp_path: Path, rng, capsys, road_dataset, road_manifest
+) -> None:
     traj, eps = road_dataset(rng)
-    write_dataset(tmp_path / "ds", traj, eps, MANIFEST)
+    write_dataset(tmp_path / "ds", traj, eps, road_manifest)
     before = {p.name: p.read_bytes() for p in (tmp_path / "ds").iterdir()}
-    long_table(rng).to_csv(tmp_path / "demos.csv", index=False)
+    long_table(road_dataset, rng).to_csv(tmp_path / "demos.csv", index=False)
     export_fcd(tmp_path / "ds", tmp_path / "run.xml", episode_id="run0")
     for argv in (
         ["import", "table", str(tmp_path / "demos.csv")],
@@ -263,4 +272,140 @@ def test_label_from_vtype_needs_types(tmp_path: Path, capsys) -> None:
     )
     ds = read_dataset(tmp_path / "ds")
     assert ds.episodes.loc[0, "style"] is None or pd.isna(ds.episodes.loc[0, "style"])
-    assert ds.trajectories.loc[0, "x"] == pytest.approx(1 - 2.5)  # centre of a 5 m car
+    # the centre of a car of SUMO's default size, half a car behind its bumper
+    assert ds.trajectories.loc[0, "x"] == pytest.approx(1 - VEHICLE_LENGTH_M / 2)
+
+
+ROUTES = """<routes>
+    <vType id="aggressive" length="4.5" width="1.7" maxSpeed="33" sigma="0"/>
+    <vType id="evasive" length="5.5" width="2.0" maxSpeed="25" sigma="0"/>
+    <vType id="truck" vClass="truck" length="12" width="2.5" maxSpeed="20" sigma="0"/>
+    <route id="r" edges="road"/>
+    <vehicle id="demo_a0" type="aggressive" route="r" depart="0" departLane="2"
+             departPos="5" departSpeed="20"/>
+    <vehicle id="car0" type="truck" route="r" depart="0" departLane="1"
+             departPos="60" departSpeed="15"/>
+    <vehicle id="car1" route="r" depart="0" departLane="2" departPos="120"
+             departSpeed="18"/>
+    <vehicle id="demo_e0" type="evasive" route="r" depart="1" departLane="0"
+             departPos="5" departSpeed="15"/>
+</routes>
+"""
+
+
+def run_sumo(build_net, folder: Path) -> tuple[Path, Path, Path]:
+    """Run the real sumo binary on a 3-lane road; returns (fcd, routes, net)."""
+    net = build_net(folder, n_lanes=3, length_m=400.0)
+    routes = folder / "demo.rou.xml"
+    routes.write_text(ROUTES)
+    fcd = folder / "demo.fcd.xml"
+    subprocess.run(
+        [
+            str(Path(sumo.SUMO_HOME) / "bin" / "sumo"),
+            "-n",
+            str(net),
+            "-r",
+            str(routes),
+            "--fcd-output",
+            str(fcd),
+            "--step-length",
+            "0.5",
+            "--end",
+            "12",
+            "--no-step-log",
+            "true",
+            "--seed",
+            "1",
+        ],
+        check=True,
+        capture_output=True,
+        timeout=60,
+    )
+    return fcd, routes, net
+
+
+@pytest.mark.sumo
+def test_import_real_sumo_fcd_with_vtype_labels(
+    tmp_path: Path, capsys, build_net
+) -> None:
+    fcd_path, routes, net = run_sumo(build_net, tmp_path)
+    raw = read_fcd(fcd_path)
+    assert {"demo_a0", "demo_e0", "car0", "car1"} <= set(raw["vehicle_id"])
+
+    out = tmp_path / "ds"
+    assert (
+        main(
+            [
+                "import",
+                "fcd",
+                str(fcd_path),
+                "--demonstrators",
+                "^demo_",
+                "--label-from",
+                "vtype",
+                "--vtypes",
+                str(routes),
+                "--net",
+                str(net),
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
+    assert "2 episodes" in capsys.readouterr().out
+    ds = read_dataset(out)
+    assert ds.episode_ids == ("demo_a0", "demo_e0")
+    assert list(ds.episodes["style"]) == ["aggressive", "evasive"]
+
+    traj = ds.trajectories
+    for episode_id in ds.episode_ids:
+        part = traj[traj["episode_id"] == episode_id]
+        own = raw[raw["vehicle_id"] == episode_id]
+        # the episode covers exactly the demonstrator's time steps ...
+        assert sorted(part["t"].unique()) == sorted(own["t"])
+        ego = part[part["is_ego"]]
+        assert (ego["vehicle_id"] == episode_id).all() and len(ego) == len(own)
+        # ... with every other vehicle present at those times as traffic
+        present = raw[raw["t"].isin(set(own["t"]))]
+        assert len(part) == len(present)
+    sizes = traj.groupby("vehicle_id")[["length", "width"]].first()
+    assert tuple(sizes.loc["demo_a0"]) == (4.5, 1.7)
+    assert tuple(sizes.loc["demo_e0"]) == (5.5, 2.0)
+    assert tuple(sizes.loc["car0"]) == (12.0, 2.5)
+    # SUMO's default type, not in the routes file: the importer's default size
+    assert tuple(sizes.loc["car1"]) == (VEHICLE_LENGTH_M, VEHICLE_WIDTH_M)
+
+    # road frame: lane k centred at (k + 0.5) * lane width, x = front - length / 2
+    np.testing.assert_allclose(traj["y"], lane_centre_y(traj["lane"]), atol=1e-2)
+    merged = traj[traj["episode_id"] == "demo_a0"].merge(raw, on=["t", "vehicle_id"])
+    pos = merged["x_net"]  # the road starts at x = 0
+    np.testing.assert_allclose(merged["x"], pos - merged["length"] / 2, atol=1e-2)
+    np.testing.assert_allclose(merged["speed_x"], merged["speed_y"])
+    assert np.abs(traj["heading"]).max() < 1e-6  # no lane changes on a free road
+
+    # exporting the imported episode reproduces SUMO's own FCD numbers
+    assert (
+        main(
+            [
+                "export",
+                "fcd",
+                str(out),
+                "--out",
+                str(tmp_path / "again.xml"),
+                "--episode",
+                "demo_a0",
+                "--net",
+                str(net),
+            ]
+        )
+        == 0
+    )
+    again = read_fcd(tmp_path / "again.xml")
+    sumo_rows = raw[raw["t"].isin(set(again["t"]))]
+    left = again.sort_values(["t", "vehicle_id"]).reset_index(drop=True)
+    right = sumo_rows.sort_values(["t", "vehicle_id"]).reset_index(drop=True)
+    assert list(left["vehicle_id"]) == list(right["vehicle_id"])
+    assert list(left["lane_id"]) == list(right["lane_id"])
+    for name in ("x_net", "y_net", "angle", "speed"):
+        np.testing.assert_allclose(left[name], right[name], atol=1e-5, err_msg=name)

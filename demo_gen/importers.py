@@ -294,6 +294,16 @@ def _number(
     return value
 
 
+def _demonstrator_pattern(demonstrators: str) -> re.Pattern[str]:
+    """The compiled ``--demonstrators`` expression; ValueError if malformed."""
+    try:
+        return re.compile(demonstrators)
+    except re.error as exc:
+        raise ValueError(
+            f"bad --demonstrators pattern {demonstrators!r}: {exc}"
+        ) from None
+
+
 def fcd_tables(
     fcd: pd.DataFrame,
     demonstrators: str,
@@ -323,12 +333,7 @@ def fcd_tables(
         raise ValueError(
             f"unknown label source {label_from!r} (known: {', '.join(LABEL_SOURCES)})"
         )
-    try:
-        pattern = re.compile(demonstrators)
-    except re.error as exc:
-        raise ValueError(
-            f"bad --demonstrators pattern {demonstrators!r}: {exc}"
-        ) from None
+    pattern = _demonstrator_pattern(demonstrators)
     ids = sorted(fcd["vehicle_id"].unique())
     chosen = [vid for vid in ids if pattern.search(vid)]
     if not chosen:
@@ -448,12 +453,7 @@ def import_fcd(
         pass
     elif net is not None:
         if edge_id is None:
-            try:
-                pattern = re.compile(demonstrators)
-            except re.error as exc:
-                raise ValueError(
-                    f"bad --demonstrators pattern {demonstrators!r}: {exc}"
-                ) from None
+            pattern = _demonstrator_pattern(demonstrators)
             matching = fcd[fcd["vehicle_id"].map(lambda v: bool(pattern.search(v)))]
             source = matching if len(matching) else fcd
             edge_id = str(source["lane_id"].iloc[0]).rsplit("_", 1)[0]

@@ -31,6 +31,21 @@ def rng() -> np.random.Generator:
 # The road domain's data (tests of bcirl.driving, demo_gen's importers and FCD)
 
 
+def _ok_episode(episode_id: str, e: int, seed: int, n_steps: int) -> dict:
+    """The episode row of the ``e``-th test episode (aggressive, evasive, ...)."""
+    return {
+        "episode_id": episode_id,
+        "style": ["aggressive", "evasive"][e % 2],
+        "controller": "rule",
+        "simulator": "sumo",
+        "seed": seed,
+        "status": "ok",
+        "failure_reason": None,
+        "n_steps": n_steps,
+        "n_collisions": 0,
+    }
+
+
 def _dataset_tables(
     rng: np.random.Generator, n_episodes: int = 3, n_steps: int = 4, n_traffic: int = 2
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
@@ -56,19 +71,7 @@ def _dataset_tables(
                         "width": VEHICLE_WIDTH_M,
                     }
                 )
-        episodes.append(
-            {
-                "episode_id": episode_id,
-                "style": ["aggressive", "evasive"][e % 2],
-                "controller": "rule",
-                "simulator": "sumo",
-                "seed": 100 + e,
-                "status": "ok",
-                "failure_reason": None,
-                "n_steps": n_steps,
-                "n_collisions": 0,
-            }
-        )
+        episodes.append(_ok_episode(episode_id, e, seed=100 + e, n_steps=n_steps))
     return pd.DataFrame(rows), pd.DataFrame(episodes)
 
 
@@ -116,19 +119,7 @@ def _road_dataset(
                         "width": VEHICLE_WIDTH_M,
                     }
                 )
-        episodes.append(
-            {
-                "episode_id": episode_id,
-                "style": ["aggressive", "evasive"][e % 2],
-                "controller": "rule",
-                "simulator": "sumo",
-                "seed": e,
-                "status": "ok",
-                "failure_reason": None,
-                "n_steps": n_steps,
-                "n_collisions": 0,
-            }
-        )
+        episodes.append(_ok_episode(episode_id, e, seed=e, n_steps=n_steps))
     return pd.DataFrame(rows), pd.DataFrame(episodes)
 
 

@@ -102,27 +102,14 @@ class EpisodeStore:
         ):
             # a finished dataset; dataset files without manifest.json next to a
             # parts folder are the leftovers of an interrupted finalize()
-            final = folder / MANIFEST_FILE
-            try:
-                existing = json.loads(final.read_text(encoding="utf-8"))
-            except (OSError, json.JSONDecodeError):
-                existing = None
-            if not isinstance(existing, dict) or not manifests_match(
-                existing, manifest
-            ):
+            if not _describes(folder / MANIFEST_FILE, manifest):
                 raise ValueError(f"output folder {str(folder)!r} holds another dataset")
             self._opened = True
             finished = set(self._finished_parts())
             eps = pd.read_parquet(folder / EPISODE_FILE, columns=["episode_id"])
             return finished | set(eps["episode_id"].astype(str))
         if parts_manifest.is_file():
-            try:
-                existing = json.loads(parts_manifest.read_text(encoding="utf-8"))
-            except (OSError, json.JSONDecodeError):
-                existing = None
-            if not isinstance(existing, dict) or not manifests_match(
-                existing, manifest
-            ):
+            if not _describes(parts_manifest, manifest):
                 raise ValueError(
                     f"output folder {str(folder)!r} holds another dataset "
                     "(unfinished, made with other settings)"
@@ -257,6 +244,15 @@ class EpisodeStore:
         )
         trajectories = pd.concat(frames, ignore_index=True) if frames else empty
         return coerce_tables(trajectories, pd.DataFrame(rows))
+
+
+def _describes(path: Path, manifest: Mapping[str, Any]) -> bool:
+    """Whether the manifest file ``path`` is readable and describes the same data."""
+    try:
+        existing = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError):
+        return False
+    return isinstance(existing, dict) and manifests_match(existing, manifest)
 
 
 def _episode_record(row: pd.Series) -> dict:

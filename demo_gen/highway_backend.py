@@ -68,6 +68,7 @@ from typing import Any
 
 import numpy as np
 
+from bcirl.driving.road import N_LANES
 from demo_gen.controllers import (
     Command,
     Controller,
@@ -78,7 +79,7 @@ from demo_gen.controllers import (
     VehicleState,
     apply_limits,
 )
-from sumo_scenarios import EGO_ID, N_LANES, ScenarioParams, Traffic, place_traffic
+from sumo_scenarios import EGO_ID, ScenarioParams, Traffic, place_traffic
 
 logger = logging.getLogger(__name__)
 

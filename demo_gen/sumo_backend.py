@@ -43,6 +43,7 @@ from pathlib import Path
 import numpy as np
 
 import sumo_scenarios
+from bcirl.driving.road import N_LANES
 from demo_gen.controllers import (
     Command,
     Controller,
@@ -53,7 +54,7 @@ from demo_gen.controllers import (
     VehicleState,
     apply_limits,
 )
-from sumo_scenarios import EGO_ID, N_LANES, ScenarioParams
+from sumo_scenarios import EGO_ID, ScenarioParams
 
 logger = logging.getLogger(__name__)
 

@@ -15,10 +15,11 @@ import pytest
 
 from analysis.cli import main
 from bcirl.driving.dataset import TRAJECTORY_COLUMNS, read_dataset
+from bcirl.driving.road import N_LANES
 from demo_gen import batch
 from demo_gen import highway_backend as hb
 from demo_gen.controllers import Command, Observation
-from sumo_scenarios import N_LANES, ScenarioParams, place_traffic
+from sumo_scenarios import ScenarioParams, place_traffic
 
 pytestmark = pytest.mark.highway
 

@@ -9,7 +9,8 @@ import pytest
 import sumolib
 
 import sumo_scenarios as sc
-from sumo_scenarios import N_LANES, ScenarioParams
+from bcirl.driving.road import DEFAULT_EDGE_ID, N_LANES
+from sumo_scenarios import ScenarioParams
 
 
 def test_committed_sources_are_what_the_api_writes():
@@ -34,6 +35,19 @@ def test_committed_network_matches_its_sources_when_rebuilt(tmp_path):
 
 
 @pytest.mark.sumo
+def test_default_files_are_rewritten_as_committed(tmp_path):
+    written = sc.write_default_files(tmp_path)
+    committed = sc.default_files()
+    assert set(written) == set(committed)
+    for key, path in written.items():
+        assert path.parent == tmp_path
+        text, expected = path.read_text(), committed[key].read_text()
+        if key == "net":  # netconvert's header comment holds a timestamp
+            text, expected = sc.strip_comments(text), sc.strip_comments(expected)
+        assert text == expected, key
+
+
+@pytest.mark.sumo
 def test_network_geometry_follows_the_conventions(tmp_path):
     params = ScenarioParams(course_length_m=400.0, lane_width_m=3.5, n_vehicles=3)
     path = sc.network_file(
@@ -41,7 +55,7 @@ def test_network_geometry_follows_the_conventions(tmp_path):
     )
     assert path.parent == tmp_path
     net = sumolib.net.readNet(str(path))
-    edge = net.getEdge(sc.EDGE_ID)
+    edge = net.getEdge(DEFAULT_EDGE_ID)
     assert len(edge.getLanes()) == N_LANES
     for lane in edge.getLanes():
         assert lane.getWidth() == pytest.approx(3.5)

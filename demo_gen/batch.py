@@ -26,15 +26,13 @@ Worker processes start from a forkserver (or by spawn), which imports the
 caller's ``__main__`` module again: a script that calls :func:`generate` needs the
 usual ``if __name__ == "__main__":`` guard (the ``bcirl`` command has it).
 
-Simulators are a dispatch table (:data:`SIMULATORS`: name -> backend module with
-``run_episode(params, controller, seed)`` and ``limits_for(params)``): ``sumo``
-and ``highway-env``.
+Simulators are a plain registry (:data:`SIMULATORS`: name -> backend module,
+each a :class:`~demo_gen.backends.base.SimulatorBackend`): ``sumo`` and
+``highway-env``.
 """
 
 from __future__ import annotations
 
-import dataclasses
-import importlib
 import logging
 import multiprocessing
 import os
@@ -44,6 +42,7 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import ModuleType
 from typing import Any
 
 import numpy as np
@@ -55,18 +54,17 @@ from bcirl.driving.dataset import (
     EpisodeStore,
     make_manifest,
 )
+from demo_gen.backends import highway, sumo
+from demo_gen.backends.base import TIME_LIMIT_REASON, SimulatorBackend
 from demo_gen.controllers import CONTROLLERS, STYLES, make_controller, resolve_factory
 from sumo_scenarios import ScenarioParams
 
 logger = logging.getLogger(__name__)
 
-#: Simulator name -> backend module (a clean dispatch point for highway-env).
-SIMULATORS: dict[str, str] = {
-    "sumo": "demo_gen.sumo_backend",
-    "highway-env": "demo_gen.highway_backend",
+#: Simulator name -> backend module.
+SIMULATORS: dict[str, SimulatorBackend] = {
+    backend.SIMULATOR: backend for backend in (sumo, highway)
 }
-#: Simulators the command line knows but that have no backend yet.
-PLANNED_SIMULATORS = ("highway-env",)
 EXECUTORS = ("local", "ray")
 #: Longest failure_reason kept [characters].
 MAX_REASON_CHARS = 300
@@ -135,11 +133,6 @@ def validate_config(config: GenerateConfig) -> None:
         ValueError: unknown simulator, executor, controller or style; no styles
             or a repeated one; non-positive episodes or workers; a negative seed.
     """
-    if config.sim in PLANNED_SIMULATORS and config.sim not in SIMULATORS:
-        raise ValueError(
-            f"simulator {config.sim!r} is not available yet "
-            f"(available: {', '.join(SIMULATORS)})"
-        )
     if config.sim not in SIMULATORS:
         raise ValueError(
             f"unknown simulator {config.sim!r} (choose from {', '.join(SIMULATORS)})"
@@ -254,7 +247,7 @@ def run_task(task: EpisodeTask) -> tuple[dict, dict[str, np.ndarray] | None]:
         "n_steps": 0,
         "n_collisions": 0,
     }
-    backend = importlib.import_module(SIMULATORS[task.sim])
+    backend = SIMULATORS[task.sim]
     try:
         params = ScenarioParams.from_dict(task.scenario)
         controller = make_controller(
@@ -273,7 +266,7 @@ def run_task(task: EpisodeTask) -> tuple[dict, dict[str, np.ndarray] | None]:
         row.update(
             status="failed",
             failure_reason=(
-                f"{backend.TIME_LIMIT_REASON}: ego at x={result.final_x_m:.1f} m of "
+                f"{TIME_LIMIT_REASON}: ego at x={result.final_x_m:.1f} m of "
                 f"{params.course_length_m:g} m after {result.duration_s:g} s"
             ),
         )
@@ -283,7 +276,7 @@ def run_task(task: EpisodeTask) -> tuple[dict, dict[str, np.ndarray] | None]:
 def trajectory_frame(
     episode_id: str, columns: dict[str, np.ndarray] | None
 ) -> pd.DataFrame:
-    """The trajectory rows of one episode as a DataFrame of DESIGN.md columns."""
+    """The trajectory rows of one episode (the :data:`TRAJECTORY_COLUMNS`)."""
     if columns is None:
         return pd.DataFrame({name: [] for name in TRAJECTORY_COLUMNS})
     n = len(columns["t"])
@@ -315,7 +308,7 @@ def _mp_context() -> multiprocessing.context.BaseContext:
     if "forkserver" in multiprocessing.get_all_start_methods():
         ctx = multiprocessing.get_context("forkserver")
         # workers fork from a server that has imported the episode code already
-        ctx.set_forkserver_preload(["demo_gen.batch", "demo_gen.sumo_backend"])
+        ctx.set_forkserver_preload(["demo_gen.batch"])
         return ctx
     return multiprocessing.get_context("spawn")
 
@@ -342,15 +335,22 @@ def _run_local(
                 future.cancel()
 
 
-def _run_ray(
-    tasks: list[EpisodeTask], workers: int
-) -> Iterable[tuple[dict, dict | None]]:
+def _import_ray() -> ModuleType:
+    """The ``ray`` module; ``ValueError`` without the ray extra."""
     try:
+        # imported on use: ray is an optional extra and slow to import
         import ray
     except ImportError as exc:  # pragma: no cover - ray is in the test extra
         raise ValueError(
             "executor 'ray' needs the ray extra (pip install 'bcirl-toolkit[ray]')"
         ) from exc
+    return ray
+
+
+def _run_ray(
+    tasks: list[EpisodeTask], workers: int
+) -> Iterable[tuple[dict, dict | None]]:
+    ray = _import_ray()
     started = False
     if not ray.is_initialized():
         ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
@@ -389,10 +389,7 @@ def generate(
     """
     validate_config(config)
     if config.executor == "ray":
-        try:
-            import ray  # noqa: F401
-        except ImportError as exc:  # pragma: no cover
-            raise ValueError("executor 'ray' needs the ray extra") from exc
+        _import_ray()  # before anything is written
     tasks = episode_tasks(config)
     store = EpisodeStore(Path(out_dir), config.manifest())
     finished = store.open()
@@ -415,17 +412,3 @@ def generate(
     dataset = store.finalize()
     n_failed = int((dataset.episodes["status"] == "failed").sum())
     return BatchSummary(dataset, len(todo), n_resumed, n_failed)
-
-
-def config_from_dict(values: dict[str, Any]) -> GenerateConfig:
-    """Build a config from plain values (``scenario`` as a dict)."""
-    values = dict(values)
-    if "scenario" in values and isinstance(values["scenario"], dict):
-        values["scenario"] = ScenarioParams.from_dict(values["scenario"])
-    if "styles" in values:
-        values["styles"] = tuple(values["styles"])
-    names = {f.name for f in dataclasses.fields(GenerateConfig)}
-    unknown = sorted(set(values) - names)
-    if unknown:
-        raise ValueError(f"unknown generate setting(s): {', '.join(unknown)}")
-    return GenerateConfig(**values)

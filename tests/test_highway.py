@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import signal
 import subprocess
@@ -17,8 +18,8 @@ from analysis.cli import main
 from bcirl.driving.dataset import TRAJECTORY_COLUMNS, read_dataset
 from bcirl.driving.road import N_LANES
 from demo_gen import batch
-from demo_gen import highway_backend as hb
-from demo_gen.controllers import Command, Observation
+from demo_gen.backends import highway as hb
+from demo_gen.controllers import Command, Observation, make_controller
 from sumo_scenarios import ScenarioParams, place_traffic
 
 pytestmark = pytest.mark.highway
@@ -147,16 +148,19 @@ class _Drift:
 @pytest.mark.parametrize("direction", [+1.0, -1.0])
 def test_lateral_command_moves_the_ego_to_the_left_with_positive_y(direction):
     params = ScenarioParams(course_length_m=300.0, n_vehicles=0, time_limit_s=30.0)
-    result = hb.run_episode(params, _Drift(direction * 1.0, until_s=3.2), seed=1)
+    drift = _Drift(direction * 1.0, until_s=params.lane_width_m / 1.0)
+    result = hb.run_episode(params, drift, seed=1)
     c = result.columns
     t, y = c["t"][c["is_ego"]], c["y"][c["is_ego"]]
     lane, heading = c["lane"][c["is_ego"]], c["heading"][c["is_ego"]]
     start = params.ego_start_lane
     assert lane[0] == start
     np.testing.assert_allclose(y[0], (start + 0.5) * params.lane_width_m)
-    # 1 m/s for 3.2 s: one lane width (3.2 m) toward the commanded side
+    # 1 m/s for lane_width_m seconds: one lane width toward the commanded side
     end = np.flatnonzero(t >= 6.0)[0]
-    np.testing.assert_allclose(y[end] - y[0], direction * 3.2, atol=0.15)
+    np.testing.assert_allclose(
+        y[end] - y[0], direction * params.lane_width_m, atol=0.15
+    )
     assert lane[end] == start + int(direction)
     # counter-clockwise heading: turning left is a positive heading
     assert np.sign(heading[np.flatnonzero(t >= 1.0)[0]]) == direction
@@ -166,16 +170,18 @@ def test_lateral_command_moves_the_ego_to_the_left_with_positive_y(direction):
 
 
 def test_coordinate_conversion_flips_y_lane_and_heading():
+    width = 3.5  # any lane width
     x, y, heading, lane = hb.to_road_frame(
         np.array([10.0, 20.0]),
-        np.array([0.5 * 3.2, 4.5 * 3.2]),
+        np.array([0.5 * width, (N_LANES - 0.5) * width]),
         np.array([0.1, -0.2]),
-        np.array([0, 4]),
-        3.2,
+        np.array([0, N_LANES - 1]),
+        width,
     )
     np.testing.assert_allclose(x, [10.0, 20.0])
-    np.testing.assert_allclose(y, [4.5 * 3.2, 0.5 * 3.2])  # leftmost lane: top y
-    np.testing.assert_array_equal(lane, [4, 0])
+    # leftmost lane: top y
+    np.testing.assert_allclose(y, [(N_LANES - 0.5) * width, 0.5 * width])
+    np.testing.assert_array_equal(lane, [N_LANES - 1, 0])
     np.testing.assert_allclose(heading, [-0.1, 0.2])
 
 
@@ -189,15 +195,7 @@ def test_collisions_come_from_highway_env_crash_detection():
         traffic_end_m=60.0,
     )
     traffic = place_traffic(params, np.random.default_rng(2))
-    lane = int(traffic.lane[0])
-    params = ScenarioParams(
-        course_length_m=300.0,
-        n_vehicles=1,
-        time_limit_s=30.0,
-        traffic_start_m=60.0,
-        traffic_end_m=60.0,
-        ego_start_lane=lane,
-    )
+    params = dataclasses.replace(params, ego_start_lane=int(traffic.lane[0]))
     result = hb.run_episode(params, _Drift(0.0, 0.0), seed=2)
     assert result.n_collisions == 1  # one contact event, they pass through
     assert result.reached_goal
@@ -207,8 +205,6 @@ def test_idm_traffic_option_reacts(tmp_path):
     params = ScenarioParams(
         course_length_m=300.0, n_vehicles=8, time_limit_s=30.0, traffic="sumo"
     )
-    from demo_gen.controllers import make_controller
-
     ctrl = make_controller(
         "rule", "aggressive", np.random.default_rng(0), hb.limits_for(params)
     )
@@ -220,8 +216,6 @@ def test_idm_traffic_option_reacts(tmp_path):
 
 
 def test_rendered_frame_is_an_rgb_image(tmp_path):
-    from demo_gen.controllers import make_controller
-
     ctrl = make_controller(
         "rule", "evasive", np.random.default_rng(0), hb.limits_for(SMALL)
     )

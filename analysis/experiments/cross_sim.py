@@ -410,7 +410,7 @@ def run_experiment(config: CrossSimConfig) -> dict[str, Any]:
 def _frame(config: CrossSimConfig, path: Path) -> Path | None:
     """A highway-env frame of the first episode of the first style, mid-course."""
     from demo_gen import batch
-    from demo_gen import highway_backend as hb
+    from demo_gen.backends import highway as hb
     from demo_gen.controllers import make_controller
 
     params = config.scenario()

@@ -19,146 +19,59 @@ SUMO's own detection (``--collision.action warn``, the vehicles go on), and
 ``n_collisions`` counts the collision events SUMO reports, one per pair of
 vehicles and contact (a pair still touching in the next step is the same event).
 
-Recording: the state after insertion (``t = 0``) and after every step, for the
-ego and every other vehicle on the road, with the columns of DESIGN.md in the
-road frame of :mod:`sumo_scenarios` (centre positions). Vehicles that reached
-the end of the road are gone from later steps.
+Frame: SUMO reports front bumpers in network coordinates and navigational
+angles; each sample is converted to the road frame of :mod:`bcirl.driving.road`
+(centre ``x = x_net - length / 2 * cos(heading)``, ``y = y_net - length / 2 *
+sin(heading) + road width``, ``heading = radians(90 - angle)``). Vehicles that
+reached the end of the road are gone from later steps.
 
-Episode end: the ego arrives at the far end (status ``ok``), or the time limit
-passes first: status ``failed``, ``failure_reason`` starting with
-``"time limit"``, and the trajectory is kept. A controller exception or a SUMO
-error propagates to the caller (the batch records it as a failed episode).
+Episode end: see :mod:`demo_gen.backends.base`; the ego arrives when SUMO
+removes it at the far end.
 """
 
 from __future__ import annotations
 
 import contextlib
 import io
-import logging
 import os
 import tempfile
-from dataclasses import dataclass
 from pathlib import Path
+from types import ModuleType
 
 import numpy as np
 
-import sumo_scenarios
-from bcirl.driving.road import N_LANES
-from demo_gen.controllers import (
-    Command,
-    Controller,
-    Observation,
-    Others,
-    Road,
-    VehicleLimits,
-    VehicleState,
-    apply_limits,
+from demo_gen.backends.base import (
+    EpisodeResult,
+    Snapshot,
+    TrajectoryRecorder,
+    controller_command,
+    limits_for,
+    road_of,
 )
-from sumo_scenarios import EGO_ID, ScenarioParams
-
-logger = logging.getLogger(__name__)
+from demo_gen.controllers import Controller, VehicleLimits
+from sumo_scenarios import (
+    EGO_ID,
+    EpisodeFiles,
+    ScenarioParams,
+    sumo_binary,
+    write_episode_files,
+)
 
 SIMULATOR = "sumo"
-TIME_LIMIT_REASON = "time limit"
 
-_libsumo = None
+_libsumo: ModuleType | None = None
 
 
-def _sumo():
+def _sumo() -> ModuleType:
     """Import libsumo once, without its pyarrow-version banner on stdout."""
     global _libsumo
     if _libsumo is None:
+        # imported on first use: it prints a banner and a highway-env worker
+        # never needs it
         with contextlib.redirect_stdout(io.StringIO()):
             import libsumo
         _libsumo = libsumo
     return _libsumo
-
-
-@dataclass(frozen=True)
-class EpisodeResult:
-    """What one episode produced.
-
-    Attributes:
-        columns: trajectory columns of DESIGN.md without ``episode_id``
-            (arrays of equal length, one entry per vehicle per sampled step).
-        n_steps: number of recorded ego samples (steps + 1 for ``t = 0``).
-        n_collisions: collision events reported by SUMO.
-        reached_goal: whether the ego arrived at the far end.
-        final_x_m: last recorded ego x [m].
-        duration_s: simulated time of the episode [s].
-    """
-
-    columns: dict[str, np.ndarray]
-    n_steps: int
-    n_collisions: int
-    reached_goal: bool
-    final_x_m: float
-    duration_s: float
-
-
-def limits_for(params: ScenarioParams) -> VehicleLimits:
-    """The ego's kinematic limits in a scenario (its vType's values)."""
-    return VehicleLimits(
-        max_speed_mps=params.ego_max_speed_mps,
-        max_accel_mps2=3.0,
-        max_decel_mps2=6.0,
-        max_lateral_speed_mps=3.0,
-    )
-
-
-class _Recorder:
-    """Per-step columns, concatenated at the end."""
-
-    def __init__(self) -> None:
-        self.parts: dict[str, list[np.ndarray]] = {
-            k: []
-            for k in (
-                "t",
-                "vehicle_id",
-                "is_ego",
-                "x",
-                "y",
-                "lane",
-                "speed",
-                "heading",
-                "length",
-                "width",
-            )
-        }
-
-    def add(
-        self,
-        t: float,
-        ids: list[str],
-        is_ego: np.ndarray,
-        state: np.ndarray,
-        lane: np.ndarray,
-        length: np.ndarray,
-        width: np.ndarray,
-    ) -> None:
-        n = len(ids)
-        p = self.parts
-        p["t"].append(np.full(n, t))
-        p["vehicle_id"].append(np.asarray(ids, dtype=object))
-        p["is_ego"].append(is_ego)
-        p["x"].append(state[:, 0])
-        p["y"].append(state[:, 1])
-        p["speed"].append(state[:, 2])
-        p["heading"].append(state[:, 3])
-        p["lane"].append(lane)
-        p["length"].append(length)
-        p["width"].append(width)
-
-    def columns(self) -> dict[str, np.ndarray]:
-        out = {}
-        for key, chunks in self.parts.items():
-            if chunks:
-                out[key] = np.concatenate(chunks)
-            else:
-                out[key] = np.zeros(0, dtype=object if key == "vehicle_id" else float)
-        out["lane"] = out["lane"].astype(np.int64)
-        out["is_ego"] = out["is_ego"].astype(bool)
-        return out
 
 
 def run_episode(
@@ -201,26 +114,25 @@ def _run(
     limits: VehicleLimits,
 ) -> EpisodeResult:
     ls = _sumo()
-    tc = ls.constants
-    files = sumo_scenarios.write_episode_files(workdir, params, seed)
-    ls.start([sumo_scenarios.sumo_binary(), "-c", str(files.sumocfg)])
+    files = write_episode_files(workdir, params, seed)
+    ls.start([sumo_binary(), "-c", str(files.sumocfg)])
     try:
-        return _drive(ls, tc, params, controller, files, limits)
+        return _drive(ls, params, controller, files, limits)
     finally:
         ls.close()
 
 
 def _drive(
-    ls,
-    tc,
+    ls: ModuleType,
     params: ScenarioParams,
     controller: Controller,
-    files: sumo_scenarios.EpisodeFiles,
+    files: EpisodeFiles,
     limits: VehicleLimits,
 ) -> EpisodeResult:
+    tc = ls.constants
     dt = params.step_length_s
-    road = Road(N_LANES, params.lane_width_m, params.course_length_m)
-    y_shift = N_LANES * params.lane_width_m
+    road = road_of(params)
+    y_shift = params.road_width_m
     variables = (tc.VAR_POSITION, tc.VAR_ANGLE, tc.VAR_SPEED, tc.VAR_LANE_INDEX)
     pos, ang, spd, lan = variables
     ls.simulationStep()  # inserts every vehicle at its place (t = 0)
@@ -239,7 +151,7 @@ def _drive(
             ls.vehicle.setSpeed(vid, params.vehicle_speed_mps)
     ls.vehicle.setSpeedMode(EGO_ID, 0)
     ls.vehicle.setLaneChangeMode(EGO_ID, 0)
-    recorder = _Recorder()
+    recorder = TrajectoryRecorder()
     active_pairs: set[tuple[str, str]] = set()
     n_collisions = 0
     reached = False
@@ -265,45 +177,23 @@ def _drive(
         state[:, 1] = raw[:, 1] - length / 2 * np.sin(heading) + y_shift
         state[:, 2] = raw[:, 3]
         state[:, 3] = heading
-        lane = raw[:, 4].astype(np.int64)
-        is_ego = np.array([v == EGO_ID for v in vids], dtype=bool)
-        recorder.add(t, vids, is_ego, state, lane, length, width)
-        e = int(np.flatnonzero(is_ego)[0])
-        last_x = float(state[e, 0])
+        snapshot = Snapshot(
+            vehicle_ids=vids,
+            is_ego=np.array([v == EGO_ID for v in vids], dtype=bool),
+            x_m=state[:, 0],
+            y_m=state[:, 1],
+            lane=raw[:, 4].astype(np.int64),
+            speed_mps=state[:, 2],
+            heading_rad=state[:, 3],
+            length_m=length,
+            width_m=width,
+        )
+        recorder.add(t, snapshot)
+        last_x = float(snapshot.x_m[snapshot.ego_index])
         if steps >= params.max_steps:
             break
-        other = ~is_ego
-        other_ids = tuple(v for v in vids if v != EGO_ID)
-        obs = Observation(
-            t_s=t,
-            dt_s=dt,
-            ego=VehicleState(
-                float(state[e, 0]),
-                float(state[e, 1]),
-                int(lane[e]),
-                float(state[e, 2]),
-                float(state[e, 3]),
-                float(length[e]),
-                float(width[e]),
-            ),
-            others=Others(
-                other_ids,
-                state[other, 0],
-                state[other, 1],
-                lane[other],
-                state[other, 2],
-                state[other, 3],
-                length[other],
-                width[other],
-            ),
-            road=road,
-        )
-        command = controller.act(obs)
-        if not isinstance(command, Command):
-            raise TypeError(
-                f"controller returned {type(command).__name__}, not a Command"
-            )
-        command = apply_limits(command, obs, limits)
+        obs = snapshot.observation(t, dt, road)
+        command = controller_command(controller, obs, limits)
         ls.vehicle.setSpeed(EGO_ID, obs.ego.speed_mps + command.acceleration_mps2 * dt)
         lat = command.lateral_speed_mps * dt
         if lat != 0.0:
@@ -315,7 +205,6 @@ def _drive(
         active_pairs = pairs
         results = ls.vehicle.getAllSubscriptionResults()
     duration = ls.simulation.getTime() - t0
-    n_ego = int(sum(int(chunk.sum()) for chunk in recorder.parts["is_ego"]))
-    return EpisodeResult(
-        recorder.columns(), n_ego, n_collisions, reached, last_x, float(duration)
-    )
+    columns = recorder.columns()
+    n_ego = int(columns["is_ego"].sum())
+    return EpisodeResult(columns, n_ego, n_collisions, reached, last_x, float(duration))

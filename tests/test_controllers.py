@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from bcirl.driving.road import LANE_WIDTH_M, N_LANES, VEHICLE_LENGTH_M, VEHICLE_WIDTH_M
 from demo_gen.controllers import (
     POTENTIAL_STYLES,
     STYLES,
@@ -20,7 +21,8 @@ from demo_gen.controllers import (
 from demo_gen.controllers._geometry import follow_speed, lane_gaps
 from demo_gen.controllers.potential import potential_force, potential_value
 
-ROAD = Road(n_lanes=5, lane_width_m=3.2, course_length_m=1000.0)
+ROAD = Road(n_lanes=N_LANES, lane_width_m=LANE_WIDTH_M, course_length_m=1000.0)
+HALF_LENGTH_M = VEHICLE_LENGTH_M / 2
 LIMITS = VehicleLimits()
 DT = 0.1
 
@@ -28,7 +30,15 @@ DT = 0.1
 def _obs(ego_x=0.0, ego_lane=2, ego_speed=25.0, ego_y=None, cars=(), t=0.0):
     """Observation with cars given as (x, lane, speed) or (x, lane, speed, y)."""
     y = ROAD.lane_center(ego_lane) if ego_y is None else ego_y
-    ego = VehicleState(ego_x, float(y), int(ROAD.lane_of(y)), ego_speed, 0.0, 5.0, 1.8)
+    ego = VehicleState(
+        ego_x,
+        float(y),
+        int(ROAD.lane_of(y)),
+        ego_speed,
+        0.0,
+        VEHICLE_LENGTH_M,
+        VEHICLE_WIDTH_M,
+    )
     if not cars:
         return Observation(t, DT, ego, Others.empty(), ROAD)
     cars = [c if len(c) == 4 else (*c, float(ROAD.lane_center(c[1]))) for c in cars]
@@ -41,8 +51,8 @@ def _obs(ego_x=0.0, ego_lane=2, ego_speed=25.0, ego_y=None, cars=(), t=0.0):
         lane.astype(np.int64),
         v,
         np.zeros(n),
-        np.full(n, 5.0),
-        np.full(n, 1.8),
+        np.full(n, VEHICLE_LENGTH_M),
+        np.full(n, VEHICLE_WIDTH_M),
     )
     return Observation(t, DT, ego, others, ROAD)
 
@@ -53,7 +63,7 @@ def _simulate(controller, cars, seconds, ego_lane=2, ego_speed=25.0):
 
     Returns arrays over steps: ego x, ego y, and per car x.
     """
-    ego_x, ego_y, v = 2.5, float(ROAD.lane_center(ego_lane)), ego_speed
+    ego_x, ego_y, v = HALF_LENGTH_M, float(ROAD.lane_center(ego_lane)), ego_speed
     cars = [list(c) for c in cars]
     xs, ys, car_xs = [], [], []
     for k in range(int(round(seconds / DT))):
@@ -102,10 +112,11 @@ def test_lane_gaps_find_leaders_and_followers():
 def test_potential_force_is_the_negative_gradient(style, rng):
     params = POTENTIAL_STYLES[style]
     cars = [
-        (float(rng.uniform(-40, 60)), int(rng.integers(0, 5)), 20.0) for _ in range(6)
+        (float(rng.uniform(-40, 60)), int(rng.integers(0, N_LANES)), 20.0)
+        for _ in range(6)
     ]
     for _ in range(5):
-        y = float(rng.uniform(0.5, 15.5))
+        y = float(rng.uniform(0.5, ROAD.width_m - 0.5))
         obs = _obs(ego_x=0.0, ego_y=y, cars=cars)
         fx, fy = potential_force(obs, params)
         h = 1e-5
@@ -126,7 +137,7 @@ def test_commands_stay_within_limits_and_are_seeded(family, style, rng):
             ego_y=float(rng.uniform(1, 15)),
             ego_speed=float(rng.uniform(0, 30)),
             cars=[
-                (float(rng.uniform(0, 600)), int(rng.integers(0, 5)), 20.0)
+                (float(rng.uniform(0, 600)), int(rng.integers(0, N_LANES)), 20.0)
                 for _ in range(8)
             ],
         )
@@ -154,7 +165,7 @@ def test_rule_aggressive_overtakes_and_cuts_in_close():
     back = np.flatnonzero((lane == 2) & (xs > car_xs[:, 0]))
     assert len(back), "it returned to the lane of the car it overtook"
     k = back[0]
-    gap = (xs[k] - 2.5) - (car_xs[k, 0] + 2.5)
+    gap = (xs[k] - HALF_LENGTH_M) - (car_xs[k, 0] + HALF_LENGTH_M)
     assert 0 < gap < 15.0
 
 
@@ -169,7 +180,7 @@ def test_rule_evasive_does_not_cut_in_and_passive_stays_behind():
     passive = make_controller("rule", "passive", np.random.default_rng(0), LIMITS)
     xs, ys, car_xs = _simulate(passive, cars, seconds=8.0)
     assert np.all(ROAD.lane_of(ys) == 2)
-    gap = car_xs[:, 0] - xs - 5.0
+    gap = car_xs[:, 0] - xs - VEHICLE_LENGTH_M
     assert gap.min() > 10.0
     assert np.all(xs < car_xs[:, 0])
 

@@ -48,14 +48,6 @@ CONTROLLERS: dict[str, Factory] = {
 }
 
 
-def register_controller(name: str, factory: Factory) -> None:
-    """Add a controller family to the registry of this process.
-
-    Worker processes do not see it; use ``"module:attribute"`` names for those.
-    """
-    CONTROLLERS[name] = factory
-
-
 def resolve_factory(name: str) -> Factory:
     """The factory of a family name or ``"module:attribute"``.
 
@@ -112,7 +104,6 @@ __all__ = [
     "VehicleState",
     "apply_limits",
     "make_controller",
-    "register_controller",
     "resolve_factory",
     "track",
 ]

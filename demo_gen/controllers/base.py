@@ -1,22 +1,29 @@
 """Simulator-independent observation / command interface of the ego controllers.
 
-A backend (libsumo today, highway-env later) builds an :class:`Observation` each
-step in the road frame of the toolkit and applies the :class:`Command` a
-controller returns, clipped by :func:`apply_limits`. Controllers are pure
-Python/numpy over these objects and never import a simulator.
+A backend (:mod:`demo_gen.backends`: libsumo, highway-env) builds an
+:class:`Observation` each step in the road frame and applies the
+:class:`Command` a controller returns, clipped by :func:`apply_limits`.
+Controllers are pure Python/numpy over these objects and never import a
+simulator.
 
-Road frame: ``x`` [m] along the road from the start of the course, increasing in
-the driving direction; ``y`` [m] lateral, increasing to the left, ``y = 0`` at
-the right road edge; lane 0 = rightmost with centre ``(lane + 0.5) * lane_width_m``;
-heading [rad] counter-clockwise from +x. Positions are vehicle centres.
+Road frame (:mod:`bcirl.driving.road`): ``x`` [m] along the road from the start
+of the course, increasing in the driving direction; ``y`` [m] lateral,
+increasing to the left, ``y = 0`` at the right road edge; lane 0 = rightmost
+with centre :func:`~bcirl.driving.road.lane_centre_y`; heading [rad]
+counter-clockwise from +x. Positions are vehicle centres. Arrays of
+:class:`Others` have one entry per surrounding vehicle (shape ``[n]``).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Protocol
+from dataclasses import dataclass, fields, replace
+from typing import Any, Protocol, TypeVar
 
 import numpy as np
+
+from bcirl.driving.road import lane_centre_y
+
+P = TypeVar("P")
 
 
 @dataclass(frozen=True)
@@ -40,7 +47,7 @@ class Road:
 
     def lane_center(self, lane: int | np.ndarray) -> float | np.ndarray:
         """Lateral position [m] of the centre of ``lane``."""
-        return (np.asarray(lane) + 0.5) * self.lane_width_m
+        return lane_centre_y(lane, self.lane_width_m)
 
     def lane_of(self, y_m: float | np.ndarray) -> int | np.ndarray:
         """Lane index holding lateral position ``y_m`` (clipped to the road)."""
@@ -222,10 +229,26 @@ class Controller(Protocol):
         ...
 
 
-@dataclass(frozen=True)
-class ControllerInfo:
-    """What a factory returns besides the controller (for the episode record)."""
+def jittered(params: P, rng: np.random.Generator, fixed: frozenset[str]) -> P:
+    """One episode's draw of a controller's parameters around the nominal ones.
 
-    family: str
-    style: str
-    params: dict = field(default_factory=dict)
+    Each numeric field of the frozen dataclass ``params`` that is not in
+    ``fixed`` (and not a bool) is multiplied by ``U(1 - jitter, 1 + jitter)``,
+    ``jitter`` being the field of that name; one draw per field, in field order.
+
+    Args:
+        params: nominal parameters (a frozen dataclass with a ``jitter`` field).
+        rng: the episode's controller generator.
+        fixed: names of the fields never jittered.
+
+    Returns:
+        A copy of ``params`` with the drawn values.
+    """
+    jitter = params.jitter
+    changes: dict[str, Any] = {}
+    for f in fields(params):
+        value = getattr(params, f.name)
+        if f.name in fixed or isinstance(value, bool):
+            continue
+        changes[f.name] = float(value) * float(rng.uniform(1 - jitter, 1 + jitter))
+    return replace(params, **changes)

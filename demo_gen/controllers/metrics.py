@@ -1,6 +1,7 @@
 """Per-episode driving metrics of the ego, from long-format trajectories.
 
-Simulator-independent (pandas over the DESIGN.md trajectory columns); used to
+Simulator-independent (pandas over the trajectory columns of
+:data:`bcirl.driving.dataset.TRAJECTORY_COLUMNS`); used to
 check that the styles differ measurably.
 """
 
@@ -47,7 +48,7 @@ def episode_metrics(trajectories: pd.DataFrame) -> pd.DataFrame:
     ``mean_speed_mps``.
 
     Args:
-        trajectories: long-format rows (DESIGN.md columns).
+        trajectories: long-format rows (the dataset's trajectory columns).
 
     Returns:
         The metrics table, sorted by ``episode_id``.

@@ -38,11 +38,17 @@ of a car straight ahead, and each step adds lateral noise ``N(0, noise_std_mps)`
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass
 
 import numpy as np
 
-from demo_gen.controllers.base import Command, Observation, VehicleLimits, apply_limits
+from demo_gen.controllers.base import (
+    Command,
+    Observation,
+    VehicleLimits,
+    apply_limits,
+    jittered,
+)
 
 _NO_JITTER = frozenset({"jitter", "noise_std_mps", "bias_std_mps", "front_offset_m"})
 
@@ -98,14 +104,7 @@ class PotentialParams:
 
     def sample(self, rng: np.random.Generator) -> PotentialParams:
         """One episode's parameters: each numeric one times ``U(1-j, 1+j)``."""
-        changes = {}
-        for f in fields(self):
-            if f.name in _NO_JITTER:
-                continue
-            changes[f.name] = float(getattr(self, f.name)) * float(
-                rng.uniform(1 - self.jitter, 1 + self.jitter)
-            )
-        return replace(self, **changes)
+        return jittered(self, rng, _NO_JITTER)
 
 
 #: Nominal parameters of each style.

@@ -12,15 +12,40 @@ each step the controller repeats its previous command with probability
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from demo_gen.controllers._geometry import follow_speed, lane_gaps
-from demo_gen.controllers.base import Command, Observation, VehicleLimits, track
+from demo_gen.controllers.base import (
+    Command,
+    Observation,
+    VehicleLimits,
+    jittered,
+    track,
+)
 
 #: Parameters that are never jittered (probabilities, counts).
 _NO_JITTER = frozenset({"slip_probability", "jitter", "return_after_pass"})
+
+# Constants of every style (the per-style ones are :data:`RULE_STYLES`).
+#: A leader is slow when it drives below the desired speed minus this [m/s].
+SLOW_LEADER_MARGIN_MPS = 1.0
+#: A lane offers more room with this much more gap ahead than the own one [m].
+MORE_ROOM_MARGIN_M = 10.0
+#: Gaps ahead are capped at this to rank the overtaking sides [m].
+RANKING_GAP_CAP_M = 1e6
+#: The ego is settled in its target lane within this lateral offset [m]
+#: (plus its ``side_clearance_m``); it decides only when settled.
+SETTLED_OFFSET_M = 0.4
+#: Evasive lane choice: weight of the gap behind in a lane's clearance [-].
+BEHIND_CLEARANCE_WEIGHT = 1.5
+#: Time constant of the lateral tracking [s].
+LATERAL_TIME_CONSTANT_S = 0.6
+#: A vehicle is alongside within this many ego lengths along x ...
+ALONGSIDE_EGO_LENGTHS = 2.0
+#: ... plus this [m].
+ALONGSIDE_MARGIN_M = 10.0
 
 
 @dataclass(frozen=True)
@@ -82,15 +107,7 @@ class RuleParams:
 
     def sample(self, rng: np.random.Generator) -> RuleParams:
         """One episode's parameters: each numeric one times ``U(1-j, 1+j)``."""
-        changes = {}
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if f.name in _NO_JITTER or isinstance(value, bool):
-                continue
-            changes[f.name] = float(value) * float(
-                rng.uniform(1 - self.jitter, 1 + self.jitter)
-            )
-        return replace(self, **changes)
+        return jittered(self, rng, _NO_JITTER)
 
 
 #: Nominal parameters of each style.
@@ -192,7 +209,8 @@ class RuleController:
         p, road = self.params, obs.road
         leader_slow = (
             gaps.ahead_m[lane] < p.lookahead_m
-            and gaps.ahead_speed_mps[lane] < p.desired_speed_mps - 1.0
+            and gaps.ahead_speed_mps[lane]
+            < p.desired_speed_mps - SLOW_LEADER_MARGIN_MPS
         )
         if self._passing_id is not None:
             chosen = self._continue_pass(obs, gaps, lane)
@@ -206,10 +224,10 @@ class RuleController:
             if best != lane:
                 return best
         if leader_slow and self._stuck_s >= p.patience_s:
-            better = gaps.ahead_m > gaps.ahead_m[lane] + 10.0
+            better = gaps.ahead_m > gaps.ahead_m[lane] + MORE_ROOM_MARGIN_M
             cands = [c for c in (lane + 1, lane - 1) if 0 <= c < road.n_lanes]
             # the side with more room ahead first; the left one on a tie
-            cands.sort(key=lambda c: -min(gaps.ahead_m[c], 1e6))
+            cands.sort(key=lambda c: -min(gaps.ahead_m[c], RANKING_GAP_CAP_M))
             for cand in cands:
                 beyond = cand + (cand - lane)
                 # a lane with room ahead, or one on the way to such a lane
@@ -247,15 +265,17 @@ class RuleController:
     def _clearest_lane(self, obs: Observation, gaps, lane: int) -> int:
         """Evasive: the next lane toward the lane with clearly the most clearance.
 
-        A lane's clearance is the smaller of its own (gap ahead, 1.5 x gap behind,
-        capped at ``clearance_window_m``) and that of its neighbour lanes plus
+        A lane's clearance is the smaller of its own (gap ahead,
+        :data:`BEHIND_CLEARANCE_WEIGHT` x gap behind, capped at
+        ``clearance_window_m``) and that of its neighbour lanes plus
         ``side_bonus_m`` (a car alongside also counts); each lane to cross costs
         ``lane_cost_m``. The move happens only if the next lane is safe to enter.
         """
         p, n_lanes = self.params, obs.road.n_lanes
         window = p.clearance_window_m
         own = np.minimum(
-            np.minimum(gaps.ahead_m, window), 1.5 * np.minimum(gaps.behind_m, window)
+            np.minimum(gaps.ahead_m, window),
+            BEHIND_CLEARANCE_WEIGHT * np.minimum(gaps.behind_m, window),
         )
         padded = np.concatenate([[window], own, [window]])
         side = np.minimum(padded[:-2], padded[2:]) + p.side_bonus_m
@@ -281,7 +301,7 @@ class RuleController:
         if self._target_lane is None:
             self._target_lane = lane
         offset = abs(ego.y_m - float(road.lane_center(self._target_lane)))
-        settled = offset < 0.4 + p.side_clearance_m  # (within its side shift)
+        settled = offset < SETTLED_OFFSET_M + p.side_clearance_m
         if settled:  # decide only once the last lane change is done
             self._target_lane = self._choose_lane(obs, gaps, self._target_lane)
         target = self._target_lane
@@ -308,14 +328,23 @@ class RuleController:
         target_y = float(road.lane_center(target))
         if p.side_clearance_m > 0 and len(obs.others):
             target_y += self._side_shift(obs, target)
-        cmd = track(obs, speed, target_y, self._limits, lateral_time_constant_s=0.6)
+        cmd = track(
+            obs,
+            speed,
+            target_y,
+            self._limits,
+            lateral_time_constant_s=LATERAL_TIME_CONSTANT_S,
+        )
         self._last = cmd
         return cmd
 
     def _side_shift(self, obs: Observation, lane: int) -> float:
         """Lateral shift [m] away from vehicles alongside in neighbouring lanes."""
         others, ego, road = obs.others, obs.ego, obs.road
-        near = np.abs(others.x_m - ego.x_m) < 2.0 * ego.length_m + 10.0
+        near = (
+            np.abs(others.x_m - ego.x_m)
+            < ALONGSIDE_EGO_LENGTHS * ego.length_m + ALONGSIDE_MARGIN_M
+        )
         shift = 0.0
         if np.any(near & (others.lane == lane + 1)):
             shift -= self.params.side_clearance_m

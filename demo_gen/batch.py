@@ -89,7 +89,7 @@ class GenerateConfig:
     sim: str = "sumo"
     styles: tuple[str, ...] = ("aggressive", "evasive")
     controller: str = "rule"
-    episodes: int = 10
+    episodes: int = 25
     seed: int = 0
     scenario: ScenarioParams = field(default_factory=ScenarioParams)
     workers: int = 1

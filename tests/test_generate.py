@@ -13,8 +13,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from analysis.cli import main
+from analysis.cli import build_parser, main
+from analysis.cli.generate import config_from_args
 from bcirl.driving.dataset import read_dataset
+from bcirl.driving.road import LANE_WIDTH_M, N_LANES, VEHICLE_LENGTH_M
 from demo_gen import batch
 from demo_gen.controllers.metrics import episode_metrics
 from sumo_scenarios import ScenarioParams
@@ -75,11 +77,12 @@ def test_every_step_of_every_vehicle_is_recorded(local_two_workers):
         np.testing.assert_allclose(np.diff(ego["t"].to_numpy()), 0.1, atol=1e-9)
         first = rows[rows["t"] == 0.0]
         assert len(first) == SMALL.n_vehicles + 1
-        assert first.loc[first["is_ego"], "x"].item() == pytest.approx(2.5)
+        ego_x0 = first.loc[first["is_ego"], "x"].item()
+        assert ego_x0 == pytest.approx(VEHICLE_LENGTH_M / 2)
         # the ego reached the far end (SUMO removes it on arrival)
         assert ego["x"].iloc[-1] > SMALL.course_length_m - 10.0
-    assert traj["y"].between(0.0, 5 * 3.2).all()
-    lane_of_y = np.floor(traj["y"] / 3.2).clip(0, 4).astype(int)
+    assert traj["y"].between(0.0, N_LANES * LANE_WIDTH_M).all()
+    lane_of_y = np.floor(traj["y"] / LANE_WIDTH_M).clip(0, N_LANES - 1).astype(int)
     assert (lane_of_y == traj["lane"]).mean() > 0.99
     assert traj["heading"].abs().max() < 0.3
     np.testing.assert_allclose(traj.loc[~traj["is_ego"], "speed"], 20.0)
@@ -225,6 +228,13 @@ def test_generate_cli_writes_a_dataset_and_resumes_a_finished_one(tmp_path, caps
     assert main(args) == 0  # the same command on a finished dataset: nothing to do
     assert "2 resumed" in capsys.readouterr().out
     assert (out / "trajectories.parquet").stat().st_mtime_ns == mtime
+
+
+def test_cli_defaults_are_those_of_the_config():
+    parser = build_parser()
+    args = parser.parse_args(["generate", "--out", "unused"])
+    assert config_from_args(args) == batch.GenerateConfig()
+    assert batch.GenerateConfig().episodes == 25
 
 
 @pytest.mark.parametrize(

@@ -5,6 +5,9 @@
 scenario options below. ``--episodes`` counts episodes *per style*. Running the
 same command again resumes an interrupted batch (a finished one is left as it is).
 Bad input gives a one-line error, exit status 2, and writes nothing.
+
+Every default is the one of :class:`demo_gen.batch.GenerateConfig` (the
+command's frozen config) and of its :class:`sumo_scenarios.ScenarioParams`.
 """
 
 from __future__ import annotations
@@ -12,19 +15,22 @@ from __future__ import annotations
 import argparse
 import sys
 
+from tqdm import tqdm
+
 from demo_gen import batch
+from demo_gen.controllers import CONTROLLERS
 from sumo_scenarios import ScenarioParams
 
-#: CLI option -> ScenarioParams field.
-SCENARIO_OPTIONS = {
-    "course_length": "course_length_m",
-    "lane_width": "lane_width_m",
-    "vehicles": "n_vehicles",
-    "vehicle_speed": "vehicle_speed_mps",
-    "traffic": "traffic",
-    "ego_max_speed": "ego_max_speed_mps",
-    "time_limit": "time_limit_s",
-    "step_length": "step_length_s",
+#: CLI option -> (ScenarioParams field, help text).
+SCENARIO_OPTIONS: dict[str, tuple[str, str]] = {
+    "course_length": ("course_length_m", "course length [m]"),
+    "lane_width": ("lane_width_m", "lane width [m]"),
+    "vehicles": ("n_vehicles", "number of other vehicles"),
+    "vehicle_speed": ("vehicle_speed_mps", "speed of the other vehicles [m/s]"),
+    "traffic": ("traffic", "constant (paper) | sumo (ordinary SUMO drivers)"),
+    "ego_max_speed": ("ego_max_speed_mps", "top speed of the ego [m/s]"),
+    "time_limit": ("time_limit_s", "longest episode [s]"),
+    "step_length": ("step_length_s", "simulation step, every step recorded [s]"),
 }
 
 
@@ -36,70 +42,36 @@ def register(sub: argparse._SubParsersAction) -> None:
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--sim", default="sumo", help="simulator: sumo | highway-env")
+    d = batch.GenerateConfig()
+    p.add_argument("--sim", default=d.sim, help="simulator: sumo | highway-env")
     p.add_argument(
         "--styles",
-        default="aggressive,evasive",
+        default=",".join(d.styles),
         help="comma-separated styles: aggressive, evasive, passive",
     )
     p.add_argument(
-        "--controller", default="rule", help="controller family: rule | potential"
+        "--controller", default=d.controller, help="controller family: rule | potential"
     )
-    p.add_argument("--episodes", type=int, default=25, help="episodes per style")
-    p.add_argument("--seed", type=int, default=0, help="batch seed (>= 0)")
-    p.add_argument("--workers", type=int, default=1, help="worker processes")
-    p.add_argument("--executor", default="local", help="local | ray")
+    p.add_argument(
+        "--episodes",
+        type=int,
+        default=d.episodes,
+        help="episodes per style (default %(default)s)",
+    )
+    p.add_argument("--seed", type=int, default=d.seed, help="batch seed (>= 0)")
+    p.add_argument("--workers", type=int, default=d.workers, help="worker processes")
+    p.add_argument("--executor", default=d.executor, help="local | ray")
     p.add_argument("--out", required=True, help="dataset folder to write or resume")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     g = p.add_argument_group("scenario")
-    d = ScenarioParams()
-    g.add_argument(
-        "--course-length",
-        type=float,
-        default=d.course_length_m,
-        help="course length [m] (default %(default)s)",
-    )
-    g.add_argument(
-        "--lane-width",
-        type=float,
-        default=d.lane_width_m,
-        help="lane width [m] (default %(default)s)",
-    )
-    g.add_argument(
-        "--vehicles",
-        type=int,
-        default=d.n_vehicles,
-        help="number of other vehicles (default %(default)s)",
-    )
-    g.add_argument(
-        "--vehicle-speed",
-        type=float,
-        default=d.vehicle_speed_mps,
-        help="speed of the other vehicles [m/s] (default %(default)s)",
-    )
-    g.add_argument(
-        "--traffic",
-        default=d.traffic,
-        help="constant (paper) | sumo (ordinary SUMO drivers)",
-    )
-    g.add_argument(
-        "--ego-max-speed",
-        type=float,
-        default=d.ego_max_speed_mps,
-        help="top speed of the ego [m/s] (default %(default)s)",
-    )
-    g.add_argument(
-        "--time-limit",
-        type=float,
-        default=d.time_limit_s,
-        help="longest episode [s] (default %(default)s)",
-    )
-    g.add_argument(
-        "--step-length",
-        type=float,
-        default=d.step_length_s,
-        help="simulation step, every step recorded [s] (default %(default)s)",
-    )
+    for option, (name, help_text) in SCENARIO_OPTIONS.items():
+        default = getattr(d.scenario, name)
+        g.add_argument(
+            "--" + option.replace("_", "-"),
+            type=type(default),
+            default=default,
+            help=f"{help_text} (default %(default)s)",
+        )
     p.set_defaults(func=run)
 
 
@@ -110,7 +82,10 @@ def config_from_args(args: argparse.Namespace) -> batch.GenerateConfig:
         ValueError: any bad setting (one line).
     """
     scenario = ScenarioParams(
-        **{field: getattr(args, option) for option, field in SCENARIO_OPTIONS.items()}
+        **{
+            name: getattr(args, option)
+            for option, (name, _) in SCENARIO_OPTIONS.items()
+        }
     )
     styles = tuple(s.strip() for s in str(args.styles).split(",") if s.strip())
     return batch.GenerateConfig(
@@ -127,16 +102,14 @@ def config_from_args(args: argparse.Namespace) -> batch.GenerateConfig:
 
 def run(args: argparse.Namespace) -> int:
     """Handler of ``bcirl generate``; returns the exit status."""
-    if args.controller not in batch.CONTROLLERS:
+    if args.controller not in CONTROLLERS:
         raise ValueError(
             f"unknown controller {args.controller!r} "
-            f"(choose from {', '.join(sorted(batch.CONTROLLERS))})"
+            f"(choose from {', '.join(sorted(CONTROLLERS))})"
         )
     config = config_from_args(args)
     bar = None
     if not args.no_progress:
-        from tqdm import tqdm
-
         bar = tqdm(
             total=config.episodes * len(config.styles),
             unit="episode",

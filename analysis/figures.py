@@ -1,14 +1,18 @@
 """Matplotlib figures of a fit (Agg backend, PNG files), reusable by experiments.
 
-Every function draws into a new figure, saves it atomically to ``path`` and
-closes it; it returns the path. Histories are
-:class:`analysis.runs.History` objects (columns per iteration).
+Every function draws into a new figure, saves it atomically to ``path``
+(:func:`bcirl.driving.atomic.write_atomic`) and closes it; it returns the
+path. Histories are :class:`analysis.outcome.History` objects (columns per
+iteration); the road figure is an :class:`analysis.road_figure.RoadFigure`
+(docs/ARCHITECTURE.md, "Report").
+
+Axis conventions on the road grid: lanes are rows (lane 0, the rightmost, at
+the bottom), cells along the road are columns, the car drives left to right.
 """
 
 from __future__ import annotations
 
 import os
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -21,29 +25,37 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-from analysis.runs import History  # noqa: E402
+from analysis.metrics import MAIN_CLUSTER_SHARE  # noqa: E402
+from analysis.outcome import History  # noqa: E402
+from analysis.road_figure import RoadFigure  # noqa: E402
+from bcirl.driving.atomic import write_atomic  # noqa: E402
 
 #: colour of demonstrated paths and of learned behaviours (the paper's maroon)
 PATH_COLOUR = "#800000"
+#: colour of a path's final cell
 FINAL_COLOUR = "#f4a6c0"
-TRAFFIC_COLOUR = "#b0b0b0"
 
 
 def save_figure(fig: Figure, path: str | os.PathLike, dpi: int = 110) -> Path:
-    """Save ``fig`` as PNG atomically (temporary file, then rename) and close it."""
+    """Save ``fig`` as PNG atomically and close it.
+
+    Args:
+        fig: the figure.
+        path: the PNG file (its folder is created if needed).
+        dpi: resolution [dots per inch].
+
+    Returns:
+        ``path`` as a :class:`~pathlib.Path`.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".png", dir=path.parent)
-    os.close(fd)
     try:
-        fig.savefig(tmp, dpi=dpi, format="png", bbox_inches="tight")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+        return write_atomic(
+            path,
+            lambda tmp: fig.savefig(tmp, dpi=dpi, format="png", bbox_inches="tight"),
+        )
     finally:
         plt.close(fig)
-    return path
 
 
 def plot_loglik(
@@ -66,14 +78,14 @@ def plot_loglik(
 
 
 def plot_n_clusters(history: History, n_demos: int, path: str | os.PathLike) -> Path:
-    """Clusters and main clusters (>= 10% of the demos) against iteration."""
+    """Clusters and main clusters (``MAIN_CLUSTER_SHARE`` of the demos) by iteration."""
     fig, ax = plt.subplots(figsize=(6.4, 3.4))
     ax.step(history.iteration, history.n_clusters, where="mid", label="clusters")
     ax.step(
         history.iteration,
         history.main_clusters(n_demos),
         where="mid",
-        label="main clusters (>= 10% of demos)",
+        label=f"main clusters (>= {MAIN_CLUSTER_SHARE:.0%} of demos)",
     )
     ax.set_xlabel("iteration")
     ax.set_ylabel("number of clusters")
@@ -176,28 +188,21 @@ def draw_road_grid(
     ax.set_title(title, fontsize="small", loc="left")
 
 
-def plot_road_panels(
-    panels: Sequence[tuple[str, np.ndarray, np.ndarray | None]],
-    n_lanes: int,
-    n_cells: int,
-    path: str | os.PathLike,
-) -> Path:
-    """Several road-grid panels stacked (demonstrations, learned behaviours).
+def plot_road_figure(road: RoadFigure, path: str | os.PathLike) -> Path:
+    """The road figure's panels stacked (demonstrations, learned behaviours).
 
     Args:
-        panels: ``(title, path_cells[T+1, 2], traffic[T, n_lanes, n_cells] | None)``
-            per panel (see :func:`draw_road_grid`).
-        n_lanes: lanes of the road.
-        n_cells: cells along the road.
+        road: the panels and the grid's shape (see :func:`draw_road_grid`).
         path: the PNG file.
     """
-    n = max(len(panels), 1)
+    n_lanes, n_cells = road.n_lanes, road.n_cells
+    n = max(len(road.panels), 1)
     width = min(14.0, 2.0 + 0.15 * n_cells)
     fig, axes = plt.subplots(
         n, 1, figsize=(width, 0.6 + n * (0.22 * n_lanes + 0.45)), squeeze=False
     )
-    for ax, (title, cells, traffic) in zip(axes[:, 0], panels, strict=False):
-        draw_road_grid(ax, n_lanes, n_cells, cells, traffic, title)
+    for ax, panel in zip(axes[:, 0], road.panels, strict=False):
+        draw_road_grid(ax, n_lanes, n_cells, panel.cells, panel.traffic, panel.title)
     axes[-1, 0].set_xlabel("cell along the road (driving direction →)")
     fig.tight_layout()
     return save_figure(fig, path)

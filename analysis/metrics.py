@@ -1,4 +1,9 @@
-"""Cluster-versus-truth metrics: purity, ARI and NMI (ARI/NMI from scikit-learn)."""
+"""Cluster-versus-truth metrics: purity, ARI and NMI (ARI/NMI from scikit-learn).
+
+Also what counts as a *main* cluster: one holding at least
+:data:`MAIN_CLUSTER_SHARE` of the demonstrations (docs/ARCHITECTURE.md).
+Labels and truths are 1-D sequences, one entry per demonstration.
+"""
 
 from __future__ import annotations
 
@@ -7,6 +12,9 @@ from collections.abc import Sequence
 import numpy as np
 import pandas as pd
 from sklearn.metrics import adjusted_rand_score, normalized_mutual_info_score
+
+#: share of the demonstrations a cluster needs to count as a main cluster
+MAIN_CLUSTER_SHARE = 0.1
 
 
 def purity(truth: Sequence, labels: Sequence) -> float:
@@ -46,8 +54,8 @@ def cluster_scores(truth: Sequence, labels: Sequence) -> dict[str, float]:
     }
 
 
-def main_cluster_count(labels: Sequence, min_share: float = 0.1) -> int:
-    """Clusters holding at least ``min_share`` of the items (DESIGN.md)."""
+def main_cluster_count(labels: Sequence, min_share: float = MAIN_CLUSTER_SHARE) -> int:
+    """Clusters holding at least ``min_share`` of the items."""
     labels = np.asarray(labels)
     if labels.size == 0:
         return 0

@@ -15,6 +15,7 @@ from analysis.experiments.cross_sim import (
     confusion,
     transfer_accuracy,
 )
+from analysis.run_folder import load_run
 
 
 def test_clusters_map_to_the_majority_style_of_their_train_demos():
@@ -82,12 +83,15 @@ def test_small_cross_sim_run_reports_both_directions(tmp_path, capsys):
     assert (
         "## Confusion potential_sumo-to-highway-env" in (out / "report.md").read_text()
     )
-    from analysis.runs import load_run
-
     run = load_run(out / "runs" / "potential-highway-env")
     assert set(run.outcome.episode_ids) == {
         f"{s}-{k:04d}" for s in ("aggressive", "evasive") for k in range(4)
     }
+    # the run names its dataset relative to itself, and carries its road figure
+    assert run.config["dataset"] == "../../datasets/highway-env-potential"
+    assert (run.path / run.config["dataset"] / "manifest.json").is_file()
+    assert run.road is not None and run.road.n_cells > 0
+    assert [p.name for p in tmp_path.iterdir()] == ["xs"]
     # a finished result is never overwritten
     assert main(["reproduce", "cross-sim", "--out", str(out), *SMALL]) == 2
     assert json.loads((out / "summary.json").read_text()) == summary

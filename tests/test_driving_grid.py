@@ -34,6 +34,9 @@ def test_quick_reproduction_separates_the_two_styles(tmp_path):
     assert sweep["alpha"].tolist() == [3.0, 8.0]
     assert sweep.loc[0, "main_clusters"] == summary["main_clusters"]
     assert "Alpha sweep" in (out / "report.md").read_text()
+    # the run names its dataset relative to itself; nothing is left beside it
+    assert json.loads((out / "config.json").read_text())["dataset"] == "dataset"
+    assert [p.name for p in tmp_path.iterdir()] == ["dg"]
 
 
 def test_cli_bad_input_writes_nothing(tmp_path, capsys):

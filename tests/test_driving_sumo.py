@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import pytest
 
 from analysis.cli import main
@@ -31,6 +33,9 @@ def test_quick_sumo_reproduction(tmp_path):
     assert set(data.episodes["controller"]) == {"potential"}
     assert len(data.episodes) == 12
     assert not partial_dataset_dir(out).exists()
+    assert json.loads((out / "config.json").read_text())["dataset"] == "dataset"
+    assert (out / "figures" / "road_grid.png").is_file()
+    assert [p.name for p in tmp_path.iterdir()] == ["ds"]
 
 
 def test_cli_bad_input_writes_nothing(tmp_path, capsys):

@@ -1,8 +1,14 @@
-"""bcirl fit -> bcirl report -> bcirl classify on a tiny scripted driving dataset."""
+"""bcirl fit -> bcirl report -> bcirl classify on a tiny scripted driving dataset.
+
+The command modules are analysis.cli.fit, analysis.cli.report and
+analysis.cli.classify.
+"""
 
 from __future__ import annotations
 
 import json
+import os
+import shutil
 
 import numpy as np
 import pandas as pd
@@ -72,7 +78,9 @@ def test_fit_writes_a_run_folder_with_its_config(fitted_run, datasets) -> None:
         "fit.npz",
     ]
     config = json.loads((fitted_run / "config.json").read_text())
-    assert config["dataset"] == str(train.resolve())
+    # the dataset is named relative to the run folder
+    assert config["dataset"] == os.path.relpath(train.resolve(), fitted_run.resolve())
+    assert (fitted_run / config["dataset"]).resolve() == train.resolve()
     assert config["gridding"] == {"feature_set": "paper"}
     assert config["method"] == "nonparametric" and config["seed"] == 0
     assert config["estimator_params"]["max_iter"] == 15
@@ -248,24 +256,6 @@ def test_run_from_another_schema_version_exits_2(
     assert not (other / "report.md").exists()
 
 
-def test_new_data_is_gridded_on_the_runs_grid(fitted_run, tmp_path) -> None:
-    from analysis.runs import grid_like_run, load_run
-    from bcirl.driving.dataset import read_dataset
-
-    run = load_run(fitted_run)
-    longer = ScriptedConfig(n_cells=16, n_vehicles=3)
-    rng = np.random.default_rng(3)
-    traj, eps = episodes_to_tables(
-        longer, generate_demonstrations(longer, {"aggressive": 2}, rng)
-    )
-    path = write_dataset(
-        tmp_path / "long", traj, eps, make_manifest(scenario={}, generator={})
-    ).path
-    gridded = grid_like_run(run.config, read_dataset(path))
-    assert gridded.grid.to_dict() == run.config["gridding_result"]["grid"]
-    assert gridded.grid.n_cells == 12 and gridded.batch.n_states == 12 * 5
-
-
 def _scripted_tables(n: int = 2, seed: int = 4):
     rng = np.random.default_rng(seed)
     eps = generate_demonstrations(WORLD, {"aggressive": n}, rng)
@@ -324,16 +314,36 @@ def test_fit_bad_demonstrations_exit_2(tmp_path, capsys, spoil) -> None:
     assert sorted(p.name for p in tmp_path.iterdir()) == ["data"]
 
 
-def test_report_without_the_dataset_skips_the_road_figure(fitted_run, tmp_path):
+def test_a_run_moved_alone_still_gets_its_road_figure(fitted_run, tmp_path, capsys):
+    assert main(["report", str(fitted_run)]) == 0
     moved = tmp_path / "run"
     moved.mkdir()
-    for name in ("fit.json", "fit.npz"):
-        (moved / name).write_bytes((fitted_run / name).read_bytes())
-    config = json.loads((fitted_run / "config.json").read_text())
-    config["dataset"] = str(tmp_path / "gone")
-    (moved / "config.json").write_text(json.dumps(config))
+    for name in ("config.json", "fit.json", "fit.npz"):
+        shutil.copy(fitted_run / name, moved / name)
+    assert not (
+        moved / json.loads((moved / "config.json").read_text())["dataset"]
+    ).exists()
     assert main(["report", str(moved)]) == 0
     summary = json.loads((moved / "summary.json").read_text())
-    assert "figures/road_grid.png" not in summary["figures"]
-    assert not (moved / "figures" / "road_grid.png").exists()
-    assert "No road grid: cannot re-grid" in (moved / "report.md").read_text()
+    assert "figures/road_grid.png" in summary["figures"]
+    assert "No road grid" not in (moved / "report.md").read_text()
+    original = (fitted_run / "figures" / "road_grid.png").read_bytes()
+    assert (moved / "figures" / "road_grid.png").read_bytes() == original
+
+
+def test_a_run_moved_with_its_dataset_still_finds_it(fitted_run, datasets, tmp_path):
+    root, train, new = datasets
+    pair = tmp_path / "pair"
+    shutil.copytree(root / "run", pair / "run")
+    shutil.copytree(train, pair / "train")
+    config = json.loads((pair / "run" / "config.json").read_text())
+    assert (pair / "run" / config["dataset"]).resolve() == (pair / "train").resolve()
+    out = tmp_path / "moved.csv"
+    assert (
+        main(["classify", str(pair / "run"), str(pair / "train"), "--out", str(out)])
+        == 0
+    )
+    run_clusters = pd.read_csv(fitted_run / "clusters.csv")["cluster"].tolist()
+    assert pd.read_csv(out)["cluster"].tolist() == run_clusters
+    sidecar = json.loads(out.with_suffix(".config.json").read_text())
+    assert sidecar["command"] == "classify" and sidecar["out"] == str(out.resolve())

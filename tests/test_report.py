@@ -7,18 +7,20 @@ import json
 import numpy as np
 import pandas as pd
 import pytest
-from test_runs import toy_gridded
 
 from analysis.cli import main
 from analysis.figures import plot_sweep
-from analysis.report import SUMMARY_KEYS, to_markdown, write_report
-from analysis.runs import fit_gridded, save_run
+from analysis.pipeline import fit_gridded
+from analysis.report import write_report
+from analysis.road_figure import RoadFigure, RoadPanel
+from analysis.run_folder import save_run
+from analysis.tables import SUMMARY_KEYS
 
 
 @pytest.fixture(scope="module")
-def toy_run(tmp_path_factory):
+def toy_run(tmp_path_factory, make_toy_gridded):
     """A nonparametric fit of the toy two-style road, saved as a run folder."""
-    toy = toy_gridded(np.random.default_rng(7))
+    toy = make_toy_gridded(np.random.default_rng(7))
     out = fit_gridded(toy, "nonparametric", seed=2, max_iter=30)
     run_dir = tmp_path_factory.mktemp("report") / "run"
     save_run(run_dir, out, {"dataset": None, "gridding": {}, "seed": 2})
@@ -99,8 +101,8 @@ def test_report_files_summary_and_tables(toy_run, tmp_path) -> None:
     assert sorted(comp[["style=left", "style=right"]].max(axis=1)) == [8, 8]
 
 
-def test_report_without_labels_shows_clusters_alone(tmp_path) -> None:
-    toy = toy_gridded(np.random.default_rng(7), known=False)
+def test_report_without_labels_shows_clusters_alone(tmp_path, make_toy_gridded):
+    toy = make_toy_gridded(np.random.default_rng(7), known=False)
     out = fit_gridded(toy, "parametric", k=2, seed=0, max_iter=10)
     run_dir = save_run(tmp_path / "run", out, {"dataset": None})
     summary = write_report(run_dir)
@@ -138,19 +140,8 @@ def test_report_cli_and_bad_run_folder(toy_run, tmp_path, capsys) -> None:
     ]
 
 
-def test_to_markdown_renders_a_table() -> None:
-    table = pd.DataFrame(
-        {"a": [1.5, np.nan], "b": ["x|y", "z"]}, index=pd.Index([3, 4], name="k")
-    )
-    lines = to_markdown(table).splitlines()
-    assert lines[0] == "| k | a | b |"
-    assert lines[1] == "| ---: | ---: | --- |"
-    assert lines[2] == "| 3 | 1.5 | x\\|y |"
-    assert lines[3] == "| 4 |  | z |"
-
-
-def test_report_of_a_maxent_run(tmp_path) -> None:
-    toy = toy_gridded(np.random.default_rng(7))
+def test_report_of_a_maxent_run(tmp_path, make_toy_gridded) -> None:
+    toy = make_toy_gridded(np.random.default_rng(7))
     out = fit_gridded(toy, "maxent", max_iter=8)
     summary = write_report(save_run(tmp_path / "run", out, {}))
     assert summary["n_clusters"] == 1 and summary["main_clusters"] == 1
@@ -169,12 +160,30 @@ def test_report_of_a_maxent_run(tmp_path) -> None:
     )
 
 
-def test_plot_sweep(tmp_path) -> None:
-    from analysis.figures import plot_sweep
+def test_report_draws_the_saved_road_figure(tmp_path, make_toy_gridded) -> None:
+    toy = make_toy_gridded(np.random.default_rng(7))
+    out = fit_gridded(toy, "maxent", max_iter=3)
+    traffic = np.zeros((3, 3, 8), dtype=bool)
+    traffic[:, 2, 4] = True
+    cells = np.array([[1, 0], [1, 1], [0, 2]])
+    road = RoadFigure(3, 8, (RoadPanel("the saved demonstration", cells, traffic),))
+    summary = write_report(save_run(tmp_path / "run", out, {"dataset": "gone"}, road))
+    assert "figures/road_grid.png" in summary["figures"]
+    png = (tmp_path / "run" / "figures" / "road_grid.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n"
+    report = (tmp_path / "run" / "report.md").read_text()
+    assert "![Demonstrations and learned behaviours on the road grid]" in report
+    assert "No road grid" not in report
+    # the same figure data draws the same picture
+    other = save_run(tmp_path / "other", out, {}, road)
+    write_report(other)
+    assert (other / "figures" / "road_grid.png").read_bytes() == png
 
-    sweep = pd.DataFrame({"alpha": [3, 3, 10, 10], "main_clusters": [2, 2, 2, 3]})
-    png = plot_sweep(sweep, "alpha", ["main_clusters"], tmp_path / "sweep.png")
-    assert png.read_bytes()[:4] == b"\x89PNG"
-    with pytest.raises(ValueError, match="purity"):
-        plot_sweep(sweep, "alpha", ["purity"], tmp_path / "bad.png")
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["sweep.png"]
+
+def test_report_of_a_gridded_run_without_figure_data_says_so(tmp_path, toy) -> None:
+    out = fit_gridded(toy, "maxent", max_iter=2)
+    config = {"gridding_result": {"grid": {"n_cells": 8}}}
+    summary = write_report(save_run(tmp_path / "run", out, config))
+    assert "figures/road_grid.png" not in summary["figures"]
+    report = (tmp_path / "run" / "report.md").read_text()
+    assert "No road grid: the run folder holds no road-figure data" in report

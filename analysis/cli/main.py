@@ -2,14 +2,17 @@
 
 * :mod:`analysis.cli.generate`: ``generate``
 * :mod:`analysis.cli.imports`: ``import``, ``export``
-* :mod:`analysis.cli.fit`: ``fit``, ``classify``
+* :mod:`analysis.cli.fit`: ``fit``
+* :mod:`analysis.cli.classify`: ``classify``
 * :mod:`analysis.cli.bench`: ``bench``
 * :mod:`analysis.cli.report`: ``report``
 * :mod:`analysis.cli.reproduce`: ``reproduce``
 
 Every handler takes the parsed ``argparse.Namespace`` and returns an exit
 status. Bad input raises ``ValueError`` (or a subclass); :func:`main` turns it
-into a one-line error on stderr and exit status 2."""
+into a one-line error on stderr and exit status 2 (docs/ARCHITECTURE.md,
+"Conventions").
+"""
 
 from __future__ import annotations
 
@@ -18,7 +21,7 @@ import logging
 import sys
 from collections.abc import Sequence
 
-from analysis.cli import bench, fit, generate, imports, report, reproduce
+from analysis.cli import bench, classify, fit, generate, imports, report, reproduce
 
 EXIT_BAD_INPUT = 2
 
@@ -40,7 +43,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("-v", "--verbose", action="store_true", help="log INFO")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
-    for command in (generate, imports, fit, bench, report, reproduce):
+    for command in (generate, imports, fit, classify, bench, report, reproduce):
         command.register(sub)
     return parser
 

@@ -1,10 +1,16 @@
-"""``bcirl report RUN``: write the report of a run folder (``analysis.report``)."""
+"""``bcirl report RUN``: write the report of a run folder (:mod:`analysis.report`).
+
+The report is drawn from the run folder alone (docs/ARCHITECTURE.md,
+"Report"): a run folder moved without its dataset still gets every figure.
+"""
 
 from __future__ import annotations
 
 import argparse
 from dataclasses import dataclass
 from pathlib import Path
+
+from analysis.report import write_report
 
 
 @dataclass(frozen=True)
@@ -32,8 +38,6 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run_report(args: argparse.Namespace) -> int:
     """Handler of ``bcirl report``; returns the exit status."""
-    from analysis.report import write_report
-
     config = ReportConfig(run=Path(args.run))
     summary = write_report(config.run)
     scores = (

@@ -6,12 +6,13 @@ same scenario parameters, seed and controllers, so episode ``k`` meets the same
 traffic in both). Then, in each direction ``train -> test``:
 
 1. Nonparametric BCIRL (and the MaxEnt baseline) is fitted to the ``train``
-   simulator's demonstrations (:func:`analysis.runs.fit_gridded`, saved as a run
-   folder with :func:`analysis.runs.save_run`);
-2. the ``test`` simulator's demonstrations are gridded like the run
-   (:func:`analysis.runs.grid_like_run`, the run's grid and decision interval) and
-   classified by their posterior over the run's clusters
-   (:func:`analysis.runs.cluster_posterior`, the machinery of ``bcirl classify``);
+   simulator's demonstrations (:func:`analysis.pipeline.fit_dataset` with
+   :data:`FIT`, explicit overrides of :class:`analysis.config.FitConfig`;
+   saved as a run folder with :func:`analysis.pipeline.save_fit`);
+2. the ``test`` simulator's demonstrations are gridded like the run (the
+   run's grid and decision interval) and classified by their posterior over
+   the run's clusters (:func:`analysis.classify.classify`, as ``bcirl
+   classify`` does);
 3. each cluster is mapped to the majority style of its ``train``
    demonstrations (MAP labels; a cluster no train demonstration has is
    ``unmapped`` and counts as wrong), and the *accuracy* is the share of
@@ -25,7 +26,11 @@ Output folder ``OUT`` (must not exist or be empty): ``report.md``,
 ``confusion/<controller>_<train>-to-<test>.csv`` (true style x predicted
 cluster, with the mapped style), ``datasets/<sim>-<controller>/`` and
 ``runs/<controller>-<train>/`` (run folders ``bcirl report`` and
-``bcirl classify`` read), ``figures/highway_frame.png`` (a highway-env frame).
+``bcirl classify`` read; they name their dataset by a relative path), and
+``figures/highway_frame.png`` (a highway-env frame). ``OUT`` is built in a
+temporary sibling folder and renamed into place at the end
+(:func:`bcirl.driving.atomic.atomic_folder`; docs/ARCHITECTURE.md,
+"Conventions").
 """
 
 from __future__ import annotations
@@ -33,20 +38,41 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import os
-import shutil
-import tempfile
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
-from analysis.experiments._common import add_fit_arguments
+from analysis.classify import classify
+from analysis.config import FitConfig
+from analysis.experiments._common import (
+    add_fit_arguments,
+    add_run_arguments,
+    add_scenario_arguments,
+    experiment_fit,
+    names,
+    plain,
+)
+from analysis.markdown import to_markdown
+from analysis.metrics import purity
+from analysis.pipeline import fit_dataset, save_fit
+from analysis.run_folder import Run, check_run_dir_free, load_run
+from bcirl.driving.atomic import atomic_folder, write_atomic
+from bcirl.driving.dataset import Dataset
+from demo_gen import batch
+from demo_gen import highway_backend as hb
+from demo_gen.controllers import CONTROLLERS, STYLES, make_controller
+from sumo_scenarios import ScenarioParams
 
 log = logging.getLogger(__name__)
+
+#: this experiment's fit: the toolkit's defaults with the values it has used
+FIT = replace(
+    FitConfig(), features="rich", learning_rate=0.3, prior_scale=0.5, max_iter=60
+)
 
 SIMS: tuple[str, ...] = ("sumo", "highway-env")
 UNMAPPED = "unmapped"
@@ -81,17 +107,19 @@ class CrossSimConfig:
     course_length_m: float = 300.0
     n_vehicles: int = 16
     vehicle_speed_mps: float = 12.0
-    features: str = "rich"
-    alpha: float = 3.0
-    learning_rate: float = 0.3
-    prior_scale: float = 0.5
-    max_iter: int = 60
+    features: str = FIT.features
+    alpha: float = FIT.alpha
+    learning_rate: float = FIT.learning_rate
+    prior_scale: float = FIT.prior_scale
+    max_iter: int = FIT.max_iter
     workers: int = 2
 
-    def scenario(self) -> Any:
-        """The scenario parameters of both simulators (``ValueError`` if bad)."""
-        from sumo_scenarios import ScenarioParams
+    def fit_config(self) -> FitConfig:
+        """Every fit: :data:`FIT` with these settings, seeded ``seed + 1``."""
+        return experiment_fit(FIT, self)
 
+    def scenario(self) -> ScenarioParams:
+        """The scenario parameters of both simulators (``ValueError`` if bad)."""
         return ScenarioParams(
             course_length_m=float(self.course_length_m),
             n_vehicles=int(self.n_vehicles),
@@ -100,9 +128,6 @@ class CrossSimConfig:
 
     def validate(self) -> None:
         """Raise ``ValueError`` naming the first impossible setting."""
-        from bcirl.driving.features import FEATURE_SETS
-        from demo_gen.controllers import CONTROLLERS, STYLES
-
         if len(self.styles) < 2:
             raise ValueError("cross-sim needs at least two styles")
         for style in self.styles:
@@ -122,54 +147,35 @@ class CrossSimConfig:
             set(self.controllers)
         ) != len(self.controllers):
             raise ValueError("each style and controller may be named once")
-        if self.features not in FEATURE_SETS:
-            raise ValueError(f"unknown feature set {self.features!r}")
-        for name in ("n_per_style", "max_iter", "workers"):
+        for name in ("n_per_style", "workers"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name.replace('_', '-')} must be >= 1")
         if self.seed < 0:
             raise ValueError("seed must be >= 0")
-        for name in ("alpha", "learning_rate", "prior_scale"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"{name} must be > 0")
+        self.fit_config().validate()
         self.scenario()
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``bcirl reproduce cross-sim``."""
     d = CrossSimConfig()
-    parser.add_argument("--out", default=d.out, help="results folder (new or empty)")
-    parser.add_argument("--seed", type=int, default=d.seed, help="random seed")
-    parser.add_argument(
-        "--styles",
-        default=",".join(d.styles),
-        help="comma-separated styles (aggressive,evasive[,passive])",
+    add_run_arguments(
+        parser,
+        d,
+        "comma-separated styles (aggressive,evasive[,passive])",
+        "demonstrations per style and simulator",
     )
     parser.add_argument(
         "--controllers",
         default=",".join(d.controllers),
         help="comma-separated controller families (rule,potential)",
     )
-    parser.add_argument(
-        "--n-per-style",
-        type=int,
-        default=d.n_per_style,
-        help="demonstrations per style and simulator",
-    )
-    parser.add_argument(
-        "--course-length",
-        type=float,
-        default=d.course_length_m,
-        help="course length of both simulators [m]",
-    )
-    parser.add_argument(
-        "--vehicles", type=int, default=d.n_vehicles, help="other vehicles per episode"
-    )
-    parser.add_argument(
-        "--vehicle-speed",
-        type=float,
-        default=d.vehicle_speed_mps,
-        help="speed of the other vehicles [m/s]",
+    add_scenario_arguments(
+        parser,
+        d,
+        "--vehicles",
+        "course length of both simulators [m]",
+        "other vehicles per episode",
     )
     add_fit_arguments(parser, d)
     parser.add_argument(
@@ -177,20 +183,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def _names(text: str) -> tuple[str, ...]:
-    return tuple(s.strip() for s in str(text).split(",") if s.strip())
-
-
 def config_from_args(args: argparse.Namespace) -> CrossSimConfig:
     """The resolved config of the parsed arguments (validated)."""
     config = CrossSimConfig(
         out=args.out,
         seed=args.seed,
-        styles=_names(args.styles),
-        controllers=_names(args.controllers),
+        styles=names(args.styles),
+        controllers=names(args.controllers),
         n_per_style=args.n_per_style,
         course_length_m=args.course_length,
-        n_vehicles=args.vehicles,
+        n_vehicles=args.n_vehicles,
         vehicle_speed_mps=args.vehicle_speed,
         features=args.features,
         alpha=args.alpha,
@@ -279,9 +281,7 @@ def confusion(
 # The experiment
 
 
-def _generate(config: CrossSimConfig, sim: str, controller: str, out: Path) -> Any:
-    from demo_gen import batch
-
+def _generate(config: CrossSimConfig, sim: str, controller: str, out: Path) -> Dataset:
     gen = batch.GenerateConfig(
         sim=sim,
         styles=config.styles,
@@ -304,36 +304,11 @@ def _generate(config: CrossSimConfig, sim: str, controller: str, out: Path) -> A
     return summary.dataset
 
 
-def _fit(
-    config: CrossSimConfig, dataset: Any, dataset_dir: Path, run_dir: Path
-) -> tuple[Any, dict]:
-    from analysis.runs import fit_gridded, run_config, save_run
-    from bcirl.driving.gridding import grid_dataset
-
-    gridding = {"feature_set": config.features}
-    gridded = grid_dataset(dataset, **gridding)
-    outcome = fit_gridded(
-        gridded,
-        "nonparametric",
-        alpha=config.alpha,
-        seed=config.seed + 1,
-        learning_rate=config.learning_rate,
-        prior_scale=config.prior_scale,
-        max_iter=config.max_iter,
-    )
-    saved = run_config(dataset_dir, gridding, gridded, outcome, experiment="cross-sim")
-    save_run(run_dir, outcome, saved)
-    return outcome, saved
-
-
-def _classify(outcome: Any, saved: dict, dataset: Any) -> tuple[np.ndarray, list]:
-    from analysis.runs import cluster_posterior, grid_like_run
-
-    gridded = grid_like_run(saved, dataset)
-    if tuple(gridded.feature_names) != outcome.feature_names:
-        raise ValueError("test data gridded into other features than the run's")
-    post = cluster_posterior(gridded.batch, gridded.demos, outcome)
-    return np.argmax(post, axis=1), list(gridded.styles)
+def _fit(config: CrossSimConfig, dataset: Dataset, run_dir: Path) -> Run:
+    """Fit ``dataset`` (a folder in the same tree as ``run_dir``) into ``run_dir``."""
+    fit = fit_dataset(dataset, config.fit_config())
+    save_fit(run_dir, fit, dataset.path, experiment="cross-sim")
+    return load_run(run_dir)
 
 
 def run_experiment(config: CrossSimConfig) -> dict[str, Any]:
@@ -342,35 +317,28 @@ def run_experiment(config: CrossSimConfig) -> dict[str, Any]:
     Raises:
         ValueError: bad settings, or an output folder that holds something.
     """
-    from analysis.metrics import purity
-    from analysis.runs import check_run_dir_free
-
     config.validate()
     out = check_run_dir_free(config.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    work = Path(tempfile.mkdtemp(prefix=f".{out.name}.work-", dir=out.parent))
     t_start = time.perf_counter()
-    try:
+    with atomic_folder(out) as work:
         rows, tables, datasets = [], {}, {}
         for controller in config.controllers:
             for sim in SIMS:
                 path = work / "datasets" / f"{sim}-{controller}"
-                datasets[sim, controller] = (
-                    _generate(config, sim, controller, path),
-                    out / "datasets" / path.name,
-                )
+                datasets[sim, controller] = _generate(config, sim, controller, path)
             for train in SIMS:
-                dataset, final_dir = datasets[train, controller]
-                outcome, saved = _fit(
-                    config, dataset, final_dir, work / "runs" / f"{controller}-{train}"
+                run = _fit(
+                    config,
+                    datasets[train, controller],
+                    work / "runs" / f"{controller}-{train}",
                 )
-                model = outcome.model
-                train_styles = list(outcome.styles)
+                model = run.outcome.model
+                train_styles = list(run.outcome.styles)
                 mapping = cluster_styles(train_styles, model.labels, model.n_clusters)
                 for test in SIMS:
-                    test_labels, test_styles = _classify(
-                        outcome, saved, datasets[test, controller][0]
-                    )
+                    posterior = classify(run, datasets[test, controller])
+                    test_labels = posterior["cluster"].to_numpy()
+                    test_styles = posterior["style"].tolist()
                     row = {
                         "controller": controller,
                         "train_sim": train,
@@ -399,20 +367,11 @@ def run_experiment(config: CrossSimConfig) -> dict[str, Any]:
         frame_png = _frame(config, work / "figures" / "highway_frame.png")
         summary = _summary(config, accuracy, time.perf_counter() - t_start)
         _write(work, config, accuracy, tables, summary, frame_png)
-        if out.exists():
-            out.rmdir()  # check_run_dir_free allows an empty folder
-        os.replace(work, out)
-        return summary
-    finally:
-        shutil.rmtree(work, ignore_errors=True)
+    return summary
 
 
 def _frame(config: CrossSimConfig, path: Path) -> Path | None:
     """A highway-env frame of the first episode of the first style, mid-course."""
-    from demo_gen import batch
-    from demo_gen import highway_backend as hb
-    from demo_gen.controllers import make_controller
-
     params = config.scenario()
     style, controller = config.styles[0], config.controllers[0]
     seed = batch.episode_seed(config.seed, 0)
@@ -451,7 +410,7 @@ def _summary(
     }
     return {
         "experiment": "cross-sim",
-        "config": _plain(asdict(config)),
+        "config": plain(asdict(config)),
         "accuracy": acc,
         "purity": pur,
         "n_clusters": clusters,
@@ -467,13 +426,11 @@ def _write(
     summary: dict,
     frame: Path | None,
 ) -> None:
-    from analysis.markdown import to_markdown
-    from analysis.report import write_csv_atomic, write_text_atomic
-
-    write_csv_atomic(folder / "accuracy.csv", accuracy, index=False)
+    write_atomic(folder / "accuracy.csv", accuracy.to_csv(index=False))
+    (folder / "confusion").mkdir(exist_ok=True)
     for name, table in tables.items():
-        write_csv_atomic(folder / "confusion" / f"{name}.csv", table, index=True)
-    write_text_atomic(folder / "summary.json", json.dumps(summary, indent=2) + "\n")
+        write_atomic(folder / "confusion" / f"{name}.csv", table.to_csv(index=True))
+    write_atomic(folder / "summary.json", json.dumps(summary, indent=2) + "\n")
     lines = [
         "# Cross-simulator check (SUMO <-> highway-env)",
         "",
@@ -505,8 +462,4 @@ def _write(
             "",
         ]
     lines += [f"Total time {summary['seconds']:g} s.", ""]
-    write_text_atomic(folder / "report.md", "\n".join(lines))
-
-
-def _plain(d: dict[str, Any]) -> dict[str, Any]:
-    return {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}
+    write_atomic(folder / "report.md", "\n".join(lines))

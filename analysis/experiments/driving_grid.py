@@ -5,9 +5,10 @@ demonstrations from the scripted stochastic policies of
 :mod:`demo_gen.scripted`, no simulator. They are written as a dataset
 folder (ego at cell centres, with the traffic), gridded back with
 :func:`bcirl.driving.gridding.grid_dataset`, fitted with Nonparametric BCIRL and the
-single-reward MaxEnt baseline (:func:`analysis.runs.fit_gridded`) and reported
-(:func:`analysis.report.write_report`) with an alpha-sweep table (``alpha``
-from 3 to 10 -> ``main_clusters``).
+single-reward MaxEnt baseline (:func:`analysis.pipeline.fit_dataset`) and
+reported (:func:`analysis.report.write_report`) with an alpha-sweep table
+(``alpha`` from 3 to 10 -> ``main_clusters``). The fit's settings are
+:data:`FIT`, explicit overrides of :class:`analysis.config.FitConfig`.
 
 The defaults are the paper's setting (two styles, ``paper`` features). For
 the three-style variant use ``--styles aggressive,evasive,passive --features
@@ -17,29 +18,59 @@ step, needs the smaller step.
 
 Output folder ``OUT``: the run folder (``report.md``, ``summary.json``,
 ``clusters.csv``, ``figures/``, ``tables/``, ``fit.*``, ``config.json``) and
-``OUT/dataset`` (the demonstrations). ``OUT`` must not exist or be empty.
+``OUT/dataset`` (the demonstrations), built in a temporary sibling folder
+and renamed into place (:func:`bcirl.driving.atomic.atomic_folder`); the
+report is written into it then. ``OUT`` must not exist or be empty
+(docs/ARCHITECTURE.md, "Conventions").
 """
 
 from __future__ import annotations
 
 import argparse
 import logging
-import os
-import shutil
-import tempfile
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
-from analysis.experiments._common import add_fit_arguments
+from analysis.config import FitConfig
+from analysis.experiments._common import (
+    add_fit_arguments,
+    add_run_arguments,
+    experiment_fit,
+    names,
+    plain,
+    print_summary,
+)
+from analysis.figures import plot_sweep
+from analysis.metrics import cluster_scores, main_cluster_count
+from analysis.outcome import EstimatorResult
+from analysis.pipeline import build_estimator, fit_dataset, write_fit
+from analysis.report import write_report
+from analysis.run_folder import check_run_dir_free
+from bcirl.driving.atomic import atomic_folder
+from bcirl.driving.dataset import make_manifest, read_dataset, write_dataset
+from bcirl.driving.gridding import GriddedDataset
+from demo_gen.scripted import (
+    STYLES,
+    ScriptedConfig,
+    episodes_to_tables,
+    generate_demonstrations,
+)
 
 log = logging.getLogger(__name__)
 
 DEFAULT_ALPHAS: tuple[float, ...] = (3, 4, 5, 6, 7, 8, 9, 10)
+
+#: this experiment's fit: the toolkit's defaults with the values it has used
+FIT = replace(
+    FitConfig(), features="paper", learning_rate=1.0, prior_scale=0.5, max_iter=60
+)
+
+SWEEP_TITLE = "Alpha sweep (main clusters against the CRP concentration)"
 
 
 @dataclass(frozen=True)
@@ -65,20 +96,21 @@ class DrivingGridConfig:
     seed: int = 0
     styles: tuple[str, ...] = ("aggressive", "evasive")
     n_per_style: int = 25
-    features: str = "paper"
-    alpha: float = 3.0
-    learning_rate: float = 1.0
-    prior_scale: float = 0.5
-    max_iter: int = 60
+    features: str = FIT.features
+    alpha: float = FIT.alpha
+    learning_rate: float = FIT.learning_rate
+    prior_scale: float = FIT.prior_scale
+    max_iter: int = FIT.max_iter
     alphas: tuple[float, ...] = DEFAULT_ALPHAS
     n_cells: int = 50
     n_vehicles: int = 12
 
+    def fit_config(self) -> FitConfig:
+        """The main fit: :data:`FIT` with these settings, seeded ``seed + 1``."""
+        return experiment_fit(FIT, self)
+
     def validate(self) -> None:
         """Raise ``ValueError`` on impossible settings (before any work)."""
-        from bcirl.driving.features import FEATURE_SETS
-        from demo_gen.scripted import STYLES
-
         unknown = [s for s in self.styles if s not in STYLES]
         if unknown or not self.styles:
             choices = ",".join(STYLES)
@@ -86,15 +118,9 @@ class DrivingGridConfig:
             raise ValueError(f"unknown or no styles {named}; choose from {choices}")
         if len(set(self.styles)) != len(self.styles):
             raise ValueError("each style may be named once")
-        if self.features not in FEATURE_SETS:
-            raise ValueError(f"unknown feature set {self.features!r}")
         if self.n_per_style < 1:
             raise ValueError("n-per-style must be >= 1")
-        if self.max_iter < 1:
-            raise ValueError("max-iter must be >= 1")
-        for name in ("alpha", "learning_rate", "prior_scale"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"{name} must be > 0")
+        self.fit_config().validate()
         if any(not a > 0 for a in self.alphas):
             raise ValueError("every alpha of the sweep must be > 0")
         if self.n_cells < 8 or self.n_vehicles < 0:
@@ -104,18 +130,8 @@ class DrivingGridConfig:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``bcirl reproduce driving-grid``."""
     d = DrivingGridConfig()
-    parser.add_argument("--out", default=d.out, help="results folder (new or empty)")
-    parser.add_argument("--seed", type=int, default=d.seed, help="random seed")
-    parser.add_argument(
-        "--styles",
-        default=",".join(d.styles),
-        help="comma-separated scripted styles (aggressive,evasive[,passive])",
-    )
-    parser.add_argument(
-        "--n-per-style",
-        type=int,
-        default=d.n_per_style,
-        help="demonstrations per style",
+    add_run_arguments(
+        parser, d, "comma-separated scripted styles (aggressive,evasive[,passive])"
     )
     add_fit_arguments(parser, d)
     parser.add_argument(
@@ -146,7 +162,7 @@ def config_from_args(args: argparse.Namespace) -> DrivingGridConfig:
     config = DrivingGridConfig(
         out=args.out,
         seed=args.seed,
-        styles=tuple(s.strip() for s in args.styles.split(",") if s.strip()),
+        styles=names(args.styles),
         n_per_style=args.n_per_style,
         features=args.features,
         alpha=args.alpha,
@@ -163,8 +179,6 @@ def config_from_args(args: argparse.Namespace) -> DrivingGridConfig:
 
 def run(args: argparse.Namespace) -> int:
     """Handler of ``bcirl reproduce driving-grid``; prints the summary."""
-    import json
-
     summary = run_experiment(config_from_args(args))
     keys = (
         "n_demos",
@@ -179,54 +193,40 @@ def run(args: argparse.Namespace) -> int:
         "iterations",
         "exact_step_share",
     )
-    print(json.dumps({k: summary.get(k) for k in keys}, indent=1))
+    print_summary(summary, keys, indent=1)
     return 0
 
 
-def estimator_params(config: Any) -> dict[str, Any]:
-    """Nonparametric-BCIRL parameters shared by the main fit and the sweep."""
-    return {
-        "learning_rate": config.learning_rate,
-        "prior_scale": config.prior_scale,
-        "max_iter": config.max_iter,
-    }
-
-
 def alpha_sweep(
-    gridded: Any,
+    gridded: GriddedDataset,
     alphas: tuple[float, ...],
-    seed: int,
-    params: dict[str, Any],
-    done: dict[float, Any] | None = None,
+    fit: FitConfig,
+    done: dict[float, EstimatorResult] | None = None,
 ) -> pd.DataFrame:
     """One Nonparametric-BCIRL fit per ``alpha``: main clusters and scores.
 
     Args:
         gridded: the gridded dataset.
         alphas: the CRP concentrations.
-        seed: seed of every fit's generator.
-        params: further estimator parameters.
-        done: fits already made, by alpha (``analysis.runs.EstimatorResult``).
+        fit: every other setting of the fits (its seed seeds each one).
+        done: fits already made, by alpha.
 
     Returns:
         One row per alpha: ``alpha``, ``main_clusters``, ``n_clusters``,
         ``purity``, ``ari``, ``mean_loglik``, ``iterations``.
     """
-    from analysis.metrics import cluster_scores, main_cluster_count
-    from bcirl.estimators import NonparametricBCIRL
-
+    params = fit.estimator_params()
     known = [i for i, s in enumerate(gridded.styles) if s is not None]
     truth = [gridded.styles[i] for i in known]
     rows = []
     for alpha in alphas:
-        fit = (done or {}).get(float(alpha))
-        if fit is not None:
-            labels, loglik = fit.labels, fit.demo_loglik
-            n_clusters, n_iter = fit.n_clusters, fit.history.n_iterations
+        result = (done or {}).get(float(alpha))
+        if result is not None:
+            labels, loglik = result.labels, result.demo_loglik
+            n_clusters, n_iter = result.n_clusters, result.history.n_iterations
         else:
-            est = NonparametricBCIRL(alpha=float(alpha), **params).fit(
-                gridded.batch, gridded.demos, rng=np.random.default_rng(seed)
-            )
+            est = build_estimator("nonparametric", {"alpha": float(alpha), **params})
+            est.fit(gridded.batch, gridded.demos, rng=np.random.default_rng(fit.seed))
             labels, loglik = est.labels_, est.demo_loglik_
             n_clusters, n_iter = int(est.reward_weights_.shape[0]), len(est.history_)
         row = {
@@ -244,40 +244,22 @@ def alpha_sweep(
     return pd.DataFrame(rows)
 
 
-def finish_run(
-    out: Path,
-    dataset_tmp: Path,
-    gridded: Any,
-    outcome: Any,
-    config: dict[str, Any],
-    gridding: dict[str, Any],
-    sweep: pd.DataFrame | None,
-) -> dict[str, Any]:
-    """Save the run folder at ``out``, move the dataset into it, write the report."""
-    from analysis.figures import plot_sweep
-    from analysis.report import write_report
-    from analysis.runs import run_config, save_run
-
-    dataset_dir = out / "dataset"
-    saved = run_config(dataset_dir, gridding, gridded, outcome, **config)
-    save_run(out, outcome, saved)
-    os.replace(dataset_tmp, dataset_dir)
-    tables, figures = {}, {}
-    if sweep is not None and len(sweep):
-        tables["Alpha sweep (main clusters against the CRP concentration)"] = sweep
-        with tempfile.TemporaryDirectory() as tmp:
-            png = plot_sweep(
-                sweep,
-                "alpha",
-                ["main_clusters", "n_clusters"],
-                Path(tmp) / "alpha_sweep.png",
-                title="Nonparametric BCIRL: clusters against alpha",
-            )
-            figures["Clusters against alpha"] = png
-            return write_report(
-                out, extra_tables=tables, gridded=gridded, extra_figures=figures
-            )
-    return write_report(out, extra_tables=tables, gridded=gridded)
+def _report(out: Path, sweep: pd.DataFrame | None) -> dict[str, Any]:
+    """Write the report of the run folder ``out``, with the sweep if any."""
+    if sweep is None or not len(sweep):
+        return write_report(out)
+    png = plot_sweep(
+        sweep,
+        "alpha",
+        ["main_clusters", "n_clusters"],
+        out / "figures" / "alpha_sweep.png",
+        title="Nonparametric BCIRL: clusters against alpha",
+    )
+    return write_report(
+        out,
+        extra_tables={SWEEP_TITLE: sweep},
+        extra_figures={"Clusters against alpha": png},
+    )
 
 
 def run_experiment(config: DrivingGridConfig) -> dict[str, Any]:
@@ -286,17 +268,9 @@ def run_experiment(config: DrivingGridConfig) -> dict[str, Any]:
     Raises:
         ValueError: bad settings or an output folder that holds something.
     """
-    from analysis.runs import check_run_dir_free, fit_gridded
-    from bcirl.driving.dataset import make_manifest, read_dataset, write_dataset
-    from bcirl.driving.gridding import grid_dataset
-    from demo_gen.scripted import (
-        ScriptedConfig,
-        episodes_to_tables,
-        generate_demonstrations,
-    )
-
     config.validate()
     out = check_run_dir_free(config.out)
+    fit_config = config.fit_config()
     world = ScriptedConfig(n_cells=config.n_cells, n_vehicles=config.n_vehicles)
     rng = np.random.default_rng(config.seed)
     t0 = time.perf_counter()
@@ -312,38 +286,22 @@ def run_experiment(config: DrivingGridConfig) -> dict[str, Any]:
             "seed": config.seed,
         },
     )
-    out.parent.mkdir(parents=True, exist_ok=True)
-    dataset_tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.dataset-", dir=out.parent))
-    try:
-        write_dataset(dataset_tmp / "dataset", trajectories, table, manifest)
-        dataset = read_dataset(dataset_tmp / "dataset")
-        gridding = {"feature_set": config.features}
-        gridded = grid_dataset(dataset, **gridding)
+    with atomic_folder(out) as tmp:
+        write_dataset(tmp / "dataset", trajectories, table, manifest)
+        fit = fit_dataset(read_dataset(tmp / "dataset"), fit_config)
         log.info(
-            "generated and gridded %d demonstrations in %.1f s",
-            gridded.n_demos,
+            "generated, gridded and fitted %d demonstrations in %.1f s",
+            fit.gridded.n_demos,
             time.perf_counter() - t0,
-        )
-        params = estimator_params(config)
-        outcome = fit_gridded(
-            gridded, "nonparametric", alpha=config.alpha, seed=config.seed + 1, **params
         )
         sweep = None
         if config.alphas:
             sweep = alpha_sweep(
-                gridded,
+                fit.gridded,
                 config.alphas,
-                config.seed + 1,
-                params,
-                done={float(config.alpha): outcome.model},
+                fit_config,
+                done={float(config.alpha): fit.outcome.model},
             )
-        record = {"experiment": "driving-grid", "reproduce": _plain(asdict(config))}
-        return finish_run(
-            out, dataset_tmp / "dataset", gridded, outcome, record, gridding, sweep
-        )
-    finally:
-        shutil.rmtree(dataset_tmp, ignore_errors=True)
-
-
-def _plain(d: dict[str, Any]) -> dict[str, Any]:
-    return {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}
+        record = {"experiment": "driving-grid", "reproduce": plain(asdict(config))}
+        write_fit(tmp, fit, tmp / "dataset", **record)
+    return _report(out, sweep)

@@ -5,22 +5,25 @@ The paper's "Simulator Driving Task" (Sec. 5) with SUMO in place of Gazebo:
 :func:`demo_gen.batch.generate` (``potential`` field or ``rule``-based ego
 controllers, constant-speed traffic), gridded into per-demonstration MDPs
 (:func:`bcirl.driving.gridding.grid_dataset`), fitted with Nonparametric BCIRL and
-the single-reward MaxEnt baseline (:func:`analysis.runs.fit_gridded`) and
+the single-reward MaxEnt baseline (:func:`analysis.pipeline.fit_dataset`, with
+:data:`FIT`, explicit overrides of :class:`analysis.config.FitConfig`) and
 reported (:func:`analysis.report.write_report`).
 
 The scenario is a short version of the toolkit's highway (a 200 m course,
-40 cells, with 11 cars at 12 m/s) so that the whole experiment runs in a few
-minutes on two cores and a BCIRL iteration stays cheap (the cost grows with
-the reachable (time, cell) pairs, about course length times horizon); every
-scenario parameter can be changed on the command line (``--course-length 300
---n-vehicles 16`` gives longer demonstrations with more interactions).
+40 cells, with 11 cars at 12 m/s) so that a BCIRL iteration stays cheap (the
+cost grows with the reachable (time, cell) pairs, about course length times
+horizon); every scenario parameter can be changed on the command line
+(``--course-length 300 --n-vehicles 16`` gives longer demonstrations with
+more interactions).
 
 Output folder ``OUT``: the run folder (``report.md``, ``summary.json``,
 ``clusters.csv``, ``figures/``, ``tables/``, ``fit.*``, ``config.json``) and
 ``OUT/dataset`` (the generated demonstrations). ``OUT`` must not exist or be
-empty. While the demonstrations are generated they live in the hidden
-sibling folder ``.OUT.dataset-partial``; a run that is interrupted resumes
-from it when started again with the same settings.
+empty; the run files appear at once (:func:`analysis.pipeline.save_fit`),
+then the dataset moves in and the report is written. While the
+demonstrations are generated they live in the hidden sibling folder
+``.OUT.dataset-partial``; a run that is interrupted resumes from it when
+started again with the same settings (docs/ARCHITECTURE.md, "Conventions").
 """
 
 from __future__ import annotations
@@ -28,13 +31,33 @@ from __future__ import annotations
 import argparse
 import logging
 import os
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from analysis.experiments._common import add_fit_arguments
+from analysis.config import FitConfig
+from analysis.experiments._common import (
+    add_fit_arguments,
+    add_run_arguments,
+    add_scenario_arguments,
+    experiment_fit,
+    names,
+    plain,
+    print_summary,
+)
+from analysis.pipeline import fit_dataset, save_fit
+from analysis.report import write_report
+from analysis.run_folder import check_run_dir_free
+from demo_gen.batch import GenerateConfig, generate
+from demo_gen.controllers import CONTROLLERS, STYLES
+from sumo_scenarios import ScenarioParams
 
 log = logging.getLogger(__name__)
+
+#: this experiment's fit: the toolkit's defaults with the values it has used
+FIT = replace(
+    FitConfig(), features="rich", learning_rate=0.3, prior_scale=0.5, max_iter=60
+)
 
 
 @dataclass(frozen=True)
@@ -64,20 +87,21 @@ class DrivingSumoConfig:
     styles: tuple[str, ...] = ("aggressive", "evasive")
     n_per_style: int = 25
     workers: int = 2
-    features: str = "rich"
-    alpha: float = 3.0
-    learning_rate: float = 0.3
-    prior_scale: float = 0.5
-    max_iter: int = 60
+    features: str = FIT.features
+    alpha: float = FIT.alpha
+    learning_rate: float = FIT.learning_rate
+    prior_scale: float = FIT.prior_scale
+    max_iter: int = FIT.max_iter
     course_length_m: float = 200.0
     n_vehicles: int = 11
     vehicle_speed_mps: float = 12.0
 
+    def fit_config(self) -> FitConfig:
+        """The fit: :data:`FIT` with these settings, seeded ``seed + 1``."""
+        return experiment_fit(FIT, self)
+
     def validate(self) -> None:
         """Raise ``ValueError`` on impossible settings (before any work)."""
-        from bcirl.driving.features import FEATURE_SETS
-        from demo_gen.controllers import CONTROLLERS, STYLES
-
         if self.controller not in CONTROLLERS:
             raise ValueError(
                 f"unknown controller {self.controller!r}; choose from "
@@ -91,13 +115,9 @@ class DrivingSumoConfig:
             )
         if len(set(self.styles)) != len(self.styles):
             raise ValueError("each style may be named once")
-        if self.features not in FEATURE_SETS:
-            raise ValueError(f"unknown feature set {self.features!r}")
-        if self.n_per_style < 1 or self.workers < 1 or self.max_iter < 1:
-            raise ValueError("n-per-style, workers and max-iter must be >= 1")
-        for name in ("alpha", "learning_rate", "prior_scale"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"{name} must be > 0")
+        if self.n_per_style < 1 or self.workers < 1:
+            raise ValueError("n-per-style and workers must be >= 1")
+        self.fit_config().validate()
         self.generate_config()  # validates the scenario and generator settings
 
     def scenario_dict(self) -> dict[str, Any]:
@@ -107,11 +127,8 @@ class DrivingSumoConfig:
             "vehicle_speed_mps": float(self.vehicle_speed_mps),
         }
 
-    def generate_config(self) -> Any:
+    def generate_config(self) -> GenerateConfig:
         """The :class:`demo_gen.batch.GenerateConfig` of the demonstrations."""
-        from demo_gen.batch import GenerateConfig
-        from sumo_scenarios import ScenarioParams
-
         return GenerateConfig(
             sim="sumo",
             styles=tuple(self.styles),
@@ -126,40 +143,18 @@ class DrivingSumoConfig:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``bcirl reproduce driving-sumo``."""
     d = DrivingSumoConfig()
-    parser.add_argument("--out", default=d.out, help="results folder (new or empty)")
-    parser.add_argument("--seed", type=int, default=d.seed, help="random seed")
+    add_run_arguments(
+        parser, d, "comma-separated styles (aggressive,evasive[,passive])"
+    )
     parser.add_argument(
         "--controller", default=d.controller, help="ego controllers: potential or rule"
-    )
-    parser.add_argument(
-        "--styles",
-        default=",".join(d.styles),
-        help="comma-separated styles (aggressive,evasive[,passive])",
-    )
-    parser.add_argument(
-        "--n-per-style",
-        type=int,
-        default=d.n_per_style,
-        help="demonstrations per style",
     )
     parser.add_argument(
         "--workers", type=int, default=d.workers, help="simulation processes"
     )
     add_fit_arguments(parser, d)
-    parser.add_argument(
-        "--course-length",
-        type=float,
-        default=d.course_length_m,
-        help="course length [m]",
-    )
-    parser.add_argument(
-        "--n-vehicles", type=int, default=d.n_vehicles, help="other vehicles"
-    )
-    parser.add_argument(
-        "--vehicle-speed",
-        type=float,
-        default=d.vehicle_speed_mps,
-        help="speed of the other vehicles [m/s]",
+    add_scenario_arguments(
+        parser, d, "--n-vehicles", "course length [m]", "other vehicles"
     )
 
 
@@ -169,7 +164,7 @@ def config_from_args(args: argparse.Namespace) -> DrivingSumoConfig:
         out=args.out,
         seed=args.seed,
         controller=args.controller,
-        styles=tuple(s.strip() for s in args.styles.split(",") if s.strip()),
+        styles=names(args.styles),
         n_per_style=args.n_per_style,
         workers=args.workers,
         features=args.features,
@@ -187,8 +182,6 @@ def config_from_args(args: argparse.Namespace) -> DrivingSumoConfig:
 
 def run(args: argparse.Namespace) -> int:
     """Handler of ``bcirl reproduce driving-sumo``; prints the summary."""
-    import json
-
     summary = run_experiment(config_from_args(args))
     keys = (
         "n_demos",
@@ -204,7 +197,7 @@ def run(args: argparse.Namespace) -> int:
         "iterations",
         "exact_step_share",
     )
-    print(json.dumps({k: summary.get(k) for k in keys}))
+    print_summary(summary, keys, indent=None)
     return 0
 
 
@@ -219,11 +212,6 @@ def run_experiment(config: DrivingSumoConfig) -> dict[str, Any]:
     Raises:
         ValueError: bad settings or an output folder that holds something.
     """
-    from analysis.report import write_report
-    from analysis.runs import check_run_dir_free, fit_gridded, run_config, save_run
-    from bcirl.driving.gridding import grid_dataset
-    from demo_gen.batch import generate
-
     config.validate()
     out = check_run_dir_free(config.out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -231,32 +219,12 @@ def run_experiment(config: DrivingSumoConfig) -> dict[str, Any]:
     summary = generate(config.generate_config(), partial)
     if summary.n_failed:
         log.warning("%d episodes failed and are left out", summary.n_failed)
-    gridding = {"feature_set": config.features}
-    gridded = grid_dataset(summary.dataset, **gridding)
-    log.info(
-        "gridded %d demonstrations: %.1f%% of the steps exact",
-        gridded.n_demos,
-        100 * gridded.exact_step_share,
-    )
-    outcome = fit_gridded(
-        gridded,
-        "nonparametric",
-        alpha=config.alpha,
-        seed=config.seed + 1,
-        learning_rate=config.learning_rate,
-        prior_scale=config.prior_scale,
-        max_iter=config.max_iter,
-    )
-    dataset_dir = out / "dataset"
+    fit = fit_dataset(summary.dataset, config.fit_config())
     record = {
         "experiment": "driving-sumo",
-        "reproduce": {
-            k: list(v) if isinstance(v, tuple) else v for k, v in asdict(config).items()
-        },
+        "reproduce": plain(asdict(config)),
         "n_failed_episodes": int(summary.n_failed),
     }
-    save_run(
-        out, outcome, run_config(dataset_dir, gridding, gridded, outcome, **record)
-    )
-    os.replace(partial, dataset_dir)
-    return write_report(out, gridded=gridded)
+    save_fit(out, fit, out / "dataset", **record)
+    os.replace(partial, out / "dataset")  # a rename: the finished dataset moves in
+    return write_report(out)

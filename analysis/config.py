@@ -1,0 +1,124 @@
+"""The fit's configuration: :class:`FitConfig` holds every default in one place.
+
+``bcirl fit`` takes its option defaults from :class:`FitConfig`, and each
+``bcirl reproduce`` experiment states its fit as explicit overrides of it
+(``dataclasses.replace(FitConfig(), learning_rate=0.3, ...)``); see
+docs/ARCHITECTURE.md ("analysis/"). :func:`analysis.pipeline.fit_dataset`
+takes one.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from bcirl.driving.features import FEATURE_SETS
+
+#: the methods :func:`analysis.pipeline.fit_gridded` knows.
+METHODS = ("nonparametric", "parametric", "maxent")
+
+#: how reports and figures name each method.
+METHOD_LABELS = {
+    "nonparametric": "Nonparametric BCIRL",
+    "parametric": "Parametric BCIRL",
+    "maxent": "MaxEnt IRL",
+}
+
+
+def method_label(method: str) -> str:
+    """The display name of ``method`` (the name itself if unknown)."""
+    return METHOD_LABELS.get(method, method)
+
+
+def validate_method(method: str, k: int | None) -> None:
+    """Raise ``ValueError`` unless ``method`` and ``k`` go together.
+
+    Raises:
+        ValueError: unknown method; ``k`` missing or < 1 for ``parametric``;
+            ``k`` given for another method.
+    """
+    if method not in METHODS:
+        raise ValueError(
+            f"unknown method {method!r}; choose one of {', '.join(METHODS)}"
+        )
+    if method == "parametric":
+        if k is None:
+            raise ValueError("method 'parametric' needs the number of clusters k")
+        if isinstance(k, bool) or not isinstance(k, int | np.integer) or k < 1:
+            raise ValueError(f"k must be a positive integer, got {k!r}")
+    elif k is not None:
+        raise ValueError(f"k applies to method 'parametric' only, not {method!r}")
+
+
+@dataclass(frozen=True)
+class FitConfig:
+    """How one dataset is gridded and fitted (the model plus its MaxEnt baseline).
+
+    ``None`` leaves a parameter at the estimator's own default (it is then
+    not passed, and the baseline does not share it).
+
+    Attributes:
+        method: ``nonparametric``, ``parametric`` or ``maxent``.
+        k: number of clusters (``parametric`` only).
+        alpha: CRP concentration (``nonparametric`` only).
+        learning_rate: step on the per-step log-likelihood gradient (model
+            and baseline).
+        prior_scale: standard deviation of a fresh cluster's reward weights.
+        max_iter: iteration budget (model and baseline).
+        features: feature set of the gridding, ``paper`` or ``rich``.
+        split_merge: nonparametric BCIRL proposes a split and a merge per
+            iteration (:class:`bcirl.estimators.NonparametricBCIRL`).
+        seed: seed of the fit's ``np.random.default_rng``.
+    """
+
+    method: str = "nonparametric"
+    k: int | None = None
+    alpha: float = 3.0
+    learning_rate: float | None = None
+    prior_scale: float | None = None
+    max_iter: int | None = None
+    features: str = "paper"
+    split_merge: bool = False
+    seed: int = 0
+
+    def validate(self) -> None:
+        """Raise ``ValueError`` naming the first impossible setting."""
+        validate_method(self.method, self.k)
+        if self.features not in FEATURE_SETS:
+            raise ValueError(
+                f"unknown feature set {self.features!r}; "
+                f"choose {' or '.join(FEATURE_SETS)}"
+            )
+        if not self.alpha > 0:
+            raise ValueError(f"alpha must be > 0, got {self.alpha}")
+        if self.learning_rate is not None and not self.learning_rate > 0:
+            raise ValueError(
+                f"learning_rate (--lr) must be > 0, got {self.learning_rate}"
+            )
+        if self.prior_scale is not None and not self.prior_scale > 0:
+            raise ValueError(
+                f"prior_scale (--prior-scale) must be > 0, got {self.prior_scale}"
+            )
+        if self.max_iter is not None and self.max_iter < 1:
+            raise ValueError(f"max_iter (--max-iter) must be >= 1, got {self.max_iter}")
+        if self.split_merge and self.method != "nonparametric":
+            raise ValueError("--split-merge needs --method nonparametric")
+
+    def gridding(self) -> dict[str, Any]:
+        """Keyword arguments of :func:`bcirl.driving.gridding.grid_dataset`."""
+        return {"feature_set": self.features}
+
+    def estimator_params(self) -> dict[str, Any]:
+        """The estimator arguments that are set (``alpha``/``k`` aside)."""
+        params: dict[str, Any] = {}
+        if self.learning_rate is not None:
+            params["learning_rate"] = self.learning_rate
+        if self.prior_scale is not None:
+            params["prior_scale"] = self.prior_scale
+        if self.max_iter is not None:
+            params["max_iter"] = self.max_iter
+        if self.split_merge:
+            params["split_merge"] = True
+        return params

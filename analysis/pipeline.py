@@ -1,0 +1,357 @@
+"""The fit pipeline: dataset -> grid -> fit -> outcome, and what the report draws.
+
+:func:`fit_dataset` is the one way the toolkit fits a dataset: ``bcirl fit``
+and every ``bcirl reproduce`` experiment call it with a
+:class:`analysis.config.FitConfig` (docs/ARCHITECTURE.md, "Data flow"). It
+grids the dataset (:func:`bcirl.driving.gridding.grid_dataset`), fits the
+requested method and the single-reward MaxEnt baseline
+(:func:`fit_gridded`), and computes at once what the report will draw
+(:func:`analysis.road_figure.road_figure`), so that a report never goes back
+to the dataset. :func:`save_fit` and :func:`write_fit` put the result into a
+run folder (:mod:`analysis.run_folder`).
+
+Axis conventions: ``N`` demonstrations, ``m`` clusters, ``K`` features.
+"""
+
+from __future__ import annotations
+
+import inspect
+import logging
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+import pandas as pd
+
+from analysis.config import FitConfig, validate_method
+from analysis.outcome import EstimatorResult, FitOutcome, History
+from analysis.road_figure import RoadFigure, road_figure
+from analysis.run_folder import dataset_reference, save_run, write_run
+from bcirl import __version__
+from bcirl.driving.gridding import GriddedDataset, grid_dataset
+from bcirl.estimators import MaxEntIRL, NonparametricBCIRL, ParametricBCIRL
+from bcirl.mdp import Demonstrations, MDPBatch
+from bcirl.softvi import evaluate_pairs
+
+log = logging.getLogger(__name__)
+
+#: parameters of the requested method that the MaxEnt baseline shares.
+BASELINE_SHARED_PARAMS = ("learning_rate", "max_iter")
+
+_DEFAULTS = FitConfig()
+_ESTIMATORS = {
+    "nonparametric": NonparametricBCIRL,
+    "parametric": ParametricBCIRL,
+    "maxent": MaxEntIRL,
+}
+
+
+class GriddedLike(Protocol):
+    """What :func:`fit_gridded` needs of a gridded dataset (duck-typed).
+
+    :class:`bcirl.driving.gridding.GriddedDataset` is one; tests use small stand-ins.
+    """
+
+    batch: MDPBatch
+    demos: Demonstrations
+    episode_ids: tuple[str, ...]
+    styles: tuple[str | None, ...]
+    feature_names: tuple[str, ...]
+    feature_set: str
+
+
+def build_estimator(method: str, params: dict[str, Any]) -> Any:
+    """Construct the estimator of ``method``: the toolkit's one place that does.
+
+    Args:
+        method: ``nonparametric``, ``parametric`` or ``maxent``.
+        params: its constructor arguments.
+
+    Raises:
+        ValueError: a parameter the estimator does not take.
+    """
+    cls = _ESTIMATORS[method]
+    allowed = set(inspect.signature(cls.__init__).parameters) - {"self"}
+    unknown = sorted(set(params) - allowed)
+    if unknown:
+        raise ValueError(
+            f"unknown parameter(s) {', '.join(unknown)} for method {method!r}; "
+            f"known: {', '.join(sorted(allowed))}"
+        )
+    return cls(**params)
+
+
+def _json_value(x: Any) -> Any:
+    if isinstance(x, np.integer):
+        return int(x)
+    if isinstance(x, np.floating):
+        return float(x)
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    return x
+
+
+def _resolved_params(estimator: Any) -> dict[str, Any]:
+    names = set(inspect.signature(type(estimator).__init__).parameters) - {"self"}
+    return {name: _json_value(getattr(estimator, name)) for name in sorted(names)}
+
+
+def _result(method: str, estimator: Any) -> EstimatorResult:
+    return EstimatorResult(
+        method=method,
+        reward_weights=np.asarray(estimator.reward_weights_, dtype=np.float64),
+        cluster_weights=np.asarray(estimator.cluster_weights_, dtype=np.float64),
+        responsibilities=np.asarray(estimator.responsibilities_, dtype=np.float64),
+        labels=np.asarray(estimator.labels_, dtype=np.int64),
+        demo_loglik=np.asarray(estimator.demo_loglik_, dtype=np.float64),
+        history=History.from_stats(list(estimator.history_)),
+        params=_resolved_params(estimator),
+    )
+
+
+def _check_gridded(gridded: GriddedLike) -> None:
+    fields = ("batch", "demos", "episode_ids", "styles", "feature_names", "feature_set")
+    for name in fields:
+        if not hasattr(gridded, name):
+            raise ValueError(f"gridded dataset lacks the field {name!r}")
+    n = gridded.demos.n_demos
+    if n == 0:
+        raise ValueError("the dataset has no demonstrations to fit")
+    if len(gridded.episode_ids) != n or len(gridded.styles) != n:
+        raise ValueError("one episode id and one style per demonstration are needed")
+    if len(set(gridded.episode_ids)) != n:
+        raise ValueError("episode ids must be unique")
+    if len(gridded.feature_names) != gridded.batch.n_features:
+        raise ValueError("one feature name per feature is needed")
+
+
+def _warm_up(batch: MDPBatch, demos: Demonstrations) -> None:
+    """Compile/load the kernels once so no fit's first iteration pays for it."""
+    zero = np.zeros((1, batch.n_features))
+    one = np.zeros(1, dtype=np.int64)
+    evaluate_pairs(batch, zero, one, one, demos=demos, want_features=True)
+
+
+def _style(style: Any) -> str | None:
+    """A style label, ``None`` for unknown (``None``, NaN, pandas NA, ``""``)."""
+    if style is None or style is pd.NA or style == "":
+        return None
+    if isinstance(style, float) and math.isnan(style):
+        return None
+    return str(style)
+
+
+def fit_gridded(
+    gridded: GriddedLike,
+    method: str,
+    *,
+    alpha: float = _DEFAULTS.alpha,
+    k: int | None = _DEFAULTS.k,
+    seed: int = _DEFAULTS.seed,
+    **estimator_params: Any,
+) -> FitOutcome:
+    """Fit ``method`` and the single-reward MaxEnt baseline to a gridded dataset.
+
+    The requested estimator gets ``np.random.default_rng(seed)``; the
+    baseline is deterministic (zeros start) and shares ``learning_rate`` and
+    ``max_iter`` with it (:data:`BASELINE_SHARED_PARAMS`). The kernels are
+    warmed up once beforehand, so that seconds per iteration do not include
+    compilation.
+
+    Args:
+        gridded: anything with ``batch``, ``demos``, ``episode_ids``,
+            ``styles``, ``feature_names``, ``feature_set``.
+        method: ``nonparametric``, ``parametric`` or ``maxent``.
+        alpha: CRP concentration (``nonparametric`` only).
+        k: number of clusters (``parametric`` only; required there).
+        seed: seed of the fit's random generator.
+        **estimator_params: further constructor arguments of the estimator
+            (e.g. ``learning_rate``, ``max_iter``, ``tol``).
+
+    Returns:
+        The :class:`analysis.outcome.FitOutcome`.
+
+    Raises:
+        ValueError: unknown method or parameter, bad ``k``, no demonstrations,
+            inconsistent gridded data.
+    """
+    validate_method(method, k)
+    _check_gridded(gridded)
+    params = dict(estimator_params)
+    if method == "nonparametric":
+        params["alpha"] = float(alpha)
+    elif method == "parametric":
+        params["n_clusters"] = int(k)  # type: ignore[arg-type]
+    estimator = build_estimator(method, params)
+    base_params = {p: params[p] for p in BASELINE_SHARED_PARAMS if p in params}
+    baseline_est = (
+        build_estimator("maxent", base_params) if method != "maxent" else None
+    )
+    batch, demos = gridded.batch, gridded.demos
+    _warm_up(batch, demos)
+    rng = np.random.default_rng(seed)
+    log.info("fitting %s to %d demonstrations", method, demos.n_demos)
+    estimator.fit(batch, demos, rng=rng)
+    model = _result(method, estimator)
+    if baseline_est is None:
+        baseline = model
+    else:
+        log.info("fitting the MaxEnt baseline")
+        baseline_est.fit(batch, demos, rng=np.random.default_rng(seed))
+        baseline = _result("maxent", baseline_est)
+    return FitOutcome(
+        method=method,
+        model=model,
+        baseline=baseline,
+        episode_ids=tuple(str(e) for e in gridded.episode_ids),
+        styles=tuple(_style(s) for s in gridded.styles),
+        feature_names=tuple(str(f) for f in gridded.feature_names),
+        feature_set=str(gridded.feature_set),
+        seed=int(seed),
+    )
+
+
+def gridding_result(gridded: Any) -> dict[str, Any]:
+    """What the gridding produced, for a run's config: counts and the grid.
+
+    Returns:
+        ``{"n_demos", "exact_step_share", "n_inexact_steps", "n_steps",
+        "grid"}`` (the keys the gridded dataset has).
+    """
+    out: dict[str, Any] = {"n_demos": int(gridded.demos.n_demos)}
+    for name in ("exact_step_share", "n_inexact_steps", "n_steps"):
+        value = getattr(gridded, name, None)
+        if value is not None:
+            out[name] = float(value) if name == "exact_step_share" else int(value)
+    grid = getattr(gridded, "grid", None)
+    if grid is not None and hasattr(grid, "to_dict"):
+        out["grid"] = grid.to_dict()
+    return out
+
+
+@dataclass(frozen=True)
+class DatasetFit:
+    """A dataset gridded and fitted by :func:`fit_dataset`.
+
+    Attributes:
+        config: the fit's configuration.
+        gridded: the gridded dataset (``N`` demonstrations).
+        outcome: the model and its MaxEnt baseline.
+        road: what the report's road figure draws.
+    """
+
+    config: FitConfig
+    gridded: GriddedDataset
+    outcome: FitOutcome
+    road: RoadFigure | None
+
+    def run_config(
+        self,
+        run_dir: str | os.PathLike,
+        dataset: str | os.PathLike | None,
+        **extra: Any,
+    ) -> dict[str, Any]:
+        """The standard ``config.json`` of the run folder ``run_dir``.
+
+        Args:
+            run_dir: where the run folder is (or will be): the dataset's
+                path is recorded relative to it.
+            dataset: the dataset folder that was gridded (``None``: none).
+            **extra: further JSON-serialisable entries (command, ...).
+        """
+        outcome = self.outcome
+        return {
+            "dataset": dataset_reference(dataset, run_dir),
+            "gridding": self.config.gridding(),
+            "gridding_result": gridding_result(self.gridded),
+            "toolkit_version": __version__,
+            "seed": outcome.seed,
+            "method": outcome.method,
+            "estimator_params": outcome.model.params,
+            "baseline_params": outcome.baseline.params,
+            **{k: _json_value(v) for k, v in extra.items()},
+        }
+
+
+def fit_dataset(dataset: Any, config: FitConfig) -> DatasetFit:
+    """Grid ``dataset``, fit it as ``config`` says, and compute the road figure.
+
+    Args:
+        dataset: a :class:`bcirl.driving.dataset.Dataset` (or anything with
+            the DataFrames ``trajectories`` and ``episodes``).
+        config: the fit (validated first).
+
+    Returns:
+        The :class:`DatasetFit`.
+
+    Raises:
+        ValueError: bad configuration or data.
+    """
+    config.validate()
+    gridded = grid_dataset(dataset, **config.gridding())
+    log.info(
+        "gridded %d demonstrations: %.1f%% of the steps exact",
+        gridded.n_demos,
+        100 * gridded.exact_step_share,
+    )
+    outcome = fit_gridded(
+        gridded,
+        config.method,
+        alpha=config.alpha,
+        k=config.k,
+        seed=config.seed,
+        **config.estimator_params(),
+    )
+    road = road_figure(outcome, gridded, seed=outcome.seed)
+    return DatasetFit(config=config, gridded=gridded, outcome=outcome, road=road)
+
+
+def save_fit(
+    run_dir: str | os.PathLike,
+    fit: DatasetFit,
+    dataset: str | os.PathLike | None = None,
+    **extra: Any,
+) -> Path:
+    """Write ``fit`` as a new run folder, atomically.
+
+    Args:
+        run_dir: the run folder to create (absent or empty).
+        fit: the fit.
+        dataset: the dataset folder it was gridded from.
+        **extra: further entries of ``config.json``.
+
+    Raises:
+        ValueError: ``run_dir`` holds something; ``extra`` is not JSON.
+    """
+    config = fit.run_config(run_dir, dataset, **extra)
+    return save_run(run_dir, fit.outcome, config, fit.road)
+
+
+def write_fit(
+    folder: str | os.PathLike,
+    fit: DatasetFit,
+    dataset: str | os.PathLike | None = None,
+    **extra: Any,
+) -> Path:
+    """Write ``fit``'s run files into ``folder``, a folder being built.
+
+    Use it inside :func:`bcirl.driving.atomic.atomic_folder` when the run
+    folder holds more (an experiment's dataset); give ``dataset`` as a path
+    in the same folder tree, so that the relative path stays right after the
+    rename.
+
+    Args:
+        folder: the (temporary) run folder; it exists.
+        fit: the fit.
+        dataset: the dataset folder it was gridded from.
+        **extra: further entries of ``config.json``.
+
+    Raises:
+        ValueError: ``extra`` is not JSON.
+        FileExistsError: a run file exists already in ``folder``.
+    """
+    config = fit.run_config(folder, dataset, **extra)
+    return write_run(folder, fit.outcome, config, fit.road)

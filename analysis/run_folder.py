@@ -1,0 +1,375 @@
+"""The run folder: one fit on disk, written whole or not at all, and read back.
+
+Layout (docs/ARCHITECTURE.md, "Run folder"):
+
+* ``fit.json``: human-readable: method, feature names, episode ids and styles,
+  and for the model and the baseline each cluster's prior and reward weights
+  by feature name plus the iteration history (clusters, log-likelihood,
+  gradient norm, seconds, cluster sizes).
+* ``fit.npz``: the arrays (``model_*`` and ``baseline_*``: reward weights
+  ``[m, K]``, cluster weights ``[m]``, responsibilities ``[N, m]``, labels
+  ``[N]``, per-demonstration log-likelihoods ``[N, m]``, history columns
+  ``[I]``) and, for a gridded driving dataset, what the road figure draws
+  (``road_*``: the grid's shape, then per panel its title, path ``[T + 1, 2]``
+  and traffic ``[T', n_lanes, n_cells]``; :mod:`analysis.road_figure`).
+* ``config.json``: the resolved configuration
+  (:meth:`analysis.pipeline.DatasetFit.run_config` builds the standard one).
+  Keys read back: ``dataset`` (the dataset folder's path *relative to the
+  run folder*, absolute only where no relative path exists, or ``None``),
+  ``gridding`` (keyword arguments of
+  :func:`bcirl.driving.gridding.grid_dataset`) and ``gridding_result``
+  (exact-step share, counts and the grid geometry ``grid``), so that new data
+  can be gridded the same way (:func:`analysis.classify.grid_like_run`);
+  ``seed``.
+
+Axis conventions: ``N`` demonstrations, ``m`` clusters, ``K`` features, ``I``
+iterations.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from analysis.outcome import EstimatorResult, FitOutcome, History
+from analysis.road_figure import RoadFigure, RoadPanel
+from bcirl.driving.atomic import atomic_folder, write_atomic
+
+log = logging.getLogger(__name__)
+
+#: version of the run-folder layout; :func:`load_run` refuses any other.
+RUN_SCHEMA_VERSION = "1"
+
+_FILES = ("fit.json", "fit.npz", "config.json")
+
+
+@dataclass(frozen=True)
+class Run:
+    """A run folder read back by :func:`load_run`.
+
+    Attributes:
+        path: the run folder.
+        outcome: the fit.
+        config: the resolved configuration saved with it.
+        road: what the road figure draws, ``None`` where the run has none.
+    """
+
+    path: Path
+    outcome: FitOutcome
+    config: dict[str, Any]
+    road: RoadFigure | None = None
+
+
+def dataset_reference(
+    dataset: str | os.PathLike | None, run_dir: str | os.PathLike
+) -> str | None:
+    """How a run folder's ``config.json`` names its dataset folder.
+
+    Args:
+        dataset: the dataset folder (``None``: none).
+        run_dir: where the run folder is (or will be).
+
+    Returns:
+        The path relative to ``run_dir`` (so that a run moved together with
+        its dataset still finds it), absolute where no relative path exists
+        (another drive); ``None`` for no dataset.
+    """
+    if dataset is None:
+        return None
+    target = Path(dataset).resolve()
+    try:
+        return os.path.relpath(target, Path(run_dir).resolve())
+    except ValueError:  # no relative path between them (another drive)
+        return str(target)
+
+
+def check_run_dir_free(run_dir: str | os.PathLike) -> Path:
+    """Raise ``ValueError`` if ``run_dir`` already holds something.
+
+    An absent path or an empty folder is free.
+
+    Returns:
+        ``run_dir`` as a :class:`~pathlib.Path`.
+    """
+    path = Path(run_dir)
+    if path.exists() and (not path.is_dir() or any(path.iterdir())):
+        raise ValueError(f"output {path} already exists; refusing to overwrite it")
+    return path
+
+
+def _json_float(x: float) -> float | None:
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def _history_records(hist: History) -> list[dict[str, Any]]:
+    """One JSON-ready dict per iteration."""
+    return [
+        {
+            "iteration": int(hist.iteration[i]),
+            "n_clusters": int(hist.n_clusters[i]),
+            "loglik": _json_float(hist.loglik[i]),
+            "grad_norm": _json_float(hist.grad_norm[i]),
+            "seconds": float(hist.seconds[i]),
+            "feature_error": _json_float(hist.feature_error[i]),
+            "cluster_sizes": list(hist.cluster_sizes[i]),
+        }
+        for i in range(hist.n_iterations)
+    ]
+
+
+def _estimator_json(res: EstimatorResult, feature_names: tuple[str, ...]) -> dict:
+    sizes = np.bincount(res.labels, minlength=res.n_clusters)
+    return {
+        "method": res.method,
+        "n_clusters": res.n_clusters,
+        "params": res.params,
+        "cluster_prior": [float(w) for w in res.cluster_weights],
+        "clusters": [
+            {
+                "cluster": j,
+                "prior": float(res.cluster_weights[j]),
+                "map_size": int(sizes[j]),
+                "reward_weights": dict(
+                    zip(feature_names, map(float, res.reward_weights[j]), strict=True)
+                ),
+            }
+            for j in range(res.n_clusters)
+        ],
+        "sec_per_iter": _json_float(res.sec_per_iter),
+        "history": _history_records(res.history),
+    }
+
+
+def _estimator_arrays(prefix: str, res: EstimatorResult) -> dict[str, np.ndarray]:
+    hist = res.history
+    width = max((len(s) for s in hist.cluster_sizes), default=0)
+    sizes = np.full((hist.n_iterations, width), np.nan)
+    for i, row in enumerate(hist.cluster_sizes):
+        sizes[i, : len(row)] = row
+    return {
+        f"{prefix}_reward_weights": res.reward_weights,
+        f"{prefix}_cluster_weights": res.cluster_weights,
+        f"{prefix}_responsibilities": res.responsibilities,
+        f"{prefix}_labels": res.labels,
+        f"{prefix}_demo_loglik": res.demo_loglik,
+        f"{prefix}_history_iteration": hist.iteration,
+        f"{prefix}_history_n_clusters": hist.n_clusters,
+        f"{prefix}_history_loglik": hist.loglik,
+        f"{prefix}_history_grad_norm": hist.grad_norm,
+        f"{prefix}_history_seconds": hist.seconds,
+        f"{prefix}_history_cluster_sizes": sizes,
+        f"{prefix}_history_feature_error": hist.feature_error,
+    }
+
+
+def _road_arrays(road: RoadFigure) -> dict[str, np.ndarray]:
+    arrays = {
+        "road_shape": np.array([road.n_lanes, road.n_cells], dtype=np.int64),
+        "road_titles": np.array([p.title for p in road.panels], dtype=np.str_),
+    }
+    for i, panel in enumerate(road.panels):
+        arrays[f"road_cells_{i}"] = np.asarray(panel.cells, dtype=np.int64)
+        if panel.traffic is not None:
+            arrays[f"road_traffic_{i}"] = np.asarray(panel.traffic, dtype=bool)
+    return arrays
+
+
+def _save_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
+    # a file object: np.savez would append ".npz" to the temporary file's name
+    with open(path, "wb") as fh:
+        np.savez(fh, **arrays)
+
+
+def write_run(
+    folder: str | os.PathLike,
+    outcome: FitOutcome,
+    config: dict,
+    road: RoadFigure | None = None,
+) -> Path:
+    """Write the run files into an existing folder (none of them may exist).
+
+    For building a run folder inside a larger folder that is itself written
+    atomically (an experiment's results); :func:`save_run` makes a new one.
+
+    Args:
+        folder: the run folder (it exists).
+        outcome: the fit.
+        config: the resolved configuration (JSON-serialisable).
+        road: what the road figure draws, if the data has a road grid.
+
+    Returns:
+        ``folder``.
+
+    Raises:
+        ValueError: ``config`` is not JSON-serialisable.
+        FileExistsError: a run file exists already.
+    """
+    path = Path(folder)
+    config = {"run_schema_version": RUN_SCHEMA_VERSION, **config}
+    try:
+        config_text = json.dumps(config, indent=2, sort_keys=True, allow_nan=False)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"config is not JSON-serialisable: {exc}") from exc
+    fit = {
+        "schema_version": RUN_SCHEMA_VERSION,
+        "method": outcome.method,
+        "seed": outcome.seed,
+        "n_demos": outcome.n_demos,
+        "feature_set": outcome.feature_set,
+        "feature_names": list(outcome.feature_names),
+        "episode_ids": list(outcome.episode_ids),
+        "styles": list(outcome.styles),
+        "model": _estimator_json(outcome.model, outcome.feature_names),
+        "baseline": _estimator_json(outcome.baseline, outcome.feature_names),
+    }
+    arrays = _estimator_arrays("model", outcome.model)
+    arrays.update(_estimator_arrays("baseline", outcome.baseline))
+    if road is not None:
+        arrays.update(_road_arrays(road))
+    fit_text = json.dumps(fit, indent=2, allow_nan=False) + "\n"
+    write_atomic(path / "config.json", config_text + "\n", overwrite=False)
+    write_atomic(path / "fit.json", fit_text, overwrite=False)
+    write_atomic(path / "fit.npz", lambda tmp: _save_npz(tmp, arrays), overwrite=False)
+    return path
+
+
+def save_run(
+    run_dir: str | os.PathLike,
+    outcome: FitOutcome,
+    config: dict,
+    road: RoadFigure | None = None,
+) -> Path:
+    """Write a new run folder atomically (:func:`bcirl.driving.atomic.atomic_folder`).
+
+    Args:
+        run_dir: the folder to create; it must not exist (or be empty).
+        outcome: the fit.
+        config: the resolved configuration (JSON-serialisable); should hold
+            ``dataset`` and ``gridding`` so that new data can be gridded alike.
+        road: what the road figure draws, if the data has a road grid.
+
+    Returns:
+        The run folder.
+
+    Raises:
+        ValueError: ``run_dir`` already holds something; ``config`` is not
+            JSON-serialisable.
+    """
+    path = check_run_dir_free(run_dir)
+    with atomic_folder(path) as tmp:
+        write_run(tmp, outcome, config, road)
+    log.info("wrote run %s", path)
+    return path
+
+
+def _estimator_from(prefix: str, meta: dict, arrays: Any) -> EstimatorResult:
+    sizes = arrays[f"{prefix}_history_cluster_sizes"]
+    hist = History(
+        iteration=arrays[f"{prefix}_history_iteration"].astype(np.int64),
+        n_clusters=arrays[f"{prefix}_history_n_clusters"].astype(np.int64),
+        loglik=arrays[f"{prefix}_history_loglik"].astype(np.float64),
+        grad_norm=arrays[f"{prefix}_history_grad_norm"].astype(np.float64),
+        seconds=arrays[f"{prefix}_history_seconds"].astype(np.float64),
+        cluster_sizes=tuple(
+            tuple(float(x) for x in row if not np.isnan(x)) for row in sizes
+        ),
+        feature_error=arrays.get(f"{prefix}_history_feature_error"),
+    )
+    return EstimatorResult(
+        method=str(meta["method"]),
+        reward_weights=arrays[f"{prefix}_reward_weights"],
+        cluster_weights=arrays[f"{prefix}_cluster_weights"],
+        responsibilities=arrays[f"{prefix}_responsibilities"],
+        labels=arrays[f"{prefix}_labels"].astype(np.int64),
+        demo_loglik=arrays[f"{prefix}_demo_loglik"],
+        history=hist,
+        params=dict(meta.get("params", {})),
+    )
+
+
+def _road_from(arrays: dict[str, np.ndarray]) -> RoadFigure | None:
+    if "road_shape" not in arrays:
+        return None
+    n_lanes, n_cells = (int(v) for v in arrays["road_shape"])
+    panels = tuple(
+        RoadPanel(
+            str(title),
+            arrays[f"road_cells_{i}"],
+            arrays.get(f"road_traffic_{i}"),
+        )
+        for i, title in enumerate(arrays["road_titles"])
+    )
+    return RoadFigure(n_lanes, n_cells, panels)
+
+
+def load_run(run_dir: str | os.PathLike) -> Run:
+    """Read a run folder written by :func:`save_run`.
+
+    Raises:
+        ValueError: missing folder or file, unreadable or inconsistent
+            contents, or another :data:`RUN_SCHEMA_VERSION`.
+    """
+    path = Path(run_dir)
+    if not path.is_dir():
+        raise ValueError(f"run folder {path} does not exist")
+    missing = [name for name in _FILES if not (path / name).is_file()]
+    if missing:
+        raise ValueError(f"{path} is not a run folder: missing {', '.join(missing)}")
+    try:
+        fit = json.loads((path / "fit.json").read_text())
+        config = json.loads((path / "config.json").read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"run folder {path}: unreadable JSON ({exc})") from exc
+    if not isinstance(fit, dict) or not isinstance(config, dict):
+        raise ValueError(f"run folder {path}: fit.json/config.json must hold objects")
+    version = fit.get("schema_version")
+    if version != RUN_SCHEMA_VERSION:
+        raise ValueError(
+            f"run folder {path} has schema version {version!r}; this toolkit reads "
+            f"version {RUN_SCHEMA_VERSION!r} (re-run bcirl fit)"
+        )
+    try:
+        with np.load(path / "fit.npz", allow_pickle=False) as npz:
+            arrays = {name: npz[name] for name in npz.files}
+        model = _estimator_from("model", fit["model"], arrays)
+        baseline = _estimator_from("baseline", fit["baseline"], arrays)
+        outcome = FitOutcome(
+            method=str(fit["method"]),
+            model=model,
+            baseline=baseline,
+            episode_ids=tuple(str(e) for e in fit["episode_ids"]),
+            styles=tuple(None if s is None else str(s) for s in fit["styles"]),
+            feature_names=tuple(str(f) for f in fit["feature_names"]),
+            feature_set=str(fit["feature_set"]),
+            seed=int(fit["seed"]),
+        )
+        road = _road_from(arrays)
+    except (OSError, KeyError, TypeError, ValueError) as exc:
+        raise ValueError(f"run folder {path}: corrupt fit files ({exc!r})") from exc
+    _check_consistent(path, outcome)
+    return Run(path=path, outcome=outcome, config=config, road=road)
+
+
+def _check_consistent(path: Path, outcome: FitOutcome) -> None:
+    n, n_feat = outcome.n_demos, len(outcome.feature_names)
+    for res in (outcome.model, outcome.baseline):
+        m = res.n_clusters
+        ok = (
+            res.reward_weights.shape == (m, n_feat)
+            and res.cluster_weights.shape == (m,)
+            and res.responsibilities.shape == (n, m)
+            and res.labels.shape == (n,)
+            and res.demo_loglik.shape == (n, m)
+            and len(outcome.styles) == n
+            and (n == 0 or (res.labels.min() >= 0 and res.labels.max() < m))
+        )
+        if not ok:
+            raise ValueError(f"run folder {path}: array shapes disagree with fit.json")

@@ -1,0 +1,211 @@
+"""The report's tables and summary of a fit (pandas), derived from its outcome.
+
+:func:`summarize` gives ``summary.json``: the keys of
+docs/ARCHITECTURE.md ("Report", :data:`SUMMARY_KEYS`) and a few more
+(method, feature set, styles, cluster sizes, ratios). The other functions
+give one table each; :mod:`analysis.report` writes them. Without
+ground-truth styles the scores are ``None``.
+
+Axis conventions: one table row per demonstration (``N``), per cluster
+(``m``), per feature (``K``) or per estimator role, as each function says.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from analysis.metrics import (
+    MAIN_CLUSTER_SHARE,
+    cluster_scores,
+    confusion_table,
+    iterations_to_true_k,
+    main_cluster_count,
+)
+from analysis.outcome import FitOutcome
+
+#: keys ``summary.json`` always carries (docs/ARCHITECTURE.md, "Report")
+SUMMARY_KEYS = (
+    "n_demos",
+    "n_clusters",
+    "main_clusters",
+    "purity",
+    "ari",
+    "nmi",
+    "mean_loglik_bcirl",
+    "mean_loglik_maxent",
+    "sec_per_iter_bcirl",
+    "sec_per_iter_maxent",
+    "iterations",
+    "iterations_to_true_k",
+)
+
+#: further summary keys shown in report.md's summary table (where present)
+SUMMARY_EXTRA_KEYS = (
+    "loglik_gap",
+    "likelihood_bcirl",
+    "likelihood_maxent",
+    "sec_per_iter_ratio",
+    "exact_step_share",
+)
+
+
+def _json_num(x: Any) -> Any:
+    if x is None:
+        return None
+    if isinstance(x, np.integer | int) and not isinstance(x, bool):
+        return int(x)
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def cluster_assignments(outcome: FitOutcome) -> pd.DataFrame:
+    """``clusters.csv``: episode_id, style, MAP cluster, its posterior."""
+    model = outcome.model
+    n = outcome.n_demos
+    return pd.DataFrame(
+        {
+            "episode_id": list(outcome.episode_ids),
+            "style": [s if s is not None else "" for s in outcome.styles],
+            "cluster": model.labels,
+            "posterior": model.responsibilities[np.arange(n), model.labels],
+        }
+    )
+
+
+def cluster_table(outcome: FitOutcome) -> pd.DataFrame:
+    """Cluster sizes, prior and (where styles are known) style composition."""
+    model = outcome.model
+    clusters = np.arange(model.n_clusters)
+    sizes = np.bincount(model.labels, minlength=model.n_clusters)
+    table = pd.DataFrame(
+        {"size": sizes, "prior": model.cluster_weights},
+        index=pd.Index(clusters, name="cluster"),
+    )
+    known = np.array([s is not None for s in outcome.styles], dtype=bool)
+    if known.any():
+        styles = np.array([s for s in outcome.styles if s is not None])
+        conf = confusion_table(styles, model.labels[known])
+        conf = conf.reindex(clusters, fill_value=0)
+        conf.columns = [f"style={c}" for c in conf.columns]
+        table = table.join(conf)
+        if not known.all():
+            table["style=unknown"] = np.bincount(
+                model.labels[~known], minlength=model.n_clusters
+            )
+    return table
+
+
+def demo_loglik_table(outcome: FitOutcome) -> pd.DataFrame:
+    """Per-demonstration log-likelihood under BCIRL (MAP cluster) and MaxEnt."""
+    table = cluster_assignments(outcome)
+    table["loglik_bcirl"] = outcome.model.map_loglik
+    table["loglik_maxent"] = outcome.baseline.map_loglik
+    table["loglik_gap"] = table["loglik_bcirl"] - table["loglik_maxent"]
+    return table
+
+
+def timing_table(outcome: FitOutcome, window: int = 25) -> pd.DataFrame:
+    """Iterations and seconds per iteration of the model and the baseline.
+
+    Besides the mean and median, the means over the first and the last
+    ``window`` iterations (the paper reports both for BCIRL).
+    """
+    rows = []
+    for role, res in (("model", outcome.model), ("baseline", outcome.baseline)):
+        sec = res.history.seconds
+
+        def mean(x: np.ndarray) -> float:
+            return float(x.mean()) if x.size else math.nan
+
+        rows.append(
+            {
+                "role": role,
+                "method": res.method,
+                "iterations": res.history.n_iterations,
+                "sec_per_iter_mean": mean(sec),
+                "sec_per_iter_median": float(np.median(sec)) if sec.size else math.nan,
+                f"sec_per_iter_first_{window}": mean(sec[:window]),
+                f"sec_per_iter_last_{window}": mean(sec[-window:]),
+                "seconds_total": float(sec.sum()),
+            }
+        )
+    return pd.DataFrame(rows).set_index("role")
+
+
+def reward_table(outcome: FitOutcome) -> pd.DataFrame:
+    """Reward weights by feature name: one column per cluster, then MaxEnt."""
+    table = pd.DataFrame(
+        outcome.model.reward_weights.T,
+        index=pd.Index(outcome.feature_names, name="feature"),
+        columns=[f"cluster {j}" for j in range(outcome.model.n_clusters)],
+    )
+    if outcome.method != "maxent":
+        table["MaxEnt"] = outcome.baseline.reward_weights[0]
+    return table
+
+
+def summarize(
+    outcome: FitOutcome, config: Mapping[str, Any] | None = None
+) -> dict[str, Any]:
+    """The summary of a fit: the keys of :data:`SUMMARY_KEYS` and more.
+
+    Args:
+        outcome: the fit.
+        config: the run's config; its ``gridding_result`` adds
+            ``exact_step_share`` and ``n_inexact_steps`` where recorded.
+    """
+    model, base = outcome.model, outcome.baseline
+    n = outcome.n_demos
+    known = [i for i, s in enumerate(outcome.styles) if s is not None]
+    true_styles = sorted({outcome.styles[i] for i in known})  # type: ignore[type-var]
+    if known:
+        truth = [outcome.styles[i] for i in known]
+        scores = cluster_scores(truth, model.labels[known])
+        true_k: int | None = len(true_styles)
+        per_iter = model.history.main_clusters(n, MAIN_CLUSTER_SHARE)
+        to_true_k = iterations_to_true_k(per_iter.tolist(), true_k)
+    else:
+        scores = {"purity": None, "ari": None, "nmi": None}
+        true_k, to_true_k = None, None
+    ll_model = float(model.map_loglik.mean())
+    ll_base = float(base.map_loglik.mean())
+    sec_model, sec_base = model.sec_per_iter, base.sec_per_iter
+    summary: dict[str, Any] = {
+        "n_demos": n,
+        "n_clusters": model.n_clusters,
+        "main_clusters": main_cluster_count(model.labels, MAIN_CLUSTER_SHARE),
+        "purity": _json_num(scores["purity"]),
+        "ari": _json_num(scores["ari"]),
+        "nmi": _json_num(scores["nmi"]),
+        "mean_loglik_bcirl": _json_num(ll_model),
+        "mean_loglik_maxent": _json_num(ll_base),
+        "sec_per_iter_bcirl": _json_num(sec_model),
+        "sec_per_iter_maxent": _json_num(sec_base),
+        "iterations": model.history.n_iterations,
+        "iterations_to_true_k": to_true_k,
+        # further context
+        "method": outcome.method,
+        "feature_set": outcome.feature_set,
+        "n_features": len(outcome.feature_names),
+        "seed": outcome.seed,
+        "styles": true_styles,
+        "n_styles": true_k,
+        "n_labelled_demos": len(known),
+        "cluster_sizes": np.bincount(model.labels, minlength=model.n_clusters).tolist(),
+        "loglik_gap": _json_num(ll_model - ll_base),
+        # the paper's way of quoting them: exp(mean log-likelihood) per demo
+        "likelihood_bcirl": _json_num(math.exp(ll_model)),
+        "likelihood_maxent": _json_num(math.exp(ll_base)),
+        "sec_per_iter_ratio": _json_num(sec_model / sec_base if sec_base else math.nan),
+        "iterations_maxent": base.history.n_iterations,
+    }
+    grid_res = (config or {}).get("gridding_result") or {}
+    for key in ("exact_step_share", "n_inexact_steps"):
+        if key in grid_res:
+            summary[key] = grid_res[key]
+    return summary

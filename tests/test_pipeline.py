@@ -1,0 +1,187 @@
+"""analysis.pipeline: fit_gridded on the toy two-style road; fit_dataset end to end."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from analysis.config import FitConfig
+from analysis.outcome import FitOutcome
+from analysis.pipeline import (
+    DatasetFit,
+    build_estimator,
+    fit_dataset,
+    fit_gridded,
+    save_fit,
+)
+from analysis.road_figure import road_figure
+from analysis.run_folder import load_run
+from bcirl.driving.dataset import make_manifest, write_dataset
+from bcirl.estimators import MaxEntIRL, NonparametricBCIRL
+from demo_gen.scripted import (
+    ScriptedConfig,
+    episodes_to_tables,
+    generate_demonstrations,
+)
+
+
+def test_nonparametric_finds_the_two_planted_styles(toy) -> None:
+    out = fit_gridded(toy, "nonparametric", seed=3, max_iter=40, learning_rate=1.0)
+    assert isinstance(out, FitOutcome)
+    labels = out.model.labels
+    styles = np.array(toy.styles)
+    # each style sits in one cluster of its own
+    for style in ("left", "right"):
+        assert len(set(labels[styles == style])) == 1
+    assert labels[styles == "left"][0] != labels[styles == "right"][0]
+    # the left cluster's reward prefers steering left, the right one right
+    w_left = out.model.reward_weights[labels[styles == "left"][0]]
+    w_right = out.model.reward_weights[labels[styles == "right"][0]]
+    assert w_left[0] > w_left[2] and w_right[2] > w_right[0]
+    # the baseline is one reward, and it explains the data worse than the clusters
+    assert out.baseline.method == "maxent" and out.baseline.n_clusters == 1
+    assert out.model.map_loglik.mean() > out.baseline.map_loglik.mean() + 1.0
+    np.testing.assert_allclose(out.model.responsibilities.sum(axis=1), 1.0)
+    assert out.model.history.n_iterations >= 10
+    assert np.all(out.model.history.seconds > 0)
+    assert out.baseline.params["max_iter"] == 40
+    assert out.model.params["alpha"] == 3.0
+
+
+def test_same_seed_same_fit_other_seed_other_draws(toy) -> None:
+    a = fit_gridded(toy, "nonparametric", seed=5, max_iter=12)
+    b = fit_gridded(toy, "nonparametric", seed=5, max_iter=12)
+    c = fit_gridded(toy, "parametric", k=2, seed=5, max_iter=12)
+    d = fit_gridded(toy, "parametric", k=2, seed=6, max_iter=12)
+    np.testing.assert_array_equal(a.model.reward_weights, b.model.reward_weights)
+    np.testing.assert_array_equal(a.model.labels, b.model.labels)
+    assert c.model.n_clusters == 2
+    assert not np.allclose(c.model.reward_weights, d.model.reward_weights)
+    np.testing.assert_array_equal(c.baseline.reward_weights, d.baseline.reward_weights)
+
+
+def test_maxent_method_is_its_own_baseline(toy) -> None:
+    out = fit_gridded(toy, "maxent", max_iter=15)
+    assert out.model is out.baseline
+    assert out.model.n_clusters == 1
+    assert np.all(out.model.labels == 0)
+
+
+@pytest.mark.parametrize(
+    ("method", "kwargs", "message"),
+    [
+        ("kmeans", {}, "unknown method"),
+        ("parametric", {}, "needs the number of clusters"),
+        ("parametric", {"k": 0}, "positive integer"),
+        ("nonparametric", {"k": 2}, "k applies to"),
+        ("maxent", {"n_bootstrap": 2}, "unknown parameter"),
+    ],
+)
+def test_bad_method_arguments(toy, method, kwargs, message) -> None:
+    with pytest.raises(ValueError, match=message):
+        fit_gridded(toy, method, **kwargs)
+
+
+def test_build_estimator_constructs_and_checks_the_parameters() -> None:
+    est = build_estimator("nonparametric", {"alpha": 4.0, "max_iter": 7})
+    assert isinstance(est, NonparametricBCIRL)
+    assert est.alpha == 4.0 and est.max_iter == 7
+    assert isinstance(build_estimator("maxent", {}), MaxEntIRL)
+    with pytest.raises(ValueError, match="unknown parameter.*alpha"):
+        build_estimator("maxent", {"alpha": 3.0})
+
+
+def test_unknown_styles_become_none(toy) -> None:
+    styles = (None, float("nan"), "") + toy.styles[3:]
+    out = fit_gridded(replace(toy, styles=styles), "maxent", max_iter=2)
+    assert out.styles[:3] == (None, None, None) and out.styles[3:] == toy.styles[3:]
+
+
+def test_no_demonstrations_is_refused(toy) -> None:
+    empty = replace(
+        toy,
+        demos=toy.demos.subset(np.array([], dtype=np.int64)),
+        episode_ids=(),
+        styles=(),
+    )
+    with pytest.raises(ValueError, match="no demonstrations"):
+        fit_gridded(empty, "maxent")
+
+
+def test_no_road_figure_without_a_grid(toy) -> None:
+    out = fit_gridded(toy, "maxent", max_iter=2)
+    assert road_figure(out, toy, seed=0) is None
+
+
+@pytest.fixture(scope="module")
+def scripted_dataset(tmp_path_factory):
+    """A small dataset folder of scripted grid demonstrations, two styles."""
+    world = ScriptedConfig(n_cells=12, n_vehicles=3)
+    rng = np.random.default_rng(1)
+    episodes = generate_demonstrations(world, {"aggressive": 3, "evasive": 3}, rng)
+    traj, eps = episodes_to_tables(world, episodes, seed=1)
+    manifest = make_manifest(scenario={"n_cells": 12}, generator={"seed": 1})
+    return write_dataset(tmp_path_factory.mktemp("pipe") / "data", traj, eps, manifest)
+
+
+def test_fit_dataset_grids_fits_and_draws_the_road(scripted_dataset) -> None:
+    config = FitConfig(max_iter=8, seed=4)
+    fit = fit_dataset(scripted_dataset, config)
+    assert isinstance(fit, DatasetFit) and fit.config == config
+    assert fit.gridded.n_demos == 6 and fit.outcome.n_demos == 6
+    assert fit.outcome.seed == 4 and fit.outcome.feature_set == "paper"
+    assert fit.outcome.episode_ids == fit.gridded.episode_ids
+    # the same fit as gridding and fitting by hand
+    by_hand = fit_gridded(fit.gridded, "nonparametric", seed=4, max_iter=8)
+    np.testing.assert_array_equal(
+        by_hand.model.reward_weights, fit.outcome.model.reward_weights
+    )
+    road = fit.road
+    assert road is not None
+    assert (road.n_lanes, road.n_cells) == (5, fit.gridded.grid.n_cells)
+    # one demonstration per style, one rollout per cluster, the MaxEnt rollout
+    n_used = len(set(fit.outcome.model.labels.tolist()))
+    assert len(road.panels) == 2 + n_used + 1
+    assert road.panels[0].title.endswith("(aggressive)")
+    assert road.panels[-1].title.startswith("single learned behaviour (MaxEnt IRL)")
+    b = fit.outcome.styles.index("aggressive")
+    demo = fit.gridded.demos.states[b, : fit.gridded.demos.lengths[b] + 1]
+    lane, x = np.divmod(demo, road.n_cells)
+    np.testing.assert_array_equal(road.panels[0].cells, np.stack([lane, x], axis=1))
+    for panel in road.panels:
+        assert panel.cells.shape[1] == 2 and panel.traffic is not None
+        assert panel.traffic.shape[1:] == (5, road.n_cells)
+    # the rollouts are the seed's: the same again, other ones for another seed
+    again = road_figure(fit.outcome, fit.gridded, seed=4)
+    other = road_figure(fit.outcome, fit.gridded, seed=5)
+    assert all(
+        np.array_equal(p.cells, q.cells)
+        for p, q in zip(road.panels, again.panels, strict=True)
+    )
+    assert not all(
+        np.array_equal(p.cells, q.cells)
+        for p, q in zip(road.panels, other.panels, strict=True)
+    )
+
+
+def test_fit_dataset_validates_first(scripted_dataset) -> None:
+    with pytest.raises(ValueError, match="unknown feature set"):
+        fit_dataset(scripted_dataset, FitConfig(features="fancy"))
+    with pytest.raises(ValueError, match="--split-merge needs"):
+        fit_dataset(scripted_dataset, FitConfig(method="maxent", split_merge=True))
+
+
+def test_save_fit_records_the_dataset_relative_to_the_run(
+    scripted_dataset, tmp_path
+) -> None:
+    fit = fit_dataset(scripted_dataset, FitConfig(method="maxent", max_iter=3))
+    run_dir = save_fit(tmp_path / "runs" / "a", fit, scripted_dataset.path, note=1)
+    run = load_run(run_dir)
+    rel = run.config["dataset"]
+    assert not rel.startswith("/")
+    assert (run_dir / rel).resolve() == scripted_dataset.path.resolve()
+    assert run.config["note"] == 1 and run.config["gridding"] == fit.config.gridding()
+    assert run.config["gridding_result"]["grid"] == fit.gridded.grid.to_dict()
+    assert run.road is not None and len(run.road.panels) == len(fit.road.panels)

@@ -1,0 +1,136 @@
+"""analysis.run_folder: the run folder round trip, refusals, the dataset path."""
+
+from __future__ import annotations
+
+import json
+import os
+
+import numpy as np
+import pytest
+
+from analysis.pipeline import fit_gridded
+from analysis.road_figure import RoadFigure, RoadPanel
+from analysis.run_folder import (
+    RUN_SCHEMA_VERSION,
+    dataset_reference,
+    load_run,
+    save_run,
+    write_run,
+)
+
+
+def test_save_load_round_trip(tmp_path, toy) -> None:
+    out = fit_gridded(toy, "nonparametric", seed=1, max_iter=12)
+    run_dir = tmp_path / "run"
+    save_run(run_dir, out, {"dataset": None, "gridding": {}, "seed": 1})
+    assert sorted(p.name for p in run_dir.iterdir()) == [
+        "config.json",
+        "fit.json",
+        "fit.npz",
+    ]
+    assert [p.name for p in tmp_path.iterdir()] == ["run"]  # no temp folder left
+    run = load_run(run_dir)
+    assert run.config["run_schema_version"] == RUN_SCHEMA_VERSION
+    assert run.config["seed"] == 1
+    assert run.road is None
+    got = run.outcome
+    assert got.episode_ids == toy.episode_ids and got.styles == toy.styles
+    assert got.feature_names == toy.feature_names
+    for res_a, res_b in ((out.model, got.model), (out.baseline, got.baseline)):
+        np.testing.assert_array_equal(res_a.reward_weights, res_b.reward_weights)
+        np.testing.assert_array_equal(res_a.responsibilities, res_b.responsibilities)
+        np.testing.assert_array_equal(res_a.labels, res_b.labels)
+        np.testing.assert_array_equal(res_a.demo_loglik, res_b.demo_loglik)
+        np.testing.assert_array_equal(res_a.history.seconds, res_b.history.seconds)
+        assert res_a.history.cluster_sizes == res_b.history.cluster_sizes
+    fit = json.loads((run_dir / "fit.json").read_text())
+    cl0 = fit["model"]["clusters"][0]
+    assert set(cl0["reward_weights"]) == set(toy.feature_names)
+    assert cl0["reward_weights"]["steer_left"] == pytest.approx(
+        out.model.reward_weights[0, 0]
+    )
+    assert len(fit["model"]["history"]) == out.model.history.n_iterations
+
+
+def test_the_road_figure_round_trips(tmp_path, toy) -> None:
+    out = fit_gridded(toy, "maxent", max_iter=3)
+    traffic = np.zeros((4, 3, 8), dtype=bool)
+    traffic[0, 1, 5] = True
+    road = RoadFigure(
+        3,
+        8,
+        (
+            RoadPanel("a demo", np.array([[1, 0], [1, 1], [2, 2]]), traffic),
+            RoadPanel("no traffic", np.array([[0, 0], [0, 1]]), None),
+        ),
+    )
+    run = load_run(save_run(tmp_path / "run", out, {}, road))
+    assert (run.road.n_lanes, run.road.n_cells) == (3, 8)
+    assert [p.title for p in run.road.panels] == ["a demo", "no traffic"]
+    np.testing.assert_array_equal(run.road.panels[0].cells, road.panels[0].cells)
+    np.testing.assert_array_equal(run.road.panels[0].traffic, traffic)
+    assert run.road.panels[0].traffic.dtype == bool
+    assert run.road.panels[1].traffic is None
+
+
+def test_save_refuses_to_overwrite(tmp_path, toy) -> None:
+    out = fit_gridded(toy, "maxent", max_iter=5)
+    save_run(tmp_path / "run", out, {})
+    before = (tmp_path / "run" / "fit.json").read_text()
+    with pytest.raises(ValueError, match="already exists"):
+        save_run(tmp_path / "run", out, {"other": 1})
+    assert (tmp_path / "run" / "fit.json").read_text() == before
+    with pytest.raises(ValueError, match="JSON"):
+        save_run(tmp_path / "run2", out, {"bad": object()})
+    assert not (tmp_path / "run2").exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
+    # writing into an existing folder never replaces a run file either
+    with pytest.raises(FileExistsError):
+        write_run(tmp_path / "run", out, {})
+    assert (tmp_path / "run" / "fit.json").read_text() == before
+
+
+def test_the_files_respect_the_umask(tmp_path, toy) -> None:
+    out = fit_gridded(toy, "maxent", max_iter=2)
+    old = os.umask(0o027)
+    try:
+        run_dir = save_run(tmp_path / "run", out, {})
+    finally:
+        os.umask(old)
+    assert run_dir.stat().st_mode & 0o777 == 0o750
+    assert (run_dir / "fit.npz").stat().st_mode & 0o777 == 0o640
+
+
+def test_load_rejects_missing_corrupt_and_other_versions(tmp_path, toy) -> None:
+    with pytest.raises(ValueError, match="does not exist"):
+        load_run(tmp_path / "nothing")
+    out = fit_gridded(toy, "maxent", max_iter=5)
+    run_dir = save_run(tmp_path / "run", out, {})
+    fit_path = run_dir / "fit.json"
+    fit = json.loads(fit_path.read_text())
+    fit["schema_version"] = "0"
+    fit_path.write_text(json.dumps(fit))
+    with pytest.raises(ValueError, match="schema version '0'"):
+        load_run(run_dir)
+    fit_path.write_text("{not json")
+    with pytest.raises(ValueError, match="unreadable JSON"):
+        load_run(run_dir)
+    run2 = save_run(tmp_path / "run2", out, {})
+    (run2 / "fit.npz").write_bytes(b"garbage")
+    with pytest.raises(ValueError, match="corrupt"):
+        load_run(run2)
+    run3 = save_run(tmp_path / "run3", out, {})
+    (run3 / "config.json").unlink()
+    with pytest.raises(ValueError, match="missing config.json"):
+        load_run(run3)
+
+
+def test_dataset_reference_is_relative_to_the_run(tmp_path) -> None:
+    data = tmp_path / "data" / "sumo"
+    assert dataset_reference(data, tmp_path / "runs" / "r1") == "../../data/sumo"
+    assert dataset_reference(tmp_path / "r" / "dataset", tmp_path / "r") == "dataset"
+    assert dataset_reference(None, tmp_path) is None
+    # it stays right when both move together
+    rel = dataset_reference(data, tmp_path / "runs" / "r1")
+    moved = tmp_path / "elsewhere" / "runs" / "r1"
+    assert (moved / rel).resolve() == (tmp_path / "elsewhere" / "data" / "sumo")

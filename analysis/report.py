@@ -188,6 +188,13 @@ def _slug(title: str) -> str:
     return slug or "table"
 
 
+def _dataset_line(dataset: str | None) -> str:
+    """How ``report.md`` names the run's dataset (recorded relative to the run)."""
+    if dataset is None or Path(dataset).is_absolute():
+        return f"`{dataset}`"
+    return f"`{dataset}` (relative to the run folder)"
+
+
 def _road_note(run: Run) -> str:
     """Why ``report.md`` has no road figure."""
     grid = (run.config.get("gridding_result") or {}).get("grid")
@@ -207,7 +214,7 @@ def _markdown(
         f"# Run report: {method_label(outcome.method)}",
         "",
         f"- run folder: `{run.path}`",
-        f"- dataset: `{cfg.get('dataset')}`",
+        f"- dataset: {_dataset_line(cfg.get('dataset'))}",
         f"- method: {outcome.method}; baseline: single-reward MaxEnt IRL",
         f"- feature set: {outcome.feature_set} ({len(outcome.feature_names)} features)",
         f"- demonstrations: {outcome.n_demos}; seed: {outcome.seed}",

@@ -41,7 +41,7 @@ def test_accuracy_and_confusion_count_the_mapped_styles():
 
 
 #: Potential-field styles, 4 demonstrations per style and simulator, the default
-#: road (300 m, 16 cars at 12 m/s): about 30 s on two cores.
+#: road (300 m, 16 cars at 12 m/s); two simulators, four fits (marked slow).
 SMALL = [
     "--controllers",
     "potential",
@@ -54,6 +54,7 @@ SMALL = [
 ]
 
 
+@pytest.mark.slow
 @pytest.mark.highway
 @pytest.mark.sumo
 def test_small_cross_sim_run_reports_both_directions(tmp_path, capsys):

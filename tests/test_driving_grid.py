@@ -41,47 +41,18 @@ def test_quick_reproduction_separates_the_two_styles(tmp_path):
 
 def test_cli_bad_input_writes_nothing(tmp_path, capsys):
     out = tmp_path / "bad"
-    assert (
-        main(
-            [
-                "reproduce",
-                "driving-grid",
-                "--out",
-                str(out),
-                "--styles",
-                "aggressive,reckless",
-            ]
-        )
-        == 2
-    )
+
+    def reproduce(*options: str) -> int:
+        return main(["reproduce", "driving-grid", "--out", str(out), *options])
+
+    assert reproduce("--styles", "aggressive,reckless") == 2
     assert "reckless" in capsys.readouterr().err
     assert not out.exists()
-    assert (
-        main(["reproduce", "driving-grid", "--out", str(out), "--features", "fancy"])
-        == 2
-    )
-    assert (
-        main(["reproduce", "driving-grid", "--out", str(out), "--alphas", "3,x"]) == 2
-    )
+    assert reproduce("--features", "fancy") == 2
+    assert reproduce("--alphas", "3,x") == 2
     assert not out.exists()
     out.mkdir()
     (out / "keep.txt").write_text("finished result")
-    assert (
-        main(
-            [
-                "reproduce",
-                "driving-grid",
-                "--out",
-                str(out),
-                "--n-per-style",
-                "2",
-                "--max-iter",
-                "2",
-                "--alphas",
-                "",
-            ]
-        )
-        == 2
-    )
+    assert reproduce("--n-per-style", "2", "--max-iter", "2", "--alphas", "") == 2
     assert [p.name for p in out.iterdir()] == ["keep.txt"]
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]

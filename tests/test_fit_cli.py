@@ -40,6 +40,12 @@ def _write_scripted(path, styles: dict[str, int], seed: int):
     return write_dataset(path, traj, eps, manifest)
 
 
+def _fit_maxent(dataset, out) -> int:
+    """``bcirl fit DATASET --method maxent --seed 0 --out OUT``: the exit status."""
+    argv = ["fit", str(dataset), "--method", "maxent", "--seed", "0"]
+    return main([*argv, "--out", str(out)])
+
+
 @pytest.fixture(scope="module")
 def datasets(tmp_path_factory):
     root = tmp_path_factory.mktemp("fitcli")
@@ -186,57 +192,15 @@ def test_fit_bad_data_exit_2_and_no_partial_run(datasets, tmp_path, capsys) -> N
     empty = write_dataset(
         tmp_path / "empty", traj.iloc[:0], eps, make_manifest(scenario={}, generator={})
     ).path
-    assert (
-        main(
-            [
-                "fit",
-                str(empty),
-                "--method",
-                "maxent",
-                "--seed",
-                "0",
-                "--out",
-                str(tmp_path / "run"),
-            ]
-        )
-        == 2
-    )
+    assert _fit_maxent(empty, tmp_path / "run") == 2
     assert "bcirl: error:" in capsys.readouterr().err
     assert not (tmp_path / "run").exists()
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".run")]
     # an existing run is never overwritten
-    assert (
-        main(
-            [
-                "fit",
-                str(train),
-                "--method",
-                "maxent",
-                "--seed",
-                "0",
-                "--out",
-                str(root / "run"),
-            ]
-        )
-        == 2
-    )
+    assert _fit_maxent(train, root / "run") == 2
     assert "already exists" in capsys.readouterr().err
     # a missing dataset
-    assert (
-        main(
-            [
-                "fit",
-                str(tmp_path / "nope"),
-                "--method",
-                "maxent",
-                "--seed",
-                "0",
-                "--out",
-                str(tmp_path / "run"),
-            ]
-        )
-        == 2
-    )
+    assert _fit_maxent(tmp_path / "nope", tmp_path / "run") == 2
     assert not (tmp_path / "run").exists()
 
 
@@ -294,21 +258,7 @@ def test_fit_bad_demonstrations_exit_2(tmp_path, capsys, spoil) -> None:
     traj, eps = _scripted_tables()
     spoil(traj, eps, tmp_path / "data")
     out = tmp_path / "run"
-    assert (
-        main(
-            [
-                "fit",
-                str(tmp_path / "data"),
-                "--method",
-                "maxent",
-                "--seed",
-                "0",
-                "--out",
-                str(out),
-            ]
-        )
-        == 2
-    )
+    assert _fit_maxent(tmp_path / "data", out) == 2
     err = capsys.readouterr().err
     assert err.startswith("bcirl: error:") and err.count("\n") == 1
     assert sorted(p.name for p in tmp_path.iterdir()) == ["data"]

@@ -21,6 +21,21 @@ from analysis.config import FitConfig
 #: the fields an experiment's config shares with :class:`FitConfig`
 FIT_FIELDS = ("features", "alpha", "learning_rate", "prior_scale", "max_iter")
 
+#: the summary keys a driving experiment prints when it is done
+PRINTED_KEYS = (
+    "n_demos",
+    "main_clusters",
+    "n_clusters",
+    "purity",
+    "ari",
+    "mean_loglik_bcirl",
+    "mean_loglik_maxent",
+    "sec_per_iter_bcirl",
+    "sec_per_iter_maxent",
+    "iterations",
+    "exact_step_share",
+)
+
 
 def experiment_fit(defaults: FitConfig, config: Any) -> FitConfig:
     """The fit of an experiment: ``defaults`` with ``config``'s fit fields.

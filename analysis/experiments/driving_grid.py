@@ -38,6 +38,7 @@ import pandas as pd
 
 from analysis.config import FitConfig
 from analysis.experiments._common import (
+    PRINTED_KEYS,
     add_fit_arguments,
     add_run_arguments,
     experiment_fit,
@@ -180,20 +181,7 @@ def config_from_args(args: argparse.Namespace) -> DrivingGridConfig:
 def run(args: argparse.Namespace) -> int:
     """Handler of ``bcirl reproduce driving-grid``; prints the summary."""
     summary = run_experiment(config_from_args(args))
-    keys = (
-        "n_demos",
-        "main_clusters",
-        "n_clusters",
-        "purity",
-        "ari",
-        "mean_loglik_bcirl",
-        "mean_loglik_maxent",
-        "sec_per_iter_bcirl",
-        "sec_per_iter_maxent",
-        "iterations",
-        "exact_step_share",
-    )
-    print_summary(summary, keys, indent=1)
+    print_summary(summary, PRINTED_KEYS, indent=1)
     return 0
 
 

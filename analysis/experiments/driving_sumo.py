@@ -37,6 +37,7 @@ from typing import Any
 
 from analysis.config import FitConfig
 from analysis.experiments._common import (
+    PRINTED_KEYS,
     add_fit_arguments,
     add_run_arguments,
     add_scenario_arguments,
@@ -183,20 +184,7 @@ def config_from_args(args: argparse.Namespace) -> DrivingSumoConfig:
 def run(args: argparse.Namespace) -> int:
     """Handler of ``bcirl reproduce driving-sumo``; prints the summary."""
     summary = run_experiment(config_from_args(args))
-    keys = (
-        "n_demos",
-        "main_clusters",
-        "n_clusters",
-        "cluster_sizes",
-        "purity",
-        "ari",
-        "mean_loglik_bcirl",
-        "mean_loglik_maxent",
-        "sec_per_iter_bcirl",
-        "sec_per_iter_maxent",
-        "iterations",
-        "exact_step_share",
-    )
+    keys = (*PRINTED_KEYS[:3], "cluster_sizes", *PRINTED_KEYS[3:])
     print_summary(summary, keys, indent=None)
     return 0
 

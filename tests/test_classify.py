@@ -10,6 +10,7 @@ from analysis.config import FitConfig
 from analysis.pipeline import fit_dataset, fit_gridded, save_fit
 from analysis.run_folder import load_run, save_run
 from bcirl.driving.dataset import make_manifest, write_dataset
+from bcirl.driving.road import N_LANES
 from demo_gen.scripted import (
     ScriptedConfig,
     episodes_to_tables,
@@ -67,7 +68,7 @@ def test_new_data_is_gridded_on_the_runs_grid(scripted_run, tmp_path) -> None:
     data = _scripted(tmp_path / "long", longer, {"aggressive": 2}, 3)
     gridded = grid_like_run(run.config, data)
     assert gridded.grid.to_dict() == run.config["gridding_result"]["grid"]
-    assert gridded.grid.n_cells == 12 and gridded.batch.n_states == 12 * 5
+    assert gridded.grid.n_cells == 12 and gridded.batch.n_states == 12 * N_LANES
     table = classify(run, data)
     assert len(table) == 2 and set(table["style"]) == {"aggressive"}
 

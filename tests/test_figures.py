@@ -8,6 +8,7 @@ import pytest
 
 from analysis.figures import plot_road_figure, plot_sweep
 from analysis.road_figure import RoadFigure, RoadPanel
+from bcirl.driving.road import N_LANES
 
 
 def test_plot_sweep(tmp_path) -> None:
@@ -21,10 +22,10 @@ def test_plot_sweep(tmp_path) -> None:
 
 def test_plot_road_figure_is_deterministic(tmp_path) -> None:
     cells = np.array([[2, 0], [2, 1], [3, 2], [3, 3]])
-    traffic = np.zeros((4, 5, 10), dtype=bool)
+    traffic = np.zeros((4, N_LANES, 10), dtype=bool)
     traffic[np.arange(4), 1, np.arange(4) + 3] = True
     road = RoadFigure(
-        5,
+        N_LANES,
         10,
         (RoadPanel("with traffic", cells, traffic), RoadPanel("alone", cells, None)),
     )

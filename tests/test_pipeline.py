@@ -19,6 +19,7 @@ from analysis.pipeline import (
 from analysis.road_figure import road_figure
 from analysis.run_folder import load_run
 from bcirl.driving.dataset import make_manifest, write_dataset
+from bcirl.driving.road import N_LANES
 from bcirl.estimators import MaxEntIRL, NonparametricBCIRL
 from demo_gen.scripted import (
     ScriptedConfig,
@@ -140,7 +141,7 @@ def test_fit_dataset_grids_fits_and_draws_the_road(scripted_dataset) -> None:
     )
     road = fit.road
     assert road is not None
-    assert (road.n_lanes, road.n_cells) == (5, fit.gridded.grid.n_cells)
+    assert (road.n_lanes, road.n_cells) == (N_LANES, fit.gridded.grid.n_cells)
     # one demonstration per style, one rollout per cluster, the MaxEnt rollout
     n_used = len(set(fit.outcome.model.labels.tolist()))
     assert len(road.panels) == 2 + n_used + 1
@@ -152,7 +153,7 @@ def test_fit_dataset_grids_fits_and_draws_the_road(scripted_dataset) -> None:
     np.testing.assert_array_equal(road.panels[0].cells, np.stack([lane, x], axis=1))
     for panel in road.panels:
         assert panel.cells.shape[1] == 2 and panel.traffic is not None
-        assert panel.traffic.shape[1:] == (5, road.n_cells)
+        assert panel.traffic.shape[1:] == (N_LANES, road.n_cells)
     # the rollouts are the seed's: the same again, other ones for another seed
     again = road_figure(fit.outcome, fit.gridded, seed=4)
     other = road_figure(fit.outcome, fit.gridded, seed=5)

@@ -18,7 +18,6 @@ from bcirl import (
     NonparametricBCIRL,
     Transitions,
     evaluate_pairs,
-    policy,
 )
 from bcirl.estimators.dpm_birl import (
     DPMBIRL,
@@ -26,8 +25,7 @@ from bcirl.estimators.dpm_birl import (
     langevin_log_q,
     reward_mh_step,
 )
-from bcirl.gridworld import gridworld_transitions, macro_cell_features
-from bcirl.softvi import demo_feature_counts, sample_trajectory
+from bcirl.softvi import demo_feature_counts
 
 
 @pytest.fixture(autouse=True)
@@ -122,7 +120,8 @@ def test_partition_posterior_matches_enumeration():
         proposal_scale=5.0,
         prior_scale=prior_scale,
         n_auxiliary=2,
-    ).fit(batch, demos, np.random.default_rng(1))
+        random_state=1,
+    ).fit(batch, demos)
     sampled = [canonical(h.assignments) for h in est.history_[burn:]]
     freq = np.array([sampled.count(k) for k in keys]) / len(sampled)
     assert 0.2 < est.acceptance_rate_ < 0.95
@@ -215,26 +214,8 @@ def test_langevin_log_q_is_the_gaussian_density(rng):
     )
 
 
-def three_styles(rng, n_per=8, horizon=30):
-    """A 6 x 6 gridworld with three strong, clearly different rewards."""
-    tr = gridworld_transitions(6, 0.1)
-    feats = macro_cell_features(6, 2)  # 9 macro-cells
-    rewards = np.zeros((3, 9))
-    rewards[0, 0] = rewards[1, 8] = rewards[2, 2] = 2.0
-    labels = np.repeat(np.arange(3), n_per)
-    starts = np.full(labels.size, 6 * 3 + 3)  # all from the centre
-    batch = MDPBatch(tr, feats, starts, np.full(labels.size, horizon))
-    states, actions = [], []
-    for i, label in enumerate(labels):
-        pi = policy(batch, i, rewards[label])
-        s_seq, a_seq = sample_trajectory(rng, tr, pi, int(starts[i]))
-        states.append(s_seq)
-        actions.append(a_seq)
-    return batch, Demonstrations.from_lists(states, actions), labels
-
-
 @pytest.mark.parametrize("method", ["bcirl", "dpm-birl"])
-def test_both_methods_recover_three_planted_clusters(method):
+def test_both_methods_recover_three_planted_clusters(method, three_styles):
     batch, demos, labels = three_styles(np.random.default_rng(7))
     if method == "bcirl":
         # The gridworld experiment's BCIRL settings (GridworldConfig).
@@ -245,10 +226,11 @@ def test_both_methods_recover_three_planted_clusters(method):
             map_prior=True,
             max_iter=40,
             min_iter=40,
+            random_state=11,
         )
     else:
-        est = DPMBIRL(n_iter=40)
-    est.fit(batch, demos, np.random.default_rng(11))
+        est = DPMBIRL(n_iter=40, random_state=11)
+    est.fit(batch, demos)
     sizes = np.bincount(est.labels_)
     assert np.sum(sizes >= 0.1 * labels.size) == 3
     assert adjusted_rand_score(labels, est.labels_) > 0.9
@@ -259,10 +241,10 @@ def test_both_methods_recover_three_planted_clusters(method):
     np.testing.assert_allclose(est.cluster_weights_.sum(), 1.0)
 
 
-def test_dpm_birl_is_reproducible_and_rejects_bad_input(rng):
+def test_dpm_birl_is_reproducible_and_rejects_bad_input(rng, three_styles):
     batch, demos, _ = three_styles(np.random.default_rng(3), n_per=3, horizon=10)
-    a = DPMBIRL(n_iter=5).fit(batch, demos, np.random.default_rng(5))
-    b = DPMBIRL(n_iter=5).fit(batch, demos, np.random.default_rng(5))
+    a = DPMBIRL(n_iter=5, random_state=5).fit(batch, demos)
+    b = DPMBIRL(n_iter=5, random_state=5).fit(batch, demos)
     np.testing.assert_array_equal(a.labels_, b.labels_)
     np.testing.assert_array_equal(a.reward_weights_, b.reward_weights_)
     for bad, match in (
@@ -273,7 +255,7 @@ def test_dpm_birl_is_reproducible_and_rejects_bad_input(rng):
         ({"n_iter": 3, "burn_in": 3}, "burn_in"),
     ):
         with pytest.raises(ValueError, match=match):
-            DPMBIRL(**bad).fit(batch, demos, rng)
+            DPMBIRL(random_state=rng, **bad).fit(batch, demos)
 
 
 def test_set_partitions_counts_bell_numbers():

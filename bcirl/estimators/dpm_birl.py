@@ -66,7 +66,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bcirl.estimators.core import IterationStats, _Base, _posterior, _prepare
+from bcirl.estimators._base import (
+    IterationStats,
+    RandomState,
+    RewardMixture,
+    as_generator,
+    check_params,
+    posterior,
+    prepare,
+)
 from bcirl.mdp import Demonstrations, MDPBatch
 from bcirl.softvi import evaluate_pairs
 
@@ -328,7 +336,7 @@ def least_squares_sample(history: list[IterationStats], coassign: np.ndarray) ->
     return int(np.argmin(loss))
 
 
-class DPMBIRL(_Base):
+class DPMBIRL(RewardMixture):
     """DPM-BIRL (Choi & Kim 2012): CRP mixture of rewards, MCMC inference.
 
     See the module docstring for the sampler and where it departs from the
@@ -346,6 +354,8 @@ class DPMBIRL(_Base):
             auxiliary clusters' and the initial cluster's distribution.
         n_auxiliary: auxiliary clusters per reassignment (Algorithm 8's ``m``).
         burn_in: sweeps left out of ``coassignment_``; default ``n_iter // 2``.
+        random_state: the only source of randomness: an int seed, a
+            ``np.random.Generator`` (used and advanced) or None.
     """
 
     def __init__(
@@ -358,6 +368,7 @@ class DPMBIRL(_Base):
         prior_scale: float = 1.0,
         n_auxiliary: int = 2,
         burn_in: int | None = None,
+        random_state: RandomState = None,
     ):
         self.alpha = alpha
         self.n_iter = n_iter
@@ -367,34 +378,20 @@ class DPMBIRL(_Base):
         self.prior_scale = prior_scale
         self.n_auxiliary = n_auxiliary
         self.burn_in = burn_in
+        self.random_state = random_state
 
     def _check_params(self) -> None:
-        if not self.alpha > 0:
-            raise ValueError("alpha must be > 0")
-        if self.n_iter < 1:
-            raise ValueError("n_iter must be >= 1")
-        if self.n_mh_steps < 0:
-            raise ValueError("n_mh_steps must be >= 0")
-        if self.proposal not in PROPOSALS:
-            raise ValueError(f"proposal must be one of {PROPOSALS}")
-        if not self.proposal_scale > 0:
-            raise ValueError("proposal_scale must be > 0")
-        if not self.prior_scale > 0:
-            raise ValueError("prior_scale must be > 0")
-        if self.n_auxiliary < 1:
-            raise ValueError("n_auxiliary must be >= 1")
+        check_params(
+            self,
+            positive=("alpha", "proposal_scale", "prior_scale"),
+            at_least={"n_iter": 1, "n_mh_steps": 0, "n_auxiliary": 1},
+            options={"proposal": PROPOSALS},
+        )
         if self.burn_in is not None and not 0 <= self.burn_in < self.n_iter:
             raise ValueError("burn_in must be in [0, n_iter)")
 
-    def fit(
-        self, batch: MDPBatch, demos: Demonstrations, rng: np.random.Generator
-    ) -> DPMBIRL:
+    def fit(self, batch: MDPBatch, demos: Demonstrations) -> DPMBIRL:
         """Run the sampler; keep every sweep's sample and a point estimate.
-
-        Args:
-            batch: one MDP per demonstration.
-            demos: the demonstrations.
-            rng: the only source of randomness.
 
         Sets ``coassignment_[n, n]`` (share of the post-burn-in sweeps in
         which two demonstrations share a cluster: the posterior similarity
@@ -406,9 +403,20 @@ class DPMBIRL(_Base):
         sample; its argmax can differ from ``labels_`` for a demo that the
         chain moves between clusters). Also ``n_clusters_trace_``,
         ``acceptance_rate_`` and ``history_`` (every sweep's sample).
+
+        Args:
+            batch: one MDP per demonstration.
+            demos: the demonstrations.
+
+        Returns:
+            ``self``, fitted.
+
+        Raises:
+            ValueError: a bad parameter, or data that do not fit.
         """
         self._check_params()
-        phi_demo, mean_h = _prepare(batch, demos)
+        rng = as_generator(self.random_state)
+        phi_demo, mean_h = prepare(batch, demos)
         n, n_feat = demos.n_demos, batch.n_features
         lengths = demos.lengths.astype(float)
         langevin = self.proposal == "langevin"
@@ -502,7 +510,7 @@ class DPMBIRL(_Base):
         self.labels_ = rank[assign]
         self.chosen_iteration_ = best.iteration
         self.demo_loglik_ = self.predict_log_likelihood(batch, demos)
-        self.responsibilities_ = _posterior(self.demo_loglik_, self.cluster_weights_)
+        self.responsibilities_ = posterior(self.demo_loglik_, self.cluster_weights_)
         self.coassignment_ = coassign
         self.n_clusters_trace_ = np.array([h.n_clusters for h in history])
         self.acceptance_rate_ = accepted / max(proposed, 1)

@@ -1,0 +1,211 @@
+"""The E-step of nonparametric BCIRL: fresh clusters and the CRP reseating sweep.
+
+One E-step (paper Algorithm 1, lines 8-19) draws ``n_fresh`` fresh rewards
+(:func:`draw_fresh`), evaluates every demonstration under every candidate
+reward, and reseats every demonstration by sampling from its posterior under
+the Chinese restaurant process prior (:func:`reseat`, the ``bootStrap`` of
+Algorithm 1). See ``docs/ARCHITECTURE.md``.
+
+Axis conventions: ``seat[i, j]`` is demonstration ``i``'s share of cluster
+``j`` (its bootstrap draws in ``j`` over ``n_bootstrap``; rows sum to 1);
+``loglik[i, j]`` is ``log P(tau_i | theta_j)``; the last ``n_fresh`` columns
+are the fresh clusters.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.special import logsumexp
+
+from bcirl.mdp import Demonstrations, MDPBatch
+from bcirl.softvi import StoredPolicies, evaluate_pairs
+
+#: a cluster count at or below this is empty
+EMPTY = 1e-12
+#: keep the E-step's policies for the M-step up to this many bytes (1 GiB)
+POLICY_BYTES = 1 << 30
+FRESH_FROM = ("prior", "cluster")
+RESEAT_RULES = ("paper", "sequential")
+
+
+@dataclass(frozen=True)
+class CRPRule:
+    """The settings of the E-step (see :class:`~bcirl.estimators.NonparametricBCIRL`).
+
+    Attributes:
+        alpha: CRP concentration.
+        n_fresh: fresh clusters per E-step.
+        prior_scale: standard deviation of a fresh reward's draw.
+        fresh_from: ``"prior"`` or ``"cluster"`` (:func:`draw_fresh`).
+        n_bootstrap: draws per demonstration (:func:`reseat`).
+        reseat: ``"paper"`` or ``"sequential"`` (:func:`reseat`).
+    """
+
+    alpha: float
+    n_fresh: int
+    prior_scale: float
+    fresh_from: str
+    n_bootstrap: int
+    reseat: str
+
+
+@dataclass(frozen=True)
+class EStep:
+    """The result of one E-step (:func:`e_step`), empty clusters removed.
+
+    Attributes:
+        thetas: ``[m, n_features]`` the candidate rewards that hold a seat.
+        seat: ``[n_demos, m]`` the new seats.
+        loglik: ``[n_demos, m]`` log-likelihoods under ``thetas``.
+        stored: ``(policies, column, n_columns)`` for
+            :func:`bcirl.estimators.mstep.m_step`: every candidate's policy on
+            every demonstration (pair ``i * n_columns + c``) and the candidate
+            ``column[j]`` of each kept cluster; ``None`` when the policies were
+            too large to keep.
+    """
+
+    thetas: np.ndarray
+    seat: np.ndarray
+    loglik: np.ndarray
+    stored: tuple[StoredPolicies, np.ndarray, int] | None
+
+
+def draw_fresh(
+    rng: np.random.Generator,
+    thetas: np.ndarray,
+    seat: np.ndarray,
+    n_fresh: int,
+    prior_scale: float,
+    fresh_from: str,
+) -> np.ndarray:
+    """Fresh rewards for one E-step (Algorithm 1 line 8).
+
+    Args:
+        rng: draws the rewards (and their parents).
+        thetas: ``[m, d]`` the current clusters' rewards.
+        seat: ``[n_demos, m]`` the current seats.
+        n_fresh: fresh rewards to draw.
+        prior_scale: ``theta_new ~ N(0, prior_scale^2 I)``.
+        fresh_from: ``"prior"``: that draw; ``"cluster"``: that draw plus the
+            reward of an existing cluster picked with probability proportional
+            to its size (none while there is no cluster).
+
+    Returns:
+        ``[n_fresh, d]`` the fresh rewards.
+    """
+    m, n_feat = thetas.shape
+    fresh = rng.normal(0.0, prior_scale, size=(n_fresh, n_feat))
+    if fresh_from == "cluster" and m > 0:
+        # a perturbation of an existing reward, picked by size: it
+        # proposes to split that cluster along a random direction
+        held = seat.sum(axis=0)
+        parent = rng.choice(m, size=n_fresh, p=held / held.sum())
+        fresh += thetas[parent]
+    return fresh
+
+
+def reseat(
+    rng: np.random.Generator,
+    loglik: np.ndarray,
+    seat: np.ndarray,
+    alpha: float,
+    n_bootstrap: int,
+    rule: str,
+) -> tuple[np.ndarray, np.ndarray]:
+    """One sweep that reseats every demonstration, in random order (lines 9-19).
+
+    Demonstration ``i`` draws ``n_bootstrap`` clusters from its posterior
+    ``p_j P(tau_i | theta_j)``; each of the ``n_fresh`` fresh clusters has
+    CRP mass ``alpha / n_fresh`` (Neal's Algorithm 8 with ``n_fresh``
+    auxiliary components). The prior ``p`` of the existing clusters is, by
+    ``rule``: ``"paper"``, line 9 literally, ``normalize(nc + [alpha])`` from
+    the seats at the start of the sweep (it counts ``i`` itself);
+    ``"sequential"``, the leave-one-out counts ``nc_j^{-i}`` of Eq. 11,
+    updated as the sweep goes (a cluster that ``i`` held alone has prior 0;
+    a fresh cluster that a demonstration has taken keeps its count).
+
+    Args:
+        rng: the visit order and the draws.
+        loglik: ``[n_demos, m + n_fresh]`` log-likelihoods of every candidate.
+        seat: ``[n_demos, m]`` the seats before the sweep.
+        alpha: CRP concentration.
+        n_bootstrap: draws per demonstration.
+        rule: ``"paper"`` or ``"sequential"``.
+
+    Returns:
+        ``(seat [n_demos, m + n_fresh], counts [m + n_fresh])``: the new seats
+        and the seat counts as the sweep kept them (clusters whose count is at
+        most :data:`EMPTY` are empty).
+    """
+    n, n_cand = loglik.shape
+    m = seat.shape[1]
+    n_new = n_cand - m
+    seat = np.hstack([seat, np.zeros((n, n_new))])
+    counts = seat.sum(axis=0)
+    new_mass = alpha / n_new  # each fresh draw gets alpha / n_fresh
+    # Line 9: p = normalize(merge(nc, [alpha])), once per iteration.
+    p_sweep = counts.copy()
+    p_sweep[m:] = new_mass
+    for i in rng.permutation(n):  # lines 10-19
+        counts -= seat[i]
+        if rule == "paper":
+            prior = p_sweep
+        else:  # "sequential": leave-one-out counts, updated as we go
+            prior = np.maximum(counts, 0.0)
+            empty_new = prior[m:] <= EMPTY
+            prior[m:][empty_new] = new_mass
+        with np.errstate(divide="ignore"):
+            logp = np.log(prior) + loglik[i]
+        post = np.exp(logp - logsumexp(logp))
+        draws = rng.choice(n_cand, size=n_bootstrap, p=post)  # bootStrap
+        seat[i] = np.bincount(draws, minlength=n_cand) / n_bootstrap
+        counts += seat[i]
+    return seat, counts
+
+
+def e_step(
+    rng: np.random.Generator,
+    batch: MDPBatch,
+    demos: Demonstrations,
+    thetas: np.ndarray,
+    seat: np.ndarray,
+    rule: CRPRule,
+    span_rows: float,
+) -> EStep:
+    """Fresh draws, every candidate's likelihood, the reseating sweep (lines 8-19).
+
+    Every candidate's policy is computed once for all demonstrations
+    (erratum 4) and kept for the M-step when it fits in
+    :data:`POLICY_BYTES`.
+
+    Args:
+        rng: the draws.
+        batch, demos: the data.
+        thetas: ``[m, n_features]`` the current clusters' rewards.
+        seat: ``[n_demos, m]`` the current seats.
+        rule: the settings.
+        span_rows: mean reachable ``(t, s)`` rows per MDP
+            (``batch.reachable_counts().mean()``), to size the policies.
+
+    Returns:
+        The :class:`EStep`.
+    """
+    n = demos.n_demos
+    fresh = draw_fresh(
+        rng, thetas, seat, rule.n_fresh, rule.prior_scale, rule.fresh_from
+    )
+    cand = np.vstack([thetas, fresh])  # line 8: theta_(m+1) from the prior
+    n_cand = cand.shape[0]
+    keep_pi = n * n_cand * span_rows * batch.n_actions * 8 <= POLICY_BYTES
+    ev = evaluate_pairs(
+        batch, cand, demos=demos, want_features=False, keep_policies=keep_pi
+    )
+    loglik = ev.loglik.reshape(n, n_cand)
+    seat, counts = reseat(rng, loglik, seat, rule.alpha, rule.n_bootstrap, rule.reseat)
+    keep = counts > EMPTY  # line 19: nc.sparsify()
+    stored = None
+    if ev.policies is not None:
+        stored = (ev.policies, np.flatnonzero(keep), n_cand)
+    return EStep(cand[keep], seat[:, keep], loglik[:, keep], stored)

@@ -1,0 +1,333 @@
+"""The M-step: gradient-ascent steps on each cluster's reward, and their limit.
+
+Every gradient is that of the *per-step* log-likelihood: the seat-weighted
+mean over a cluster's demonstrations of ``phi(tau_i) - E_pi[phi]`` divided by
+the mean horizon, so that one ``learning_rate`` suits short and long
+demonstrations alike. The update is gradient *ascent* (erratum 1 of the
+paper's Algorithm 1, see ``docs/ARCHITECTURE.md``). :func:`fit_reward` is the
+point these steps converge to, found by L-BFGS.
+
+Axis conventions: ``thetas[j, k]`` (cluster, feature); the (demonstration,
+cluster) *pairs* a step works on are ``pair_i[p], pair_j[p]``; ``phi_demo[i]``
+are demonstration ``i``'s feature counts.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import minimize
+
+from bcirl.mdp import Demonstrations, MDPBatch
+from bcirl.softvi import (
+    StoredPolicies,
+    demo_feature_counts,
+    evaluate_pairs,
+    stored_feature_expectations,
+)
+
+#: precondition: occupancy floor, as a share of the mean occupancy
+PRECOND_FLOOR = 0.3
+
+
+@dataclass(frozen=True)
+class StepRule:
+    """How the M-step moves a reward.
+
+    Attributes:
+        n_steps: gradient steps per M-step.
+        learning_rate: step size on the per-step gradient.
+        prior_scale: MAP rewards under ``N(0, prior_scale^2 I)``; ``None``:
+            maximum likelihood.
+        precondition: precondition the indicator features
+            (:func:`precondition`).
+    """
+
+    n_steps: int
+    learning_rate: float
+    prior_scale: float | None
+    precondition: bool
+
+
+@dataclass(frozen=True)
+class MStep:
+    """The result of one M-step (:func:`m_step`).
+
+    Attributes:
+        thetas: ``[n_clusters, n_features]`` rewards after the steps.
+        grad_norm: largest ``||gradient||_inf`` (per step) of the first step,
+            the stopping rule's measure.
+        feature_error: ``sum_p seat_p ||phi_p - E_pi[phi]_p||^2 / n_demos`` of
+            the first step (not yet per step squared).
+        pair_i, pair_j: ``[n_pairs]`` the (demonstration, cluster) pairs with
+            a seat.
+        diff: ``[n_pairs, n_features]`` ``phi(tau_i) - E_pi_j[phi]`` of each
+            pair under the rewards the M-step started from.
+    """
+
+    thetas: np.ndarray
+    grad_norm: float
+    feature_error: float
+    pair_i: np.ndarray
+    pair_j: np.ndarray
+    diff: np.ndarray
+
+
+def cluster_step(
+    thetas: np.ndarray,
+    pair_j: np.ndarray,
+    weight: np.ndarray,
+    phi: np.ndarray,
+    fe: np.ndarray,
+    sizes: np.ndarray,
+    mean_h: float,
+    prior_scale: float | None,
+    n_ind: int | None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per-step gradient of each cluster's log-likelihood, and the step to take.
+
+    Args:
+        thetas: ``[m, d]`` the clusters' rewards.
+        pair_j, weight: cluster and seat weight of each (demo, cluster) pair.
+        phi, fe: ``[n_pairs, d]`` the pair's demonstration feature counts and
+            its policy's expected counts.
+        sizes: ``[m]`` total seat weight of each cluster.
+        mean_h: mean horizon (the gradient is per step).
+        prior_scale: add the gradient of ``log N(theta; 0, prior_scale^2 I)``.
+        n_ind: precondition the first ``n_ind`` features (:func:`precondition`).
+
+    Returns:
+        The plain gradient (for the stopping rule) and the ascent direction.
+    """
+    grad = np.zeros_like(thetas)
+    np.add.at(grad, pair_j, weight[:, None] * (phi - fe))
+    if prior_scale is not None:
+        grad -= thetas / prior_scale**2
+    grad /= sizes[:, None] * mean_h
+    if n_ind is None:
+        return grad, grad
+    occ = np.zeros_like(thetas)
+    np.add.at(occ, pair_j, weight[:, None] * (phi + fe))
+    return grad, precondition(grad, occ / (2.0 * sizes[:, None] * mean_h), n_ind)
+
+
+def precondition(grad: np.ndarray, occ: np.ndarray, n_ind: int) -> np.ndarray:
+    """Scale each indicator feature's step by the inverse of its occupancy.
+
+    ``occ[j, k]`` is feature ``k``'s mean count per step in cluster ``j`` (the
+    mean of the demonstrations' and the policy's). For an indicator feature
+    that is about its Fisher information per step, so this is a diagonal
+    natural-gradient step: rarely visited features, whose gradient is small,
+    move as fast as common ones. Scaled to the mean occupancy, so the step
+    size stays comparable with the plain gradient; floored at
+    :data:`PRECOND_FLOOR` of the mean. Dense features keep the plain step.
+
+    Args:
+        grad: ``[m, d]`` the plain gradient.
+        occ: ``[m, d]`` occupancy per step.
+        n_ind: the first ``n_ind`` features are indicators.
+
+    Returns:
+        ``[m, d]`` the preconditioned step direction.
+    """
+    out = grad.copy()
+    if n_ind == 0:
+        return out
+    ind = occ[:, :n_ind]
+    mean = ind.mean(axis=1, keepdims=True)
+    out[:, :n_ind] *= mean / np.maximum(ind, PRECOND_FLOOR * mean)
+    return out
+
+
+def m_step(
+    batch: MDPBatch,
+    demos: Demonstrations,
+    phi_demo: np.ndarray,
+    mean_h: float,
+    rule: StepRule,
+    thetas: np.ndarray,
+    seat: np.ndarray,
+    sizes: np.ndarray,
+    stored: tuple[StoredPolicies, np.ndarray, int] | None = None,
+) -> MStep:
+    """``rule.n_steps`` gradient-ascent steps on every cluster, from its pairs.
+
+    Args:
+        batch, demos, phi_demo: the data and its feature counts.
+        mean_h: mean horizon (the gradient is per step).
+        rule: the step rule.
+        thetas: ``[m, d]`` the rewards the E-step seated the demonstrations by.
+        seat: ``[n_demos, m]`` seat weights (every cluster holds some).
+        sizes: ``[m]`` ``seat.sum(axis=0)``.
+        stored: ``(policies, column, n_columns)``: the E-step's policies of
+            every (demonstration, candidate) pair, pair ``i * n_columns + c``,
+            and the candidate ``column[j]`` of each cluster; the first step
+            then needs no second backward pass.
+
+    Returns:
+        The :class:`MStep`.
+    """
+    n = seat.shape[0]
+    n_ind = batch.features.n_indicator if rule.precondition else None
+    pair_i, pair_j = np.nonzero(seat > 0)
+    weight = seat[pair_i, pair_j]
+    for step in range(rule.n_steps):
+        if step == 0 and stored is not None:
+            policies, column, n_columns = stored
+            which = pair_i * n_columns + column[pair_j]
+            fe = stored_feature_expectations(batch, policies, which)
+        else:
+            fe = evaluate_pairs(
+                batch, thetas, pair_i, pair_j, demos=demos
+            ).feature_expectation
+        diff = phi_demo[pair_i] - fe
+        raw, grad = cluster_step(
+            thetas,
+            pair_j,
+            weight,
+            phi_demo[pair_i],
+            fe,
+            sizes,
+            mean_h,
+            rule.prior_scale,
+            n_ind,
+        )
+        thetas = thetas + rule.learning_rate * grad  # erratum 1: ascent
+        if step == 0:
+            diff0 = diff
+            gnorm = float(np.max(np.abs(raw)))
+            fe_err = float(np.sum(weight * np.sum(diff**2, axis=1)) / n)
+    return MStep(thetas, gnorm, fe_err, pair_i, pair_j, diff0)
+
+
+def refine(
+    batch: MDPBatch,
+    demos: Demonstrations,
+    phi_demo: np.ndarray,
+    theta0: np.ndarray,
+    groups: list[np.ndarray],
+    n_steps: int,
+    learning_rate: float,
+    prior_scale: float | None,
+    mean_h: float,
+    precondition: bool = False,
+) -> np.ndarray:
+    """Gradient-ascent steps of reward ``theta0[g]`` on demonstrations ``groups[g]``.
+
+    The step is the M-step's (:func:`cluster_step`): per-step gradient, the
+    prior's gradient when ``prior_scale`` is given, preconditioned when asked,
+    every demonstration with seat weight 1.
+
+    Args:
+        batch, demos, phi_demo: the data and its feature counts.
+        theta0: ``[n_groups, d]`` starting rewards.
+        groups: the demonstrations of each group.
+        n_steps, learning_rate, prior_scale, precondition: as in
+            :class:`StepRule`.
+        mean_h: mean horizon (the gradient is per step).
+
+    Returns:
+        ``[n_groups, d]`` the rewards after ``n_steps`` steps.
+    """
+    pair_i = np.concatenate(groups)
+    pair_j = np.repeat(np.arange(len(groups)), [g.size for g in groups])
+    sizes = np.array([g.size for g in groups], dtype=float)
+    thetas = np.array(theta0, dtype=float)
+    for _ in range(n_steps):
+        fe = evaluate_pairs(batch, thetas, pair_i, pair_j).feature_expectation
+        _, grad = cluster_step(
+            thetas,
+            pair_j,
+            np.ones(pair_i.size),
+            phi_demo[pair_i],
+            fe,
+            sizes,
+            mean_h,
+            prior_scale,
+            batch.features.n_indicator if precondition else None,
+        )
+        thetas = thetas + learning_rate * grad
+    return thetas
+
+
+@dataclass(frozen=True)
+class RewardFit:
+    """A reward fitted to convergence to a group of demonstrations.
+
+    Attributes:
+        theta: ``[n_features]`` the weights.
+        loglik: ``sum_i log P(tau_i | theta)`` over the group [nats].
+        iterations: L-BFGS iterations.
+        converged: whether L-BFGS met its tolerance.
+    """
+
+    theta: np.ndarray
+    loglik: float
+    iterations: int
+    converged: bool
+
+
+def fit_reward(
+    batch: MDPBatch,
+    demos: Demonstrations,
+    members: np.ndarray,
+    prior_scale: float | None = None,
+    theta0: np.ndarray | None = None,
+    gtol: float = 1e-5,
+    max_iter: int = 500,
+) -> RewardFit:
+    """The reward that the M-step's gradient ascent converges to, by L-BFGS.
+
+    Maximises the MaxEnt dual ``sum_i [theta . phi(tau_i) - V_0^theta(s_0,i)]``
+    over demonstrations ``members`` (minus ``|theta|^2 / (2 prior_scale^2)``
+    when ``prior_scale`` is given). Its gradient is exactly the M-step's
+    ``sum_i phi(tau_i) - E_pi[phi]`` and it is concave, so the optimum is
+    unique and L-BFGS reaches in tens of iterations what plain gradient steps
+    approach over hundreds. (Under stochastic dynamics this is not the maximum
+    of the log-likelihood itself, whose gradient that is only in expectation.)
+    Without a prior the optimum is finite only if no feature's demonstrated
+    count lies at the edge of what a policy can produce: a feature the group
+    never touches drives its weight to minus infinity. Give small groups a
+    prior.
+
+    Args:
+        batch, demos: the data.
+        members: the demonstrations of the group.
+        prior_scale: MAP under ``N(0, prior_scale^2 I)``; ``None``: none.
+        theta0: starting weights (zeros by default).
+        gtol: tolerance on the per-step gradient's largest component.
+        max_iter: L-BFGS iteration budget.
+
+    Returns:
+        The :class:`RewardFit`.
+
+    Raises:
+        ValueError: an empty group.
+    """
+    members = np.asarray(members, dtype=np.int64)
+    if members.size == 0:
+        raise ValueError("fit_reward needs at least one demonstration")
+    sub_b, sub_d = batch.subset(members), demos.subset(members)
+    phi = demo_feature_counts(sub_b, sub_d).sum(axis=0)
+    scale = float(sub_d.lengths.sum())  # per step, as the M-step's gradient
+
+    def negative(theta: np.ndarray) -> tuple[float, np.ndarray]:
+        ev = evaluate_pairs(sub_b, theta[None])
+        value = theta @ phi - ev.log_z.sum()
+        grad = phi - ev.feature_expectation.sum(axis=0)
+        if prior_scale is not None:
+            value -= theta @ theta / (2.0 * prior_scale**2)
+            grad = grad - theta / prior_scale**2
+        return -value / scale, -grad / scale
+
+    start = np.zeros(batch.n_features) if theta0 is None else np.asarray(theta0, float)
+    res = minimize(
+        negative,
+        start,
+        jac=True,
+        method="L-BFGS-B",
+        options={"maxiter": max_iter, "gtol": gtol, "ftol": 1e-14},
+    )
+    ll = evaluate_pairs(sub_b, res.x[None], demos=sub_d, want_features=False).loglik
+    return RewardFit(res.x, float(ll.sum()), int(res.nit), bool(res.success))

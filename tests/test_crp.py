@@ -1,0 +1,79 @@
+"""The CRP E-step (:mod:`bcirl.estimators.crp`): fresh draws and reseating."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from bcirl import evaluate_pairs
+from bcirl.estimators.crp import CRPRule, draw_fresh, e_step, reseat
+from bcirl.softvi import stored_feature_expectations
+
+
+def test_reseat_seats_every_demonstration_once_and_counts_the_seats(rng):
+    n, m, n_fresh, boot = 12, 3, 2, 4
+    loglik = rng.normal(0.0, 3.0, size=(n, m + n_fresh))
+    seat = np.eye(m)[rng.integers(0, m, size=n)]
+    new, counts = reseat(rng, loglik, seat, 3.0, boot, "sequential")
+    assert new.shape == (n, m + n_fresh)
+    np.testing.assert_allclose(new.sum(axis=1), 1.0)
+    np.testing.assert_array_equal(new * boot, np.round(new * boot))  # bootstrap
+    np.testing.assert_allclose(counts, new.sum(axis=0), atol=1e-12)
+
+
+def test_reseat_follows_a_clear_likelihood():
+    rng = np.random.default_rng(0)
+    n = 10
+    loglik = np.full((n, 3), -500.0)
+    loglik[:5, 0] = loglik[5:, 1] = 0.0  # column 2 is the fresh cluster
+    seat = np.tile([0.5, 0.5], (n, 1))
+    for rule in ("paper", "sequential"):
+        new, _ = reseat(rng, loglik, seat, 3.0, 1, rule)
+        np.testing.assert_array_equal(np.argmax(new, axis=1), [0] * 5 + [1] * 5)
+
+
+def test_reseat_rules_differ_on_a_singleton_cluster():
+    # one demonstration alone in its cluster, equally likely under the fresh
+    # one: "paper" counts it in its own cluster's prior (1 : alpha),
+    # "sequential" leaves it out, so only the fresh cluster can take it
+    alpha, draws = 3.0, 4000
+    loglik, seat = np.zeros((1, 2)), np.ones((1, 1))
+    rng = np.random.default_rng(1)
+    stays = {
+        rule: np.mean(
+            [reseat(rng, loglik, seat, alpha, 1, rule)[0][0, 0] for _ in range(draws)]
+        )
+        for rule in ("paper", "sequential")
+    }
+    assert stays["sequential"] == 0.0
+    assert abs(stays["paper"] - 1.0 / (1.0 + alpha)) < 0.03
+
+
+def test_draw_fresh_from_a_cluster_centres_on_a_held_reward(rng):
+    thetas = np.array([[5.0, 0.0], [0.0, -5.0], [9.0, 9.0]])
+    seat = np.zeros((4, 3))
+    seat[:, 1] = 1.0  # only cluster 1 holds demonstrations
+    fresh = draw_fresh(rng, thetas, seat, 6, 1e-6, "cluster")
+    np.testing.assert_allclose(fresh, np.tile(thetas[1], (6, 1)), atol=1e-4)
+    prior = draw_fresh(rng, thetas, seat, 2000, 2.0, "prior")
+    assert abs(prior.mean()) < 0.1 and abs(prior.std() - 2.0) < 0.1
+
+
+def test_e_step_keeps_the_occupied_candidates_and_their_policies(rng, three_styles):
+    batch, demos, _ = three_styles(rng, n_per=2, horizon=8)
+    n = demos.n_demos
+    thetas = rng.normal(size=(3, batch.n_features))
+    seat = np.eye(3)[np.arange(n) % 3]
+    rule = CRPRule(3.0, 2, 1.0, "prior", 1, "sequential")
+    e = e_step(rng, batch, demos, thetas, seat, rule, 1.0)
+    m = e.thetas.shape[0]
+    assert e.seat.shape == e.loglik.shape == (n, m)
+    assert np.all(e.seat.sum(axis=0) > 0)  # empty clusters removed
+    direct = evaluate_pairs(batch, e.thetas, demos=demos)
+    np.testing.assert_allclose(e.loglik, direct.loglik.reshape(n, m))
+    # the stored policies of the kept candidates give their expectations
+    policies, column, n_columns = e.stored
+    pair_i, pair_j = np.repeat(np.arange(n), m), np.tile(np.arange(m), n)
+    fe = stored_feature_expectations(
+        batch, policies, pair_i * n_columns + column[pair_j]
+    )
+    np.testing.assert_allclose(fe, direct.feature_expectation, atol=1e-12)

@@ -1,0 +1,136 @@
+"""The M-step (:mod:`bcirl.estimators.mstep`): gradient steps and their limit."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from bcirl.estimators.mstep import (
+    PRECOND_FLOOR,
+    StepRule,
+    fit_reward,
+    m_step,
+    precondition,
+    refine,
+)
+from bcirl.gridworld import make_problem
+from bcirl.softvi import demo_feature_counts, evaluate_pairs
+
+
+@pytest.mark.parametrize("prior_scale", [None, 0.5])
+def test_fit_reward_reaches_the_m_step_fixed_point(prior_scale):
+    # without a prior the optimum is finite only if the demonstrations visit
+    # every macro-cell: long ones
+    problem = make_problem(np.random.default_rng(5), 2, 4, horizon=150)
+    members = np.array([0, 1, 2, 3, 5])
+    assert np.all(demo_feature_counts(problem.batch, problem.demos)[members].sum(0) > 0)
+    fit = fit_reward(problem.batch, problem.demos, members, prior_scale)
+    assert fit.converged
+    sub_b, sub_d = problem.batch.subset(members), problem.demos.subset(members)
+    ev = evaluate_pairs(sub_b, fit.theta[None], demos=sub_d)
+    # stationary: the demonstrations' feature counts match the policy's (less
+    # the prior's pull), i.e. where the M-step's gradient ascent stops
+    grad = (demo_feature_counts(sub_b, sub_d) - ev.feature_expectation).sum(axis=0)
+    if prior_scale is not None:
+        grad -= fit.theta / prior_scale**2
+    assert np.max(np.abs(grad)) / sub_d.lengths.sum() < 1e-4
+    assert fit.loglik == pytest.approx(ev.loglik.sum())
+
+    # the objective is concave: no nearby reward has a larger value
+    def objective(theta):
+        e = evaluate_pairs(sub_b, theta[None], want_features=False)
+        value = theta @ demo_feature_counts(sub_b, sub_d).sum(axis=0) - e.log_z.sum()
+        return value - (
+            0 if prior_scale is None else theta @ theta / (2 * prior_scale**2)
+        )
+
+    best = objective(fit.theta)
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        assert objective(fit.theta + 0.05 * rng.normal(size=fit.theta.size)) < best
+
+
+def test_fit_reward_needs_a_demonstration():
+    problem = make_problem(np.random.default_rng(1), 1, 2, horizon=10)
+    with pytest.raises(ValueError, match="at least one"):
+        fit_reward(problem.batch, problem.demos, np.array([], dtype=np.int64))
+
+
+def test_precondition_scales_indicator_steps_by_occupancy():
+    grad = np.ones((2, 4))
+    occ = np.array([[0.5, 0.3, 0.2, 7.0], [0.25, 0.25, 0.5, -1.0]])
+    out = precondition(grad, occ, n_ind=3)
+    mean0 = occ[0, :3].mean()
+    np.testing.assert_allclose(out[0, :3], mean0 / occ[0, :3])  # above the floor
+    floor = PRECOND_FLOOR * occ[1, :3].mean()
+    assert floor < 0.25
+    np.testing.assert_allclose(out[1, :3], occ[1, :3].mean() / occ[1, :3])
+    np.testing.assert_array_equal(out[:, 3], grad[:, 3])  # dense: plain step
+    rare = precondition(np.ones((1, 2)), np.array([[1.0, 0.0]]), n_ind=2)
+    np.testing.assert_allclose(rare, [[0.5, 0.5 / (PRECOND_FLOOR * 0.5)]])
+
+
+def test_precondition_fits_a_rarely_visited_feature_faster():
+    # style 1 of this trial goes to one of two rewarding macro-cells depending
+    # on its start; the plain gradient is slow to raise the rarer one
+    problem = make_problem(
+        np.random.default_rng([0, 0, 11]), n_rewards=3, n_per_reward=10, horizon=200
+    )
+    batch, demos = problem.batch, problem.demos
+    group = np.flatnonzero(problem.true_labels == 1)
+    phi = demo_feature_counts(batch, demos)
+
+    def loglik(precondition, lr):
+        theta = refine(
+            batch,
+            demos,
+            phi,
+            np.zeros((1, 16)),
+            [group],
+            30,
+            lr,
+            0.3,
+            200.0,
+            precondition,
+        )
+        zero = np.zeros(group.size, dtype=np.int64)
+        return evaluate_pairs(
+            batch, theta, group, zero, demos=demos, want_features=False
+        ).loglik.sum()
+
+    plain, fast = loglik(False, 1.0), loglik(True, 0.5)
+    truth = evaluate_pairs(
+        batch,
+        problem.true_rewards[1:2],
+        group,
+        np.zeros(group.size, dtype=np.int64),
+        demos=demos,
+        want_features=False,
+    ).loglik.sum()
+    assert fast > plain + 50.0
+    assert fast > truth - 40.0
+
+
+@pytest.mark.parametrize("precondition_steps", [False, True])
+def test_m_step_with_the_e_step_policies_is_the_m_step_without(precondition_steps):
+    problem = make_problem(np.random.default_rng(2), 2, 3, horizon=30)
+    batch, demos = problem.batch, problem.demos
+    n = demos.n_demos
+    phi = demo_feature_counts(batch, demos)
+    rng = np.random.default_rng(3)
+    cand = rng.normal(size=(4, batch.n_features))  # columns of the E-step
+    column = np.array([0, 2, 3])  # the candidates that kept a seat
+    seat = np.zeros((n, 3))
+    seat[np.arange(n), np.arange(n) % 3] = 1.0
+    sizes = seat.sum(axis=0)
+    ev = evaluate_pairs(batch, cand, demos=demos, keep_policies=True)
+    rule = StepRule(2, 0.5, 0.3, precondition_steps)
+    mean_h = float(np.mean(demos.lengths))
+    args = (batch, demos, phi, mean_h, rule, cand[column], seat, sizes)
+    stored = m_step(*args, (ev.policies, column, cand.shape[0]))
+    fresh = m_step(*args)
+    np.testing.assert_allclose(stored.thetas, fresh.thetas, rtol=1e-12)
+    np.testing.assert_allclose(stored.diff, fresh.diff, rtol=1e-12, atol=1e-12)
+    assert stored.grad_norm == pytest.approx(fresh.grad_norm, rel=1e-12)
+    np.testing.assert_array_equal(stored.pair_i, np.arange(n))
+    np.testing.assert_array_equal(stored.pair_j, np.arange(n) % 3)

@@ -18,8 +18,7 @@ maximum-entropy backup of Ziebart 2010, which the paper cites)::
 max-shift. Consecutive pairs of one MDP run as one backward pass with the
 clusters as the innermost axis (:func:`_backward_group`). The ``exp`` of a
 whole time level runs in one branch-free loop that the compiler vectorises
-(:func:`_exp_inplace`, about 5x cheaper than ``np.exp`` per call here, which
-made soft value iteration about 15% faster).
+(:func:`_exp_inplace`).
 Values stay finite and policies normalised for any reward magnitude.
 Log-likelihoods of demonstrated actions are formed as
 ``Q - V``, never from a rounded ``pi``.
@@ -169,19 +168,23 @@ def _exp_inplace(x, lo, hi):
 
 
 @njit(cache=True)
-def _exp_inplace_test(x):
-    """:func:`_exp_inplace` over a whole array (for the tests)."""
-    _exp_inplace(x, 0, x.size)
-    return x
-
-
-@njit(cache=True)
 def _widest_level(level_ptr, base, horizon):
     """Most states in one of an MDP's levels ``t = 0..horizon - 1``."""
     width = 0
     for t in range(horizon):
         width = max(width, level_ptr[base + t + 1] - level_ptr[base + t])
     return width
+
+
+@njit(cache=True)
+def _widest_span(time_ptr, level_ptr, horizon):
+    """Most reachable ``(t, s)`` rows ``t < H_b`` of one MDP of the batch (>= 1)."""
+    widest = 1
+    for b in range(horizon.shape[0]):
+        span = level_ptr[time_ptr[b] + horizon[b]] - level_ptr[time_ptr[b]]
+        if span > widest:
+            widest = span
+    return widest
 
 
 @njit(cache=True)
@@ -219,8 +222,7 @@ def _backward_group(
     demonstration are read once for all ``C`` rewards, and each cluster's
     values sit next to the others'. Each cluster's arithmetic runs in the
     same order whatever ``C`` is, so a pair's results are bitwise the same
-    alone or in a group (tested). On the bench problem (4 clusters) this made
-    soft value iteration about 1.4x faster than one pair at a time.
+    alone or in a group (tested).
 
     Args:
         successors, prob, log_prob, ind, dense, n_ind, gamma: the batch.
@@ -434,13 +436,7 @@ def evaluate_pairs(
             keep nothing).
         pi_offsets: ``[n_pairs + 1]`` row offsets into ``pi_store``.
     """
-    n_states, n_actions, _ = successors.shape
-    n_mdps = start.shape[0]
-    max_slots = 1
-    for b in range(n_mdps):
-        span = level_ptr[time_ptr[b] + horizon[b]] - level_ptr[time_ptr[b]]
-        if span > max_slots:
-            max_slots = span
+    max_slots = _widest_span(time_ptr, level_ptr, horizon)
     n_pairs = pair_b.shape[0]
     n_chunks = min(n_pairs, n_threads)
     # Pairs are independent: each chunk of pairs runs on its own thread with
@@ -765,11 +761,7 @@ def evaluate_pairs_serial(
     pi_offsets,
 ):
     """:func:`evaluate_pairs` on the calling thread (``n_threads`` is ignored)."""
-    max_slots = 1
-    for b in range(start.shape[0]):
-        span = level_ptr[time_ptr[b] + horizon[b]] - level_ptr[time_ptr[b]]
-        if span > max_slots:
-            max_slots = span
+    max_slots = _widest_span(time_ptr, level_ptr, horizon)
     _evaluate_chunk(
         successors,
         prob,

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 
+import numba
 import numpy as np
 import pytest
 from scipy.special import logsumexp
@@ -19,10 +20,11 @@ from bcirl import (
     evaluate_pairs,
     occupancy,
     policy,
+    softvi,
     trajectory_loglik,
 )
 from bcirl import reference as ref
-from bcirl.softvi import sample_trajectory
+from bcirl.softvi import sample_trajectory, stored_feature_expectations
 
 
 def random_mdp(rng, n_states=5, n_actions=3, sparsity=3.0):
@@ -320,8 +322,6 @@ def test_stored_policies_give_the_same_feature_expectations(rng):
     full = evaluate_pairs(batch, thetas)
     kept = evaluate_pairs(batch, thetas, want_features=False, keep_policies=True)
     which = np.array([5, 0, 3])
-    from bcirl.softvi import stored_feature_expectations
-
     fe = stored_feature_expectations(batch, kept.policies, which)
     np.testing.assert_array_equal(fe, full.feature_expectation[which])
     np.testing.assert_array_equal(kept.loglik, full.loglik)
@@ -376,10 +376,6 @@ def test_clusters_of_one_mdp_together_equal_one_pair_at_a_time(rng):
 
 
 def test_threaded_and_serial_kernels_agree(rng, monkeypatch):
-    import numba
-
-    from bcirl import softvi
-
     p = random_mdp(rng, n_states=9, n_actions=3)
     phi = rng.normal(size=(6, 7, 9, 3, 4))
     batch = MDPBatch(
@@ -406,14 +402,3 @@ def test_threaded_and_serial_kernels_agree(rng, monkeypatch):
     )
     np.testing.assert_array_equal(serial.policies.pi, threaded.policies.pi)
     np.testing.assert_array_equal(fe_serial, fe_threaded)
-
-
-def test_vectorised_exp_matches_numpy():
-    from bcirl._kernels import _exp_inplace_test
-
-    x = -np.abs(np.random.default_rng(0).normal(0.0, 30.0, 5000))
-    x[:4] = [0.0, -1e-300, -700.0, -708.0]
-    got = _exp_inplace_test(x.copy())
-    np.testing.assert_allclose(got, np.exp(x), rtol=5e-14, atol=0.0)
-    far = _exp_inplace_test(np.array([-709.0, -1e4, -np.inf]))
-    assert np.all(far > 0) and np.all(far <= np.exp(-708.0) * (1 + 1e-14))

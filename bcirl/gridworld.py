@@ -23,7 +23,6 @@ from bcirl.softvi import evaluate_pairs, policy, sample_trajectory
 
 #: (d_row, d_col) of N, S, E, W
 MOVES = np.array([[-1, 0], [1, 0], [0, 1], [0, -1]])
-ACTION_NAMES = ("N", "S", "E", "W")
 
 
 @dataclass(frozen=True)

@@ -19,6 +19,7 @@ from bcirl import (
     Transitions,
     evaluate_pairs,
 )
+from bcirl.estimators import dpm_birl
 from bcirl.estimators.dpm_birl import (
     DPMBIRL,
     evaluate_rewards,
@@ -191,9 +192,7 @@ def test_langevin_without_the_proposal_ratio_is_biased(monkeypatch):
 
     This shows the previous test can tell a wrong acceptance ratio apart.
     """
-    import bcirl.estimators.dpm_birl as dpm
-
-    monkeypatch.setattr(dpm, "langevin_log_q", lambda *a: np.zeros(1))
+    monkeypatch.setattr(dpm_birl, "langevin_log_q", lambda *a: np.zeros(1))
     ks, _, sd_err = _distance(*_reward_chain("langevin"))
     assert ks > 0.035 or sd_err > 0.08
 

@@ -58,12 +58,18 @@ def all_trajectories(p, horizon, start):
     return paths
 
 
-def test_deterministic_log_partition_is_brute_force(rng):
-    """With deterministic transitions V_0(start) = log sum_tau exp(R(tau))."""
-    n_states, n_actions, horizon = 4, 2, 4
+def deterministic_mdp(rng, n_states, n_actions):
+    """``p[s, a, s']``: every action leads to one random successor."""
     succ = rng.integers(0, n_states, size=(n_states, n_actions))
     p = np.zeros((n_states, n_actions, n_states))
     p[np.arange(n_states)[:, None], np.arange(n_actions)[None, :], succ] = 1.0
+    return p
+
+
+def test_deterministic_log_partition_is_brute_force(rng):
+    """With deterministic transitions V_0(start) = log sum_tau exp(R(tau))."""
+    n_states, n_actions, horizon = 4, 2, 4
+    p = deterministic_mdp(rng, n_states, n_actions)
     batch, phi = make_batch(rng, p, horizon, start=1, discount=0.8)
     theta = rng.normal(size=4) * 2
     returns = []
@@ -160,16 +166,14 @@ def _fd_gradient(batch, demos, theta, eps=1e-6):
 def test_gradient_matches_finite_differences_deterministic(rng):
     """With deterministic dynamics phi(tau) - E_pi[phi] is the exact gradient."""
     n_states, n_actions, horizon = 6, 3, 5
-    succ = rng.integers(0, n_states, size=(n_states, n_actions))
-    p = np.zeros((n_states, n_actions, n_states))
-    p[np.arange(n_states)[:, None], np.arange(n_actions)[None, :], succ] = 1.0
+    p = deterministic_mdp(rng, n_states, n_actions)
     batch, _ = make_batch(rng, p, horizon, discount=0.9, start=0)
     theta = rng.normal(size=4)
     states, actions = [0], []
     for _ in range(horizon):
         a = int(rng.integers(n_actions))
         actions.append(a)
-        states.append(int(succ[states[-1], a]))
+        states.append(int(np.argmax(p[states[-1], a])))
     demos = Demonstrations.from_lists([np.array(states)], [np.array(actions)])
     ev = evaluate_pairs(batch, theta, demos=demos)
     grad = demo_feature_counts(batch, demos)[0] - ev.feature_expectation[0]

@@ -66,12 +66,16 @@ class NonparametricBCIRL(RewardMixture):
             multi-) step update"); each costs one forward pass per seated demo.
         n_fresh: fresh clusters drawn from the prior each iteration, each with
             CRP mass ``alpha / n_fresh`` (Neal's Algorithm 8 with ``m``
-            auxiliary components); 1 is Algorithm 1.
+            auxiliary components); 1 is Algorithm 1. More draws make it
+            likelier that one of them explains a group of demonstrations that
+            the current clusters lump together, at the cost of one value
+            iteration each.
         fresh_from: ``"prior"`` draws a fresh reward from ``N(0, prior_scale^2
             I)`` (Algorithm 1 line 8); ``"cluster"`` centres that draw on an
             existing cluster's reward, chosen with probability proportional
             to its size (an empirical-Bayes prior that proposes to split a
-            cluster).
+            cluster). A draw from the zero-mean prior can rarely compete with
+            a fitted cluster on long demonstrations.
         prior_scale: standard deviation of a fresh cluster's weights,
             ``theta_new ~ N(0, prior_scale^2 I)``.
         map_prior: also use the fresh-cluster prior ``N(0, prior_scale^2 I)``
@@ -90,13 +94,18 @@ class NonparametricBCIRL(RewardMixture):
             back: singleton clusters cannot persist).
         split_merge: after each M-step, propose one split and one merge
             (:mod:`bcirl.estimators.split_merge`; not in Algorithm 1,
-            ``False`` is the paper's algorithm). A move is kept if it raises
+            ``False`` is the paper's algorithm): a fresh reward drawn from the
+            prior can seldom beat a fitted cluster on long demonstrations, so
+            without moves a cluster that lumps two styles together is split
+            late, and clusters that hold one style between them are merged
+            late. A move is kept if it raises
             ``sum_j [log P(D_j | theta_j) - penalty_j] + log CRP(z)``
             (:func:`~bcirl.estimators.evidence.cluster_evidence`). After the
             last iteration, merges are proposed until one is refused, so that
             a demonstration the last E-step seated in a fresh cluster is not
-            left there alone. Clusters of one demonstration seldom pay the
-            penalty.
+            left there alone. A move costs about one value iteration and
+            ``n_steps`` forward passes per demonstration it touches. Clusters
+            of one demonstration seldom pay the penalty.
         split_criterion: the penalty, ``"aic"`` (default; ``d`` per cluster)
             or ``"bic"`` (``d/2 log N_j`` for ``N_j`` decisions, more
             conservative).
@@ -104,14 +113,20 @@ class NonparametricBCIRL(RewardMixture):
             steps accept must also raise the score when every group it
             touches is fitted to convergence
             (:func:`~bcirl.estimators.mstep.fit_reward`, warm-started, cached
-            by membership); a kept move's clusters take those rewards. Use it
-            with ``map_prior`` unless every group visits every feature.
+            by membership); a kept move's clusters take those rewards. Rewards
+            a few steps from their start can misjudge a move on
+            ill-conditioned problems. Costs a few L-BFGS fits per accepted
+            move. Use it with ``map_prior`` unless every group visits every
+            feature.
         precondition: scale each indicator feature's gradient step by the
             inverse of its occupancy per step
             (:func:`~bcirl.estimators.mstep.precondition`, a diagonal
-            natural-gradient step; dense features keep the plain step). Not in
-            the paper; ``False`` is its step. About half the plain learning
-            rate suits.
+            natural-gradient step; dense features keep the plain step). The
+            plain gradient is slow on rarely visited features: a style whose
+            demonstrations reach one of two rewarding places, depending on
+            where they start, is then fitted better by two clusters than by
+            one for many iterations. Not in the paper; ``False`` is its step.
+            About half the plain learning rate suits.
         max_iter: iteration budget.
         tol: gradient threshold of the stopping rule (per step, inf-norm).
         loglik_tol: also stop when the mean log-likelihood changed by less than

@@ -156,9 +156,11 @@ def _run_bench(cfg: BenchConfig) -> dict:
     t_fwd = _best_time(lambda: stored_feature_expectations(batch, ev.policies, every))
 
     est = NonparametricBCIRL(
-        max_iter=cfg.bcirl_iterations, min_iter=cfg.bcirl_iterations
+        max_iter=cfg.bcirl_iterations,
+        min_iter=cfg.bcirl_iterations,
+        random_state=cfg.seed + 2,
     )
-    est.fit(batch, demos, np.random.default_rng(cfg.seed + 2))
+    est.fit(batch, demos)
     sec_iter = float(np.median([h.seconds for h in est.history_]))
     clusters_seen = float(np.mean([h.n_clusters for h in est.history_]))
 

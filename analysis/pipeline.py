@@ -15,7 +15,6 @@ Axis conventions: ``N`` demonstrations, ``m`` clusters, ``K`` features.
 
 from __future__ import annotations
 
-import inspect
 import logging
 import math
 import os
@@ -73,15 +72,15 @@ def build_estimator(method: str, params: dict[str, Any]) -> Any:
     Raises:
         ValueError: a parameter the estimator does not take.
     """
-    cls = _ESTIMATORS[method]
-    allowed = set(inspect.signature(cls.__init__).parameters) - {"self"}
-    unknown = sorted(set(params) - allowed)
+    estimator = _ESTIMATORS[method]()
+    allowed = estimator.get_params()
+    unknown = sorted(set(params) - set(allowed))
     if unknown:
         raise ValueError(
             f"unknown parameter(s) {', '.join(unknown)} for method {method!r}; "
             f"known: {', '.join(sorted(allowed))}"
         )
-    return cls(**params)
+    return estimator.set_params(**params)
 
 
 def _json_value(x: Any) -> Any:
@@ -95,8 +94,8 @@ def _json_value(x: Any) -> Any:
 
 
 def _resolved_params(estimator: Any) -> dict[str, Any]:
-    names = set(inspect.signature(type(estimator).__init__).parameters) - {"self"}
-    return {name: _json_value(getattr(estimator, name)) for name in sorted(names)}
+    params = estimator.get_params()
+    return {name: _json_value(params[name]) for name in sorted(params)}
 
 
 def _result(method: str, estimator: Any) -> EstimatorResult:
@@ -155,7 +154,7 @@ def fit_gridded(
 ) -> FitOutcome:
     """Fit ``method`` and the single-reward MaxEnt baseline to a gridded dataset.
 
-    The requested estimator gets ``np.random.default_rng(seed)``; the
+    The requested estimator gets ``random_state=seed``; the
     baseline is deterministic (zeros start) and shares ``learning_rate`` and
     ``max_iter`` with it (:data:`BASELINE_SHARED_PARAMS`). The kernels are
     warmed up once beforehand, so that seconds per iteration do not include
@@ -185,6 +184,8 @@ def fit_gridded(
         params["alpha"] = float(alpha)
     elif method == "parametric":
         params["n_clusters"] = int(k)  # type: ignore[arg-type]
+    if method != "maxent":  # MaxEnt IRL is deterministic: no random_state
+        params["random_state"] = int(seed)
     estimator = build_estimator(method, params)
     base_params = {p: params[p] for p in BASELINE_SHARED_PARAMS if p in params}
     baseline_est = (
@@ -192,15 +193,14 @@ def fit_gridded(
     )
     batch, demos = gridded.batch, gridded.demos
     _warm_up(batch, demos)
-    rng = np.random.default_rng(seed)
     log.info("fitting %s to %d demonstrations", method, demos.n_demos)
-    estimator.fit(batch, demos, rng=rng)
+    estimator.fit(batch, demos)
     model = _result(method, estimator)
     if baseline_est is None:
         baseline = model
     else:
         log.info("fitting the MaxEnt baseline")
-        baseline_est.fit(batch, demos, rng=np.random.default_rng(seed))
+        baseline_est.fit(batch, demos)
         baseline = _result("maxent", baseline_est)
     return FitOutcome(
         method=method,

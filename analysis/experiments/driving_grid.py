@@ -213,8 +213,11 @@ def alpha_sweep(
             labels, loglik = result.labels, result.demo_loglik
             n_clusters, n_iter = result.n_clusters, result.history.n_iterations
         else:
-            est = build_estimator("nonparametric", {"alpha": float(alpha), **params})
-            est.fit(gridded.batch, gridded.demos, rng=np.random.default_rng(fit.seed))
+            est = build_estimator(
+                "nonparametric",
+                {"alpha": float(alpha), "random_state": fit.seed, **params},
+            )
+            est.fit(gridded.batch, gridded.demos)
             labels, loglik = est.labels_, est.demo_loglik_
             n_clusters, n_iter = int(est.reward_weights_.shape[0]), len(est.history_)
         row = {

@@ -7,7 +7,7 @@ import importlib
 
 #: experiment name -> module in ``analysis.experiments`` (``add_arguments``, ``run``)
 EXPERIMENTS: dict[str, str] = {}
-EXPERIMENTS["gridworld"] = "analysis.experiments.gridworld"
+EXPERIMENTS["gridworld"] = "analysis.experiments.gridworld.cli"
 EXPERIMENTS["driving-grid"] = "analysis.experiments.driving_grid"
 EXPERIMENTS["driving-sumo"] = "analysis.experiments.driving_sumo"
 EXPERIMENTS["cross-sim"] = "analysis.experiments.cross_sim"

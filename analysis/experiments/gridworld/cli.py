@@ -1,0 +1,192 @@
+"""The paper's "Simple Gridworld Task": many seeded trials, two settings.
+
+``bcirl reproduce gridworld``: its options (:func:`add_arguments`), their
+validation into a :class:`~analysis.experiments.gridworld.config.GridworldConfig`
+(:func:`config_from_args`) and :func:`run`, which runs the trials
+(:mod:`analysis.experiments.gridworld.trials`) and writes the results folder
+(:mod:`analysis.experiments.gridworld.report`) atomically: it appears whole
+or not at all. Two settings: the paper's (one demonstration per reward) and
+ten per reward. Per method and setting the report gives the iterations needed
+to find the correct number of clusters (median and spread), the
+feature-expectation error against iteration (the paper's Fig. 1), the number
+of clusters against iteration, purity and ARI against the planted reward of
+each demonstration, and wall seconds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from dataclasses import asdict
+from pathlib import Path
+
+from analysis.experiments.gridworld.config import SETTINGS, GridworldConfig
+from analysis.experiments.gridworld.methods import METHODS
+from analysis.experiments.gridworld.report import write_results
+from analysis.experiments.gridworld.trials import run_trials
+from bcirl.driving.atomic import atomic_folder, write_atomic
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``bcirl reproduce gridworld``."""
+    d = GridworldConfig()
+    parser.add_argument("--out", default=d.out, help="results folder (must not exist)")
+    parser.add_argument("--seed", type=int, default=d.seed)
+    parser.add_argument("--trials", type=int, default=d.trials)
+    parser.add_argument(
+        "--settings",
+        default=",".join(d.settings),
+        help=f"comma list of {sorted(SETTINGS)}",
+    )
+    parser.add_argument(
+        "--methods",
+        default=",".join(d.methods),
+        help=f"comma list of {sorted(METHODS)}",
+    )
+    parser.add_argument("--horizon", type=int, default=d.horizon)
+    parser.add_argument("--max-iter", type=int, default=d.max_iter)
+    parser.add_argument("--alpha", type=float, default=d.alpha)
+    parser.add_argument("--lr", type=float, default=d.learning_rate)
+    parser.add_argument("--prior-scale", type=float, default=d.prior_scale)
+    parser.add_argument("--n-steps", type=int, default=d.n_steps)
+    parser.add_argument(
+        "--reseat",
+        choices=("paper", "sequential"),
+        default=d.reseat,
+        help="CRP prior when reseating a demonstration",
+    )
+    parser.add_argument("--n-fresh", type=int, default=d.n_fresh)
+    parser.add_argument(
+        "--fresh-from", choices=("prior", "cluster"), default=d.fresh_from
+    )
+    parser.add_argument(
+        "--no-split-merge",
+        action="store_true",
+        help="method bcirl without its split and merge moves",
+    )
+    parser.add_argument(
+        "--split-criterion",
+        choices=("aic", "bic"),
+        default=d.split_criterion,
+        help="penalty that a split or merge must beat",
+    )
+    parser.add_argument(
+        "--precondition",
+        action="store_true",
+        help="BCIRL: diagonal natural-gradient steps (by feature occupancy)",
+    )
+    parser.add_argument(
+        "--no-converged-moves",
+        action="store_true",
+        help="BCIRL: judge splits and merges on the proposals' few-step fits only",
+    )
+    parser.add_argument(
+        "--no-map-prior",
+        action="store_true",
+        help="the paper's maximum-likelihood M-step",
+    )
+    parser.add_argument(
+        "--dpm-iterations",
+        type=int,
+        default=d.dpm_iterations,
+        help="DPM-BIRL sweeps (default: --max-iter)",
+    )
+    parser.add_argument(
+        "--dpm-proposal-scale",
+        type=float,
+        default=d.dpm_proposal_scale,
+        help="DPM-BIRL Langevin proposal scale per decision",
+    )
+    parser.add_argument(
+        "--dpm-mh-steps",
+        type=int,
+        default=d.dpm_mh_steps,
+        help="DPM-BIRL MH steps per cluster and sweep",
+    )
+    parser.add_argument(
+        "--dpm-prior-scale",
+        type=float,
+        default=d.dpm_prior_scale,
+        help="std of DPM-BIRL's reward prior (default: --prior-scale)",
+    )
+
+
+def config_from_args(args: argparse.Namespace) -> GridworldConfig:
+    """Validate the options into a :class:`GridworldConfig` (ValueError if bad)."""
+    settings = tuple(s for s in args.settings.split(",") if s)
+    methods = tuple(m for m in args.methods.split(",") if m)
+    for s in settings:
+        if s not in SETTINGS:
+            raise ValueError(f"unknown setting {s!r}; choose from {sorted(SETTINGS)}")
+    for m in methods:
+        if m not in METHODS:
+            raise ValueError(f"unknown method {m!r}; choose from {sorted(METHODS)}")
+    if not settings or not methods:
+        raise ValueError("at least one setting and one method are needed")
+    for name in ("trials", "horizon", "max_iter", "n_steps", "n_fresh"):
+        if getattr(args, name) < 1:
+            raise ValueError(f"--{name.replace('_', '-')} must be >= 1")
+    if args.alpha <= 0 or args.lr <= 0 or args.prior_scale <= 0:
+        raise ValueError("--alpha, --lr and --prior-scale must be > 0")
+    if args.dpm_iterations is not None and args.dpm_iterations < 1:
+        raise ValueError("--dpm-iterations must be >= 1")
+    if args.dpm_mh_steps < 0 or args.dpm_proposal_scale <= 0:
+        raise ValueError("--dpm-mh-steps must be >= 0, --dpm-proposal-scale > 0")
+    if args.dpm_prior_scale is not None and args.dpm_prior_scale <= 0:
+        raise ValueError("--dpm-prior-scale must be > 0")
+    return GridworldConfig(
+        out=args.out,
+        seed=args.seed,
+        trials=args.trials,
+        settings=settings,
+        methods=methods,
+        horizon=args.horizon,
+        max_iter=args.max_iter,
+        alpha=args.alpha,
+        learning_rate=args.lr,
+        prior_scale=args.prior_scale,
+        n_steps=args.n_steps,
+        map_prior=not args.no_map_prior,
+        reseat=args.reseat,
+        n_fresh=args.n_fresh,
+        fresh_from=args.fresh_from,
+        split_merge=not args.no_split_merge,
+        split_criterion=args.split_criterion,
+        precondition=args.precondition,
+        converged_moves=not args.no_converged_moves,
+        dpm_iterations=args.dpm_iterations,
+        dpm_proposal_scale=args.dpm_proposal_scale,
+        dpm_mh_steps=args.dpm_mh_steps,
+        dpm_prior_scale=args.dpm_prior_scale,
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    """``bcirl reproduce gridworld``: run the trials, write the results folder.
+
+    Args:
+        args: the parsed options of :func:`add_arguments`.
+
+    Returns:
+        0.
+
+    Raises:
+        ValueError: bad options.
+        FileExistsError: the results folder exists and is not empty (checked
+            before any trial runs).
+    """
+    cfg = config_from_args(args)
+    out = Path(cfg.out)
+    with atomic_folder(out) as tmp:
+        trials, iters = run_trials(cfg)
+        write_atomic(tmp / "config.json", json.dumps(asdict(cfg), indent=2))
+        summary = write_results(cfg, trials, iters, tmp)
+    for key, res in summary["results"].items():
+        print(
+            f"{key}: median iterations to true k "
+            f"{res['median_iterations_to_true_k']}, found in "
+            f"{res['found_true_k']:.0%} of trials, mean ARI {res['mean_ari']:.3f}, "
+            f"{res['mean_sec_per_iter'] * 1e3:.1f} ms/iteration"
+        )
+    print(f"report: {out / 'report.md'}")
+    return 0

@@ -1,0 +1,194 @@
+"""The gridworld experiment's report: summary table, JSON, CSV tables and report.md.
+
+:func:`summarise` reduces the per-trial table to one row per (setting,
+method); :func:`write_results` writes, into a results folder,
+``trials.csv``, ``iterations.csv``, ``summary_table.csv``, ``figures/``,
+``summary.json`` and ``report.md`` (Markdown tables via
+:func:`analysis.markdown.to_markdown`). Every file is written atomically.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from analysis.experiments.gridworld.config import SETTINGS, GridworldConfig
+from analysis.experiments.gridworld.figures import plot_iterations
+from analysis.markdown import to_markdown
+from bcirl.driving.atomic import write_atomic
+
+
+def _median_or_none(values: pd.Series) -> float | None:
+    """Median, or None when it is infinite (most trials never got there)."""
+    med = float(values.median()) if len(values) else np.inf
+    return med if np.isfinite(med) else None
+
+
+def summarise(trials: pd.DataFrame) -> pd.DataFrame:
+    """Median and spread of iterations to the true k, and scores, per setting/method.
+
+    Args:
+        trials: the per-trial table.
+
+    Returns:
+        One row per (setting, method), in order of first appearance.
+    """
+    rows = []
+    for (setting, method), grp in trials.groupby(["setting", "method"], sort=False):
+        its = grp["iterations_to_true_k"].dropna().astype(float)
+        rows.append(
+            {
+                "setting": setting,
+                "method": method,
+                "trials": len(grp),
+                "found_true_k": float(grp["iterations_to_true_k"].notna().mean()),
+                "median_iterations_to_true_k": float(its.median())
+                if len(its)
+                else None,
+                "median_iterations_all_trials": _median_or_none(
+                    grp["iterations_to_true_k"].astype(float).fillna(np.inf)
+                ),
+                "q25_iterations": float(its.quantile(0.25)) if len(its) else None,
+                "q75_iterations": float(its.quantile(0.75)) if len(its) else None,
+                "mean_ari": float(grp["ari"].mean()),
+                "median_ari": float(grp["ari"].median()),
+                "mean_oracle_ari": float(grp["oracle_ari"].mean()),
+                "planted_supported": float((grp["planted_margin"] > 0).mean()),
+                "mean_ari_supported": float(
+                    grp.loc[grp["planted_margin"] > 0, "ari"].mean()
+                )
+                if (grp["planted_margin"] > 0).any()
+                else None,
+                "mean_purity": float(grp["purity"].mean()),
+                "mean_sec_per_iter": float(grp["sec_per_iter"].mean()),
+                "median_sec_to_true_k": float(grp["sec_to_true_k"].dropna().median())
+                if grp["sec_to_true_k"].notna().any()
+                else None,
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+def write_results(
+    cfg: GridworldConfig, trials: pd.DataFrame, iters: pd.DataFrame, out: Path
+) -> dict:
+    """Write report.md, CSV tables, summary.json and figures into ``out``.
+
+    Args:
+        cfg: the experiment's configuration.
+        trials: the per-trial table of
+            :func:`analysis.experiments.gridworld.trials.run_trials`.
+        iters: its per-iteration table.
+        out: an existing folder.
+
+    Returns:
+        The content of ``summary.json``.
+    """
+    (out / "figures").mkdir(parents=True, exist_ok=True)
+    table = summarise(trials)
+    for name, frame in (
+        ("trials", trials),
+        ("iterations", iters),
+        ("summary_table", table),
+    ):
+        write_atomic(out / f"{name}.csv", lambda p, f=frame: f.to_csv(p, index=False))
+    figs = plot_iterations(iters, out / "figures", cfg.n_rewards)
+    summary = {
+        "experiment": "gridworld",
+        "config": asdict(cfg),
+        "results": {
+            f"{r['setting']}/{r['method']}": {k: r[k] for k in table.columns}
+            for r in table.to_dict("records")
+        },
+    }
+    write_atomic(out / "summary.json", json.dumps(summary, indent=2, default=float))
+    write_atomic(out / "report.md", report_markdown(cfg, table, trials, figs))
+    return summary
+
+
+def report_markdown(
+    cfg: GridworldConfig, table: pd.DataFrame, trials: pd.DataFrame, figs: list[str]
+) -> str:
+    """The text of ``report.md``.
+
+    Args:
+        cfg: the experiment's configuration.
+        table: :func:`summarise` of ``trials``.
+        trials: the per-trial table.
+        figs: file names in ``figures/``.
+
+    Returns:
+        Markdown: setup, summary table, figures, per-trial table.
+    """
+    lines = [
+        "# Gridworld: Nonparametric BCIRL on the paper's Simple Gridworld Task",
+        "",
+        f"8 x 8 grid, N/S/E/W failing w.p. 0.2, 2 x 2 macro-cell features, "
+        f"{cfg.n_rewards} planted rewards, horizon {cfg.horizon}, {cfg.trials} trials "
+        f"per setting, seed {cfg.seed}. Settings: "
+        + ", ".join(f"`{s}` = {SETTINGS[s]} demo(s) per reward" for s in cfg.settings)
+        + ".",
+        "",
+        f"BCIRL: alpha {cfg.alpha}, learning rate {cfg.learning_rate}, prior scale "
+        f"{cfg.prior_scale}, {cfg.n_steps} gradient step(s) per iteration, MAP prior "
+        f"{'on' if cfg.map_prior else 'off'}, {cfg.max_iter} iterations, "
+        f"{cfg.n_fresh} fresh draw(s) per iteration. `bcirl`: {cfg.reseat} "
+        "reseating"
+        + (
+            f", with a split and a merge proposal per iteration ({cfg.split_criterion} "
+            "+ CRP criterion"
+            + (
+                "; accepted moves checked at converged fits"
+                if cfg.converged_moves
+                else ""
+            )
+            + ")"
+            if cfg.split_merge
+            else ""
+        )
+        + ". `bcirl-paper`: Algorithm 1's literal CRP prior, no split-merge.",
+        "",
+        *(
+            [
+                f"DPM-BIRL (Choi & Kim 2012): alpha {cfg.alpha}, Gaussian reward prior "
+                f"std {cfg.dpm_prior_scale or cfg.prior_scale}, "
+                f"{cfg.dpm_mh_steps} Langevin MH step(s) per cluster and sweep, "
+                f"proposal scale {cfg.dpm_proposal_scale}, "
+                f"{cfg.dpm_iterations or cfg.max_iter} sweeps "
+                "(one iteration = one sweep: Algorithm 8 reassignment + MH).",
+                "",
+            ]
+            if "dpm-birl" in cfg.methods
+            else []
+        ),
+        "## Summary",
+        "",
+        to_markdown(table, index=False),
+        "",
+        "`iterations_to_true_k`: first iteration from which the number of clusters "
+        "holding at least 10% of the demonstrations equals the number of planted "
+        "rewards and stays so; `median_iterations_to_true_k` is over the trials "
+        "that got there, `median_iterations_all_trials` counts the others as never "
+        "(empty when most never did). The paper reports 7 (BCIRL) against 13 "
+        "(DPM-BIRL). `mean_oracle_ari`: the ARI of labelling each demonstration "
+        "by its most likely planted reward, which needs the planted rewards. "
+        "`planted_margin` (per trial): how many nats the planted partition beats "
+        "its best merge of two groups by, with every group's reward fitted to "
+        f"convergence, on the score the split-merge moves raise "
+        f"({cfg.split_criterion} penalty + CRP prior, alpha {cfg.alpha}); "
+        "`planted_supported`: the share of trials where it is positive, and "
+        "`mean_ari_supported` the mean ARI over them. Where it is negative the "
+        "data themselves favour fewer clusters than were planted (two planted "
+        "rewards nearly alike), and no fit that follows that score can be "
+        "expected to separate them.",
+        "",
+        "## Figures",
+        "",
+    ]
+    lines += [f"![{f}](figures/{f})" for f in figs]
+    lines += ["", "## Trials", "", to_markdown(trials, index=False), ""]
+    return "\n".join(lines)

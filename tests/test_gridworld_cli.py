@@ -1,0 +1,97 @@
+"""``bcirl reproduce gridworld`` (:mod:`analysis.experiments.gridworld.cli`)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from analysis.cli import main
+from analysis.experiments.gridworld.cli import add_arguments, config_from_args
+
+
+@pytest.mark.slow
+def test_reproduce_gridworld_quick(tmp_path, capsys):
+    out = tmp_path / "gw"
+    args = [
+        "reproduce",
+        "gridworld",
+        "--out",
+        str(out),
+        "--trials",
+        "3",
+        "--settings",
+        "ten",
+        "--horizon",
+        "100",
+        "--max-iter",
+        "12",
+    ]
+    assert main(args) == 0
+    for name in (
+        "report.md",
+        "summary.json",
+        "trials.csv",
+        "iterations.csv",
+        "summary_table.csv",
+        "config.json",
+        "figures/feature_error.png",
+        "figures/n_clusters.png",
+    ):
+        assert (out / name).is_file(), name
+    summary = json.loads((out / "summary.json").read_text())
+    res = summary["results"]["ten/bcirl"]
+    assert res["trials"] == 3
+    trials = pd.read_csv(out / "trials.csv")
+    assert set(trials["method"]) == {"bcirl", "bcirl-paper"}
+    ten = trials[trials["method"] == "bcirl"]
+    # relaxed: the quick run clusters the 30 demonstrations far better than chance
+    assert ten["purity"].mean() > 0.7
+    assert ten["ari"].mean() > 0.4
+    # the oracle labels each demonstration by its most likely planted reward
+    assert (trials["oracle_ari"] > 0.5).all() and (trials["oracle_ari"] <= 1.0).all()
+    assert res["mean_oracle_ari"] == pytest.approx(ten["oracle_ari"].mean())
+    # the planted partition's margin over its best merge, one per trial
+    assert np.isfinite(trials["planted_margin"]).all()
+    assert (trials.groupby("trial")["planted_margin"].nunique() == 1).all()
+    assert res["planted_supported"] == pytest.approx((ten["planted_margin"] > 0).mean())
+    iters = pd.read_csv(out / "iterations.csv")
+    fe = iters[iters["method"] == "bcirl"].groupby("iteration")["feature_error"].mean()
+    assert fe.iloc[-1] < fe.iloc[0]  # the learned behaviour approaches the experts'
+    assert "median iterations to true k" in capsys.readouterr().out
+    # a finished result is never overwritten, bad names give exit status 2
+    assert main(args) == 2
+    assert (
+        main(
+            [
+                "reproduce",
+                "gridworld",
+                "--out",
+                str(tmp_path / "x"),
+                "--methods",
+                "nope",
+            ]
+        )
+        == 2
+    )
+    assert not (tmp_path / "x").exists()
+
+
+def test_gridworld_split_merge_options():
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    cfg = config_from_args(parser.parse_args([]))
+    assert cfg.split_merge and cfg.split_criterion == "aic"
+    assert cfg.converged_moves
+    cfg = config_from_args(
+        parser.parse_args(["--no-split-merge", "--split-criterion", "bic"])
+    )
+    assert not cfg.split_merge and cfg.split_criterion == "bic"
+    assert not config_from_args(
+        parser.parse_args(["--no-converged-moves"])
+    ).converged_moves
+    with pytest.raises(SystemExit):
+        parser.parse_args(["--split-criterion", "aicc"])

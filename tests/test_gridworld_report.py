@@ -1,0 +1,129 @@
+"""The gridworld report (:mod:`analysis.experiments.gridworld.report`)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from analysis.experiments.gridworld.config import GridworldConfig
+from analysis.experiments.gridworld.report import (
+    report_markdown,
+    summarise,
+    write_results,
+)
+
+
+def _trials() -> pd.DataFrame:
+    """Four trials of ``bcirl`` (three found the true k) and two of a method
+    that never did."""
+    rows = []
+    for trial, (to_k, ari, margin) in enumerate(
+        [(3, 1.0, 5.0), (None, 0.2, -1.0), (5, 0.8, 2.0), (7, 0.6, 1.0)]
+    ):
+        rows.append(
+            dict(
+                setting="ten",
+                method="bcirl",
+                trial=trial,
+                iterations_to_true_k=to_k,
+                ari=ari,
+                oracle_ari=1.0,
+                planted_margin=margin,
+                purity=0.5 + 0.1 * trial,
+                sec_per_iter=0.1 * (trial + 1),
+                sec_to_true_k=None if to_k is None else 0.5 * to_k,
+            )
+        )
+    for trial in range(2):
+        rows.append(
+            dict(
+                setting="ten",
+                method="never",
+                trial=trial,
+                iterations_to_true_k=None,
+                ari=0.0,
+                oracle_ari=1.0,
+                planted_margin=-1.0,
+                purity=0.4,
+                sec_per_iter=1.0,
+                sec_to_true_k=None,
+            )
+        )
+    return pd.DataFrame(rows)
+
+
+def test_summarise_counts_the_trials_that_found_the_true_k():
+    table = summarise(_trials()).set_index("method")
+    found = table.loc["bcirl"]
+    assert found["trials"] == 4 and found["found_true_k"] == 0.75
+    # of 3, 5, 7 (the trials that got there); with the fourth as never: 3, 5, 7, inf
+    assert found["median_iterations_to_true_k"] == 5.0
+    assert found["median_iterations_all_trials"] == 6.0
+    assert (found["q25_iterations"], found["q75_iterations"]) == (4.0, 6.0)
+    assert found["planted_supported"] == 0.75
+    assert found["mean_ari_supported"] == pytest.approx((1.0 + 0.8 + 0.6) / 3)
+    assert found["mean_ari"] == pytest.approx(2.6 / 4)
+    assert found["mean_purity"] == pytest.approx(0.65)
+    assert found["mean_sec_per_iter"] == pytest.approx(0.25)
+    assert found["median_sec_to_true_k"] == 2.5
+    never = table.loc["never"]
+    assert never["found_true_k"] == 0.0 and never["planted_supported"] == 0.0
+    for name in (
+        "median_iterations_to_true_k",
+        "median_iterations_all_trials",
+        "mean_ari_supported",
+        "median_sec_to_true_k",
+    ):
+        assert never[name] is None or np.isnan(never[name]), name
+
+
+def test_report_has_the_summary_and_trial_tables():
+    trials = _trials()
+    table = summarise(trials)
+    text = report_markdown(GridworldConfig(), table, trials, ["a.png"])
+    lines = text.splitlines()
+    assert (
+        "| setting | method | trials | found_true_k |"
+        in lines[lines.index("## Summary") + 2]
+    )
+    assert "| ten | bcirl | 4 | 0.75 | 5 | 6 | 4 | 6 |" in text
+    assert "![a.png](figures/a.png)" in lines
+    trial_rows = [ln for ln in lines[lines.index("## Trials") :] if "| ten |" in ln]
+    assert len(trial_rows) == len(trials)
+    # DPM-BIRL's setup is described only when it runs
+    assert "DPM-BIRL (Choi & Kim 2012)" not in text
+    cfg = GridworldConfig(methods=("bcirl", "dpm-birl"), dpm_mh_steps=5)
+    text = report_markdown(cfg, table, trials, ["a.png"])
+    assert "DPM-BIRL (Choi & Kim 2012)" in text and "5 Langevin MH step(s)" in text
+
+
+def test_write_results_writes_every_file(tmp_path):
+    trials = _trials()
+    iters = pd.DataFrame(
+        dict(
+            setting="ten",
+            method=["bcirl"] * 2 + ["never"] * 2,
+            trial=0,
+            iteration=[1, 2, 1, 2],
+            main_clusters=[1, 3, 1, 1],
+            n_clusters=[2, 3, 1, 1],
+            feature_error=[1.0, 0.5, 1.0, 1.0],
+            seconds=0.1,
+        )
+    )
+    summary = write_results(GridworldConfig(), trials, iters, tmp_path)
+    assert json.loads((tmp_path / "summary.json").read_text()) == json.loads(
+        json.dumps(summary, default=float)
+    )
+    assert set(summary["results"]) == {"ten/bcirl", "ten/never"}
+    pd.testing.assert_frame_equal(
+        pd.read_csv(tmp_path / "trials.csv"), trials, check_dtype=False
+    )
+    assert len(pd.read_csv(tmp_path / "iterations.csv")) == 4
+    assert len(pd.read_csv(tmp_path / "summary_table.csv")) == 2
+    for name in ("report.md", "figures/feature_error.png", "figures/n_clusters.png"):
+        assert (tmp_path / name).is_file(), name
+    assert not [p for p in tmp_path.rglob(".*")]  # no temporary files left

@@ -3,14 +3,19 @@
 from __future__ import annotations
 
 import argparse
-import importlib
+from types import ModuleType
 
-#: experiment name -> module in ``analysis.experiments`` (``add_arguments``, ``run``)
-EXPERIMENTS: dict[str, str] = {}
-EXPERIMENTS["gridworld"] = "analysis.experiments.gridworld.cli"
-EXPERIMENTS["driving-grid"] = "analysis.experiments.driving_grid"
-EXPERIMENTS["driving-sumo"] = "analysis.experiments.driving_sumo"
-EXPERIMENTS["cross-sim"] = "analysis.experiments.cross_sim"
+from analysis.experiments import cross_sim, driving_grid, driving_sumo
+from analysis.experiments.gridworld import cli as gridworld
+
+#: experiment name -> its module (``add_arguments(parser)``, ``run(args) -> int``;
+#: the first line of its docstring is the command's help)
+EXPERIMENTS: dict[str, ModuleType] = {
+    "gridworld": gridworld,
+    "driving-grid": driving_grid,
+    "driving-sumo": driving_sumo,
+    "cross-sim": cross_sim,
+}
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -18,8 +23,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser = sub.add_parser("reproduce", help="reproduce a paper experiment")
     exp_sub = parser.add_subparsers(dest="experiment", metavar="EXPERIMENT")
     exp_sub.required = True
-    for name, module_name in EXPERIMENTS.items():
-        module = importlib.import_module(module_name)
+    for name, module in EXPERIMENTS.items():
         summary = (module.__doc__ or "").splitlines()[0]
         exp_parser = exp_sub.add_parser(name, help=summary)
         module.add_arguments(exp_parser)

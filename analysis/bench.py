@@ -1,10 +1,14 @@
 """Speed of the library (``bcirl bench``) on a problem of the driving experiment's size.
 
-The synthetic problem: ``n_mdps`` (50) demonstration MDPs on a 5-lane road
-``n_cells`` (120) cells long, horizon 100, the six driving actions with two
-successors each (the intended cell w.p. 0.95, else stay), per-MDP
+The synthetic problem: ``n_mdps`` (50) demonstration MDPs on the driving grid
+(:class:`bcirl.driving.grid.DrivingGrid`: ``n_lanes`` lanes, by default
+:data:`bcirl.driving.road.N_LANES`, ``n_cells`` (120) cells long, state
+``lane * n_cells + x_cell``) with its transitions
+(:func:`bcirl.driving.grid.driving_transitions`: the six driving actions with
+two successors each, the intended cell or stay), horizon 100, per-MDP
 time-indexed indicator features (18 context-action indicators) plus a dense
-distance-to-goal feature, and 3 planted clusters plus the fresh one.
+distance-to-goal feature, and 3 planted clusters plus the fresh one. Every
+MDP starts in column 0, in a random lane.
 
 Figures (JSON on stdout):
 
@@ -33,17 +37,16 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from bcirl import reference as ref
+from bcirl.driving.grid import DrivingGrid, cell_to_lane_x, driving_transitions
+from bcirl.driving.road import N_LANES
 from bcirl.estimators import NonparametricBCIRL
-from bcirl.mdp import Demonstrations, Features, MDPBatch, Transitions
+from bcirl.mdp import Demonstrations, Features, MDPBatch
 from bcirl.softvi import (
     evaluate_pairs,
     policy,
     sample_trajectory,
     stored_feature_expectations,
 )
-
-#: (dx [cells], dlane [lanes]) of forward, brake, left, right, hard-left, hard-right
-BENCH_ACTIONS = ((1, 0), (0, 0), (1, 1), (1, -1), (0, 1), (0, -1))
 
 
 @dataclass(frozen=True)
@@ -62,7 +65,7 @@ class BenchConfig:
     """
 
     n_mdps: int = 50
-    n_lanes: int = 5
+    n_lanes: int = N_LANES
     n_cells: int = 120
     horizon: int = 100
     n_clusters: int = 3
@@ -71,39 +74,21 @@ class BenchConfig:
     seed: int = 0
 
 
-def road_transitions(n_lanes: int, n_cells: int, success: float = 0.95) -> Transitions:
-    """The driving actions on a road grid; state ``s = x * n_lanes + lane``."""
-    n_states = n_lanes * n_cells
-    x, lane = np.divmod(np.arange(n_states), n_lanes)
-    succ = np.empty((n_states, len(BENCH_ACTIONS), 2), dtype=np.int32)
-    logp = np.empty((n_states, len(BENCH_ACTIONS), 2))
-    for a, (dx, dl) in enumerate(BENCH_ACTIONS):
-        x2 = x + dx
-        l2 = lane + dl
-        ok = (x2 < n_cells) & (l2 >= 0) & (l2 < n_lanes) & (x < n_cells - 1)
-        target = np.where(ok, x2 * n_lanes + l2, np.arange(n_states))
-        succ[:, a, 0] = target
-        succ[:, a, 1] = np.arange(n_states)
-        same = target == np.arange(n_states)
-        logp[:, a, 0] = np.where(same, 0.0, np.log(success))
-        logp[:, a, 1] = np.where(same, -np.inf, np.log1p(-success))
-    return Transitions(succ, logp)
-
-
 def synthetic_problem(cfg: BenchConfig) -> tuple[MDPBatch, Demonstrations, np.ndarray]:
     """The benchmark's batch, demonstrations and planted rewards."""
     rng = np.random.default_rng(cfg.seed)
-    tr = road_transitions(cfg.n_lanes, cfg.n_cells)
+    grid = DrivingGrid(n_cells=cfg.n_cells, n_lanes=cfg.n_lanes)
+    tr = driving_transitions(grid)
     n_states, n_actions = tr.n_states, tr.n_actions
     context = rng.integers(0, 3, size=(cfg.n_mdps, cfg.horizon, n_states, 1))
     ind = (context * n_actions + np.arange(n_actions)[None, None, None, :]).astype(
         np.int8
     )[..., None]
-    x = np.arange(n_states) // cfg.n_lanes
+    _, x = cell_to_lane_x(grid, np.arange(n_states))
     dist = ((cfg.n_cells - 1 - x) / cfg.n_cells)[None, None, :, None, None]
     dense = np.broadcast_to(dist, (1, 1, n_states, n_actions, 1)).copy()
     feats = Features(ind, dense, 3 * n_actions)
-    starts = rng.integers(0, cfg.n_lanes, size=cfg.n_mdps)  # x = 0, random lane
+    starts = grid.state(rng.integers(0, cfg.n_lanes, size=cfg.n_mdps), 0)  # x = 0
     batch = MDPBatch(tr, feats, starts, np.full(cfg.n_mdps, cfg.horizon))
     rewards = rng.normal(0.0, 1.0, size=(cfg.n_clusters, feats.n_features))
     rewards[:, -1] = -2.0  # all make progress toward the goal

@@ -1,38 +1,113 @@
-"""``bcirl bench``: its figures are consistent, and bad sizes exit with 2."""
+"""``analysis.bench`` and ``bcirl bench``: the work its figures count; bad sizes."""
 
 from __future__ import annotations
 
+import itertools
 import json
 
 import numba
+import numpy as np
 import pytest
 
+import analysis.bench as bench
+from analysis.bench import BenchConfig, run_bench, synthetic_problem
 from analysis.cli import main
+from bcirl.driving.grid import DrivingGrid, cell_to_lane_x
+from bcirl.driving.road import N_ACTIONS
+
+SMALL = BenchConfig(
+    n_mdps=4, n_cells=12, horizon=15, bcirl_iterations=2, reference_pairs=1
+)
 
 
-def test_bench_prints_consistent_figures(capsys):
+def reachable_updates(cfg: BenchConfig) -> int:
+    """State-action updates of one cluster over all MDPs, counted on the road.
+
+    Every action pair ``(dx, dlane)`` in ``{0, 1} x {-1, 0, 1}`` exists and
+    staying put always has positive probability, so from ``(lane0, 0)`` the
+    cells reachable at step ``t`` are the columns ``0..min(t, goal)`` times
+    the lanes within ``t`` of ``lane0`` (the goal column is absorbing, but
+    it is entered with at most ``t`` lane changes behind).
+    """
+    grid = DrivingGrid(n_cells=cfg.n_cells, n_lanes=cfg.n_lanes)
+    lanes, columns = cell_to_lane_x(grid, synthetic_problem(cfg)[0].start_state)
+    assert np.all(columns == 0)
+    total = 0
+    for lane0, t in itertools.product(lanes, range(cfg.horizon)):
+        n_columns = min(t, grid.goal_column) + 1
+        n_near = sum(abs(lane - lane0) <= t for lane in range(cfg.n_lanes))
+        total += n_columns * n_near * N_ACTIONS
+    return total
+
+
+class _OneSecondClock:
+    """``time`` stand-in whose clock advances 1 s per reading."""
+
+    def __init__(self) -> None:
+        self._now = 0.0
+
+    def perf_counter(self) -> float:
+        self._now += 1.0
+        return self._now
+
+
+def test_bench_counts_the_work_it_times(monkeypatch):
+    # with every timed interval 1 s long, each rate is the work counted
+    monkeypatch.setattr(bench, "time", _OneSecondClock())
+    out = run_bench(SMALL)
+    n_clusters = SMALL.n_clusters + 1  # the planted ones and the fresh one
+    n_states = SMALL.n_lanes * SMALL.n_cells
+    per_pair = SMALL.horizon * n_states * N_ACTIONS  # every state of every step
+    actual = n_clusters * reachable_updates(SMALL)
+    effective = n_clusters * SMALL.n_mdps * per_pair
+    assert (out["n_states"], out["n_actions"]) == (n_states, N_ACTIONS)
+    assert out["n_pairs"] == n_clusters * SMALL.n_mdps
+    assert 0 < actual < effective
+    assert out["reachable_share"] == pytest.approx(actual / effective)
+    for part in ("soft_vi", "forward"):
+        assert out[part]["seconds"] == 1.0
+        assert out[part]["actual_updates_per_s"] == actual
+        assert out[part]["effective_updates_per_s"] == effective
+    ref = out["reference"]
+    assert ref["soft_vi_updates_per_s"] == per_pair  # the dense reference
+    assert ref["forward_updates_per_s"] == per_pair
+    ratios = out["ratios"]
+    assert ratios["soft_vi_actual_vs_reference"] == pytest.approx(actual / per_pair)
+    assert ratios["soft_vi_effective_vs_reference"] == pytest.approx(
+        effective / per_pair
+    )
+    assert ratios["forward_effective_vs_reference"] == pytest.approx(
+        effective / per_pair
+    )
+    # a BCIRL iteration's pair work, one pair and 1 s at a time: every MDP
+    # against every cluster and a fresh draw, then its own cluster's solve
+    # and forward pass
+    mean_clusters = out["bcirl"]["mean_clusters"]
+    assert 1.0 <= mean_clusters <= SMALL.n_mdps
+    assert ref["sec_per_iter_estimate"] == pytest.approx(
+        SMALL.n_mdps * (mean_clusters + 1) + 2 * SMALL.n_mdps
+    )
+
+
+def test_bench_prints_figures_of_a_one_thread_run(capsys):
     threads = numba.get_num_threads()
     args = ["bench", "--n-mdps", "4", "--n-cells", "12", "--horizon", "15"]
     assert main(args + ["--iterations", "2", "--reference-pairs", "1"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert numba.get_num_threads() == threads  # restored after the one-thread run
-    assert out["n_pairs"] == 4 * 4  # 3 planted clusters plus the fresh one
-    assert 0.0 < out["reachable_share"] <= 1.0
+    n_clusters = SMALL.n_clusters + 1
+    effective = n_clusters * SMALL.n_mdps * SMALL.horizon * out["n_states"] * N_ACTIONS
+    assert out["reachable_share"] == pytest.approx(
+        n_clusters * reachable_updates(SMALL) / effective
+    )
     for part in ("soft_vi", "forward"):
         fig = out[part]
-        assert fig["seconds"] > 0.0 and fig["actual_updates_per_s"] > 0.0
-        # effective counts every state of every step, actual the reachable ones
-        assert fig["effective_updates_per_s"] * out["reachable_share"] == (
-            pytest.approx(fig["actual_updates_per_s"])
+        assert fig["seconds"] > 0.0
+        assert fig["effective_updates_per_s"] * fig["seconds"] == pytest.approx(
+            effective
         )
-    ref, ratios = out["reference"], out["ratios"]
-    assert ratios["soft_vi_actual_vs_reference"] == pytest.approx(
-        out["soft_vi"]["actual_updates_per_s"] / ref["soft_vi_updates_per_s"]
-    )
-    assert ratios["sec_per_iter_reference_vs_bcirl"] == pytest.approx(
-        ref["sec_per_iter_estimate"] / out["bcirl"]["sec_per_iter"]
-    )
     assert out["bcirl"]["sec_per_iter"] > 0.0
+    assert all(v > 0.0 for v in out["ratios"].values())
 
 
 def test_bench_bad_sizes_exit_2(capsys):

@@ -30,6 +30,7 @@ BLAS is limited to one thread for the reference.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 
 import numba
@@ -102,7 +103,8 @@ def synthetic_problem(cfg: BenchConfig) -> tuple[MDPBatch, Demonstrations, np.nd
     return batch, Demonstrations.from_lists(state_seqs, action_seqs), rewards
 
 
-def _best_time(fn, repeats: int = 3) -> float:
+def _best_time(fn: Callable[[], object], repeats: int = 3) -> float:
+    """The shortest of ``repeats`` timed calls of ``fn`` [s]."""
     best = np.inf
     for _ in range(repeats):
         t0 = time.perf_counter()
@@ -126,6 +128,7 @@ def run_bench(cfg: BenchConfig) -> dict:
 
 
 def _run_bench(cfg: BenchConfig) -> dict:
+    """:func:`run_bench` with numba's thread count already set."""
     batch, demos, rewards = synthetic_problem(cfg)
     rng = np.random.default_rng(cfg.seed + 1)
     thetas = np.vstack([rewards, rng.normal(size=(1, batch.n_features))])

@@ -83,7 +83,8 @@ def run_bcirl(
         converged_moves=cfg.converged_moves and cfg.split_merge,
         max_iter=cfg.max_iter,
         min_iter=cfg.max_iter,
-    ).fit(problem.batch, problem.demos, rng)
+        random_state=rng,
+    ).fit(problem.batch, problem.demos)
     return trace_of(problem, est.history_, est.labels_)
 
 
@@ -98,7 +99,8 @@ def run_dpm_birl(
         n_mh_steps=cfg.dpm_mh_steps,
         proposal_scale=cfg.dpm_proposal_scale,
         prior_scale=prior,
-    ).fit(problem.batch, problem.demos, rng)
+        random_state=rng,
+    ).fit(problem.batch, problem.demos)
     return trace_of(problem, est.history_, est.labels_)
 
 

@@ -8,7 +8,19 @@ reproduce gridworld`` once validated (see
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+
+from analysis.config import FitConfig
+
+#: the gridworld's fit, as explicit overrides of the toolkit's defaults
+FIT = replace(
+    FitConfig(),
+    alpha=3.0,
+    learning_rate=1.0,
+    prior_scale=0.3,
+    max_iter=30,
+    split_merge=True,
+)
 
 #: setting name -> demonstrations per planted reward
 SETTINGS: dict[str, int] = {"paper": 1, "ten": 10}
@@ -57,16 +69,16 @@ class GridworldConfig:
     methods: tuple[str, ...] = ("bcirl", "bcirl-paper")
     n_rewards: int = 3
     horizon: int = 200
-    max_iter: int = 30
-    alpha: float = 3.0
-    learning_rate: float = 1.0
-    prior_scale: float = 0.3
+    max_iter: int = FIT.max_iter  # type: ignore[assignment]
+    alpha: float = FIT.alpha
+    learning_rate: float = FIT.learning_rate  # type: ignore[assignment]
+    prior_scale: float = FIT.prior_scale  # type: ignore[assignment]
     n_steps: int = 3
     map_prior: bool = True
     reseat: str = "sequential"
     n_fresh: int = 4
     fresh_from: str = "prior"
-    split_merge: bool = True
+    split_merge: bool = FIT.split_merge
     split_criterion: str = "aic"
     precondition: bool = False
     converged_moves: bool = True

@@ -1,7 +1,7 @@
 """One module (or package) per ``bcirl reproduce NAME`` experiment.
 
-Each experiment's entry module defines ``add_arguments(parser)`` and
-``run(args) -> int``; :mod:`analysis.cli.reproduce` lists them in
-``EXPERIMENTS``. The gridworld experiment is a package whose entry module is
-:mod:`analysis.experiments.gridworld.cli`.
+Each experiment defines its frozen config dataclass, its defaults and
+``run_experiment(config)``; its options and the printing of its results are
+in :mod:`analysis.cli.reproduce`. The gridworld experiment is a package whose
+``run_experiment`` is in :mod:`analysis.experiments.gridworld.experiment`.
 """

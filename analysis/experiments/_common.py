@@ -1,4 +1,4 @@
-"""What the driving experiments share: their fit, options and records.
+"""What the driving experiments share: their fit and records.
 
 Each driving experiment's config is flat (its fields are what
 ``summary.json`` and ``config.json`` record) and takes the defaults of its
@@ -6,13 +6,12 @@ fit fields (:data:`FIT_FIELDS`) from a module-level
 :class:`analysis.config.FitConfig`, its explicit overrides of the toolkit's
 defaults (docs/ARCHITECTURE.md, "analysis/"). :func:`experiment_fit` turns
 such a config back into the :class:`~analysis.config.FitConfig` that
-:func:`analysis.pipeline.fit_dataset` takes.
+:func:`analysis.pipeline.fit_dataset` takes. Their shared options are in
+:mod:`analysis.cli.reproduce._options`.
 """
 
 from __future__ import annotations
 
-import argparse
-import json
 from dataclasses import replace
 from typing import Any
 
@@ -20,21 +19,6 @@ from analysis.config import FitConfig
 
 #: the fields an experiment's config shares with :class:`FitConfig`
 FIT_FIELDS = ("features", "alpha", "learning_rate", "prior_scale", "max_iter")
-
-#: the summary keys a driving experiment prints when it is done
-PRINTED_KEYS = (
-    "n_demos",
-    "main_clusters",
-    "n_clusters",
-    "purity",
-    "ari",
-    "mean_loglik_bcirl",
-    "mean_loglik_maxent",
-    "sec_per_iter_bcirl",
-    "sec_per_iter_maxent",
-    "iterations",
-    "exact_step_share",
-)
 
 
 def experiment_fit(defaults: FitConfig, config: Any) -> FitConfig:
@@ -51,109 +35,6 @@ def experiment_fit(defaults: FitConfig, config: Any) -> FitConfig:
     return replace(defaults, seed=config.seed + 1, **values)
 
 
-def add_run_arguments(
-    parser: argparse.ArgumentParser,
-    defaults: Any,
-    styles_help: str,
-    per_style_help: str = "demonstrations per style",
-) -> None:
-    """Add ``--out --seed --styles --n-per-style`` with ``defaults``.
-
-    Args:
-        parser: the experiment's parser.
-        defaults: its config instance (``out``, ``seed``, ``styles``,
-            ``n_per_style``).
-        styles_help: help of ``--styles``.
-        per_style_help: help of ``--n-per-style``.
-    """
-    parser.add_argument(
-        "--out", default=defaults.out, help="results folder (new or empty)"
-    )
-    parser.add_argument("--seed", type=int, default=defaults.seed, help="random seed")
-    parser.add_argument("--styles", default=",".join(defaults.styles), help=styles_help)
-    parser.add_argument(
-        "--n-per-style", type=int, default=defaults.n_per_style, help=per_style_help
-    )
-
-
-def add_fit_arguments(parser: argparse.ArgumentParser, defaults: Any) -> None:
-    """Add ``--features --alpha --lr --prior-scale --max-iter`` with ``defaults``.
-
-    Args:
-        parser: the experiment's parser.
-        defaults: its config instance (the :data:`FIT_FIELDS`).
-    """
-    parser.add_argument("--features", default=defaults.features, help="paper or rich")
-    parser.add_argument(
-        "--alpha", type=float, default=defaults.alpha, help="CRP concentration"
-    )
-    parser.add_argument(
-        "--lr", type=float, default=defaults.learning_rate, help="learning rate"
-    )
-    parser.add_argument(
-        "--prior-scale",
-        type=float,
-        default=defaults.prior_scale,
-        help="std of a fresh cluster's reward weights",
-    )
-    parser.add_argument(
-        "--max-iter",
-        type=int,
-        default=defaults.max_iter,
-        help="iteration budget per fit",
-    )
-
-
-def add_scenario_arguments(
-    parser: argparse.ArgumentParser,
-    defaults: Any,
-    vehicles_flag: str,
-    course_help: str,
-    vehicles_help: str,
-) -> None:
-    """Add ``--course-length``, the vehicles option and ``--vehicle-speed``.
-
-    Args:
-        parser: the experiment's parser.
-        defaults: its config instance (``course_length_m``, ``n_vehicles``,
-            ``vehicle_speed_mps``).
-        vehicles_flag: the option that sets ``n_vehicles``.
-        course_help: help of ``--course-length``.
-        vehicles_help: help of the vehicles option.
-    """
-    parser.add_argument(
-        "--course-length",
-        type=float,
-        default=defaults.course_length_m,
-        help=course_help,
-    )
-    parser.add_argument(
-        vehicles_flag,
-        type=int,
-        default=defaults.n_vehicles,
-        dest="n_vehicles",
-        help=vehicles_help,
-    )
-    parser.add_argument(
-        "--vehicle-speed",
-        type=float,
-        default=defaults.vehicle_speed_mps,
-        help="speed of the other vehicles [m/s]",
-    )
-
-
-def names(text: str) -> tuple[str, ...]:
-    """The comma-separated names of ``text``, stripped, empty ones left out."""
-    return tuple(s.strip() for s in str(text).split(",") if s.strip())
-
-
 def plain(record: dict[str, Any]) -> dict[str, Any]:
     """``record`` with tuple values as lists (as JSON writes them)."""
     return {k: list(v) if isinstance(v, tuple) else v for k, v in record.items()}
-
-
-def print_summary(
-    summary: dict[str, Any], keys: tuple[str, ...], indent: int | None
-) -> None:
-    """Print the ``keys`` of an experiment's summary as JSON."""
-    print(json.dumps({k: summary.get(k) for k in keys}, indent=indent))

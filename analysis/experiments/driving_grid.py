@@ -26,7 +26,6 @@ report is written into it then. ``OUT`` must not exist or be empty
 
 from __future__ import annotations
 
-import argparse
 import logging
 import time
 from dataclasses import asdict, dataclass, replace
@@ -37,15 +36,7 @@ import numpy as np
 import pandas as pd
 
 from analysis.config import FitConfig
-from analysis.experiments._common import (
-    PRINTED_KEYS,
-    add_fit_arguments,
-    add_run_arguments,
-    experiment_fit,
-    names,
-    plain,
-    print_summary,
-)
+from analysis.experiments._common import experiment_fit, plain
 from analysis.figures import plot_sweep
 from analysis.metrics import cluster_scores, main_cluster_count
 from analysis.outcome import EstimatorResult
@@ -126,63 +117,6 @@ class DrivingGridConfig:
             raise ValueError("every alpha of the sweep must be > 0")
         if self.n_cells < 8 or self.n_vehicles < 0:
             raise ValueError("n-cells must be >= 8 and n-vehicles >= 0")
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Options of ``bcirl reproduce driving-grid``."""
-    d = DrivingGridConfig()
-    add_run_arguments(
-        parser, d, "comma-separated scripted styles (aggressive,evasive[,passive])"
-    )
-    add_fit_arguments(parser, d)
-    parser.add_argument(
-        "--alphas",
-        default=",".join(f"{a:g}" for a in d.alphas),
-        help="alpha sweep, comma-separated ('' for none)",
-    )
-    parser.add_argument(
-        "--n-cells", type=int, default=d.n_cells, help="columns of the course"
-    )
-    parser.add_argument(
-        "--n-vehicles",
-        type=int,
-        default=d.n_vehicles,
-        help="other vehicles per episode",
-    )
-
-
-def _floats(text: str, name: str) -> tuple[float, ...]:
-    try:
-        return tuple(float(x) for x in text.split(",") if x.strip())
-    except ValueError:
-        raise ValueError(f"{name} must be numbers and commas: {text!r}") from None
-
-
-def config_from_args(args: argparse.Namespace) -> DrivingGridConfig:
-    """The resolved config of the parsed arguments (validated)."""
-    config = DrivingGridConfig(
-        out=args.out,
-        seed=args.seed,
-        styles=names(args.styles),
-        n_per_style=args.n_per_style,
-        features=args.features,
-        alpha=args.alpha,
-        learning_rate=args.lr,
-        prior_scale=args.prior_scale,
-        max_iter=args.max_iter,
-        alphas=_floats(args.alphas, "alphas"),
-        n_cells=args.n_cells,
-        n_vehicles=args.n_vehicles,
-    )
-    config.validate()
-    return config
-
-
-def run(args: argparse.Namespace) -> int:
-    """Handler of ``bcirl reproduce driving-grid``; prints the summary."""
-    summary = run_experiment(config_from_args(args))
-    print_summary(summary, PRINTED_KEYS, indent=1)
-    return 0
 
 
 def alpha_sweep(

@@ -11,8 +11,10 @@ per concept.
 * :mod:`~analysis.experiments.gridworld.report`: summary table, ``summary.json``,
   CSV tables and ``report.md``;
 * :mod:`~analysis.experiments.gridworld.figures`: the per-iteration figures;
-* :mod:`~analysis.experiments.gridworld.cli`: the options and ``run`` (the
-  module :mod:`analysis.cli.reproduce` registers).
+* :mod:`~analysis.experiments.gridworld.experiment`: ``run_experiment``, the
+  trials and the results folder.
+
+Its options and ``run`` are :mod:`analysis.cli.reproduce.gridworld`.
 
 See ``docs/ARCHITECTURE.md`` for the layers.
 """

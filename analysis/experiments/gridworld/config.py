@@ -3,7 +3,7 @@
 A *setting* is how many demonstrations each planted reward gets: the paper's
 (one) and ten. :class:`GridworldConfig` holds every option of ``bcirl
 reproduce gridworld`` once validated (see
-:mod:`analysis.experiments.gridworld.cli`).
+:mod:`analysis.cli.reproduce.gridworld`).
 """
 
 from __future__ import annotations

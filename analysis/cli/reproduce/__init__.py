@@ -1,12 +1,19 @@
-"""``bcirl reproduce NAME``: the paper's experiments, one command each."""
+"""``bcirl reproduce NAME``: the paper's experiments, one command each.
+
+One module per experiment: :mod:`.gridworld`, :mod:`.driving_grid`,
+:mod:`.driving_sumo` and :mod:`.cross_sim` each define
+``add_arguments(parser)``, ``config_from_args(args)`` (the experiment's frozen
+config, from :mod:`analysis.experiments`) and ``run(args) -> int``, which runs
+the experiment's ``run_experiment(config)`` and prints its results;
+:mod:`._options` holds the options the driving experiments share.
+"""
 
 from __future__ import annotations
 
 import argparse
 from types import ModuleType
 
-from analysis.experiments import cross_sim, driving_grid, driving_sumo
-from analysis.experiments.gridworld import cli as gridworld
+from analysis.cli.reproduce import cross_sim, driving_grid, driving_sumo, gridworld
 
 #: experiment name -> its module (``add_arguments(parser)``, ``run(args) -> int``;
 #: the first line of its docstring is the command's help)

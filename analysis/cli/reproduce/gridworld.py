@@ -2,29 +2,19 @@
 
 ``bcirl reproduce gridworld``: its options (:func:`add_arguments`), their
 validation into a :class:`~analysis.experiments.gridworld.config.GridworldConfig`
-(:func:`config_from_args`) and :func:`run`, which runs the trials
-(:mod:`analysis.experiments.gridworld.trials`) and writes the results folder
-(:mod:`analysis.experiments.gridworld.report`) atomically: it appears whole
-or not at all. Two settings: the paper's (one demonstration per reward) and
-ten per reward. Per method and setting the report gives the iterations needed
-to find the correct number of clusters (median and spread), the
-feature-expectation error against iteration (the paper's Fig. 1), the number
-of clusters against iteration, purity and ARI against the planted reward of
-each demonstration, and wall seconds.
+(:func:`config_from_args`) and :func:`run`, which runs
+:func:`analysis.experiments.gridworld.experiment.run_experiment` (the trials
+and the results folder) and prints one line per setting and method.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
-from dataclasses import asdict
 from pathlib import Path
 
 from analysis.experiments.gridworld.config import SETTINGS, GridworldConfig
+from analysis.experiments.gridworld.experiment import run_experiment
 from analysis.experiments.gridworld.methods import METHODS
-from analysis.experiments.gridworld.report import write_results
-from analysis.experiments.gridworld.trials import run_trials
-from bcirl.driving.atomic import atomic_folder, write_atomic
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -176,11 +166,7 @@ def run(args: argparse.Namespace) -> int:
             before any trial runs).
     """
     cfg = config_from_args(args)
-    out = Path(cfg.out)
-    with atomic_folder(out) as tmp:
-        trials, iters = run_trials(cfg)
-        write_atomic(tmp / "config.json", json.dumps(asdict(cfg), indent=2))
-        summary = write_results(cfg, trials, iters, tmp)
+    summary = run_experiment(cfg)
     for key, res in summary["results"].items():
         print(
             f"{key}: median iterations to true k "
@@ -188,5 +174,5 @@ def run(args: argparse.Namespace) -> int:
             f"{res['found_true_k']:.0%} of trials, mean ARI {res['mean_ari']:.3f}, "
             f"{res['mean_sec_per_iter'] * 1e3:.1f} ms/iteration"
         )
-    print(f"report: {out / 'report.md'}")
+    print(f"report: {Path(cfg.out) / 'report.md'}")
     return 0

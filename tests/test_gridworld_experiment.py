@@ -1,8 +1,11 @@
-"""``bcirl reproduce gridworld`` (:mod:`analysis.experiments.gridworld.cli`)."""
+"""``bcirl reproduce gridworld`` end to end: the trials and the results folder.
+
+The experiment is :mod:`analysis.experiments.gridworld.experiment`; its options
+(:mod:`analysis.cli.reproduce.gridworld`) are tested in ``test_cli_reproduce.py``.
+"""
 
 from __future__ import annotations
 
-import argparse
 import json
 
 import numpy as np
@@ -10,7 +13,6 @@ import pandas as pd
 import pytest
 
 from analysis.cli import main
-from analysis.experiments.gridworld.cli import add_arguments, config_from_args
 
 
 @pytest.mark.slow
@@ -78,20 +80,3 @@ def test_reproduce_gridworld_quick(tmp_path, capsys):
         == 2
     )
     assert not (tmp_path / "x").exists()
-
-
-def test_gridworld_split_merge_options():
-    parser = argparse.ArgumentParser()
-    add_arguments(parser)
-    cfg = config_from_args(parser.parse_args([]))
-    assert cfg.split_merge and cfg.split_criterion == "aic"
-    assert cfg.converged_moves
-    cfg = config_from_args(
-        parser.parse_args(["--no-split-merge", "--split-criterion", "bic"])
-    )
-    assert not cfg.split_merge and cfg.split_criterion == "bic"
-    assert not config_from_args(
-        parser.parse_args(["--no-converged-moves"])
-    ).converged_moves
-    with pytest.raises(SystemExit):
-        parser.parse_args(["--split-criterion", "aicc"])

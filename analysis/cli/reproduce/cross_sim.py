@@ -1,0 +1,81 @@
+"""Cross-simulator check: do clusters learned in SUMO transfer to highway-env?
+
+``bcirl reproduce cross-sim``: its options (:func:`add_arguments`), their
+resolution into a validated :class:`~analysis.experiments.cross_sim.CrossSimConfig`
+(:func:`config_from_args`) and :func:`run`, which runs
+:func:`analysis.experiments.cross_sim.run_experiment` and prints the accuracy
+and purity tables.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from analysis.cli.reproduce._options import (
+    add_fit_arguments,
+    add_run_arguments,
+    add_scenario_arguments,
+    names,
+)
+from analysis.experiments.cross_sim import CrossSimConfig, run_experiment
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``bcirl reproduce cross-sim``."""
+    d = CrossSimConfig()
+    add_run_arguments(
+        parser,
+        d,
+        "comma-separated styles (aggressive,evasive[,passive])",
+        "demonstrations per style and simulator",
+    )
+    parser.add_argument(
+        "--controllers",
+        default=",".join(d.controllers),
+        help="comma-separated controller families (rule,potential)",
+    )
+    add_scenario_arguments(
+        parser,
+        d,
+        "--vehicles",
+        "course length of both simulators [m]",
+        "other vehicles per episode",
+    )
+    add_fit_arguments(parser, d)
+    parser.add_argument(
+        "--workers", type=int, default=d.workers, help="generation worker processes"
+    )
+
+
+def config_from_args(args: argparse.Namespace) -> CrossSimConfig:
+    """The resolved config of the parsed arguments (validated)."""
+    config = CrossSimConfig(
+        out=args.out,
+        seed=args.seed,
+        styles=names(args.styles),
+        controllers=names(args.controllers),
+        n_per_style=args.n_per_style,
+        course_length_m=args.course_length,
+        n_vehicles=args.n_vehicles,
+        vehicle_speed_mps=args.vehicle_speed,
+        features=args.features,
+        alpha=args.alpha,
+        learning_rate=args.lr,
+        prior_scale=args.prior_scale,
+        max_iter=args.max_iter,
+        workers=args.workers,
+    )
+    config.validate()
+    return config
+
+
+def run(args: argparse.Namespace) -> int:
+    """Handler of ``bcirl reproduce cross-sim``; prints the accuracy table."""
+    summary = run_experiment(config_from_args(args))
+    print(
+        json.dumps(
+            {"accuracy": summary["accuracy"], "purity": summary["purity"]}, indent=1
+        )
+    )
+    return 0

@@ -1,0 +1,79 @@
+"""Gridworld driving task: scripted drivers on the five-lane grid, clustered by BCIRL.
+
+``bcirl reproduce driving-grid``: its options (:func:`add_arguments`), their
+resolution into a validated
+:class:`~analysis.experiments.driving_grid.DrivingGridConfig`
+(:func:`config_from_args`) and :func:`run`, which runs
+:func:`analysis.experiments.driving_grid.run_experiment` and prints the
+summary.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from analysis.cli.reproduce._options import (
+    PRINTED_KEYS,
+    add_fit_arguments,
+    add_run_arguments,
+    names,
+    print_summary,
+)
+from analysis.experiments.driving_grid import DrivingGridConfig, run_experiment
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``bcirl reproduce driving-grid``."""
+    d = DrivingGridConfig()
+    add_run_arguments(
+        parser, d, "comma-separated scripted styles (aggressive,evasive[,passive])"
+    )
+    add_fit_arguments(parser, d)
+    parser.add_argument(
+        "--alphas",
+        default=",".join(f"{a:g}" for a in d.alphas),
+        help="alpha sweep, comma-separated ('' for none)",
+    )
+    parser.add_argument(
+        "--n-cells", type=int, default=d.n_cells, help="columns of the course"
+    )
+    parser.add_argument(
+        "--n-vehicles",
+        type=int,
+        default=d.n_vehicles,
+        help="other vehicles per episode",
+    )
+
+
+def _floats(text: str, name: str) -> tuple[float, ...]:
+    try:
+        return tuple(float(x) for x in text.split(",") if x.strip())
+    except ValueError:
+        raise ValueError(f"{name} must be numbers and commas: {text!r}") from None
+
+
+def config_from_args(args: argparse.Namespace) -> DrivingGridConfig:
+    """The resolved config of the parsed arguments (validated)."""
+    config = DrivingGridConfig(
+        out=args.out,
+        seed=args.seed,
+        styles=names(args.styles),
+        n_per_style=args.n_per_style,
+        features=args.features,
+        alpha=args.alpha,
+        learning_rate=args.lr,
+        prior_scale=args.prior_scale,
+        max_iter=args.max_iter,
+        alphas=_floats(args.alphas, "alphas"),
+        n_cells=args.n_cells,
+        n_vehicles=args.n_vehicles,
+    )
+    config.validate()
+    return config
+
+
+def run(args: argparse.Namespace) -> int:
+    """Handler of ``bcirl reproduce driving-grid``; prints the summary."""
+    summary = run_experiment(config_from_args(args))
+    print_summary(summary, PRINTED_KEYS, indent=1)
+    return 0

@@ -1,0 +1,71 @@
+"""Simulator driving task: SUMO demonstrations, gridded, clustered by BCIRL.
+
+``bcirl reproduce driving-sumo``: its options (:func:`add_arguments`), their
+resolution into a validated
+:class:`~analysis.experiments.driving_sumo.DrivingSumoConfig`
+(:func:`config_from_args`) and :func:`run`, which runs
+:func:`analysis.experiments.driving_sumo.run_experiment` and prints the
+summary.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from analysis.cli.reproduce._options import (
+    PRINTED_KEYS,
+    add_fit_arguments,
+    add_run_arguments,
+    add_scenario_arguments,
+    names,
+    print_summary,
+)
+from analysis.experiments.driving_sumo import DrivingSumoConfig, run_experiment
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``bcirl reproduce driving-sumo``."""
+    d = DrivingSumoConfig()
+    add_run_arguments(
+        parser, d, "comma-separated styles (aggressive,evasive[,passive])"
+    )
+    parser.add_argument(
+        "--controller", default=d.controller, help="ego controllers: potential or rule"
+    )
+    parser.add_argument(
+        "--workers", type=int, default=d.workers, help="simulation processes"
+    )
+    add_fit_arguments(parser, d)
+    add_scenario_arguments(
+        parser, d, "--n-vehicles", "course length [m]", "other vehicles"
+    )
+
+
+def config_from_args(args: argparse.Namespace) -> DrivingSumoConfig:
+    """The resolved config of the parsed arguments (validated)."""
+    config = DrivingSumoConfig(
+        out=args.out,
+        seed=args.seed,
+        controller=args.controller,
+        styles=names(args.styles),
+        n_per_style=args.n_per_style,
+        workers=args.workers,
+        features=args.features,
+        alpha=args.alpha,
+        learning_rate=args.lr,
+        prior_scale=args.prior_scale,
+        max_iter=args.max_iter,
+        course_length_m=args.course_length,
+        n_vehicles=args.n_vehicles,
+        vehicle_speed_mps=args.vehicle_speed,
+    )
+    config.validate()
+    return config
+
+
+def run(args: argparse.Namespace) -> int:
+    """Handler of ``bcirl reproduce driving-sumo``; prints the summary."""
+    summary = run_experiment(config_from_args(args))
+    keys = (*PRINTED_KEYS[:3], "cluster_sizes", *PRINTED_KEYS[3:])
+    print_summary(summary, keys, indent=None)
+    return 0

@@ -9,9 +9,12 @@
 * :mod:`analysis.cli.reproduce`: ``reproduce``
 
 Every handler takes the parsed ``argparse.Namespace`` and returns an exit
-status. Bad input raises ``ValueError`` (or a subclass); :func:`main` turns it
-into a one-line error on stderr and exit status 2 (docs/ARCHITECTURE.md,
-"Conventions").
+status. :func:`main` turns what a user can fix into one line on stderr and
+exit status 2: bad input (``ValueError`` and its subclasses), operating-system
+errors (a missing file, permissions, a read-only folder, a full disk: any
+``OSError``), corrupt files (``EOFError``, ``zipfile.BadZipFile``) and a
+problem too large for memory. Ctrl-C ends with one line and exit status 130
+(docs/ARCHITECTURE.md, "Conventions").
 """
 
 from __future__ import annotations
@@ -19,11 +22,17 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
+import zipfile
 from collections.abc import Sequence
 
 from analysis.cli import bench, classify, fit, generate, imports, report, reproduce
 
 EXIT_BAD_INPUT = 2
+#: exit status after Ctrl-C (128 + SIGINT), as shells report it
+EXIT_INTERRUPTED = 130
+
+#: errors a user can fix: one line and :data:`EXIT_BAD_INPUT`
+USER_ERRORS = (ValueError, OSError, EOFError, zipfile.BadZipFile, MemoryError)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -55,7 +64,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         argv: arguments without the program name; ``None`` reads ``sys.argv``.
 
     Returns:
-        0 on success, 2 on bad input (with a one-line message on stderr).
+        0 on success; 2 on an error the user can fix (:data:`USER_ERRORS`) and
+        130 on Ctrl-C, each with one line on stderr.
     """
     parser = build_parser()
     try:
@@ -68,7 +78,49 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     try:
         return int(args.func(args))
-    except (ValueError, FileNotFoundError, FileExistsError, NotADirectoryError) as exc:
-        message = str(exc).strip().splitlines()[0] if str(exc).strip() else repr(exc)
-        sys.stderr.write(f"bcirl: error: {message}\n")
+    except KeyboardInterrupt:
+        sys.stderr.write("bcirl: interrupted\n")
+        return EXIT_INTERRUPTED
+    except USER_ERRORS as exc:
+        sys.stderr.write(f"bcirl: error: {describe_error(exc)}\n")
         return EXIT_BAD_INPUT
+    except SystemError as exc:
+        # Ctrl-C inside a compiled (numba) kernel surfaces as a SystemError
+        # ("returned a result with an exception set") caused by the interrupt
+        if not _caused_by_interrupt(exc):
+            raise
+        sys.stderr.write("bcirl: interrupted\n")
+        return EXIT_INTERRUPTED
+
+
+def _caused_by_interrupt(exc: BaseException) -> bool:
+    """Whether ``exc`` was raised because of a ``KeyboardInterrupt``."""
+    seen: set[int] = set()
+    cause: BaseException | None = exc
+    while cause is not None and id(cause) not in seen:
+        if isinstance(cause, KeyboardInterrupt):
+            return True
+        seen.add(id(cause))
+        cause = cause.__cause__ or cause.__context__
+    return False
+
+
+def describe_error(exc: BaseException) -> str:
+    """One line naming the problem (and the file, for an operating-system error).
+
+    Args:
+        exc: the exception a command raised.
+
+    Returns:
+        The message without the ``bcirl: error:`` prefix.
+    """
+    if isinstance(exc, MemoryError):
+        return "out of memory: the problem is too large for this machine"
+    if isinstance(exc, OSError) and exc.strerror and exc.filename is not None:
+        return f"{exc.filename}: {exc.strerror}"
+    if isinstance(exc, OSError) and exc.strerror:
+        return exc.strerror
+    text = str(exc).strip()
+    if isinstance(exc, EOFError | zipfile.BadZipFile):
+        return f"corrupt or truncated file: {text or type(exc).__name__}"
+    return text.splitlines()[0] if text else type(exc).__name__

@@ -63,9 +63,14 @@ def write_atomic(
     path = Path(path)
     if not overwrite and os.path.lexists(path):  # a dangling link counts too
         raise FileExistsError(f"{str(path)!r} exists; not overwriting it")
-    fd, tmp_name = tempfile.mkstemp(
-        dir=path.parent, prefix=f".{path.name}.", suffix=".tmp"
-    )
+    try:
+        fd, tmp_name = tempfile.mkstemp(
+            dir=path.parent, prefix=f".{path.name}.", suffix=".tmp"
+        )
+    except OSError as exc:  # a missing, read-only or full folder: name the file
+        if exc.errno is None:
+            raise
+        raise type(exc)(exc.errno, exc.strerror, str(path)) from exc
     tmp = Path(tmp_name)
     try:
         if callable(content):
@@ -81,6 +86,12 @@ def write_atomic(
                 f"{str(path)!r} appeared meanwhile; not overwriting it"
             )
         os.replace(tmp, path)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        if exc.errno is None or exc.filename not in (None, tmp_name, str(tmp)):
+            raise
+        # name the file the user asked for, not its temporary sibling
+        raise type(exc)(exc.errno, exc.strerror, str(path)) from exc
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise

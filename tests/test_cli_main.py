@@ -1,0 +1,124 @@
+"""analysis.cli.main: every error a user can fix is one line and exit 2; Ctrl-C 130."""
+
+from __future__ import annotations
+
+import errno
+import os
+import resource
+import signal
+import subprocess
+import sys
+import time
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from analysis.cli import EXIT_BAD_INPUT, EXIT_INTERRUPTED, main
+from analysis.cli.main import describe_error
+from analysis.pipeline import fit_gridded
+from analysis.run_folder import save_run
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _one_error_line(err: str) -> str:
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert lines[0].startswith("bcirl: error: "), err
+    return lines[0]
+
+
+@pytest.fixture
+def run_dir(tmp_path, make_toy_gridded) -> Path:
+    """A saved run folder of a short nonparametric fit of the toy road."""
+    toy = make_toy_gridded(np.random.default_rng(3))
+    out = fit_gridded(toy, "nonparametric", seed=1, max_iter=3)
+    path = tmp_path / "run"
+    save_run(path, out, {"dataset": None, "gridding": {}, "seed": 1})
+    return path
+
+
+def test_describe_error_names_the_file_and_the_problem() -> None:
+    err = OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), "/data/fit.npz")
+    assert describe_error(err) == f"/data/fit.npz: {os.strerror(errno.ENOSPC)}"
+    assert describe_error(PermissionError(errno.EACCES, "Permission denied")) == (
+        "Permission denied"
+    )
+    assert describe_error(ValueError("bad\nsecond line")) == "bad"
+    assert describe_error(MemoryError()).startswith("out of memory")
+    assert describe_error(EOFError()) == "corrupt or truncated file: EOFError"
+
+
+def test_truncated_fit_npz_is_one_line_and_exit_2(run_dir, capsys) -> None:
+    npz = run_dir / "fit.npz"
+    data = npz.read_bytes()
+    npz.write_bytes(data[: len(data) // 3])
+    with pytest.raises((zipfile.BadZipFile, EOFError, OSError, ValueError)):
+        np.load(npz)["model_labels"]  # the file really is unreadable
+    assert main(["report", str(run_dir)]) == EXIT_BAD_INPUT
+    line = _one_error_line(capsys.readouterr().err)
+    assert "file" in line or "fit.npz" in line
+    assert not (run_dir / "summary.json").exists()  # nothing partial written
+
+
+def test_missing_file_names_it(tmp_path, capsys) -> None:
+    missing = tmp_path / "nowhere"
+    assert main(["report", str(missing)]) == EXIT_BAD_INPUT
+    assert str(missing) in _one_error_line(capsys.readouterr().err)
+
+
+def _limited_fsize() -> None:  # runs in the child before exec
+    signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+    resource.setrlimit(resource.RLIMIT_FSIZE, (4096, 4096))
+
+
+@pytest.mark.skipif(sys.platform != "linux", reason="RLIMIT_FSIZE/SIGXFSZ on Linux")
+def test_full_disk_is_one_line_and_leaves_no_partial_run(tmp_path, run_dir) -> None:
+    # a file-size limit makes every large write fail with EFBIG, as a full disk
+    # fails with ENOSPC; the report's figures and fit arrays are larger than 4 KiB
+    result = subprocess.run(
+        [sys.executable, "-m", "analysis.cli", "report", str(run_dir)],
+        env=dict(os.environ, PYTHONPATH=str(ROOT)),
+        capture_output=True,
+        text=True,
+        timeout=120,
+        preexec_fn=_limited_fsize,
+    )
+    assert result.returncode == EXIT_BAD_INPUT, result.stderr
+    line = _one_error_line(result.stderr)
+    assert os.strerror(errno.EFBIG) in line and str(run_dir) in line
+    assert not (run_dir / "summary.json").exists()
+    assert not [p for p in run_dir.rglob(".*.tmp")]  # no temporary left behind
+
+
+def test_ctrl_c_is_one_line_and_exit_130(tmp_path) -> None:
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "analysis.cli",
+            "bench",
+            "--n-mdps",
+            "400",
+            "--iterations",
+            "500",
+        ],
+        env=dict(os.environ, PYTHONPATH=str(ROOT)),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        time.sleep(8)  # past start-up, inside the benchmark's work
+        assert proc.poll() is None, proc.communicate()
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == EXIT_INTERRUPTED, err
+    assert err.strip().splitlines() == ["bcirl: interrupted"]
+    assert out == ""

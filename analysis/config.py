@@ -9,6 +9,7 @@ takes one.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -91,16 +92,16 @@ class FitConfig:
                 f"unknown feature set {self.features!r}; "
                 f"choose {' or '.join(FEATURE_SETS)}"
             )
-        if not self.alpha > 0:
-            raise ValueError(f"alpha must be > 0, got {self.alpha}")
-        if self.learning_rate is not None and not self.learning_rate > 0:
-            raise ValueError(
-                f"learning_rate (--lr) must be > 0, got {self.learning_rate}"
-            )
-        if self.prior_scale is not None and not self.prior_scale > 0:
-            raise ValueError(
-                f"prior_scale (--prior-scale) must be > 0, got {self.prior_scale}"
-            )
+        for name, option in (
+            ("alpha", "--alpha"),
+            ("learning_rate", "--lr"),
+            ("prior_scale", "--prior-scale"),
+        ):
+            value = getattr(self, name)
+            if value is not None and not (math.isfinite(value) and value > 0):
+                raise ValueError(
+                    f"{name} ({option}) must be a finite number > 0, got {value}"
+                )
         if self.max_iter is not None and self.max_iter < 1:
             raise ValueError(f"max_iter (--max-iter) must be >= 1, got {self.max_iter}")
         if self.split_merge and self.method != "nonparametric":

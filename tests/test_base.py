@@ -88,3 +88,11 @@ def test_posterior_and_mixture_loglik_follow_eq_5():
     assert mixture_loglik(loglik, weights) == pytest.approx(
         np.mean(logsumexp(joint, axis=1))
     )
+
+
+@pytest.mark.parametrize("value", [0.0, -1.0, float("inf"), float("nan")])
+@pytest.mark.parametrize("cls", [NonparametricBCIRL, DPMBIRL])
+def test_alpha_must_be_a_finite_positive_number(cls, value, three_styles):
+    batch, demos, _ = three_styles(np.random.default_rng(0), n_per=1, horizon=5)
+    with pytest.raises(ValueError, match="alpha must be a finite number > 0"):
+        cls(alpha=value).fit(batch, demos)

@@ -19,6 +19,7 @@ from analysis.cli import EXIT_BAD_INPUT, EXIT_INTERRUPTED, main
 from analysis.cli.main import describe_error
 from analysis.pipeline import fit_gridded
 from analysis.run_folder import save_run
+from bcirl.driving.dataset import write_dataset
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -122,3 +123,19 @@ def test_ctrl_c_is_one_line_and_exit_130(tmp_path) -> None:
     assert proc.returncode == EXIT_INTERRUPTED, err
     assert err.strip().splitlines() == ["bcirl: interrupted"]
     assert out == ""
+
+
+def test_generate_into_another_dataset_prints_only_the_error(
+    tmp_path, capsys, dataset_tables, dataset_manifest
+) -> None:
+    out = tmp_path / "taken"
+    trajectories, episodes = dataset_tables(np.random.default_rng(0))
+    write_dataset(out, trajectories, episodes, dataset_manifest)
+    before = sorted(p.name for p in out.iterdir())
+    # progress on (no --no-progress): the bar must not appear before the error
+    args = ["generate", "--episodes", "1", "--seed", "0", "--out", str(out)]
+    assert main(args) == EXIT_BAD_INPUT
+    captured = capsys.readouterr()
+    assert "holds another dataset" in _one_error_line(captured.err)
+    assert captured.out == ""
+    assert sorted(p.name for p in out.iterdir()) == before

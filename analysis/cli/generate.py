@@ -109,18 +109,17 @@ def run(args: argparse.Namespace) -> int:
         )
     config = config_from_args(args)
     bar = None
-    if not args.no_progress:
-        bar = tqdm(
-            total=config.episodes * len(config.styles),
-            unit="episode",
-            desc="generate",
-            file=sys.stderr,
-        )
 
     def progress(done: int, total: int) -> None:
-        if bar is not None:
-            bar.n = done
-            bar.refresh()
+        # the bar appears with the first report, after the output folder and the
+        # settings were checked, so that an error is the only line printed
+        nonlocal bar
+        if args.no_progress:
+            return
+        if bar is None:
+            bar = tqdm(total=total, unit="episode", desc="generate", file=sys.stderr)
+        bar.n = done
+        bar.refresh()
 
     try:
         summary = batch.generate(config, args.out, progress=progress)

@@ -92,7 +92,7 @@ def check_params(
 
     Args:
         estimator: the estimator whose attributes are checked.
-        positive: parameters that must be ``> 0``.
+        positive: parameters that must be finite and ``> 0``.
         at_least: parameters and their smallest allowed value.
         options: parameters and their allowed values.
         flags: parameters that must be ``True`` or ``False``.
@@ -101,8 +101,9 @@ def check_params(
         ValueError: naming the first parameter out of its range.
     """
     for name in positive:
-        if not getattr(estimator, name) > 0:
-            raise ValueError(f"{name} must be > 0")
+        value = getattr(estimator, name)
+        if not (np.isfinite(value) and value > 0):
+            raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
     for name, low in (at_least or {}).items():
         if getattr(estimator, name) < low:
             raise ValueError(f"{name} must be >= {low}")

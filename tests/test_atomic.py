@@ -3,13 +3,21 @@
 from __future__ import annotations
 
 import os
+import signal
 import stat
+import subprocess
+import sys
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 
-from bcirl.driving.atomic import atomic_folder, current_umask, write_atomic
+from bcirl.driving.atomic import (
+    atomic_folder,
+    current_umask,
+    remove_stale_folders,
+    write_atomic,
+)
 
 
 @pytest.fixture
@@ -165,3 +173,49 @@ def test_atomic_folder_removes_everything_on_an_exception(tmp_path: Path) -> Non
             (tmp / "deep").mkdir()
             raise KeyboardInterrupt
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_killed_runs_temporary_folder_is_removed_by_the_next_run(tmp_path):
+    out = tmp_path / "results"
+    child = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            "import sys, time\n"
+            "from bcirl.driving.atomic import atomic_folder\n"
+            "with atomic_folder(sys.argv[1]) as tmp:\n"
+            "    (tmp / 'half.txt').write_text('x')\n"
+            "    print('ready', flush=True)\n"
+            "    time.sleep(60)\n",
+            str(out),
+        ],
+        env=dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1])),
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert child.stdout.readline().strip() == "ready"
+        left = [p for p in tmp_path.iterdir() if p.name.startswith(".results.")]
+        assert len(left) == 1 and (left[0] / "half.txt").exists()
+        # a live run's temporary is never touched
+        assert remove_stale_folders(out) == []
+        assert left[0].exists()
+    finally:
+        child.send_signal(signal.SIGKILL)  # no cleanup runs
+        child.wait()
+    assert left[0].exists()  # SIGKILL left it behind
+    with atomic_folder(out) as tmp:
+        (tmp / "done.txt").write_text("y")
+    assert not left[0].exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["results"]
+
+
+def test_other_hosts_and_unrelated_folders_are_kept(tmp_path):
+    out = tmp_path / "results"
+    other_host = tmp_path / ".results.some-other-host-1.abc.tmp"
+    unrelated = tmp_path / ".resultsx.1.abc.tmp"
+    for folder in (other_host, unrelated):
+        folder.mkdir()
+    with atomic_folder(out):
+        pass
+    assert other_host.exists() and unrelated.exists()

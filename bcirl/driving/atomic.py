@@ -15,13 +15,15 @@ the scenario files and :mod:`analysis` all write through it.
 from __future__ import annotations
 
 import os
+import re
 import shutil
+import socket
 import tempfile
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-__all__ = ["atomic_folder", "current_umask", "write_atomic"]
+__all__ = ["atomic_folder", "current_umask", "remove_stale_folders", "write_atomic"]
 
 
 def current_umask() -> int:
@@ -104,7 +106,10 @@ def atomic_folder(path: str | os.PathLike) -> Iterator[Path]:
 
     ``path`` must not exist, or be an empty folder (which is replaced). The
     body writes into the yielded temporary folder; if it raises, the
-    temporary folder is removed and ``path`` is untouched.
+    temporary folder is removed and ``path`` is untouched. The temporary's
+    name carries this host and process id, so that the temporaries a killed
+    run left behind (SIGKILL runs no cleanup) are removed by the next one
+    (:func:`remove_stale_folders`).
 
     Args:
         path: the folder to create.
@@ -119,8 +124,9 @@ def atomic_folder(path: str | os.PathLike) -> Iterator[Path]:
     path = Path(path)
     _check_free(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    remove_stale_folders(path)
     tmp = Path(
-        tempfile.mkdtemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+        tempfile.mkdtemp(dir=path.parent, prefix=_folder_prefix(path), suffix=".tmp")
     )
     try:
         os.chmod(tmp, 0o777 & ~current_umask())
@@ -138,3 +144,52 @@ def _check_free(path: Path) -> None:
             raise FileExistsError(f"{str(path)!r} exists and is not empty")
     elif path.exists() or path.is_symlink():
         raise FileExistsError(f"{str(path)!r} exists and is not a folder")
+
+
+def _folder_prefix(path: Path) -> str:
+    return f".{path.name}.{socket.gethostname()}-{os.getpid()}."
+
+
+def remove_stale_folders(path: str | os.PathLike) -> list[Path]:
+    """Remove the temporary folders of ``path`` left by runs that no longer live.
+
+    Only temporaries of this host are considered, and only those whose process
+    is gone: a live run's temporary is never touched.
+
+    Args:
+        path: the folder whose temporary siblings to look for.
+
+    Returns:
+        The temporaries removed.
+    """
+    path = Path(path)
+    pattern = re.compile(
+        rf"^\.{re.escape(path.name)}\.{re.escape(socket.gethostname())}-(\d+)\..+\.tmp$"
+    )
+    try:
+        entries = list(path.parent.iterdir())
+    except OSError:
+        return []
+    removed = []
+    for entry in entries:
+        match = pattern.match(entry.name)
+        if match is None or _process_alive(int(match.group(1))):
+            continue
+        if entry.is_dir() and not entry.is_symlink():
+            shutil.rmtree(entry, ignore_errors=True)
+            removed.append(entry)
+    return removed
+
+
+def _process_alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OverflowError:  # no such process can exist
+        return False
+    except PermissionError:  # alive, another user's
+        return True
+    return True

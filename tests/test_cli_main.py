@@ -76,7 +76,9 @@ def _limited_fsize() -> None:  # runs in the child before exec
 
 
 @pytest.mark.skipif(sys.platform != "linux", reason="RLIMIT_FSIZE/SIGXFSZ on Linux")
-def test_full_disk_is_one_line_without_summary_or_temporaries(tmp_path, run_dir) -> None:
+def test_full_disk_is_one_line_without_summary_or_temporaries(
+    tmp_path, run_dir
+) -> None:
     # a file-size limit makes every large write fail with EFBIG, as a full disk
     # fails with ENOSPC; the report's figures and fit arrays are larger than 4 KiB
     result = subprocess.run(

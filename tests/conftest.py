@@ -364,3 +364,29 @@ def three_styles():
     """``three_styles(rng, n_per=8, horizon=30) -> (batch, demos, labels)``:
     three strong, clearly different styles on a 6 x 6 gridworld."""
     return _three_styles
+
+
+# ---------------------------------------------------------------------------
+# Batch generation (tests of demo_gen.batch and its backends)
+
+
+def _same_data(a, b) -> None:
+    pd.testing.assert_frame_equal(a.trajectories, b.trajectories)
+    pd.testing.assert_frame_equal(a.episodes, b.episodes)
+
+
+def _finished_parts(out: Path) -> list[Path]:
+    parts = out / ".parts"
+    return sorted(parts.glob("ep-*.json")) if parts.is_dir() else []
+
+
+@pytest.fixture
+def same_data() -> Callable[..., None]:
+    """``check(a, b)``: two datasets hold exactly the same tables."""
+    return _same_data
+
+
+@pytest.fixture
+def finished_parts() -> Callable[[Path], list[Path]]:
+    """``parts(out)``: the finished episode parts of an unfinished dataset."""
+    return _finished_parts

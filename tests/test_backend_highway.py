@@ -11,7 +11,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 import pytest
 
 from analysis.cli import main
@@ -48,11 +47,6 @@ def _config(**changes) -> batch.GenerateConfig:
 def two_workers(tmp_path_factory):
     out = tmp_path_factory.mktemp("hw") / "w2"
     return batch.generate(_config(workers=2), out).dataset
-
-
-def _same_data(a, b) -> None:
-    pd.testing.assert_frame_equal(a.trajectories, b.trajectories)
-    pd.testing.assert_frame_equal(a.episodes, b.episodes)
 
 
 def test_rule_dataset_is_valid_and_records_every_vehicle(two_workers):
@@ -104,16 +98,16 @@ def test_traffic_is_placed_as_in_sumo_and_keeps_speed_and_lane(two_workers):
     assert np.allclose(rows["heading"], 0.0)
 
 
-def test_same_seed_same_data_whatever_the_workers(two_workers, tmp_path):
+def test_same_seed_same_data_whatever_the_workers(two_workers, tmp_path, same_data):
     one = batch.generate(_config(workers=1), tmp_path / "w1").dataset
-    _same_data(one, read_dataset(two_workers.path))
+    same_data(one, read_dataset(two_workers.path))
 
 
 @pytest.mark.ray
-def test_ray_executor_gives_the_same_data(two_workers, tmp_path):
+def test_ray_executor_gives_the_same_data(two_workers, tmp_path, same_data):
     pytest.importorskip("ray")
     ray_ds = batch.generate(_config(executor="ray"), tmp_path / "ray").dataset
-    _same_data(ray_ds, read_dataset(two_workers.path))
+    same_data(ray_ds, read_dataset(two_workers.path))
 
 
 def test_potential_controllers_of_every_style_give_valid_episodes(tmp_path):
@@ -251,12 +245,9 @@ def test_time_limit_ends_an_episode_as_failed_with_its_trajectory(tmp_path):
     assert row["n_steps"] == 31
 
 
-def _parts(out: Path) -> list[Path]:
-    parts = out / ".parts"
-    return sorted(parts.glob("ep-*.json")) if parts.is_dir() else []
-
-
-def test_resume_after_kill_keeps_finished_episodes_without_duplicates(tmp_path):
+def test_resume_after_kill_keeps_finished_episodes_without_duplicates(
+    tmp_path, same_data, finished_parts
+):
     out = tmp_path / "killed"
     args = [
         sys.executable,
@@ -288,21 +279,21 @@ def test_resume_after_kill_keeps_finished_episodes_without_duplicates(tmp_path):
     )
     deadline = time.monotonic() + 60
     try:
-        while len(_parts(out)) < 2 and time.monotonic() < deadline:
+        while len(finished_parts(out)) < 2 and time.monotonic() < deadline:
             assert proc.poll() is None, "the batch ended before it could be killed"
             time.sleep(0.05)
     finally:
         os.killpg(proc.pid, signal.SIGKILL)  # the batch and its worker processes
         proc.wait()
     assert not (out / "manifest.json").exists(), "killed before it finished"
-    finished_before = len(_parts(out))
+    finished_before = len(finished_parts(out))
     assert finished_before >= 2
     summary = batch.generate(_config(episodes=6, workers=2), out)
     assert summary.n_resumed >= finished_before
     eps = summary.dataset.episodes
     assert len(eps) == 12 and eps["episode_id"].is_unique
     fresh = batch.generate(_config(episodes=6, workers=2), tmp_path / "fresh").dataset
-    _same_data(summary.dataset, fresh)
+    same_data(summary.dataset, fresh)
 
 
 @pytest.mark.parametrize(

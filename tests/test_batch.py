@@ -7,7 +7,6 @@ import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -48,11 +47,6 @@ def local_two_workers(tmp_path_factory):
     return summary.dataset
 
 
-def _same_data(a, b) -> None:
-    pd.testing.assert_frame_equal(a.trajectories, b.trajectories)
-    pd.testing.assert_frame_equal(a.episodes, b.episodes)
-
-
 def test_every_step_of_every_vehicle_is_recorded(local_two_workers):
     ds = read_dataset(local_two_workers.path)
     eps, traj = ds.episodes, ds.trajectories
@@ -88,9 +82,11 @@ def test_every_step_of_every_vehicle_is_recorded(local_two_workers):
     np.testing.assert_allclose(traj.loc[~traj["is_ego"], "speed"], 20.0)
 
 
-def test_same_seed_same_data_whatever_the_workers(local_two_workers, tmp_path):
+def test_same_seed_same_data_whatever_the_workers(
+    local_two_workers, tmp_path, same_data
+):
     one = batch.generate(_config(workers=1), tmp_path / "one").dataset
-    _same_data(one, local_two_workers)
+    same_data(one, local_two_workers)
     other_seed = batch.generate(
         _config(workers=2, seed=12, styles=("aggressive",), episodes=1),
         tmp_path / "s12",
@@ -101,7 +97,7 @@ def test_same_seed_same_data_whatever_the_workers(local_two_workers, tmp_path):
 
 
 @pytest.mark.ray
-def test_ray_executor_gives_the_same_data(local_two_workers, tmp_path):
+def test_ray_executor_gives_the_same_data(local_two_workers, tmp_path, same_data):
     ray = pytest.importorskip("ray")
     if ray.is_initialized():  # another test's instance
         ray.shutdown()
@@ -110,7 +106,7 @@ def test_ray_executor_gives_the_same_data(local_two_workers, tmp_path):
         ds = batch.generate(_config(executor="ray"), tmp_path / "ray").dataset
     finally:
         ray.shutdown()
-    _same_data(ds, local_two_workers)
+    same_data(ds, local_two_workers)
 
 
 def test_failed_episodes_are_recorded_and_the_batch_goes_on(tmp_path):
@@ -139,13 +135,9 @@ def test_time_limit_ends_an_episode_as_failed_with_its_trajectory(tmp_path):
     assert (ds.trajectories["is_ego"].sum()) == 31
 
 
-def _parts(out: Path) -> list[Path]:
-    return (
-        sorted((out / ".parts").glob("ep-*.json")) if (out / ".parts").is_dir() else []
-    )
-
-
-def test_resume_after_kill_keeps_finished_episodes_without_duplicates(tmp_path):
+def test_resume_after_kill_keeps_finished_episodes_without_duplicates(
+    tmp_path, same_data, finished_parts
+):
     out = tmp_path / "killed"
     base = [
         "generate",
@@ -169,14 +161,16 @@ def test_resume_after_kill_keeps_finished_episodes_without_duplicates(tmp_path):
     )
     try:
         deadline = time.monotonic() + 120
-        while len(_parts(out)) < 3 and time.monotonic() < deadline:
+        while len(finished_parts(out)) < 3 and time.monotonic() < deadline:
             assert proc.poll() is None, "the batch ended before it could be killed"
             time.sleep(0.02)
     finally:
         os.killpg(proc.pid, signal.SIGKILL)  # the batch and its worker processes
         proc.wait()
     assert not (out / "manifest.json").exists(), "killed before it finished"
-    before = {p.stem: p.with_suffix(".parquet").read_bytes() for p in _parts(out)}
+    before = {
+        p.stem: p.with_suffix(".parquet").read_bytes() for p in finished_parts(out)
+    }
     assert len(before) >= 3
     assert main([*base, "--workers", "2"]) == 0  # resume on other workers
     ds = read_dataset(out)
@@ -195,7 +189,7 @@ def test_resume_after_kill_keeps_finished_episodes_without_duplicates(tmp_path):
         ),
         tmp_path / "fresh",
     ).dataset
-    _same_data(ds, fresh)
+    same_data(ds, fresh)
 
 
 def test_generate_cli_writes_a_dataset_and_resumes_a_finished_one(tmp_path, capsys):

@@ -20,8 +20,8 @@ from scipy.special import logsumexp
 
 from analysis.outcome import FitOutcome
 from analysis.run_folder import Run
-from bcirl.driving.grid import DrivingGrid
-from bcirl.driving.gridding import GriddedDataset, grid_dataset
+from bcirl.driving.gridding import GriddedDataset
+from bcirl.driving.mdps import grid_any, grid_from_dict
 from bcirl.mdp import Demonstrations, MDPBatch, check_demonstrations
 from bcirl.softvi import evaluate_pairs
 
@@ -81,10 +81,10 @@ def grid_like_run(config: dict, dataset: Any) -> GriddedDataset:
     grid = (config.get("gridding_result") or {}).get("grid")
     if grid is not None and "grid" not in options:
         try:
-            options["grid"] = DrivingGrid.from_dict(grid)
+            options["grid"] = grid_from_dict(grid)
         except (KeyError, TypeError) as exc:
             raise ValueError(f"the run's config has a malformed grid ({exc})") from exc
-    return grid_dataset(dataset, **options)
+    return grid_any(dataset, **options)
 
 
 def classify(run: Run, dataset: Any) -> pd.DataFrame:

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from bcirl.driving.features import FEATURE_SETS
+from bcirl.driving.mdps import MDPS, check_mdp
 
 #: the methods :func:`analysis.pipeline.fit_gridded` knows.
 METHODS = ("nonparametric", "parametric", "maxent")
@@ -68,7 +68,11 @@ class FitConfig:
             and baseline).
         prior_scale: standard deviation of a fresh cluster's reward weights.
         max_iter: iteration budget (model and baseline).
-        features: feature set of the gridding, ``paper`` or ``rich``.
+        mdp: the driving MDP, ``kinematic`` (default) or ``paper``
+            (:mod:`bcirl.driving.mdps`).
+        features: feature set of the gridding; ``None``: the MDP's default
+            (``kinematic``; ``paper`` for the paper's MDP, which also has
+            ``rich``).
         split_merge: nonparametric BCIRL proposes a split and a merge per
             iteration (:class:`bcirl.estimators.NonparametricBCIRL`).
         seed: seed of the fit's ``np.random.default_rng``.
@@ -80,18 +84,15 @@ class FitConfig:
     learning_rate: float | None = None
     prior_scale: float | None = None
     max_iter: int | None = None
-    features: str = "paper"
+    mdp: str = MDPS[0]
+    features: str | None = None
     split_merge: bool = False
     seed: int = 0
 
     def validate(self) -> None:
         """Raise ``ValueError`` naming the first impossible setting."""
         validate_method(self.method, self.k)
-        if self.features not in FEATURE_SETS:
-            raise ValueError(
-                f"unknown feature set {self.features!r}; "
-                f"choose {' or '.join(FEATURE_SETS)}"
-            )
+        check_mdp(self.mdp, self.features)
         for name, option in (
             ("alpha", "--alpha"),
             ("learning_rate", "--lr"),
@@ -107,9 +108,14 @@ class FitConfig:
         if self.split_merge and self.method != "nonparametric":
             raise ValueError("--split-merge needs --method nonparametric")
 
+    @property
+    def feature_set(self) -> str:
+        """The feature set the gridding uses (``features`` or the MDP's default)."""
+        return check_mdp(self.mdp, self.features)
+
     def gridding(self) -> dict[str, Any]:
-        """Keyword arguments of :func:`bcirl.driving.gridding.grid_dataset`."""
-        return {"feature_set": self.features}
+        """Keyword arguments of :func:`bcirl.driving.mdps.grid_any`."""
+        return {"mdp": self.mdp, "feature_set": self.feature_set}
 
     def estimator_params(self) -> dict[str, Any]:
         """The estimator arguments that are set (``alpha``/``k`` aside)."""

@@ -30,7 +30,7 @@ from analysis.outcome import EstimatorResult, FitOutcome, History
 from analysis.road_figure import RoadFigure, road_figure
 from analysis.run_folder import dataset_reference, save_run, write_run
 from bcirl import __version__
-from bcirl.driving.gridding import GriddedDataset, grid_dataset
+from bcirl.driving.mdps import grid_any
 from bcirl.estimators import MaxEntIRL, NonparametricBCIRL, ParametricBCIRL
 from bcirl.mdp import Demonstrations, MDPBatch
 from bcirl.softvi import evaluate_pairs
@@ -244,7 +244,7 @@ class DatasetFit:
     """
 
     config: FitConfig
-    gridded: GriddedDataset
+    gridded: Any
     outcome: FitOutcome
     road: RoadFigure | None
 
@@ -291,7 +291,7 @@ def fit_dataset(dataset: Any, config: FitConfig) -> DatasetFit:
         ValueError: bad configuration or data.
     """
     config.validate()
-    gridded = grid_dataset(dataset, **config.gridding())
+    gridded = grid_any(dataset, **config.gridding())
     log.info(
         "gridded %d demonstrations: %.1f%% of the steps exact",
         gridded.n_demos,

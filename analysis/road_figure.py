@@ -11,6 +11,11 @@ re-grids (docs/ARCHITECTURE.md, "Run folder").
 Axis conventions: a path is int ``[T + 1, 2]`` of ``(lane, x cell)`` per
 step; traffic is bool ``[T', n_lanes, n_cells]``, the cells the other
 vehicles occupy per step (lane 0 the rightmost).
+
+Both driving MDPs draw on the road's cells: the kinematic MDP's gridded data
+(:class:`bcirl.driving.kinematic_gridding.KinematicDataset`) give their paths
+in absolute columns and roll a cluster out window by window
+(``rollout_cells``), each window restarting at the observed state.
 """
 
 from __future__ import annotations
@@ -72,20 +77,30 @@ def road_figure(outcome: FitOutcome, gridded: Any, seed: int) -> RoadFigure | No
     if grid is None:
         return None
     occupancy = getattr(gridded, "occupancy", None)
+    windowed = hasattr(gridded, "rollout_cells")
 
     def cells(states: np.ndarray) -> np.ndarray:
         lane, x = cell_to_lane_x(grid, np.asarray(states, dtype=np.int64))
         return np.stack([np.asarray(lane), np.asarray(x)], axis=1).astype(np.int64)
 
     def traffic(b: int) -> np.ndarray | None:
+        if windowed:
+            return np.asarray(gridded.traffic(b))
         if occupancy is None:
             return None
         return np.asarray(occupancy[b, : int(gridded.batch.horizon[b]) + 1])
 
     def demo(b: int, what: str) -> RoadPanel:
-        states = demos.states[b, : demos.lengths[b] + 1]
         title = f"demonstration {outcome.episode_ids[b]} ({what})"
+        if windowed:
+            return RoadPanel(title, np.asarray(gridded.demo_cells(b)), traffic(b))
+        states = demos.states[b, : demos.lengths[b] + 1]
         return RoadPanel(title, cells(states), traffic(b))
+
+    def behaviour(b: int, theta: np.ndarray) -> np.ndarray:
+        if windowed:
+            return np.asarray(gridded.rollout_cells(b, theta, rng))
+        return cells(np.asarray(rollout(gridded, b, theta, rng)))
 
     demos = gridded.demos
     labels = outcome.model.labels
@@ -101,23 +116,22 @@ def road_figure(outcome: FitOutcome, gridded: Any, seed: int) -> RoadFigure | No
         b = int(members[0])
         if not groups:
             panels.append(demo(b, f"cluster {j}"))
-        states = rollout(gridded, b, outcome.model.reward_weights[j], rng)
         panels.append(
             RoadPanel(
                 f"learned behaviour of cluster {j} ({members.size} demos), "
                 f"in the traffic of {outcome.episode_ids[b]}",
-                cells(np.asarray(states)),
+                behaviour(b, outcome.model.reward_weights[j]),
                 traffic(b),
             )
         )
     if outcome.method != "maxent":
-        states = rollout(gridded, 0, outcome.baseline.reward_weights[0], rng)
         panels.append(
             RoadPanel(
                 f"single learned behaviour (MaxEnt IRL), in the traffic of "
                 f"{outcome.episode_ids[0]}",
-                cells(np.asarray(states)),
+                behaviour(0, outcome.baseline.reward_weights[0]),
                 traffic(0),
             )
         )
-    return RoadFigure(int(grid.n_lanes), int(grid.n_cells), tuple(panels))
+    n_cells = grid.course_columns if windowed else grid.n_cells
+    return RoadFigure(int(grid.n_lanes), int(n_cells), tuple(panels))

@@ -20,6 +20,18 @@ A batch holds one finite-horizon MDP per demonstration. They share the state
 and action sets, the transitions and the feature definitions; each has its own
 features (its own traffic), start state and horizon. A single shared MDP is
 the special case of features with a ``b`` axis of size 1.
+
+Windowed demonstrations. A demonstration may instead be a chain of *windows*:
+consecutive finite-horizon MDPs, each starting at the state the demonstration
+was observed in (the kinematic driving MDP cuts long demonstrations this way,
+docs/ARCHITECTURE.md). ``segments[i]:segments[i + 1]`` are then the windows of
+demonstration ``i`` in both the batch and the demonstrations; its
+log-likelihood, log partition function and feature counts are the sums over
+its windows. ``n_mdps`` and ``n_demos`` count demonstrations; the per-window
+arrays (``start_state``, ``horizon``, ``features``, ``states``, ``actions``,
+``lengths``) have one row per window, and :meth:`MDPBatch.flat` /
+:meth:`Demonstrations.flat` give the windows as demonstrations of their own.
+Without ``segments`` every window is a demonstration.
 """
 
 from __future__ import annotations
@@ -30,6 +42,34 @@ import numpy as np
 import scipy.sparse as sp
 
 from bcirl import _kernels
+
+
+def _check_segments(segments: np.ndarray | None, n_rows: int) -> np.ndarray | None:
+    """Validate a window pointer ``[n_units + 1]`` over ``n_rows`` windows."""
+    if segments is None:
+        return None
+    seg = np.ascontiguousarray(segments, dtype=np.int64).reshape(-1)
+    if seg.shape[0] < 1 or seg[0] != 0 or seg[-1] != n_rows:
+        raise ValueError(f"segments must run from 0 to {n_rows} windows")
+    if np.any(np.diff(seg) < 1):
+        raise ValueError("every demonstration needs at least one window")
+    return seg
+
+
+def segment_rows(segments: np.ndarray | None, idx: np.ndarray) -> tuple:
+    """Windows of demonstrations ``idx`` and their new pointer.
+
+    Returns:
+        ``(rows [n_windows], new_segments [len(idx) + 1] or None)``.
+    """
+    idx = np.asarray(idx, dtype=np.int64).reshape(-1)
+    if segments is None:
+        return idx, None
+    counts = segments[idx + 1] - segments[idx]
+    new = np.zeros(idx.shape[0] + 1, dtype=np.int64)
+    np.cumsum(counts, out=new[1:])
+    rows = np.repeat(segments[idx] - new[:-1], counts) + np.arange(int(new[-1]))
+    return rows, new
 
 
 @dataclass(frozen=True)
@@ -201,17 +241,21 @@ class Features:
 
 @dataclass(frozen=True)
 class Demonstrations:
-    """State-action sequences, one per MDP of a batch.
+    """State-action sequences, one per MDP (window) of a batch.
 
     Attributes:
-        states: int64 ``[n_demos, max_len + 1]``, padded with ``-1``.
-        actions: int64 ``[n_demos, max_len]``, padded with ``-1``.
-        lengths: int64 ``[n_demos]``, the number of actions ``T_i >= 1``.
+        states: int64 ``[n_windows, max_len + 1]``, padded with ``-1``.
+        actions: int64 ``[n_windows, max_len]``, padded with ``-1``.
+        lengths: int64 ``[n_windows]``, the number of actions ``T_i >= 1``.
+        segments: ``None`` (every row a demonstration) or int64
+            ``[n_demos + 1]``, the windows of each demonstration (module
+            docstring).
     """
 
     states: np.ndarray
     actions: np.ndarray
     lengths: np.ndarray
+    segments: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         states = np.ascontiguousarray(self.states, dtype=np.int64)
@@ -237,10 +281,27 @@ class Demonstrations:
         object.__setattr__(self, "states", states)
         object.__setattr__(self, "actions", actions)
         object.__setattr__(self, "lengths", lengths)
+        object.__setattr__(self, "segments", _check_segments(self.segments, n))
 
     @property
     def n_demos(self) -> int:
+        """Number of demonstrations (windows are summed per demonstration)."""
+        if self.segments is not None:
+            return int(self.segments.shape[0] - 1)
         return int(self.lengths.shape[0])
+
+    @property
+    def steps(self) -> np.ndarray:
+        """int64 ``[n_demos]``: actions of each demonstration, all windows."""
+        if self.segments is None:
+            return self.lengths
+        return np.add.reduceat(self.lengths, self.segments[:-1])
+
+    def flat(self) -> Demonstrations:
+        """Every window as a demonstration of its own."""
+        if self.segments is None:
+            return self
+        return Demonstrations(self.states, self.actions, self.lengths)
 
     @classmethod
     def from_lists(
@@ -261,8 +322,11 @@ class Demonstrations:
         return cls(states, actions, lengths)
 
     def subset(self, idx: np.ndarray) -> Demonstrations:
-        """The demonstrations at ``idx``."""
-        return Demonstrations(self.states[idx], self.actions[idx], self.lengths[idx])
+        """The demonstrations at ``idx`` (with all their windows)."""
+        rows, seg = segment_rows(self.segments, idx)
+        return Demonstrations(
+            self.states[rows], self.actions[rows], self.lengths[rows], seg
+        )
 
 
 @dataclass(frozen=True)
@@ -272,12 +336,15 @@ class MDPBatch:
     Attributes:
         transitions: the shared sparse transition model.
         features: per-MDP (or shared) time-indexed features.
-        start_state: int64 ``[n_mdps]``.
-        horizon: int64 ``[n_mdps]``, number of decisions ``H_b >= 1``.
+        start_state: int64 ``[n_windows]``.
+        horizon: int64 ``[n_windows]``, number of decisions ``H_b >= 1``.
         discount: ``gamma`` in ``(0, 1]``; rewards at time ``t`` are scaled by
             ``gamma**t``.
         reach: derived; the states reachable from each start at each time
             (see :func:`bcirl._kernels.reachable_levels`).
+        segments: ``None`` (every window is an MDP of its own) or int64
+            ``[n_mdps + 1]``, the windows of each demonstration's MDP (module
+            docstring).
     """
 
     transitions: Transitions
@@ -290,6 +357,7 @@ class MDPBatch:
         repr=False,
         compare=False,  # type: ignore[assignment]
     )
+    segments: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         start = np.ascontiguousarray(self.start_state, dtype=np.int64).reshape(-1)
@@ -322,6 +390,9 @@ class MDPBatch:
         object.__setattr__(self, "start_state", start)
         object.__setattr__(self, "horizon", horizon)
         object.__setattr__(self, "discount", float(self.discount))
+        object.__setattr__(
+            self, "segments", _check_segments(self.segments, start.shape[0])
+        )
         if self.reach is None:
             reach = _kernels.reachable_levels(
                 self.transitions.successors, self.transitions.log_prob, start, horizon
@@ -330,7 +401,28 @@ class MDPBatch:
 
     @property
     def n_mdps(self) -> int:
+        """Number of demonstration MDPs (windows are chained per demonstration)."""
+        if self.segments is not None:
+            return int(self.segments.shape[0] - 1)
         return int(self.start_state.shape[0])
+
+    @property
+    def n_windows(self) -> int:
+        """Number of window MDPs (``n_mdps`` without ``segments``)."""
+        return int(self.start_state.shape[0])
+
+    def flat(self) -> MDPBatch:
+        """Every window as an MDP of its own (shares the arrays, no copy)."""
+        if self.segments is None:
+            return self
+        return MDPBatch(
+            self.transitions,
+            self.features,
+            self.start_state,
+            self.horizon,
+            self.discount,
+            self.reach,
+        )
 
     @property
     def n_states(self) -> int:
@@ -345,42 +437,55 @@ class MDPBatch:
         return self.features.n_features
 
     def reachable_counts(self) -> np.ndarray:
-        """``[n_mdps]`` number of (t, s) pairs reachable for ``t < H_b``."""
+        """``[n_mdps]`` number of (t, s) pairs reachable for ``t < H_b``.
+
+        With ``segments``, the sum over each demonstration's windows.
+        """
         time_ptr, level_ptr, _ = self.reach
-        out = np.empty(self.n_mdps, dtype=np.int64)
-        for b in range(self.n_mdps):
+        n = self.n_windows
+        out = np.empty(n, dtype=np.int64)
+        for b in range(n):
             lo = level_ptr[time_ptr[b]]
             hi = level_ptr[time_ptr[b] + self.horizon[b]]
             out[b] = hi - lo
+        if self.segments is not None:
+            return np.add.reduceat(out, self.segments[:-1])
         return out
 
     def subset(self, idx: np.ndarray) -> MDPBatch:
         """The MDPs at ``idx`` (features keep a shared batch axis if they had one)."""
-        idx = np.asarray(idx, dtype=np.int64)
+        rows, seg = segment_rows(self.segments, idx)
         ind, dense = self.features.indicator, self.features.dense
         feats = Features(
-            ind if ind.shape[0] == 1 else ind[idx],
-            dense if dense.shape[0] == 1 else dense[idx],
+            ind if ind.shape[0] == 1 else ind[rows],
+            dense if dense.shape[0] == 1 else dense[rows],
             self.features.n_indicator,
             self.features.names,
         )
         return MDPBatch(
             self.transitions,
             feats,
-            self.start_state[idx],
-            self.horizon[idx],
+            self.start_state[rows],
+            self.horizon[rows],
             self.discount,
+            segments=seg,
         )
 
 
 def check_demonstrations(batch: MDPBatch, demos: Demonstrations) -> None:
     """Raise ``ValueError`` unless ``demos`` fit ``batch`` one to one.
 
-    Checks the count, the start states, the horizons and that every observed
-    transition has non-zero probability.
+    Checks the count, the windows, the start states, the horizons and that
+    every observed transition has non-zero probability.
     """
     if demos.n_demos != batch.n_mdps:
         raise ValueError(f"{demos.n_demos} demonstrations for {batch.n_mdps} MDPs")
+    if (demos.segments is None) != (batch.segments is None) or (
+        demos.segments is not None
+        and not np.array_equal(demos.segments, batch.segments)
+    ):
+        raise ValueError("the demonstrations and the MDPs disagree on the windows")
+    batch, demos = batch.flat(), demos.flat()
     if np.any(demos.states[:, 0] != batch.start_state):
         raise ValueError("each demonstration must start at its MDP's start state")
     if np.any(demos.lengths > batch.horizon):

@@ -31,7 +31,7 @@ import scipy.sparse.linalg as spla
 from scipy.special import logsumexp
 
 from bcirl import _kernels
-from bcirl.mdp import Demonstrations, MDPBatch, Transitions
+from bcirl.mdp import Demonstrations, MDPBatch, Transitions, segment_rows
 
 
 @dataclass(frozen=True)
@@ -62,15 +62,19 @@ class StoredPolicies:
     """The policies of evaluated pairs, kept for a later forward pass.
 
     Attributes:
-        pair_mdp: ``[n_pairs]`` MDP of each pair.
-        offsets: ``[n_pairs + 1]`` row offsets into ``pi``.
+        pair_mdp: ``[n_window_pairs]`` window MDP of each stored pair.
+        offsets: ``[n_window_pairs + 1]`` row offsets into ``pi``.
         pi: ``[sum of reachable (t, s), n_actions]`` policy rows of each pair,
             in the order of its reachable levels.
+        pair_ptr: ``None`` (one stored pair per evaluated pair) or
+            ``[n_pairs + 1]``: the stored (window) pairs of each evaluated
+            pair of a windowed batch.
     """
 
     pair_mdp: np.ndarray
     offsets: np.ndarray
     pi: np.ndarray
+    pair_ptr: np.ndarray | None = None
 
 
 def _check_thetas(batch: MDPBatch, thetas: np.ndarray) -> np.ndarray:
@@ -149,11 +153,15 @@ def evaluate_pairs(
         pair_cluster.min() < 0 or pair_cluster.max() >= n_clusters
     ):
         raise ValueError("pair_cluster outside [0, n_clusters)")
+    if demos is not None and demos.n_demos != batch.n_mdps:
+        raise ValueError("one demonstration per MDP is needed")
+    if batch.segments is not None:
+        return _evaluate_windowed(
+            batch, thetas, pair_mdp, pair_cluster, demos, want_features, keep_policies
+        )
     if demos is None:
         d_states, d_actions, d_len = _no_demos(batch)
     else:
-        if demos.n_demos != batch.n_mdps:
-            raise ValueError("one demonstration per MDP is needed")
         d_states, d_actions, d_len = demos.states, demos.actions, demos.lengths
     n_pairs = pair_mdp.shape[0]
     fe = np.zeros((n_pairs, batch.n_features)) if want_features else np.zeros((1, 1))
@@ -209,6 +217,62 @@ def evaluate_pairs(
     )
 
 
+def _window_pairs(
+    segments: np.ndarray, pair_mdp: np.ndarray, pair_cluster: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Expand (demonstration, cluster) pairs to (window, cluster) pairs.
+
+    Returns:
+        ``(window [n_wp], cluster [n_wp], pair_ptr [n_pairs + 1])``: the
+        window pairs of pair ``p`` are ``pair_ptr[p]:pair_ptr[p + 1]``.
+    """
+    rows, ptr = segment_rows(segments, pair_mdp)
+    return rows, np.repeat(pair_cluster, np.diff(ptr)), ptr
+
+
+def _evaluate_windowed(
+    batch: MDPBatch,
+    thetas: np.ndarray,
+    pair_mdp: np.ndarray,
+    pair_cluster: np.ndarray,
+    demos: Demonstrations | None,
+    want_features: bool,
+    keep_policies: bool,
+) -> PairEvaluation:
+    """:func:`evaluate_pairs` of a windowed batch: sums over each pair's windows."""
+    if demos is not None and not np.array_equal(demos.segments, batch.segments):
+        raise ValueError("the demonstrations and the MDPs disagree on the windows")
+    if pair_mdp.size == 0:
+        fe = np.zeros((0, batch.n_features)) if want_features else None
+        return PairEvaluation(np.zeros(0), np.zeros(0), fe, 0, 0, None)
+    w_mdp, w_cluster, ptr = _window_pairs(batch.segments, pair_mdp, pair_cluster)
+    ev = evaluate_pairs(
+        batch.flat(),
+        thetas,
+        w_mdp,
+        w_cluster,
+        None if demos is None else demos.flat(),
+        want_features,
+        keep_policies,
+    )
+    starts = ptr[:-1]
+    fe = None
+    if want_features:
+        fe = np.add.reduceat(ev.feature_expectation, starts, axis=0)
+    stored = None
+    if keep_policies:
+        p = ev.policies
+        stored = StoredPolicies(p.pair_mdp, p.offsets, p.pi, ptr)
+    return PairEvaluation(
+        np.add.reduceat(ev.loglik, starts),
+        np.add.reduceat(ev.log_z, starts),
+        fe,
+        ev.actual_updates,
+        ev.effective_updates,
+        stored,
+    )
+
+
 def stored_feature_expectations(
     batch: MDPBatch, stored: StoredPolicies, which: np.ndarray
 ) -> np.ndarray:
@@ -219,6 +283,16 @@ def stored_feature_expectations(
         ``want_features=True`` gives for those pairs.
     """
     which = np.ascontiguousarray(which, dtype=np.int64)
+    if stored.pair_ptr is not None:
+        n_pairs = stored.pair_ptr.shape[0] - 1
+        if which.size and (which.min() < 0 or which.max() >= n_pairs):
+            raise ValueError("stored pair index out of range")
+        if which.size == 0:
+            return np.zeros((0, batch.n_features))
+        rows, ptr = segment_rows(stored.pair_ptr, which)
+        flat = StoredPolicies(stored.pair_mdp, stored.offsets, stored.pi)
+        fe_w = stored_feature_expectations(batch.flat(), flat, rows)
+        return np.add.reduceat(fe_w, ptr[:-1], axis=0)
     n_pairs = stored.pair_mdp.shape[0]
     if which.size and (which.min() < 0 or which.max() >= n_pairs):
         raise ValueError("stored pair index out of range")
@@ -257,8 +331,11 @@ def policy(batch: MDPBatch, b: int, theta: np.ndarray) -> np.ndarray:
     """Dense soft-optimal policy ``pi[t, s, a]`` of MDP ``b`` under ``theta``.
 
     Unreachable ``(t, s)`` rows are uniform. Meant for sampling, rollouts and
-    small problems (it is ``H * S * A`` floats).
+    small problems (it is ``H * S * A`` floats). A windowed batch has one
+    policy per window: pass ``batch.flat()`` and a window index.
     """
+    if batch.segments is not None:
+        raise ValueError("policy() needs one window MDP: use batch.flat()")
     theta = _check_thetas(batch, theta)[0]
     if not 0 <= b < batch.n_mdps:
         raise ValueError("MDP index out of range")
@@ -300,6 +377,11 @@ def demo_feature_counts(batch: MDPBatch, demos: Demonstrations) -> np.ndarray:
     """
     if demos.n_demos != batch.n_mdps:
         raise ValueError("one demonstration per MDP is needed")
+    if batch.segments is not None or demos.segments is not None:
+        if not np.array_equal(demos.segments, batch.segments):
+            raise ValueError("the demonstrations and the MDPs disagree on the windows")
+        per_window = demo_feature_counts(batch.flat(), demos.flat())
+        return np.add.reduceat(per_window, demos.segments[:-1], axis=0)
     feats = batch.features
     n = demos.n_demos
     valid = np.arange(demos.actions.shape[1])[None, :] < demos.lengths[:, None]

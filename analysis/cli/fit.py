@@ -60,7 +60,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     fit.add_argument("--k", type=int, default=d.k, help="clusters (parametric)")
     fit.add_argument("--alpha", type=float, default=d.alpha, help="CRP concentration")
     fit.add_argument(
-        "--features", default=d.features, help="feature set: paper or rich"
+        "--mdp",
+        default=d.mdp,
+        help="driving MDP: kinematic (default) or paper (the paper's grid)",
+    )
+    fit.add_argument(
+        "--features",
+        default=d.features,
+        help="feature set: kinematic (the kinematic MDP's); paper or rich (the "
+        "paper MDP's; default paper)",
     )
     fit.add_argument("--lr", type=float, default=d.learning_rate, help="learning rate")
     fit.add_argument(
@@ -95,7 +103,8 @@ def config_from_args(args: argparse.Namespace) -> FitCommandConfig:
             learning_rate=args.lr,
             prior_scale=args.prior_scale,
             max_iter=args.max_iter,
-            features=str(args.features),
+            mdp=str(args.mdp),
+            features=args.features,
             split_merge=bool(args.split_merge),
             seed=int(args.seed),
         ),

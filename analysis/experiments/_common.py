@@ -18,7 +18,7 @@ from typing import Any
 from analysis.config import FitConfig
 
 #: the fields an experiment's config shares with :class:`FitConfig`
-FIT_FIELDS = ("features", "alpha", "learning_rate", "prior_scale", "max_iter")
+FIT_FIELDS = ("mdp", "features", "alpha", "learning_rate", "prior_scale", "max_iter")
 
 
 def experiment_fit(defaults: FitConfig, config: Any) -> FitConfig:

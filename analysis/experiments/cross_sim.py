@@ -62,9 +62,7 @@ from sumo_scenarios import ScenarioParams
 log = logging.getLogger(__name__)
 
 #: this experiment's fit: the toolkit's defaults with the values it has used
-FIT = replace(
-    FitConfig(), features="rich", learning_rate=0.3, prior_scale=0.5, max_iter=60
-)
+FIT = FitConfig()
 
 SIMS: tuple[str, ...] = ("sumo", "highway-env")
 UNMAPPED = "unmapped"
@@ -99,11 +97,12 @@ class CrossSimConfig:
     course_length_m: float = 300.0
     n_vehicles: int = 16
     vehicle_speed_mps: float = 12.0
-    features: str = FIT.features
+    mdp: str = FIT.mdp
+    features: str | None = FIT.features
     alpha: float = FIT.alpha
-    learning_rate: float = FIT.learning_rate
-    prior_scale: float = FIT.prior_scale
-    max_iter: int = FIT.max_iter
+    learning_rate: float | None = FIT.learning_rate
+    prior_scale: float | None = FIT.prior_scale
+    max_iter: int | None = FIT.max_iter
     workers: int = 2
 
     def fit_config(self) -> FitConfig:

@@ -59,7 +59,10 @@ DEFAULT_ALPHAS: tuple[float, ...] = (3, 4, 5, 6, 7, 8, 9, 10)
 
 #: this experiment's fit: the toolkit's defaults with the values it has used
 FIT = replace(
-    FitConfig(), features="paper", learning_rate=1.0, prior_scale=0.5, max_iter=60
+    FitConfig(),
+    mdp="paper",
+    features="paper",
+    learning_rate=1.0, prior_scale=0.5, max_iter=60
 )
 
 SWEEP_TITLE = "Alpha sweep (main clusters against the CRP concentration)"
@@ -88,11 +91,12 @@ class DrivingGridConfig:
     seed: int = 0
     styles: tuple[str, ...] = ("aggressive", "evasive")
     n_per_style: int = 25
-    features: str = FIT.features
+    mdp: str = FIT.mdp
+    features: str | None = FIT.features
     alpha: float = FIT.alpha
-    learning_rate: float = FIT.learning_rate
-    prior_scale: float = FIT.prior_scale
-    max_iter: int = FIT.max_iter
+    learning_rate: float | None = FIT.learning_rate
+    prior_scale: float | None = FIT.prior_scale
+    max_iter: int | None = FIT.max_iter
     alphas: tuple[float, ...] = DEFAULT_ALPHAS
     n_cells: int = 50
     n_vehicles: int = 12

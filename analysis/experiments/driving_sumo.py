@@ -46,9 +46,7 @@ from sumo_scenarios import ScenarioParams
 log = logging.getLogger(__name__)
 
 #: this experiment's fit: the toolkit's defaults with the values it has used
-FIT = replace(
-    FitConfig(), features="rich", learning_rate=0.3, prior_scale=0.5, max_iter=60
-)
+FIT = FitConfig()
 
 
 @dataclass(frozen=True)
@@ -78,11 +76,12 @@ class DrivingSumoConfig:
     styles: tuple[str, ...] = ("aggressive", "evasive")
     n_per_style: int = 25
     workers: int = 2
-    features: str = FIT.features
+    mdp: str = FIT.mdp
+    features: str | None = FIT.features
     alpha: float = FIT.alpha
-    learning_rate: float = FIT.learning_rate
-    prior_scale: float = FIT.prior_scale
-    max_iter: int = FIT.max_iter
+    learning_rate: float | None = FIT.learning_rate
+    prior_scale: float | None = FIT.prior_scale
+    max_iter: int | None = FIT.max_iter
     course_length_m: float = 200.0
     n_vehicles: int = 11
     vehicle_speed_mps: float = 12.0

@@ -128,7 +128,7 @@ def prepare(batch: MDPBatch, demos: Demonstrations) -> tuple[np.ndarray, float]:
     if demos.n_demos == 0:
         raise ValueError("no demonstrations to fit")
     check_demonstrations(batch, demos)
-    return demo_feature_counts(batch, demos), float(np.mean(demos.lengths))
+    return demo_feature_counts(batch, demos), float(np.mean(demos.steps))
 
 
 def posterior(loglik: np.ndarray, weights: np.ndarray) -> np.ndarray:

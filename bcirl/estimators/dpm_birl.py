@@ -418,7 +418,7 @@ class DPMBIRL(RewardMixture):
         rng = as_generator(self.random_state)
         phi_demo, mean_h = prepare(batch, demos)
         n, n_feat = demos.n_demos, batch.n_features
-        lengths = demos.lengths.astype(float)
+        lengths = demos.steps.astype(float)
         langevin = self.proposal == "langevin"
         burn_in = self.n_iter // 2 if self.burn_in is None else self.burn_in
         thetas = rng.normal(0.0, self.prior_scale, size=(1, n_feat))

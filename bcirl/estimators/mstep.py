@@ -310,7 +310,7 @@ def fit_reward(
         raise ValueError("fit_reward needs at least one demonstration")
     sub_b, sub_d = batch.subset(members), demos.subset(members)
     phi = demo_feature_counts(sub_b, sub_d).sum(axis=0)
-    scale = float(sub_d.lengths.sum())  # per step, as the M-step's gradient
+    scale = float(sub_d.steps.sum())  # per step, as the M-step's gradient
 
     def negative(theta: np.ndarray) -> tuple[float, np.ndarray]:
         ev = evaluate_pairs(sub_b, theta[None])

@@ -234,7 +234,7 @@ class NonparametricBCIRL(RewardMixture):
             thetas, seat, moves = step.thetas, e.seat, ()
             if self.split_merge:
                 resid = move_residuals(
-                    seat, step.pair_i, step.pair_j, step.diff, demos.lengths
+                    seat, step.pair_i, step.pair_j, step.diff, demos.steps
                 )
                 thetas, seat, moves = split_merge_step(
                     ctx, e.thetas, thetas, seat, e.loglik, resid, rng

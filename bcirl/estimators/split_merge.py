@@ -96,7 +96,7 @@ def evidence(ctx: MoveContext, ll_sum: float, members: np.ndarray) -> float:
     return cluster_evidence(
         ll_sum,
         members.size,
-        float(ctx.demos.lengths[members].sum()),
+        float(ctx.demos.steps[members].sum()),
         ctx.batch.n_features,
         ctx.alpha,
         ctx.criterion,

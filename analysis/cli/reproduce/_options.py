@@ -54,14 +54,21 @@ def add_run_arguments(
 
 
 def add_fit_arguments(parser: argparse.ArgumentParser, defaults: Any) -> None:
-    """Add ``--features --alpha --lr --prior-scale --max-iter`` with ``defaults``.
+    """Add ``--mdp --features --alpha --lr --prior-scale --max-iter``.
 
     Args:
         parser: the experiment's parser.
         defaults: its config instance (the fit fields,
             :data:`analysis.experiments._common.FIT_FIELDS`).
     """
-    parser.add_argument("--features", default=defaults.features, help="paper or rich")
+    parser.add_argument(
+        "--mdp", default=defaults.mdp, help="driving MDP: kinematic or paper"
+    )
+    parser.add_argument(
+        "--features",
+        default=defaults.features,
+        help="kinematic (kinematic MDP); paper or rich (paper MDP)",
+    )
     parser.add_argument(
         "--alpha", type=float, default=defaults.alpha, help="CRP concentration"
     )

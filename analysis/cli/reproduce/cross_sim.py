@@ -59,6 +59,7 @@ def config_from_args(args: argparse.Namespace) -> CrossSimConfig:
         course_length_m=args.course_length,
         n_vehicles=args.n_vehicles,
         vehicle_speed_mps=args.vehicle_speed,
+        mdp=args.mdp,
         features=args.features,
         alpha=args.alpha,
         learning_rate=args.lr,

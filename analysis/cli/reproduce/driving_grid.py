@@ -59,6 +59,7 @@ def config_from_args(args: argparse.Namespace) -> DrivingGridConfig:
         seed=args.seed,
         styles=names(args.styles),
         n_per_style=args.n_per_style,
+        mdp=args.mdp,
         features=args.features,
         alpha=args.alpha,
         learning_rate=args.lr,

@@ -50,6 +50,7 @@ def config_from_args(args: argparse.Namespace) -> DrivingSumoConfig:
         styles=names(args.styles),
         n_per_style=args.n_per_style,
         workers=args.workers,
+        mdp=args.mdp,
         features=args.features,
         alpha=args.alpha,
         learning_rate=args.lr,

@@ -1,0 +1,296 @@
+"""Features of the kinematic driving MDP, from the traffic of each window.
+
+Every feature of action ``a`` in state ``s = (lane, x, v)`` at decision ``t``
+of a window describes what the action does (:mod:`bcirl.driving.kinematic`):
+the next state ``s' = (lane', x', v')`` at time ``t + 1`` and the traffic at
+that time, except the paper's context, which is that of the current cell at
+time ``t``. The ego stands at the centre of its cell; gaps are bumper to
+bumper, from the other vehicles' recorded centres and lengths.
+
+Feature set ``kinematic`` (indicators, one per group at most, then one dense):
+
+* ``speed:<v>m/s`` [m/s]: the speed level ``v' >= 1`` reached (level 0, a
+  standstill, is the reference);
+* ``accel:hard_brake`` / ``accel:brake`` / ``accel:accelerate``: the speed
+  change ``v' - v`` of -2, -1, +1 levels (``speed_step_mps`` per decision);
+* ``<context>:left`` / ``<context>:right``: a lane change, by the paper's
+  context of the current cell (``far``, ``vicinity``, ``overtaking``, as in
+  :mod:`bcirl.driving.features`, in cells of ``cell_length_m``); together
+  they are the lane-change indicators;
+* ``collision``: the ego overlaps another vehicle at ``t + 1``; otherwise
+  ``thw:<lo>-<hi>s``, the time headway [s] to the leader in ``lane'`` (gap /
+  the ego's speed), in the bins of :data:`THW_BINS_S` (none beyond 3 s,
+  without a leader, or at a standstill);
+* ``ttc:<lo>-<hi>s``, the time to collision [s] with that leader (gap /
+  closing speed, when closing), in the bins of :data:`TTC_BINS_S`;
+* ``lc_front:<lo>-<hi>s`` and ``lc_rear:<lo>-<hi>s``, on a lane change only:
+  the front gap [s] accepted in the new lane (gap to its leader / the ego's
+  speed) and the rear gap [s] (gap to its follower / the follower's speed),
+  in the bins of :data:`LANE_CHANGE_GAP_BINS_S`;
+* ``dist_to_goal`` (dense): the distance still to drive, as a fraction of
+  the course, stored as ``-x' / (course_columns - 1)``. It differs from the
+  true distance by a constant per window; every trajectory of a window has
+  the same number of decisions, so that constant changes no policy, no
+  likelihood and no gradient.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from bcirl.driving.features import CONTEXTS, cell_contexts
+from bcirl.driving.kinematic import (
+    KinematicGrid,
+    action_parts,
+    kinematic_transitions,
+    successors,
+)
+from bcirl.mdp import Features, MDPBatch
+
+#: the feature sets of the kinematic MDP
+KINEMATIC_FEATURE_SETS: tuple[str, ...] = ("kinematic",)
+#: time-headway bin edges [s]
+THW_BINS_S: tuple[float, ...] = (0.0, 0.8, 1.2, 2.0, 3.0)
+#: time-to-collision bin edges [s]
+TTC_BINS_S: tuple[float, ...] = (0.0, 1.5, 3.0, 6.0)
+#: bin edges of the gaps accepted at a lane change [s]
+LANE_CHANGE_GAP_BINS_S: tuple[float, ...] = (0.0, 1.0, 2.0)
+#: context window of the paper's features: columns behind and ahead [cells]
+_CONTEXT_BEHIND, _CONTEXT_AHEAD = 2, 4
+#: indicator groups: speed, accel, lane change, headway, ttc, lc front, lc rear
+N_GROUPS = 7
+_ACCEL_CHANGES = (-2, -1, 1)
+
+
+def _bin_names(prefix: str, edges: tuple[float, ...]) -> list[str]:
+    names = [f"{prefix}:<{edges[1]:g}s"]
+    names += [
+        f"{prefix}:{lo:g}-{hi:g}s"
+        for lo, hi in zip(edges[1:-1], edges[2:], strict=True)
+    ]
+    return names
+
+
+def kinematic_feature_names(grid: KinematicGrid) -> tuple[str, ...]:
+    """Names of the ``kinematic`` features (indicators first, then the dense one)."""
+    names = [f"speed:{grid.speed_mps(v):g}m/s" for v in range(1, grid.n_speeds)]
+    names += ["accel:hard_brake", "accel:brake", "accel:accelerate"]
+    names += [f"{c}:{side}" for c in CONTEXTS for side in ("left", "right")]
+    names += ["collision"] + _bin_names("thw", THW_BINS_S)
+    names += _bin_names("ttc", TTC_BINS_S)
+    names += _bin_names("lc_front", LANE_CHANGE_GAP_BINS_S)
+    names += _bin_names("lc_rear", LANE_CHANGE_GAP_BINS_S)
+    return tuple(names + ["dist_to_goal"])
+
+
+@dataclass(frozen=True)
+class WindowTraffic:
+    """The other vehicles of every window, at the window's decision times.
+
+    Rows are vehicle samples; ``tau = 0 .. window_steps`` is the decision
+    time within the window (``tau = t`` at decision ``t``, ``t + 1`` after).
+
+    Attributes:
+        window: int64 ``[n]`` window of each sample.
+        tau: int64 ``[n]`` time within the window.
+        lane: int64 ``[n]`` lane (0 = rightmost).
+        x_m: float ``[n]`` road ``x`` of the vehicle's centre [m].
+        speed_mps: float ``[n]`` its speed [m/s].
+        length_m: float ``[n]`` its length [m].
+    """
+
+    window: np.ndarray
+    tau: np.ndarray
+    lane: np.ndarray
+    x_m: np.ndarray
+    speed_mps: np.ndarray
+    length_m: np.ndarray
+
+
+def _gaps(
+    grid: KinematicGrid,
+    traffic: WindowTraffic,
+    origin: np.ndarray,
+    ego_length_m: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Gaps [m] and speeds [m/s] of the leader and follower of every cell.
+
+    Returns:
+        ``(gap_front, v_lead, gap_rear, v_follow)``, each float
+        ``[n_windows, window_steps + 1, n_lanes, n_columns]``; ``inf`` gaps
+        (and speeds 0) where there is no such vehicle.
+    """
+    n_w, n_tau = origin.shape[0], grid.window_steps + 1
+    n_l, n_x = grid.n_lanes, grid.n_columns
+    shape = (n_w, n_tau, n_l, n_x)
+    group = (traffic.window * n_tau + traffic.tau) * n_l + traffic.lane
+    order = np.lexsort((traffic.x_m, group))
+    g_sorted = group[order].astype(np.float64)
+    x_sorted = traffic.x_m[order]
+    span = 4.0 * max(float(np.abs(traffic.x_m).max(initial=0.0)), 1.0) + 1e3
+    key = g_sorted * span + x_sorted
+    # the ego's centre in every cell of every window
+    ego_x = grid.centre_x(origin[:, None] + np.arange(n_x)[None, :])  # [W, X]
+    q_group = (
+        np.arange(n_w)[:, None, None] * n_tau + np.arange(n_tau)[None, :, None]
+    ) * n_l + np.arange(n_l)[None, None, :]  # [W, T, L]
+    q_key = q_group[..., None].astype(np.float64) * span + ego_x[:, None, None, :]
+    pos = np.searchsorted(key, q_key.ravel(), side="right").reshape(shape)
+    q_g = np.broadcast_to(q_group[..., None], shape)
+    gap_front = np.full(shape, np.inf)
+    v_lead = np.zeros(shape)
+    gap_rear = np.full(shape, np.inf)
+    v_follow = np.zeros(shape)
+    if key.size == 0:
+        return gap_front, v_lead, gap_rear, v_follow
+    speed = traffic.speed_mps[order]
+    length = traffic.length_m[order]
+    ego_b = np.broadcast_to(ego_x[:, None, None, :], shape)
+    lead = np.minimum(pos, key.size - 1)
+    has_lead = (pos < key.size) & (g_sorted[lead] == q_g)
+    gap_front[has_lead] = (
+        x_sorted[lead] - ego_b - 0.5 * (length[lead] + ego_length_m)
+    )[has_lead]
+    v_lead[has_lead] = speed[lead][has_lead]
+    back = np.maximum(pos - 1, 0)
+    has_back = (pos > 0) & (g_sorted[back] == q_g)
+    gap_rear[has_back] = (ego_b - x_sorted[back] - 0.5 * (length[back] + ego_length_m))[
+        has_back
+    ]
+    v_follow[has_back] = speed[back][has_back]
+    return gap_front, v_lead, gap_rear, v_follow
+
+
+def _contexts(
+    grid: KinematicGrid, traffic: WindowTraffic, origin: np.ndarray
+) -> np.ndarray:
+    """int8 ``[n_windows, window_steps + 1, n_lanes, n_columns]`` paper contexts."""
+    n_w, n_tau = origin.shape[0], grid.window_steps + 1
+    lo, n_x = _CONTEXT_BEHIND, grid.n_columns
+    width = lo + n_x + _CONTEXT_AHEAD + 1
+    occ = np.zeros((n_w, n_tau, grid.n_lanes, width), dtype=bool)
+    col = grid.column_of(traffic.x_m) - origin[traffic.window] + lo
+    inside = (col >= 0) & (col < width)
+    occ[
+        traffic.window[inside], traffic.tau[inside], traffic.lane[inside], col[inside]
+    ] = True
+    return cell_contexts(occ)[..., lo : lo + n_x]
+
+
+def _bins(values: np.ndarray, edges: tuple[float, ...], first: int) -> np.ndarray:
+    """int8 feature index of ``values`` in ``[edges[k], edges[k + 1])``, else -1."""
+    out = np.full(values.shape, -1, dtype=np.int8)
+    for k, (lo, hi) in enumerate(zip(edges[:-1], edges[1:], strict=True)):
+        out[(values >= lo) & (values < hi)] = first + k
+    return out
+
+
+def kinematic_features(
+    grid: KinematicGrid,
+    traffic: WindowTraffic,
+    origin: np.ndarray,
+    ego_length_m: float,
+) -> Features:
+    """Time-indexed ``kinematic`` features of every window (module docstring).
+
+    Args:
+        grid: the resolution and road.
+        traffic: the other vehicles of every window.
+        origin: int64 ``[n_windows]`` absolute column of each window's column 0.
+        ego_length_m: the ego's length [m].
+
+    Returns:
+        :class:`bcirl.mdp.Features`: int8 indicators ``[n_windows,
+        window_steps, S, A, 7]`` and one dense feature ``[1, 1, S, A, 1]``.
+    """
+    origin = np.asarray(origin, dtype=np.int64)
+    names = kinematic_feature_names(grid)
+    n_w, n_t = origin.shape[0], grid.window_steps
+    n_s, n_a = grid.n_states, grid.n_actions
+    lane, x, v = grid.decode(np.arange(n_s))
+    nxt = successors(grid)  # [S, A]
+    lane2, x2, v2 = grid.decode(nxt)
+    dv, _ = action_parts(np.arange(n_a))
+    moved = lane2 != lane[:, None]
+    left = lane2 > lane[:, None]
+    # indices of the groups' first features
+    n_speed = grid.n_speeds - 1
+    i_accel = n_speed
+    i_lat = i_accel + len(_ACCEL_CHANGES)
+    i_coll = i_lat + 2 * len(CONTEXTS)
+    i_thw = i_coll + 1
+    i_ttc = i_thw + len(THW_BINS_S) - 1
+    i_front = i_ttc + len(TTC_BINS_S) - 1
+    i_rear = i_front + len(LANE_CHANGE_GAP_BINS_S) - 1
+    speed_idx = np.where(v2 >= 1, v2 - 1, -1).astype(np.int8)
+    change = v2 - v[:, None]
+    accel_idx = np.full((n_s, n_a), -1, dtype=np.int8)
+    for k, c in enumerate(_ACCEL_CHANGES):
+        accel_idx[change == c] = i_accel + k
+    del dv
+    gap_f, v_lead, gap_r, v_fol = _gaps(grid, traffic, origin, ego_length_m)
+    ctx = _contexts(grid, traffic, origin)
+    v2_mps = grid.speed_mps(v2)
+    ind = np.empty((n_w, n_t, n_s, n_a, N_GROUPS), dtype=np.int8)
+    ind[..., 0] = speed_idx
+    ind[..., 1] = accel_idx
+    side = np.where(left, 0, 1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for w in range(n_w):
+            for t in range(n_t):
+                c_now = ctx[w, t][lane, x].astype(np.int64)  # [S]
+                lat = np.where(moved, i_lat + 2 * c_now[:, None] + side, -1)
+                ind[w, t, :, :, 2] = lat
+                gf = gap_f[w, t + 1][lane2, x2]
+                gr = gap_r[w, t + 1][lane2, x2]
+                vl = v_lead[w, t + 1][lane2, x2]
+                vf = v_fol[w, t + 1][lane2, x2]
+                thw = np.where(v2_mps > 0, gf / v2_mps, np.inf)
+                head = _bins(thw, THW_BINS_S, i_thw)
+                head[(gf < 0) | (gr < 0)] = i_coll
+                ind[w, t, :, :, 3] = head
+                closing = v2_mps - vl
+                ttc = np.where((closing > 0) & (gf >= 0), gf / closing, np.inf)
+                ind[w, t, :, :, 4] = _bins(ttc, TTC_BINS_S, i_ttc)
+                rear_s = np.where(vf > 0, gr / vf, np.inf)
+                front = _bins(
+                    np.where(gf >= 0, thw, np.inf), LANE_CHANGE_GAP_BINS_S, i_front
+                )
+                rear = _bins(
+                    np.where(gr >= 0, rear_s, np.inf), LANE_CHANGE_GAP_BINS_S, i_rear
+                )
+                ind[w, t, :, :, 5] = np.where(moved, front, -1)
+                ind[w, t, :, :, 6] = np.where(moved, rear, -1)
+    dense = (-x2 / max(grid.course_columns - 1, 1)).astype(np.float64)
+    return Features(ind, dense[None, None, :, :, None], len(names) - 1, names)
+
+
+def kinematic_batch(
+    grid: KinematicGrid,
+    traffic: WindowTraffic,
+    origin: np.ndarray,
+    start_state: np.ndarray,
+    horizon: np.ndarray,
+    segments: np.ndarray,
+    ego_length_m: float,
+) -> MDPBatch:
+    """The windowed batch: one chain of window MDPs per demonstration.
+
+    Args:
+        grid: the resolution and road.
+        traffic: the other vehicles of every window.
+        origin: ``[n_windows]`` absolute column of each window's column 0.
+        start_state: ``[n_windows]`` observed start state of each window.
+        horizon: ``[n_windows]`` decisions of each window (``<= window_steps``).
+        segments: ``[n_demos + 1]`` the windows of each demonstration.
+        ego_length_m: the ego's length [m].
+
+    Returns:
+        The :class:`bcirl.mdp.MDPBatch` (undiscounted, windowed).
+    """
+    features = kinematic_features(grid, traffic, origin, ego_length_m)
+    return MDPBatch(
+        kinematic_transitions(grid), features, start_state, horizon, segments=segments
+    )

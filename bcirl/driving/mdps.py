@@ -1,0 +1,83 @@
+"""The two driving MDPs, by name: which feature sets each has, and gridding by name.
+
+* ``kinematic`` (:mod:`bcirl.driving.kinematic`): lane x cell x speed level at
+  a fixed decision interval, in windows; the toolkit's default, for telling
+  apart drivers that differ in speed, time gaps, acceleration and lane
+  changes.
+* ``paper`` (:mod:`bcirl.driving.grid`): the paper's six-action grid of
+  car-length cells with its 0.95 success model; for the paper's experiments.
+
+See docs/ARCHITECTURE.md, "The two driving MDPs".
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from bcirl.driving.features import FEATURE_SETS
+from bcirl.driving.grid import DrivingGrid
+from bcirl.driving.gridding import grid_dataset
+from bcirl.driving.kinematic import KinematicGrid
+from bcirl.driving.kinematic_features import KINEMATIC_FEATURE_SETS
+from bcirl.driving.kinematic_gridding import grid_kinematic
+
+#: the driving MDPs, the default first
+MDPS: tuple[str, ...] = ("kinematic", "paper")
+#: the feature sets of each MDP, its default first
+MDP_FEATURE_SETS: dict[str, tuple[str, ...]] = {
+    "kinematic": KINEMATIC_FEATURE_SETS,
+    "paper": FEATURE_SETS,
+}
+
+
+def check_mdp(mdp: str, feature_set: str | None = None) -> str:
+    """The feature set of ``mdp`` (its default when ``None``), validated.
+
+    Raises:
+        ValueError: an unknown MDP, or a feature set it does not have.
+    """
+    if mdp not in MDPS:
+        raise ValueError(f"unknown MDP {mdp!r}; choose {' or '.join(MDPS)}")
+    sets = MDP_FEATURE_SETS[mdp]
+    if feature_set is None:
+        return sets[0]
+    if feature_set not in sets:
+        raise ValueError(
+            f"the {mdp} MDP has no feature set {feature_set!r}; choose "
+            f"{' or '.join(sets)}"
+        )
+    return feature_set
+
+
+def grid_from_dict(data: dict) -> DrivingGrid | KinematicGrid:
+    """The grid a run recorded (``grid.to_dict()``): kinematic or the paper's."""
+    if data.get("mdp") == "kinematic":
+        return KinematicGrid.from_dict(data)
+    return DrivingGrid.from_dict(data)
+
+
+def grid_any(
+    dataset: Any,
+    mdp: str = "paper",
+    feature_set: str | None = None,
+    *,
+    grid: DrivingGrid | KinematicGrid | None = None,
+) -> Any:
+    """Grid ``dataset`` into the MDP ``mdp`` (a run's ``grid`` if given).
+
+    ``mdp`` defaults to ``paper`` for the configs of runs that predate the
+    kinematic MDP, which recorded no MDP.
+
+    Returns:
+        A :class:`~bcirl.driving.kinematic_gridding.KinematicDataset` or a
+        :class:`~bcirl.driving.gridding.GriddedDataset`.
+
+    Raises:
+        ValueError: bad options or data, or a grid of the other MDP.
+    """
+    feature_set = check_mdp(mdp, feature_set)
+    if grid is not None and isinstance(grid, KinematicGrid) != (mdp == "kinematic"):
+        raise ValueError(f"the run's grid is not one of the {mdp} MDP")
+    if mdp == "kinematic":
+        return grid_kinematic(dataset, feature_set, grid=grid)  # type: ignore[arg-type]
+    return grid_dataset(dataset, feature_set, grid=grid)  # type: ignore[arg-type]

@@ -62,7 +62,9 @@ FIT = replace(
     FitConfig(),
     mdp="paper",
     features="paper",
-    learning_rate=1.0, prior_scale=0.5, max_iter=60
+    learning_rate=1.0,
+    prior_scale=0.5,
+    max_iter=60,
 )
 
 SWEEP_TITLE = "Alpha sweep (main clusters against the CRP concentration)"

@@ -3,8 +3,11 @@
 A fit is one method (``nonparametric``, ``parametric`` or ``maxent``) fitted
 to one gridded dataset, always together with single-reward MaxEnt IRL as its
 baseline: :class:`FitOutcome` holds both :class:`EstimatorResult`, each with
-its per-iteration :class:`History`. :func:`analysis.pipeline.fit_gridded`
-makes them; :mod:`analysis.run_folder` saves and loads them.
+its per-iteration :class:`History`, and, for a fit of a dataset, the
+statistics baseline (:class:`analysis.baseline.BaselineResult`).
+:func:`analysis.pipeline.fit_gridded` makes them (and
+:func:`analysis.pipeline.fit_dataset` adds the statistics baseline);
+:mod:`analysis.run_folder` saves and loads them.
 
 Axis conventions: ``N`` demonstrations, ``m`` clusters, ``K`` features, ``I``
 iterations. Log-likelihoods are natural logs of whole trajectories.
@@ -18,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from analysis.baseline import BaselineResult
 from analysis.metrics import MAIN_CLUSTER_SHARE
 from bcirl.estimators import IterationStats
 
@@ -137,6 +141,10 @@ class FitOutcome:
         feature_names: ``K`` feature names.
         feature_set: name of the feature set (``paper``, ``rich``, ...).
         seed: seed of ``np.random.default_rng`` that drove the fit.
+        gmm_baseline: the statistics baseline's clustering of the same ``N``
+            demonstrations (:mod:`analysis.baseline`); ``None`` where the fit
+            had no dataset (:func:`analysis.pipeline.fit_gridded` alone) or
+            the run folder predates it.
     """
 
     method: str
@@ -147,6 +155,7 @@ class FitOutcome:
     feature_names: tuple[str, ...]
     feature_set: str
     seed: int
+    gmm_baseline: BaselineResult | None = None
 
     @property
     def n_demos(self) -> int:

@@ -18,13 +18,14 @@ from __future__ import annotations
 import logging
 import math
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
 import pandas as pd
 
+from analysis.baseline import statistics_baseline
 from analysis.config import FitConfig, validate_method
 from analysis.outcome import EstimatorResult, FitOutcome, History
 from analysis.road_figure import RoadFigure, road_figure
@@ -305,6 +306,9 @@ def fit_dataset(dataset: Any, config: FitConfig) -> DatasetFit:
         seed=config.seed,
         **config.estimator_params(),
     )
+    # the report's statistics baseline, from the dataset (analysis.baseline)
+    stats = statistics_baseline(dataset.trajectories, outcome.episode_ids, config.seed)
+    outcome = replace(outcome, gmm_baseline=stats)
     road = road_figure(outcome, gridded, seed=outcome.seed)
     return DatasetFit(config=config, gridded=gridded, outcome=outcome, road=road)
 

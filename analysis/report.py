@@ -36,12 +36,15 @@ from analysis.config import method_label
 from analysis.markdown import to_markdown
 from analysis.run_folder import Run, load_run
 from analysis.tables import (
+    BASELINE_LABEL,
     SUMMARY_EXTRA_KEYS,
     SUMMARY_KEYS,
+    baseline_comparison,
     cluster_assignments,
     cluster_table,
     demo_loglik_table,
     reward_table,
+    score_table,
     summarize,
     timing_table,
 )
@@ -149,17 +152,7 @@ def _tables(
         ),
     }
     if summary["purity"] is not None:
-        scores = pd.DataFrame(
-            [
-                {
-                    "purity": summary["purity"],
-                    "ari": summary["ari"],
-                    "nmi": summary["nmi"],
-                    "main_clusters": summary["main_clusters"],
-                    "n_styles": summary["n_styles"],
-                }
-            ]
-        )
+        scores = score_table(outcome, summary)
         tables["scores"] = ("Clusters against the true styles", scores, False)
     tables["reward_weights"] = (
         "Reward weights by feature",
@@ -201,6 +194,25 @@ def _road_note(run: Run) -> str:
     return _NO_GRID if grid is None else _NO_ROAD_DATA
 
 
+def _baseline_lines(method: str, summary: dict[str, Any]) -> list[str]:
+    """What ``report.md`` says of the statistics baseline (none: nothing)."""
+    if "baseline_n_clusters" not in summary:
+        return []
+    line = (
+        f"The {BASELINE_LABEL}, a Gaussian mixture on per-demonstration "
+        "driving statistics (speed and time-headway percentiles, lane changes "
+        f"per km, RMS acceleration), chose {summary['baseline_n_clusters']} "
+        "cluster(s) by BIC."
+    )
+    comparison = baseline_comparison(summary)
+    if comparison is not None:
+        line += (
+            f" {method_label(method)}'s ARI ({summary['ari']:.3f}) is "
+            f"{comparison} the baseline's ({summary['baseline_ari']:.3f})."
+        )
+    return [line, ""]
+
+
 def _markdown(
     run: Run,
     summary: dict[str, Any],
@@ -234,6 +246,7 @@ def _markdown(
         index=pd.Index(keys, name="key"),
     )
     lines += ["", "## Summary", "", to_markdown(summary_rows), ""]
+    lines += _baseline_lines(outcome.method, summary)
     for title, table, index in tables.values():
         lines += [f"## {title}", "", to_markdown(table, index=index), ""]
     lines += ["## Figures", ""]

@@ -12,6 +12,13 @@ Layout (docs/ARCHITECTURE.md, "Run folder"):
   ``[I]``) and, for a gridded driving dataset, what the road figure draws
   (``road_*``: the grid's shape, then per panel its title, path ``[T + 1, 2]``
   and traffic ``[T', n_lanes, n_cells]``; :mod:`analysis.road_figure`).
+* the statistics baseline (:mod:`analysis.baseline`), where the fit has one:
+  ``fit.json``'s ``gmm_baseline`` (the chosen number of components, the
+  statistic names, the BIC per ``K``, the seed, the cluster sizes) and
+  ``fit.npz``'s ``gmm_baseline_labels`` ``[N]``, ``gmm_baseline_bic``
+  ``[n_K]`` and ``gmm_baseline_statistics`` ``[N, D]``. A run folder without
+  them (a fit without a dataset, or an older run) loads with
+  ``gmm_baseline=None``.
 * ``config.json``: the resolved configuration
   (:meth:`analysis.pipeline.DatasetFit.run_config` builds the standard one).
   Keys read back: ``dataset`` (the dataset folder's path *relative to the
@@ -38,6 +45,7 @@ from typing import Any
 
 import numpy as np
 
+from analysis.baseline import BaselineResult
 from analysis.outcome import EstimatorResult, FitOutcome, History
 from analysis.road_figure import RoadFigure, RoadPanel
 from bcirl.driving.atomic import atomic_folder, write_atomic
@@ -170,6 +178,39 @@ def _estimator_arrays(prefix: str, res: EstimatorResult) -> dict[str, np.ndarray
     }
 
 
+def _gmm_json(res: BaselineResult) -> dict[str, Any]:
+    return {
+        "n_components": res.n_components,
+        "statistic_names": list(res.statistic_names),
+        "bic": [_json_float(b) for b in res.bic],
+        "seed": res.seed,
+        "cluster_sizes": np.bincount(res.labels, minlength=res.n_components).tolist(),
+    }
+
+
+def _gmm_arrays(res: BaselineResult) -> dict[str, np.ndarray]:
+    return {
+        "gmm_baseline_labels": res.labels,
+        "gmm_baseline_bic": res.bic,
+        "gmm_baseline_statistics": res.statistics,
+    }
+
+
+def _gmm_from(
+    meta: dict | None, arrays: dict[str, np.ndarray]
+) -> BaselineResult | None:
+    if meta is None:
+        return None
+    return BaselineResult(
+        labels=arrays["gmm_baseline_labels"].astype(np.int64),
+        n_components=int(meta["n_components"]),
+        bic=arrays["gmm_baseline_bic"].astype(np.float64),
+        statistic_names=tuple(str(s) for s in meta["statistic_names"]),
+        statistics=arrays["gmm_baseline_statistics"].astype(np.float64),
+        seed=int(meta["seed"]),
+    )
+
+
 def _road_arrays(road: RoadFigure) -> dict[str, np.ndarray]:
     arrays = {
         "road_shape": np.array([road.n_lanes, road.n_cells], dtype=np.int64),
@@ -232,6 +273,9 @@ def write_run(
     }
     arrays = _estimator_arrays("model", outcome.model)
     arrays.update(_estimator_arrays("baseline", outcome.baseline))
+    if outcome.gmm_baseline is not None:
+        fit["gmm_baseline"] = _gmm_json(outcome.gmm_baseline)
+        arrays.update(_gmm_arrays(outcome.gmm_baseline))
     if road is not None:
         arrays.update(_road_arrays(road))
     fit_text = json.dumps(fit, indent=2, allow_nan=False) + "\n"
@@ -350,6 +394,7 @@ def load_run(run_dir: str | os.PathLike) -> Run:
             feature_names=tuple(str(f) for f in fit["feature_names"]),
             feature_set=str(fit["feature_set"]),
             seed=int(fit["seed"]),
+            gmm_baseline=_gmm_from(fit.get("gmm_baseline"), arrays),
         )
         road = _road_from(arrays)
     except (OSError, KeyError, TypeError, ValueError) as exc:
@@ -373,3 +418,13 @@ def _check_consistent(path: Path, outcome: FitOutcome) -> None:
         )
         if not ok:
             raise ValueError(f"run folder {path}: array shapes disagree with fit.json")
+    gmm = outcome.gmm_baseline
+    if gmm is not None and not (
+        gmm.labels.shape == (n,)
+        and gmm.statistics.shape == (n, len(gmm.statistic_names))
+        and 1 <= gmm.n_components <= gmm.bic.shape[0]
+        and (n == 0 or (gmm.labels.min() >= 0 and gmm.labels.max() < gmm.n_components))
+    ):
+        raise ValueError(
+            f"run folder {path}: statistics baseline disagrees with fit.json"
+        )

@@ -2,9 +2,11 @@
 
 :func:`summarize` gives ``summary.json``: the keys of
 docs/ARCHITECTURE.md ("Report", :data:`SUMMARY_KEYS`) and a few more
-(method, feature set, styles, cluster sizes, ratios). The other functions
-give one table each; :mod:`analysis.report` writes them. Without
-ground-truth styles the scores are ``None``.
+(method, feature set, styles, cluster sizes, ratios) and, where the run has
+the statistics baseline (:mod:`analysis.baseline`),
+:data:`BASELINE_SUMMARY_KEYS`. The other functions give one table each;
+:mod:`analysis.report` writes them. Without ground-truth styles the scores
+are ``None``.
 
 Axis conventions: one table row per demonstration (``N``), per cluster
 (``m``), per feature (``K``) or per estimator role, as each function says.
@@ -19,6 +21,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from analysis.config import method_label
 from analysis.metrics import (
     MAIN_CLUSTER_SHARE,
     cluster_scores,
@@ -27,6 +30,12 @@ from analysis.metrics import (
     main_cluster_count,
 )
 from analysis.outcome import FitOutcome
+
+#: how the tables name the statistics baseline (:mod:`analysis.baseline`)
+BASELINE_LABEL = "statistics baseline (GMM)"
+
+#: ARIs closer than this count as equal in :func:`baseline_comparison`
+ARI_TOLERANCE = 1e-9
 
 #: keys ``summary.json`` always carries (docs/ARCHITECTURE.md, "Report")
 SUMMARY_KEYS = (
@@ -44,8 +53,18 @@ SUMMARY_KEYS = (
     "iterations_to_true_k",
 )
 
+#: summary keys of the statistics baseline (:mod:`analysis.baseline`), where
+#: the run has one: its clusters and its scores against the true styles
+BASELINE_SUMMARY_KEYS = (
+    "baseline_n_clusters",
+    "baseline_purity",
+    "baseline_ari",
+    "baseline_nmi",
+)
+
 #: further summary keys shown in report.md's summary table (where present)
 SUMMARY_EXTRA_KEYS = (
+    *BASELINE_SUMMARY_KEYS,
     "loglik_gap",
     "likelihood_bcirl",
     "likelihood_maxent",
@@ -149,6 +168,59 @@ def reward_table(outcome: FitOutcome) -> pd.DataFrame:
     return table
 
 
+def score_table(outcome: FitOutcome, summary: Mapping[str, Any]) -> pd.DataFrame:
+    """Scores against the true styles: the model, then the statistics baseline.
+
+    One row per clustering (``clustering``: the method's label, or
+    ``statistics baseline (GMM)``); columns ``n_clusters``, ``main_clusters``,
+    ``purity``, ``ari``, ``nmi``, ``n_styles``. The baseline's row is there
+    where the run has one.
+
+    Args:
+        outcome: the fit.
+        summary: its :func:`summarize`.
+    """
+    rows = [
+        {
+            "clustering": method_label(outcome.method),
+            "n_clusters": summary["n_clusters"],
+            "main_clusters": summary["main_clusters"],
+            "purity": summary["purity"],
+            "ari": summary["ari"],
+            "nmi": summary["nmi"],
+            "n_styles": summary["n_styles"],
+        }
+    ]
+    gmm = outcome.gmm_baseline
+    if gmm is not None:
+        rows.append(
+            {
+                "clustering": BASELINE_LABEL,
+                "n_clusters": gmm.n_components,
+                "main_clusters": main_cluster_count(gmm.labels, MAIN_CLUSTER_SHARE),
+                "purity": summary["baseline_purity"],
+                "ari": summary["baseline_ari"],
+                "nmi": summary["baseline_nmi"],
+                "n_styles": summary["n_styles"],
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+def baseline_comparison(summary: Mapping[str, Any]) -> str | None:
+    """Whether the model's ARI is ``above``, ``equal to`` or ``below`` the baseline's.
+
+    Equal within :data:`ARI_TOLERANCE`; ``None`` without both ARIs (no
+    baseline, or no ground-truth styles).
+    """
+    ari, base = summary.get("ari"), summary.get("baseline_ari")
+    if ari is None or base is None:
+        return None
+    if abs(ari - base) <= ARI_TOLERANCE:
+        return "equal to"
+    return "above" if ari > base else "below"
+
+
 def summarize(
     outcome: FitOutcome, config: Mapping[str, Any] | None = None
 ) -> dict[str, Any]:
@@ -204,6 +276,14 @@ def summarize(
         "sec_per_iter_ratio": _json_num(sec_model / sec_base if sec_base else math.nan),
         "iterations_maxent": base.history.n_iterations,
     }
+    gmm = outcome.gmm_baseline
+    if gmm is not None:
+        summary["baseline_n_clusters"] = gmm.n_components
+        gmm_scores = (
+            cluster_scores(truth, gmm.labels[known]) if known else dict.fromkeys(scores)
+        )
+        for key in ("purity", "ari", "nmi"):
+            summary[f"baseline_{key}"] = _json_num(gmm_scores[key])
     grid_res = (config or {}).get("gridding_result") or {}
     for key in ("exact_step_share", "n_inexact_steps"):
         if key in grid_res:

@@ -59,6 +59,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 from sklearn.mixture import GaussianMixture
+from threadpoolctl import threadpool_limits
 
 log = logging.getLogger(__name__)
 
@@ -324,20 +325,20 @@ def fit_baseline(
         bic = np.zeros(1)
         labels = np.zeros(n_demos, dtype=np.int64)
     else:
-        bic = np.empty(k_max)
-        fits = []
-        for k in range(1, k_max + 1):
-            gmm = GaussianMixture(
-                n_components=k,
-                covariance_type="full",
-                n_init=N_INIT,
-                reg_covar=REG_COVAR,
-                random_state=int(seed),
-            ).fit(z)
-            bic[k - 1] = gmm.bic(z)
-            fits.append(gmm)
-        best = int(np.argmin(bic))
-        labels = _by_size(fits[best].predict(z))
+        # the mixtures are tiny: BLAS/OpenMP threads only contend with each other
+        with threadpool_limits(limits=1):
+            fits = [
+                GaussianMixture(
+                    n_components=k,
+                    covariance_type="full",
+                    n_init=N_INIT,
+                    reg_covar=REG_COVAR,
+                    random_state=int(seed),
+                ).fit(z)
+                for k in range(1, k_max + 1)
+            ]
+            bic = np.array([gmm.bic(z) for gmm in fits])
+            labels = _by_size(fits[int(np.argmin(bic))].predict(z))
     n_components = int(np.argmin(bic)) + 1
     log.info("statistics baseline: %d component(s) of %d tried", n_components, bic.size)
     return BaselineResult(

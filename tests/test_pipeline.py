@@ -7,6 +7,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from analysis.baseline import demo_statistics
 from analysis.config import FitConfig
 from analysis.outcome import FitOutcome
 from analysis.pipeline import (
@@ -139,6 +140,12 @@ def test_fit_dataset_grids_fits_and_draws_the_road(scripted_dataset) -> None:
     np.testing.assert_array_equal(
         by_hand.model.reward_weights, fit.outcome.model.reward_weights
     )
+    # plus the statistics baseline of the same demonstrations (fit_gridded: none)
+    assert by_hand.gmm_baseline is None
+    gmm = fit.outcome.gmm_baseline
+    stats = demo_statistics(scripted_dataset.trajectories, fit.outcome.episode_ids)
+    assert gmm is not None and gmm.seed == 4 and gmm.n_demos == 6
+    np.testing.assert_array_equal(gmm.statistics, stats.to_numpy())
     road = fit.road
     assert road is not None
     assert (road.n_lanes, road.n_cells) == (N_LANES, fit.gridded.grid.n_cells)
@@ -186,3 +193,7 @@ def test_save_fit_records_the_dataset_relative_to_the_run(
     assert run.config["note"] == 1 and run.config["gridding"] == fit.config.gridding()
     assert run.config["gridding_result"]["grid"] == fit.gridded.grid.to_dict()
     assert run.road is not None and len(run.road.panels) == len(fit.road.panels)
+    assert run.outcome.gmm_baseline is not None
+    np.testing.assert_array_equal(
+        run.outcome.gmm_baseline.labels, fit.outcome.gmm_baseline.labels
+    )

@@ -8,6 +8,8 @@ and writes into it (docs/ARCHITECTURE.md, "Report"):
 * ``clusters.csv``: one row per demonstration: ``episode_id``, ``style``
   (empty where unknown), ``cluster`` (MAP), ``posterior`` (of that cluster);
 * ``summary.json``: :func:`analysis.tables.summarize`;
+* the statistics baseline (:mod:`analysis.baseline`), where the run has one:
+  its scores beside the model's and a sentence comparing their ARIs;
 * ``tables/*.csv``: every table of the report;
 * ``figures/*.png`` (:mod:`analysis.figures`): log-likelihood and clusters
   against iteration, reward weights, and (for runs of a driving dataset)

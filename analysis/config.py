@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from bcirl.driving.mdps import MDPS, check_mdp
+from bcirl.driving.mdps import check_mdp
 
 #: the methods :func:`analysis.pipeline.fit_gridded` knows.
 METHODS = ("nonparametric", "parametric", "maxent")
@@ -68,8 +68,8 @@ class FitConfig:
             and baseline).
         prior_scale: standard deviation of a fresh cluster's reward weights.
         max_iter: iteration budget (model and baseline).
-        mdp: the driving MDP, ``kinematic`` (default) or ``paper``
-            (:mod:`bcirl.driving.mdps`).
+        mdp: the driving MDP, ``paper`` (default: it measures best so far)
+            or ``kinematic`` (:mod:`bcirl.driving.mdps`).
         features: feature set of the gridding; ``None``: the MDP's default
             (``kinematic``; ``paper`` for the paper's MDP, which also has
             ``rich``).
@@ -84,7 +84,7 @@ class FitConfig:
     learning_rate: float | None = None
     prior_scale: float | None = None
     max_iter: int | None = None
-    mdp: str = MDPS[0]
+    mdp: str = "paper"
     features: str | None = None
     split_merge: bool = False
     seed: int = 0

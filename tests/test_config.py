@@ -14,9 +14,12 @@ from analysis.experiments import cross_sim, driving_grid, driving_sumo
 def test_defaults_leave_the_estimators_their_own() -> None:
     config = FitConfig()
     assert config.method == "nonparametric" and config.alpha == 3.0
-    assert config.features == "paper" and config.seed == 0
+    assert config.mdp == "paper" and config.features is None
+    assert config.seed == 0
     assert config.estimator_params() == {}
-    assert config.gridding() == {"feature_set": "paper"}
+    assert config.gridding() == {"mdp": "paper", "feature_set": "paper"}
+    kinematic = FitConfig(mdp="kinematic")
+    assert kinematic.gridding() == {"mdp": "kinematic", "feature_set": "kinematic"}
     config.validate()
 
 
@@ -36,7 +39,9 @@ def test_estimator_params_hold_what_is_set() -> None:
         ({"method": "kmeans"}, "unknown method"),
         ({"method": "parametric"}, "needs the number of clusters"),
         ({"k": 2}, "k applies to"),
-        ({"features": "fancy"}, "unknown feature set"),
+        ({"features": "fancy"}, "unknown feature set .fancy."),
+        ({"mdp": "kinematic", "features": "rich"}, "for the kinematic MDP"),
+        ({"mdp": "grid"}, "unknown MDP"),
         ({"alpha": 0.0}, "alpha .--alpha. must be a finite number > 0"),
         ({"alpha": float("inf")}, "alpha .--alpha. must be a finite number > 0"),
         ({"learning_rate": float("nan")}, "learning_rate"),

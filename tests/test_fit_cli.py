@@ -87,7 +87,7 @@ def test_fit_writes_a_run_folder_with_its_config(fitted_run, datasets) -> None:
     # the dataset is named relative to the run folder
     assert config["dataset"] == os.path.relpath(train.resolve(), fitted_run.resolve())
     assert (fitted_run / config["dataset"]).resolve() == train.resolve()
-    assert config["gridding"] == {"feature_set": "paper"}
+    assert config["gridding"] == {"mdp": "paper", "feature_set": "paper"}
     assert config["method"] == "nonparametric" and config["seed"] == 0
     assert config["estimator_params"]["max_iter"] == 15
     assert config["baseline_params"]["max_iter"] == 15

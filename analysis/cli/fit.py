@@ -62,13 +62,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     fit.add_argument(
         "--mdp",
         default=d.mdp,
-        help="driving MDP: kinematic (default) or paper (the paper's grid)",
+        help="driving MDP: paper (default, the paper's grid) or kinematic",
     )
     fit.add_argument(
         "--features",
         default=d.features,
-        help="feature set: kinematic (the kinematic MDP's); paper or rich (the "
-        "paper MDP's; default paper)",
+        help="feature set: paper (default) or rich for the paper MDP; kinematic "
+        "(default) for the kinematic MDP",
     )
     fit.add_argument("--lr", type=float, default=d.learning_rate, help="learning rate")
     fit.add_argument(

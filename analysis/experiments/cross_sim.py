@@ -38,7 +38,7 @@ from __future__ import annotations
 import json
 import logging
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -62,7 +62,9 @@ from sumo_scenarios import ScenarioParams
 log = logging.getLogger(__name__)
 
 #: this experiment's fit: the toolkit's defaults with the values it has used
-FIT = FitConfig()
+FIT = replace(
+    FitConfig(), features="rich", learning_rate=0.3, prior_scale=0.5, max_iter=60
+)
 
 SIMS: tuple[str, ...] = ("sumo", "highway-env")
 UNMAPPED = "unmapped"

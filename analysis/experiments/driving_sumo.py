@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import logging
 import os
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -46,7 +46,9 @@ from sumo_scenarios import ScenarioParams
 log = logging.getLogger(__name__)
 
 #: this experiment's fit: the toolkit's defaults with the values it has used
-FIT = FitConfig()
+FIT = replace(
+    FitConfig(), features="rich", learning_rate=0.3, prior_scale=0.5, max_iter=60
+)
 
 
 @dataclass(frozen=True)

@@ -1,11 +1,11 @@
 """The two driving MDPs, by name: which feature sets each has, and gridding by name.
 
-* ``kinematic`` (:mod:`bcirl.driving.kinematic`): lane x cell x speed level at
-  a fixed decision interval, in windows; the toolkit's default, for telling
-  apart drivers that differ in speed, time gaps, acceleration and lane
-  changes.
 * ``paper`` (:mod:`bcirl.driving.grid`): the paper's six-action grid of
-  car-length cells with its 0.95 success model; for the paper's experiments.
+  car-length cells with its 0.95 success model; the fit's default, because
+  it still clusters best on the reproductions (docs/ARCHITECTURE.md).
+* ``kinematic`` (:mod:`bcirl.driving.kinematic`): lane x cell x speed level at
+  a fixed decision interval, in windows, for drivers that differ in speed,
+  time gaps, acceleration and lane changes.
 
 See docs/ARCHITECTURE.md, "The two driving MDPs".
 """
@@ -21,8 +21,8 @@ from bcirl.driving.kinematic import KinematicGrid
 from bcirl.driving.kinematic_features import KINEMATIC_FEATURE_SETS
 from bcirl.driving.kinematic_gridding import grid_kinematic
 
-#: the driving MDPs, the default first
-MDPS: tuple[str, ...] = ("kinematic", "paper")
+#: the driving MDPs, the fit's default first
+MDPS: tuple[str, ...] = ("paper", "kinematic")
 #: the feature sets of each MDP, its default first
 MDP_FEATURE_SETS: dict[str, tuple[str, ...]] = {
     "kinematic": KINEMATIC_FEATURE_SETS,
@@ -43,7 +43,7 @@ def check_mdp(mdp: str, feature_set: str | None = None) -> str:
         return sets[0]
     if feature_set not in sets:
         raise ValueError(
-            f"the {mdp} MDP has no feature set {feature_set!r}; choose "
+            f"unknown feature set {feature_set!r} for the {mdp} MDP; choose "
             f"{' or '.join(sets)}"
         )
     return feature_set

@@ -1,0 +1,338 @@
+"""The kinematic driving MDP: dynamics, features, gridding, windows; brute force."""
+
+from __future__ import annotations
+
+import itertools
+from types import SimpleNamespace
+
+import numpy as np
+import pandas as pd
+import pytest
+from scipy.special import logsumexp
+
+from bcirl import reference as ref
+from bcirl.driving.kinematic import (
+    LATERAL_MOVES,
+    SPEED_CHANGES,
+    KinematicGrid,
+    action_index,
+    action_parts,
+    kinematic_transitions,
+)
+from bcirl.driving.kinematic_features import (
+    WindowTraffic,
+    kinematic_feature_names,
+    kinematic_features,
+)
+from bcirl.driving.kinematic_gridding import grid_kinematic, kinematic_path
+from bcirl.driving.mdps import grid_any, grid_from_dict
+from bcirl.mdp import Demonstrations, MDPBatch
+from bcirl.softvi import (
+    demo_feature_counts,
+    evaluate_pairs,
+    policy,
+    stored_feature_expectations,
+)
+
+NOISE = (0.2, 0.5, 0.3)
+
+
+def tiny_grid(**kw) -> KinematicGrid:
+    base = dict(n_speeds=3, window_steps=2, n_lanes=2, course_columns=20)
+    base.update(kw)
+    return KinematicGrid(**base)
+
+
+def one_leader(grid: KinematicGrid, x_m: float, lane: int, speed: float):
+    """A single other vehicle, at the same place at every time of one window."""
+    n_tau = grid.window_steps + 1
+    return WindowTraffic(
+        window=np.zeros(n_tau, dtype=np.int64),
+        tau=np.arange(n_tau),
+        lane=np.full(n_tau, lane),
+        x_m=np.full(n_tau, x_m),
+        speed_mps=np.full(n_tau, speed),
+        length_m=np.full(n_tau, 5.0),
+    )
+
+
+def test_transitions_follow_the_documented_dynamics():
+    grid = tiny_grid(position_noise=NOISE)
+    tr = kinematic_transitions(grid)
+    p = tr.to_dense()
+    for s in range(grid.n_states):
+        lane, x, v = (int(q) for q in grid.decode(s))
+        for a in range(grid.n_actions):
+            dv, dl = (int(q) for q in action_parts(a))
+            v2 = min(max(v + dv, 0), grid.n_speeds - 1)
+            lane2 = lane + dl if 0 <= lane + dl < grid.n_lanes else lane
+            want = np.zeros(grid.n_states)
+            for e, pe in zip((-1, 0, 1), NOISE, strict=True):
+                x2 = min(max(x + v2 + e, x), grid.n_columns - 1)
+                want[grid.state(lane2, x2, v2)] += pe
+            np.testing.assert_allclose(p[s, a], want, atol=1e-12)
+    # every successor appears once per (s, a)
+    live = np.isfinite(tr.log_prob)
+    for s, a in itertools.product(range(0, grid.n_states, 7), range(grid.n_actions)):
+        succ = tr.successors[s, a][live[s, a]]
+        assert len(set(succ.tolist())) == succ.size
+
+
+def test_actions_round_trip():
+    for dv, dl in itertools.product(SPEED_CHANGES, LATERAL_MOVES):
+        a = int(action_index(np.array(dv), np.array(dl)))
+        assert tuple(int(q) for q in action_parts(a)) == (dv, dl)
+    assert int(action_index(np.array(2), np.array(0))) == -1
+    assert int(action_index(np.array(0), np.array(2))) == -1
+
+
+def _tiny_batch(grid, rng, start):
+    traffic = one_leader(grid, x_m=22.0, lane=0, speed=5.0)
+    feats = kinematic_features(grid, traffic, np.array([0]), 5.0)
+    batch = MDPBatch(kinematic_transitions(grid), feats, [start], [grid.window_steps])
+    theta = rng.normal(size=batch.n_features)
+    return batch, feats.to_dense_array(0), theta
+
+
+def _paths(p, horizon, start):
+    n_actions = p.shape[1]
+    paths = [([start], [])]
+    for _ in range(horizon):
+        paths = [
+            (st + [int(s2)], ac + [a])
+            for st, ac in paths
+            for a in range(n_actions)
+            for s2 in np.flatnonzero(p[st[-1], a] > 0)
+        ]
+    return paths
+
+
+def test_deterministic_log_partition_is_enumerated(rng):
+    grid = tiny_grid(position_noise=(0.0, 1.0, 0.0))
+    start = int(grid.state(0, 0, 1))
+    batch, phi, theta = _tiny_batch(grid, rng, start)
+    p = batch.transitions.to_dense()
+    returns = [
+        sum(phi[t, s, a] @ theta for t, (s, a) in enumerate(zip(st, ac, strict=False)))
+        for st, ac in _paths(p, grid.window_steps, start)
+    ]
+    assert len(returns) == grid.n_actions**grid.window_steps
+    ev = evaluate_pairs(batch, theta)
+    assert ev.log_z[0] == pytest.approx(logsumexp(returns), rel=1e-12)
+
+
+def test_likelihood_occupancy_and_features_are_enumerated(rng):
+    grid = tiny_grid(position_noise=NOISE)
+    start = int(grid.state(1, 0, 2))
+    batch, phi, theta = _tiny_batch(grid, rng, start)
+    p = batch.transitions.to_dense()
+    pi = policy(batch, 0, theta)
+    _, log_pi = ref.soft_value_iteration(p, np.einsum("tsak,k->tsa", phi, theta))
+    np.testing.assert_allclose(np.log(pi[0, start]), log_pi[0, start], atol=1e-12)
+    total, fe = 0.0, np.zeros(batch.n_features)
+    for st, ac in _paths(p, grid.window_steps, start):
+        steps = list(enumerate(zip(st, ac, strict=False)))
+        prob = np.prod([pi[t, s, a] * p[s, a, st[t + 1]] for t, (s, a) in steps])
+        total += prob
+        fe += prob * sum(phi[t, s, a] for t, (s, a) in steps)
+        if prob > 1e-4:
+            demos = Demonstrations.from_lists([np.array(st)], [np.array(ac)])
+            ll = evaluate_pairs(batch, theta, demos=demos).loglik[0]
+            assert ll == pytest.approx(np.log(prob), rel=1e-10)
+    assert total == pytest.approx(1.0, abs=1e-12)
+    np.testing.assert_allclose(evaluate_pairs(batch, theta).feature_expectation[0], fe)
+
+
+def test_headway_ttc_collision_and_lane_change_gaps():
+    grid = KinematicGrid(n_speeds=6, window_steps=1, n_lanes=2, course_columns=50)
+    names = kinematic_feature_names(grid)
+    # ego at column 0 (centre 2.5 m); reaching level 4 (20 m/s), e = 0 -> column 4
+    # (centre 22.5 m). Leader centre 47.5 m: gap 47.5 - 22.5 - 5 = 20 m -> 1.0 s;
+    # leader at 10 m/s: closing 10 m/s -> ttc 2 s.
+    traffic = one_leader(grid, x_m=47.5, lane=0, speed=10.0)
+    feats = kinematic_features(grid, traffic, np.array([0]), 5.0)
+    s = int(grid.state(0, 0, 4))
+    keep = int(action_index(np.array(0), np.array(0)))
+    on = {names[k] for k in feats.indicator[0, 0, s, keep] if k >= 0}
+    assert on == {"speed:20m/s", "thw:0.8-1.2s", "ttc:1.5-3s"}
+    # a lane change from lane 1 into lane 0 accepts a 1.0 s front gap
+    s1 = int(grid.state(1, 0, 4))
+    right = int(action_index(np.array(0), np.array(-1)))
+    on = {names[k] for k in feats.indicator[0, 0, s1, right] if k >= 0}
+    assert {"lc_front:1-2s", "thw:0.8-1.2s", "far:right"} <= on
+    assert not any(n.startswith("lc_rear") for n in on)
+    # braking hard into the leader's cell at a standstill is a collision
+    traffic = one_leader(grid, x_m=4.0, lane=0, speed=0.0)
+    feats = kinematic_features(grid, traffic, np.array([0]), 5.0)
+    s = int(grid.state(0, 0, 1))
+    brake = int(action_index(np.array(-1), np.array(0)))
+    on = {names[k] for k in feats.indicator[0, 0, s, brake] if k >= 0}
+    assert "collision" in on and "accel:brake" in on
+
+
+def synthetic_dataset(rng, n_demos=4, n_lanes=5, steps=23, others=3):
+    """Continuous trajectories made from random feasible kinematic paths."""
+    rows, episodes, truth = [], [], []
+    cell, dt = 5.0, 1.0
+    for i in range(n_demos):
+        level = np.empty(steps + 1, dtype=np.int64)
+        lane = np.empty(steps + 1, dtype=np.int64)
+        col = np.empty(steps + 1, dtype=np.int64)
+        level[0], lane[0], col[0] = rng.integers(2, 5), rng.integers(n_lanes), 0
+        for k in range(steps):
+            level[k + 1] = min(max(level[k] + rng.choice(SPEED_CHANGES), 1), 6)
+            lane[k + 1] = min(max(lane[k] + rng.choice(LATERAL_MOVES), 0), n_lanes - 1)
+            col[k + 1] = col[k] + max(level[k + 1] + rng.integers(-1, 2), 0)
+        truth.append((col, lane, level))
+        eid = f"d{i}"
+        t = np.arange(steps + 1) * dt
+        x = (col + rng.uniform(0.4, 0.6, size=col.shape)) * cell
+        rows.append(
+            pd.DataFrame(
+                dict(
+                    episode_id=eid,
+                    t=t,
+                    vehicle_id="ego",
+                    is_ego=True,
+                    x=x,
+                    lane=lane,
+                    speed=level * cell / dt,
+                    length=5.0,
+                )
+            )
+        )
+        for j in range(others):
+            x_o = rng.uniform(0, 100) + rng.uniform(5, 25) * t
+            rows.append(
+                pd.DataFrame(
+                    dict(
+                        episode_id=eid,
+                        t=t,
+                        vehicle_id=f"o{j}",
+                        is_ego=False,
+                        x=x_o,
+                        lane=int(rng.integers(n_lanes)),
+                        speed=np.gradient(x_o, t),
+                        length=5.0,
+                    )
+                )
+            )
+        episodes.append(dict(episode_id=eid, style="s" + str(i % 2), status="ok"))
+    data = SimpleNamespace(
+        trajectories=pd.concat(rows, ignore_index=True),
+        episodes=pd.DataFrame(episodes),
+        manifest={"scenario": {"n_lanes": n_lanes}},
+    )
+    return data, truth
+
+
+def test_gridding_recovers_the_paths_exactly(rng):
+    data, truth = synthetic_dataset(rng)
+    g = grid_kinematic(data)
+    assert g.exact_step_share == 1.0 and g.n_inexact_steps == 0
+    assert g.grid.n_lanes == 5 and g.grid.dt_s == 1.0
+    for path, (col, lane, level) in zip(g.paths, truth, strict=True):
+        np.testing.assert_array_equal(path[:, 0], lane)
+        np.testing.assert_array_equal(path[:, 1] - path[0, 1], col - col[0])
+        np.testing.assert_array_equal(path[:, 2], level)
+    # windows of 10 decisions: 23 steps -> 10 + 10 + 3
+    np.testing.assert_array_equal(np.diff(g.batch.segments), [3] * 4)
+    np.testing.assert_array_equal(g.batch.horizon[:3], [10, 10, 3])
+    # the windows' states decode back to the path, in each window's frame
+    for w in range(3):
+        states = g.demos.states[w, : g.demos.lengths[w] + 1]
+        lane, x, v = g.grid.decode(states)
+        path = g.paths[0][10 * w : 10 * w + len(states)]
+        np.testing.assert_array_equal(lane, path[:, 0])
+        np.testing.assert_array_equal(x + g.window_origin[w], path[:, 1])
+        np.testing.assert_array_equal(v, path[:, 2])
+    # the same data gridded with the recorded grid give the same MDPs
+    again = grid_any(data, "kinematic", grid=grid_from_dict(g.grid.to_dict()))
+    np.testing.assert_array_equal(again.demos.states, g.demos.states)
+    np.testing.assert_array_equal(
+        again.batch.features.indicator, g.batch.features.indicator
+    )
+
+
+def test_kinematic_path_clips_and_catches_up():
+    # a jump of +3 levels is not an action: clipped to +1, then caught up
+    col = np.array([0, 2, 7, 12, 17])
+    lane = np.zeros(5, dtype=np.int64)
+    level = np.array([2, 2, 5, 5, 5])
+    p_col, _, p_v, actions, noise, exact = kinematic_path(col, lane, level)
+    np.testing.assert_array_equal(p_v, [2, 2, 3, 4, 5])
+    assert exact.tolist() == [True, False, False, False]
+    assert np.all(np.abs(noise) <= 1) and np.all(actions >= 0)
+
+
+def test_the_road_comes_from_the_data(rng):
+    data, _ = synthetic_dataset(rng, n_lanes=7)
+    g = grid_kinematic(data)
+    assert g.grid.n_lanes == 7
+    data3, _ = synthetic_dataset(rng, n_lanes=3)
+    data3.manifest = None
+    assert grid_kinematic(data3).grid.n_lanes == 3
+    with pytest.raises(ValueError, match="7 lanes, the fitted run's 3"):
+        grid_kinematic(data, grid=grid_kinematic(data3).grid)
+
+
+def test_windowed_batch_sums_its_windows(rng):
+    data, _ = synthetic_dataset(rng, n_demos=3, steps=14)
+    g = grid_kinematic(data)
+    batch, demos = g.batch, g.demos
+    flat_b, flat_d = batch.flat(), demos.flat()
+    assert batch.n_mdps == demos.n_demos == 3 and flat_b.n_mdps == 6
+    thetas = rng.normal(size=(2, batch.n_features)) * 0.3
+    ev = evaluate_pairs(batch, thetas, demos=demos, keep_policies=True)
+    ev_flat = evaluate_pairs(flat_b, thetas, demos=flat_d)
+    seg = batch.segments
+    for i in range(3):
+        for c in range(2):
+            rows = [w * 2 + c for w in range(seg[i], seg[i + 1])]
+            p = i * 2 + c
+            assert ev.loglik[p] == pytest.approx(ev_flat.loglik[rows].sum(), rel=1e-12)
+            assert ev.log_z[p] == pytest.approx(ev_flat.log_z[rows].sum(), rel=1e-12)
+            np.testing.assert_allclose(
+                ev.feature_expectation[p], ev_flat.feature_expectation[rows].sum(0)
+            )
+    which = np.array([5, 0, 3])
+    np.testing.assert_allclose(
+        stored_feature_expectations(batch, ev.policies, which),
+        ev.feature_expectation[which],
+        rtol=1e-12,
+    )
+    counts = demo_feature_counts(batch, demos)
+    flat_counts = demo_feature_counts(flat_b, flat_d)
+    np.testing.assert_allclose(counts, np.add.reduceat(flat_counts, seg[:-1]))
+    np.testing.assert_array_equal(demos.steps, np.add.reduceat(demos.lengths, seg[:-1]))
+    sub_b, sub_d = batch.subset(np.array([2, 0])), demos.subset(np.array([2, 0]))
+    sub = evaluate_pairs(sub_b, thetas, demos=sub_d)
+    np.testing.assert_allclose(sub.loglik, ev.loglik[[4, 5, 0, 1]], rtol=1e-12)
+
+
+def test_kinematic_fit_saves_reports_and_classifies(rng, tmp_path):
+    from analysis.classify import classify
+    from analysis.config import FitConfig
+    from analysis.pipeline import fit_dataset, save_fit
+    from analysis.report import write_report
+    from analysis.run_folder import load_run
+
+    data, _ = synthetic_dataset(rng, n_demos=6, steps=14)
+    fit = fit_dataset(data, FitConfig(mdp="kinematic", max_iter=5, seed=3))
+    assert fit.outcome.feature_set == "kinematic"
+    assert fit.outcome.feature_names == kinematic_feature_names(fit.gridded.grid)
+    # the road figure holds the demonstrations' own cells, in absolute columns
+    panel = fit.road.panels[0]
+    b = fit.outcome.styles.index("s0")
+    np.testing.assert_array_equal(panel.cells, fit.gridded.paths[b][:, :2])
+    assert fit.road.n_cells == fit.gridded.grid.course_columns
+    save_fit(tmp_path / "run", fit)
+    write_report(tmp_path / "run")
+    assert (tmp_path / "run" / "report.md").is_file()
+    run = load_run(tmp_path / "run")
+    table = classify(run, data)
+    np.testing.assert_allclose(
+        table["posterior"].to_numpy(),
+        fit.outcome.model.responsibilities.max(axis=1),
+        rtol=1e-9,
+    )

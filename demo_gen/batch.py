@@ -1,10 +1,11 @@
 """Headless batch generation of labelled driving demonstrations.
 
 A batch is a list of :class:`EpisodeTask` (``episodes`` per style), run in worker
-processes -- one simulation per process at a time -- by the ``local`` executor
-(a :class:`concurrent.futures.ProcessPoolExecutor` on a ``forkserver`` context,
-``spawn`` where there is none) or by ``ray`` (the same tasks as Ray remote
-functions; the ``ray`` extra). The main process is the only writer: each finished
+processes -- one simulation per process -- by the ``local`` executor (one process
+per episode, ``workers`` at a time, forked from a ``forkserver`` that has
+imported the episode code and the simulator once; ``spawn`` where there is no
+forkserver) or by ``ray`` (the same tasks as Ray remote functions; the ``ray``
+extra). The main process is the only writer: each finished
 episode goes to :class:`bcirl.driving.dataset.EpisodeStore` as one atomic part, and
 :meth:`~bcirl.driving.dataset.EpisodeStore.finalize` consolidates the dataset folder.
 
@@ -17,10 +18,26 @@ the data are identical whatever ``workers`` or the executor.
 
 Faults: an episode whose controller or simulator raises is recorded with status
 ``failed`` and ``failure_reason`` (``"<ExceptionType>: <message>"``) and no
-trajectory rows; the batch goes on. A killed batch keeps every finished part;
+trajectory rows; the batch goes on. An episode whose process dies (a crash
+in the simulator, a kill) is recorded as ``failed`` with the reason
+``"worker process died (<signal or exit status>)"``, and the batch goes on;
+running the same command again does not redo it (remove the dataset to).
+A killed batch keeps every finished part;
 running the same batch again (equal manifest) skips them, so nothing is
 duplicated. The manifest holds the data-defining settings only (not ``workers``
-or ``executor``), so a batch may be resumed with other ones.
+or ``executor``), so a batch may be resumed with other ones. One batch at a
+time writes a dataset folder (:func:`bcirl.driving.atomic.output_lock`).
+
+Processes and temporary files (local executor): the workers ignore Ctrl-C
+(the main process stops them, as on any error) and exit as soon as the main
+process is gone,
+however it died (a thread waits on :func:`multiprocessing.parent_process`'s
+sentinel); the forkserver and resource tracker then exit by themselves. Every
+temporary file of a batch (the SUMO episode files, the multiprocessing
+folder) lies in, or is recorded in, one folder of the system's temporary
+folder named ``bcirl-run.<host>-<pid>.<random>.tmp``: removed at the end of
+the batch, by its workers when the main process was killed, and otherwise
+(the whole process group killed) by the next batch.
 
 Worker processes start from a forkserver (or by spawn), which imports the
 caller's ``__main__`` module again: a script that calls :func:`generate` needs the
@@ -35,11 +52,17 @@ from __future__ import annotations
 
 import logging
 import multiprocessing
+import multiprocessing.connection
+import multiprocessing.util
 import os
+import shutil
+import signal
+import tempfile
+import threading
 import zlib
-from collections.abc import Callable, Iterable
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from concurrent.futures.process import BrokenProcessPool
+from collections import deque
+from collections.abc import Callable, Iterable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import ModuleType
@@ -48,6 +71,13 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from bcirl.driving.atomic import (
+    check_writable,
+    output_lock,
+    refuse_symlink,
+    remove_stale_temporaries,
+    temp_name_prefix,
+)
 from bcirl.driving.dataset import Dataset, make_manifest
 from bcirl.driving.episode_store import EpisodeStore
 from bcirl.driving.schema import TRAJECTORY_COLUMNS
@@ -65,6 +95,21 @@ SIMULATORS: dict[str, SimulatorBackend] = {
 EXECUTORS = ("local", "ray")
 #: Longest failure_reason kept [characters].
 MAX_REASON_CHARS = 300
+#: Most episodes per style of one batch (``--episodes``); larger batches are
+#: refused rather than left to fill the memory with their task list.
+MAX_EPISODES_PER_STYLE = 100_000
+#: Stem of a batch's temporary folder in the system's temporary folder.
+RUN_TEMP_STEM = "bcirl-run"
+#: File in that folder naming the main process's multiprocessing folder.
+MP_TEMP_RECORD = "multiprocessing-tempdir"
+#: Exit status of a worker whose main process is gone.
+EXIT_PARENT_GONE = 70
+#: Simulator name -> the module the forkserver imports for it ahead of the
+#: episodes (what each episode's process would otherwise import anew).
+SIMULATOR_PRELOAD = {
+    "sumo": "demo_gen.backends.libsumo_preload",
+    "highway-env": "highway_env",
+}
 
 
 @dataclass(frozen=True)
@@ -128,7 +173,8 @@ def validate_config(config: GenerateConfig) -> None:
 
     Raises:
         ValueError: unknown simulator, executor, controller or style; no styles
-            or a repeated one; non-positive episodes or workers; a negative seed.
+            or a repeated one; non-positive episodes or workers, more than
+            :data:`MAX_EPISODES_PER_STYLE` episodes; a negative seed.
     """
     if config.sim not in SIMULATORS:
         raise ValueError(
@@ -154,6 +200,11 @@ def validate_config(config: GenerateConfig) -> None:
     if len(set(config.styles)) != len(config.styles):
         raise ValueError(f"styles repeat: {','.join(config.styles)}")
     _positive_int("episodes", config.episodes)
+    if config.episodes > MAX_EPISODES_PER_STYLE:
+        raise ValueError(
+            f"episodes must be at most {MAX_EPISODES_PER_STYLE} per style, "
+            f"got {config.episodes}"
+        )
     _positive_int("workers", config.workers)
     if (
         isinstance(config.seed, bool)
@@ -223,6 +274,21 @@ def _reason(exc: BaseException) -> str:
     return message[:MAX_REASON_CHARS]
 
 
+def _episode_row(task: EpisodeTask, failure_reason: str | None = None) -> dict:
+    """The episode row of ``task`` before it runs (or failed with the reason)."""
+    return {
+        "episode_id": task.episode_id,
+        "style": task.style,
+        "controller": task.controller,
+        "simulator": task.sim,
+        "seed": int(task.seed),
+        "status": "ok" if failure_reason is None else "failed",
+        "failure_reason": failure_reason,
+        "n_steps": 0,
+        "n_collisions": 0,
+    }
+
+
 def run_task(task: EpisodeTask) -> tuple[dict, dict[str, np.ndarray] | None]:
     """Simulate one task; never raises for a controller or simulator error.
 
@@ -233,17 +299,7 @@ def run_task(task: EpisodeTask) -> tuple[dict, dict[str, np.ndarray] | None]:
         ``(episode_row, trajectory_columns)``; the columns are ``None`` for an
         episode that raised.
     """
-    row = {
-        "episode_id": task.episode_id,
-        "style": task.style,
-        "controller": task.controller,
-        "simulator": task.sim,
-        "seed": int(task.seed),
-        "status": "ok",
-        "failure_reason": None,
-        "n_steps": 0,
-        "n_collisions": 0,
-    }
+    row = _episode_row(task)
     backend = SIMULATORS[task.sim]
     try:
         params = ScenarioParams.from_dict(task.scenario)
@@ -301,35 +357,150 @@ class BatchSummary:
     n_failed: int
 
 
-def _mp_context() -> multiprocessing.context.BaseContext:
+def _mp_context(sim: str) -> multiprocessing.context.BaseContext:
     if "forkserver" in multiprocessing.get_all_start_methods():
         ctx = multiprocessing.get_context("forkserver")
-        # workers fork from a server that has imported the episode code already
-        ctx.set_forkserver_preload(["demo_gen.batch"])
+        # episodes fork from a server that has imported their code already (the
+        # list counts where this process starts its forkserver, the first time)
+        ctx.set_forkserver_preload(["demo_gen.batch", SIMULATOR_PRELOAD[sim]])
         return ctx
     return multiprocessing.get_context("spawn")
 
 
-def _run_local(
-    tasks: list[EpisodeTask], workers: int
-) -> Iterable[tuple[dict, dict | None]]:
-    with ProcessPoolExecutor(
-        max_workers=min(workers, len(tasks)), mp_context=_mp_context()
-    ) as pool:
-        pending = {pool.submit(run_task, task) for task in tasks}
+def _worker_init(run_temp: str) -> None:
+    """Set up a worker process (see the module docstring).
+
+    Ctrl-C goes to the main process alone, which stops the workers; the
+    worker's temporary files go into the batch's folder; a thread ends the
+    worker as soon as the main process is gone.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    tempfile.tempdir = run_temp
+    parent = multiprocessing.parent_process()
+    if parent is not None:
+        threading.Thread(
+            target=_exit_with_parent,
+            args=(parent.sentinel, run_temp),
+            name="bcirl-exit-with-parent",
+            daemon=True,
+        ).start()
+
+
+def _exit_with_parent(sentinel: int, run_temp: str) -> None:
+    multiprocessing.connection.wait([sentinel])  # ready when the parent is gone
+    _remove_run_temp(Path(run_temp))
+    os._exit(EXIT_PARENT_GONE)
+
+
+def _remove_run_temp(folder: Path) -> None:
+    """Remove a batch's temporary folder and the multiprocessing folder it records."""
+    try:
+        recorded = Path((folder / MP_TEMP_RECORD).read_text(encoding="utf-8").strip())
+    except (OSError, ValueError):
+        recorded = None
+    if (
+        recorded is not None
+        and recorded.name.startswith("pymp-")
+        and recorded.parent == folder.parent
+    ):
+        shutil.rmtree(recorded, ignore_errors=True)
+    shutil.rmtree(folder, ignore_errors=True)
+
+
+@contextmanager
+def run_temp_folder(record_multiprocessing: bool) -> Iterator[Path]:
+    """The batch's temporary folder, removed at the end (module docstring).
+
+    The folders that killed batches of this host left behind (and the
+    ``bcirl-episode`` folders of killed simulations outside a batch) are
+    removed first.
+
+    Args:
+        record_multiprocessing: record the main process's multiprocessing
+            folder (``pymp-*``) in it, to be removed with it after a kill.
+
+    Yields:
+        The folder.
+    """
+    base = Path(tempfile.gettempdir())
+    remove_stale_temporaries(base, RUN_TEMP_STEM, before_removal=_remove_run_temp)
+    remove_stale_temporaries(base, "bcirl-episode")
+    prefix = temp_name_prefix(RUN_TEMP_STEM)
+    folder = Path(tempfile.mkdtemp(dir=base, prefix=prefix, suffix=".tmp"))
+    try:
+        if record_multiprocessing:
+            (folder / MP_TEMP_RECORD).write_text(
+                multiprocessing.util.get_temp_dir() + "\n", encoding="utf-8"
+            )
+        yield folder
+    finally:
+        # the multiprocessing folder is the interpreter's: it goes at its exit
+        shutil.rmtree(folder, ignore_errors=True)
+
+
+def _episode_main(task: EpisodeTask, writer: Any, run_temp: str) -> None:
+    """Body of the process that runs one episode and sends its result."""
+    _worker_init(run_temp)
+    writer.send(run_task(task))
+    writer.close()
+
+
+def _describe_exit(exitcode: int | None) -> str:
+    if exitcode is not None and exitcode < 0:
         try:
-            while pending:
-                done, pending = wait(pending, return_when=FIRST_COMPLETED)
-                for future in done:
-                    yield future.result()
-        except BrokenProcessPool as exc:
-            raise RuntimeError(
-                "a worker process died; finished episodes are kept, "
-                "run the same command again to resume"
-            ) from exc
-        finally:
-            for future in pending:
-                future.cancel()
+            return signal.Signals(-exitcode).name
+        except ValueError:
+            return f"signal {-exitcode}"
+    return f"exit status {exitcode}"
+
+
+def _run_local(
+    tasks: list[EpisodeTask], workers: int, run_temp: Path
+) -> Iterable[tuple[dict, dict | None]]:
+    """Run each task in a process of its own, ``workers`` at a time.
+
+    A task whose process dies before it sent its result is recorded as failed.
+    On an error or Ctrl-C in the main process the running processes are
+    stopped (each has a pipe of its own, so nothing is left half-read).
+    """
+    ctx = _mp_context(tasks[0].sim)
+    queue = deque(tasks)
+    running: dict[Any, tuple[multiprocessing.process.BaseProcess, EpisodeTask]] = {}
+    try:
+        while queue or running:
+            while queue and len(running) < workers:
+                task = queue.popleft()
+                reader, writer = ctx.Pipe(duplex=False)
+                process = ctx.Process(
+                    target=_episode_main,
+                    args=(task, writer, str(run_temp)),
+                    name=f"bcirl-{task.episode_id}",
+                    daemon=True,
+                )
+                try:
+                    process.start()
+                finally:
+                    writer.close()  # the child's copy is its own
+                running[reader] = (process, task)
+            for reader in multiprocessing.connection.wait(list(running)):
+                process, task = running.pop(reader)
+                try:
+                    result = reader.recv()
+                except (EOFError, OSError):  # it died before sending
+                    result = None
+                reader.close()
+                process.join()
+                if result is None:
+                    reason = f"worker process died ({_describe_exit(process.exitcode)})"
+                    logger.warning("episode %s failed: %s", task.episode_id, reason)
+                    result = (_episode_row(task, reason), None)
+                yield result
+    finally:
+        for process, _ in running.values():
+            process.terminate()
+        for reader, (process, _) in running.items():
+            process.join(timeout=10)
+            reader.close()
 
 
 def _import_ray() -> ModuleType:
@@ -345,7 +516,7 @@ def _import_ray() -> ModuleType:
 
 
 def _run_ray(
-    tasks: list[EpisodeTask], workers: int
+    tasks: list[EpisodeTask], workers: int, run_temp: Path
 ) -> Iterable[tuple[dict, dict | None]]:
     ray = _import_ray()
     started = False
@@ -381,31 +552,41 @@ def generate(
         A :class:`BatchSummary`.
 
     Raises:
-        ValueError: bad configuration, or ``out_dir`` holds another dataset
-            (nothing is written then).
+        ValueError: bad configuration, ``out_dir`` holds another dataset or is
+            a symbolic link, or another process is writing it (nothing is
+            written then).
+        OSError: ``out_dir`` cannot be written (checked before any work).
     """
     validate_config(config)
     if config.executor == "ray":
         _import_ray()  # before anything is written
+    out = Path(out_dir)
+    refuse_symlink(out)
+    check_writable(out)
     tasks = episode_tasks(config)
-    store = EpisodeStore(Path(out_dir), config.manifest())
-    finished = store.open()
-    todo = [task for task in tasks if task.episode_id not in finished]
-    n_resumed = len(tasks) - len(todo)
-    if n_resumed:
-        logger.info(
-            "resuming: %d of %d episodes already finished", n_resumed, len(tasks)
-        )
-    done = n_resumed
-    if progress is not None:
-        progress(done, len(tasks))
-    if todo:
-        runner = _run_ray if config.executor == "ray" else _run_local
-        for row, columns in runner(todo, config.workers):
-            store.write_episode(row, trajectory_frame(row["episode_id"], columns))
-            done += 1
-            if progress is not None:
-                progress(done, len(tasks))
-    dataset = store.finalize()
+    with output_lock(out):
+        store = EpisodeStore(out, config.manifest())
+        finished = store.open()
+        todo = [task for task in tasks if task.episode_id not in finished]
+        n_resumed = len(tasks) - len(todo)
+        if n_resumed:
+            logger.info(
+                "resuming: %d of %d episodes already finished", n_resumed, len(tasks)
+            )
+        done = n_resumed
+        if progress is not None:
+            progress(done, len(tasks))
+        if todo:
+            local = config.executor != "ray"
+            runner = _run_local if local else _run_ray
+            with run_temp_folder(record_multiprocessing=local) as run_temp:
+                for row, columns in runner(todo, config.workers, run_temp):
+                    store.write_episode(
+                        row, trajectory_frame(row["episode_id"], columns)
+                    )
+                    done += 1
+                    if progress is not None:
+                        progress(done, len(tasks))
+        dataset = store.finalize()
     n_failed = int((dataset.episodes["status"] == "failed").sum())
     return BatchSummary(dataset, len(todo), n_resumed, n_failed)

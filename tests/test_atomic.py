@@ -85,8 +85,9 @@ def test_overwrite(tmp_path: Path) -> None:
     assert target.read_text() == "new"
     dangling = tmp_path / "link.txt"
     dangling.symlink_to(tmp_path / "nowhere")
-    with pytest.raises(FileExistsError):
-        write_atomic(dangling, "x", overwrite=False)
+    for overwrite in (False, True):  # never written to or through, nor replaced
+        with pytest.raises(ValueError, match="symbolic link"):
+            write_atomic(dangling, "x", overwrite=overwrite)
     assert dangling.is_symlink()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["link.txt", "t.txt"]
 

@@ -5,6 +5,18 @@ dataclass; :func:`analysis.cli.main.main` parses, dispatches and turns bad input
 into one line on stderr and exit status 2.
 """
 
-from analysis.cli.main import EXIT_BAD_INPUT, EXIT_INTERRUPTED, build_parser, main
+from analysis.cli.main import (
+    EXIT_BAD_INPUT,
+    EXIT_INTERRUPTED,
+    EXIT_TERMINATED,
+    build_parser,
+    main,
+)
 
-__all__ = ["EXIT_BAD_INPUT", "EXIT_INTERRUPTED", "build_parser", "main"]
+__all__ = [
+    "EXIT_BAD_INPUT",
+    "EXIT_INTERRUPTED",
+    "EXIT_TERMINATED",
+    "build_parser",
+    "main",
+]

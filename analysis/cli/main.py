@@ -13,7 +13,9 @@ status. :func:`main` turns what a user can fix into one line on stderr and
 exit status 2: bad input (``ValueError`` and its subclasses), operating-system
 errors (a missing file, permissions, a read-only folder, a full disk: any
 ``OSError``), corrupt files (``EOFError``, ``zipfile.BadZipFile``) and a
-problem too large for memory. Ctrl-C ends with one line and exit status 130
+problem too large for memory. Ctrl-C ends with one line and exit status 130,
+SIGTERM (``kill``) with one line and exit status 143; both run the cleanup
+that an error runs (worker processes stopped, temporaries removed)
 (docs/ARCHITECTURE.md, "Conventions").
 """
 
@@ -21,7 +23,9 @@ from __future__ import annotations
 
 import argparse
 import logging
+import signal
 import sys
+import threading
 import zipfile
 from collections.abc import Sequence
 
@@ -30,9 +34,19 @@ from analysis.cli import bench, classify, fit, generate, imports, report, reprod
 EXIT_BAD_INPUT = 2
 #: exit status after Ctrl-C (128 + SIGINT), as shells report it
 EXIT_INTERRUPTED = 130
+#: exit status after SIGTERM (128 + SIGTERM), as shells report it
+EXIT_TERMINATED = 143
 
 #: errors a user can fix: one line and :data:`EXIT_BAD_INPUT`
 USER_ERRORS = (ValueError, OSError, EOFError, zipfile.BadZipFile, MemoryError)
+
+
+class Terminated(BaseException):
+    """SIGTERM, raised in the main thread so that the cleanup runs."""
+
+
+def _raise_terminated(signum: int, frame: object) -> None:
+    raise Terminated
 
 
 class _Parser(argparse.ArgumentParser):
@@ -64,8 +78,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         argv: arguments without the program name; ``None`` reads ``sys.argv``.
 
     Returns:
-        0 on success; 2 on an error the user can fix (:data:`USER_ERRORS`) and
-        130 on Ctrl-C, each with one line on stderr.
+        0 on success; 2 on an error the user can fix (:data:`USER_ERRORS`),
+        130 on Ctrl-C and 143 on SIGTERM, each with one line on stderr.
     """
     parser = build_parser()
     try:
@@ -76,8 +90,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         level=logging.INFO if args.verbose else logging.WARNING,
         format="%(levelname)s %(name)s: %(message)s",
     )
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGTERM, _raise_terminated)
     try:
         return int(args.func(args))
+    except Terminated:
+        sys.stderr.write("bcirl: terminated\n")
+        return EXIT_TERMINATED
     except KeyboardInterrupt:
         sys.stderr.write("bcirl: interrupted\n")
         return EXIT_INTERRUPTED
@@ -91,6 +111,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise
         sys.stderr.write("bcirl: interrupted\n")
         return EXIT_INTERRUPTED
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 def _caused_by_interrupt(exc: BaseException) -> bool:

@@ -21,6 +21,7 @@ from typing import Any
 
 import pandas as pd
 
+from bcirl.driving.atomic import refuse_symlink, remove_stale_temporaries
 from bcirl.driving.dataset import (
     EPISODE_FILE,
     MANIFEST_FILE,
@@ -60,7 +61,10 @@ class EpisodeStore:
     ``out_dir/.parts/ep-<id>.parquet`` (its trajectory rows) followed by
     ``out_dir/.parts/ep-<id>.json`` (its episode row); the JSON file marks the
     episode as finished. :meth:`finalize` writes the dataset files and removes
-    ``.parts``.
+    ``.parts``. On opening, each part is read back: one that is truncated or
+    corrupt is removed with a warning, so that its episode runs again; the
+    temporaries a killed run left are removed. The store does not lock the
+    folder: its one writer holds :func:`bcirl.driving.atomic.output_lock`.
 
     Args:
         out_dir: the dataset folder.
@@ -93,8 +97,12 @@ class EpisodeStore:
         """
         manifest = self._manifest()
         folder = self.out_dir
+        refuse_symlink(folder)
         if folder.exists() and not folder.is_dir():
             raise ValueError(f"output {str(folder)!r} exists and is not a folder")
+        refuse_symlink(self.parts_dir)
+        remove_stale_temporaries(folder)
+        remove_stale_temporaries(self.parts_dir)
         parts_manifest = self.parts_dir / MANIFEST_FILE
         finished_dataset = (folder / MANIFEST_FILE).is_file()
         if finished_dataset or (
@@ -105,7 +113,7 @@ class EpisodeStore:
             if not _describes(folder / MANIFEST_FILE, manifest):
                 raise ValueError(f"output folder {str(folder)!r} holds another dataset")
             self._opened = True
-            finished = set(self._finished_parts())
+            finished = set(self._finished_parts(check=True))
             eps = pd.read_parquet(folder / EPISODE_FILE, columns=["episode_id"])
             return finished | set(eps["episode_id"].astype(str))
         if parts_manifest.is_file():
@@ -115,7 +123,7 @@ class EpisodeStore:
                     "(unfinished, made with other settings)"
                 )
             self._opened = True
-            finished = self._finished_parts()
+            finished = self._finished_parts(check=True)
             logger.info("resuming %s: %d episodes finished", folder, len(finished))
             return set(finished)
         if folder.is_dir() and any(folder.iterdir()):
@@ -127,19 +135,39 @@ class EpisodeStore:
         self._opened = True
         return set()
 
-    def _finished_parts(self) -> dict[str, Path]:
-        """Episode id -> JSON path of each finished part."""
+    def _finished_parts(self, check: bool = False) -> dict[str, Path]:
+        """Episode id -> JSON path of each finished part.
+
+        Args:
+            check: read each part back; remove (with a warning) one that is
+                truncated or corrupt, so that its episode is run again.
+        """
         finished: dict[str, Path] = {}
         if not self.parts_dir.is_dir():
             return finished
         for path in sorted(self.parts_dir.glob("ep-*.json")):
             try:
                 record = json.loads(path.read_text(encoding="utf-8"))
-            except (OSError, json.JSONDecodeError):
-                logger.warning("ignoring unreadable part %s", path)
+                episode_id = str(record["episode"]["episode_id"])
+                n_rows = int(record["n_rows"])
+            except (OSError, ValueError, KeyError, TypeError) as exc:
+                problem = f"unreadable record ({type(exc).__name__})"
+                self._drop_broken(path, None, problem)
                 continue
-            finished[str(record["episode"]["episode_id"])] = path
+            if check:
+                _, problem = _read_part(path.with_suffix(".parquet"), n_rows)
+                if problem is not None:
+                    self._drop_broken(path, episode_id, problem)
+                    continue
+            finished[episode_id] = path
         return finished
+
+    def _drop_broken(self, path: Path, episode_id: str | None, problem: str) -> None:
+        """Remove a broken part (record first: its episode becomes unfinished)."""
+        what = "its episode" if episode_id is None else f"episode {episode_id!r}"
+        logger.warning("%s: %s; %s is run again", path.with_suffix(""), problem, what)
+        path.unlink(missing_ok=True)
+        path.with_suffix(".parquet").unlink(missing_ok=True)
 
     def write_episode(
         self, episode: Mapping[str, Any], trajectory: pd.DataFrame | None
@@ -207,10 +235,16 @@ class EpisodeStore:
         if (folder / MANIFEST_FILE).is_file():
             dataset = read_dataset(folder)
             if finished:
+                # leftover parts (of an interrupted finalize) must be rows of it
                 traj, eps = self._consolidate(finished)
-                if not (
-                    traj.equals(dataset.trajectories) and eps.equals(dataset.episodes)
-                ):
+                ids = set(eps["episode_id"])
+                own_traj = dataset.trajectories[
+                    dataset.trajectories["episode_id"].isin(ids)
+                ].reset_index(drop=True)
+                own_eps = dataset.episodes[
+                    dataset.episodes["episode_id"].isin(ids)
+                ].reset_index(drop=True)
+                if not (traj.equals(own_traj) and eps.equals(own_eps)):
                     raise ValueError(
                         f"{str(folder)!r}: unfinished parts disagree with the finished "
                         "dataset; it is left as it is"
@@ -234,9 +268,15 @@ class EpisodeStore:
             path = finished[episode_id]
             record = json.loads(path.read_text(encoding="utf-8"))
             rows.append(record["episode"])
-            frame = pd.read_parquet(path.with_suffix(".parquet"))
-            if len(frame) != int(record["n_rows"]):
-                raise ValueError(f"{path.with_suffix('.parquet')}: truncated part file")
+            frame, problem = _read_part(
+                path.with_suffix(".parquet"), int(record["n_rows"])
+            )
+            if frame is None:  # broken since open(): the next run redoes it
+                self._drop_broken(path, str(episode_id), str(problem))
+                raise ValueError(
+                    f"{path.with_suffix('.parquet')}: {problem}; removed, run the "
+                    "same command again to redo its episode"
+                )
             if len(frame):
                 frames.append(frame)
         empty = pd.DataFrame(
@@ -244,6 +284,23 @@ class EpisodeStore:
         )
         trajectories = pd.concat(frames, ignore_index=True) if frames else empty
         return coerce_tables(trajectories, pd.DataFrame(rows))
+
+
+def _read_part(path: Path, n_rows: int) -> tuple[pd.DataFrame | None, str | None]:
+    """A part's trajectory rows, or ``None`` and what is wrong with the file."""
+    try:
+        frame = pd.read_parquet(path)
+    except FileNotFoundError:
+        return None, "missing trajectory file"
+    except Exception as exc:  # pyarrow raises several types for a broken file
+        text = str(exc).strip().splitlines()
+        return None, f"truncated or corrupt ({text[0] if text else type(exc).__name__})"
+    if len(frame) != n_rows:
+        return None, f"truncated ({len(frame)} of {n_rows} rows)"
+    missing = [name for name in TRAJECTORY_COLUMNS if name not in frame.columns]
+    if missing:
+        return None, f"corrupt (no column {missing[0]!r})"
+    return frame, None
 
 
 def _describes(path: Path, manifest: Mapping[str, Any]) -> bool:

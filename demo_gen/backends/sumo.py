@@ -40,6 +40,7 @@ from types import ModuleType
 
 import numpy as np
 
+from bcirl.driving.atomic import temp_name_prefix
 from demo_gen.backends.base import (
     EpisodeResult,
     Snapshot,
@@ -62,7 +63,7 @@ SIMULATOR = "sumo"
 _libsumo: ModuleType | None = None
 
 
-def _sumo() -> ModuleType:
+def load_libsumo() -> ModuleType:
     """Import libsumo once, without its pyarrow-version banner on stdout."""
     global _libsumo
     if _libsumo is None:
@@ -101,7 +102,10 @@ def run_episode(
     """
     limits = limits or limits_for(params)
     if workdir is None:
-        with tempfile.TemporaryDirectory(prefix="bcirl-episode-") as tmp:
+        # named by host and pid, so that a killed run's folder is recognised
+        # and removed later (demo_gen.batch.run_temp_folder)
+        prefix = temp_name_prefix("bcirl-episode")
+        with tempfile.TemporaryDirectory(prefix=prefix, suffix=".tmp") as tmp:
             return _run(params, controller, seed, Path(tmp), limits)
     return _run(params, controller, seed, Path(workdir), limits)
 
@@ -113,7 +117,7 @@ def _run(
     workdir: Path,
     limits: VehicleLimits,
 ) -> EpisodeResult:
-    ls = _sumo()
+    ls = load_libsumo()
     files = write_episode_files(workdir, params, seed)
     ls.start([sumo_binary(), "-c", str(files.sumocfg)])
     try:

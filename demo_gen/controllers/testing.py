@@ -6,6 +6,9 @@ Pass ``controller="demo_gen.controllers.testing:flaky"`` to
 
 from __future__ import annotations
 
+import os
+import signal
+
 import numpy as np
 
 from demo_gen.controllers.base import Command, Observation, VehicleLimits
@@ -66,3 +69,35 @@ class StraightAhead:
 def straight_ahead(style: str, rng: np.random.Generator, limits: VehicleLimits):
     """Factory of :class:`StraightAhead` (collides with every car in its lane)."""
     return StraightAhead(style, rng, limits)
+
+
+class ProcessKiller:
+    """Drives like a rule-based controller, then kills its own process (SIGKILL).
+
+    Stands for a simulator that crashes its worker process (a segfault).
+    """
+
+    def __init__(
+        self,
+        style: str,
+        rng: np.random.Generator,
+        limits: VehicleLimits,
+        fail_at_step: int = FAIL_AT_STEP,
+    ) -> None:
+        self.inner = RuleController(style, rng, limits)
+        self.fail_at_step = fail_at_step
+        self.steps = 0
+
+    def act(self, obs: Observation) -> Command:
+        """The rule-based command; at the failing step the process is killed."""
+        self.steps += 1
+        if self.steps >= self.fail_at_step:
+            os.kill(os.getpid(), signal.SIGKILL)
+        return self.inner.act(obs)
+
+
+def crashing(style: str, rng: np.random.Generator, limits: VehicleLimits):
+    """Factory: episodes of :data:`FAILING_STYLE` kill their worker process."""
+    if style == FAILING_STYLE:
+        return ProcessKiller(style, rng, limits)
+    return RuleController(style, rng, limits)

@@ -16,7 +16,11 @@ and writes into it (docs/ARCHITECTURE.md, "Report"):
   dataset.
 
 The report is derived data: writing it again replaces the previous report
-files, each atomically (:func:`bcirl.driving.atomic.write_atomic`).
+files. They are written as one step (:func:`bcirl.driving.atomic.atomic_files`):
+all into a hidden staging folder of the run, then each moved into place, so
+that a report that fails half-way (a full disk, Ctrl-C) leaves the run folder
+as it was. Nothing is written through a symbolic link (a linked ``figures/``
+would lead out of the run): such a link is refused before any file moves.
 """
 
 from __future__ import annotations
@@ -45,7 +49,7 @@ from analysis.tables import (
     summarize,
     timing_table,
 )
-from bcirl.driving.atomic import write_atomic
+from bcirl.driving.atomic import atomic_files, refuse_symlink, write_atomic
 
 log = logging.getLogger(__name__)
 
@@ -74,7 +78,10 @@ def write_report(
 
     Raises:
         ValueError: not a run folder, another schema version, an extra table
-            that is not a DataFrame or an extra figure that is not a file.
+            that is not a DataFrame or an extra figure that is not a file; the
+            run folder, or a report file or folder in it, is a symbolic link.
+        OSError: a file could not be written (the run folder is left as it
+            was).
     """
     run = load_run(run_dir)
     extra = dict(extra_tables or {})
@@ -87,10 +94,35 @@ def write_report(
             raise ValueError(f"extra figure {caption!r}: no file {png}")
     outcome = run.outcome
     out = run.path
+    refuse_symlink(out)
     summary = summarize(outcome, run.config)
     tables = _tables(run, summary, extra)
+    with atomic_files(out) as staging:
+        figs, captions = _figures(run, staging / "figures", extra_figs)
+        summary["figures"] = sorted(f"figures/{p.name}" for p in figs.values())
+        table_dir = staging / "tables"
+        table_dir.mkdir()
+        for slug, (_, table, index) in tables.items():
+            write_atomic(table_dir / f"{slug}.csv", table.to_csv(index=index))
+        write_atomic(
+            staging / "clusters.csv", cluster_assignments(outcome).to_csv(index=False)
+        )
+        write_atomic(
+            staging / "summary.json",
+            json.dumps(summary, indent=2, allow_nan=False) + "\n",
+        )
+        write_atomic(
+            staging / "report.md", _markdown(run, summary, tables, figs, captions)
+        )
+    log.info("wrote the report of %s", out)
+    return summary
 
-    fig_dir = out / "figures"
+
+def _figures(
+    run: Run, fig_dir: Path, extra_figs: dict[str, Path]
+) -> tuple[dict[str, Path], dict[str, str]]:
+    """Draw the report's figures into ``fig_dir``; ``(figures by key, captions)``."""
+    outcome = run.outcome
     figs: dict[str, Path] = {}
     figs["loglik"] = figures.plot_loglik(
         outcome.model.history,
@@ -116,24 +148,11 @@ def write_report(
     captions = {}
     for caption, png in extra_figs.items():
         target = fig_dir / png.name
-        if png.resolve() != target.resolve():
-            write_atomic(target, png.read_bytes())
+        write_atomic(target, png.read_bytes())  # a copy of one there already too
         key = f"extra:{caption}"
         figs[key] = target
         captions[key] = caption
-    summary["figures"] = sorted(f"figures/{p.name}" for p in figs.values())
-
-    table_dir = out / "tables"
-    table_dir.mkdir(exist_ok=True)
-    for slug, (_, table, index) in tables.items():
-        write_atomic(table_dir / f"{slug}.csv", table.to_csv(index=index))
-    write_atomic(out / "clusters.csv", cluster_assignments(outcome).to_csv(index=False))
-    write_atomic(
-        out / "summary.json", json.dumps(summary, indent=2, allow_nan=False) + "\n"
-    )
-    write_atomic(out / "report.md", _markdown(run, summary, tables, figs, captions))
-    log.info("wrote the report of %s", out)
-    return summary
+    return figs, captions
 
 
 def _tables(

@@ -40,7 +40,12 @@ import numpy as np
 
 from analysis.outcome import EstimatorResult, FitOutcome, History
 from analysis.road_figure import RoadFigure, RoadPanel
-from bcirl.driving.atomic import atomic_folder, write_atomic
+from bcirl.driving.atomic import (
+    atomic_folder,
+    check_writable,
+    refuse_symlink,
+    write_atomic,
+)
 
 log = logging.getLogger(__name__)
 
@@ -91,14 +96,21 @@ def dataset_reference(
 
 
 def check_run_dir_free(run_dir: str | os.PathLike) -> Path:
-    """Raise ``ValueError`` if ``run_dir`` already holds something.
+    """Check, before any work, that a new results folder can be made at ``run_dir``.
 
-    An absent path or an empty folder is free.
+    An absent path or an empty folder is free; it must not be a symbolic link,
+    and its folder must take new files.
 
     Returns:
         ``run_dir`` as a :class:`~pathlib.Path`.
+
+    Raises:
+        ValueError: ``run_dir`` holds something or is a symbolic link.
+        OSError: its folder cannot be written (naming that folder).
     """
     path = Path(run_dir)
+    refuse_symlink(path)
+    check_writable(path.parent)
     if path.exists() and (not path.is_dir() or any(path.iterdir())):
         raise ValueError(f"output {path} already exists; refusing to overwrite it")
     return path

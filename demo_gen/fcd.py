@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import logging
 import os
+import re
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -47,7 +48,7 @@ from xml.sax.saxutils import quoteattr
 import numpy as np
 import pandas as pd
 
-from bcirl.driving.atomic import write_atomic
+from bcirl.driving.atomic import check_writable, refuse_symlink, write_atomic
 from bcirl.driving.dataset import Dataset, read_dataset
 from bcirl.driving.road import DEFAULT_EDGE_ID, N_LANES, RoadFrame
 
@@ -81,6 +82,22 @@ def frame_for_manifest(manifest: Mapping[str, Any]) -> RoadFrame:
             scenario["lane_width_m"]
         )
     return RoadFrame(edge_id=edge_id, y_origin_m=y_origin)
+
+
+#: characters XML 1.0 cannot hold (in a comment or anywhere else)
+_NOT_XML = re.compile(r"[\x00-\x08\x0b\x0c\x0e-\x1f\ud800-\udfff\ufffe\uffff]")
+
+
+def xml_comment_text(text: str) -> str:
+    """``text`` made safe inside ``<!-- ... -->``.
+
+    A comment may not hold ``--`` (nor end with ``-``; the caller adds a
+    space) nor characters XML cannot hold (control characters, lone
+    surrogates such as an undecodable file name's): those become ``\\uNNNN``
+    escapes, and each ``--`` becomes ``-\\x2d``.
+    """
+    text = _NOT_XML.sub(lambda m: f"\\u{ord(m.group()):04x}", text)
+    return text.replace("--", "-\\x2d")
 
 
 def _fmt(value: float) -> str:
@@ -183,10 +200,12 @@ def export_fcd(
     for target in targets:
         if target.suffix != ".xml":
             raise ValueError(f"output {str(target)!r} must be an .xml file")
+        refuse_symlink(target)
         if target.exists():
             raise ValueError(f"output {str(target)!r} already exists")
         if not target.parent.is_dir():
             raise ValueError(f"output folder {str(target.parent)!r} does not exist")
+        check_writable(target.parent)
     frame = frame_for_manifest(dataset.manifest) if frame is None else frame
     rows = _layout(dataset, episode_id)
     styles = dict(
@@ -205,7 +224,7 @@ def export_fcd(
 
     lines = [
         '<?xml version="1.0" encoding="UTF-8"?>',
-        f"<!-- exported by bcirl from {dataset.path} -->",
+        f"<!-- exported by bcirl from {xml_comment_text(str(dataset.path))} -->",
         '<fcd-export xmlns:xsi="http://www.w3.org/2001/XMLSchema-instance" '
         f'xsi:noNamespaceSchemaLocation="{_FCD_SCHEMA}">',
     ]

@@ -2,11 +2,12 @@
 
 FCD (:func:`import_fcd`). Reads the FCD output of any SUMO simulation
 (``sumo --fcd-output FILE``) with sumolib's parser. The vehicles whose ids
-match a regular expression (``re.search``; anchor it, e.g. ``'^ego'``, to
-match whole ids) become the demonstrations: one episode per matching vehicle,
-``episode_id`` = its vehicle id, holding every time step at which it is
-present, with every other vehicle present at those times as its traffic
-(other demonstrators included). ``label_from="vtype"`` takes the
+match a regular expression (searched as ``re.search`` does, with the
+``regex`` package and a time bound, :func:`matching_ids`; anchor it, e.g.
+``'^ego'``, to match whole ids) become the demonstrations: one episode per
+matching vehicle, ``episode_id`` = its vehicle id, holding every time step at
+which it is present, with every other vehicle present at those times as its
+traffic (other demonstrators included). ``label_from="vtype"`` takes the
 ground-truth ``style`` from the demonstrator's vehicle type (its first
 ``type``). Positions are converted from network coordinates with a
 :class:`~bcirl.driving.road.RoadFrame` (see :mod:`demo_gen.fcd`); ``net=``
@@ -53,16 +54,19 @@ import dataclasses
 import hashlib
 import logging
 import os
-import re
+import time
 import xml.etree.ElementTree as ET
 from collections.abc import Iterable, Sequence
+from contextlib import nullcontext
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
+import regex
 import sumolib
 
+from bcirl.driving.atomic import output_lock
 from bcirl.driving.dataset import (
     Dataset,
     check_output_folder,
@@ -85,6 +89,9 @@ from bcirl.driving.schema import (
 logger = logging.getLogger(__name__)
 
 LABEL_SOURCES = ("vtype",)
+#: Longest time the ``--demonstrators`` expression may take over all vehicle
+#: ids of a file [s]; a pattern with catastrophic backtracking is refused.
+DEMONSTRATOR_TIMEOUT_S = 5.0
 _FCD_VEHICLE_ATTRS = ["id", "x", "y", "angle", "type", "speed", "pos", "lane", "slope"]
 _FCD_REQUIRED = ("x", "y", "angle", "speed", "lane")
 
@@ -294,14 +301,52 @@ def _number(
     return value
 
 
-def _demonstrator_pattern(demonstrators: str) -> re.Pattern[str]:
+def _demonstrator_pattern(demonstrators: str) -> regex.Pattern[str]:
     """The compiled ``--demonstrators`` expression; ValueError if malformed."""
     try:
-        return re.compile(demonstrators)
-    except re.error as exc:
+        return regex.compile(demonstrators)
+    except regex.error as exc:
         raise ValueError(
             f"bad --demonstrators pattern {demonstrators!r}: {exc}"
         ) from None
+
+
+def matching_ids(
+    demonstrators: str,
+    ids: Sequence[str],
+    timeout_s: float = DEMONSTRATOR_TIMEOUT_S,
+) -> list[str]:
+    """The ids that the expression ``demonstrators`` finds (``re.search``).
+
+    Args:
+        demonstrators: the regular expression.
+        ids: the vehicle ids.
+        timeout_s: the time the search may take over all ids [s].
+
+    Returns:
+        The matching ids, in the order given.
+
+    Raises:
+        ValueError: a malformed expression, or one that took longer than
+            ``timeout_s`` (catastrophic backtracking, e.g. ``'^(a|a)+$'``).
+    """
+    pattern = _demonstrator_pattern(demonstrators)
+    deadline = time.monotonic() + timeout_s
+    chosen = []
+    try:
+        for vid in ids:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                raise TimeoutError
+            if pattern.search(vid, timeout=remaining):
+                chosen.append(vid)
+    except TimeoutError:
+        raise ValueError(
+            f"--demonstrators: the pattern took too long (over {timeout_s:g} s on "
+            f"{len(ids)} vehicle ids); use one without nested repetition, e.g. "
+            "'^ego'"
+        ) from None
+    return chosen
 
 
 def fcd_tables(
@@ -315,7 +360,8 @@ def fcd_tables(
 
     Args:
         fcd: output of :func:`read_fcd`.
-        demonstrators: regular expression (``re.search``) on vehicle ids.
+        demonstrators: regular expression (``re.search``) on vehicle ids
+            (:func:`matching_ids`).
         label_from: ``None`` or ``"vtype"``.
         sizes: ``{type: (length, width)}``; unknown types get SUMO's passenger
             default (:data:`~bcirl.driving.road.VEHICLE_LENGTH_M` x
@@ -333,9 +379,8 @@ def fcd_tables(
         raise ValueError(
             f"unknown label source {label_from!r} (known: {', '.join(LABEL_SOURCES)})"
         )
-    pattern = _demonstrator_pattern(demonstrators)
     ids = sorted(fcd["vehicle_id"].unique())
-    chosen = [vid for vid in ids if pattern.search(vid)]
+    chosen = matching_ids(demonstrators, ids)
     if not chosen:
         sample = ", ".join(ids[:5]) + (", ..." if len(ids) > 5 else "")
         raise ValueError(
@@ -446,6 +491,31 @@ def import_fcd(
     src = Path(path)
     if out is not None:
         check_output_folder(out)
+    with output_lock(out) if out is not None else nullcontext():
+        return _import_fcd(
+            src,
+            demonstrators,
+            label_from,
+            out,
+            vtypes,
+            net,
+            edge_id,
+            centre_positions,
+            frame,
+        )
+
+
+def _import_fcd(
+    src: Path,
+    demonstrators: str,
+    label_from: str | None,
+    out: str | os.PathLike | None,
+    vtypes: Sequence[str | os.PathLike],
+    net: str | os.PathLike | None,
+    edge_id: str | None,
+    centre_positions: bool,
+    frame: RoadFrame | None,
+) -> Dataset:
     _check_input(src)
     sizes = read_vtypes(vtypes)
     fcd = read_fcd(src)
@@ -453,8 +523,8 @@ def import_fcd(
         pass
     elif net is not None:
         if edge_id is None:
-            pattern = _demonstrator_pattern(demonstrators)
-            matching = fcd[fcd["vehicle_id"].map(lambda v: bool(pattern.search(v)))]
+            chosen = set(matching_ids(demonstrators, list(fcd["vehicle_id"].unique())))
+            matching = fcd[fcd["vehicle_id"].isin(chosen)]
             source = matching if len(matching) else fcd
             edge_id = str(source["lane_id"].iloc[0]).rsplit("_", 1)[0]
         frame = frame_from_net(net, edge_id, centre_positions)
@@ -605,6 +675,11 @@ def import_table(
     src = Path(path)
     if out is not None:
         check_output_folder(out)
+    with output_lock(out) if out is not None else nullcontext():
+        return _import_table(src, out)
+
+
+def _import_table(src: Path, out: str | os.PathLike | None) -> Dataset:
     _check_input(src)
     table = _read_table(src)
     trajectories, episodes = table_tables(table, source=str(src))

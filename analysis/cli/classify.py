@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -21,7 +22,7 @@ import pandas as pd
 
 from analysis.classify import classify
 from analysis.run_folder import load_run
-from bcirl.driving.atomic import write_atomic
+from bcirl.driving.atomic import check_writable, refuse_symlink, write_atomic
 from bcirl.driving.dataset import read_dataset
 
 
@@ -44,12 +45,22 @@ class ClassifyConfig:
         return None if self.out is None else Path(self.out).with_suffix(".config.json")
 
     def validate(self) -> None:
-        """Raise ``ValueError`` if an output file exists already."""
+        """Check the outputs before any work.
+
+        Raises:
+            ValueError: an output file exists already or is a symbolic link.
+            OSError: the output's folder cannot be written.
+        """
         for path in (self.out, self.sidecar()):
-            if path is not None and Path(path).exists():
+            if path is None:
+                continue
+            refuse_symlink(path)
+            if Path(path).exists():
                 raise ValueError(
                     f"output {path} already exists; refusing to overwrite it"
                 )
+        if self.out is not None:
+            check_writable(Path(self.out).parent)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -94,7 +105,8 @@ def run_classify(args: argparse.Namespace) -> int:
     config = ClassifyConfig(
         run=str(Path(args.run).resolve()),
         dataset=str(Path(args.dataset).resolve()),
-        out=None if args.out is None else str(Path(args.out).resolve()),
+        # not resolved: an output that is a link is refused, not followed
+        out=None if args.out is None else os.path.abspath(args.out),
     )
     table = classify_command(config)
     sys.stdout.write(table.to_string(index=False, float_format=lambda v: f"{v:.4f}"))

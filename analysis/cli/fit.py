@@ -13,12 +13,14 @@ Bad input raises ``ValueError`` before anything is written.
 from __future__ import annotations
 
 import argparse
+import os
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from analysis.config import FitConfig
 from analysis.pipeline import fit_dataset, save_fit
 from analysis.run_folder import check_run_dir_free, load_run
+from bcirl.driving.atomic import output_lock
 from bcirl.driving.dataset import read_dataset
 
 _DEFAULTS = FitConfig()
@@ -87,7 +89,7 @@ def config_from_args(args: argparse.Namespace) -> FitCommandConfig:
     """The :class:`FitCommandConfig` of parsed ``bcirl fit`` arguments."""
     return FitCommandConfig(
         dataset=str(Path(args.dataset).resolve()),
-        out=str(Path(args.out).resolve()),
+        out=os.path.abspath(args.out),  # not resolved: a link is refused
         fit=FitConfig(
             method=str(args.method),
             k=args.k,
@@ -106,12 +108,15 @@ def fit_command(config: FitCommandConfig) -> Path:
     """Run ``bcirl fit``: read, grid, fit, save. Returns the run folder.
 
     Raises:
-        ValueError: bad arguments or data; nothing is written then.
+        ValueError: bad arguments or data, an output that is a symbolic link
+            or that another process writes; nothing is written then.
+        OSError: the output's folder cannot be written (checked first).
     """
     config.validate()
-    fit = fit_dataset(read_dataset(config.dataset), config.fit)
-    record = {"command": "fit", "out": config.out, **asdict(config.fit)}
-    return save_fit(config.out, fit, config.dataset, **record)
+    with output_lock(config.out):
+        fit = fit_dataset(read_dataset(config.dataset), config.fit)
+        record = {"command": "fit", "out": config.out, **asdict(config.fit)}
+        return save_fit(config.out, fit, config.dataset, **record)
 
 
 def run_fit(args: argparse.Namespace) -> int:

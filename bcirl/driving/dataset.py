@@ -33,7 +33,12 @@ import numpy as np
 import pandas as pd
 
 from bcirl import __version__
-from bcirl.driving.atomic import atomic_folder, write_atomic
+from bcirl.driving.atomic import (
+    atomic_folder,
+    check_writable,
+    refuse_symlink,
+    write_atomic,
+)
 from bcirl.driving.schema import (
     EPISODE_COLUMNS,
     SCHEMA_VERSION,
@@ -364,9 +369,13 @@ def check_output_folder(out_dir: str | os.PathLike) -> None:
         out_dir: the intended dataset folder.
 
     Raises:
-        ValueError: it is a file, already holds a dataset, or holds other files.
+        ValueError: it is a symbolic link or a file, already holds a dataset,
+            or holds other files.
+        OSError: its folder takes no new file (permissions, read-only, full).
     """
     folder = Path(out_dir)
+    refuse_symlink(folder)
+    check_writable(folder.parent)
     if folder.exists() and not folder.is_dir():
         raise ValueError(f"output {str(folder)!r} exists and is not a folder")
     if folder.is_dir():

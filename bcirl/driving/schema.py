@@ -20,7 +20,9 @@ Invariants checked by :func:`coerce_tables` / :func:`validate_tables` (each
 violation raises a one-line ``ValueError`` naming the table, column and
 problem): every column present and castable to its dtype; no null or
 non-finite trajectory values; no duplicate ``(episode_id, t, vehicle_id)``
-rows; unique episode ids; known status values; every ``ok`` episode has
+rows; unique episode ids; ids and labels (:data:`TEXT_COLUMNS`) free of
+control characters (XML, which :mod:`demo_gen.fcd` writes, cannot hold most
+of them, and no id needs one); known status values; every ``ok`` episode has
 trajectory rows and every trajectory row belongs to a listed episode; exactly
 one ego vehicle row per episode and sampled time, and one ego vehicle id per
 episode.
@@ -30,6 +32,7 @@ Simulator-independent (pandas only).
 
 from __future__ import annotations
 
+import re
 from collections.abc import Mapping
 from typing import Any
 
@@ -74,6 +77,26 @@ NULLABLE_EPISODE_COLUMNS = frozenset({"style", "controller", "seed", "failure_re
 STATUS_VALUES = ("ok", "failed")
 
 _TRAJECTORY_KEY = ["episode_id", "t", "vehicle_id"]
+
+#: Table -> its id and label columns, which must hold no control character.
+TEXT_COLUMNS: dict[str, tuple[str, ...]] = {
+    "trajectories": ("episode_id", "vehicle_id"),
+    "episodes": ("episode_id", "style", "controller", "simulator"),
+}
+#: C0 and C1 control characters, lone surrogates and the two non-characters
+#: that XML 1.0 excludes.
+_CONTROL = re.compile(r"[\x00-\x1f\x7f-\x9f\ud800-\udfff\ufffe\uffff]")
+
+
+def _check_text(table: str, frame: pd.DataFrame) -> None:
+    for name in TEXT_COLUMNS[table]:
+        values = frame[name].dropna().unique()
+        bad = [v for v in values if _CONTROL.search(str(v))]
+        if bad:
+            raise ValueError(
+                f"{table}: column '{name}' holds a control character ({bad[0]!r}); "
+                "ids and labels must be printable"
+            )
 
 
 def _describe(value: Any) -> str:
@@ -219,6 +242,8 @@ def coerce_tables(
     """
     traj = _coerce_table("trajectories", trajectories, TRAJECTORY_COLUMNS, frozenset())
     eps = _coerce_table("episodes", episodes, EPISODE_COLUMNS, NULLABLE_EPISODE_COLUMNS)
+    _check_text("trajectories", traj)
+    _check_text("episodes", eps)
 
     # trajectories: finite values, positive sizes, unique keys
     for name in ("t", "x", "y", "speed", "heading", "length", "width"):

@@ -3,8 +3,9 @@
 The road is one straight SUMO edge (:data:`bcirl.driving.road.DEFAULT_EDGE_ID`)
 of :data:`~bcirl.driving.road.N_LANES` lanes, built with netconvert from two
 plain-XML files (nodes, edges). The default geometry is committed in ``data/``
-(``highway.net.xml``); any other course length or lane width is built once into
-a cache folder and reused.
+(``highway.net.xml``); any other course length, lane width, number of lanes or
+speed limit (the last two for other scenarios, e.g. :mod:`sumo_scenarios.drivers`)
+is built once into a cache folder and reused.
 
 Frame: in SUMO's network coordinates the road runs along +x from ``(0, 0)``
 with its lanes to the right of the edge line (``spreadType="right"``), so the
@@ -55,16 +56,44 @@ def nodes_xml(course_length_m: float) -> str:
     )
 
 
-def edges_xml(lane_width_m: float) -> str:
-    """Plain-XML edges of the road (``*.edg.xml`` text)."""
+def edges_xml(
+    lane_width_m: float,
+    n_lanes: int = N_LANES,
+    speed_limit_mps: float = ROAD_SPEED_LIMIT_MPS,
+) -> str:
+    """Plain-XML edges of the road (``*.edg.xml`` text).
+
+    Args:
+        lane_width_m: lane width [m].
+        n_lanes: lanes of the road.
+        speed_limit_mps: the edge's speed limit [m/s] (SUMO's drivers aim at
+            ``speedFactor`` times it).
+    """
     return (
         '<?xml version="1.0" encoding="UTF-8"?>\n'
         "<edges>\n"
         f'    <edge id="{DEFAULT_EDGE_ID}" from="start" to="end" '
-        f'numLanes="{N_LANES}" speed="{xml_number(ROAD_SPEED_LIMIT_MPS)}" '
+        f'numLanes="{int(n_lanes)}" speed="{xml_number(speed_limit_mps)}" '
         f'width="{xml_number(lane_width_m)}" spreadType="right"/>\n'
         "</edges>\n"
     )
+
+
+def check_road(n_lanes: int, speed_limit_mps: float) -> None:
+    """Raise ``ValueError`` unless the lanes and speed limit make a road.
+
+    Args:
+        n_lanes: lanes of the road (an integer >= 1).
+        speed_limit_mps: speed limit [m/s] (> 0; written with 2 decimals, so
+            at least 0.01).
+    """
+    if isinstance(n_lanes, bool) or not isinstance(n_lanes, int) or n_lanes < 1:
+        raise ValueError(
+            f"the road needs an integer number of lanes >= 1, got {n_lanes!r}"
+        )
+    check_positive("speed_limit_mps", speed_limit_mps)
+    if float(xml_number(speed_limit_mps)) <= 0:
+        raise ValueError(f"speed limit {speed_limit_mps!r} m/s rounds to 0")
 
 
 def netconvert_binary() -> str:
@@ -140,10 +169,13 @@ def network_file(
     course_length_m: float = DEFAULT_COURSE_LENGTH_M,
     lane_width_m: float = LANE_WIDTH_M,
     cache_dir: str | os.PathLike | None = None,
+    *,
+    n_lanes: int = N_LANES,
+    speed_limit_mps: float = ROAD_SPEED_LIMIT_MPS,
 ) -> Path:
-    """Locate (or build once) the network of a course length and lane width.
+    """Locate (or build once) the network of a road.
 
-    The default geometry is the committed ``data/highway.net.xml``; any other is
+    The default road is the committed ``data/highway.net.xml``; any other is
     built with netconvert into ``cache_dir`` (default :func:`default_cache_dir`)
     and reused afterwards.
 
@@ -151,24 +183,32 @@ def network_file(
         course_length_m: course length [m].
         lane_width_m: lane width [m].
         cache_dir: where to build non-default networks.
+        n_lanes: lanes of the road.
+        speed_limit_mps: the edge's speed limit [m/s].
 
     Returns:
         Path of the ``.net.xml`` file.
     """
     check_positive("course_length_m", course_length_m)
     check_positive("lane_width_m", lane_width_m)
-    if xml_number(course_length_m) == xml_number(
-        DEFAULT_COURSE_LENGTH_M
-    ) and xml_number(lane_width_m) == xml_number(LANE_WIDTH_M):
+    check_road(n_lanes, speed_limit_mps)
+    nodes = nodes_xml(course_length_m)
+    edges = edges_xml(lane_width_m, n_lanes, speed_limit_mps)
+    if nodes == nodes_xml(DEFAULT_COURSE_LENGTH_M) and edges == edges_xml(LANE_WIDTH_M):
         return DATA_DIR / "highway.net.xml"
     folder = Path(cache_dir) if cache_dir is not None else default_cache_dir()
-    key = hashlib.sha1(
-        (nodes_xml(course_length_m) + edges_xml(lane_width_m)).encode()
-    ).hexdigest()[:12]
+    key = hashlib.sha1((nodes + edges).encode()).hexdigest()[:12]
     out = folder / f"highway-{key}.net.xml"
     if out.exists():
         return out
-    return build_network(folder, course_length_m, lane_width_m, stem=f"highway-{key}")
+    return build_network(
+        folder,
+        course_length_m,
+        lane_width_m,
+        stem=f"highway-{key}",
+        n_lanes=n_lanes,
+        speed_limit_mps=speed_limit_mps,
+    )
 
 
 def strip_comments(xml_text: str) -> str:
@@ -182,6 +222,9 @@ def build_network(
     course_length_m: float = DEFAULT_COURSE_LENGTH_M,
     lane_width_m: float = LANE_WIDTH_M,
     stem: str = "highway",
+    *,
+    n_lanes: int = N_LANES,
+    speed_limit_mps: float = ROAD_SPEED_LIMIT_MPS,
 ) -> Path:
     """Write ``{stem}.nod.xml``, ``{stem}.edg.xml`` and build ``{stem}.net.xml``.
 
@@ -190,6 +233,8 @@ def build_network(
         course_length_m: course length [m].
         lane_width_m: lane width [m].
         stem: file name stem.
+        n_lanes: lanes of the road.
+        speed_limit_mps: the edge's speed limit [m/s].
 
     Returns:
         Path of the built network.
@@ -197,7 +242,9 @@ def build_network(
     folder = Path(out_dir)
     folder.mkdir(parents=True, exist_ok=True)
     nodes = write_atomic(folder / f"{stem}.nod.xml", nodes_xml(course_length_m))
-    edges = write_atomic(folder / f"{stem}.edg.xml", edges_xml(lane_width_m))
+    edges = write_atomic(
+        folder / f"{stem}.edg.xml", edges_xml(lane_width_m, n_lanes, speed_limit_mps)
+    )
     out = folder / f"{stem}.net.xml"
     run_netconvert(nodes, edges, out)
     return out

@@ -70,6 +70,20 @@ def test_network_geometry_follows_the_conventions(tmp_path):
 
 
 @pytest.mark.sumo
+def test_other_roads_have_their_lanes_and_speed_limit(tmp_path):
+    path = sc.network_file(300.0, cache_dir=tmp_path, n_lanes=3, speed_limit_mps=27.5)
+    edge = sumolib.net.readNet(str(path)).getEdge(DEFAULT_EDGE_ID)
+    assert len(edge.getLanes()) == 3
+    assert all(lane.getSpeed() == pytest.approx(27.5) for lane in edge.getLanes())
+    assert sc.network_file(300.0, cache_dir=tmp_path) != path
+    for lanes, limit in ((0, 30.0), (2.5, 30.0), (3, 0.0), (3, float("nan"))):
+        with pytest.raises(ValueError):
+            sc.network_file(
+                300.0, cache_dir=tmp_path, n_lanes=lanes, speed_limit_mps=limit
+            )
+
+
+@pytest.mark.sumo
 def test_sumo_opens_the_committed_configuration_as_it_is():
     cfg = sc.default_files()["sumocfg"]
     proc = subprocess.run(

@@ -18,6 +18,10 @@ Modules, lowest first:
 * :mod:`~sumo_scenarios.files`: vehicle types, routes, ``.sumocfg`` and the
   files of one episode.
 
+Beside them, :mod:`~sumo_scenarios.drivers` is the scenario of ``bcirl
+reproduce sumo-drivers``: no scripted ego, SUMO's own drivers of named vType
+sets on the same road (import it from there).
+
 Frame: the road frame of :mod:`bcirl.driving.road` (``x`` [m] along the road
 from the start of the course, ``y`` [m] to the left from the right road edge,
 lane 0 = rightmost, vehicle centres; SUMO reports front bumpers and the

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
 
 import pytest
 
@@ -11,8 +12,10 @@ from analysis.cli.reproduce import cross_sim as cross_sim_cli
 from analysis.cli.reproduce import driving_grid as driving_grid_cli
 from analysis.cli.reproduce import driving_sumo as driving_sumo_cli
 from analysis.cli.reproduce import gridworld as gridworld_cli
+from analysis.cli.reproduce import sumo_drivers as sumo_drivers_cli
 from analysis.cli.reproduce._options import names
-from analysis.experiments import cross_sim, driving_grid, driving_sumo
+from analysis.config import FitConfig
+from analysis.experiments import cross_sim, driving_grid, driving_sumo, sumo_drivers
 from analysis.experiments.gridworld import experiment as gridworld
 from analysis.experiments.gridworld.config import GridworldConfig
 
@@ -22,6 +25,11 @@ CASES = {
     "driving-grid": (driving_grid_cli, driving_grid, driving_grid.DrivingGridConfig),
     "driving-sumo": (driving_sumo_cli, driving_sumo, driving_sumo.DrivingSumoConfig),
     "cross-sim": (cross_sim_cli, cross_sim, cross_sim.CrossSimConfig),
+    "sumo-drivers": (
+        sumo_drivers_cli,
+        sumo_drivers,
+        sumo_drivers.SumoDriversConfig,
+    ),
 }
 
 
@@ -66,3 +74,16 @@ def test_gridworld_split_merge_options():
     ).converged_moves
     with pytest.raises(SystemExit):
         parser.parse_args(["--split-criterion", "aicc"])
+
+
+def test_sumo_drivers_types_option():
+    parser = _parser(sumo_drivers_cli)
+    three = sumo_drivers_cli.config_from_args(parser.parse_args(["--types", "3"]))
+    assert [t.name for t in three.types] == ["assertive", "moderate", "cautious"]
+    named = sumo_drivers_cli.config_from_args(
+        parser.parse_args(["--types", "cautious,moderate", "--lanes", "3"])
+    )
+    assert [t.name for t in named.types] == ["cautious", "moderate"]
+    assert named.lanes == 3
+    # the toolkit's default fit, only seeded
+    assert named.fit_config() == replace(FitConfig(), seed=named.seed + 1)

@@ -1,7 +1,7 @@
 """``bcirl reproduce NAME``: the paper's experiments, one command each.
 
 One module per experiment: :mod:`.gridworld`, :mod:`.driving_grid`,
-:mod:`.driving_sumo` and :mod:`.cross_sim` each define
+:mod:`.driving_sumo`, :mod:`.cross_sim` and :mod:`.sumo_drivers` each define
 ``add_arguments(parser)``, ``config_from_args(args)`` (the experiment's frozen
 config, from :mod:`analysis.experiments`) and ``run(args) -> int``, which runs
 the experiment's ``run_experiment(config)`` and prints its results;
@@ -13,7 +13,13 @@ from __future__ import annotations
 import argparse
 from types import ModuleType
 
-from analysis.cli.reproduce import cross_sim, driving_grid, driving_sumo, gridworld
+from analysis.cli.reproduce import (
+    cross_sim,
+    driving_grid,
+    driving_sumo,
+    gridworld,
+    sumo_drivers,
+)
 
 #: experiment name -> its module (``add_arguments(parser)``, ``run(args) -> int``;
 #: the first line of its docstring is the command's help)
@@ -22,6 +28,7 @@ EXPERIMENTS: dict[str, ModuleType] = {
     "driving-grid": driving_grid,
     "driving-sumo": driving_sumo,
     "cross-sim": cross_sim,
+    "sumo-drivers": sumo_drivers,
 }
 
 

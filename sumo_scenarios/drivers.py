@@ -448,9 +448,11 @@ def routes_xml(stream: Stream) -> str:
 
 
 def end_time_s(scenario: DriversScenario, stream: Stream) -> float:
-    """The run's time limit [s]: the last departure plus ten times the course
-    at the speed limit (a vehicle slower than a tenth of it on average has
-    not driven the course)."""
+    """The run's time limit [s], long enough for every vehicle to drive the course.
+
+    The last departure plus ten times the course at the speed limit: a
+    vehicle slower than a tenth of the limit on average has not driven it.
+    """
     travel_s = scenario.course_length_m / scenario.speed_limit_mps
     return float(np.ceil(float(stream.depart_s[-1]) + 10.0 * travel_s))
 

@@ -76,6 +76,8 @@ class FitConfig:
         split_merge: nonparametric BCIRL proposes a split and a merge per
             iteration (:class:`bcirl.estimators.NonparametricBCIRL`).
         seed: seed of the fit's ``np.random.default_rng``.
+        heldout_folds: folds of the held-out evidence (:mod:`analysis.heldout`:
+            model and MaxEnt refitted on every training fold); 0: none.
     """
 
     method: str = "nonparametric"
@@ -88,6 +90,7 @@ class FitConfig:
     features: str | None = None
     split_merge: bool = False
     seed: int = 0
+    heldout_folds: int = 5
 
     def validate(self) -> None:
         """Raise ``ValueError`` naming the first impossible setting."""
@@ -105,6 +108,11 @@ class FitConfig:
                 )
         if self.max_iter is not None and self.max_iter < 1:
             raise ValueError(f"max_iter (--max-iter) must be >= 1, got {self.max_iter}")
+        if self.heldout_folds == 1 or self.heldout_folds < 0:
+            raise ValueError(
+                "heldout_folds (--heldout-folds) must be 0 (none) or >= 2, "
+                f"got {self.heldout_folds}"
+            )
         if self.split_merge and self.method != "nonparametric":
             raise ValueError("--split-merge needs --method nonparametric")
 

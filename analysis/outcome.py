@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from analysis.baseline import BaselineResult
+from analysis.heldout import HeldOutEvidence
 from analysis.metrics import MAIN_CLUSTER_SHARE
 from bcirl.estimators import IterationStats
 
@@ -145,6 +146,8 @@ class FitOutcome:
             demonstrations (:mod:`analysis.baseline`); ``None`` where the fit
             had no dataset (:func:`analysis.pipeline.fit_gridded` alone) or
             the run folder predates it.
+        heldout: k-fold held-out mixture log-likelihoods of the model and
+            MaxEnt (:mod:`analysis.heldout`); ``None`` where not computed.
     """
 
     method: str
@@ -156,6 +159,7 @@ class FitOutcome:
     feature_set: str
     seed: int
     gmm_baseline: BaselineResult | None = None
+    heldout: HeldOutEvidence | None = None
 
     @property
     def n_demos(self) -> int:

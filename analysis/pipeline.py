@@ -27,6 +27,7 @@ import pandas as pd
 
 from analysis.baseline import statistics_baseline
 from analysis.config import FitConfig, validate_method
+from analysis.heldout import HeldOutEvidence, heldout_evidence
 from analysis.outcome import EstimatorResult, FitOutcome, History
 from analysis.road_figure import RoadFigure, road_figure
 from analysis.run_folder import dataset_reference, save_run, write_run
@@ -309,8 +310,31 @@ def fit_dataset(dataset: Any, config: FitConfig) -> DatasetFit:
     # the report's statistics baseline, from the dataset (analysis.baseline)
     stats = statistics_baseline(dataset.trajectories, outcome.episode_ids, config.seed)
     outcome = replace(outcome, gmm_baseline=stats)
+    if config.heldout_folds and gridded.n_demos >= config.heldout_folds:
+        outcome = replace(outcome, heldout=_heldout(gridded, config))
+    elif config.heldout_folds:
+        log.info(
+            "too few demonstrations for %d folds: no held-out evidence",
+            config.heldout_folds,
+        )
     road = road_figure(outcome, gridded, seed=outcome.seed)
     return DatasetFit(config=config, gridded=gridded, outcome=outcome, road=road)
+
+
+def _heldout(gridded: Any, config: FitConfig) -> HeldOutEvidence:
+    """The fit's k-fold held-out evidence (:mod:`analysis.heldout`)."""
+
+    def fit_fold(train: Any, seed: int) -> FitOutcome:
+        return fit_gridded(
+            train,
+            config.method,
+            alpha=config.alpha,
+            k=config.k,
+            seed=seed,
+            **config.estimator_params(),
+        )
+
+    return heldout_evidence(gridded, fit_fold, config.heldout_folds, config.seed)
 
 
 def save_fit(

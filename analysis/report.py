@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import os
 from collections.abc import Mapping
 from pathlib import Path
@@ -234,6 +235,35 @@ def _baseline_lines(method: str, summary: dict[str, Any]) -> list[str]:
     return [line, ""]
 
 
+def _evidence_lines(method: str, summary: dict[str, Any]) -> list[str]:
+    """What ``report.md`` says of the likelihoods: in-sample, and held out."""
+    name = method_label(method)
+    lines = [
+        f"In-sample (each demonstration under its MAP cluster, fitted on it): "
+        f"{name} {summary['mean_loglik_bcirl']:.3f}, MaxEnt IRL "
+        f"{summary['mean_loglik_maxent']:.3f} nats per demonstration.",
+    ]
+    if "heldout_gain" not in summary:
+        lines += ["No held-out evidence was computed for this run.", ""]
+        return lines
+    gain, std = summary["heldout_gain"], summary["heldout_gain_std"]
+    lines.append(
+        f"Held out ({summary['heldout_folds']}-fold; both refitted without labels "
+        f"on the other folds; mixture log-likelihood with the cluster weights): "
+        f"{name} {summary['heldout_loglik_bcirl']:.3f}, MaxEnt IRL "
+        f"{summary['heldout_loglik_maxent']:.3f} nats per demonstration; gain "
+        f"{gain:.3f} +- {std:.3f} nats over the folds, a likelihood ratio of "
+        f"{math.exp(gain):.3g} per demonstration ({math.exp(-gain):.3g} the "
+        f"other way)."
+    )
+    if gain - std <= 0:
+        lines.append(
+            "On held-out demonstrations one reward explains the data as well as "
+            "the clusters do."
+        )
+    return [*lines, ""]
+
+
 def _markdown(
     run: Run,
     summary: dict[str, Any],
@@ -268,6 +298,7 @@ def _markdown(
     )
     lines += ["", "## Summary", "", to_markdown(summary_rows), ""]
     lines += _baseline_lines(outcome.method, summary)
+    lines += _evidence_lines(outcome.method, summary)
     for title, table, index in tables.values():
         lines += [f"## {title}", "", to_markdown(table, index=index), ""]
     lines += ["## Figures", ""]

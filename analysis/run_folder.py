@@ -46,6 +46,7 @@ from typing import Any
 import numpy as np
 
 from analysis.baseline import BaselineResult
+from analysis.heldout import HeldOutEvidence
 from analysis.outcome import EstimatorResult, FitOutcome, History
 from analysis.road_figure import RoadFigure, RoadPanel
 from bcirl.driving.atomic import (
@@ -288,6 +289,15 @@ def write_run(
     if outcome.gmm_baseline is not None:
         fit["gmm_baseline"] = _gmm_json(outcome.gmm_baseline)
         arrays.update(_gmm_arrays(outcome.gmm_baseline))
+    if outcome.heldout is not None:
+        held = outcome.heldout
+        fit["heldout"] = {
+            "n_folds": held.n_folds,
+            "gain_per_fold": [float(g) for g in held.gain],
+        }
+        arrays["heldout_fold"] = held.fold
+        arrays["heldout_model"] = held.model
+        arrays["heldout_maxent"] = held.maxent
     if road is not None:
         arrays.update(_road_arrays(road))
     fit_text = json.dumps(fit, indent=2, allow_nan=False) + "\n"
@@ -407,12 +417,23 @@ def load_run(run_dir: str | os.PathLike) -> Run:
             feature_set=str(fit["feature_set"]),
             seed=int(fit["seed"]),
             gmm_baseline=_gmm_from(fit.get("gmm_baseline"), arrays),
+            heldout=_heldout_from(arrays),
         )
         road = _road_from(arrays)
     except (OSError, KeyError, TypeError, ValueError) as exc:
         raise ValueError(f"run folder {path}: corrupt fit files ({exc!r})") from exc
     _check_consistent(path, outcome)
     return Run(path=path, outcome=outcome, config=config, road=road)
+
+
+def _heldout_from(arrays: dict[str, np.ndarray]) -> HeldOutEvidence | None:
+    if "heldout_fold" not in arrays:
+        return None  # a run without held-out evidence, or an older one
+    return HeldOutEvidence(
+        fold=arrays["heldout_fold"].astype(np.int64),
+        model=arrays["heldout_model"].astype(np.float64),
+        maxent=arrays["heldout_maxent"].astype(np.float64),
+    )
 
 
 def _check_consistent(path: Path, outcome: FitOutcome) -> None:

@@ -55,6 +55,15 @@ SUMMARY_KEYS = (
 
 #: summary keys of the statistics baseline (:mod:`analysis.baseline`), where
 #: the run has one: its clusters and its scores against the true styles
+#: the held-out evidence's keys of ``summary.json`` (:mod:`analysis.heldout`)
+HELDOUT_SUMMARY_KEYS = (
+    "heldout_folds",
+    "heldout_loglik_bcirl",
+    "heldout_loglik_maxent",
+    "heldout_gain",
+    "heldout_gain_std",
+    "heldout_likelihood_ratio",
+)
 BASELINE_SUMMARY_KEYS = (
     "baseline_n_clusters",
     "baseline_purity",
@@ -65,6 +74,7 @@ BASELINE_SUMMARY_KEYS = (
 #: further summary keys shown in report.md's summary table (where present)
 SUMMARY_EXTRA_KEYS = (
     *BASELINE_SUMMARY_KEYS,
+    *HELDOUT_SUMMARY_KEYS,
     "loglik_gap",
     "likelihood_bcirl",
     "likelihood_maxent",
@@ -284,6 +294,15 @@ def summarize(
         )
         for key in ("purity", "ari", "nmi"):
             summary[f"baseline_{key}"] = _json_num(gmm_scores[key])
+    held = outcome.heldout
+    if held is not None:
+        gain = held.gain
+        summary["heldout_folds"] = held.n_folds
+        summary["heldout_loglik_bcirl"] = _json_num(float(held.model.mean()))
+        summary["heldout_loglik_maxent"] = _json_num(float(held.maxent.mean()))
+        summary["heldout_gain"] = _json_num(float(gain.mean()))
+        summary["heldout_gain_std"] = _json_num(float(gain.std(ddof=1)))
+        summary["heldout_likelihood_ratio"] = _json_num(math.exp(float(gain.mean())))
     grid_res = (config or {}).get("gridding_result") or {}
     for key in ("exact_step_share", "n_inexact_steps"):
         if key in grid_res:

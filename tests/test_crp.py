@@ -33,8 +33,9 @@ def test_reseat_follows_a_clear_likelihood():
 
 def test_reseat_rules_differ_on_a_singleton_cluster():
     # one demonstration alone in its cluster, equally likely under the fresh
-    # one: "paper" counts it in its own cluster's prior (1 : alpha),
-    # "sequential" leaves it out, so only the fresh cluster can take it
+    # one: "paper" counts it in its own cluster's prior (1 : alpha);
+    # "sequential" (Neal's Algorithm 8) keeps its reward as the one auxiliary
+    # component in place of the fresh draw, so it always stays
     alpha, draws = 3.0, 4000
     loglik, seat = np.zeros((1, 2)), np.ones((1, 1))
     rng = np.random.default_rng(1)
@@ -44,7 +45,7 @@ def test_reseat_rules_differ_on_a_singleton_cluster():
         )
         for rule in ("paper", "sequential")
     }
-    assert stays["sequential"] == 0.0
+    assert stays["sequential"] == 1.0
     assert abs(stays["paper"] - 1.0 / (1.0 + alpha)) < 0.03
 
 
@@ -77,3 +78,49 @@ def test_e_step_keeps_the_occupied_candidates_and_their_policies(rng, three_styl
         batch, policies, pair_i * n_columns + column[pair_j]
     )
     np.testing.assert_allclose(fe, direct.feature_expectation, atol=1e-12)
+
+
+def test_crp_prior_is_neals_algorithm_8():
+    from bcirl.estimators.crp import crp_prior
+
+    alpha = 2.0
+    # clusters 0, 1 existing (counts without i: 3 and 0), two fresh draws
+    counts = np.array([3.0, 0.0, 0.0, 0.0])
+    # i held cluster 1 alone: its reward is the first auxiliary (alpha / 2),
+    # one fresh draw keeps alpha / 2, the other gives up its place
+    own = np.array([0.0, 1.0, 0.0, 0.0])
+    np.testing.assert_allclose(crp_prior(counts, own, 2, alpha), [3.0, 1.0, 1.0, 0.0])
+    # i sat in cluster 0: cluster 1, emptied earlier in the sweep, is gone
+    own = np.array([1.0, 0.0, 0.0, 0.0])
+    np.testing.assert_allclose(crp_prior(counts, own, 2, alpha), [3.0, 0.0, 1.0, 1.0])
+    # a fresh draw taken earlier in the sweep keeps its count
+    counts = np.array([3.0, 0.0, 2.0, 0.0])
+    own = np.array([0.0, 1.0, 0.0, 0.0])
+    np.testing.assert_allclose(crp_prior(counts, own, 2, alpha), [3.0, 1.0, 2.0, 0.0])
+    # one fresh draw (the default): a singleton keeps its reward, mass alpha
+    counts = np.array([4.0, 0.0, 0.0])
+    own = np.array([0.0, 1.0, 0.0])
+    np.testing.assert_allclose(crp_prior(counts, own, 2, alpha), [4.0, 2.0, 0.0])
+
+
+def test_sequential_sweep_draws_from_the_enumerated_conditional():
+    """One demonstration's seat frequencies match the CRP conditional."""
+    from bcirl.estimators.crp import reseat
+
+    alpha = 1.5
+    # demo 0 alone in cluster 1; demos 1-3 in cluster 0; one fresh candidate
+    seat = np.array([[0.0, 1.0], [1.0, 0.0], [1.0, 0.0], [1.0, 0.0]])
+    loglik = np.log(np.array([[0.2, 0.5, 0.3]] + [[1.0, 1e-300, 1e-300]] * 3))
+    # others always stay in cluster 0 (their other options have ~0 likelihood)
+    want = np.array([3 * 0.2, alpha * 0.5, 0.0])
+    want /= want.sum()
+    rng = np.random.default_rng(0)
+    n = 4000
+    hits = np.zeros(3)
+    for _ in range(n):
+        new, _ = reseat(rng, loglik, seat, alpha, 1, "sequential")
+        hits += new[0]
+    freq = hits / n
+    # binomial standard errors, 5 sigma
+    se = np.sqrt(want * (1 - want) / n)
+    assert np.all(np.abs(freq - want) <= 5 * se + 1e-12)

@@ -88,6 +88,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=d.split_merge,
         help="nonparametric: propose a split and a merge of clusters per iteration",
     )
+    fit.add_argument(
+        "--heldout-folds",
+        type=int,
+        default=d.heldout_folds,
+        help="folds of the held-out evidence (0: none)",
+    )
     fit.add_argument("--seed", type=int, required=True, help="random seed")
     fit.add_argument("--out", required=True, metavar="RUN", help="run folder to create")
     fit.set_defaults(func=run_fit)
@@ -108,6 +114,7 @@ def config_from_args(args: argparse.Namespace) -> FitCommandConfig:
             mdp=str(args.mdp),
             features=args.features,
             split_merge=bool(args.split_merge),
+            heldout_folds=int(args.heldout_folds),
             seed=int(args.seed),
         ),
     )

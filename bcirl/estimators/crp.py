@@ -106,6 +106,37 @@ def draw_fresh(
     return fresh
 
 
+def crp_prior(counts: np.ndarray, own: np.ndarray, m: int, alpha: float) -> np.ndarray:
+    """The leave-one-out CRP prior of one demonstration (Neal's Algorithm 8).
+
+    Args:
+        counts: ``[m + n_fresh]`` seat counts without the demonstration.
+        own: ``[m + n_fresh]`` its seats before the draw (its share of each).
+        m: existing clusters (the rest are the fresh, auxiliary ones).
+        alpha: CRP concentration.
+
+    Returns:
+        ``[m + n_fresh]`` unnormalised prior: an occupied cluster its count
+        ``nc_j^{-i}`` (Eq. 11); each of the ``n_fresh`` auxiliary components
+        ``alpha / n_fresh``. A cluster the demonstration held alone is the
+        first auxiliary component (its reward is kept, Algorithm 8), and one
+        still-empty fresh draw gives up its place so that there stay
+        ``n_fresh`` auxiliaries; other empty clusters have prior 0.
+    """
+    n_new = counts.shape[0] - m
+    new_mass = alpha / n_new
+    prior = np.maximum(counts, 0.0)
+    empty = prior <= EMPTY
+    prior[empty] = 0.0
+    singleton = np.flatnonzero(empty[:m] & (own[:m] > EMPTY))
+    free_new = np.flatnonzero(empty[m:]) + m
+    prior[free_new] = new_mass
+    for j, k in zip(singleton, free_new[::-1], strict=False):
+        prior[j] = new_mass  # the singleton's reward is an auxiliary
+        prior[k] = 0.0  # in place of one fresh draw
+    return prior
+
+
 def reseat(
     rng: np.random.Generator,
     loglik: np.ndarray,
@@ -123,8 +154,10 @@ def reseat(
     ``rule``: ``"paper"``, line 9 literally, ``normalize(nc + [alpha])`` from
     the seats at the start of the sweep (it counts ``i`` itself);
     ``"sequential"``, the leave-one-out counts ``nc_j^{-i}`` of Eq. 11,
-    updated as the sweep goes (a cluster that ``i`` held alone has prior 0;
-    a fresh cluster that a demonstration has taken keeps its count).
+    updated as the sweep goes, with Neal's Algorithm 8 for a cluster that
+    ``i`` held alone (:func:`crp_prior`: its reward stays as an auxiliary
+    component; a fresh cluster that a demonstration has taken keeps its
+    count).
 
     Args:
         rng: the visit order and the draws.
@@ -153,9 +186,7 @@ def reseat(
         if rule == "paper":
             prior = p_sweep
         else:  # "sequential": leave-one-out counts, updated as we go
-            prior = np.maximum(counts, 0.0)
-            empty_new = prior[m:] <= EMPTY
-            prior[m:][empty_new] = new_mass
+            prior = crp_prior(counts, seat[i], m, alpha)
         with np.errstate(divide="ignore"):
             logp = np.log(prior) + loglik[i]
         post = np.exp(logp - logsumexp(logp))

@@ -1,0 +1,158 @@
+"""Held-out evidence: k-fold mixture log-likelihoods of the model and of MaxEnt.
+
+The in-sample log-likelihoods a fit reports favour the model with more
+rewards. Here both are judged on demonstrations they never saw
+(docs/ARCHITECTURE.md, "Report"):
+
+1. The demonstrations are dealt into ``n_folds`` folds at random
+   (:func:`fold_of`, seeded): a permutation, cut into folds whose sizes
+   differ by at most one.
+2. For every fold, the model (the fit's method and settings) and the
+   single-reward MaxEnt baseline are refitted **without labels** on the other
+   folds (:func:`analysis.pipeline.fit_gridded`, seed ``seed + 1 + fold``).
+3. Each left-out demonstration is scored by its mixture log-likelihood
+   ``log sum_j Psi_j P(tau | theta_j)`` [nats], the learned cluster weights
+   ``Psi`` included (for MaxEnt, ``log P(tau | theta)``).
+
+The gain is the model's mean minus MaxEnt's, per fold; its mean and standard
+deviation over the folds are reported, and ``exp(gain)`` is the paper's
+likelihood ratio per demonstration.
+
+Axis conventions: ``N`` demonstrations, ``F`` folds.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from types import SimpleNamespace
+from typing import Any
+
+import numpy as np
+from scipy.special import logsumexp
+
+from bcirl.softvi import evaluate_pairs
+
+log = logging.getLogger(__name__)
+
+#: the default number of folds
+DEFAULT_FOLDS = 5
+
+
+@dataclass(frozen=True)
+class HeldOutEvidence:
+    """Held-out mixture log-likelihoods of a fit (module docstring).
+
+    Attributes:
+        fold: int64 ``[N]`` the fold of each demonstration.
+        model: float ``[N]`` each demonstration's held-out mixture
+            log-likelihood under the model fitted without its fold [nats].
+        maxent: float ``[N]`` the same under single-reward MaxEnt [nats].
+    """
+
+    fold: np.ndarray
+    model: np.ndarray
+    maxent: np.ndarray
+
+    @property
+    def n_folds(self) -> int:
+        return int(self.fold.max()) + 1
+
+    def per_fold(self, values: np.ndarray) -> np.ndarray:
+        """``[F]`` mean of ``values`` over each fold's demonstrations."""
+        sums = np.bincount(self.fold, values, minlength=self.n_folds)
+        return sums / np.bincount(self.fold, minlength=self.n_folds)
+
+    @property
+    def gain(self) -> np.ndarray:
+        """``[F]`` model minus MaxEnt, mean per demonstration of each fold [nats]."""
+        return self.per_fold(self.model) - self.per_fold(self.maxent)
+
+
+def fold_of(n_demos: int, n_folds: int, seed: int) -> np.ndarray:
+    """int64 ``[N]``: a random fold per demonstration, sizes within one.
+
+    Raises:
+        ValueError: fewer than 2 folds, or fewer demonstrations than folds.
+    """
+    if n_folds < 2:
+        raise ValueError(f"held-out evidence needs at least 2 folds, got {n_folds}")
+    if n_demos < n_folds:
+        raise ValueError(f"{n_folds} folds need at least {n_folds} demonstrations")
+    order = np.random.default_rng(seed).permutation(n_demos)
+    fold = np.empty(n_demos, dtype=np.int64)
+    fold[order] = np.arange(n_demos) % n_folds
+    return fold
+
+
+def _subset(gridded: Any, idx: np.ndarray) -> SimpleNamespace:
+    return SimpleNamespace(
+        batch=gridded.batch.subset(idx),
+        demos=gridded.demos.subset(idx),
+        episode_ids=tuple(gridded.episode_ids[i] for i in idx),
+        styles=tuple(gridded.styles[i] for i in idx),
+        feature_names=gridded.feature_names,
+        feature_set=gridded.feature_set,
+    )
+
+
+def mixture_scores(
+    gridded: Any, idx: np.ndarray, thetas: np.ndarray, weights: np.ndarray
+) -> np.ndarray:
+    """``[len(idx)]`` ``log sum_j Psi_j P(tau_i | theta_j)`` of demos ``idx``."""
+    sub = _subset(gridded, idx)
+    thetas = np.atleast_2d(np.asarray(thetas, dtype=np.float64))
+    ev = evaluate_pairs(sub.batch, thetas, demos=sub.demos, want_features=False)
+    loglik = ev.loglik.reshape(len(idx), thetas.shape[0])
+    with np.errstate(divide="ignore"):
+        log_w = np.log(np.asarray(weights, dtype=np.float64))
+    return logsumexp(loglik + log_w[None, :], axis=1)
+
+
+def heldout_evidence(
+    gridded: Any,
+    fit_fold: Any,
+    n_folds: int = DEFAULT_FOLDS,
+    seed: int = 0,
+) -> HeldOutEvidence:
+    """k-fold held-out mixture log-likelihoods (module docstring).
+
+    Args:
+        gridded: the gridded dataset (``batch``, ``demos``, ``episode_ids``,
+            ``styles``, ``feature_names``, ``feature_set``).
+        fit_fold: ``fit_fold(train, seed) -> FitOutcome``, the fit's method
+            and settings on a training subset (the pipeline passes
+            :func:`analysis.pipeline.fit_gridded` with the fit's config).
+        n_folds: folds.
+        seed: seed of the folds; fold ``f`` is refitted with ``seed + 1 + f``.
+
+    Returns:
+        The :class:`HeldOutEvidence`.
+
+    Raises:
+        ValueError: too few folds or demonstrations.
+    """
+    n = gridded.demos.n_demos
+    fold = fold_of(n, n_folds, seed)
+    model = np.empty(n)
+    maxent = np.empty(n)
+    for f in range(n_folds):
+        test = np.flatnonzero(fold == f)
+        train = np.flatnonzero(fold != f)
+        outcome = fit_fold(_subset(gridded, train), seed + 1 + f)
+        res = outcome.model
+        model[test] = mixture_scores(
+            gridded, test, res.reward_weights, res.cluster_weights
+        )
+        base = outcome.baseline
+        maxent[test] = mixture_scores(
+            gridded, test, base.reward_weights, base.cluster_weights
+        )
+        log.info(
+            "held-out fold %d/%d: model %.3f, MaxEnt %.3f nats per demonstration",
+            f + 1,
+            n_folds,
+            float(model[test].mean()),
+            float(maxent[test].mean()),
+        )
+    return HeldOutEvidence(fold=fold, model=model, maxent=maxent)

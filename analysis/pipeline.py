@@ -35,7 +35,7 @@ from bcirl import __version__
 from bcirl.driving.mdps import grid_any
 from bcirl.estimators import MaxEntIRL, NonparametricBCIRL, ParametricBCIRL
 from bcirl.mdp import Demonstrations, MDPBatch
-from bcirl.softvi import evaluate_pairs
+from bcirl.softvi import compile_kernels
 
 log = logging.getLogger(__name__)
 
@@ -130,10 +130,8 @@ def _check_gridded(gridded: GriddedLike) -> None:
 
 
 def _warm_up(batch: MDPBatch, demos: Demonstrations) -> None:
-    """Compile/load the kernels once so no fit's first iteration pays for it."""
-    zero = np.zeros((1, batch.n_features))
-    one = np.zeros(1, dtype=np.int64)
-    evaluate_pairs(batch, zero, one, one, demos=demos, want_features=True)
+    """Compile/load every kernel once so no fit's first iteration pays for it."""
+    compile_kernels(batch, demos)
 
 
 def _style(style: Any) -> str | None:

@@ -104,12 +104,44 @@ def _no_demos(batch: MDPBatch) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 PARALLEL_MIN_UPDATES = 2_000_000
 
 
+#: set by :func:`compile_kernels`: the build every call uses (None: by size)
+_FORCE: list[str | None] = [None]
+
+
 def _pick(parallel, serial, updates: int):
     """The kernel build and thread count for ``updates`` state-action updates."""
     threads = numba.get_num_threads()
+    if _FORCE[0] == "parallel":
+        return parallel, max(threads, 1)
+    if _FORCE[0] == "serial":
+        return serial, 1
     if threads > 1 and updates >= PARALLEL_MIN_UPDATES:
         return parallel, threads
     return serial, 1
+
+
+def compile_kernels(batch: MDPBatch, demos: Demonstrations | None = None) -> None:
+    """Compile (or load from numba's cache) every kernel for ``batch``'s types.
+
+    Runs the serial and the threaded builds of the backward/forward pass, the
+    stored-policy forward pass and the policy kernel once on one (window,
+    cluster) pair, so that no timed fit iteration pays for compilation
+    whichever build its problem size picks.
+    """
+    flat = batch.flat()
+    flat_demos = None if demos is None else demos.flat()
+    one = np.zeros(1, dtype=np.int64)
+    zero = np.zeros((1, flat.n_features))
+    try:
+        for build in ("serial", "parallel"):
+            _FORCE[0] = build
+            ev = evaluate_pairs(
+                flat, zero, one, one, demos=flat_demos, keep_policies=True
+            )
+            stored_feature_expectations(flat, ev.policies, one)
+    finally:
+        _FORCE[0] = None
+    policy(flat, 0, zero[0])
 
 
 def evaluate_pairs(

@@ -33,9 +33,10 @@ def test_reseat_follows_a_clear_likelihood():
 
 def test_reseat_rules_differ_on_a_singleton_cluster():
     # one demonstration alone in its cluster, equally likely under the fresh
-    # one: "paper" counts it in its own cluster's prior (1 : alpha);
-    # "sequential" (Neal's Algorithm 8) keeps its reward as the one auxiliary
-    # component in place of the fresh draw, so it always stays
+    # one: "paper" counts it in its own cluster's prior (1 : alpha),
+    # "sequential" leaves it out, so only the fresh cluster can take it;
+    # "algorithm8" keeps its reward as the one auxiliary component in place
+    # of the fresh draw, so it always stays
     alpha, draws = 3.0, 4000
     loglik, seat = np.zeros((1, 2)), np.ones((1, 1))
     rng = np.random.default_rng(1)
@@ -43,9 +44,9 @@ def test_reseat_rules_differ_on_a_singleton_cluster():
         rule: np.mean(
             [reseat(rng, loglik, seat, alpha, 1, rule)[0][0, 0] for _ in range(draws)]
         )
-        for rule in ("paper", "sequential")
+        for rule in ("paper", "sequential", "algorithm8")
     }
-    assert stays["sequential"] == 1.0
+    assert stays["sequential"] == 0.0 and stays["algorithm8"] == 1.0
     assert abs(stays["paper"] - 1.0 / (1.0 + alpha)) < 0.03
 
 
@@ -118,7 +119,7 @@ def test_sequential_sweep_draws_from_the_enumerated_conditional():
     n = 4000
     hits = np.zeros(3)
     for _ in range(n):
-        new, _ = reseat(rng, loglik, seat, alpha, 1, "sequential")
+        new, _ = reseat(rng, loglik, seat, alpha, 1, "algorithm8")
         hits += new[0]
     freq = hits / n
     # binomial standard errors, 5 sigma

@@ -406,3 +406,15 @@ def test_threaded_and_serial_kernels_agree(rng, monkeypatch):
     )
     np.testing.assert_array_equal(serial.policies.pi, threaded.policies.pi)
     np.testing.assert_array_equal(fe_serial, fe_threaded)
+
+
+def test_compile_kernels_runs_every_build_and_leaves_the_choice_by_size(rng):
+    p = random_mdp(rng, n_states=6, n_actions=3)
+    batch, _ = make_batch(rng, p, horizon=4)
+    theta = rng.normal(size=(2, batch.n_features))
+    before = evaluate_pairs(batch, theta)
+    softvi.compile_kernels(batch)
+    assert softvi._FORCE[0] is None
+    after = evaluate_pairs(batch, theta)
+    np.testing.assert_array_equal(before.log_z, after.log_z)
+    np.testing.assert_array_equal(before.feature_expectation, after.feature_expectation)

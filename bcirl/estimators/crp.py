@@ -27,7 +27,7 @@ EMPTY = 1e-12
 #: keep the E-step's policies for the M-step up to this many bytes (1 GiB)
 POLICY_BYTES = 1 << 30
 FRESH_FROM = ("prior", "cluster")
-RESEAT_RULES = ("paper", "sequential")
+RESEAT_RULES = ("paper", "sequential", "algorithm8")
 
 
 @dataclass(frozen=True)
@@ -40,7 +40,8 @@ class CRPRule:
         prior_scale: standard deviation of a fresh reward's draw.
         fresh_from: ``"prior"`` or ``"cluster"`` (:func:`draw_fresh`).
         n_bootstrap: draws per demonstration (:func:`reseat`).
-        reseat: ``"paper"`` or ``"sequential"`` (:func:`reseat`).
+        reseat: ``"paper"``, ``"sequential"`` or ``"algorithm8"``
+            (:func:`reseat`).
     """
 
     alpha: float
@@ -154,10 +155,11 @@ def reseat(
     ``rule``: ``"paper"``, line 9 literally, ``normalize(nc + [alpha])`` from
     the seats at the start of the sweep (it counts ``i`` itself);
     ``"sequential"``, the leave-one-out counts ``nc_j^{-i}`` of Eq. 11,
-    updated as the sweep goes, with Neal's Algorithm 8 for a cluster that
+    updated as the sweep goes (a cluster that ``i`` held alone has prior 0;
+    a fresh cluster that a demonstration has taken keeps its count);
+    ``"algorithm8"``, the same with Neal's Algorithm 8 for a cluster that
     ``i`` held alone (:func:`crp_prior`: its reward stays as an auxiliary
-    component; a fresh cluster that a demonstration has taken keeps its
-    count).
+    component in place of one fresh draw).
 
     Args:
         rng: the visit order and the draws.
@@ -165,7 +167,7 @@ def reseat(
         seat: ``[n_demos, m]`` the seats before the sweep.
         alpha: CRP concentration.
         n_bootstrap: draws per demonstration.
-        rule: ``"paper"`` or ``"sequential"``.
+        rule: ``"paper"``, ``"sequential"`` or ``"algorithm8"``.
 
     Returns:
         ``(seat [n_demos, m + n_fresh], counts [m + n_fresh])``: the new seats
@@ -185,8 +187,12 @@ def reseat(
         counts -= seat[i]
         if rule == "paper":
             prior = p_sweep
-        else:  # "sequential": leave-one-out counts, updated as we go
+        elif rule == "algorithm8":  # leave-one-out, singletons auxiliary
             prior = crp_prior(counts, seat[i], m, alpha)
+        else:  # "sequential": leave-one-out counts, updated as we go
+            prior = np.maximum(counts, 0.0)
+            empty_new = prior[m:] <= EMPTY
+            prior[m:][empty_new] = new_mass
         with np.errstate(divide="ignore"):
             logp = np.log(prior) + loglik[i]
         post = np.exp(logp - logsumexp(logp))

@@ -91,7 +91,11 @@ class NonparametricBCIRL(RewardMixture):
             counts ``nc_j^{-i}`` of Eq. 11, updated as the sweep goes, as a
             collapsed Gibbs sweep would (a cluster that ``i`` held alone then
             has prior 0 and only the fresh cluster, with ``alpha``, can take it
-            back: singleton clusters cannot persist).
+            back: singleton clusters cannot persist); ``"algorithm8"`` is
+            Neal's Algorithm 8 (a singleton's reward stays as an auxiliary
+            component). The default stays ``"sequential"``: on the report's
+            toy problem ``"algorithm8"`` kept a third cluster after 30
+            iterations, and it is not yet measured on the reproductions.
         split_merge: after each M-step, propose one split and one merge
             (:mod:`bcirl.estimators.split_merge`; not in Algorithm 1,
             ``False`` is the paper's algorithm): a fresh reward drawn from the

@@ -29,14 +29,15 @@ or ``executor``), so a batch may be resumed with other ones. One batch at a
 time writes a dataset folder (:func:`bcirl.driving.atomic.output_lock`).
 
 Processes and temporary files (local executor): the workers ignore Ctrl-C
-(the main process stops them, as on any error) and exit as soon as the main
-process is gone,
-however it died (a thread waits on :func:`multiprocessing.parent_process`'s
-sentinel); the forkserver and resource tracker then exit by themselves. Every
+from birth (:mod:`demo_gen.forkserver_preload`; the main process stops them,
+as on any error, and holds signals back while it starts one) and exit as soon
+as the main process is gone, however it died (a thread waits on
+:func:`multiprocessing.parent_process`'s sentinel); the forkserver and
+resource tracker then exit by themselves. Every
 temporary file of a batch (the SUMO episode files, the multiprocessing
 folder) lies in, or is recorded in, one folder of the system's temporary
 folder named ``bcirl-run.<host>-<pid>.<random>.tmp``: removed at the end of
-the batch, by its workers when the main process was killed, and otherwise
+the batch, by its last worker when the main process was killed, and otherwise
 (the whole process group killed) by the next batch.
 
 Worker processes start from a forkserver (or by spawn), which imports the
@@ -85,6 +86,7 @@ from demo_gen.backends import highway, sumo
 from demo_gen.backends.base import TIME_LIMIT_REASON, SimulatorBackend
 from demo_gen.controllers import CONTROLLERS, STYLES, make_controller, resolve_factory
 from sumo_scenarios import ScenarioParams
+from sumo_scenarios.network import CACHE_ENV, default_cache_dir
 
 logger = logging.getLogger(__name__)
 
@@ -362,33 +364,55 @@ def _mp_context(sim: str) -> multiprocessing.context.BaseContext:
         ctx = multiprocessing.get_context("forkserver")
         # episodes fork from a server that has imported their code already (the
         # list counts where this process starts its forkserver, the first time)
-        ctx.set_forkserver_preload(["demo_gen.batch", SIMULATOR_PRELOAD[sim]])
+        ctx.set_forkserver_preload(
+            ["demo_gen.forkserver_preload", "demo_gen.batch", SIMULATOR_PRELOAD[sim]]
+        )
         return ctx
     return multiprocessing.get_context("spawn")
 
 
-def _worker_init(run_temp: str) -> None:
-    """Set up a worker process (see the module docstring).
+#: Prefix of a worker's own folder inside the batch's temporary folder.
+WORKER_TEMP_PREFIX = "worker-"
+
+
+def _worker_init(run_temp: str, cache_root: str) -> Path:
+    """Set up a worker process (see the module docstring); returns its own folder.
 
     Ctrl-C goes to the main process alone, which stops the workers; the
-    worker's temporary files go into the batch's folder; a thread ends the
-    worker as soon as the main process is gone.
+    worker's temporary files go into a folder of its own in the batch's
+    folder (the network cache stays where the main process keeps it); a
+    thread ends the worker as soon as the main process is gone.
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    tempfile.tempdir = run_temp
+    own = Path(run_temp) / f"{WORKER_TEMP_PREFIX}{os.getpid()}"
+    own.mkdir(exist_ok=True)
+    os.environ.setdefault(CACHE_ENV, cache_root)
+    tempfile.tempdir = str(own)
     parent = multiprocessing.parent_process()
     if parent is not None:
         threading.Thread(
             target=_exit_with_parent,
-            args=(parent.sentinel, run_temp),
+            args=(parent.sentinel, own),
             name="bcirl-exit-with-parent",
             daemon=True,
         ).start()
+    return own
 
 
-def _exit_with_parent(sentinel: int, run_temp: str) -> None:
+def _exit_with_parent(sentinel: int, own: Path) -> None:
     multiprocessing.connection.wait([sentinel])  # ready when the parent is gone
-    _remove_run_temp(Path(run_temp))
+    shutil.rmtree(own, ignore_errors=True)
+    run_temp = own.parent
+    try:
+        others = [
+            entry
+            for entry in run_temp.iterdir()
+            if entry.name.startswith(WORKER_TEMP_PREFIX)
+        ]
+    except OSError:
+        others = []
+    if not others:  # the last worker out removes the batch's folder
+        _remove_run_temp(run_temp)
     os._exit(EXIT_PARENT_GONE)
 
 
@@ -438,11 +462,39 @@ def run_temp_folder(record_multiprocessing: bool) -> Iterator[Path]:
         shutil.rmtree(folder, ignore_errors=True)
 
 
-def _episode_main(task: EpisodeTask, writer: Any, run_temp: str) -> None:
+@contextmanager
+def _signals_held() -> Iterator[None]:
+    """Hold Ctrl-C and SIGTERM back until the body is done, then deliver them.
+
+    A signal mask would not do: another thread of this process may take the
+    signal, and Python raises it in the main thread all the same.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield  # handlers can only be set in the main thread
+        return
+    caught: list[int] = []
+    previous = {
+        sig: signal.signal(sig, lambda signum, frame: caught.append(signum))
+        for sig in (signal.SIGINT, signal.SIGTERM)
+        if signal.getsignal(sig) is not None  # None: set outside Python, kept
+    }
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        for sig in caught:
+            signal.raise_signal(sig)  # the handler of before runs now
+
+
+def _episode_main(
+    task: EpisodeTask, writer: Any, run_temp: str, cache_root: str
+) -> None:
     """Body of the process that runs one episode and sends its result."""
-    _worker_init(run_temp)
+    own = _worker_init(run_temp, cache_root)
     writer.send(run_task(task))
     writer.close()
+    shutil.rmtree(own, ignore_errors=True)
 
 
 def _describe_exit(exitcode: int | None) -> str:
@@ -464,6 +516,7 @@ def _run_local(
     stopped (each has a pipe of its own, so nothing is left half-read).
     """
     ctx = _mp_context(tasks[0].sim)
+    cache_root = str(default_cache_dir().parent)
     queue = deque(tasks)
     running: dict[Any, tuple[multiprocessing.process.BaseProcess, EpisodeTask]] = {}
     try:
@@ -473,15 +526,16 @@ def _run_local(
                 reader, writer = ctx.Pipe(duplex=False)
                 process = ctx.Process(
                     target=_episode_main,
-                    args=(task, writer, str(run_temp)),
+                    args=(task, writer, str(run_temp), cache_root),
                     name=f"bcirl-{task.episode_id}",
                     daemon=True,
                 )
-                try:
-                    process.start()
-                finally:
-                    writer.close()  # the child's copy is its own
-                running[reader] = (process, task)
+                with _signals_held():  # a start cut short leaves the child half-fed
+                    try:
+                        process.start()
+                    finally:
+                        writer.close()  # the child's copy is its own
+                    running[reader] = (process, task)
             for reader in multiprocessing.connection.wait(list(running)):
                 process, task = running.pop(reader)
                 try:

@@ -312,16 +312,15 @@ def _demonstrator_pattern(demonstrators: str) -> regex.Pattern[str]:
 
 
 def matching_ids(
-    demonstrators: str,
-    ids: Sequence[str],
-    timeout_s: float = DEMONSTRATOR_TIMEOUT_S,
+    demonstrators: str, ids: Sequence[str], timeout_s: float | None = None
 ) -> list[str]:
     """The ids that the expression ``demonstrators`` finds (``re.search``).
 
     Args:
         demonstrators: the regular expression.
         ids: the vehicle ids.
-        timeout_s: the time the search may take over all ids [s].
+        timeout_s: the time the search may take over all ids [s]; ``None``:
+            :data:`DEMONSTRATOR_TIMEOUT_S`.
 
     Returns:
         The matching ids, in the order given.
@@ -331,6 +330,8 @@ def matching_ids(
             ``timeout_s`` (catastrophic backtracking, e.g. ``'^(a|a)+$'``).
     """
     pattern = _demonstrator_pattern(demonstrators)
+    if timeout_s is None:
+        timeout_s = DEMONSTRATOR_TIMEOUT_S
     deadline = time.monotonic() + timeout_s
     chosen = []
     try:

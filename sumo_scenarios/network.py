@@ -123,6 +123,10 @@ def run_netconvert(nodes: Path, edges: Path, out: Path) -> None:
         write_atomic(out, built.read_bytes())
 
 
+#: environment variable naming the cache's root folder
+CACHE_ENV = "BCIRL_CACHE_DIR"
+
+
 def default_cache_dir() -> Path:
     """Folder for networks built for non-default geometries.
 
@@ -130,7 +134,7 @@ def default_cache_dir() -> Path:
     temporary folder.
     """
     user = os.getuid() if hasattr(os, "getuid") else 0
-    root = os.environ.get("BCIRL_CACHE_DIR") or os.path.join(
+    root = os.environ.get(CACHE_ENV) or os.path.join(
         tempfile.gettempdir(), f"bcirl-cache-{user}"
     )
     return Path(root) / "sumo_networks"

@@ -1,13 +1,15 @@
-"""Test hook: controllers that fail on purpose (for failed-episode handling).
+"""Test hooks: controllers that fail, crash or dawdle on purpose (fault tests).
 
-Pass ``controller="demo_gen.controllers.testing:flaky"`` to
-:func:`demo_gen.batch.generate` (the CLI accepts only the built-in families).
+Pass ``controller="demo_gen.controllers.testing:flaky"`` (or ``crashing``,
+``sleepy``, ``straight_ahead``) to :func:`demo_gen.batch.generate` (the CLI
+accepts only the built-in families).
 """
 
 from __future__ import annotations
 
 import os
 import signal
+import time
 
 import numpy as np
 
@@ -101,3 +103,30 @@ def crashing(style: str, rng: np.random.Generator, limits: VehicleLimits):
     if style == FAILING_STYLE:
         return ProcessKiller(style, rng, limits)
     return RuleController(style, rng, limits)
+
+
+#: Wall-clock time a :class:`Sleepy` controller waits at every step [s].
+SLOW_STEP_S = 0.02
+
+
+class Sleepy:
+    """Drives like a rule-based controller, waiting :data:`SLOW_STEP_S` a step.
+
+    Makes an episode last seconds of wall-clock time, so that a test can
+    interrupt or kill a batch while its episodes run.
+    """
+
+    def __init__(
+        self, style: str, rng: np.random.Generator, limits: VehicleLimits
+    ) -> None:
+        self.inner = RuleController(style, rng, limits)
+
+    def act(self, obs: Observation) -> Command:
+        """The rule-based command, after :data:`SLOW_STEP_S`."""
+        time.sleep(SLOW_STEP_S)
+        return self.inner.act(obs)
+
+
+def sleepy(style: str, rng: np.random.Generator, limits: VehicleLimits):
+    """Factory of :class:`Sleepy`."""
+    return Sleepy(style, rng, limits)

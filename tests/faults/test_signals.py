@@ -1,0 +1,206 @@
+"""Ctrl-C, SIGTERM and kills of ``bcirl generate``: one line, no orphans, no temps.
+
+The batches run the slow test controller (episodes of about 1.5 s), so that the
+signal lands while episodes run; ``descendants`` lists the batch's processes
+(forkserver, resource tracker, workers) before the signal, and every one must
+be gone soon after.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from analysis.cli import EXIT_INTERRUPTED, EXIT_TERMINATED, build_parser
+from analysis.cli.generate import config_from_args
+from bcirl.driving.dataset import read_dataset
+from bcirl.driving.episode_store import EpisodeStore
+from demo_gen import batch
+from sumo_scenarios import ScenarioParams
+
+from .conftest import (
+    CASE_TIMEOUT_S,
+    GENERATE,
+    SLOW_CONTROLLER,
+    TINY,
+    descendants,
+    hidden_temporaries,
+    kill_all,
+    one_line,
+    parts,
+    run_cli,
+    start_cli,
+    temporaries,
+    wait_for,
+    wait_gone,
+)
+
+pytestmark = [
+    pytest.mark.sumo,
+    pytest.mark.skipif(
+        not Path("/proc/self/stat").exists(), reason="lists processes through /proc"
+    ),
+]
+
+
+def _slow_batch(out: Path, episodes: int = 6, workers: int = 2) -> list[str]:
+    return [
+        *GENERATE,
+        *TINY,
+        *SLOW_CONTROLLER,
+        "--episodes",
+        str(episodes),
+        "--workers",
+        str(workers),
+        "--out",
+        str(out),
+    ]
+
+
+def _start_mid_batch(args: list[str], tmpdir: Path) -> tuple[subprocess.Popen, set]:
+    """Start a slow batch; return once an episode finished and two more run."""
+    proc = start_cli(args, tmpdir, slow=True)
+    out = Path(args[-1])
+    try:
+        wait_for(lambda: len(parts(out)) >= 1, 60, "a finished episode")
+        # main, forkserver and two episode processes (a resource tracker maybe)
+        wait_for(lambda: len(descendants(proc.pid)) >= 3, 30, "the workers")
+    except BaseException:
+        kill_all(descendants(proc.pid) | {proc.pid})
+        raise
+    return proc, descendants(proc.pid)
+
+
+def _store_finds(args: list[str], out: Path) -> set[str]:
+    """The episodes that resuming ``bcirl generate ARGS`` would keep."""
+    config = config_from_args(build_parser().parse_args(args))
+    return EpisodeStore(out, config.manifest()).open()
+
+
+@pytest.mark.parametrize(
+    ("sig", "to_group", "status", "line"),
+    [
+        (signal.SIGINT, True, EXIT_INTERRUPTED, "bcirl: interrupted"),  # Ctrl-C
+        (signal.SIGTERM, False, EXIT_TERMINATED, "bcirl: terminated"),  # kill PID
+    ],
+    ids=["ctrl-c", "sigterm"],
+)
+def test_a_signal_ends_the_batch_with_one_line_and_keeps_its_episodes(
+    tmp_path, sig, to_group, status, line
+) -> None:
+    out, tmpdir = tmp_path / "data", tmp_path / "tmp"
+    args = _slow_batch(out)
+    proc, family = _start_mid_batch(args, tmpdir)
+    try:
+        if to_group:  # a terminal sends Ctrl-C to its whole foreground job
+            os.killpg(proc.pid, sig)
+        else:
+            proc.send_signal(sig)
+        stdout, stderr = proc.communicate(timeout=CASE_TIMEOUT_S)
+        assert proc.returncode == status, stderr
+        assert one_line(stderr, prefix=line) == line
+        assert stdout == ""
+        assert wait_gone(family) == set(), "processes left behind"
+    finally:
+        kill_all(family | {proc.pid})
+    assert temporaries(tmpdir) == []
+    assert hidden_temporaries(tmp_path) == []  # no lock, no half-written part
+    kept = {p.stem.removeprefix("ep-") for p in parts(out)}
+    assert 1 <= len(kept) < 6
+    assert not (out / "manifest.json").exists()
+    assert _store_finds(args, out) == kept  # the same command resumes them
+
+
+def test_killing_the_main_process_leaves_no_process_and_no_temporary(
+    tmp_path,
+) -> None:
+    out, tmpdir = tmp_path / "data", tmp_path / "tmp"
+    args = _slow_batch(out)
+    proc, family = _start_mid_batch(args, tmpdir)
+    try:
+        proc.kill()  # SIGKILL: no cleanup runs in the main process
+        _, stderr = proc.communicate(timeout=CASE_TIMEOUT_S)
+        assert proc.returncode == -signal.SIGKILL
+        assert stderr == ""
+        # the workers see their parent gone and exit; forkserver and tracker follow
+        assert wait_gone(family) == set(), "orphaned processes"
+    finally:
+        kill_all(family)
+    # the workers removed the batch's temporary folder and the main's pymp-*
+    assert temporaries(tmpdir) == []
+    # what the kill leaves: the finished parts, the (unheld) lock file, perhaps
+    # a part it was writing; resuming removes the last
+    assert len(parts(out)) >= 1
+    assert _store_finds(args, out) == {p.stem.removeprefix("ep-") for p in parts(out)}
+    assert [p.name for p in hidden_temporaries(tmp_path)] == [".data.lock"]
+
+
+def test_the_next_run_removes_what_a_killed_process_group_left(tmp_path) -> None:
+    out, tmpdir = tmp_path / "data", tmp_path / "tmp"
+    proc, family = _start_mid_batch(_slow_batch(out), tmpdir)
+    try:
+        os.killpg(proc.pid, signal.SIGKILL)  # main, forkserver and workers at once
+        proc.communicate(timeout=CASE_TIMEOUT_S)
+        assert wait_gone(family) == set()
+    finally:
+        kill_all(family)
+    left = temporaries(tmpdir)
+    assert any(name.startswith("bcirl-run.") for name in left), left
+    assert any(name.startswith("pymp-") for name in left), left
+    # any later batch of this host cleans up after the dead one
+    other = tmp_path / "other"
+    done = run_cli([*GENERATE, *TINY, "--episodes", "1", "--out", other], tmpdir)
+    assert done.returncode == 0, done.stderr
+    assert done.stderr == ""
+    assert temporaries(tmpdir) == []
+    assert read_dataset(other).episodes["status"].tolist() == ["ok"]
+
+
+def test_a_killed_worker_is_a_failed_episode_and_the_batch_goes_on(tmp_path) -> None:
+    out, tmpdir = tmp_path / "data", tmp_path / "tmp"
+    proc, family = _start_mid_batch(_slow_batch(out, episodes=4), tmpdir)
+    try:
+        server = [
+            pid
+            for pid in family
+            if "forkserver" in Path(f"/proc/{pid}/cmdline").read_text(errors="ignore")
+            and descendants(pid)
+        ]
+        assert len(server) == 1, family
+        victim = max(descendants(server[0]))  # the youngest: its episode runs on
+        os.kill(victim, signal.SIGKILL)
+        stdout, stderr = proc.communicate(timeout=CASE_TIMEOUT_S)
+        assert proc.returncode == 0, stderr
+        assert wait_gone(family) == set()
+    finally:
+        kill_all(family | {proc.pid})
+    line = one_line(stderr, prefix="WARNING demo_gen.batch: episode ")
+    assert line.endswith("failed: worker process died (SIGKILL)")
+    ds = read_dataset(out)
+    failed = ds.episodes[ds.episodes["status"] == "failed"]
+    assert len(ds.episodes) == 4 and len(failed) == 1
+    assert failed["failure_reason"].tolist() == ["worker process died (SIGKILL)"]
+    assert "4 episodes (1 failed" in stdout
+    assert temporaries(tmpdir) == [] and hidden_temporaries(tmp_path) == []
+
+
+def test_an_episode_that_crashes_its_process_is_recorded_as_failed(tmp_path) -> None:
+    config = batch.GenerateConfig(
+        styles=("aggressive", "evasive"),
+        controller="demo_gen.controllers.testing:crashing",  # evasive: SIGKILL
+        episodes=1,
+        seed=1,
+        workers=2,
+        scenario=ScenarioParams(course_length_m=200.0, n_vehicles=2, time_limit_s=30.0),
+    )
+    summary = batch.generate(config, tmp_path / "data")
+    eps = summary.dataset.episodes.set_index("episode_id")
+    assert eps.loc["aggressive-0000", "status"] == "ok"
+    assert eps.loc["evasive-0000", "status"] == "failed"
+    assert eps.loc["evasive-0000", "failure_reason"] == "worker process died (SIGKILL)"
+    assert summary.n_failed == 1
+    assert hidden_temporaries(tmp_path) == []

@@ -172,9 +172,25 @@ def atomic_folder(path: str | os.PathLike) -> Iterator[Path]:
         yield tmp
         _check_free(path)
         os.replace(tmp, path)  # atomic; replaces an empty folder
+    except OSError as exc:
+        shutil.rmtree(tmp, ignore_errors=True)
+        renamed = _naming(exc, str(tmp), str(path))
+        if renamed is exc:
+            raise
+        raise renamed from exc
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+
+
+def _naming(exc: OSError, tmp: str, path: str) -> OSError:
+    """``exc`` naming the file the user asked for instead of its temporary."""
+    if exc.errno is not None and exc.filename and tmp in str(exc.filename):
+        return type(exc)(exc.errno, exc.strerror, str(exc.filename).replace(tmp, path))
+    text = str(exc)
+    if exc.errno is None and tmp in text:  # e.g. pyarrow's errors: a message only
+        return type(exc)(text.replace(tmp, path))
+    return exc
 
 
 def _check_free(path: Path) -> None:

@@ -78,10 +78,11 @@ def run_cli(
     prefix: Sequence[str] = (),
     preexec_fn: Callable[[], None] | None = None,
     timeout: float = CASE_TIMEOUT_S,
+    slow: bool = False,
 ) -> subprocess.CompletedProcess:
     """Run ``bcirl ARGS`` to its end (``prefix`` wraps it, e.g. ``unshare``)."""
     return subprocess.run(
-        [*prefix, *cli_command(args)],
+        [*prefix, *cli_command(args, slow=slow)],
         env=cli_env(tmpdir),
         capture_output=True,
         text=True,
@@ -272,3 +273,74 @@ def table_dataset(tmp_path_factory) -> Path:
     csv = write_table(root / "tiny.csv", ["e1", "e2"])
     assert main(["import", "table", str(csv), "--out", str(root / "tiny")]) == 0
     return root / "tiny"
+
+
+# ---------------------------------------------------------------------------
+# Operating-system faults without root privileges where possible
+
+
+def _unshare_works() -> bool:
+    if sys.platform != "linux" or shutil.which("unshare") is None:
+        return False
+    probe = subprocess.run(
+        ["unshare", "-m", "sh", "-c", "mount -t tmpfs -o size=4k tmpfs /mnt"],
+        capture_output=True,
+        timeout=30,
+    )
+    return probe.returncode == 0
+
+
+@pytest.fixture(scope="session")
+def private_mounts() -> bool:
+    """Whether a subprocess may mount in a mount namespace of its own (root)."""
+    return os.geteuid() == 0 and _unshare_works()
+
+
+@pytest.fixture
+def read_only(private_mounts):
+    """``read_only(folder) -> prefix``: the folder is read-only for a command.
+
+    As root (whom permissions do not stop) the command runs in a mount
+    namespace of its own where ``folder`` is bind-mounted read-only (EROFS),
+    so nothing outside changes; otherwise the folder's write bits are cleared
+    (EACCES) until the case ends.
+    """
+    restore: list[Path] = []
+
+    def make(folder: Path) -> list[str]:
+        if os.geteuid() != 0:
+            folder.chmod(0o555)
+            restore.append(folder)
+            return []
+        if not private_mounts:
+            pytest.skip("root without mount namespaces: no read-only folder")
+        script = (
+            'mount --bind "$0" "$0" && mount -o remount,ro,bind "$0" "$0" && exec "$@"'
+        )
+        return ["unshare", "-m", "sh", "-c", script, str(folder)]
+
+    yield make
+    for folder in restore:
+        folder.chmod(0o755)
+
+
+#: the largest file a command may write under :func:`limited_file_size` [bytes]
+FILE_SIZE_LIMIT = 2048
+
+
+def limited_file_size() -> None:
+    """``preexec_fn``: files may not grow past :data:`FILE_SIZE_LIMIT` (EFBIG).
+
+    SIGXFSZ is ignored, so that a write past the limit fails with EFBIG as a
+    write to a full disk fails with ENOSPC, instead of killing the process.
+    """
+    import resource
+
+    signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+    resource.setrlimit(resource.RLIMIT_FSIZE, (FILE_SIZE_LIMIT, FILE_SIZE_LIMIT))
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+def tree(folder: Path) -> list[str]:
+    """Every path under ``folder`` (relative), to compare before and after."""
+    return sorted(str(p.relative_to(folder)) for p in folder.rglob("*"))

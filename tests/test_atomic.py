@@ -13,9 +13,15 @@ from pathlib import Path
 import pytest
 
 from bcirl.driving.atomic import (
+    OutputInUse,
+    atomic_files,
     atomic_folder,
+    check_writable,
     current_umask,
+    output_lock,
     remove_stale_folders,
+    remove_stale_temporaries,
+    temp_name_prefix,
     write_atomic,
 )
 
@@ -220,3 +226,78 @@ def test_other_hosts_and_unrelated_folders_are_kept(tmp_path):
     with atomic_folder(out):
         pass
     assert other_host.exists() and unrelated.exists()
+
+
+def _dead_pid() -> int:
+    proc = subprocess.Popen([sys.executable, "-c", "pass"])
+    proc.wait()
+    return proc.pid
+
+
+def test_stale_file_temporaries_of_dead_runs_are_removed(tmp_path) -> None:
+    dead = temp_name_prefix(".a.parquet").replace(
+        f"-{os.getpid()}.", f"-{_dead_pid()}."
+    )
+    stale = tmp_path / f"{dead}abc123.tmp"
+    stale.write_text("half")
+    live = tmp_path / f"{temp_name_prefix('.b.parquet')}xyz.tmp"
+    live.write_text("mine")
+    kept = tmp_path / ".c.parquet.other-host-1.abc.tmp"
+    kept.write_text("theirs")
+    assert remove_stale_temporaries(tmp_path) == [stale]
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([live.name, kept.name])
+
+
+def test_output_lock_refuses_a_second_holder_and_names_the_first(tmp_path) -> None:
+    out = tmp_path / "data"
+    holder = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            "import sys\n"
+            "from bcirl.driving.atomic import output_lock\n"
+            "with output_lock(sys.argv[1]):\n"
+            "    print('held', flush=True)\n"
+            "    sys.stdin.read()\n",
+            str(out),
+        ],
+        env=dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1])),
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        with pytest.raises(OutputInUse, match=rf"in use by .* \(pid {holder.pid}\)"):
+            with output_lock(out):
+                pass
+    finally:
+        holder.communicate(timeout=60)
+    with output_lock(out):  # released with its process
+        assert (tmp_path / ".data.lock").read_text().strip() == str(os.getpid())
+    assert list(tmp_path.iterdir()) == []  # the lock file goes with the holder
+
+
+def test_atomic_files_moves_everything_or_nothing(tmp_path) -> None:
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "fit.json").write_text("{}")
+    with atomic_files(run) as staging:
+        (staging / "figures").mkdir()
+        (staging / "figures" / "a.png").write_bytes(b"png")
+        (staging / "report.md").write_text("report")
+    assert sorted(p.name for p in run.iterdir()) == ["figures", "fit.json", "report.md"]
+    with pytest.raises(RuntimeError):
+        with atomic_files(run) as staging:
+            (staging / "report.md").write_text("half")
+            raise RuntimeError("failed half-way")
+    assert (run / "report.md").read_text() == "report"
+    assert sorted(p.name for p in run.iterdir()) == ["figures", "fit.json", "report.md"]
+
+
+def test_check_writable_probes_the_nearest_existing_folder(tmp_path) -> None:
+    assert check_writable(tmp_path / "a" / "b") == tmp_path
+    assert list(tmp_path.iterdir()) == []  # the probe is gone
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(ValueError, match="is not a folder"):
+        check_writable(tmp_path / "file" / "sub")

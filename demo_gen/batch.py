@@ -79,7 +79,7 @@ from bcirl.driving.atomic import (
     remove_stale_temporaries,
     temp_name_prefix,
 )
-from bcirl.driving.dataset import Dataset, make_manifest
+from bcirl.driving.dataset import MANIFEST_FILE, Dataset, make_manifest
 from bcirl.driving.episode_store import EpisodeStore
 from bcirl.driving.schema import TRAJECTORY_COLUMNS
 from demo_gen.backends import highway, sumo
@@ -492,7 +492,12 @@ def _episode_main(
 ) -> None:
     """Body of the process that runs one episode and sends its result."""
     own = _worker_init(run_temp, cache_root)
-    writer.send(run_task(task))
+    result = run_task(task)
+    try:
+        writer.send(result)
+    except OSError:  # the main process is gone: nobody to tell
+        shutil.rmtree(own, ignore_errors=True)
+        os._exit(EXIT_PARENT_GONE)
     writer.close()
     shutil.rmtree(own, ignore_errors=True)
 
@@ -537,13 +542,14 @@ def _run_local(
                         writer.close()  # the child's copy is its own
                     running[reader] = (process, task)
             for reader in multiprocessing.connection.wait(list(running)):
-                process, task = running.pop(reader)
+                process, task = running[reader]
                 try:
                     result = reader.recv()
                 except (EOFError, OSError):  # it died before sending
                     result = None
-                reader.close()
                 process.join()
+                del running[reader]  # only now: the finally clause stops it
+                reader.close()
                 if result is None:
                     reason = f"worker process died ({_describe_exit(process.exitcode)})"
                     logger.warning("episode %s failed: %s", task.episode_id, reason)
@@ -579,11 +585,21 @@ def _run_ray(
         started = True
     try:
         remote = ray.remote(num_cpus=1, max_retries=0)(run_task)
-        pending = [remote.remote(task) for task in tasks]
+        task_of = {}
+        for task in tasks:
+            task_of[remote.remote(task)] = task
+        pending = list(task_of)
         while pending:
             done, pending = ray.wait(pending, num_returns=1)
             for ref in done:
-                yield ray.get(ref)
+                try:
+                    result = ray.get(ref)
+                except ray.exceptions.RayError as exc:  # e.g. its worker died
+                    task = task_of[ref]
+                    reason = f"worker process died ({type(exc).__name__})"
+                    logger.warning("episode %s failed: %s", task.episode_id, reason)
+                    result = (_episode_row(task, reason), None)
+                yield result
     finally:
         if started:
             ray.shutdown()
@@ -616,7 +632,8 @@ def generate(
         _import_ray()  # before anything is written
     out = Path(out_dir)
     refuse_symlink(out)
-    check_writable(out)
+    if not (out / MANIFEST_FILE).is_file():  # a finished dataset is only read
+        check_writable(out)
     tasks = episode_tasks(config)
     with output_lock(out):
         store = EpisodeStore(out, config.manifest())

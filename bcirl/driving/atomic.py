@@ -334,7 +334,9 @@ def check_writable(folder: str | os.PathLike) -> Path:
     if not probe_dir.is_dir():
         raise ValueError(f"{probe_dir}: is not a folder")
     try:
-        fd, name = tempfile.mkstemp(dir=probe_dir, prefix=temp_name_prefix(".probe"))
+        fd, name = tempfile.mkstemp(
+            dir=probe_dir, prefix=temp_name_prefix(".probe"), suffix=".tmp"
+        )
     except OSError as exc:
         if exc.errno is None:
             raise

@@ -21,7 +21,6 @@ from .conftest import (
     hidden_temporaries,
     kill_all,
     one_line,
-    parts,
     run_cli,
     start_cli,
     wait_for,
@@ -104,10 +103,15 @@ def test_a_lock_left_by_a_dead_process_does_not_block(tmp_path, capsys) -> None:
 
 def test_two_generate_runs_on_one_dataset(tmp_path) -> None:
     out, tmpdir = tmp_path / "data", tmp_path / "tmp"
-    args = [*GENERATE, *TINY, *SLOW_CONTROLLER, "--episodes", "3", "--out", out]
+    args = [*GENERATE, *TINY, *SLOW_CONTROLLER, "--episodes", "6", "--out", out]
     first = start_cli(args, tmpdir, slow=True)
     try:
-        wait_for(lambda: len(parts(out)) >= 1, 60, "the first run's first episode")
+        lock = tmp_path / ".data.lock"
+        wait_for(
+            lambda: lock.is_file() and lock.read_text().strip() == str(first.pid),
+            60,
+            "the first run to hold the dataset",
+        )
         second = run_cli(args, tmpdir, slow=True)  # the same command, meanwhile
         stdout, stderr = first.communicate(timeout=CASE_TIMEOUT_S)
     finally:
@@ -118,7 +122,7 @@ def test_two_generate_runs_on_one_dataset(tmp_path) -> None:
     )
     assert second.stdout == ""
     assert first.returncode == 0, stderr
-    assert len(read_dataset(out).episodes) == 3
+    assert len(read_dataset(out).episodes) == 6
     assert not (out / ".parts").exists()  # no stale parts in the finished dataset
     assert hidden_temporaries(tmp_path) == []
     assert wait_gone(descendants(first.pid)) == set()

@@ -96,3 +96,19 @@ def test_alpha_must_be_a_finite_positive_number(cls, value, three_styles):
     batch, demos, _ = three_styles(np.random.default_rng(0), n_per=1, horizon=5)
     with pytest.raises(ValueError, match="alpha must be a finite number > 0"):
         cls(alpha=value).fit(batch, demos)
+
+
+@pytest.mark.parametrize(("cls", "params"), ESTIMATORS)
+def test_callback_sees_every_iteration_and_changes_nothing(cls, params, three_styles):
+    batch, demos, _ = three_styles(np.random.default_rng(2), n_per=2, horizon=8)
+    seed = {} if cls is MaxEntIRL else {"random_state": 5}
+    plain = cls(**params, **seed).fit(batch, demos)
+    seen = []
+    watched = cls(**params, **seed).fit(batch, demos, callback=seen.append)
+    # one call per iteration, in order, with the iteration's own record
+    assert [s.iteration for s in seen] == list(range(1, len(plain.history_) + 1))
+    assert seen == watched.history_[: len(seen)]
+    # the fit is the same with and without it, and it is no parameter
+    np.testing.assert_array_equal(watched.reward_weights_, plain.reward_weights_)
+    np.testing.assert_array_equal(watched.labels_, plain.labels_)
+    assert "callback" not in watched.get_params()

@@ -10,7 +10,7 @@ posterior, prediction), :mod:`~bcirl.estimators.crp` (the CRP E-step),
 :mod:`~bcirl.estimators.evidence` (their score). See ``docs/ARCHITECTURE.md``.
 """
 
-from bcirl.estimators._base import IterationStats
+from bcirl.estimators._base import IterationCallback, IterationStats
 from bcirl.estimators.dpm_birl import DPMBIRL
 from bcirl.estimators.evidence import cluster_evidence
 from bcirl.estimators.maxent import MaxEntIRL
@@ -20,6 +20,7 @@ from bcirl.estimators.parametric import ParametricBCIRL
 
 __all__ = [
     "DPMBIRL",
+    "IterationCallback",
     "IterationStats",
     "MaxEntIRL",
     "NonparametricBCIRL",

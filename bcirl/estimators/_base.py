@@ -13,6 +13,16 @@ attributes end in ``_``:
 * ``demo_loglik_``: ``[n_demos, n_clusters]`` ``log P(tau_i | theta_j)``.
 * ``history_``: one :class:`IterationStats` per iteration.
 
+Every ``fit`` also takes the keyword ``callback`` (an
+:data:`IterationCallback`): called once after each iteration with that
+iteration's :class:`IterationStats`, so that a caller can follow a long fit
+(the command line draws a progress bar from it). It is an argument of
+``fit``, not of ``__init__``, in the way of scikit-learn's fit parameters: it
+observes one fit and is no setting of the estimator, so ``get_params``,
+``clone`` and the recorded parameters of a run do not carry it. Its return
+value is ignored and it must not change its argument; ``history_`` stays
+the record of the fit.
+
 Axis conventions are those of :mod:`bcirl.softvi`: one MDP per
 demonstration, ``thetas[j, k]`` the weight of feature ``k`` in cluster ``j``,
 ``loglik[i, j]`` demonstration ``i`` under cluster ``j``. See
@@ -21,6 +31,7 @@ demonstration, ``thetas[j, k]`` the weight of feature ``k`` in cluster ``j``,
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -69,6 +80,16 @@ class IterationStats:
     assignments: tuple[int, ...] = ()
     reward_weights: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     moves: tuple[str, ...] = ()
+
+
+#: ``callback(stats)`` after each iteration of a fit (see the module docstring)
+IterationCallback = Callable[[IterationStats], None]
+
+
+def report_iteration(callback: IterationCallback | None, stats: IterationStats) -> None:
+    """Hand ``stats`` to ``callback`` (the ``fit`` keyword), if there is one."""
+    if callback is not None:
+        callback(stats)
 
 
 def as_generator(random_state: RandomState) -> np.random.Generator:

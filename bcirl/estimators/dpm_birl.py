@@ -67,6 +67,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from bcirl.estimators._base import (
+    IterationCallback,
     IterationStats,
     RandomState,
     RewardMixture,
@@ -74,6 +75,7 @@ from bcirl.estimators._base import (
     check_params,
     posterior,
     prepare,
+    report_iteration,
 )
 from bcirl.mdp import Demonstrations, MDPBatch
 from bcirl.softvi import evaluate_pairs
@@ -390,7 +392,13 @@ class DPMBIRL(RewardMixture):
         if self.burn_in is not None and not 0 <= self.burn_in < self.n_iter:
             raise ValueError("burn_in must be in [0, n_iter)")
 
-    def fit(self, batch: MDPBatch, demos: Demonstrations) -> DPMBIRL:
+    def fit(
+        self,
+        batch: MDPBatch,
+        demos: Demonstrations,
+        *,
+        callback: IterationCallback | None = None,
+    ) -> DPMBIRL:
         """Run the sampler; keep every sweep's sample and a point estimate.
 
         Sets ``coassignment_[n, n]`` (share of the post-burn-in sweeps in
@@ -407,6 +415,9 @@ class DPMBIRL(RewardMixture):
         Args:
             batch: one MDP per demonstration.
             demos: the demonstrations.
+            callback: called after each sweep with its
+                :class:`~bcirl.estimators._base.IterationStats`
+                (:data:`~bcirl.estimators._base.IterationCallback`).
 
         Returns:
             ``self``, fitted.
@@ -490,6 +501,7 @@ class DPMBIRL(RewardMixture):
                     thetas.copy(),
                 )
             )
+            report_iteration(callback, history[-1])
             log.info(
                 "sweep %d: %d clusters, sizes %s, acceptance %.2f",
                 it,

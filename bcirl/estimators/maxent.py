@@ -12,7 +12,13 @@ import time
 
 import numpy as np
 
-from bcirl.estimators._base import IterationStats, RewardMixture, prepare
+from bcirl.estimators._base import (
+    IterationCallback,
+    IterationStats,
+    RewardMixture,
+    prepare,
+    report_iteration,
+)
 from bcirl.mdp import Demonstrations, MDPBatch
 from bcirl.softvi import evaluate_pairs
 
@@ -37,12 +43,21 @@ class MaxEntIRL(RewardMixture):
         self.max_iter = max_iter
         self.tol = tol
 
-    def fit(self, batch: MDPBatch, demos: Demonstrations) -> MaxEntIRL:
+    def fit(
+        self,
+        batch: MDPBatch,
+        demos: Demonstrations,
+        *,
+        callback: IterationCallback | None = None,
+    ) -> MaxEntIRL:
         """Fit one reward to all demonstrations.
 
         Args:
             batch: one MDP per demonstration.
             demos: the demonstrations.
+            callback: called after each iteration with its
+                :class:`~bcirl.estimators._base.IterationStats`
+                (:data:`~bcirl.estimators._base.IterationCallback`).
 
         Returns:
             ``self``, fitted.
@@ -74,6 +89,7 @@ class MaxEntIRL(RewardMixture):
                     theta[None, :].copy(),
                 )
             )
+            report_iteration(callback, history[-1])
             if gnorm < self.tol:
                 break
         self.reward_weights_ = theta[None, :]

@@ -16,6 +16,7 @@ from dataclasses import replace
 import numpy as np
 
 from bcirl.estimators._base import (
+    IterationCallback,
     IterationStats,
     RandomState,
     RewardMixture,
@@ -24,6 +25,7 @@ from bcirl.estimators._base import (
     mixture_loglik,
     posterior,
     prepare,
+    report_iteration,
 )
 from bcirl.estimators.crp import FRESH_FROM, RESEAT_RULES, CRPRule, e_step
 from bcirl.estimators.evidence import CRITERIA
@@ -194,12 +196,21 @@ class NonparametricBCIRL(RewardMixture):
             flags=("split_merge", "converged_moves"),
         )
 
-    def fit(self, batch: MDPBatch, demos: Demonstrations) -> NonparametricBCIRL:
+    def fit(
+        self,
+        batch: MDPBatch,
+        demos: Demonstrations,
+        *,
+        callback: IterationCallback | None = None,
+    ) -> NonparametricBCIRL:
         """Cluster the demonstrations and learn one reward per cluster.
 
         Args:
             batch: one MDP per demonstration.
             demos: the demonstrations.
+            callback: called after each iteration with its
+                :class:`~bcirl.estimators._base.IterationStats`
+                (:data:`~bcirl.estimators._base.IterationCallback`).
 
         Returns:
             ``self``, fitted.
@@ -240,6 +251,7 @@ class NonparametricBCIRL(RewardMixture):
                     ctx, e.thetas, thetas, seat, e.loglik, resid, rng
                 )
             history.append(_stats(it, t0, mix, step, thetas, seat, mean_h, moves))
+            report_iteration(callback, history[-1])
             log.info(
                 "iteration %d: %d clusters, loglik %.3f, |g| %.2e",
                 it,

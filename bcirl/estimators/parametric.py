@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from bcirl.estimators._base import (
+    IterationCallback,
     IterationStats,
     RandomState,
     RewardMixture,
@@ -21,6 +22,7 @@ from bcirl.estimators._base import (
     mixture_loglik,
     posterior,
     prepare,
+    report_iteration,
 )
 from bcirl.mdp import Demonstrations, MDPBatch
 from bcirl.softvi import evaluate_pairs
@@ -125,12 +127,21 @@ class ParametricBCIRL(RewardMixture):
         self.init_scale = init_scale
         self.random_state = random_state
 
-    def fit(self, batch: MDPBatch, demos: Demonstrations) -> ParametricBCIRL:
+    def fit(
+        self,
+        batch: MDPBatch,
+        demos: Demonstrations,
+        *,
+        callback: IterationCallback | None = None,
+    ) -> ParametricBCIRL:
         """Fit ``n_clusters`` rewards and the cluster prior by EM.
 
         Args:
             batch: one MDP per demonstration.
             demos: the demonstrations.
+            callback: called after each iteration with its
+                :class:`~bcirl.estimators._base.IterationStats`
+                (:data:`~bcirl.estimators._base.IterationCallback`).
 
         Returns:
             ``self``, fitted.
@@ -164,6 +175,7 @@ class ParametricBCIRL(RewardMixture):
                     thetas.copy(),
                 )
             )
+            report_iteration(callback, history[-1])
             if step.grad_norm < self.tol:
                 break
         self.reward_weights_ = thetas

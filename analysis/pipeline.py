@@ -28,6 +28,7 @@ import pandas as pd
 from analysis.baseline import statistics_baseline
 from analysis.config import FitConfig, validate_method
 from analysis.outcome import EstimatorResult, FitOutcome, History
+from analysis.progress import GRIDDED, Progress
 from analysis.road_figure import RoadFigure, road_figure
 from analysis.run_folder import dataset_reference, save_run, write_run
 from bcirl import __version__
@@ -144,6 +145,33 @@ def _style(style: Any) -> str | None:
     return str(style)
 
 
+def _fit(
+    estimator: Any,
+    task: str,
+    batch: MDPBatch,
+    demos: Demonstrations,
+    progress: Progress | None,
+) -> None:
+    """Fit ``estimator``, reporting its iterations to ``progress`` as ``task``.
+
+    The fit starts with ``(task, 0, max_iter)``, each iteration reports
+    ``(task, iteration, max_iter)``, and the fit ends with ``(task, n, n)``
+    for its ``n`` iterations, also when it stopped early.
+    """
+    if progress is None:
+        estimator.fit(batch, demos)
+        return
+    budget = int(estimator.get_params()["max_iter"])
+    progress(task, 0, budget)
+
+    def callback(stats: Any) -> None:
+        progress(task, int(stats.iteration), budget)
+
+    estimator.fit(batch, demos, callback=callback)
+    n = len(estimator.history_)
+    progress(task, n, n)
+
+
 def fit_gridded(
     gridded: GriddedLike,
     method: str,
@@ -151,6 +179,7 @@ def fit_gridded(
     alpha: float = _DEFAULTS.alpha,
     k: int | None = _DEFAULTS.k,
     seed: int = _DEFAULTS.seed,
+    progress: Progress | None = None,
     **estimator_params: Any,
 ) -> FitOutcome:
     """Fit ``method`` and the single-reward MaxEnt baseline to a gridded dataset.
@@ -168,6 +197,9 @@ def fit_gridded(
         alpha: CRP concentration (``nonparametric`` only).
         k: number of clusters (``parametric`` only; required there).
         seed: seed of the fit's random generator.
+        progress: gets the iterations of the model (task: ``method``) and
+            then of the baseline (task: ``maxent``), each against its
+            iteration budget (:mod:`analysis.progress`).
         **estimator_params: further constructor arguments of the estimator
             (e.g. ``learning_rate``, ``max_iter``, ``tol``).
 
@@ -195,13 +227,13 @@ def fit_gridded(
     batch, demos = gridded.batch, gridded.demos
     _warm_up(batch, demos)
     log.info("fitting %s to %d demonstrations", method, demos.n_demos)
-    estimator.fit(batch, demos)
+    _fit(estimator, method, batch, demos, progress)
     model = _result(method, estimator)
     if baseline_est is None:
         baseline = model
     else:
         log.info("fitting the MaxEnt baseline")
-        baseline_est.fit(batch, demos)
+        _fit(baseline_est, "maxent", batch, demos, progress)
         baseline = _result("maxent", baseline_est)
     return FitOutcome(
         method=method,
@@ -277,13 +309,17 @@ class DatasetFit:
         }
 
 
-def fit_dataset(dataset: Any, config: FitConfig) -> DatasetFit:
+def fit_dataset(
+    dataset: Any, config: FitConfig, progress: Progress | None = None
+) -> DatasetFit:
     """Grid ``dataset``, fit it as ``config`` says, and compute the road figure.
 
     Args:
         dataset: a :class:`bcirl.driving.dataset.Dataset` (or anything with
             the DataFrames ``trajectories`` and ``episodes``).
         config: the fit (validated first).
+        progress: gets :data:`analysis.progress.GRIDDED` once the gridding
+            is done, then the iterations of :func:`fit_gridded`.
 
     Returns:
         The :class:`DatasetFit`.
@@ -298,12 +334,15 @@ def fit_dataset(dataset: Any, config: FitConfig) -> DatasetFit:
         gridded.n_demos,
         100 * gridded.exact_step_share,
     )
+    if progress is not None:
+        progress(GRIDDED, 1, 1)
     outcome = fit_gridded(
         gridded,
         config.method,
         alpha=config.alpha,
         k=config.k,
         seed=config.seed,
+        progress=progress,
         **config.estimator_params(),
     )
     # the report's statistics baseline, from the dataset (analysis.baseline)

@@ -39,6 +39,7 @@ import json
 import logging
 import math
 import os
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -101,6 +102,46 @@ def dataset_reference(
         return os.path.relpath(target, Path(run_dir).resolve())
     except ValueError:  # no relative path between them (another drive)
         return str(target)
+
+
+#: ``bcirl fit DATASET`` without ``--out`` writes ``DATASET-runs/run-NNN``
+RUNS_SUFFIX = "-runs"
+
+#: a run folder's name in ``DATASET-runs`` (or its lock or temporary: ``.run-NNN.*``)
+_RUN_NAME = re.compile(r"\.?run-(\d+)(?:\..*)?")
+
+
+def next_run_dir(dataset: str | os.PathLike) -> Path:
+    """The default run folder of ``bcirl fit DATASET``: ``DATASET-runs/run-NNN``.
+
+    The folder ``DATASET-runs`` sits beside the dataset folder (as its path
+    is given, links not followed), and ``NNN`` is one more than the highest
+    number taken there (``001`` for the first run; a run being written
+    counts, by its lock or temporary), so a new run never overwrites an
+    earlier one nor sorts before it.
+
+    Args:
+        dataset: the dataset folder.
+
+    Returns:
+        The absolute path of the next run folder (not created).
+
+    Raises:
+        ValueError: ``dataset`` names no folder (a root or an empty path).
+    """
+    folder = Path(os.path.abspath(dataset))
+    if not folder.name:
+        raise ValueError(
+            f"no run folder can be made beside {str(dataset)!r}; give --out"
+        )
+    runs = folder.parent / f"{folder.name}{RUNS_SUFFIX}"
+    taken = [0]
+    if runs.is_dir():
+        for entry in runs.iterdir():
+            match = _RUN_NAME.fullmatch(entry.name)
+            if match:
+                taken.append(int(match.group(1)))
+    return runs / f"run-{max(taken) + 1:03d}"
 
 
 def check_run_dir_free(run_dir: str | os.PathLike) -> Path:

@@ -297,3 +297,68 @@ def test_a_run_moved_with_its_dataset_still_finds_it(fitted_run, datasets, tmp_p
     assert pd.read_csv(out)["cluster"].tolist() == run_clusters
     sidecar = json.loads(out.with_suffix(".config.json").read_text())
     assert sidecar["command"] == "classify" and sidecar["out"] == str(out.resolve())
+
+
+def test_fit_shows_its_iterations_on_stderr_and_quiet_silences_them(
+    datasets, tmp_path, capsys
+) -> None:
+    _, train, _ = datasets
+    argv = ["fit", str(train), "--max-iter", "3", "--seed", "0"]
+    assert main([*argv, "--out", str(tmp_path / "loud")]) == 0
+    captured = capsys.readouterr()
+    # a bar per estimator, with the time estimate, on stderr only
+    lines = [line for line in captured.err.replace("\r", "\n").splitlines() if line]
+    assert lines[0].startswith("fit: nonparametric:") and "0/3" in lines[0]
+    model_done = [line for line in lines if line.startswith("fit: nonparametric: 100%")]
+    assert model_done and "<" in model_done[-1]  # elapsed<remaining
+    assert any(line.startswith("fit: maxent: 100%") for line in lines)
+    assert "fit:" not in captured.out and captured.out.count("\n") == 1
+    for quiet in (["--quiet"], ["-q"]):
+        out = tmp_path / f"quiet{quiet[0]}"
+        assert main([*argv, *quiet, "--out", str(out)]) == 0
+        captured = capsys.readouterr()
+        assert captured.err == "" and str(out) in captured.out
+    # before the command name too
+    assert main(["--quiet", *argv, "--out", str(tmp_path / "before")]) == 0
+    assert capsys.readouterr().err == ""
+
+
+def test_fit_argument_error_is_one_line_without_a_bar(datasets, tmp_path, capsys):
+    data = tmp_path / "data"
+    shutil.copytree(datasets[1], data)
+    for bad in (["--max-iter", "0"], ["--method", "kmeans"], ["--alpha", "-1"]):
+        assert main(["fit", str(data), *bad]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and err.startswith("bcirl: error:"), err
+        assert "\r" not in err and "%|" not in err
+    # nothing written, not even the runs folder
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["data"]
+
+
+def test_fit_dataset_alone_uses_the_defaults_and_a_new_run_folder(
+    datasets, tmp_path, capsys
+) -> None:
+    data = tmp_path / "data"
+    shutil.copytree(datasets[1], data)
+    # as typed: no --method, --seed or --out
+    assert main(["fit", str(data), "--max-iter", "2", "-q"]) == 0
+    first = tmp_path / "data-runs" / "run-001"
+    assert f"{first}: nonparametric" in capsys.readouterr().out
+    config = json.loads((first / "config.json").read_text())
+    assert config["method"] == "nonparametric" and config["seed"] == 0
+    assert (first / config["dataset"]).resolve() == data.resolve()
+    # a second run never overwrites the first: the next number
+    before = (first / "fit.json").read_bytes()
+    assert main(["fit", str(data) + os.sep, "--max-iter", "2", "-q"]) == 0
+    assert str(tmp_path / "data-runs" / "run-002") in capsys.readouterr().out
+    assert (first / "fit.json").read_bytes() == before
+    assert sorted(p.name for p in (tmp_path / "data-runs").iterdir()) == [
+        "run-001",
+        "run-002",
+    ]
+    # a failed first run leaves no empty runs folder behind
+    broken = shutil.copytree(data, tmp_path / "broken")
+    (broken / "trajectories.parquet").unlink()
+    assert main(["fit", str(broken)]) == 2
+    assert capsys.readouterr().err.count("\n") == 1
+    assert not (tmp_path / "broken-runs").exists()

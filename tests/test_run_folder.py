@@ -14,6 +14,7 @@ from analysis.run_folder import (
     RUN_SCHEMA_VERSION,
     dataset_reference,
     load_run,
+    next_run_dir,
     save_run,
     write_run,
 )
@@ -134,3 +135,26 @@ def test_dataset_reference_is_relative_to_the_run(tmp_path) -> None:
     rel = dataset_reference(data, tmp_path / "runs" / "r1")
     moved = tmp_path / "elsewhere" / "runs" / "r1"
     assert (moved / rel).resolve() == (tmp_path / "elsewhere" / "data" / "sumo")
+
+
+def test_next_run_dir_is_beside_the_dataset_and_one_past_every_run(
+    tmp_path, monkeypatch
+) -> None:
+    data = tmp_path / "data"
+    runs = tmp_path / "data-runs"
+    assert next_run_dir(data) == runs / "run-001"  # neither needs to exist yet
+    assert next_run_dir(str(data) + os.sep) == runs / "run-001"
+    runs.mkdir()
+    (runs / "run-001").mkdir()
+    (runs / "run-004").mkdir()  # a gap is never filled: runs sort by time
+    (runs / "notes.txt").write_text("not a run")
+    assert next_run_dir(data) == runs / "run-005"
+    # a run still being written (its lock or temporary) is taken too
+    (runs / ".run-005.lock").write_text("123\n")
+    (runs / ".run-006.host-1.abc.tmp").mkdir()
+    assert next_run_dir(data) == runs / "run-007"
+    # relative paths become absolute; links are not followed
+    monkeypatch.chdir(tmp_path)
+    assert next_run_dir("data") == runs / "run-007"
+    with pytest.raises(ValueError, match="--out"):
+        next_run_dir(os.sep)

@@ -1,11 +1,16 @@
-"""``bcirl fit DATASET --method M --seed S --out RUN``: dataset folder -> run folder.
+"""``bcirl fit DATASET [--method M] [--seed S] [--out RUN]``: dataset -> run folder.
 
 :func:`~bcirl.driving.dataset.read_dataset` ->
 :func:`analysis.pipeline.fit_dataset` -> :func:`analysis.pipeline.save_fit`.
-The option defaults are :class:`analysis.config.FitConfig`'s; the resolved
-options are saved in the run's ``config.json`` (with the dataset's path
-relative to the run folder and the gridding, so that ``bcirl classify``
-grids new data the same way; docs/ARCHITECTURE.md, "Run folder").
+The option defaults are :class:`analysis.config.FitConfig`'s (method
+``nonparametric``, seed 0); without ``--out`` the run folder is the next
+``DATASET-runs/run-NNN`` beside the dataset
+(:func:`analysis.run_folder.next_run_dir`), so that a run never overwrites
+another. The resolved options are saved in the run's ``config.json`` (with
+the dataset's path relative to the run folder and the gridding, so that
+``bcirl classify`` grids new data the same way; docs/ARCHITECTURE.md, "Run
+folder"). A progress bar on stderr counts the iterations of the model, then
+of the MaxEnt baseline (``--quiet``: none).
 
 Bad input raises ``ValueError`` before anything is written.
 """
@@ -13,13 +18,16 @@ Bad input raises ``ValueError`` before anything is written.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from analysis.config import FitConfig
+from analysis.cli._progress import Bars, add_quiet, is_quiet
+from analysis.config import METHODS, FitConfig
 from analysis.pipeline import fit_dataset, save_fit
-from analysis.run_folder import check_run_dir_free, load_run
+from analysis.progress import GRIDDED, Progress
+from analysis.run_folder import RUNS_SUFFIX, check_run_dir_free, load_run, next_run_dir
 from bcirl.driving.atomic import output_lock
 from bcirl.driving.dataset import read_dataset
 
@@ -53,11 +61,15 @@ def register(sub: argparse._SubParsersAction) -> None:
         "fit",
         help="grid a dataset and fit BCIRL (plus a MaxEnt baseline) into a run folder",
         description="Grid the demonstrations of DATASET into MDPs, fit the method and "
-        "single-reward MaxEnt IRL as its baseline, and write the run folder RUN.",
+        "single-reward MaxEnt IRL as its baseline, and write the run folder RUN "
+        f"(default: the next DATASET{RUNS_SUFFIX}/run-NNN beside the dataset, "
+        "run-001 first; an existing run is never overwritten).",
     )
     fit.add_argument("dataset", metavar="DATASET", help="dataset folder")
     fit.add_argument(
-        "--method", required=True, help="nonparametric, parametric or maxent"
+        "--method",
+        default=d.method,
+        help=f"{', '.join(METHODS)} (default %(default)s)",
     )
     fit.add_argument("--k", type=int, default=d.k, help="clusters (parametric)")
     fit.add_argument("--alpha", type=float, default=d.alpha, help="CRP concentration")
@@ -88,16 +100,25 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=d.split_merge,
         help="nonparametric: propose a split and a merge of clusters per iteration",
     )
-    fit.add_argument("--seed", type=int, required=True, help="random seed")
-    fit.add_argument("--out", required=True, metavar="RUN", help="run folder to create")
+    fit.add_argument(
+        "--seed", type=int, default=d.seed, help="random seed (default %(default)s)"
+    )
+    fit.add_argument(
+        "--out",
+        default=None,
+        metavar="RUN",
+        help=f"run folder to create (default: the next DATASET{RUNS_SUFFIX}/run-NNN)",
+    )
+    add_quiet(fit)
     fit.set_defaults(func=run_fit)
 
 
 def config_from_args(args: argparse.Namespace) -> FitCommandConfig:
     """The :class:`FitCommandConfig` of parsed ``bcirl fit`` arguments."""
+    out = next_run_dir(args.dataset) if args.out is None else args.out
     return FitCommandConfig(
         dataset=str(Path(args.dataset).resolve()),
-        out=os.path.abspath(args.out),  # not resolved: a link is refused
+        out=os.path.abspath(out),  # not resolved: a link is refused
         fit=FitConfig(
             method=str(args.method),
             k=args.k,
@@ -113,8 +134,12 @@ def config_from_args(args: argparse.Namespace) -> FitCommandConfig:
     )
 
 
-def fit_command(config: FitCommandConfig) -> Path:
+def fit_command(config: FitCommandConfig, progress: Progress | None = None) -> Path:
     """Run ``bcirl fit``: read, grid, fit, save. Returns the run folder.
+
+    Args:
+        config: the resolved arguments (validated first).
+        progress: gets the fit's iterations (:func:`analysis.pipeline.fit_dataset`).
 
     Raises:
         ValueError: bad arguments or data, an output that is a symbolic link
@@ -122,16 +147,25 @@ def fit_command(config: FitCommandConfig) -> Path:
         OSError: the output's folder cannot be written (checked first).
     """
     config.validate()
-    with output_lock(config.out):
-        fit = fit_dataset(read_dataset(config.dataset), config.fit)
-        record = {"command": "fit", "out": config.out, **asdict(config.fit)}
-        return save_fit(config.out, fit, config.dataset, **record)
+    parent = Path(config.out).parent
+    new_parent = not parent.exists()  # e.g. the first run's DATASET-runs
+    try:
+        with output_lock(config.out):
+            fit = fit_dataset(read_dataset(config.dataset), config.fit, progress)
+            record = {"command": "fit", "out": config.out, **asdict(config.fit)}
+            return save_fit(config.out, fit, config.dataset, **record)
+    except BaseException:
+        if new_parent:  # a failed first run leaves no empty folder behind
+            with contextlib.suppress(OSError):
+                parent.rmdir()
+        raise
 
 
 def run_fit(args: argparse.Namespace) -> int:
     """Handler of ``bcirl fit``; returns the exit status."""
     config = config_from_args(args)
-    run_dir = fit_command(config)
+    with Bars("fit", "iteration", quiet=is_quiet(args)) as bars:
+        run_dir = fit_command(config, progress=_iterations_only(bars))
     outcome = load_run(run_dir).outcome
     model, base = outcome.model, outcome.baseline
     print(
@@ -141,3 +175,13 @@ def run_fit(args: argparse.Namespace) -> int:
         f"(MaxEnt {base.map_loglik.mean():.3f})"
     )
     return 0
+
+
+def _iterations_only(bars: Bars) -> Progress:
+    """``bars`` for the estimators' iterations; the gridding's report is left out."""
+
+    def report(task: str, done: int, total: int) -> None:
+        if task != GRIDDED:
+            bars(task, done, total)
+
+    return report

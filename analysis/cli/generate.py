@@ -13,10 +13,8 @@ command's frozen config) and of its :class:`sumo_scenarios.ScenarioParams`.
 from __future__ import annotations
 
 import argparse
-import sys
 
-from tqdm import tqdm
-
+from analysis.cli._progress import Bars, add_quiet, is_quiet
 from demo_gen import batch
 from demo_gen.controllers import CONTROLLERS
 from sumo_scenarios import ScenarioParams
@@ -62,7 +60,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--workers", type=int, default=d.workers, help="worker processes")
     p.add_argument("--executor", default=d.executor, help="local | ray")
     p.add_argument("--out", required=True, help="dataset folder to write or resume")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_quiet(p, "--no-progress")
     g = p.add_argument_group("scenario")
     for option, (name, help_text) in SCENARIO_OPTIONS.items():
         default = getattr(d.scenario, name)
@@ -108,24 +106,14 @@ def run(args: argparse.Namespace) -> int:
             f"(choose from {', '.join(sorted(CONTROLLERS))})"
         )
     config = config_from_args(args)
-    bar = None
+    # the bar appears with the first report, after the output folder and the
+    # settings were checked, so that an error is the only line printed
+    with Bars("generate", "episode", quiet=is_quiet(args)) as bars:
 
-    def progress(done: int, total: int) -> None:
-        # the bar appears with the first report, after the output folder and the
-        # settings were checked, so that an error is the only line printed
-        nonlocal bar
-        if args.no_progress:
-            return
-        if bar is None:
-            bar = tqdm(total=total, unit="episode", desc="generate", file=sys.stderr)
-        bar.n = done
-        bar.refresh()
+        def progress(done: int, total: int) -> None:
+            bars("", done, total)
 
-    try:
         summary = batch.generate(config, args.out, progress=progress)
-    finally:
-        if bar is not None:
-            bar.close()
     n = len(summary.dataset.episodes)
     print(
         f"wrote {args.out}: {n} episodes ({summary.n_failed} failed, "

@@ -19,6 +19,7 @@ import argparse
 from dataclasses import dataclass, replace
 from pathlib import Path
 
+from analysis.cli._progress import add_quiet
 from bcirl.driving.dataset import Dataset, read_dataset
 from demo_gen.fcd import export_fcd, frame_for_manifest
 from demo_gen.importers import frame_from_net, import_fcd, import_table
@@ -103,11 +104,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     _add_frame_arguments(fcd)
     fcd.add_argument("--out", required=True, metavar="DATASET")
+    add_quiet(fcd)  # accepted everywhere; nothing here shows a bar
     fcd.set_defaults(func=_run_import_fcd)
 
     table = imp_sub.add_parser("table", help="long-format CSV or Parquet table")
     table.add_argument("file", metavar="FILE")
     table.add_argument("--out", required=True, metavar="DATASET")
+    add_quiet(table)  # accepted everywhere; nothing here shows a bar
     table.set_defaults(func=_run_import_table)
 
     exp = sub.add_parser("export", help="export a dataset folder")
@@ -129,6 +132,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="also write the vehicle types with their sizes",
     )
     _add_frame_arguments(efcd)
+    add_quiet(efcd)  # accepted everywhere; nothing here shows a bar
     efcd.set_defaults(func=_run_export_fcd)
 
 

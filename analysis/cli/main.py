@@ -9,14 +9,15 @@
 * :mod:`analysis.cli.reproduce`: ``reproduce``
 
 Every handler takes the parsed ``argparse.Namespace`` and returns an exit
-status. :func:`main` turns what a user can fix into one line on stderr and
-exit status 2: bad input (``ValueError`` and its subclasses), operating-system
-errors (a missing file, permissions, a read-only folder, a full disk: any
-``OSError``), corrupt files (``EOFError``, ``zipfile.BadZipFile``) and a
-problem too large for memory. Ctrl-C ends with one line and exit status 130,
-SIGTERM (``kill``) with one line and exit status 143; both run the cleanup
-that an error runs (worker processes stopped, temporaries removed)
-(docs/ARCHITECTURE.md, "Conventions").
+status. Every command takes ``-q``/``--quiet``, before or after its name: no
+progress bars (:mod:`analysis.cli._progress`). :func:`main` turns what a user
+can fix into one line on stderr and exit status 2: bad input (``ValueError``
+and its subclasses), operating-system errors (a missing file, permissions, a
+read-only folder, a full disk: any ``OSError``), corrupt files (``EOFError``,
+``zipfile.BadZipFile``) and a problem too large for memory. Ctrl-C ends with
+one line and exit status 130, SIGTERM (``kill``) with one line and exit status
+143; both run the cleanup that an error runs (worker processes stopped,
+temporaries removed) (docs/ARCHITECTURE.md, "Conventions").
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ import zipfile
 from collections.abc import Sequence
 
 from analysis.cli import bench, classify, fit, generate, imports, report, reproduce
+from analysis.cli._progress import add_quiet
 
 EXIT_BAD_INPUT = 2
 #: exit status after Ctrl-C (128 + SIGINT), as shells report it
@@ -64,6 +66,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Driving demonstrations, behaviour-clustering IRL and reports.",
     )
     parser.add_argument("-v", "--verbose", action="store_true", help="log INFO")
+    add_quiet(parser)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
     for command in (generate, imports, fit, classify, bench, report, reproduce):

@@ -10,6 +10,7 @@ import argparse
 from dataclasses import dataclass
 from pathlib import Path
 
+from analysis.cli._progress import add_quiet
 from analysis.report import write_report
 
 
@@ -33,6 +34,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "figures/*.png into a run folder written by `bcirl fit`.",
     )
     parser.add_argument("run", type=Path, metavar="RUN", help="run folder")
+    add_quiet(parser)  # accepted everywhere; the report shows no bar
     parser.set_defaults(func=run_report)
 
 

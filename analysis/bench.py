@@ -37,6 +37,7 @@ import numba
 import numpy as np
 from threadpoolctl import threadpool_limits
 
+from analysis.progress import Progress, Stages
 from bcirl import reference as ref
 from bcirl.driving.grid import DrivingGrid, cell_to_lane_x, driving_transitions
 from bcirl.driving.road import N_LANES
@@ -113,27 +114,38 @@ def _best_time(fn: Callable[[], object], repeats: int = 3) -> float:
     return best
 
 
-def run_bench(cfg: BenchConfig) -> dict:
+#: the stages :func:`run_bench` reports
+STAGES = ("problem", "soft-vi", "forward", "bcirl", "reference")
+
+
+def run_bench(cfg: BenchConfig, progress: Progress | None = None) -> dict:
     """Measure the kernels, one BCIRL iteration and the reference; return figures.
 
     The kernel and BCIRL figures are for one thread (numba's thread count is
     set to 1 for the measurement and restored afterwards).
+
+    Args:
+        cfg: the problem's size.
+        progress: gets each of :data:`STAGES` as it starts
+            (:class:`analysis.progress.Stages`).
     """
     threads = numba.get_num_threads()
     numba.set_num_threads(1)
     try:
-        return _run_bench(cfg)
+        return _run_bench(cfg, Stages(progress, STAGES))
     finally:
         numba.set_num_threads(threads)
 
 
-def _run_bench(cfg: BenchConfig) -> dict:
+def _run_bench(cfg: BenchConfig, stages: Stages) -> dict:
     """:func:`run_bench` with numba's thread count already set."""
+    stages.start("problem")
     batch, demos, rewards = synthetic_problem(cfg)
     rng = np.random.default_rng(cfg.seed + 1)
     thetas = np.vstack([rewards, rng.normal(size=(1, batch.n_features))])
     n_c = thetas.shape[0]
     evaluate_pairs(batch.subset(np.arange(2)), thetas, demos=demos.subset(np.arange(2)))
+    stages.start("soft-vi")
     t_vi = _best_time(
         lambda: evaluate_pairs(batch, thetas, demos=demos, want_features=False)
     )
@@ -141,8 +153,10 @@ def _run_bench(cfg: BenchConfig) -> dict:
         batch, thetas, demos=demos, want_features=False, keep_policies=True
     )
     every = np.arange(n_c * batch.n_mdps)
+    stages.start("forward")
     t_fwd = _best_time(lambda: stored_feature_expectations(batch, ev.policies, every))
 
+    stages.start("bcirl")
     est = NonparametricBCIRL(
         max_iter=cfg.bcirl_iterations,
         min_iter=cfg.bcirl_iterations,
@@ -153,6 +167,7 @@ def _run_bench(cfg: BenchConfig) -> dict:
     clusters_seen = float(np.mean([h.n_clusters for h in est.history_]))
 
     # Reference: dense numpy, one MDP and one cluster at a time.
+    stages.start("reference")
     p_dense = batch.transitions.to_dense()
     ref_vi, ref_fwd = [], []
     with threadpool_limits(limits=1):
@@ -212,4 +227,5 @@ def _run_bench(cfg: BenchConfig) -> dict:
         / ref_fwd_rate,
         "sec_per_iter_reference_vs_bcirl": ref_sec_iter / sec_iter,
     }
+    stages.finish()
     return out

@@ -19,6 +19,7 @@ import pandas as pd
 from scipy.special import logsumexp
 
 from analysis.outcome import FitOutcome
+from analysis.progress import Progress, Stages
 from analysis.run_folder import Run
 from bcirl.driving.gridding import GriddedDataset
 from bcirl.driving.mdps import grid_any, grid_from_dict
@@ -87,13 +88,19 @@ def grid_like_run(config: dict, dataset: Any) -> GriddedDataset:
     return grid_any(dataset, **options)
 
 
-def classify(run: Run, dataset: Any) -> pd.DataFrame:
+#: the stages :func:`classify` reports
+STAGES = ("grid", "posterior")
+
+
+def classify(run: Run, dataset: Any, progress: Progress | None = None) -> pd.DataFrame:
     """Posterior over the run's clusters for each demonstration of ``dataset``.
 
     Args:
         run: the fitted run.
         dataset: a :class:`bcirl.driving.dataset.Dataset` with the new
             demonstrations.
+        progress: gets each of :data:`STAGES` as it starts
+            (:class:`analysis.progress.Stages`).
 
     Returns:
         One row per demonstration: ``episode_id``, ``style`` (empty where
@@ -103,10 +110,14 @@ def classify(run: Run, dataset: Any) -> pd.DataFrame:
     Raises:
         ValueError: bad dataset, or features that differ from the run's.
     """
+    stages = Stages(progress, STAGES)
+    stages.start("grid")
     gridded = grid_like_run(run.config, dataset)
     if tuple(gridded.feature_names) != run.outcome.feature_names:
         raise ValueError("the dataset was gridded into other features than the run's")
+    stages.start("posterior")
     post = cluster_posterior(gridded.batch, gridded.demos, run)
+    stages.finish()
     labels = np.argmax(post, axis=1)
     table = pd.DataFrame(
         {

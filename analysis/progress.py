@@ -39,9 +39,15 @@ class Stages:
         self.names = tuple(names)
 
     def start(self, name: str) -> None:
-        """Report that stage ``name`` runs now (the stages before it are done)."""
+        """Report that stage ``name`` runs now (the stages before it are done).
+
+        Raises:
+            ValueError: ``name`` is none of the stages (also without
+                ``progress``, so that every run checks the list).
+        """
+        index = self.names.index(name)
         if self.progress is not None:
-            self.progress(name, self.names.index(name), len(self.names))
+            self.progress(name, index, len(self.names))
 
     def finish(self) -> None:
         """Report that every stage is done."""

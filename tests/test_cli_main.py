@@ -107,6 +107,7 @@ def test_ctrl_c_is_one_line_and_exit_130(tmp_path) -> None:
             "400",
             "--iterations",
             "500",
+            "--quiet",  # no bar: stderr holds the one line alone
         ],
         env=dict(os.environ, PYTHONPATH=str(ROOT)),
         stdout=subprocess.PIPE,
@@ -134,7 +135,7 @@ def test_generate_into_another_dataset_prints_only_the_error(
     trajectories, episodes = dataset_tables(np.random.default_rng(0))
     write_dataset(out, trajectories, episodes, dataset_manifest)
     before = sorted(p.name for p in out.iterdir())
-    # progress on (no --no-progress): the bar must not appear before the error
+    # progress on (no --quiet): the bar must not appear before the error
     args = ["generate", "--episodes", "1", "--seed", "0", "--out", str(out)]
     assert main(args) == EXIT_BAD_INPUT
     captured = capsys.readouterr()

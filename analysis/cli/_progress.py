@@ -80,13 +80,16 @@ class Bars:
             self._bar = tqdm(
                 total=total, desc=desc, unit=self.unit, file=sys.stderr, smoothing=0
             )
-        elif task != self._task:
+        relabel = task != self._task
+        if relabel:
             self._bar.set_description_str(desc, refresh=False)
         self._task = task
         if self._bar.total != total:
             self._bar.total = total
         if done != self._bar.n:
             self._bar.update(done - self._bar.n)  # update(): tqdm's rate stays right
+        if relabel:  # a new stage shows at once; iterations as tqdm paces them
+            self._bar.refresh()
         if done >= total:  # finished: closed now, so its time is its own
             self.close()
 
@@ -105,4 +108,6 @@ class Bars:
         exc: BaseException | None,
         tb: TracebackType | None,
     ) -> None:
+        if exc is not None and self._bar is not None:
+            self._bar.leave = False  # on a terminal the error line stands alone
         self.close()

@@ -1,4 +1,7 @@
-"""``bcirl bench``: speed of the library; prints JSON (see :mod:`analysis.bench`)."""
+"""``bcirl bench``: speed of the library; prints JSON (see :mod:`analysis.bench`).
+
+A bar of its stages goes to stderr (``--quiet``: none), the JSON to stdout.
+"""
 
 from __future__ import annotations
 
@@ -6,6 +9,7 @@ import argparse
 import json
 
 from analysis.bench import BenchConfig, run_bench
+from analysis.cli._progress import Bars, add_quiet, is_quiet
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -18,6 +22,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.add_argument("--iterations", type=int, default=defaults.bcirl_iterations)
     parser.add_argument("--reference-pairs", type=int, default=defaults.reference_pairs)
     parser.add_argument("--seed", type=int, default=defaults.seed)
+    add_quiet(parser)
     parser.set_defaults(func=_main)
 
 
@@ -33,5 +38,7 @@ def _main(args: argparse.Namespace) -> int:
         reference_pairs=args.reference_pairs,
         seed=args.seed,
     )
-    print(json.dumps(run_bench(cfg), indent=2))
+    with Bars("bench", "stage", quiet=is_quiet(args), one_bar=True) as bars:
+        figures = run_bench(cfg, progress=bars)
+    print(json.dumps(figures, indent=2))
     return 0

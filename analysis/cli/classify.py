@@ -2,7 +2,8 @@
 
 Grids the new demonstrations as the run was gridded and prints (or writes)
 each episode's posterior over the run's clusters
-(:func:`analysis.classify.classify`; docs/ARCHITECTURE.md, "analysis/").
+(:func:`analysis.classify.classify`; docs/ARCHITECTURE.md, "analysis/"), with
+a bar of its stages on stderr (``--quiet``: none).
 With ``--out`` the table goes to ``FILE.csv`` and the resolved arguments to
 ``FILE.config.json``; neither may exist.
 
@@ -21,6 +22,8 @@ from pathlib import Path
 import pandas as pd
 
 from analysis.classify import classify
+from analysis.cli._progress import Bars, add_quiet, is_quiet
+from analysis.progress import Progress
 from analysis.run_folder import load_run
 from bcirl.driving.atomic import check_writable, refuse_symlink, write_atomic
 from bcirl.driving.dataset import read_dataset
@@ -74,11 +77,18 @@ def register(sub: argparse._SubParsersAction) -> None:
     cls.add_argument("run", metavar="RUN", help="run folder written by bcirl fit")
     cls.add_argument("dataset", metavar="DATASET", help="dataset folder")
     cls.add_argument("--out", default=None, metavar="FILE.csv", help="CSV to write")
+    add_quiet(cls)
     cls.set_defaults(func=run_classify)
 
 
-def classify_command(config: ClassifyConfig) -> pd.DataFrame:
+def classify_command(
+    config: ClassifyConfig, progress: Progress | None = None
+) -> pd.DataFrame:
     """Run ``bcirl classify``: the posterior table, written where ``out`` says.
+
+    Args:
+        config: the resolved arguments (the outputs are checked first).
+        progress: gets the stages of :func:`analysis.classify.classify`.
 
     Returns:
         The table of :func:`analysis.classify.classify`.
@@ -88,7 +98,7 @@ def classify_command(config: ClassifyConfig) -> pd.DataFrame:
             that differ from the run's.
     """
     config.validate()
-    table = classify(load_run(config.run), read_dataset(config.dataset))
+    table = classify(load_run(config.run), read_dataset(config.dataset), progress)
     sidecar = config.sidecar()
     if config.out is not None and sidecar is not None:
         out = Path(config.out)
@@ -108,7 +118,8 @@ def run_classify(args: argparse.Namespace) -> int:
         # not resolved: an output that is a link is refused, not followed
         out=None if args.out is None else os.path.abspath(args.out),
     )
-    table = classify_command(config)
+    with Bars("classify", "stage", quiet=is_quiet(args), one_bar=True) as bars:
+        table = classify_command(config, progress=bars)
     sys.stdout.write(table.to_string(index=False, float_format=lambda v: f"{v:.4f}"))
     sys.stdout.write("\n")
     return 0

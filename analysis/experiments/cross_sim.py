@@ -51,6 +51,7 @@ from analysis.experiments._common import experiment_fit, plain
 from analysis.markdown import to_markdown
 from analysis.metrics import purity
 from analysis.pipeline import fit_dataset, save_fit
+from analysis.progress import Progress, Stages
 from analysis.run_folder import Run, check_run_dir_free, load_run
 from bcirl.driving.atomic import atomic_folder, write_atomic
 from bcirl.driving.dataset import Dataset
@@ -237,15 +238,40 @@ def _generate(config: CrossSimConfig, sim: str, controller: str, out: Path) -> D
     return summary.dataset
 
 
-def _fit(config: CrossSimConfig, dataset: Dataset, run_dir: Path) -> Run:
+def _fit(
+    config: CrossSimConfig, dataset: Dataset, run_dir: Path, progress: Progress
+) -> Run:
     """Fit ``dataset`` (a folder in the same tree as ``run_dir``) into ``run_dir``."""
-    fit = fit_dataset(dataset, config.fit_config())
+    fit = fit_dataset(dataset, config.fit_config(), progress)
     save_fit(run_dir, fit, dataset.path, experiment="cross-sim")
     return load_run(run_dir)
 
 
-def run_experiment(config: CrossSimConfig) -> dict[str, Any]:
+def stages(config: CrossSimConfig) -> tuple[str, ...]:
+    """The stages :func:`run_experiment` reports, in order.
+
+    Per controller family: each simulator's generation, then per training
+    simulator its gridding, fit and classification of both simulators'
+    demonstrations; last the report.
+    """
+    names: list[str] = []
+    for controller in config.controllers:
+        names += [f"generate {sim} {controller}" for sim in SIMS]
+        for train in SIMS:
+            names += [f"{step} {train} {controller}" for step in ("grid", "fit")]
+            names.append(f"classify by {train} {controller}")
+    return (*names, "report")
+
+
+def run_experiment(
+    config: CrossSimConfig, progress: Progress | None = None
+) -> dict[str, Any]:
     """Generate, fit, classify across simulators and report; return the summary.
+
+    Args:
+        config: the experiment's settings (validated first).
+        progress: gets each of :func:`stages` as it starts
+            (:class:`analysis.progress.Stages`).
 
     Raises:
         ValueError: bad settings, or an output folder that holds something.
@@ -253,18 +279,23 @@ def run_experiment(config: CrossSimConfig) -> dict[str, Any]:
     config.validate()
     out = check_run_dir_free(config.out)
     t_start = time.perf_counter()
+    steps = Stages(progress, stages(config))
     with atomic_folder(out) as work:
         rows, tables, datasets = [], {}, {}
         for controller in config.controllers:
             for sim in SIMS:
+                steps.start(f"generate {sim} {controller}")
                 path = work / "datasets" / f"{sim}-{controller}"
                 datasets[sim, controller] = _generate(config, sim, controller, path)
             for train in SIMS:
+                steps.start(f"grid {train} {controller}")
                 run = _fit(
                     config,
                     datasets[train, controller],
                     work / "runs" / f"{controller}-{train}",
+                    steps.fit_progress(f"fit {train} {controller}"),
                 )
+                steps.start(f"classify by {train} {controller}")
                 model = run.outcome.model
                 train_styles = list(run.outcome.styles)
                 mapping = cluster_styles(train_styles, model.labels, model.n_clusters)
@@ -296,10 +327,12 @@ def run_experiment(config: CrossSimConfig) -> dict[str, Any]:
                         test,
                         row["accuracy"],
                     )
+        steps.start("report")
         accuracy = pd.DataFrame(rows)
         frame_png = _frame(config, work / "figures" / "highway_frame.png")
         summary = _summary(config, accuracy, time.perf_counter() - t_start)
         _write(work, config, accuracy, tables, summary, frame_png)
+    steps.finish()
     return summary
 
 

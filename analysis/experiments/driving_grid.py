@@ -41,6 +41,7 @@ from analysis.figures import plot_sweep
 from analysis.metrics import cluster_scores, main_cluster_count
 from analysis.outcome import EstimatorResult
 from analysis.pipeline import build_estimator, fit_dataset, write_fit
+from analysis.progress import Progress, Stages
 from analysis.report import write_report
 from analysis.run_folder import check_run_dir_free
 from bcirl.driving.atomic import atomic_folder
@@ -193,8 +194,21 @@ def _report(out: Path, sweep: pd.DataFrame | None) -> dict[str, Any]:
     )
 
 
-def run_experiment(config: DrivingGridConfig) -> dict[str, Any]:
+def stages(config: DrivingGridConfig) -> tuple[str, ...]:
+    """The stages :func:`run_experiment` reports (``sweep`` where it has one)."""
+    sweep = ("sweep",) if config.alphas else ()
+    return ("generate", "grid", "fit", *sweep, "report")
+
+
+def run_experiment(
+    config: DrivingGridConfig, progress: Progress | None = None
+) -> dict[str, Any]:
     """Generate, write, grid, fit and report; return the summary.
+
+    Args:
+        config: the experiment's settings (validated first).
+        progress: gets each of :func:`stages` as it starts
+            (:class:`analysis.progress.Stages`).
 
     Raises:
         ValueError: bad settings or an output folder that holds something.
@@ -204,6 +218,8 @@ def run_experiment(config: DrivingGridConfig) -> dict[str, Any]:
     fit_config = config.fit_config()
     world = ScriptedConfig(n_cells=config.n_cells, n_vehicles=config.n_vehicles)
     rng = np.random.default_rng(config.seed)
+    steps = Stages(progress, stages(config))
+    steps.start("generate")
     t0 = time.perf_counter()
     episodes = generate_demonstrations(
         world, {s: config.n_per_style for s in config.styles}, rng
@@ -219,7 +235,10 @@ def run_experiment(config: DrivingGridConfig) -> dict[str, Any]:
     )
     with atomic_folder(out) as tmp:
         write_dataset(tmp / "dataset", trajectories, table, manifest)
-        fit = fit_dataset(read_dataset(tmp / "dataset"), fit_config)
+        steps.start("grid")
+        fit = fit_dataset(
+            read_dataset(tmp / "dataset"), fit_config, steps.fit_progress()
+        )
         log.info(
             "generated, gridded and fitted %d demonstrations in %.1f s",
             fit.gridded.n_demos,
@@ -227,6 +246,7 @@ def run_experiment(config: DrivingGridConfig) -> dict[str, Any]:
         )
         sweep = None
         if config.alphas:
+            steps.start("sweep")
             sweep = alpha_sweep(
                 fit.gridded,
                 config.alphas,
@@ -235,4 +255,7 @@ def run_experiment(config: DrivingGridConfig) -> dict[str, Any]:
             )
         record = {"experiment": "driving-grid", "reproduce": plain(asdict(config))}
         write_fit(tmp, fit, tmp / "dataset", **record)
-    return _report(out, sweep)
+    steps.start("report")
+    report = _report(out, sweep)
+    steps.finish()
+    return report

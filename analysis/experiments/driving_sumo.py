@@ -37,6 +37,7 @@ from typing import Any
 from analysis.config import FitConfig
 from analysis.experiments._common import experiment_fit, plain
 from analysis.pipeline import fit_dataset, save_fit
+from analysis.progress import Progress, Stages
 from analysis.report import write_report
 from analysis.run_folder import check_run_dir_free
 from demo_gen.batch import GenerateConfig, generate
@@ -137,8 +138,19 @@ def partial_dataset_dir(out: Path) -> Path:
     return out.parent / f".{out.name}.dataset-partial"
 
 
-def run_experiment(config: DrivingSumoConfig) -> dict[str, Any]:
+#: the stages :func:`run_experiment` reports
+STAGES = ("generate", "grid", "fit", "report")
+
+
+def run_experiment(
+    config: DrivingSumoConfig, progress: Progress | None = None
+) -> dict[str, Any]:
     """Generate, grid, fit and report; return the summary.
+
+    Args:
+        config: the experiment's settings (validated first).
+        progress: gets each of :data:`STAGES` as it starts
+            (:class:`analysis.progress.Stages`).
 
     Raises:
         ValueError: bad settings or an output folder that holds something.
@@ -147,10 +159,13 @@ def run_experiment(config: DrivingSumoConfig) -> dict[str, Any]:
     out = check_run_dir_free(config.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     partial = partial_dataset_dir(out)
+    stages = Stages(progress, STAGES)
+    stages.start("generate")
     summary = generate(config.generate_config(), partial)
     if summary.n_failed:
         log.warning("%d episodes failed and are left out", summary.n_failed)
-    fit = fit_dataset(summary.dataset, config.fit_config())
+    stages.start("grid")
+    fit = fit_dataset(summary.dataset, config.fit_config(), stages.fit_progress())
     record = {
         "experiment": "driving-sumo",
         "reproduce": plain(asdict(config)),
@@ -158,4 +173,7 @@ def run_experiment(config: DrivingSumoConfig) -> dict[str, Any]:
     }
     save_fit(out, fit, out / "dataset", **record)
     os.replace(partial, out / "dataset")  # a rename: the finished dataset moves in
-    return write_report(out)
+    stages.start("report")
+    report = write_report(out)
+    stages.finish()
+    return report

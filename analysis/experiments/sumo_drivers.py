@@ -46,6 +46,7 @@ import pandas as pd
 from analysis.config import FitConfig
 from analysis.experiments._common import plain
 from analysis.pipeline import fit_dataset, save_fit
+from analysis.progress import Progress, Stages
 from analysis.report import write_report
 from analysis.run_folder import check_run_dir_free
 from bcirl.driving.dataset import Dataset
@@ -171,11 +172,22 @@ def types_table(config: SumoDriversConfig, dataset: Dataset) -> pd.DataFrame:
     return pd.DataFrame(rows).fillna("")
 
 
-def run_experiment(config: SumoDriversConfig) -> dict[str, Any]:
+#: the stages :func:`run_experiment` reports
+STAGES = ("generate", "grid", "fit", "report")
+
+
+def run_experiment(
+    config: SumoDriversConfig, progress: Progress | None = None
+) -> dict[str, Any]:
     """Generate, import, fit and report; return the summary.
 
     The summary is ``summary.json``'s plus ``seconds_generation`` (SUMO runs
     and imports of this call) and ``seconds_fit`` (gridding and fit).
+
+    Args:
+        config: the experiment's settings (validated first).
+        progress: gets each of :data:`STAGES` as it starts
+            (:class:`analysis.progress.Stages`).
 
     Raises:
         ValueError: bad settings, an output folder that holds something, or
@@ -185,6 +197,8 @@ def run_experiment(config: SumoDriversConfig) -> dict[str, Any]:
     out = check_run_dir_free(config.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     partial = partial_dir(out)
+    stages = Stages(progress, STAGES)
+    stages.start("generate")
     started = time.perf_counter()
     summary = generate_drivers(
         config.drivers_config(), partial / "dataset", partial / "sumo"
@@ -195,7 +209,8 @@ def run_experiment(config: SumoDriversConfig) -> dict[str, Any]:
             "%d demonstrations did not drive the whole course and are left out",
             summary.n_failed,
         )
-    fit = fit_dataset(summary.dataset, config.fit_config())
+    stages.start("grid")
+    fit = fit_dataset(summary.dataset, config.fit_config(), stages.fit_progress())
     fitted = time.perf_counter()
     record = {
         "experiment": "sumo-drivers",
@@ -208,7 +223,9 @@ def run_experiment(config: SumoDriversConfig) -> dict[str, Any]:
     for name in ("dataset", "sumo"):  # renames: the finished files move in
         os.replace(partial / name, out / name)
     partial.rmdir()
+    stages.start("report")
     report = write_report(out, extra_tables={TYPES_TABLE: table})
+    stages.finish()
     return {
         **report,
         "seconds_generation": round(generated - started, 2),

@@ -1,24 +1,35 @@
-"""The options the driving experiments share, and the printing of their summary.
+"""What the experiments' commands share: options, progress, the closing summary.
 
 Each driving experiment's module in :mod:`analysis.cli.reproduce` builds its
 parser from these helpers, with the defaults of its config instance
-(:mod:`analysis.experiments`), and prints its summary with
-:func:`print_summary`.
+(:mod:`analysis.experiments`). Every experiment shows its stages (or trials)
+as one progress bar on stderr (:func:`stage_bars`) and ends with the same
+summary on stdout (:func:`print_summary`): ``key: value`` lines, the first
+``experiment: NAME``, the last ``report: OUT/report.md``; nested results are
+flattened with dots (``ten/bcirl.mean_ari: 0.865``), floats have four
+significant digits and lists are comma-separated. ``summary.json`` in the
+results folder holds every figure in full.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
+from collections.abc import Iterator, Mapping
+from pathlib import Path
 from typing import Any
 
-#: the summary keys a driving experiment prints when it is done
+from analysis.cli._progress import Bars, is_quiet
+
+#: the summary keys a driving experiment prints when it is done (those it has)
 PRINTED_KEYS = (
     "n_demos",
     "main_clusters",
     "n_clusters",
+    "cluster_sizes",
     "purity",
     "ari",
+    "nmi",
+    "baseline_ari",
     "mean_loglik_bcirl",
     "mean_loglik_maxent",
     "sec_per_iter_bcirl",
@@ -132,8 +143,47 @@ def names(text: str) -> tuple[str, ...]:
     return tuple(s.strip() for s in str(text).split(",") if s.strip())
 
 
+def stage_bars(args: argparse.Namespace, unit: str = "stage") -> Bars:
+    """The progress bar of ``bcirl reproduce NAME`` (``--quiet``: none)."""
+    return Bars(f"reproduce {args.experiment}", unit, is_quiet(args), one_bar=True)
+
+
+def _text(value: Any) -> str:
+    """One summary value as text."""
+    if isinstance(value, bool) or value is None:
+        return str(value).lower()
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    if isinstance(value, list | tuple):
+        return ",".join(_text(v) for v in value)
+    return str(value)
+
+
+def summary_lines(values: Mapping[str, Any], prefix: str = "") -> Iterator[str]:
+    """``key: value`` lines of ``values``; nested mappings as ``key.inner``."""
+    for key, value in values.items():
+        if isinstance(value, Mapping):
+            yield from summary_lines(value, f"{prefix}{key}.")
+        else:
+            yield f"{prefix}{key}: {_text(value)}"
+
+
 def print_summary(
-    summary: dict[str, Any], keys: tuple[str, ...], indent: int | None
+    experiment: str,
+    summary: Mapping[str, Any],
+    keys: tuple[str, ...] | None,
+    out: str | Path,
 ) -> None:
-    """Print the ``keys`` of an experiment's summary as JSON."""
-    print(json.dumps({k: summary.get(k) for k in keys}, indent=indent))
+    """Print an experiment's closing summary (the module docstring's form).
+
+    Args:
+        experiment: its name.
+        summary: what its ``run_experiment`` returned.
+        keys: the entries to print, those the summary has (``None``: all).
+        out: its results folder.
+    """
+    chosen = summary if keys is None else {k: summary[k] for k in keys if k in summary}
+    print(f"experiment: {experiment}")
+    for line in summary_lines(chosen):
+        print(line)
+    print(f"report: {Path(out) / 'report.md'}")

@@ -3,20 +3,21 @@
 ``bcirl reproduce cross-sim``: its options (:func:`add_arguments`), their
 resolution into a validated :class:`~analysis.experiments.cross_sim.CrossSimConfig`
 (:func:`config_from_args`) and :func:`run`, which runs
-:func:`analysis.experiments.cross_sim.run_experiment` and prints the accuracy
-and purity tables.
+:func:`analysis.experiments.cross_sim.run_experiment` with a bar of its stages
+and prints the accuracies and purities (:mod:`._options`).
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 
 from analysis.cli.reproduce._options import (
     add_fit_arguments,
     add_run_arguments,
     add_scenario_arguments,
     names,
+    print_summary,
+    stage_bars,
 )
 from analysis.experiments.cross_sim import CrossSimConfig, run_experiment
 
@@ -72,11 +73,10 @@ def config_from_args(args: argparse.Namespace) -> CrossSimConfig:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Handler of ``bcirl reproduce cross-sim``; prints the accuracy table."""
-    summary = run_experiment(config_from_args(args))
-    print(
-        json.dumps(
-            {"accuracy": summary["accuracy"], "purity": summary["purity"]}, indent=1
-        )
-    )
+    """Handler of ``bcirl reproduce cross-sim``; prints accuracies and purities."""
+    config = config_from_args(args)
+    with stage_bars(args) as bars:
+        summary = run_experiment(config, progress=bars)
+    keys = ("accuracy", "purity", "n_clusters", "seconds")
+    print_summary("cross-sim", summary, keys, config.out)
     return 0

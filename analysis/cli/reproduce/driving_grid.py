@@ -4,8 +4,8 @@
 resolution into a validated
 :class:`~analysis.experiments.driving_grid.DrivingGridConfig`
 (:func:`config_from_args`) and :func:`run`, which runs
-:func:`analysis.experiments.driving_grid.run_experiment` and prints the
-summary.
+:func:`analysis.experiments.driving_grid.run_experiment` with a bar of its
+stages and prints the summary (:mod:`._options`).
 """
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ from analysis.cli.reproduce._options import (
     add_run_arguments,
     names,
     print_summary,
+    stage_bars,
 )
 from analysis.experiments.driving_grid import DrivingGridConfig, run_experiment
 
@@ -75,6 +76,8 @@ def config_from_args(args: argparse.Namespace) -> DrivingGridConfig:
 
 def run(args: argparse.Namespace) -> int:
     """Handler of ``bcirl reproduce driving-grid``; prints the summary."""
-    summary = run_experiment(config_from_args(args))
-    print_summary(summary, PRINTED_KEYS, indent=1)
+    config = config_from_args(args)
+    with stage_bars(args) as bars:
+        summary = run_experiment(config, progress=bars)
+    print_summary("driving-grid", summary, PRINTED_KEYS, config.out)
     return 0

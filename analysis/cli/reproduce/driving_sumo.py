@@ -4,8 +4,8 @@
 resolution into a validated
 :class:`~analysis.experiments.driving_sumo.DrivingSumoConfig`
 (:func:`config_from_args`) and :func:`run`, which runs
-:func:`analysis.experiments.driving_sumo.run_experiment` and prints the
-summary.
+:func:`analysis.experiments.driving_sumo.run_experiment` with a bar of its
+stages and prints the summary (:mod:`._options`).
 """
 
 from __future__ import annotations
@@ -19,6 +19,7 @@ from analysis.cli.reproduce._options import (
     add_scenario_arguments,
     names,
     print_summary,
+    stage_bars,
 )
 from analysis.experiments.driving_sumo import DrivingSumoConfig, run_experiment
 
@@ -66,7 +67,8 @@ def config_from_args(args: argparse.Namespace) -> DrivingSumoConfig:
 
 def run(args: argparse.Namespace) -> int:
     """Handler of ``bcirl reproduce driving-sumo``; prints the summary."""
-    summary = run_experiment(config_from_args(args))
-    keys = (*PRINTED_KEYS[:3], "cluster_sizes", *PRINTED_KEYS[3:])
-    print_summary(summary, keys, indent=None)
+    config = config_from_args(args)
+    with stage_bars(args) as bars:
+        summary = run_experiment(config, progress=bars)
+    print_summary("driving-sumo", summary, PRINTED_KEYS, config.out)
     return 0

@@ -4,17 +4,26 @@
 validation into a :class:`~analysis.experiments.gridworld.config.GridworldConfig`
 (:func:`config_from_args`) and :func:`run`, which runs
 :func:`analysis.experiments.gridworld.experiment.run_experiment` (the trials
-and the results folder) and prints one line per setting and method.
+and the results folder) with a bar of its trials and prints the summary
+(:mod:`._options`), four figures per setting and method.
 """
 
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
+from analysis.cli.reproduce._options import print_summary, stage_bars
 from analysis.experiments.gridworld.config import SETTINGS, GridworldConfig
 from analysis.experiments.gridworld.experiment import run_experiment
 from analysis.experiments.gridworld.methods import METHODS
+
+#: what the closing summary gives per setting and method (``ten/bcirl.mean_ari``)
+PRINTED_RESULTS = (
+    "median_iterations_to_true_k",
+    "found_true_k",
+    "mean_ari",
+    "mean_sec_per_iter",
+)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -166,13 +175,11 @@ def run(args: argparse.Namespace) -> int:
             before any trial runs).
     """
     cfg = config_from_args(args)
-    summary = run_experiment(cfg)
-    for key, res in summary["results"].items():
-        print(
-            f"{key}: median iterations to true k "
-            f"{res['median_iterations_to_true_k']}, found in "
-            f"{res['found_true_k']:.0%} of trials, mean ARI {res['mean_ari']:.3f}, "
-            f"{res['mean_sec_per_iter'] * 1e3:.1f} ms/iteration"
-        )
-    print(f"report: {Path(cfg.out) / 'report.md'}")
+    with stage_bars(args, unit="trial") as bars:
+        summary = run_experiment(cfg, progress=bars)
+    results = {
+        key: {name: res[name] for name in PRINTED_RESULTS}
+        for key, res in summary["results"].items()
+    }
+    print_summary("gridworld", results, None, cfg.out)
     return 0

@@ -5,15 +5,15 @@ resolution into a validated
 :class:`~analysis.experiments.sumo_drivers.SumoDriversConfig`
 (:func:`config_from_args`; ``--types`` through
 :func:`sumo_scenarios.drivers.driver_types`) and :func:`run`, which runs
-:func:`analysis.experiments.sumo_drivers.run_experiment` and prints the
-summary.
+:func:`analysis.experiments.sumo_drivers.run_experiment` with a bar of its
+stages and prints the summary (:mod:`._options`).
 """
 
 from __future__ import annotations
 
 import argparse
 
-from analysis.cli.reproduce._options import PRINTED_KEYS, print_summary
+from analysis.cli.reproduce._options import PRINTED_KEYS, print_summary, stage_bars
 from analysis.experiments.sumo_drivers import SumoDriversConfig, run_experiment
 from sumo_scenarios.drivers import DRIVER_TYPES, driver_types
 
@@ -94,15 +94,9 @@ def config_from_args(args: argparse.Namespace) -> SumoDriversConfig:
 
 def run(args: argparse.Namespace) -> int:
     """Handler of ``bcirl reproduce sumo-drivers``; prints the summary."""
-    summary = run_experiment(config_from_args(args))
-    keys = (
-        *PRINTED_KEYS[:3],
-        "cluster_sizes",
-        *PRINTED_KEYS[3:5],
-        "nmi",
-        *PRINTED_KEYS[5:],
-        "seconds_generation",
-        "seconds_fit",
-    )
-    print_summary(summary, keys, indent=None)
+    config = config_from_args(args)
+    with stage_bars(args) as bars:
+        summary = run_experiment(config, progress=bars)
+    keys = (*PRINTED_KEYS, "seconds_generation", "seconds_fit")
+    print_summary("sumo-drivers", summary, keys, config.out)
     return 0

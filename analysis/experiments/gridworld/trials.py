@@ -23,24 +23,32 @@ from analysis.experiments.gridworld.config import SETTINGS, GridworldConfig
 from analysis.experiments.gridworld.methods import METHODS
 from analysis.experiments.gridworld.planted import oracle_labels, planted_margin
 from analysis.metrics import cluster_scores, iterations_to_true_k
+from analysis.progress import Progress
 from bcirl.gridworld import make_problem
 
 
-def run_trials(cfg: GridworldConfig) -> tuple[pd.DataFrame, pd.DataFrame]:
+def run_trials(
+    cfg: GridworldConfig, progress: Progress | None = None
+) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Run every (setting, method, trial).
 
     Args:
         cfg: the experiment's configuration.
+        progress: gets the trials (every method of one problem) done, of
+            all settings' (task: the setting; :mod:`analysis.progress`).
 
     Returns:
         ``(trials, iterations)``: per-trial and per-iteration tables.
     """
     trial_rows, iter_rows = [], []
+    total, done = len(cfg.settings) * cfg.trials, 0
     for setting in cfg.settings:
         # the setting's place in SETTINGS, not in cfg.settings: a trial's
         # problem does not depend on which other settings run with it
         s_idx = list(SETTINGS).index(setting)
         for trial in range(cfg.trials):
+            if progress is not None:
+                progress(setting, done, total)
             problem = make_problem(
                 np.random.default_rng([cfg.seed, s_idx, trial]),
                 n_rewards=cfg.n_rewards,
@@ -102,4 +110,7 @@ def run_trials(cfg: GridworldConfig) -> tuple[pd.DataFrame, pd.DataFrame]:
                             "seconds": sec,
                         }
                     )
+            done += 1
+    if progress is not None and total:
+        progress(cfg.settings[-1], done, total)
     return pd.DataFrame(trial_rows), pd.DataFrame(iter_rows)

@@ -93,7 +93,11 @@ def test_bench_prints_figures_of_a_one_thread_run(capsys):
     threads = numba.get_num_threads()
     args = ["bench", "--n-mdps", "4", "--n-cells", "12", "--horizon", "15"]
     assert main(args + ["--iterations", "2", "--reference-pairs", "1"]) == 0
-    out = json.loads(capsys.readouterr().out)
+    captured = capsys.readouterr()
+    out = json.loads(captured.out)
+    # its stages on stderr, the last one finished
+    err = captured.err.replace("\r", "\n")
+    assert "bench: problem:   0%" in err and "bench: reference: 100%" in err
     assert numba.get_num_threads() == threads  # restored after the one-thread run
     n_clusters = SMALL.n_clusters + 1
     effective = n_clusters * SMALL.n_mdps * SMALL.horizon * out["n_states"] * N_ACTIONS
@@ -113,3 +117,10 @@ def test_bench_prints_figures_of_a_one_thread_run(capsys):
 def test_bench_bad_sizes_exit_2(capsys):
     assert main(["bench", "--horizon", "0"]) == 2
     assert "--horizon must be >= 1" in capsys.readouterr().err
+
+
+def test_bench_quiet_prints_the_figures_alone(capsys):
+    args = ["bench", "--n-mdps", "2", "--n-cells", "10", "--horizon", "8", "--quiet"]
+    assert main(args + ["--iterations", "1", "--reference-pairs", "1"]) == 0
+    captured = capsys.readouterr()
+    assert captured.err == "" and json.loads(captured.out)["bcirl"]["sec_per_iter"] > 0

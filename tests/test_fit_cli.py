@@ -362,3 +362,17 @@ def test_fit_dataset_alone_uses_the_defaults_and_a_new_run_folder(
     assert main(["fit", str(broken)]) == 2
     assert capsys.readouterr().err.count("\n") == 1
     assert not (tmp_path / "broken-runs").exists()
+
+
+def test_classify_shows_its_stages_and_quiet_silences_them(
+    fitted_run, datasets, capsys
+) -> None:
+    _, _, new = datasets
+    capsys.readouterr()
+    assert main(["classify", str(fitted_run), str(new)]) == 0
+    captured = capsys.readouterr()
+    err = captured.err.replace("\r", "\n")
+    assert "classify: grid:   0%" in err and "classify: posterior: 100%" in err
+    assert "classify:" not in captured.out and "episode_id" in captured.out
+    assert main(["classify", str(fitted_run), str(new), "-q"]) == 0
+    assert capsys.readouterr().err == ""

@@ -63,7 +63,15 @@ def test_reproduce_gridworld_quick(tmp_path, capsys):
     iters = pd.read_csv(out / "iterations.csv")
     fe = iters[iters["method"] == "bcirl"].groupby("iteration")["feature_error"].mean()
     assert fe.iloc[-1] < fe.iloc[0]  # the learned behaviour approaches the experts'
-    assert "median iterations to true k" in capsys.readouterr().out
+    # the closing summary: key: value lines, the figures of summary.json
+    printed = dict(
+        line.split(": ", 1) for line in capsys.readouterr().out.strip().splitlines()
+    )
+    assert printed["experiment"] == "gridworld"
+    assert printed["report"] == str(out / "report.md")
+    assert float(printed["ten/bcirl.mean_ari"]) == pytest.approx(
+        summary["results"]["ten/bcirl"]["mean_ari"], abs=1e-3
+    )
     # a finished result is never overwritten, bad names give exit status 2
     assert main(args) == 2
     assert (

@@ -4,7 +4,9 @@
 --episodes N --seed S --workers W [--executor local|ray] --out DATASET`` plus the
 scenario options below. ``--episodes`` counts episodes *per style*. Running the
 same command again resumes an interrupted batch (a finished one is left as it is).
-Bad input gives a one-line error, exit status 2, and writes nothing.
+Bad input gives a one-line error, exit status 2, and writes nothing. A bar on
+stderr counts the episodes (``--quiet``, or its older name ``--no-progress``:
+none).
 
 Every default is the one of :class:`demo_gen.batch.GenerateConfig` (the
 command's frozen config) and of its :class:`sumo_scenarios.ScenarioParams`.

@@ -65,10 +65,16 @@ def cli_env(tmpdir: Path) -> dict[str, str]:
 
 
 def cli_command(args: Sequence[str], slow: bool = False) -> list[str]:
-    """The command line of ``bcirl ARGS`` (``slow``: the slow controller allowed)."""
+    """The command line of ``bcirl --quiet ARGS`` (``slow``: the slow controller).
+
+    ``--quiet``: a fault that strikes after the work started follows the
+    progress bars of that work on stderr; the cases check the error line
+    alone (that an argument error shows no bar is tested without
+    ``--quiet`` in ``tests/test_cli_reproduce.py`` and ``tests/test_fit_cli.py``).
+    """
     if slow:
-        return [sys.executable, "-c", SLOW_CLI, *map(str, args)]
-    return [sys.executable, "-m", "analysis.cli", *map(str, args)]
+        return [sys.executable, "-c", SLOW_CLI, "--quiet", *map(str, args)]
+    return [sys.executable, "-m", "analysis.cli", "--quiet", *map(str, args)]
 
 
 def run_cli(

@@ -235,8 +235,8 @@ def _bad_nan(traj, eps, path):
 
 def _bad_lane(traj, eps, path):
     traj = traj.copy()
-    traj.loc[traj["is_ego"], "lane"] = 7
-    write_dataset(path, traj, eps, make_manifest(scenario={}, generator={}))
+    traj.loc[traj["is_ego"], "lane"] = 7  # the recorded road has 5 lanes
+    write_dataset(path, traj, eps, make_manifest(scenario={"n_lanes": 5}, generator={}))
 
 
 def _bad_short(traj, eps, path):

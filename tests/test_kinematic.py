@@ -270,8 +270,13 @@ def test_the_road_comes_from_the_data(rng):
     g = grid_kinematic(data)
     assert g.grid.n_lanes == 7
     data3, _ = synthetic_dataset(rng, n_lanes=3)
-    data3.manifest = None
+    data3.manifest = {"scenario": {"source": "table"}}  # imported: lanes seen
     assert grid_kinematic(data3).grid.n_lanes == 3
+    data3.manifest = None  # the toolkit's own scenario: its five lanes
+    assert grid_kinematic(data3).grid.n_lanes == 5
+    data3.manifest = {"scenario": {"source": "table"}}
+    assert grid_any(data3, "paper").grid.n_lanes == 3
+    assert grid_any(data, "paper").grid.n_lanes == 7
     with pytest.raises(ValueError, match="7 lanes, the fitted run's 3"):
         grid_kinematic(data, grid=grid_kinematic(data3).grid)
 

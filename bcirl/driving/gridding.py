@@ -153,6 +153,30 @@ def grid_path(
     return p_lane, p_col, actions, exact
 
 
+def road_from_data(dataset: Any, lanes_seen: int) -> tuple[int, float]:
+    """``(n_lanes, lane_width_m)`` of a dataset's road.
+
+    The manifest's ``scenario`` (``n_lanes``, ``lane_width_m``) or its import
+    ``frame`` (``lane_width_m``) where recorded. Otherwise, for imported data
+    (a ``scenario`` with a ``source``) ``lanes_seen``, the highest lane index
+    in the data plus one, and for data of the toolkit's own scenario its
+    :data:`~bcirl.driving.road.N_LANES` lanes (or the lanes seen, if more);
+    the width :data:`~bcirl.driving.road.LANE_WIDTH_M`. A recorded number of
+    lanes is kept, so that the gridding refuses data on lanes beyond it.
+    """
+    manifest = getattr(dataset, "manifest", None) or {}
+    scenario = manifest.get("scenario") or {}
+    frame = scenario.get("frame") or {}
+    n_lanes = scenario.get("n_lanes")
+    width = scenario.get("lane_width_m", frame.get("lane_width_m"))
+    width = float(width) if width is not None else LANE_WIDTH_M
+    if n_lanes is not None:
+        return int(n_lanes), width
+    if scenario.get("source"):
+        return lanes_seen, width
+    return max(N_LANES, lanes_seen), width
+
+
 def _check_tables(trajectories: pd.DataFrame, episodes: pd.DataFrame) -> None:
     for name, table, cols in (
         ("trajectories", trajectories, REQUIRED_TRAJECTORY_COLUMNS),

@@ -48,7 +48,13 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from bcirl.driving.gridding import _check_tables, _resample_times, _sample, _styles
+from bcirl.driving.gridding import (
+    _check_tables,
+    _resample_times,
+    _sample,
+    _styles,
+    road_from_data,
+)
 from bcirl.driving.kinematic import (
     DEFAULT_CELL_LENGTH_M,
     DEFAULT_DT_S,
@@ -62,7 +68,7 @@ from bcirl.driving.kinematic_features import (
     WindowTraffic,
     kinematic_batch,
 )
-from bcirl.driving.road import LANE_WIDTH_M, VEHICLE_LENGTH_M
+from bcirl.driving.road import VEHICLE_LENGTH_M
 from bcirl.mdp import Demonstrations, MDPBatch
 from bcirl.softvi import policy, sample_trajectory
 
@@ -195,18 +201,6 @@ def kinematic_path(
     return p_col, p_lane, p_v, actions, noise, exact
 
 
-def _road(dataset: Any, lanes_seen: int) -> tuple[int, float]:
-    """``(n_lanes, lane_width_m)`` from the manifest, else from the data."""
-    manifest = getattr(dataset, "manifest", None) or {}
-    scenario = manifest.get("scenario") or {}
-    frame = scenario.get("frame") or {}
-    n_lanes = scenario.get("n_lanes")
-    width = scenario.get("lane_width_m", frame.get("lane_width_m"))
-    n_lanes = int(n_lanes) if n_lanes is not None else lanes_seen
-    width = float(width) if width is not None else LANE_WIDTH_M
-    return max(n_lanes, lanes_seen), width
-
-
 def _ego_tracks(rows: pd.DataFrame, ok_ids: list[str]) -> dict[str, tuple]:
     ego = rows[rows["is_ego"].astype(bool)].sort_values(["episode_id", "t"])
     out = {}
@@ -329,7 +323,11 @@ def grid_kinematic(
     if grid is None:
         top = max(int(level.max()) for _, _, level in real)
         x_max = max(float(tr[1].max()) for tr in tracks.values())
-        n_lanes, width = _road(dataset, lanes_seen)
+        n_lanes, width = road_from_data(dataset, lanes_seen)
+        if lanes_seen > n_lanes:
+            raise ValueError(
+                f"lane {lanes_seen - 1} outside the road (lanes 0..{n_lanes - 1})"
+            )
         grid = KinematicGrid(
             n_speeds=max(top + 2, 2),
             cell_length_m=float(cell_length_m),

@@ -14,9 +14,11 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
+
 from bcirl.driving.features import FEATURE_SETS
 from bcirl.driving.grid import DrivingGrid
-from bcirl.driving.gridding import grid_dataset
+from bcirl.driving.gridding import grid_dataset, road_from_data
 from bcirl.driving.kinematic import KinematicGrid
 from bcirl.driving.kinematic_features import KINEMATIC_FEATURE_SETS
 from bcirl.driving.kinematic_gridding import grid_kinematic
@@ -80,4 +82,17 @@ def grid_any(
         raise ValueError(f"the run's grid is not one of the {mdp} MDP")
     if mdp == "kinematic":
         return grid_kinematic(dataset, feature_set, grid=grid)  # type: ignore[arg-type]
-    return grid_dataset(dataset, feature_set, grid=grid)  # type: ignore[arg-type]
+    if grid is not None:
+        return grid_dataset(dataset, feature_set, grid=grid)  # type: ignore[arg-type]
+    n_lanes, width = road_from_data(dataset, _lanes_seen(dataset))
+    return grid_dataset(dataset, feature_set, n_lanes=n_lanes, lane_width_m=width)
+
+
+def _lanes_seen(dataset: Any) -> int:
+    """The highest lane index of the dataset's trajectories plus one (1 if none)."""
+    lanes = getattr(dataset, "trajectories", None)
+    if lanes is None or "lane" not in getattr(lanes, "columns", ()):
+        return 1
+    values = lanes["lane"].to_numpy()
+    finite = values[np.isfinite(values.astype(float))] if values.size else values
+    return int(finite.max()) + 1 if finite.size and finite.max() >= 0 else 1

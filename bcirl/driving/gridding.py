@@ -177,6 +177,73 @@ def road_from_data(dataset: Any, lanes_seen: int) -> tuple[int, float]:
     return max(N_LANES, lanes_seen), width
 
 
+def ok_demonstrations(dataset: Any) -> tuple[pd.DataFrame, list[str], pd.DataFrame]:
+    """The dataset's ok episodes with an ego, checked (both MDPs grid these).
+
+    Returns:
+        ``(ok episodes, their ids in order, their trajectory rows)``.
+
+    Raises:
+        ValueError: no rows or no ok episode with an ego, missing columns,
+            NaN times, positions or lanes, non-finite positions.
+    """
+    trajectories, episodes = dataset.trajectories, dataset.episodes
+    if isinstance(trajectories, pd.DataFrame) and trajectories.empty:
+        raise ValueError("no demonstrations: the dataset has no trajectory rows")
+    _check_tables(trajectories, episodes)
+    ok = episodes[episodes["status"].astype(str) == "ok"]
+    ok_ids = [str(e) for e in ok["episode_id"]]
+    rows = trajectories[trajectories["episode_id"].astype(str).isin(set(ok_ids))]
+    ego_ids = set(rows.loc[rows["is_ego"].astype(bool), "episode_id"].astype(str))
+    ok_ids = [e for e in ok_ids if e in ego_ids]
+    if not ok_ids:
+        raise ValueError("no demonstrations: the dataset has no ok episode with an ego")
+    for col in ("t", "x", "lane"):
+        bad = rows[col].isna().to_numpy()
+        if bad.any():
+            eid = rows["episode_id"].to_numpy()[np.flatnonzero(bad)[0]]
+            what = "positions" if col != "t" else "times"
+            raise ValueError(f"NaN {what} ({col}) in episode {eid}")
+    if not np.all(np.isfinite(rows["x"].to_numpy(dtype=np.float64))):
+        raise ValueError("non-finite positions (x) in the trajectories")
+    return ok, ok_ids, rows
+
+
+def check_lanes(rows: pd.DataFrame, n_lanes: int) -> None:
+    """Raise ``ValueError`` unless every lane is an index ``0 .. n_lanes - 1``."""
+    lanes = rows["lane"].to_numpy()
+    off = (lanes < 0) | (lanes >= n_lanes) | (lanes != np.round(lanes))
+    if off.any():
+        j = int(np.flatnonzero(off)[0])
+        raise ValueError(
+            f"lane {lanes[j]} outside the road (lanes 0..{n_lanes - 1}) in episode "
+            f"{rows['episode_id'].to_numpy()[j]}"
+        )
+
+
+def ego_parts(rows: pd.DataFrame) -> dict[str, pd.DataFrame]:
+    """Each episode's ego samples in time order, checked.
+
+    Raises:
+        ValueError: more than one ego in an episode, fewer than 2 samples,
+            times that do not increase.
+    """
+    ego = rows[rows["is_ego"].astype(bool)].sort_values(
+        ["episode_id", "t"], kind="stable"
+    )
+    out = {}
+    for eid, part in ego.groupby(ego["episode_id"].astype(str), sort=False):
+        if part["vehicle_id"].nunique() != 1:
+            raise ValueError(f"episode {eid} has more than one ego vehicle")
+        t = part["t"].to_numpy(dtype=np.float64)
+        if t.shape[0] < 2 or t[-1] - t[0] <= 0:
+            raise ValueError(f"episode {eid}: demonstration shorter than 2 steps")
+        if np.any(np.diff(t) <= 0):
+            raise ValueError(f"episode {eid}: ego times are not increasing")
+        out[eid] = part
+    return out
+
+
 def _check_tables(trajectories: pd.DataFrame, episodes: pd.DataFrame) -> None:
     for name, table, cols in (
         ("trajectories", trajectories, REQUIRED_TRAJECTORY_COLUMNS),
@@ -236,51 +303,20 @@ def grid_dataset(
         ValueError: bad input (one line naming the problem).
     """
     feature_names(feature_set)  # validates the name
-    trajectories, episodes = dataset.trajectories, dataset.episodes
-    if isinstance(trajectories, pd.DataFrame) and trajectories.empty:
-        raise ValueError("no demonstrations: the dataset has no trajectory rows")
-    _check_tables(trajectories, episodes)
     if grid is not None:
         n_lanes = grid.n_lanes
-    ok = episodes[episodes["status"].astype(str) == "ok"]
-    ok_ids = [str(e) for e in ok["episode_id"]]
-    rows = trajectories[trajectories["episode_id"].astype(str).isin(set(ok_ids))]
-    ego = rows[rows["is_ego"].astype(bool)]
-    ego_ids = set(ego["episode_id"].astype(str))
-    ok_ids = [e for e in ok_ids if e in ego_ids]
-    if not ok_ids:
-        raise ValueError("no demonstrations: the dataset has no ok episode with an ego")
-    for col in ("t", "x", "lane"):
-        bad = rows[col].isna().to_numpy()
-        if bad.any():
-            eid = rows["episode_id"].to_numpy()[np.flatnonzero(bad)[0]]
-            what = "positions" if col != "t" else "times"
-            raise ValueError(f"NaN {what} ({col}) in episode {eid}")
-    if not np.all(np.isfinite(rows["x"].to_numpy(dtype=np.float64))):
-        raise ValueError("non-finite positions (x) in the trajectories")
-    lanes = rows["lane"].to_numpy()
-    off = (lanes < 0) | (lanes >= n_lanes) | (lanes != np.round(lanes))
-    if off.any():
-        j = int(np.flatnonzero(off)[0])
-        raise ValueError(
-            f"lane {lanes[j]} outside the road (lanes 0..{n_lanes - 1}) in episode "
-            f"{rows['episode_id'].to_numpy()[j]}"
-        )
-    ego = ego.sort_values(["episode_id", "t"], kind="stable")
-    per_ep = {}
-    for eid, part in ego.groupby(ego["episode_id"].astype(str), sort=False):
-        if part["vehicle_id"].nunique() != 1:
-            raise ValueError(f"episode {eid} has more than one ego vehicle")
-        t = part["t"].to_numpy(dtype=np.float64)
-        if t.shape[0] < 2 or t[-1] - t[0] <= 0:
-            raise ValueError(f"episode {eid}: demonstration shorter than 2 steps")
-        if np.any(np.diff(t) <= 0):
-            raise ValueError(f"episode {eid}: ego times are not increasing")
-        per_ep[eid] = (
-            t,
+    ok, ok_ids, rows = ok_demonstrations(dataset)
+    check_lanes(rows, n_lanes)
+    per_ep = {
+        eid: (
+            part["t"].to_numpy(dtype=np.float64),
             part["x"].to_numpy(dtype=np.float64),
             part["lane"].to_numpy().astype(np.int64),
         )
+        for eid, part in ego_parts(rows).items()
+    }
+    ego = rows[rows["is_ego"].astype(bool)]
+    ego_ids = set(per_ep)
     if grid is None:
         grid = _infer_grid(ego, per_ep, n_lanes, cell_length_m, lane_width_m, dt_s)
     demos_lane, demos_col, demos_act, n_exact, n_steps = [], [], [], 0, 0

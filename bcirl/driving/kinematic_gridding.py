@@ -49,10 +49,12 @@ import numpy as np
 import pandas as pd
 
 from bcirl.driving.gridding import (
-    _check_tables,
     _resample_times,
     _sample,
     _styles,
+    check_lanes,
+    ego_parts,
+    ok_demonstrations,
     road_from_data,
 )
 from bcirl.driving.kinematic import (
@@ -202,20 +204,13 @@ def kinematic_path(
 
 
 def _ego_tracks(rows: pd.DataFrame, ok_ids: list[str]) -> dict[str, tuple]:
-    ego = rows[rows["is_ego"].astype(bool)].sort_values(["episode_id", "t"])
+    """``(t, x, lane, speed, length)`` of each ok episode's ego, checked."""
     out = {}
-    for eid, part in ego.groupby(ego["episode_id"].astype(str), sort=False):
-        if part["vehicle_id"].nunique() != 1:
-            raise ValueError(f"episode {eid} has more than one ego vehicle")
+    for eid, part in ego_parts(rows).items():
         t = part["t"].to_numpy(dtype=np.float64)
-        if t.shape[0] < 2 or t[-1] - t[0] <= 0:
-            raise ValueError(f"episode {eid}: demonstration shorter than 2 steps")
-        if np.any(np.diff(t) <= 0):
-            raise ValueError(f"episode {eid}: ego times are not increasing")
         x = part["x"].to_numpy(dtype=np.float64)
-        speed = _speeds(part, t, x)
-        length = _lengths(part)
-        out[eid] = (t, x, part["lane"].to_numpy().astype(np.int64), speed, length)
+        lane = part["lane"].to_numpy().astype(np.int64)
+        out[eid] = (t, x, lane, _speeds(part, t, x), _lengths(part))
     return {e: out[e] for e in ok_ids if e in out}
 
 
@@ -269,24 +264,9 @@ def grid_kinematic(
             f"unknown feature set {feature_set!r} for the kinematic MDP; "
             f"choose {', '.join(KINEMATIC_FEATURE_SETS)}"
         )
-    trajectories, episodes = dataset.trajectories, dataset.episodes
-    if isinstance(trajectories, pd.DataFrame) and trajectories.empty:
-        raise ValueError("no demonstrations: the dataset has no trajectory rows")
-    _check_tables(trajectories, episodes)
-    ok = episodes[episodes["status"].astype(str) == "ok"]
-    ok_ids = [str(e) for e in ok["episode_id"]]
-    rows = trajectories[trajectories["episode_id"].astype(str).isin(set(ok_ids))]
-    for col in ("t", "x", "lane"):
-        bad = rows[col].isna().to_numpy()
-        if bad.any():
-            eid = rows["episode_id"].to_numpy()[np.flatnonzero(bad)[0]]
-            raise ValueError(f"NaN {col} in episode {eid}")
-    if not np.all(np.isfinite(rows["x"].to_numpy(dtype=np.float64))):
-        raise ValueError("non-finite positions (x) in the trajectories")
+    ok, ok_ids, rows = ok_demonstrations(dataset)
     lanes = rows["lane"].to_numpy()
-    if lanes.size and (np.any(lanes < 0) or np.any(lanes != np.round(lanes))):
-        j = int(np.flatnonzero((lanes < 0) | (lanes != np.round(lanes)))[0])
-        raise ValueError(f"lane {lanes[j]} is not a lane index (0 = rightmost)")
+    check_lanes(rows, int(lanes.max()) + 1 if lanes.size else 1)  # indices
     tracks = _ego_tracks(rows, ok_ids)
     ok_ids = [e for e in ok_ids if e in tracks]
     if not ok_ids:
@@ -324,10 +304,7 @@ def grid_kinematic(
         top = max(int(level.max()) for _, _, level in real)
         x_max = max(float(tr[1].max()) for tr in tracks.values())
         n_lanes, width = road_from_data(dataset, lanes_seen)
-        if lanes_seen > n_lanes:
-            raise ValueError(
-                f"lane {lanes_seen - 1} outside the road (lanes 0..{n_lanes - 1})"
-            )
+        check_lanes(rows, n_lanes)
         grid = KinematicGrid(
             n_speeds=max(top + 2, 2),
             cell_length_m=float(cell_length_m),

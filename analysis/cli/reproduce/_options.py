@@ -100,6 +100,23 @@ def add_fit_arguments(parser: argparse.ArgumentParser, defaults: Any) -> None:
     )
 
 
+def fit_values(args: argparse.Namespace) -> dict[str, Any]:
+    """An experiment config's fit fields, from :func:`add_fit_arguments`'s options.
+
+    Returns:
+        ``{mdp, features, alpha, learning_rate, prior_scale, max_iter}``
+        (:data:`analysis.experiments._common.FIT_FIELDS`).
+    """
+    return {
+        "mdp": args.mdp,
+        "features": args.features,
+        "alpha": args.alpha,
+        "learning_rate": args.lr,
+        "prior_scale": args.prior_scale,
+        "max_iter": args.max_iter,
+    }
+
+
 def add_scenario_arguments(
     parser: argparse.ArgumentParser,
     defaults: Any,

@@ -15,6 +15,7 @@ from analysis.cli.reproduce._options import (
     add_fit_arguments,
     add_run_arguments,
     add_scenario_arguments,
+    fit_values,
     names,
     print_summary,
     stage_bars,
@@ -60,12 +61,7 @@ def config_from_args(args: argparse.Namespace) -> CrossSimConfig:
         course_length_m=args.course_length,
         n_vehicles=args.n_vehicles,
         vehicle_speed_mps=args.vehicle_speed,
-        mdp=args.mdp,
-        features=args.features,
-        alpha=args.alpha,
-        learning_rate=args.lr,
-        prior_scale=args.prior_scale,
-        max_iter=args.max_iter,
+        **fit_values(args),
         workers=args.workers,
     )
     config.validate()

@@ -40,8 +40,18 @@ from bcirl.softvi import compile_kernels
 
 log = logging.getLogger(__name__)
 
-#: parameters of the requested method that the MaxEnt baseline shares.
-BASELINE_SHARED_PARAMS = ("learning_rate", "max_iter")
+
+def baseline_params(params: dict[str, Any]) -> dict[str, Any]:
+    """The MaxEnt baseline's arguments for a model built with ``params``.
+
+    The baseline is fitted to convergence (L-BFGS), as the model's final
+    rewards are; it shares the model's reward prior when the model's M-step
+    uses one (``map_prior``), so that both are the same kind of estimate.
+    """
+    if params.get("map_prior") and "prior_scale" in params:
+        return {"prior_scale": params["prior_scale"]}
+    return {}
+
 
 _DEFAULTS = FitConfig()
 _ESTIMATORS = {
@@ -184,8 +194,9 @@ def fit_gridded(
     """Fit ``method`` and the single-reward MaxEnt baseline to a gridded dataset.
 
     The requested estimator gets ``random_state=seed``; the
-    baseline is deterministic (zeros start) and shares ``learning_rate`` and
-    ``max_iter`` with it (:data:`BASELINE_SHARED_PARAMS`). The kernels are
+    baseline is deterministic (zeros start), fitted to convergence, and shares
+    the model's reward prior only when its M-step uses one
+    (:func:`baseline_params`). The kernels are
     warmed up once beforehand, so that seconds per iteration do not include
     compilation.
 
@@ -219,9 +230,10 @@ def fit_gridded(
     if method != "maxent":  # MaxEnt IRL is deterministic: no random_state
         params["random_state"] = int(seed)
     estimator = build_estimator(method, params)
-    base_params = {p: params[p] for p in BASELINE_SHARED_PARAMS if p in params}
     baseline_est = (
-        build_estimator("maxent", base_params) if method != "maxent" else None
+        build_estimator("maxent", baseline_params(params))
+        if method != "maxent"
+        else None
     )
     batch, demos = gridded.batch, gridded.demos
     _warm_up(batch, demos)

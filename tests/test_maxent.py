@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from bcirl import Demonstrations, Features, MaxEntIRL, evaluate_pairs
+from bcirl.causal import causal_gradient
 from bcirl.gridworld import gridworld_transitions, macro_cell_features
 from bcirl.softvi import demo_feature_counts
 
@@ -19,13 +20,17 @@ def test_maxent_matches_expert_feature_expectations(rng, sample_demos):
     horizon, n = 15, 300
     starts = rng.integers(0, 25, size=n)
     batch, demos = sample_demos(rng, tr, feats, true, np.zeros(n, int), horizon, starts)
-    est = MaxEntIRL(learning_rate=2.0, max_iter=300, tol=1e-6).fit(batch, demos)
+    est = MaxEntIRL(tol=1e-7).fit(batch, demos)
+    assert est.converged_
+    # optimality: the exact gradient of the log-likelihood vanishes ...
+    grad = causal_gradient(batch, demos, est.reward_weights_).grad.mean(0)
+    assert np.max(np.abs(grad)) / horizon < 1e-5
+    # ... which matches the demonstrations' feature counts up to the slips'
+    # zero-mean noise, and so the expert's expectation up to sampling error
     learned = evaluate_pairs(batch, est.reward_weights_).feature_expectation.mean(0)
     expert = evaluate_pairs(batch, true).feature_expectation.mean(0)
     empirical = demo_feature_counts(batch, demos).mean(0)
-    # MaxEnt optimality: the model matches the demonstrations' feature counts ...
-    assert np.max(np.abs(learned - empirical)) / horizon < 2e-3
-    # ... and so the expert's expectation, up to the sampling error of 300 demos.
+    assert np.max(np.abs(learned - empirical)) / horizon < 0.01
     assert np.max(np.abs(learned - expert)) / horizon < 0.02
     assert est.history_[-1].loglik > est.history_[0].loglik
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from bcirl.causal import causal_gradient
 from bcirl.estimators.mstep import (
     PRECOND_FLOOR,
     StepRule,
@@ -14,7 +15,7 @@ from bcirl.estimators.mstep import (
     refine,
 )
 from bcirl.gridworld import make_problem
-from bcirl.softvi import demo_feature_counts, evaluate_pairs
+from bcirl.softvi import demo_feature_counts, evaluate_pairs, trajectory_loglik
 
 
 @pytest.mark.parametrize("prior_scale", [None, 0.5])
@@ -27,22 +28,23 @@ def test_fit_reward_reaches_the_m_step_fixed_point(prior_scale):
     fit = fit_reward(problem.batch, problem.demos, members, prior_scale)
     assert fit.converged
     sub_b, sub_d = problem.batch.subset(members), problem.demos.subset(members)
-    ev = evaluate_pairs(sub_b, fit.theta[None], demos=sub_d)
-    # stationary: the demonstrations' feature counts match the policy's (less
-    # the prior's pull), i.e. where the M-step's gradient ascent stops
-    grad = (demo_feature_counts(sub_b, sub_d) - ev.feature_expectation).sum(axis=0)
+    cg = causal_gradient(sub_b, sub_d, fit.theta[None])
+    # stationary: the exact gradient of the log-likelihood (less the prior's
+    # pull) vanishes, i.e. where the M-step's gradient ascent stops
+    grad = cg.grad.sum(axis=0)
     if prior_scale is not None:
         grad -= fit.theta / prior_scale**2
     assert np.max(np.abs(grad)) / sub_d.lengths.sum() < 1e-4
-    assert fit.loglik == pytest.approx(ev.loglik.sum())
+    assert fit.loglik == pytest.approx(cg.loglik.sum())
+    # the gridworld's moves fail at random: the MaxEnt dual's gradient differs
+    ev = evaluate_pairs(sub_b, fit.theta[None])
+    dual = (demo_feature_counts(sub_b, sub_d) - ev.feature_expectation).sum(axis=0)
+    assert np.max(np.abs(dual - cg.grad.sum(axis=0))) > 1e-2
 
-    # the objective is concave: no nearby reward has a larger value
+    # a maximum of the log-likelihood: no nearby reward has a larger value
     def objective(theta):
-        e = evaluate_pairs(sub_b, theta[None], want_features=False)
-        value = theta @ demo_feature_counts(sub_b, sub_d).sum(axis=0) - e.log_z.sum()
-        return value - (
-            0 if prior_scale is None else theta @ theta / (2 * prior_scale**2)
-        )
+        ll = trajectory_loglik(sub_b, sub_d, theta[None]).sum()
+        return ll - (0 if prior_scale is None else theta @ theta / (2 * prior_scale**2))
 
     best = objective(fit.theta)
     rng = np.random.default_rng(0)

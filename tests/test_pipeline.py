@@ -48,7 +48,10 @@ def test_nonparametric_finds_the_two_planted_styles(toy) -> None:
     np.testing.assert_allclose(out.model.responsibilities.sum(axis=1), 1.0)
     assert out.model.history.n_iterations >= 10
     assert np.all(out.model.history.seconds > 0)
-    assert out.baseline.params["max_iter"] == 40
+    # the baseline is fitted to convergence, not to the model's budget, and
+    # (the model's M-step being maximum likelihood) without a prior
+    assert out.baseline.params["max_iter"] == MaxEntIRL().max_iter
+    assert out.baseline.params["prior_scale"] is None
     assert out.model.params["alpha"] == 3.0
 
 

@@ -66,6 +66,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from bcirl.causal import causal_terms
 from bcirl.estimators._base import (
     IterationCallback,
     IterationStats,
@@ -94,11 +95,14 @@ class RewardState:
         log_post: ``[n_clusters]`` log prior + sum of the cluster's demo
             log-likelihoods [nats] at ``thetas``.
         grad: ``[n_clusters, n_features]`` gradient of ``log_post`` (the
-            MaxEnt gradient plus the prior's), zeros for the random walk.
+            exact gradient of the log-likelihood, :mod:`bcirl.causal`, plus
+            the prior's), zeros for the random walk.
         demo_loglik: ``[n_demos]`` each demo's log-likelihood under its
             cluster's current reward.
-        demo_fe: ``[n_demos, n_features]`` each demo's expected feature counts
-            under its cluster's current reward, or ``None`` (random walk).
+        demo_fe: ``[n_demos, n_features]`` the policy's side of each demo's
+            gradient under its cluster's current reward (``phi - demo_fe``
+            is the gradient; its expected feature counts when the observed
+            moves are the predicted ones), or ``None`` (random walk).
     """
 
     thetas: np.ndarray
@@ -161,17 +165,23 @@ def evaluate_rewards(
         want_grad: also compute the gradient (Langevin proposals).
     """
     m = thetas.shape[0]
-    ev = evaluate_pairs(
-        batch, thetas, np.arange(demos.n_demos), assign, demos, want_features=want_grad
-    )
-    log_post = np.bincount(assign, ev.loglik, minlength=m) + log_gaussian_prior(
+    pairs = np.arange(demos.n_demos), assign
+    if want_grad:
+        ct = causal_terms(batch, demos, thetas, *pairs)
+        loglik, fe = ct.loglik, -ct.grad  # the exact gradient is phi - fe
+    else:
+        loglik = evaluate_pairs(
+            batch, thetas, *pairs, demos, want_features=False
+        ).loglik
+        fe = None
+    log_post = np.bincount(assign, loglik, minlength=m) + log_gaussian_prior(
         thetas, prior_scale
     )
     grad = np.zeros_like(thetas)
     if want_grad:
-        np.add.at(grad, assign, phi_demo - ev.feature_expectation)
+        np.add.at(grad, assign, phi_demo - fe)
         grad -= thetas / prior_scale**2
-    return RewardState(thetas, log_post, grad, ev.loglik, ev.feature_expectation)
+    return RewardState(thetas, log_post, grad, loglik, fe)
 
 
 def reward_mh_step(

@@ -1,9 +1,11 @@
-"""Single-reward maximum-entropy IRL (Ziebart 2008) by gradient ascent.
+"""Single-reward maximum-entropy IRL (Ziebart 2008), fitted to convergence.
 
 The baseline of the clustering methods: one reward for all demonstrations,
-``theta += lr * mean_i (phi(tau_i) - E_pi[phi]) / mean_h`` (the per-step
-gradient of :mod:`bcirl.estimators.mstep`) from zeros. Axis conventions are
-those of :mod:`bcirl.estimators._base`. See ``docs/ARCHITECTURE.md``.
+the maximum of ``sum_i log P(tau_i | theta)`` (minus the prior's
+``|theta|^2 / (2 prior_scale^2)`` when given) found by L-BFGS
+(:func:`bcirl.estimators.mstep.fit_reward`, the exact gradient of
+:mod:`bcirl.causal`) from zeros. Axis conventions are those of
+:mod:`bcirl.estimators._base`. See ``docs/ARCHITECTURE.md``.
 """
 
 from __future__ import annotations
@@ -19,27 +21,34 @@ from bcirl.estimators._base import (
     prepare,
     report_iteration,
 )
+from bcirl.estimators.mstep import fit_reward
 from bcirl.mdp import Demonstrations, MDPBatch
-from bcirl.softvi import evaluate_pairs
 
 
 class MaxEntIRL(RewardMixture):
-    """Single-reward maximum-entropy IRL by gradient ascent (Ziebart 2008).
+    """Single-reward maximum-entropy IRL by L-BFGS (Ziebart 2008).
 
     Deterministic (it starts from zero weights), so it takes no
     ``random_state``. The fitted attributes are those of every estimator
-    (:mod:`bcirl.estimators._base`) with one cluster.
+    (:mod:`bcirl.estimators._base`) with one cluster; ``converged_`` says
+    whether L-BFGS met ``tol``.
 
     Args:
-        learning_rate: step on the per-step log-likelihood gradient.
-        max_iter: iteration budget.
-        tol: stop when ``||gradient||_inf`` (per step) falls below this.
+        prior_scale: MAP under ``N(0, prior_scale^2 I)``; ``None``: maximum
+            likelihood (a feature the demonstrations never touch then drives
+            its weight towards minus infinity until ``tol`` is met).
+        max_iter: L-BFGS iteration budget.
+        tol: stop when the largest component of the per-step gradient falls
+            below this.
     """
 
     def __init__(
-        self, learning_rate: float = 0.5, max_iter: int = 100, tol: float = 1e-4
+        self,
+        prior_scale: float | None = None,
+        max_iter: int = 500,
+        tol: float = 1e-5,
     ):
-        self.learning_rate = learning_rate
+        self.prior_scale = prior_scale
         self.max_iter = max_iter
         self.tol = tol
 
@@ -55,7 +64,7 @@ class MaxEntIRL(RewardMixture):
         Args:
             batch: one MDP per demonstration.
             demos: the demonstrations.
-            callback: called after each iteration with its
+            callback: called after each L-BFGS iteration with its
                 :class:`~bcirl.estimators._base.IterationStats`
                 (:data:`~bcirl.estimators._base.IterationCallback`).
 
@@ -65,37 +74,44 @@ class MaxEntIRL(RewardMixture):
         Raises:
             ValueError: data that do not fit.
         """
-        phi_demo, mean_h = prepare(batch, demos)
-        theta = np.zeros(batch.n_features)
+        prepare(batch, demos)
         history: list[IterationStats] = []
         n = demos.n_demos
-        for it in range(1, self.max_iter + 1):
-            t0 = time.perf_counter()
-            ev = evaluate_pairs(batch, theta[None], demos=demos, want_features=True)
-            grad = (phi_demo - ev.feature_expectation).mean(axis=0) / mean_h
-            gnorm = float(np.max(np.abs(grad)))
-            theta = theta + self.learning_rate * grad
-            fe_err = float(np.mean(np.sum((phi_demo - ev.feature_expectation) ** 2, 1)))
+        mean_h = float(np.mean(demos.steps))
+        clock = [time.perf_counter()]
+
+        def record(theta: np.ndarray, per_step: float, gnorm: float) -> None:
+            now = time.perf_counter()
             history.append(
                 IterationStats(
-                    it,
+                    len(history) + 1,
                     1,
-                    float(ev.loglik.mean()),
+                    per_step * mean_h,
                     gnorm,
-                    time.perf_counter() - t0,
+                    now - clock[0],
                     (float(n),),
-                    fe_err / mean_h**2,
+                    float("nan"),
                     (0,) * n,
                     theta[None, :].copy(),
                 )
             )
+            clock[0] = now
             report_iteration(callback, history[-1])
-            if gnorm < self.tol:
-                break
-        self.reward_weights_ = theta[None, :]
+
+        fit = fit_reward(
+            batch,
+            demos,
+            np.arange(n),
+            self.prior_scale,
+            gtol=self.tol,
+            max_iter=self.max_iter,
+            callback=record,
+        )
+        self.reward_weights_ = fit.theta[None, :]
         self.cluster_weights_ = np.ones(1)
         self.demo_loglik_ = self.predict_log_likelihood(batch, demos)
         self.responsibilities_ = np.ones((n, 1))
         self.labels_ = np.zeros(n, dtype=np.int64)
+        self.converged_ = fit.converged
         self.history_ = history
         return self

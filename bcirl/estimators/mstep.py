@@ -1,9 +1,12 @@
 """The M-step: gradient-ascent steps on each cluster's reward, and their limit.
 
 Every gradient is that of the *per-step* log-likelihood: the seat-weighted
-mean over a cluster's demonstrations of ``phi(tau_i) - E_pi[phi]`` divided by
-the mean horizon, so that one ``learning_rate`` suits short and long
-demonstrations alike. The update is gradient *ascent* (erratum 1 of the
+mean over a cluster's demonstrations of the exact gradient of
+``log P(tau_i | theta)`` (:mod:`bcirl.causal`; ``phi(tau_i) - E_pi[phi]`` when
+the observed moves are the predicted ones) divided by the mean horizon, so
+that one ``learning_rate`` suits short and long demonstrations alike. The
+M-step therefore raises the log-likelihood that the E-step, the split-merge
+score and the reports use. The update is gradient *ascent* (erratum 1 of the
 paper's Algorithm 1, see ``docs/ARCHITECTURE.md``). :func:`fit_reward` is the
 point these steps converge to, found by L-BFGS.
 
@@ -14,18 +17,15 @@ are demonstration ``i``'s feature counts.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import minimize
 
+from bcirl.causal import causal_terms, stored_causal_terms
 from bcirl.mdp import Demonstrations, MDPBatch
-from bcirl.softvi import (
-    StoredPolicies,
-    demo_feature_counts,
-    evaluate_pairs,
-    stored_feature_expectations,
-)
+from bcirl.softvi import StoredPolicies, demo_feature_counts, evaluate_pairs
 
 #: precondition: occupancy floor, as a share of the mean occupancy
 PRECOND_FLOOR = 0.3
@@ -140,6 +140,37 @@ def precondition(grad: np.ndarray, occ: np.ndarray, n_ind: int) -> np.ndarray:
     return out
 
 
+def policy_terms(
+    batch: MDPBatch,
+    demos: Demonstrations,
+    thetas: np.ndarray,
+    pair_i: np.ndarray,
+    pair_j: np.ndarray,
+    stored: tuple[StoredPolicies, np.ndarray, int] | None = None,
+) -> np.ndarray:
+    """The policy's side of each pair's log-likelihood gradient.
+
+    ``phi(tau_i) - policy_terms`` is the exact gradient of
+    ``log P(tau_i | theta_j)`` (:mod:`bcirl.causal`); it is ``E_pi_j[phi]``
+    when every observed move is the predicted one.
+
+    Args:
+        batch, demos: the data.
+        thetas: ``[m, d]`` the rewards.
+        pair_i, pair_j: ``[n_pairs]`` demonstration and cluster of each pair.
+        stored: ``(policies, column, n_columns)`` as in :func:`m_step`: use
+            the stored policies of the pairs instead of a backward pass.
+
+    Returns:
+        ``[n_pairs, d]``.
+    """
+    if stored is None:
+        return -causal_terms(batch, demos, thetas, pair_i, pair_j).grad
+    policies, column, n_columns = stored
+    which = pair_i * n_columns + column[pair_j]
+    return -stored_causal_terms(batch, demos, policies, which)
+
+
 def m_step(
     batch: MDPBatch,
     demos: Demonstrations,
@@ -173,14 +204,14 @@ def m_step(
     pair_i, pair_j = np.nonzero(seat > 0)
     weight = seat[pair_i, pair_j]
     for step in range(rule.n_steps):
-        if step == 0 and stored is not None:
-            policies, column, n_columns = stored
-            which = pair_i * n_columns + column[pair_j]
-            fe = stored_feature_expectations(batch, policies, which)
-        else:
-            fe = evaluate_pairs(
-                batch, thetas, pair_i, pair_j, demos=demos
-            ).feature_expectation
+        fe = policy_terms(
+            batch,
+            demos,
+            thetas,
+            pair_i,
+            pair_j,
+            stored if step == 0 else None,
+        )
         diff = phi_demo[pair_i] - fe
         raw, grad = cluster_step(
             thetas,
@@ -235,7 +266,7 @@ def refine(
     sizes = np.array([g.size for g in groups], dtype=float)
     thetas = np.array(theta0, dtype=float)
     for _ in range(n_steps):
-        fe = evaluate_pairs(batch, thetas, pair_i, pair_j).feature_expectation
+        fe = policy_terms(batch, demos, thetas, pair_i, pair_j)
         _, grad = cluster_step(
             thetas,
             pair_j,
@@ -276,20 +307,20 @@ def fit_reward(
     theta0: np.ndarray | None = None,
     gtol: float = 1e-5,
     max_iter: int = 500,
+    callback: Callable[[np.ndarray, float, float], None] | None = None,
 ) -> RewardFit:
     """The reward that the M-step's gradient ascent converges to, by L-BFGS.
 
-    Maximises the MaxEnt dual ``sum_i [theta . phi(tau_i) - V_0^theta(s_0,i)]``
-    over demonstrations ``members`` (minus ``|theta|^2 / (2 prior_scale^2)``
-    when ``prior_scale`` is given). Its gradient is exactly the M-step's
-    ``sum_i phi(tau_i) - E_pi[phi]`` and it is concave, so the optimum is
-    unique and L-BFGS reaches in tens of iterations what plain gradient steps
-    approach over hundreds. (Under stochastic dynamics this is not the maximum
-    of the log-likelihood itself, whose gradient that is only in expectation.)
-    Without a prior the optimum is finite only if no feature's demonstrated
-    count lies at the edge of what a policy can produce: a feature the group
-    never touches drives its weight to minus infinity. Give small groups a
-    prior.
+    Maximises the log-likelihood ``sum_i log P(tau_i | theta)`` over
+    demonstrations ``members`` (minus ``|theta|^2 / (2 prior_scale^2)`` when
+    ``prior_scale`` is given), with its exact gradient (:mod:`bcirl.causal`),
+    the M-step's. When every observed move is the predicted one this is the
+    concave MaxEnt dual ``sum_i [theta . phi(tau_i) - V_0(s_0,i)]`` and the
+    optimum is unique; otherwise L-BFGS finds a local optimum from
+    ``theta0``. Without a prior the optimum is finite only if no feature's
+    demonstrated count lies at the edge of what a policy can produce: a
+    feature the group never touches drives its weight to minus infinity.
+    Give small groups a prior.
 
     Args:
         batch, demos: the data.
@@ -298,6 +329,9 @@ def fit_reward(
         theta0: starting weights (zeros by default).
         gtol: tolerance on the per-step gradient's largest component.
         max_iter: L-BFGS iteration budget.
+        callback: called after each L-BFGS iteration with the weights, the
+            per-step log-likelihood (prior included) and the largest
+            component of its per-step gradient.
 
     Returns:
         The :class:`RewardFit`.
@@ -311,15 +345,22 @@ def fit_reward(
     sub_b, sub_d = batch.subset(members), demos.subset(members)
     phi = demo_feature_counts(sub_b, sub_d).sum(axis=0)
     scale = float(sub_d.steps.sum())  # per step, as the M-step's gradient
+    last: dict[str, tuple[np.ndarray, float, np.ndarray]] = {}
 
     def negative(theta: np.ndarray) -> tuple[float, np.ndarray]:
-        ev = evaluate_pairs(sub_b, theta[None])
-        value = theta @ phi - ev.log_z.sum()
-        grad = phi - ev.feature_expectation.sum(axis=0)
+        ct = causal_terms(sub_b, sub_d, theta[None])
+        value = float(ct.loglik.sum())
+        grad = phi + ct.grad.sum(axis=0)
         if prior_scale is not None:
             value -= theta @ theta / (2.0 * prior_scale**2)
             grad = grad - theta / prior_scale**2
+        last["at"] = (theta.copy(), value, grad)
         return -value / scale, -grad / scale
+
+    def report(theta: np.ndarray) -> None:
+        at, value, grad = last["at"]
+        if callback is not None and np.array_equal(at, theta):
+            callback(theta.copy(), value / scale, float(np.max(np.abs(grad))) / scale)
 
     start = np.zeros(batch.n_features) if theta0 is None else np.asarray(theta0, float)
     res = minimize(
@@ -327,7 +368,63 @@ def fit_reward(
         start,
         jac=True,
         method="L-BFGS-B",
+        callback=report,
         options={"maxiter": max_iter, "gtol": gtol, "ftol": 1e-14},
     )
     ll = evaluate_pairs(sub_b, res.x[None], demos=sub_d, want_features=False).loglik
     return RewardFit(res.x, float(ll.sum()), int(res.nit), bool(res.success))
+
+
+def converge_clusters(
+    batch: MDPBatch,
+    demos: Demonstrations,
+    thetas: np.ndarray,
+    labels: np.ndarray,
+    prior_scale: float | None,
+    max_rounds: int = 5,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Fit every cluster's reward to convergence, reseating until stable.
+
+    Each round fits each cluster's reward to its members by
+    :func:`fit_reward` (warm-started from its current reward), then seats
+    every demonstration in the cluster of its largest posterior
+    (log-likelihood plus log cluster share); clusters left empty go. Stops
+    when no seat changes (or after ``max_rounds``), so that the reported
+    rewards are each at their optimum for the reported partition.
+
+    Args:
+        batch, demos: the data.
+        thetas: ``[m, d]`` starting rewards.
+        labels: ``[n]`` cluster of each demonstration (``0..m-1``).
+        prior_scale: the M-step's prior (``None``: maximum likelihood).
+        max_rounds: most fit-and-reseat rounds.
+
+    Returns:
+        ``(thetas [m', d], labels [n])``: converged rewards and seats.
+    """
+    labels = np.asarray(labels, dtype=np.int64)
+    thetas = np.asarray(thetas, dtype=float)
+    fitted: dict[tuple[int, ...], np.ndarray] = {}
+    for _ in range(max_rounds):
+        used = np.unique(labels)
+        labels = np.searchsorted(used, labels)
+        thetas = thetas[used]
+        new = np.empty_like(thetas)
+        for j in range(thetas.shape[0]):
+            members = np.flatnonzero(labels == j)
+            key = tuple(int(i) for i in members)
+            if key not in fitted:
+                fitted[key] = fit_reward(
+                    batch, demos, members, prior_scale, thetas[j]
+                ).theta
+            new[j] = fitted[key]
+        thetas = new
+        ll = evaluate_pairs(batch, thetas, demos=demos, want_features=False).loglik
+        share = np.bincount(labels, minlength=thetas.shape[0]) / labels.size
+        score = ll.reshape(labels.size, -1) + np.log(share)[None, :]
+        seats = np.argmax(score, axis=1)
+        if np.array_equal(seats, labels):
+            break
+        labels = seats
+    used = np.unique(labels)
+    return thetas[used], np.searchsorted(used, labels)

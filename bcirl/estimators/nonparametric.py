@@ -29,7 +29,7 @@ from bcirl.estimators._base import (
 )
 from bcirl.estimators.crp import FRESH_FROM, RESEAT_RULES, CRPRule, e_step
 from bcirl.estimators.evidence import CRITERIA
-from bcirl.estimators.mstep import MStep, StepRule, m_step
+from bcirl.estimators.mstep import MStep, StepRule, converge_clusters, m_step
 from bcirl.estimators.split_merge import (
     MoveContext,
     final_merges,
@@ -271,9 +271,13 @@ class NonparametricBCIRL(RewardMixture):
             thetas, seat, final = final_merges(ctx, thetas, seat)
             if final:
                 history[-1] = replace(history[-1], moves=history[-1].moves + final)
-        order = np.argsort(-seat.sum(axis=0), kind="stable")
+        thetas, z = converge_clusters(
+            batch, demos, thetas, np.argmax(seat, axis=1), ctx.rule.prior_scale
+        )
+        sizes = np.bincount(z, minlength=thetas.shape[0]).astype(float)
+        order = np.argsort(-sizes, kind="stable")
         self.reward_weights_ = thetas[order]
-        self.cluster_weights_ = seat.sum(axis=0)[order] / n
+        self.cluster_weights_ = sizes[order] / n
         self.demo_loglik_ = self.predict_log_likelihood(batch, demos)
         self.responsibilities_ = posterior(self.demo_loglik_, self.cluster_weights_)
         self.labels_ = np.argmax(self.responsibilities_, axis=1)

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from bcirl.causal import causal_terms
 from bcirl.estimators._base import (
     IterationCallback,
     IterationStats,
@@ -25,7 +26,6 @@ from bcirl.estimators._base import (
     report_iteration,
 )
 from bcirl.mdp import Demonstrations, MDPBatch
-from bcirl.softvi import evaluate_pairs
 
 
 @dataclass(frozen=True)
@@ -64,7 +64,8 @@ def em_step(
 
     The E-step computes ``beta_ij`` (Eq. 5) by log-sum-exp; the M-step sets
     ``Psi_j = sum_i beta_ij / n`` (Eq. 10) and takes one gradient-ascent step
-    on each ``theta_j`` (Eq. 9) with the per-step gradient.
+    on each ``theta_j`` (Eq. 9) with the per-step gradient (the exact gradient
+    of the log-likelihood, :mod:`bcirl.causal`).
 
     Args:
         batch, demos: the data.
@@ -78,9 +79,9 @@ def em_step(
         The :class:`EMStep`.
     """
     n, m = demos.n_demos, thetas.shape[0]
-    ev = evaluate_pairs(batch, thetas, demos=demos, want_features=True)
-    loglik = ev.loglik.reshape(n, m)
-    fe = ev.feature_expectation.reshape(n, m, -1)
+    ct = causal_terms(batch, demos, thetas)
+    loglik = ct.loglik.reshape(n, m)
+    fe = -ct.grad.reshape(n, m, -1)  # the exact gradient is phi - fe
     beta = posterior(loglik, weights)  # E-step, Eq. 5
     mix = mixture_loglik(loglik, weights)
     sizes = beta.sum(axis=0)

@@ -1,0 +1,267 @@
+"""The exact gradient of the causal log-likelihood ``log P(tau | theta)``.
+
+Conventions are those of :mod:`bcirl.softvi`: (MDP ``b``, cluster ``c``)
+pairs, ``thetas[c, k]``, discounted rewards ``r_t = gamma**t theta . phi_t``.
+
+The estimators report ``log P(tau | theta) = sum_t log pi_t(a_t | s_t) + log
+P(s_{t+1} | s_t, a_t)``. With ``log pi_t(a|s) = Q_t(s, a) - V_t(s)`` and
+``Q_t(s, a) = r_t(s, a) + sum_s' P(s'|s, a) V_{t+1}(s')``, for a demonstration
+of ``T`` steps::
+
+    log P(tau) = sum_{t<T} r_t(s_t, a_t) - V_0(s_0)
+                 + sum_{1<=t<=T} [ E_{s'~P(.|s_{t-1}, a_{t-1})} V_t(s') - V_t(s_t) ]
+
+(the last ``-V_T(s_T)`` is left out: the likelihood has no term at ``T``).
+Each soft value's gradient is the policy's expected future feature counts,
+``dV_t(s)/dtheta = E_pi[sum_{t'>=t} gamma**t' phi_t' | s_t = s]``, so the
+gradient of every ``V`` term at once is one *forward* pass of a signed
+measure: ``-1`` injected at ``s_0``, and at each later step the predicted
+successors ``+P(.|s_{t-1}, a_{t-1})`` and ``-1`` at the observed ``s_t``, all
+propagated by the policy. Its expected features, added to ``phi(tau)``, are
+the exact gradient, at the cost of the MaxEnt gradient's forward pass.
+
+When every observed next state is the predicted one (deterministic moves),
+the injections cancel and this is the MaxEnt gradient ``phi(tau) - E_pi[phi]``
+(paper Eqs. 2-3). Gridded data that never show the moves the transition
+model allows make the two differ systematically; the M-step then ascends what
+the E-step and the reports measure only with this gradient
+(``docs/ARCHITECTURE.md``, "The objective").
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from bcirl.mdp import Demonstrations, MDPBatch, segment_rows
+from bcirl.softvi import StoredPolicies, demo_feature_counts, evaluate_pairs
+
+
+@dataclass(frozen=True)
+class CausalGradient:
+    """Log-likelihoods and their exact gradients for (demonstration, cluster) pairs.
+
+    Attributes:
+        loglik: ``[n_pairs]`` ``log P(tau_b | theta_c)`` [nats].
+        grad: ``[n_pairs, n_features]`` its gradient in ``theta_c``.
+    """
+
+    loglik: np.ndarray
+    grad: np.ndarray
+
+
+@njit(cache=True)
+def _signed_forward(
+    successors,
+    prob,
+    ind,
+    dense,
+    n_ind,
+    gamma,
+    start,
+    horizon,
+    time_ptr,
+    level_ptr,
+    reach,
+    demo_states,
+    demo_actions,
+    demo_len,
+    pair_b,
+    pi_store,
+    pi_offsets,
+    which,
+    out,
+):
+    """``sum_t sum_s,a D_t(s) pi_t(a|s) gamma**t phi_t(s, a)`` of the signed measure.
+
+    ``D_0 = -delta(s_0)``; ``D_t = (D_{t-1} propagated by pi and P)
+    + P(.|s_{t-1}, a_{t-1}) - delta(s_t)`` along the pair's demonstration
+    (the ``-delta`` only for ``t < T``). Written to ``out[r]`` for stored pair
+    ``which[r]``.
+    """
+    n_states, n_actions, n_succ = successors.shape
+    d_cur = np.zeros(n_states)
+    d_next = np.zeros(n_states)
+    multi_t_i = ind.shape[1] > 1
+    multi_t_d = dense.shape[1] > 1
+    for r in range(which.shape[0]):
+        p = which[r]
+        b = pair_b[p]
+        base = time_ptr[b]
+        n_t = demo_len[b]
+        bi = b if ind.shape[0] > 1 else 0
+        bd = b if dense.shape[0] > 1 else 0
+        pi = pi_store[pi_offsets[p] : pi_offsets[p + 1]]
+        slot0 = level_ptr[base]
+        fe = out[r]
+        for k in range(fe.shape[0]):
+            fe[k] = 0.0
+        if n_t == 0:
+            continue
+        d_cur[start[b]] = -1.0
+        for t in range(horizon[b]):
+            lo = level_ptr[base + t]
+            hi = level_ptr[base + t + 1]
+            nhi = level_ptr[base + t + 2]
+            for j in range(hi, nhi):
+                d_next[reach[j]] = 0.0
+            scale = gamma**t
+            ti = t if multi_t_i else 0
+            td = t if multi_t_d else 0
+            for j in range(lo, hi):
+                s = reach[j]
+                ps = d_cur[s]
+                if ps == 0.0:
+                    continue
+                slot = j - slot0
+                for a in range(n_actions):
+                    x = ps * pi[slot, a]
+                    if x == 0.0:
+                        continue
+                    gx = scale * x
+                    for g in range(ind.shape[4]):
+                        k = ind[bi, ti, s, a, g]
+                        if k >= 0:
+                            fe[k] += gx
+                    for d in range(dense.shape[4]):
+                        fe[n_ind + d] += gx * dense[bd, td, s, a, d]
+                    for k in range(n_succ):
+                        d_next[successors[s, a, k]] += x * prob[s, a, k]
+            if t < n_t:
+                s_t = demo_states[b, t]
+                a_t = demo_actions[b, t]
+                for k in range(n_succ):
+                    d_next[successors[s_t, a_t, k]] += prob[s_t, a_t, k]
+                if t + 1 < n_t:
+                    d_next[demo_states[b, t + 1]] -= 1.0
+            d_cur, d_next = d_next, d_cur
+        for j in range(level_ptr[base], level_ptr[base + horizon[b] + 1]):
+            d_cur[reach[j]] = 0.0
+            d_next[reach[j]] = 0.0
+
+
+def stored_causal_terms(
+    batch: MDPBatch,
+    demos: Demonstrations,
+    stored: StoredPolicies,
+    which: np.ndarray,
+) -> np.ndarray:
+    """The value terms' gradient of stored pairs ``which``, no new backward pass.
+
+    Args:
+        batch, demos: the data the policies were computed on.
+        stored: the policies (``evaluate_pairs(..., keep_policies=True)``).
+        which: ``[n_out]`` stored pairs.
+
+    Returns:
+        ``[n_out, n_features]``: added to the demonstrations' feature counts
+        (:func:`bcirl.softvi.demo_feature_counts`), the exact gradient of
+        their log-likelihoods.
+    """
+    which = np.ascontiguousarray(which, dtype=np.int64)
+    if stored.pair_ptr is not None:
+        if which.size == 0:
+            return np.zeros((0, batch.n_features))
+        rows, ptr = segment_rows(stored.pair_ptr, which)
+        flat = StoredPolicies(stored.pair_mdp, stored.offsets, stored.pi)
+        per_window = stored_causal_terms(batch.flat(), demos.flat(), flat, rows)
+        return np.add.reduceat(per_window, ptr[:-1], axis=0)
+    if which.size and (which.min() < 0 or which.max() >= stored.pair_mdp.shape[0]):
+        raise ValueError("stored pair index out of range")
+    out = np.zeros((which.shape[0], batch.n_features))
+    time_ptr, level_ptr, reach = batch.reach
+    tr, feats = batch.transitions, batch.features
+    _signed_forward(
+        tr.successors,
+        tr.prob,
+        feats.indicator,
+        feats.dense,
+        feats.n_indicator,
+        batch.discount,
+        batch.start_state,
+        batch.horizon,
+        time_ptr,
+        level_ptr,
+        reach,
+        demos.states,
+        demos.actions,
+        demos.lengths,
+        stored.pair_mdp,
+        stored.pi,
+        stored.offsets,
+        which,
+        out,
+    )
+    return out
+
+
+def causal_terms(
+    batch: MDPBatch,
+    demos: Demonstrations,
+    thetas: np.ndarray,
+    pair_mdp: np.ndarray | None = None,
+    pair_cluster: np.ndarray | None = None,
+) -> CausalGradient:
+    """``log P(tau_b | theta_c)`` and the value terms of its gradient.
+
+    One backward pass (policies kept) and one signed forward pass per pair;
+    :func:`causal_gradient` adds the demonstrations' feature counts.
+
+    Args:
+        batch, demos: the MDPs and their demonstrations.
+        thetas: ``[n_clusters, n_features]``.
+        pair_mdp, pair_cluster: ``[n_pairs]``; default: every MDP with every
+            cluster, MDP-major.
+
+    Returns:
+        A :class:`CausalGradient` whose ``grad`` lacks ``phi(tau_b)``.
+    """
+    thetas = np.atleast_2d(np.asarray(thetas, dtype=np.float64))
+    if pair_mdp is None or pair_cluster is None:
+        pair_mdp = np.repeat(np.arange(batch.n_mdps), thetas.shape[0])
+        pair_cluster = np.tile(np.arange(thetas.shape[0]), batch.n_mdps)
+    pair_mdp = np.asarray(pair_mdp, dtype=np.int64)
+    ev = evaluate_pairs(
+        batch,
+        thetas,
+        pair_mdp,
+        pair_cluster,
+        demos=demos,
+        want_features=False,
+        keep_policies=True,
+    )
+    terms = stored_causal_terms(batch, demos, ev.policies, np.arange(pair_mdp.size))
+    return CausalGradient(ev.loglik, terms)
+
+
+def causal_gradient(
+    batch: MDPBatch,
+    demos: Demonstrations,
+    thetas: np.ndarray,
+    pair_mdp: np.ndarray | None = None,
+    pair_cluster: np.ndarray | None = None,
+    phi_demo: np.ndarray | None = None,
+) -> CausalGradient:
+    """``log P(tau_b | theta_c)`` and its exact gradient for (MDP, cluster) pairs.
+
+    Args:
+        batch, demos: the MDPs and their demonstrations.
+        thetas: ``[n_clusters, n_features]``.
+        pair_mdp, pair_cluster: ``[n_pairs]``; default: every MDP with every
+            cluster, MDP-major.
+        phi_demo: ``[n_demos, n_features]`` the demonstrations' feature
+            counts, if already computed.
+
+    Returns:
+        The :class:`CausalGradient`.
+    """
+    thetas = np.atleast_2d(np.asarray(thetas, dtype=np.float64))
+    if pair_mdp is None or pair_cluster is None:
+        pair_mdp = np.repeat(np.arange(batch.n_mdps), thetas.shape[0])
+        pair_cluster = np.tile(np.arange(thetas.shape[0]), batch.n_mdps)
+    ct = causal_terms(batch, demos, thetas, pair_mdp, pair_cluster)
+    if phi_demo is None:
+        phi_demo = demo_feature_counts(batch, demos)
+    return CausalGradient(ct.loglik, phi_demo[np.asarray(pair_mdp)] + ct.grad)

@@ -1,0 +1,128 @@
+"""The exact causal gradient against finite differences of the reported likelihood."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from bcirl import Demonstrations, MDPBatch, evaluate_pairs, trajectory_loglik
+from bcirl.causal import causal_gradient, stored_causal_terms
+from bcirl.mdp import Features, Transitions
+from bcirl.softvi import demo_feature_counts
+from tests.test_softvi import make_batch, random_mdp
+
+
+def _fd(batch, demos, theta, eps=1e-6):
+    out = np.zeros((demos.n_demos, theta.size))
+    for k in range(theta.size):
+        step = np.zeros(theta.size)
+        step[k] = eps
+        up = trajectory_loglik(batch, demos, theta + step)[:, 0]
+        down = trajectory_loglik(batch, demos, theta - step)[:, 0]
+        out[:, k] = (up - down) / (2 * eps)
+    return out
+
+
+def _unlikely_path(rng, p, start, n_steps):
+    """A path whose next states are the *least* likely successors (never P's)."""
+    states, actions = [start], []
+    for _ in range(n_steps):
+        s = states[-1]
+        a = int(rng.integers(p.shape[1]))
+        nz = np.flatnonzero(p[s, a] > 0)
+        actions.append(a)
+        states.append(int(nz[np.argmin(p[s, a, nz])]))
+    return np.array(states), np.array(actions)
+
+
+@pytest.mark.parametrize("discount", [1.0, 0.9])
+@pytest.mark.parametrize("short", [False, True])
+def test_causal_gradient_matches_finite_differences(rng, discount, short):
+    """Observed next states that do not follow P: the MaxEnt gradient is off,
+    the causal gradient is the derivative of the reported log-likelihood.
+    ``short``: the demonstration ends before the horizon."""
+    p = random_mdp(rng, n_states=6, n_actions=3)
+    horizon = 6
+    batch, _ = make_batch(rng, p, horizon, discount=discount, start=0)
+    theta = rng.normal(size=4)
+    states, actions = _unlikely_path(rng, p, 0, horizon - 2 if short else horizon)
+    demos = Demonstrations.from_lists([states], [actions])
+    cg = causal_gradient(batch, demos, theta[None])
+    fd = _fd(batch, demos, theta)
+    np.testing.assert_allclose(cg.grad, fd, rtol=1e-6, atol=1e-7)
+    np.testing.assert_allclose(cg.loglik, trajectory_loglik(batch, demos, theta)[:, 0])
+    fe = evaluate_pairs(batch, theta).feature_expectation
+    maxent = demo_feature_counts(batch, demos) - fe
+    assert np.max(np.abs(maxent - fd)) > 1e-3  # the test can tell the two apart
+
+
+def test_deterministic_dynamics_give_the_maxent_gradient(rng):
+    """Every observed next state the predicted one: the injections cancel."""
+    n_states, n_actions, horizon = 7, 3, 5
+    succ = rng.integers(0, n_states, size=(n_states, n_actions))
+    p = np.zeros((n_states, n_actions, n_states))
+    p[np.arange(n_states)[:, None], np.arange(n_actions)[None, :], succ] = 1.0
+    batch, _ = make_batch(rng, p, horizon, discount=0.95)
+    states, actions = [0], []
+    for _ in range(horizon):
+        actions.append(int(rng.integers(n_actions)))
+        states.append(int(succ[states[-1], actions[-1]]))
+    demos = Demonstrations.from_lists([np.array(states)], [np.array(actions)])
+    theta = rng.normal(size=(2, 4))
+    cg = causal_gradient(batch, demos, theta)
+    ev = evaluate_pairs(batch, theta)
+    maxent = demo_feature_counts(batch, demos)[0] - ev.feature_expectation
+    np.testing.assert_allclose(cg.grad, maxent, rtol=1e-12, atol=1e-12)
+
+
+def test_batches_of_pairs_and_windows_match_one_at_a_time(rng):
+    """Several MDPs and clusters at once, and a windowed batch (log-likelihoods
+    and gradients summed over each demonstration's windows)."""
+    p = random_mdp(rng, n_states=6, n_actions=2)
+    n_mdps, horizon = 4, 5
+    phi = rng.normal(size=(n_mdps, 1, 6, 2, 3))
+    starts = rng.integers(0, 6, size=n_mdps)
+    batch = MDPBatch(
+        Transitions.from_dense(p),
+        Features.from_dense_array(phi),
+        starts,
+        [horizon] * n_mdps,
+        1.0,
+    )
+    paths = [_unlikely_path(rng, p, int(s), horizon) for s in starts]
+    demos = Demonstrations.from_lists([s for s, _ in paths], [a for _, a in paths])
+    thetas = rng.normal(size=(3, 3))
+    cg = causal_gradient(batch, demos, thetas)
+    for b in range(n_mdps):
+        one_b = batch.subset(np.array([b]))
+        one_d = demos.subset(np.array([b]))
+        for c in range(3):
+            np.testing.assert_allclose(
+                cg.grad[b * 3 + c],
+                _fd(one_b, one_d, thetas[c])[0],
+                rtol=1e-6,
+                atol=1e-7,
+            )
+    # windows: MDPs 0-1 are the windows of demonstration 0, 2-3 of demonstration 1
+    segments = np.array([0, 2, 4])
+    w_batch = MDPBatch(
+        batch.transitions,
+        batch.features,
+        starts,
+        [horizon] * n_mdps,
+        1.0,
+        segments=segments,
+    )
+    w_demos = Demonstrations(demos.states, demos.actions, demos.lengths, segments)
+    w = causal_gradient(w_batch, w_demos, thetas)
+    per = cg.grad.reshape(2, 2, 3, 3).sum(axis=1).reshape(6, 3)
+    np.testing.assert_allclose(w.grad, per, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(w.loglik, cg.loglik.reshape(2, 2, 3).sum(axis=1).ravel())
+    ev = evaluate_pairs(w_batch, thetas, demos=w_demos, keep_policies=True)
+    terms = stored_causal_terms(w_batch, w_demos, ev.policies, np.arange(6))
+    np.testing.assert_allclose(
+        demo_feature_counts(w_batch, w_demos)[np.repeat(np.arange(2), 3)] + terms,
+        w.grad,
+        rtol=1e-12,
+        atol=1e-12,
+    )

@@ -41,15 +41,17 @@ from bcirl.softvi import compile_kernels
 log = logging.getLogger(__name__)
 
 
-def baseline_params(params: dict[str, Any]) -> dict[str, Any]:
-    """The MaxEnt baseline's arguments for a model built with ``params``.
+def baseline_params(estimator: Any) -> dict[str, Any]:
+    """The MaxEnt baseline's arguments for the model ``estimator``.
 
     The baseline is fitted to convergence (L-BFGS), as the model's final
-    rewards are; it shares the model's reward prior when the model's M-step
-    uses one (``map_prior``), so that both are the same kind of estimate.
+    rewards are, and under the model's reward prior ``N(0, prior_scale^2 I)``
+    when it has one, so that both are the same kind of estimate (MAP rewards
+    at convergence).
     """
-    if params.get("map_prior") and "prior_scale" in params:
-        return {"prior_scale": params["prior_scale"]}
+    params = estimator.get_params()
+    if params.get("prior_scale") is not None:
+        return {"prior_scale": float(params["prior_scale"])}
     return {}
 
 
@@ -195,8 +197,7 @@ def fit_gridded(
 
     The requested estimator gets ``random_state=seed``; the
     baseline is deterministic (zeros start), fitted to convergence, and shares
-    the model's reward prior only when its M-step uses one
-    (:func:`baseline_params`). The kernels are
+    the model's reward prior (:func:`baseline_params`). The kernels are
     warmed up once beforehand, so that seconds per iteration do not include
     compilation.
 
@@ -231,7 +232,7 @@ def fit_gridded(
         params["random_state"] = int(seed)
     estimator = build_estimator(method, params)
     baseline_est = (
-        build_estimator("maxent", baseline_params(params))
+        build_estimator("maxent", baseline_params(estimator))
         if method != "maxent"
         else None
     )

@@ -49,9 +49,9 @@ def test_nonparametric_finds_the_two_planted_styles(toy) -> None:
     assert out.model.history.n_iterations >= 10
     assert np.all(out.model.history.seconds > 0)
     # the baseline is fitted to convergence, not to the model's budget, and
-    # (the model's M-step being maximum likelihood) without a prior
+    # under the model's reward prior
     assert out.baseline.params["max_iter"] == MaxEntIRL().max_iter
-    assert out.baseline.params["prior_scale"] is None
+    assert out.baseline.params["prior_scale"] == out.model.params["prior_scale"]
     assert out.model.params["alpha"] == 3.0
 
 

@@ -1,16 +1,31 @@
-"""The score of a partition that the split-merge moves raise, cluster by cluster.
+"""The score of a partition of the demonstrations, cluster by cluster.
 
-A partition of the demonstrations into clusters scores
-``sum_j [log P(D_j | theta_j) - penalty_j] + log CRP(z)``: each cluster's
-log-likelihood less an information-criterion penalty, plus the Chinese
-restaurant process's log prior of the partition,
-``K log alpha + sum_j log Gamma(n_j)``. See ``docs/ARCHITECTURE.md``.
+A partition scores ``sum_j log p(D_j) + log CRP(z)``: each cluster's
+evidence plus the Chinese restaurant process's log prior of the partition,
+``K log alpha + sum_j log Gamma(n_j)`` (up to a constant).
+
+* :func:`laplace_evidence`: the Laplace approximation of the marginal
+  likelihood ``log int P(D_j | theta) N(theta; 0, sigma^2 I) dtheta`` around
+  the MAP reward, with the Fisher information of :func:`fisher_information`
+  (the principled score; the base measure ``N(0, sigma^2 I)`` is the one the
+  fresh clusters are drawn from).
+* :func:`cluster_evidence`: the log-likelihood less an AIC or BIC penalty
+  (the split-merge moves' score during the stochastic EM).
+
+See ``docs/ARCHITECTURE.md``.
 """
 
 from __future__ import annotations
 
 import numpy as np
 from scipy.special import gammaln
+
+from bcirl.causal import causal_terms
+from bcirl.mdp import Demonstrations, MDPBatch
+
+#: most (demonstration, perturbation) policy rows held at once by
+#: :func:`fisher_information` (float64 each)
+FISHER_MAX_ROWS = 4_000_000
 
 CRITERIA = ("aic", "bic")
 
@@ -53,3 +68,80 @@ def cluster_evidence(
         raise ValueError("criterion must be 'aic' or 'bic'")
     crp = float(gammaln(n_members)) + float(np.log(alpha))
     return loglik - penalty + crp
+
+
+def crp_term(n_members: int, alpha: float) -> float:
+    """One cluster's CRP factor of a partition: ``log alpha + log Gamma(n)``."""
+    return float(np.log(alpha)) + float(gammaln(n_members))
+
+
+def fisher_information(
+    batch: MDPBatch,
+    demos: Demonstrations,
+    members: np.ndarray,
+    theta: np.ndarray,
+    eps: float = 1e-5,
+) -> np.ndarray:
+    """``-d^2/dtheta^2 sum_i log P(tau_i | theta)`` over demonstrations ``members``.
+
+    Forward differences of the exact gradient (:mod:`bcirl.causal`), which
+    is smooth in ``theta``: ``d + 1`` gradient evaluations, error ``O(eps)``
+    relative to the curvature's own scale, far below what a log-determinant
+    resolves. For deterministic moves this is the covariance of the
+    trajectory feature counts under the policy, summed over the
+    demonstrations (and their windows). The perturbed rewards are evaluated
+    as clusters of one batch call, in chunks of at most
+    :data:`FISHER_MAX_ROWS` stored policy rows.
+
+    Args:
+        batch, demos: the data.
+        members: the demonstrations.
+        theta: ``[d]`` where.
+        eps: the difference step.
+
+    Returns:
+        ``[d, d]`` symmetric.
+    """
+    members = np.asarray(members, dtype=np.int64)
+    sub_b, sub_d = batch.subset(members), demos.subset(members)
+    d = theta.shape[0]
+    steps = np.vstack([theta[None, :], theta + eps * np.eye(d)])
+    rows = int(sub_b.reachable_counts().sum()) * batch.n_actions
+    chunk = max(1, FISHER_MAX_ROWS // max(rows, 1))
+    grads = np.empty((d + 1, d))
+    for lo in range(0, d + 1, chunk):
+        part = steps[lo : lo + chunk]
+        ct = causal_terms(sub_b, sub_d, part)
+        # the demonstrations' own counts do not depend on theta: they cancel
+        grads[lo : lo + part.shape[0]] = ct.grad.reshape(
+            members.size, part.shape[0], d
+        ).sum(axis=0)
+    hess = (grads[1:] - grads[0]) / eps
+    return -0.5 * (hess + hess.T)
+
+
+def laplace_evidence(
+    loglik: float, theta: np.ndarray, fisher: np.ndarray, prior_scale: float
+) -> float:
+    """Laplace approximation of one cluster's log marginal likelihood.
+
+    ``log p(D) ~ l(theta) + log N(theta; 0, sigma^2 I) + d/2 log 2 pi
+    - 1/2 log det H`` with ``H = F + I / sigma^2`` at the MAP reward
+    ``theta``, which simplifies to ``l(theta) - |theta|^2 / (2 sigma^2)
+    - 1/2 log det(I + sigma^2 F)``. A feature the cluster never visits has no
+    Fisher information and costs nothing (unlike an AIC penalty).
+
+    Args:
+        loglik: ``sum_i log P(tau_i | theta)`` over the cluster [nats].
+        theta: ``[d]`` the MAP reward under ``N(0, sigma^2 I)``.
+        fisher: ``[d, d]`` :func:`fisher_information` at ``theta``.
+        prior_scale: ``sigma``.
+
+    Returns:
+        The cluster's log evidence [nats].
+    """
+    d = theta.shape[0]
+    sign, logdet = np.linalg.slogdet(np.eye(d) + prior_scale**2 * fisher)
+    if sign <= 0:
+        raise ValueError("the Fisher information is not positive semi-definite")
+    return float(loglik - theta @ theta / (2.0 * prior_scale**2) - 0.5 * logdet)

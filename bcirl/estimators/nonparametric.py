@@ -30,6 +30,7 @@ from bcirl.estimators._base import (
 from bcirl.estimators.crp import FRESH_FROM, RESEAT_RULES, CRPRule, e_step
 from bcirl.estimators.evidence import CRITERIA
 from bcirl.estimators.mstep import MStep, StepRule, converge_clusters, m_step
+from bcirl.estimators.search import evidence_search
 from bcirl.estimators.split_merge import (
     MoveContext,
     final_merges,
@@ -133,6 +134,15 @@ class NonparametricBCIRL(RewardMixture):
             where they start, is then fitted better by two clusters than by
             one for many iterations. Not in the paper; ``False`` is its step.
             About half the plain learning rate suits.
+        search: after the last iteration, search partitions on converged
+            rewards (:func:`~bcirl.estimators.search.evidence_search`): every
+            cluster's MAP reward under ``N(0, prior_scale^2 I)`` fitted to
+            convergence, data-driven splits, merges and reseats kept while
+            the Laplace evidence plus the CRP prior rises. Not in Algorithm
+            1; ``False`` keeps the EM's partition and only fits its rewards
+            to convergence (reseating until stable,
+            :func:`~bcirl.estimators.mstep.converge_clusters`). Either way the
+            reported rewards are MAP rewards at convergence.
         max_iter: iteration budget.
         tol: gradient threshold of the stopping rule (per step, inf-norm).
         loglik_tol: also stop when the mean log-likelihood changed by less than
@@ -160,6 +170,7 @@ class NonparametricBCIRL(RewardMixture):
         split_criterion: str = "aic",
         precondition: bool = False,
         converged_moves: bool = False,
+        search: bool = True,
         max_iter: int = 100,
         tol: float = 1e-3,
         loglik_tol: float = 1e-4,
@@ -180,6 +191,7 @@ class NonparametricBCIRL(RewardMixture):
         self.split_criterion = split_criterion
         self.precondition = precondition
         self.converged_moves = converged_moves
+        self.search = search
         self.max_iter = max_iter
         self.tol = tol
         self.loglik_tol = loglik_tol
@@ -197,7 +209,7 @@ class NonparametricBCIRL(RewardMixture):
                 "reseat": RESEAT_RULES,
                 "split_criterion": CRITERIA,
             },
-            flags=("split_merge", "converged_moves"),
+            flags=("split_merge", "converged_moves", "search"),
         )
 
     def fit(
@@ -271,9 +283,15 @@ class NonparametricBCIRL(RewardMixture):
             thetas, seat, final = final_merges(ctx, thetas, seat)
             if final:
                 history[-1] = replace(history[-1], moves=history[-1].moves + final)
-        thetas, z = converge_clusters(
-            batch, demos, thetas, np.argmax(seat, axis=1), ctx.rule.prior_scale
-        )
+        z = np.argmax(seat, axis=1)
+        if self.search:
+            thetas, z, found = evidence_search(
+                batch, demos, thetas, z, self.prior_scale, self.alpha, rng
+            )
+            if found:
+                history[-1] = replace(history[-1], moves=history[-1].moves + found)
+        else:
+            thetas, z = converge_clusters(batch, demos, thetas, z, self.prior_scale)
         sizes = np.bincount(z, minlength=thetas.shape[0]).astype(float)
         order = np.argsort(-sizes, kind="stable")
         self.reward_weights_ = thetas[order]

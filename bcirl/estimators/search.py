@@ -1,0 +1,317 @@
+"""The partition search on converged rewards: data-driven splits, merges, evidence.
+
+The stochastic EM of Algorithm 1 moves through partitions with rewards a few
+gradient steps from where they started, and it can only split a cluster when
+a fresh draw from the prior happens to explain part of it. After it, this
+search fits every cluster's reward to convergence and moves between
+partitions by the quantity a Dirichlet-process mixture ranks them by: the
+sum of the clusters' Laplace evidences (:func:`~bcirl.estimators.evidence.
+laplace_evidence`, the base measure ``N(0, sigma^2 I)``) plus the CRP prior
+of the partition (:func:`~bcirl.estimators.evidence.crp_term`).
+
+* **Split** a cluster along its demonstrations' disagreement with its own
+  converged reward: k-means (k = 2) on their standardised per-step
+  log-likelihood gradients, then restricted hard EM between the two halves
+  with converged rewards. A cluster that lumps two styles together gives
+  gradients that point two ways (one style wants more of a feature, the
+  other less).
+* **Merge** the two clusters whose demonstrations lose the least
+  log-likelihood under each other's reward.
+* **Reseat** every demonstration in the cluster of its largest posterior,
+  and refit.
+
+A move is kept only if it raises the score, so the search ends (at a local
+maximum) after finitely many moves. Every score is cached by membership.
+Axis conventions: ``labels[i]``, ``thetas[j, k]``.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+
+import numpy as np
+from sklearn.cluster import KMeans
+
+from bcirl.causal import causal_gradient
+from bcirl.estimators.evidence import crp_term, fisher_information, laplace_evidence
+from bcirl.estimators.mstep import fit_reward
+from bcirl.mdp import Demonstrations, MDPBatch
+from bcirl.softvi import demo_feature_counts, evaluate_pairs
+
+log = logging.getLogger(__name__)
+
+#: restricted hard-EM rounds of a split proposal
+SPLIT_ROUNDS = 3
+#: k-means restarts of a split proposal
+KMEANS_INIT = 10
+
+
+@dataclass(frozen=True)
+class ClusterFit:
+    """One group's converged MAP reward and its evidence.
+
+    Attributes:
+        theta: ``[d]`` the MAP reward under ``N(0, sigma^2 I)``.
+        loglik: ``[n_members]`` each member's log-likelihood under it [nats].
+        score: Laplace evidence plus the CRP factor [nats].
+    """
+
+    theta: np.ndarray
+    loglik: np.ndarray
+    score: float
+
+
+@dataclass
+class SearchContext:
+    """The data, the prior and the cache of the search.
+
+    Attributes:
+        batch, demos, phi_demo: the data and its feature counts.
+        prior_scale: ``sigma`` of the base measure ``N(0, sigma^2 I)``.
+        alpha: CRP concentration.
+        fits: converged fits by membership (sorted demonstration indices).
+    """
+
+    batch: MDPBatch
+    demos: Demonstrations
+    phi_demo: np.ndarray
+    prior_scale: float
+    alpha: float
+    fits: dict[tuple[int, ...], ClusterFit] = field(default_factory=dict)
+
+    def fit(self, members: np.ndarray, theta0: np.ndarray) -> ClusterFit:
+        """The converged fit of ``members`` (cached), warm-started at ``theta0``."""
+        members = np.sort(np.asarray(members, dtype=np.int64))
+        key = tuple(int(i) for i in members)
+        hit = self.fits.get(key)
+        if hit is None:
+            rf = fit_reward(self.batch, self.demos, members, self.prior_scale, theta0)
+            ll = evaluate_pairs(
+                self.batch.subset(members),
+                rf.theta[None],
+                demos=self.demos.subset(members),
+                want_features=False,
+            ).loglik
+            fisher = fisher_information(self.batch, self.demos, members, rf.theta)
+            score = laplace_evidence(
+                float(ll.sum()), rf.theta, fisher, self.prior_scale
+            ) + crp_term(members.size, self.alpha)
+            hit = ClusterFit(rf.theta, ll, score)
+            self.fits[key] = hit
+        return hit
+
+
+def split_sides(resid: np.ndarray, rng: np.random.Generator) -> np.ndarray | None:
+    """Two groups of rows by k-means on standardised columns, or None.
+
+    Args:
+        resid: ``[n_rows, d]`` per-step gradients.
+        rng: seeds k-means.
+
+    Returns:
+        A boolean side per row, or ``None`` when the rows do not split.
+    """
+    spread = resid.std(axis=0)
+    keep = spread > 1e-12
+    if resid.shape[0] < 2 or not keep.any():
+        return None
+    z = (resid[:, keep] - resid[:, keep].mean(axis=0)) / spread[keep]
+    seed = int(rng.integers(2**31 - 1))
+    side = KMeans(2, n_init=KMEANS_INIT, random_state=seed).fit_predict(z) == 1
+    if side.all() or not side.any():
+        return None
+    return side
+
+
+def propose_split(
+    ctx: SearchContext,
+    members: np.ndarray,
+    parent: ClusterFit,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """The two halves a cluster's split proposal ends with, or None.
+
+    Args:
+        ctx: the search's data and cache.
+        members: the cluster's demonstrations.
+        parent: its converged fit.
+        rng: seeds k-means.
+    """
+    cg = causal_gradient(
+        ctx.batch.subset(members),
+        ctx.demos.subset(members),
+        parent.theta[None],
+        phi_demo=ctx.phi_demo[members],
+    )
+    side = split_sides(cg.grad / ctx.demos.steps[members, None], rng)
+    if side is None:
+        return None
+    for _ in range(SPLIT_ROUNDS):
+        fa = ctx.fit(members[side], parent.theta)
+        fb = ctx.fit(members[~side], parent.theta)
+        both = evaluate_pairs(
+            ctx.batch,
+            np.vstack([fa.theta, fb.theta]),
+            np.repeat(members, 2),
+            np.tile([0, 1], members.size),
+            demos=ctx.demos,
+            want_features=False,
+        ).loglik.reshape(-1, 2)
+        new = both[:, 0] >= both[:, 1]
+        if np.array_equal(new, side) or new.all() or not new.any():
+            break
+        side = new
+    return members[side], members[~side]
+
+
+def _score(ctx: SearchContext, groups: list[np.ndarray], thetas: np.ndarray) -> float:
+    return sum(ctx.fit(g, t).score for g, t in zip(groups, thetas, strict=True))
+
+
+def evidence_search(
+    batch: MDPBatch,
+    demos: Demonstrations,
+    thetas: np.ndarray,
+    labels: np.ndarray,
+    prior_scale: float,
+    alpha: float,
+    rng: np.random.Generator,
+    max_moves: int = 50,
+) -> tuple[np.ndarray, np.ndarray, tuple[str, ...]]:
+    """Split, merge and reseat on converged rewards while the evidence rises.
+
+    Args:
+        batch, demos: the data.
+        thetas: ``[m, d]`` starting rewards.
+        labels: ``[n]`` starting clusters (``0..m-1``).
+        prior_scale: ``sigma`` of the base measure.
+        alpha: CRP concentration.
+        rng: seeds the split proposals.
+        max_moves: most moves kept.
+
+    Returns:
+        ``(thetas [m', d], labels [n], moves)``, clusters by decreasing size.
+    """
+    ctx = SearchContext(
+        batch, demos, demo_feature_counts(batch, demos), prior_scale, alpha
+    )
+    labels = np.asarray(labels, dtype=np.int64)
+    groups = [np.flatnonzero(labels == j) for j in range(thetas.shape[0])]
+    keep = [j for j, g in enumerate(groups) if g.size]
+    groups = [groups[j] for j in keep]
+    starts = [np.asarray(thetas[j], dtype=float) for j in keep]
+    fits = [ctx.fit(g, t) for g, t in zip(groups, starts, strict=True)]
+    moves: list[str] = []
+    while len(moves) < max_moves:
+        move = (
+            _try_splits(ctx, groups, fits, rng)
+            or _try_merge(ctx, groups, fits)
+            or _try_reseat(ctx, groups, fits)
+        )
+        if move is None:
+            break
+        groups, fits, text = move
+        moves.append(text)
+        log.info("%s", text)
+    order = np.argsort([-g.size for g in groups], kind="stable")
+    out_labels = np.empty(demos.n_demos, dtype=np.int64)
+    for rank, j in enumerate(order):
+        out_labels[groups[j]] = rank
+    return np.array([fits[j].theta for j in order]), out_labels, tuple(moves)
+
+
+Move = tuple[list[np.ndarray], list[ClusterFit], str]
+
+
+def _try_splits(
+    ctx: SearchContext,
+    groups: list[np.ndarray],
+    fits: list[ClusterFit],
+    rng: np.random.Generator,
+) -> Move | None:
+    """The first split (largest cluster first) that raises the score."""
+    for j in np.argsort([-g.size for g in groups], kind="stable"):
+        if groups[j].size < 2:
+            continue
+        halves = propose_split(ctx, groups[j], fits[j], rng)
+        if halves is None:
+            continue
+        a, b = halves
+        fa, fb = ctx.fit(a, fits[j].theta), ctx.fit(b, fits[j].theta)
+        gain = fa.score + fb.score - fits[j].score
+        log.debug("split %d -> %d + %d: gain %.2f", j, a.size, b.size, gain)
+        if gain > 0:
+            rest = [i for i in range(len(groups)) if i != j]
+            return (
+                [groups[i] for i in rest] + [a, b],
+                [fits[i] for i in rest] + [fa, fb],
+                f"split {groups[j].size} -> {a.size} + {b.size} (+{gain:.1f} nats)",
+            )
+    return None
+
+
+def _try_merge(
+    ctx: SearchContext, groups: list[np.ndarray], fits: list[ClusterFit]
+) -> Move | None:
+    """Merges in the order of least lost log-likelihood; the first that raises."""
+    m = len(groups)
+    if m < 2:
+        return None
+    thetas = np.array([f.theta for f in fits])
+    n = ctx.demos.n_demos
+    ll = evaluate_pairs(
+        ctx.batch, thetas, demos=ctx.demos, want_features=False
+    ).loglik.reshape(n, m)
+    loss = np.zeros((m, m))
+    for j, g in enumerate(groups):
+        loss[j] = (ll[g] - ll[g, j][:, None]).sum(axis=0)
+    cross = loss + loss.T
+    pairs = [(j, k) for j in range(m) for k in range(j + 1, m)]
+    pairs.sort(key=lambda jk: -cross[jk])
+    for j, k in pairs:
+        union = np.concatenate([groups[j], groups[k]])
+        start = (groups[j].size * fits[j].theta + groups[k].size * fits[k].theta) / (
+            union.size
+        )
+        fu = ctx.fit(union, start)
+        gain = fu.score - fits[j].score - fits[k].score
+        log.debug("merge %d + %d: gain %.2f", j, k, gain)
+        if gain > 0:
+            rest = [i for i in range(m) if i not in (j, k)]
+            return (
+                [groups[i] for i in rest] + [union],
+                [fits[i] for i in rest] + [fu],
+                f"merge {groups[j].size} + {groups[k].size} (+{gain:.1f} nats)",
+            )
+    return None
+
+
+def _try_reseat(
+    ctx: SearchContext, groups: list[np.ndarray], fits: list[ClusterFit]
+) -> Move | None:
+    """Every demonstration to its largest posterior, refitted, if that raises."""
+    m = len(groups)
+    if m < 2:
+        return None
+    n = ctx.demos.n_demos
+    thetas = np.array([f.theta for f in fits])
+    ll = evaluate_pairs(
+        ctx.batch, thetas, demos=ctx.demos, want_features=False
+    ).loglik.reshape(n, m)
+    share = np.array([g.size for g in groups], dtype=float) / n
+    z = np.argmax(ll + np.log(share)[None, :], axis=1)
+    new = [np.flatnonzero(z == j) for j in range(m)]
+    keep = [j for j in range(m) if new[j].size]
+    new_groups = [new[j] for j in keep]
+    if len(new_groups) == m and all(
+        np.array_equal(a, b) for a, b in zip(new_groups, groups, strict=True)
+    ):
+        return None
+    new_fits = [ctx.fit(new[j], fits[j].theta) for j in keep]
+    gain = sum(f.score for f in new_fits) - sum(f.score for f in fits)
+    log.debug("reseat: gain %.2f", gain)
+    if gain <= 0:
+        return None
+    moved = int(sum(np.setdiff1d(new[j], groups[j]).size for j in keep))
+    return new_groups, new_fits, f"reseat {moved} (+{gain:.1f} nats)"

@@ -1,0 +1,139 @@
+"""The Laplace evidence: Fisher information against enumeration, the
+approximation against quadrature, and the partition search on planted styles."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.integrate import quad
+
+from bcirl import Demonstrations, MDPBatch, trajectory_loglik
+from bcirl.estimators.evidence import fisher_information, laplace_evidence
+from bcirl.estimators.mstep import fit_reward
+from bcirl.estimators.search import evidence_search
+from bcirl.mdp import Features, Transitions
+from bcirl.softvi import policy
+from tests.test_softvi import all_trajectories, make_batch
+
+
+def _deterministic(rng, n_states=5, n_actions=3):
+    succ = rng.integers(0, n_states, size=(n_states, n_actions))
+    p = np.zeros((n_states, n_actions, n_states))
+    p[np.arange(n_states)[:, None], np.arange(n_actions)[None, :], succ] = 1.0
+    return p
+
+
+def test_fisher_information_is_the_enumerated_feature_covariance(rng):
+    """Deterministic moves: -Hessian of log P(tau) = Cov_pi[phi(tau)], by
+    enumerating every trajectory and its probability under the policy."""
+    p = _deterministic(rng)
+    horizon = 4
+    batch, phi = make_batch(rng, p, horizon, discount=0.9)
+    theta = rng.normal(size=4)
+    pi = policy(batch, 0, theta)
+    counts, probs = [], []
+    for states, actions in all_trajectories(p, horizon, 0):
+        probs.append(
+            np.prod(
+                [
+                    pi[t, s, a]
+                    for t, (s, a) in enumerate(zip(states, actions, strict=False))
+                ]
+            )
+        )
+        counts.append(
+            sum(
+                0.9**t * phi[t, s, a]
+                for t, (s, a) in enumerate(zip(states, actions, strict=False))
+            )
+        )
+    probs, counts = np.array(probs), np.array(counts)
+    mean = probs @ counts
+    cov = (probs[:, None] * (counts - mean)).T @ (counts - mean)
+    states, actions = all_trajectories(p, horizon, 0)[0]
+    demos = Demonstrations.from_lists([np.array(states)], [np.array(actions)])
+    fisher = fisher_information(batch, demos, np.array([0]), theta)
+    # forward differences with eps = 1e-5: error O(eps) times the curvature
+    np.testing.assert_allclose(fisher, cov, rtol=1e-3, atol=2e-5)
+    assert np.max(np.abs(cov)) > 0.05  # a covariance worth comparing
+
+
+def test_laplace_evidence_matches_quadrature_in_one_dimension(rng):
+    """One feature: log int P(D | theta) N(theta; 0, s^2) dtheta by quadrature,
+    against the Laplace approximation at the MAP reward (20 demonstrations:
+    the posterior is close to Gaussian)."""
+    p = _deterministic(rng, n_states=6, n_actions=2)
+    horizon, n = 6, 20
+    phi = rng.normal(size=(1, horizon, 6, 2, 1))
+    batch = MDPBatch(
+        Transitions.from_dense(p),
+        Features.from_dense_array(phi),
+        [0] * n,
+        [horizon] * n,
+        1.0,
+    )
+    paths = all_trajectories(p, horizon, 0)
+    pick = rng.integers(len(paths), size=n)
+    demos = Demonstrations.from_lists(
+        [np.array(paths[i][0]) for i in pick], [np.array(paths[i][1]) for i in pick]
+    )
+    sigma = 0.7
+    members = np.arange(n)
+    fit = fit_reward(batch, demos, members, sigma, gtol=1e-9)
+    fisher = fisher_information(batch, demos, members, fit.theta)
+    approx = laplace_evidence(fit.loglik, fit.theta, fisher, sigma)
+
+    def integrand(t):
+        ll = trajectory_loglik(batch, demos, np.array([[t]])).sum()
+        return (
+            np.exp(ll - fit.loglik)
+            * np.exp(-t * t / (2 * sigma**2))
+            / (sigma * np.sqrt(2 * np.pi))
+        )
+
+    value, _ = quad(integrand, fit.theta[0] - 3, fit.theta[0] + 3, limit=200)
+    exact = fit.loglik + np.log(value)
+    assert approx == pytest.approx(exact, abs=0.05)
+    # and the Occam factor is real: the evidence is below the MAP likelihood
+    assert approx < fit.loglik - 0.5
+
+
+def test_evidence_search_finds_planted_styles_from_one_cluster(rng, three_styles):
+    """Three planted rewards: from a single cluster, the data-driven splits
+    reach the three styles exactly, and each kept move raised the score."""
+    from sklearn.metrics import adjusted_rand_score
+
+    batch, demos, labels = three_styles(rng, n_per=6, horizon=25)
+    start = np.zeros((1, batch.n_features))
+    thetas, found, moves = evidence_search(
+        batch,
+        demos,
+        start,
+        np.zeros(labels.size, int),
+        1.0,
+        3.0,
+        np.random.default_rng(0),
+    )
+    assert adjusted_rand_score(labels, found) == 1.0
+    assert thetas.shape == (3, batch.n_features)
+    assert moves and all("+" in m for m in moves)
+    # the final rewards are converged MAP rewards of their clusters
+    for j in range(3):
+        fit = fit_reward(batch, demos, np.flatnonzero(found == j), 1.0, thetas[j])
+        np.testing.assert_allclose(fit.theta, thetas[j], atol=1e-3)
+
+
+def test_evidence_search_keeps_one_style_together(rng, sample_demos):
+    """Demonstrations of one reward: no split pays for its Occam factor."""
+    from bcirl.gridworld import gridworld_transitions, macro_cell_features
+
+    tr = gridworld_transitions(6, 0.1)
+    feats = macro_cell_features(6, 2)
+    reward = np.zeros((1, 9))
+    reward[0, 4] = 1.5
+    labels = np.zeros(16, dtype=int)
+    batch, demos = sample_demos(rng, tr, feats, reward, labels, 25)
+    thetas, found, moves = evidence_search(
+        batch, demos, np.zeros((1, 9)), labels, 1.0, 3.0, np.random.default_rng(0)
+    )
+    assert thetas.shape[0] == 1 and np.all(found == 0) and moves == ()

@@ -189,7 +189,12 @@ def test_the_same_seed_gives_the_same_fcd_and_dataset(tmp_path):
     assert one.n_run == 2 and one.n_failed == 0
     pd.testing.assert_frame_equal(one.dataset.trajectories, two.dataset.trajectories)
     pd.testing.assert_frame_equal(one.dataset.episodes, two.dataset.episodes)
-    assert one.dataset.manifest == two.dataset.manifest
+    # the same manifest but for its provenance (the date, the command line)
+    one_manifest, two_manifest = (
+        {key: v for key, v in run.dataset.manifest.items() if key != "provenance"}
+        for run in (one, two)
+    )
+    assert one_manifest == two_manifest
     for k in range(2):
         name = f"episode-{k:03d}/{FCD_FILE}"
         assert fcd_text(tmp_path / "sa" / name) == fcd_text(tmp_path / "sb" / name)

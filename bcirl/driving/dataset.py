@@ -8,7 +8,10 @@ A dataset folder (written by ``bcirl generate`` and ``bcirl import``) holds
   order;
 * ``manifest.json``: ``schema_version``
   (:data:`~bcirl.driving.schema.SCHEMA_VERSION`), ``toolkit_version``,
-  ``scenario`` (dict), ``generator`` (dict), plus counts.
+  ``scenario`` (dict), ``generator`` (dict), plus counts, and
+  ``provenance`` (:func:`bcirl.driving.provenance.provenance`: versions, git
+  commit, command line, date); a manifest without it (an older dataset)
+  still reads.
 
 Every file is written atomically through :mod:`bcirl.driving.atomic` (so it
 gets the umask's permissions), and :func:`write_dataset` builds the whole
@@ -39,6 +42,7 @@ from bcirl.driving.atomic import (
     refuse_symlink,
     write_atomic,
 )
+from bcirl.driving.provenance import files_sha256, provenance
 from bcirl.driving.schema import (
     EPISODE_COLUMNS,
     SCHEMA_VERSION,
@@ -53,6 +57,8 @@ EPISODE_FILE = "episodes.parquet"
 MANIFEST_FILE = "manifest.json"
 #: folder of the parts of an unfinished batch (:mod:`bcirl.driving.episode_store`)
 PARTS_DIR = ".parts"
+#: the files that make a dataset, in the order :func:`dataset_sha256` hashes them
+DATASET_FILES = (TRAJECTORY_FILE, EPISODE_FILE, MANIFEST_FILE)
 
 #: Manifest keys that define the data (compared when resuming a store).
 MANIFEST_DATA_KEYS = ("schema_version", "toolkit_version", "scenario", "generator")
@@ -131,7 +137,8 @@ def make_manifest(
         **extra: further JSON-serialisable entries.
 
     Returns:
-        ``{"schema_version", "toolkit_version", "scenario", "generator", ...}``.
+        ``{"schema_version", "toolkit_version", "scenario", "generator",
+        "provenance", ...}``.
     """
     manifest = {
         "schema_version": SCHEMA_VERSION,
@@ -171,7 +178,8 @@ def check_manifest(manifest: Mapping[str, Any]) -> dict:
 
     Args:
         manifest: at least ``scenario`` and ``generator`` dicts (filled in as
-            empty when absent); the schema and toolkit versions are filled in.
+            empty when absent); the schema and toolkit versions and the
+            ``provenance`` block (of this process) are filled in when absent.
 
     Returns:
         The manifest as it reads back from JSON.
@@ -191,6 +199,8 @@ def check_manifest(manifest: Mapping[str, Any]) -> dict:
     out["schema_version"] = SCHEMA_VERSION
     if "toolkit_version" not in out:
         out["toolkit_version"] = __version__
+    if "provenance" not in out:
+        out["provenance"] = provenance()
     for key in ("scenario", "generator"):
         out.setdefault(key, {})
         if not isinstance(out[key], Mapping):
@@ -228,10 +238,20 @@ def write_parquet(path: Path, frame: pd.DataFrame) -> None:
 
 def holds_dataset(folder: Path) -> bool:
     """Whether ``folder`` holds one of the three dataset files."""
-    return any(
-        (folder / name).exists()
-        for name in (MANIFEST_FILE, TRAJECTORY_FILE, EPISODE_FILE)
-    )
+    return any((folder / name).exists() for name in DATASET_FILES)
+
+
+def dataset_sha256(folder: str | os.PathLike) -> str:
+    """The content hash of a dataset folder: its three files, as written.
+
+    :func:`bcirl.driving.provenance.files_sha256` of :data:`DATASET_FILES`;
+    a run folder records it (``provenance.dataset_sha256``) so that
+    ``bcirl rerun`` can tell whether its dataset changed since.
+
+    Raises:
+        OSError: a dataset file cannot be read (naming it).
+    """
+    return files_sha256(folder, DATASET_FILES)
 
 
 def _counts(episodes: pd.DataFrame) -> dict:

@@ -69,13 +69,16 @@ class EpisodeStore:
     Args:
         out_dir: the dataset folder.
         manifest: at least ``scenario`` and ``generator`` dicts; the schema and
-            toolkit versions are filled in when absent.
+            toolkit versions and the provenance block (of the process that
+            opens the store, the one that finishes the dataset) are filled in
+            when absent.
     """
 
     def __init__(self, out_dir: str | os.PathLike, manifest: Mapping[str, Any]) -> None:
         self.out_dir = Path(out_dir)
         self.manifest = manifest
         self._opened = False
+        self._checked: dict | None = None
 
     @property
     def parts_dir(self) -> Path:
@@ -83,7 +86,10 @@ class EpisodeStore:
         return self.out_dir / PARTS_DIR
 
     def _manifest(self) -> dict:
-        return check_manifest(self.manifest)
+        # checked once: the parts and the dataset get the same provenance block
+        if self._checked is None:
+            self._checked = check_manifest(self.manifest)
+        return self._checked
 
     def open(self) -> set[str]:
         """Create the folder, or resume one made with an equal manifest.

@@ -18,7 +18,7 @@ from __future__ import annotations
 import logging
 import math
 import os
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -33,7 +33,9 @@ from analysis.progress import GRIDDED, Progress
 from analysis.road_figure import RoadFigure, road_figure
 from analysis.run_folder import dataset_reference, save_run, write_run
 from bcirl import __version__
+from bcirl.driving.dataset import dataset_sha256
 from bcirl.driving.mdps import grid_any
+from bcirl.driving.provenance import provenance
 from bcirl.estimators import MaxEntIRL, NonparametricBCIRL, ParametricBCIRL
 from bcirl.mdp import Demonstrations, MDPBatch
 from bcirl.softvi import compile_kernels
@@ -293,8 +295,16 @@ class DatasetFit:
                 path is recorded relative to it.
             dataset: the dataset folder that was gridded (``None``: none).
             **extra: further JSON-serialisable entries (command, ...).
+
+        Returns:
+            ``dataset``, ``gridding``, ``gridding_result``, ``toolkit_version``,
+            ``seed``, ``method``, the estimators' parameters, ``fit_config``
+            (the whole :class:`~analysis.config.FitConfig`, which
+            ``bcirl rerun`` reads back), ``provenance`` (with the dataset's
+            content hash) and ``extra``.
         """
         outcome = self.outcome
+        digest = None if dataset is None else dataset_sha256(dataset)
         return {
             "dataset": dataset_reference(dataset, run_dir),
             "gridding": self.config.gridding(),
@@ -304,6 +314,8 @@ class DatasetFit:
             "method": outcome.method,
             "estimator_params": outcome.model.params,
             "baseline_params": outcome.baseline.params,
+            "fit_config": asdict(self.config),
+            "provenance": provenance(dataset_sha256=digest),
             **{k: _json_value(v) for k, v in extra.items()},
         }
 

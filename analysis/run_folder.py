@@ -27,7 +27,12 @@ Layout (docs/ARCHITECTURE.md, "Run folder"):
   :func:`bcirl.driving.gridding.grid_dataset`) and ``gridding_result``
   (exact-step share, counts and the grid geometry ``grid``), so that new data
   can be gridded the same way (:func:`analysis.classify.grid_like_run`);
-  ``seed``.
+  ``seed``; ``fit_config`` (the :class:`analysis.config.FitConfig` of the
+  fit; runs of ``bcirl fit`` made before it hold its fields at the top
+  level), which :func:`fit_record` reads back for ``bcirl rerun``; and
+  ``provenance`` (:mod:`bcirl.driving.provenance`: versions, git commit,
+  command line, date, the dataset's content hash). Runs without
+  ``provenance`` (older ones) still load.
 
 Axis conventions: ``N`` demonstrations, ``m`` clusters, ``K`` features, ``I``
 iterations.
@@ -40,13 +45,14 @@ import logging
 import math
 import os
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from analysis.baseline import BaselineResult
+from analysis.config import FitConfig
 from analysis.heldout import HeldOutEvidence
 from analysis.outcome import EstimatorResult, FitOutcome, History
 from analysis.road_figure import RoadFigure, RoadPanel
@@ -56,6 +62,7 @@ from bcirl.driving.atomic import (
     refuse_symlink,
     write_atomic,
 )
+from bcirl.driving.provenance import provenance
 
 log = logging.getLogger(__name__)
 
@@ -135,7 +142,22 @@ def next_run_dir(dataset: str | os.PathLike) -> Path:
         raise ValueError(
             f"no run folder can be made beside {str(dataset)!r}; give --out"
         )
-    runs = folder.parent / f"{folder.name}{RUNS_SUFFIX}"
+    return next_free_run(folder.parent / f"{folder.name}{RUNS_SUFFIX}")
+
+
+def next_free_run(runs: str | os.PathLike) -> Path:
+    """The next ``run-NNN`` in the folder ``runs``: one past the highest there.
+
+    A run being written counts (by its lock or temporary, ``.run-NNN.*``);
+    ``run-001`` when there is none (or no folder yet).
+
+    Args:
+        runs: the folder of the runs (it need not exist).
+
+    Returns:
+        ``runs/run-NNN`` (not created).
+    """
+    runs = Path(runs)
     taken = [0]
     if runs.is_dir():
         for entry in runs.iterdir():
@@ -297,7 +319,8 @@ def write_run(
     Args:
         folder: the run folder (it exists).
         outcome: the fit.
-        config: the resolved configuration (JSON-serialisable).
+        config: the resolved configuration (JSON-serialisable); a
+            ``provenance`` block is added where it has none.
         road: what the road figure draws, if the data has a road grid.
 
     Returns:
@@ -309,6 +332,8 @@ def write_run(
     """
     path = Path(folder)
     config = {"run_schema_version": RUN_SCHEMA_VERSION, **config}
+    if "provenance" not in config:  # a run without a dataset's (run_config's)
+        config["provenance"] = provenance()
     try:
         config_text = json.dumps(config, indent=2, sort_keys=True, allow_nan=False)
     except (TypeError, ValueError) as exc:
@@ -502,3 +527,69 @@ def _check_consistent(path: Path, outcome: FitOutcome) -> None:
         raise ValueError(
             f"run folder {path}: statistics baseline disagrees with fit.json"
         )
+
+
+@dataclass(frozen=True)
+class FitRecord:
+    """What a run's ``config.json`` says its fit was, to repeat it (``bcirl rerun``).
+
+    Attributes:
+        dataset: the dataset folder, absolute (``None``: the run has none).
+        fit: the fit's configuration.
+        dataset_sha256: the dataset's content hash at fit time
+            (:func:`bcirl.driving.dataset.dataset_sha256`); ``None`` for a run
+            made before runs recorded it.
+    """
+
+    dataset: Path | None
+    fit: FitConfig
+    dataset_sha256: str | None
+
+
+def fit_record(config: dict[str, Any], folder: str | os.PathLike) -> FitRecord:
+    """Read back the fit a run's ``config.json`` records.
+
+    The fit is ``config["fit_config"]``; a run of ``bcirl fit`` made before
+    that entry existed has the same fields at the top level. Every field of
+    :class:`~analysis.config.FitConfig` must be there: a default that was
+    not recorded may have changed since.
+
+    Args:
+        config: the parsed ``config.json``.
+        folder: the folder ``config["dataset"]`` is relative to (the run's).
+
+    Returns:
+        The :class:`FitRecord`.
+
+    Raises:
+        ValueError: the record lacks a field, has unknown ones or fails
+            :meth:`~analysis.config.FitConfig.validate`.
+    """
+    names = [f.name for f in fields(FitConfig)]
+    recorded = config.get("fit_config", config)
+    if not isinstance(recorded, dict):
+        raise ValueError("config.json: 'fit_config' is not an object")
+    missing = [name for name in names if name not in recorded]
+    if missing:
+        raise ValueError(
+            f"config.json records no {missing[0]!r}: not the record of a fit "
+            "(bcirl fit or bcirl reproduce)"
+        )
+    if "fit_config" in config:
+        unknown = sorted(set(recorded) - set(names))
+        if unknown:
+            raise ValueError(
+                f"config.json: unknown fit setting {unknown[0]!r} (a newer toolkit?)"
+            )
+    fit = FitConfig(**{name: recorded[name] for name in names})
+    fit.validate()
+    dataset = config.get("dataset")
+    if dataset is not None and not isinstance(dataset, str):
+        raise ValueError("config.json: 'dataset' is not a path")
+    block = config.get("provenance")
+    digest = block.get("dataset_sha256") if isinstance(block, dict) else None
+    return FitRecord(
+        dataset=None if dataset is None else Path(folder, dataset).resolve(),
+        fit=fit,
+        dataset_sha256=None if digest is None else str(digest),
+    )

@@ -8,12 +8,15 @@ import os
 import numpy as np
 import pytest
 
+from analysis.config import FitConfig
 from analysis.pipeline import fit_gridded
 from analysis.road_figure import RoadFigure, RoadPanel
 from analysis.run_folder import (
     RUN_SCHEMA_VERSION,
     dataset_reference,
+    fit_record,
     load_run,
+    next_free_run,
     next_run_dir,
     save_run,
     write_run,
@@ -158,3 +161,58 @@ def test_next_run_dir_is_beside_the_dataset_and_one_past_every_run(
     assert next_run_dir("data") == runs / "run-007"
     with pytest.raises(ValueError, match="--out"):
         next_run_dir(os.sep)
+
+
+def test_next_free_run_in_any_folder(tmp_path) -> None:
+    assert next_free_run(tmp_path / "none") == tmp_path / "none" / "run-001"
+    (tmp_path / "run-002").mkdir()
+    (tmp_path / ".run-007.lock").write_text("1\n")
+    assert next_free_run(tmp_path) == tmp_path / "run-008"
+    assert next_run_dir(tmp_path / "x") == next_free_run(tmp_path / "x-runs")
+
+
+def test_every_run_records_provenance(tmp_path, toy) -> None:
+    out = fit_gridded(toy, "maxent", seed=1, max_iter=3)
+    run = load_run(save_run(tmp_path / "run", out, {"dataset": None, "seed": 1}))
+    block = run.config["provenance"]
+    assert {"toolkit", "python", "versions", "git_commit", "argv", "date"} <= set(block)
+    # a block given by the caller (the pipeline's, with the dataset hash) is kept
+    given = {"dataset": None, "provenance": {"dataset_sha256": "ab"}}
+    run = load_run(save_run(tmp_path / "other", out, given))
+    assert run.config["provenance"] == {"dataset_sha256": "ab"}
+
+
+def test_fit_record_reads_new_and_older_records(tmp_path) -> None:
+    fit = FitConfig(method="parametric", k=2, max_iter=4, seed=9)
+    fields = {
+        "method": "parametric",
+        "k": 2,
+        "alpha": 3.0,
+        "learning_rate": None,
+        "prior_scale": None,
+        "max_iter": 4,
+        "mdp": "paper",
+        "features": None,
+        "split_merge": False,
+        "seed": 9,
+        "heldout_folds": 5,
+    }
+    new = {
+        "dataset": "../data",
+        "fit_config": fields,
+        "seed": 0,  # the top level is not read where fit_config is
+        "provenance": {"dataset_sha256": "ab"},
+    }
+    record = fit_record(new, tmp_path / "runs" / "r")
+    assert record.fit == fit and record.dataset_sha256 == "ab"
+    assert record.dataset == (tmp_path / "runs" / "data").resolve()
+    # bcirl fit's runs before fit_config: the fields at the top level, no hash
+    older = fit_record({"dataset": None, "command": "fit", **fields}, tmp_path)
+    assert older.fit == fit and older.dataset is None
+    assert older.dataset_sha256 is None
+    with pytest.raises(ValueError, match="records no 'heldout_folds'"):
+        fit_record({k: v for k, v in fields.items() if k != "heldout_folds"}, tmp_path)
+    with pytest.raises(ValueError, match="unknown fit setting 'beta'"):
+        fit_record({"fit_config": {**fields, "beta": 1}}, tmp_path)
+    with pytest.raises(ValueError, match="needs the number of clusters"):
+        fit_record({"fit_config": {**fields, "k": None}}, tmp_path)

@@ -19,15 +19,23 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import json
 import os
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any
 
 from analysis.cli._progress import Bars, add_quiet, is_quiet
 from analysis.config import METHODS, FitConfig
 from analysis.pipeline import fit_dataset, save_fit
 from analysis.progress import GRIDDED, Progress
-from analysis.run_folder import RUNS_SUFFIX, check_run_dir_free, load_run, next_run_dir
+from analysis.run_folder import (
+    RUNS_SUFFIX,
+    check_run_dir_free,
+    fit_record,
+    load_run,
+    next_run_dir,
+)
 from bcirl.driving.atomic import output_lock
 from bcirl.driving.dataset import read_dataset
 
@@ -115,8 +123,76 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="RUN",
         help=f"run folder to create (default: the next DATASET{RUNS_SUFFIX}/run-NNN)",
     )
+    fit.add_argument(
+        "--config",
+        default=None,
+        metavar="FILE",
+        help="take the fit options' defaults from FILE, a run's config.json (or its "
+        "run folder); the options given on the command line override it",
+    )
     add_quiet(fit)
     fit.set_defaults(func=run_fit)
+    _defaults_from_config_file(fit)
+
+
+#: the ``bcirl fit`` option of each FitConfig field whose name differs
+_FIELD_DESTS = {"learning_rate": "lr"}
+
+
+def read_fit_config(path: str | os.PathLike) -> FitConfig:
+    """The fit a run's ``config.json`` records (``path``: the file or its run folder).
+
+    Raises:
+        ValueError: not JSON, not an object, or no complete fit
+            (:func:`analysis.run_folder.fit_record`).
+        OSError: the file cannot be read.
+    """
+    file = Path(path)
+    if file.is_dir():
+        file = file / "config.json"
+    try:
+        config = json.loads(file.read_text(encoding="utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{file}: not a JSON file ({exc})") from None
+    if not isinstance(config, dict):
+        raise ValueError(f"{file}: not a JSON object")
+    try:
+        return fit_record(config, file.parent).fit
+    except ValueError as exc:
+        raise ValueError(f"{file}: {exc}") from None
+
+
+def _defaults_from_config_file(parser: argparse.ArgumentParser) -> None:
+    """Make ``--config FILE`` set the fit options' defaults before ``parser`` parses.
+
+    A one-option pre-parse finds ``--config``; its fit
+    (:func:`read_fit_config`) becomes the defaults
+    (:meth:`argparse.ArgumentParser.set_defaults`), and then the command
+    line is parsed, so that an option given there wins wherever it stands.
+    A file that cannot be read is one argument error.
+    """
+    probe = argparse.ArgumentParser(add_help=False, exit_on_error=False)
+    probe.add_argument("--config")
+    parse = parser.parse_known_args
+
+    def parse_known_args(args=None, namespace=None):  # type: ignore[no-untyped-def]
+        try:
+            path = probe.parse_known_args(args)[0].config
+        except argparse.ArgumentError:  # --config without a value: parse says so
+            path = None
+        if path is not None:
+            try:
+                fit = read_fit_config(path)
+            except OSError as exc:
+                parser.error(f"--config: {exc.filename}: {exc.strerror}")
+            except ValueError as exc:
+                parser.error(f"--config: {exc}")
+            parser.set_defaults(
+                **{_FIELD_DESTS.get(k, k): v for k, v in asdict(fit).items()}
+            )
+        return parse(args, namespace)
+
+    parser.parse_known_args = parse_known_args  # type: ignore[method-assign]
 
 
 def config_from_args(args: argparse.Namespace) -> FitCommandConfig:
@@ -141,12 +217,16 @@ def config_from_args(args: argparse.Namespace) -> FitCommandConfig:
     )
 
 
-def fit_command(config: FitCommandConfig, progress: Progress | None = None) -> Path:
+def fit_command(
+    config: FitCommandConfig, progress: Progress | None = None, **record: Any
+) -> Path:
     """Run ``bcirl fit``: read, grid, fit, save. Returns the run folder.
 
     Args:
         config: the resolved arguments (validated first).
         progress: gets the fit's iterations (:func:`analysis.pipeline.fit_dataset`).
+        **record: entries of ``config.json`` that replace or add to the
+            command's own (``bcirl rerun``: ``command``, ``rerun_of``).
 
     Raises:
         ValueError: bad arguments or data, an output that is a symbolic link
@@ -159,8 +239,13 @@ def fit_command(config: FitCommandConfig, progress: Progress | None = None) -> P
     try:
         with output_lock(config.out):
             fit = fit_dataset(read_dataset(config.dataset), config.fit, progress)
-            record = {"command": "fit", "out": config.out, **asdict(config.fit)}
-            return save_fit(config.out, fit, config.dataset, **record)
+            entries = {
+                "command": "fit",
+                "out": config.out,
+                **asdict(config.fit),
+                **record,
+            }
+            return save_fit(config.out, fit, config.dataset, **entries)
     except BaseException:
         if new_parent:  # a failed first run leaves no empty folder behind
             with contextlib.suppress(OSError):
@@ -170,9 +255,26 @@ def fit_command(config: FitCommandConfig, progress: Progress | None = None) -> P
 
 def run_fit(args: argparse.Namespace) -> int:
     """Handler of ``bcirl fit``; returns the exit status."""
-    config = config_from_args(args)
-    with Bars("fit", "iteration", quiet=is_quiet(args)) as bars:
-        run_dir = fit_command(config, progress=_iterations_only(bars))
+    record = (
+        {} if args.config is None else {"config_from": os.path.abspath(args.config)}
+    )
+    fit_and_print(config_from_args(args), quiet=is_quiet(args), **record)
+    return 0
+
+
+def fit_and_print(config: FitCommandConfig, quiet: bool, **record: Any) -> Path:
+    """:func:`fit_command` with its bars on stderr, then its one line on stdout.
+
+    Args:
+        config: the resolved arguments.
+        quiet: no progress bars.
+        **record: passed to :func:`fit_command`.
+
+    Returns:
+        The run folder.
+    """
+    with Bars("fit", "iteration", quiet=quiet) as bars:
+        run_dir = fit_command(config, progress=_iterations_only(bars), **record)
     outcome = load_run(run_dir).outcome
     model, base = outcome.model, outcome.baseline
     print(
@@ -181,7 +283,7 @@ def run_fit(args: argparse.Namespace) -> int:
         f"mean loglik {model.map_loglik.mean():.3f} "
         f"(MaxEnt {base.map_loglik.mean():.3f})"
     )
-    return 0
+    return run_dir
 
 
 def _iterations_only(bars: Bars) -> Progress:

@@ -6,6 +6,7 @@
 * :mod:`analysis.cli.classify`: ``classify``
 * :mod:`analysis.cli.bench`: ``bench``
 * :mod:`analysis.cli.report`: ``report``
+* :mod:`analysis.cli.rerun`: ``rerun``
 * :mod:`analysis.cli.reproduce`: ``reproduce``
 
 Every handler takes the parsed ``argparse.Namespace`` and returns an exit
@@ -30,8 +31,18 @@ import threading
 import zipfile
 from collections.abc import Sequence
 
-from analysis.cli import bench, classify, fit, generate, imports, report, reproduce
+from analysis.cli import (
+    bench,
+    classify,
+    fit,
+    generate,
+    imports,
+    report,
+    reproduce,
+    rerun,
+)
 from analysis.cli._progress import add_quiet
+from bcirl.driving.provenance import command_line
 
 EXIT_BAD_INPUT = 2
 #: exit status after Ctrl-C (128 + SIGINT), as shells report it
@@ -69,7 +80,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_quiet(parser)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
-    for command in (generate, imports, fit, classify, bench, report, reproduce):
+    for command in (generate, imports, fit, classify, bench, report, rerun, reproduce):
         command.register(sub)
     return parser
 
@@ -85,8 +96,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         130 on Ctrl-C and 143 on SIGTERM, each with one line on stderr.
     """
     parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
     try:
-        args = parser.parse_args(None if argv is None else list(argv))
+        args = parser.parse_args(argv)
     except SystemExit as exc:  # argparse exits on --help and on errors
         return int(exc.code or 0)
     logging.basicConfig(
@@ -97,7 +109,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if threading.current_thread() is threading.main_thread():
         previous = signal.signal(signal.SIGTERM, _raise_terminated)
     try:
-        return int(args.func(args))
+        with command_line(["bcirl", *argv]):  # the provenance of what it writes
+            return int(args.func(args))
     except Terminated:
         sys.stderr.write("bcirl: terminated\n")
         return EXIT_TERMINATED

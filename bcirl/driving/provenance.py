@@ -128,8 +128,10 @@ def git_state(root: str | os.PathLike) -> tuple[str | None, bool | None]:
     folder = Path(root)
     if not (folder / ".git").exists():
         return None, None
-    # git's own variables would point it at another repository
+    # git's own variables would point it at another repository; no optional
+    # locks: git status must not take the index lock from the user's own git
     env = {k: v for k, v in os.environ.items() if not k.startswith("GIT_")}
+    env["GIT_OPTIONAL_LOCKS"] = "0"
 
     def git(*args: str) -> str:
         done = subprocess.run(

@@ -10,7 +10,10 @@ another. The resolved options are saved in the run's ``config.json`` (with
 the dataset's path relative to the run folder and the gridding, so that
 ``bcirl classify`` grids new data the same way; docs/ARCHITECTURE.md, "Run
 folder"). A progress bar on stderr counts the iterations of the model, then
-of the MaxEnt baseline (``--quiet``: none).
+of the MaxEnt baseline (``--quiet``: none). ``--config FILE`` takes the fit
+options' defaults from a run's ``config.json`` (:func:`read_fit_config`); the
+options given on the command line override it. ``bcirl rerun``
+(:mod:`analysis.cli.rerun`) runs through :func:`fit_and_print` too.
 
 Bad input raises ``ValueError`` before anything is written.
 """

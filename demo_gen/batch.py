@@ -176,7 +176,8 @@ def validate_config(config: GenerateConfig) -> None:
     Raises:
         ValueError: unknown simulator, executor, controller or style; no styles
             or a repeated one; non-positive episodes or workers, more than
-            :data:`MAX_EPISODES_PER_STYLE` episodes; a negative seed.
+            :data:`MAX_EPISODES_PER_STYLE` episodes; a negative seed; a
+            network of the user's own with another simulator than SUMO.
     """
     if config.sim not in SIMULATORS:
         raise ValueError(
@@ -216,6 +217,8 @@ def validate_config(config: GenerateConfig) -> None:
         raise ValueError(f"seed must be a non-negative integer, got {config.seed!r}")
     if not isinstance(config.scenario, ScenarioParams):
         raise ValueError("scenario must be a ScenarioParams")
+    if config.scenario.net_file is not None and config.sim != "sumo":
+        raise ValueError("a network of your own (--net) needs --sim sumo")
 
 
 @dataclass(frozen=True)

@@ -85,6 +85,7 @@ from bcirl.driving.schema import (
     coerce_column,
     coerce_tables,
 )
+from sumo_scenarios.network import read_edge
 
 logger = logging.getLogger(__name__)
 
@@ -161,7 +162,8 @@ def frame_from_net(
     """The road frame of a straight west -> east edge of a SUMO network.
 
     Dataset ``x = 0`` is the start of the edge and ``y = 0`` its right road
-    edge (the outer side of lane 0), as in the bundled highway.
+    edge (the outer side of lane 0), as in the bundled highway
+    (:func:`sumo_scenarios.network.read_edge`).
 
     Args:
         net_path: the ``.net.xml`` file.
@@ -173,34 +175,10 @@ def frame_from_net(
 
     Raises:
         ValueError: a missing file, an unknown edge, or an edge that is not a
-            straight road along +x.
+            straight road along +x (see :func:`~sumo_scenarios.network.read_edge`).
     """
-    path = Path(net_path)
-    _check_input(path)
-    try:
-        net = sumolib.net.readNet(str(path))
-    except Exception as exc:  # sumolib raises various errors on bad files
-        raise ValueError(f"{path}: cannot read the network ({exc})") from None
-    if not net.hasEdge(edge_id):
-        raise ValueError(f"{path}: the network has no edge {edge_id!r}")
-    edge = net.getEdge(edge_id)
-    lane0 = edge.getLane(0)
-    shape = np.asarray(lane0.getShape(), dtype=float)
-    straight = (
-        len(shape) >= 2
-        and np.all(np.diff(shape[:, 0]) > 0)
-        and np.ptp(shape[:, 1]) < 1e-6
-    )
-    if not straight:
-        raise ValueError(
-            f"{path}: edge {edge_id!r} is not a straight road along +x (west -> east)"
-        )
-    return RoadFrame(
-        edge_id=edge_id,
-        x_origin_m=float(shape[0, 0]),
-        y_origin_m=float(shape[0, 1]) - 0.5 * float(lane0.getWidth()),
-        centre_positions=centre_positions,
-    )
+    frame = read_edge(net_path, edge_id).frame
+    return dataclasses.replace(frame, centre_positions=centre_positions)
 
 
 def read_fcd(path: str | os.PathLike) -> pd.DataFrame:

@@ -22,8 +22,12 @@ from xml.sax.saxutils import quoteattr
 import numpy as np
 
 from bcirl.driving.atomic import write_atomic
-from bcirl.driving.road import DEFAULT_EDGE_ID
-from sumo_scenarios.network import DATA_DIR, build_network, network_file, xml_number
+from sumo_scenarios.network import (
+    DATA_DIR,
+    build_network,
+    scenario_network,
+    xml_number,
+)
 from sumo_scenarios.params import (
     EGO_ID,
     EGO_MAX_ACCEL_MPS2,
@@ -79,21 +83,24 @@ def routes_xml(params: ScenarioParams, traffic: Traffic, ego_type: str = "ego") 
 
     Every vehicle departs at time 0 at its place (``insertionChecks="none"``, so
     that SUMO inserts all of them in the first step), front bumper at
-    ``x + length / 2``; the ego's rear is at ``x = 0``.
+    ``x + length / 2``; the ego's rear is at ``x = 0``. The vehicles arrive at
+    the end of the course (``arrivalPos``: the edge's end, or the course length
+    on a longer edge of the user's network).
     """
     half = params.vehicle_length_m / 2
+    arrival = "max" if params.net_file is None else xml_number(params.course_length_m)
     other_type = "other" if params.traffic == "constant" else "other_driver"
     lines = [
         '<?xml version="1.0" encoding="UTF-8"?>',
         "<routes>",
-        f'    <route id="{ROUTE_ID}" edges="{DEFAULT_EDGE_ID}"/>',
+        f'    <route id="{ROUTE_ID}" edges={quoteattr(params.edge_id)}/>',
     ]
     lines.append(
         f'    <vehicle id="{EGO_ID}" type={quoteattr(ego_type)} route="{ROUTE_ID}" '
         f'depart="0.00" departPos="{xml_number(params.vehicle_length_m)}" '
         f'departLane="{params.ego_start_lane}" '
-        f'departSpeed="{xml_number(params.ego_start_speed_mps)}" arrivalPos="max" '
-        'insertionChecks="none"/>'
+        f'departSpeed="{xml_number(params.ego_start_speed_mps)}" '
+        f'arrivalPos="{arrival}" insertionChecks="none"/>'
     )
     for vid, lane, x, v in zip(
         traffic.vehicle_ids, traffic.lane, traffic.x_m, traffic.speed_mps, strict=True
@@ -101,7 +108,8 @@ def routes_xml(params: ScenarioParams, traffic: Traffic, ego_type: str = "ego") 
         lines.append(
             f'    <vehicle id="{vid}" type="{other_type}" route="{ROUTE_ID}" '
             f'depart="0.00" departPos="{x + half:.3f}" departLane="{int(lane)}" '
-            f'departSpeed="{xml_number(v)}" arrivalPos="max" insertionChecks="none"/>'
+            f'departSpeed="{xml_number(v)}" arrivalPos="{arrival}" '
+            'insertionChecks="none"/>'
         )
     lines.append("</routes>")
     return "\n".join(lines) + "\n"
@@ -209,7 +217,7 @@ def write_episode_files(
     rng = np.random.default_rng(int(seed))
     traffic = place_traffic(params, rng)
     sumo_seed = int(rng.integers(0, 2**31 - 1))
-    net = network_file(params.course_length_m, params.lane_width_m, cache_dir)
+    net = scenario_network(params, cache_dir)
     vtypes = write_atomic(folder / "episode.vtypes.xml", vtypes_xml(params))
     routes = write_atomic(
         folder / "episode.rou.xml", routes_xml(params, traffic, ego_type)

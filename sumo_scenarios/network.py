@@ -12,6 +12,11 @@ with its lanes to the right of the edge line (``spreadType="right"``), so the
 road frame's ``y`` is ``y_net + N_LANES * lane_width_m`` (see
 :class:`bcirl.driving.road.RoadFrame`).
 
+A network of the user's own (``bcirl generate --net FILE --edge ID``) is read,
+not built: :func:`read_edge` takes one straight west -> east multi-lane edge of
+it (its lanes, lane width, length and speed limit, and its road frame: ``x = 0``
+at the edge start, ``y = 0`` at its right road edge).
+
 Every file is written through :func:`bcirl.driving.atomic.write_atomic`.
 """
 
@@ -23,17 +28,28 @@ import re
 import shutil
 import subprocess
 import tempfile
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
+import numpy as np
 import sumo  # the eclipse-sumo wheel: its binaries
+import sumolib
 
 from bcirl.driving.atomic import write_atomic
-from bcirl.driving.road import DEFAULT_EDGE_ID, LANE_WIDTH_M, N_LANES
+from bcirl.driving.road import DEFAULT_EDGE_ID, LANE_WIDTH_M, N_LANES, RoadFrame
 from sumo_scenarios.params import (
     DEFAULT_COURSE_LENGTH_M,
     ROAD_SPEED_LIMIT_MPS,
+    ScenarioParams,
     check_positive,
 )
+
+#: Largest lateral deviation of a lane's shape from a straight line along +x
+#: that still counts as a straight road [m].
+STRAIGHT_TOLERANCE_M = 0.1
+#: Largest difference between the widths of an edge's lanes [m].
+LANE_WIDTH_TOLERANCE_M = 0.01
 
 #: The committed scenario files.
 DATA_DIR = Path(__file__).resolve().parent / "data"
@@ -76,6 +92,163 @@ def edges_xml(
         f'numLanes="{int(n_lanes)}" speed="{xml_number(speed_limit_mps)}" '
         f'width="{xml_number(lane_width_m)}" spreadType="right"/>\n'
         "</edges>\n"
+    )
+
+
+@dataclass(frozen=True)
+class NetworkEdge:
+    """A straight west -> east multi-lane edge of a SUMO network.
+
+    Attributes:
+        net_file: the ``.net.xml`` file (absolute path).
+        edge_id: the edge.
+        n_lanes: its lanes.
+        lane_width_m: the width of each lane [m].
+        length_m: its length [m].
+        speed_limit_mps: its speed limit [m/s] (the fastest of its lanes).
+        frame: its road frame (``x = 0`` at the edge start, ``y = 0`` at its
+            right road edge).
+    """
+
+    net_file: str
+    edge_id: str
+    n_lanes: int
+    lane_width_m: float
+    length_m: float
+    speed_limit_mps: float
+    frame: RoadFrame
+
+
+def read_edge(net_path: str | os.PathLike, edge_id: str) -> NetworkEdge:
+    """Read a straight west -> east multi-lane edge of a SUMO network (sumolib).
+
+    Args:
+        net_path: the ``.net.xml`` file.
+        edge_id: the road's edge.
+
+    Returns:
+        The :class:`NetworkEdge`.
+
+    Raises:
+        ValueError: a missing or unreadable file, an unknown edge, an edge
+            whose lanes are not straight along +x (within
+            :data:`STRAIGHT_TOLERANCE_M`), differ in width, or are closed to
+            passenger cars.
+    """
+    path = Path(net_path)
+    if not path.is_file():
+        raise ValueError(f"input file {str(path)!r} does not exist")
+    try:
+        net = sumolib.net.readNet(str(path))
+    except Exception as exc:  # sumolib raises various errors on bad files
+        raise ValueError(f"{path}: cannot read the network ({exc})") from None
+    if not net.hasEdge(edge_id):
+        raise ValueError(f"{path}: the network has no edge {edge_id!r}")
+    edge = net.getEdge(edge_id)
+    lanes = edge.getLanes()
+    for lane in lanes:
+        shape = np.asarray(lane.getShape(), dtype=float)
+        straight = (
+            len(shape) >= 2
+            and np.all(np.diff(shape[:, 0]) > 0)
+            and np.ptp(shape[:, 1]) <= STRAIGHT_TOLERANCE_M
+        )
+        if not straight:
+            raise ValueError(
+                f"{path}: edge {edge_id!r} is not a straight road along +x "
+                f"(west -> east, within {STRAIGHT_TOLERANCE_M:g} m)"
+            )
+        if not lane.allows("passenger"):
+            raise ValueError(
+                f"{path}: lane {lane.getID()!r} of edge {edge_id!r} is closed "
+                "to passenger cars"
+            )
+    widths = np.array([lane.getWidth() for lane in lanes], dtype=float)
+    if np.ptp(widths) > LANE_WIDTH_TOLERANCE_M:
+        raise ValueError(
+            f"{path}: the lanes of edge {edge_id!r} differ in width "
+            f"({', '.join(f'{w:g}' for w in widths)} m)"
+        )
+    lane0 = np.asarray(lanes[0].getShape(), dtype=float)
+    frame = RoadFrame(
+        edge_id=edge_id,
+        x_origin_m=float(lane0[0, 0]),
+        y_origin_m=float(lane0[0, 1]) - 0.5 * float(widths[0]),
+    )
+    return NetworkEdge(
+        net_file=str(path.resolve()),
+        edge_id=edge_id,
+        n_lanes=len(lanes),
+        lane_width_m=float(widths[0]),
+        length_m=float(min(lane.getLength() for lane in lanes)),
+        speed_limit_mps=float(max(lane.getSpeed() for lane in lanes)),
+        frame=frame,
+    )
+
+
+def scenario_on_edge(
+    edge: NetworkEdge, course_length_m: float | None = None, **values: Any
+) -> ScenarioParams:
+    """The scenario on a straight edge of the user's network.
+
+    The lanes, their width and (unless given) the course length come from the
+    edge; the course starts at the edge's start.
+
+    Args:
+        edge: the edge (:func:`read_edge`).
+        course_length_m: the course [m]; ``None`` = the whole edge.
+        **values: the other :class:`ScenarioParams` fields.
+
+    Returns:
+        The validated scenario.
+
+    Raises:
+        ValueError: an edge shorter than the course, a speed limit below the
+            ego's top speed, or any invalid parameter.
+    """
+    course = edge.length_m if course_length_m is None else float(course_length_m)
+    if course > edge.length_m + 1e-6:
+        raise ValueError(
+            f"edge {edge.edge_id!r} of {edge.net_file} is {edge.length_m:g} m long, "
+            f"shorter than the course ({course:g} m)"
+        )
+    params = ScenarioParams(
+        course_length_m=course,
+        lane_width_m=edge.lane_width_m,
+        n_lanes=edge.n_lanes,
+        net_file=edge.net_file,
+        edge_id=edge.edge_id,
+        **values,
+    )
+    if params.ego_max_speed_mps > edge.speed_limit_mps + 1e-9:
+        raise ValueError(
+            f"edge {edge.edge_id!r} has the speed limit {edge.speed_limit_mps:g} m/s, "
+            f"below the ego's top speed {params.ego_max_speed_mps:g} m/s "
+            "(lower --ego-max-speed, and --vehicle-speed below it)"
+        )
+    return params
+
+
+def scenario_frame(params: ScenarioParams) -> RoadFrame:
+    """The road frame of a scenario's network (what SUMO reports -> road frame).
+
+    The generated road runs from ``(0, 0)`` along +x with its lanes to the
+    right of the edge line; a network of the user's own is read
+    (:func:`read_edge`).
+    """
+    if params.net_file is not None:
+        return read_edge(params.net_file, params.edge_id).frame
+    return RoadFrame(edge_id=params.edge_id, y_origin_m=-params.road_width_m)
+
+
+def scenario_network(
+    params: ScenarioParams, cache_dir: str | os.PathLike | None = None
+) -> Path:
+    """The network file a scenario drives on (the user's, or the generated road)."""
+    if params.net_file is not None:
+        return Path(params.net_file)
+    return network_file(
+        params.course_length_m, params.lane_width_m, cache_dir, n_lanes=params.n_lanes
     )
 
 

@@ -1,8 +1,12 @@
 """The highway scenario's parameters (:class:`ScenarioParams`) and their validation.
 
-The road's geometry (five lanes, lane width, vehicle size, edge id) comes from
-:mod:`bcirl.driving.road`; this module adds what makes it a scenario: the course
-length, the traffic, the ego's start and limits, the time step and the limit.
+The road's default geometry (five lanes, lane width, vehicle size, edge id) comes
+from :mod:`bcirl.driving.road`; a scenario may change the lanes and their width
+(``bcirl generate --lanes``, ``--lane-width``) or drive on a straight edge of a
+network of the user's own (``net_file``, ``edge_id``; SUMO only, read with
+:func:`sumo_scenarios.network.read_edge`). This module adds what makes it a
+scenario: the course length, the traffic, the ego's start and limits, the time
+step and the limit.
 
 Frame: the road frame of :mod:`bcirl.driving.road` (``x`` [m] along the road
 from the start of the course, ``y`` [m] to the left from the right road edge,
@@ -27,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from bcirl.driving.road import (
+    DEFAULT_EDGE_ID,
     LANE_WIDTH_M,
     N_LANES,
     VEHICLE_LENGTH_M,
@@ -55,7 +60,8 @@ class ScenarioParams:
 
     Attributes:
         course_length_m: length of the course [m]; the goal is its far end.
-        lane_width_m: lane width [m] (of each of the ``N_LANES`` lanes).
+        lane_width_m: lane width [m] (of each of the ``n_lanes`` lanes).
+        n_lanes: lanes of the road (default :data:`~bcirl.driving.road.N_LANES`).
         n_vehicles: number of other vehicles (0 allowed).
         vehicle_speed_mps: speed of the other vehicles [m/s] (constant in the
             default traffic mode; their desired speed in traffic mode ``sumo``).
@@ -64,7 +70,9 @@ class ScenarioParams:
             car following and SL2015 sublane lane changes, so they react).
         ego_max_speed_mps: top speed of the ego [m/s].
         ego_start_speed_mps: speed of the ego at departure [m/s].
-        ego_start_lane: lane of the ego at departure (0 = rightmost).
+        ego_start_lane: lane of the ego at departure (0 = rightmost);
+            ``None`` = the middle lane ``n_lanes // 2`` (lane 2 of five), resolved
+            at construction, so the field always holds a lane.
         vehicle_length_m: length of every vehicle, ego included [m]
             (a grid cell is one car length).
         vehicle_width_m: width of every vehicle [m].
@@ -77,16 +85,21 @@ class ScenarioParams:
         step_length_s: simulation step [s]; every step is recorded.
         time_limit_s: longest episode [s].
         lateral_resolution_m: SUMO sublane width [m] (``--lateral-resolution``).
+        net_file: a SUMO network of the user's own (absolute path), or ``None``
+            for the scenario's generated straight road; its edge ``edge_id``
+            gives ``n_lanes``, ``lane_width_m`` and the course (SUMO only).
+        edge_id: the road's SUMO edge.
     """
 
     course_length_m: float = DEFAULT_COURSE_LENGTH_M
     lane_width_m: float = LANE_WIDTH_M
+    n_lanes: int = N_LANES
     n_vehicles: int = 15
     vehicle_speed_mps: float = 20.0
     traffic: str = "constant"
     ego_max_speed_mps: float = 30.0
     ego_start_speed_mps: float = 25.0
-    ego_start_lane: int = 2
+    ego_start_lane: int | None = None
     vehicle_length_m: float = VEHICLE_LENGTH_M
     vehicle_width_m: float = VEHICLE_WIDTH_M
     min_gap_m: float = 10.0
@@ -95,14 +108,19 @@ class ScenarioParams:
     step_length_s: float = 0.1
     time_limit_s: float = 90.0
     lateral_resolution_m: float = 0.8
+    net_file: str | None = None
+    edge_id: str = DEFAULT_EDGE_ID
 
     def __post_init__(self) -> None:
+        if self.ego_start_lane is None and _is_int(self.n_lanes):
+            # a derived default, resolved once so that the manifest holds a lane
+            object.__setattr__(self, "ego_start_lane", int(self.n_lanes) // 2)
         validate_params(self)
 
     @property
     def road_width_m(self) -> float:
         """Width of the carriageway [m]."""
-        return N_LANES * self.lane_width_m
+        return self.n_lanes * self.lane_width_m
 
     @property
     def traffic_zone_m(self) -> tuple[float, float]:
@@ -121,7 +139,7 @@ class ScenarioParams:
         spacing = self.vehicle_length_m + self.min_gap_m
         if last < first:
             return 0
-        return N_LANES * (int(np.floor((last - first) / spacing + 1e-9)) + 1)
+        return self.n_lanes * (int(np.floor((last - first) / spacing + 1e-9)) + 1)
 
     @property
     def max_steps(self) -> int:
@@ -140,6 +158,10 @@ class ScenarioParams:
         if unknown:
             raise ValueError(f"unknown scenario parameter(s): {', '.join(unknown)}")
         return cls(**values)
+
+
+def _is_int(value: Any) -> bool:
+    return isinstance(value, (int, np.integer)) and not isinstance(value, bool)
 
 
 def check_positive(name: str, value: float) -> None:
@@ -181,8 +203,7 @@ def validate_params(params: ScenarioParams) -> None:
         "lateral_resolution_m",
     ):
         check_positive(name, float(getattr(params, name)))
-    n = params.n_vehicles
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)):
+    if not _is_int(params.n_vehicles):
         raise ValueError(
             f"scenario parameter n_vehicles must be an integer, "
             f"got {params.n_vehicles!r}"
@@ -196,10 +217,17 @@ def validate_params(params: ScenarioParams) -> None:
             f"unknown traffic mode {params.traffic!r} "
             f"(choose from {', '.join(TRAFFIC_MODES)})"
         )
-    if params.ego_start_lane not in range(N_LANES):
+    if not _is_int(params.n_lanes) or params.n_lanes < 1:
         raise ValueError(
-            f"ego_start_lane must be in 0..{N_LANES - 1}, got {params.ego_start_lane!r}"
+            f"the road needs an integer number of lanes >= 1, got {params.n_lanes!r}"
         )
+    if params.ego_start_lane not in range(params.n_lanes):
+        raise ValueError(
+            f"ego_start_lane must be in 0..{params.n_lanes - 1}, "
+            f"got {params.ego_start_lane!r}"
+        )
+    if not isinstance(params.edge_id, str) or not params.edge_id:
+        raise ValueError(f"edge_id must be a non-empty string, got {params.edge_id!r}")
     if not 0 <= params.ego_start_speed_mps <= params.ego_max_speed_mps:
         raise ValueError(
             "ego_start_speed_mps must be in [0, ego_max_speed_mps], "

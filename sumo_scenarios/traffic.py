@@ -17,7 +17,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bcirl.driving.road import N_LANES
 from sumo_scenarios.params import OTHER_ID_FORMAT, ScenarioParams
 
 
@@ -59,8 +58,8 @@ def place_traffic(params: ScenarioParams, rng: np.random.Generator) -> Traffic:
         return Traffic((), empty.astype(np.int64), empty, empty)
     first, last = params.traffic_zone_m
     spacing = params.vehicle_length_m + params.min_gap_m
-    per_lane_capacity = params.capacity // N_LANES
-    counts = np.zeros(N_LANES, dtype=np.int64)
+    per_lane_capacity = params.capacity // params.n_lanes
+    counts = np.zeros(params.n_lanes, dtype=np.int64)
     for _ in range(n):
         room = np.flatnonzero(counts < per_lane_capacity)
         counts[rng.choice(room)] += 1

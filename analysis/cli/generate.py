@@ -10,6 +10,10 @@ none).
 
 Every default is the one of :class:`demo_gen.batch.GenerateConfig` (the
 command's frozen config) and of its :class:`sumo_scenarios.ScenarioParams`.
+``--lanes`` and ``--lane-width`` set the generated road (both simulators);
+``--net FILE.net.xml --edge ID`` (SUMO only) drives on a straight west -> east
+edge of a network of your own instead, whose lanes, lane width, length and
+speed limit decide the road (``--course-length``, if given, must fit on it).
 """
 
 from __future__ import annotations
@@ -20,10 +24,12 @@ from analysis.cli._progress import Bars, add_quiet, is_quiet
 from demo_gen import batch
 from demo_gen.controllers import CONTROLLERS
 from sumo_scenarios import ScenarioParams
+from sumo_scenarios.network import read_edge, scenario_on_edge
 
 #: CLI option -> (ScenarioParams field, help text).
 SCENARIO_OPTIONS: dict[str, tuple[str, str]] = {
     "course_length": ("course_length_m", "course length [m]"),
+    "lanes": ("n_lanes", "lanes of the road"),
     "lane_width": ("lane_width_m", "lane width [m]"),
     "vehicles": ("n_vehicles", "number of other vehicles"),
     "vehicle_speed": ("vehicle_speed_mps", "speed of the other vehicles [m/s]"),
@@ -32,6 +38,9 @@ SCENARIO_OPTIONS: dict[str, tuple[str, str]] = {
     "time_limit": ("time_limit_s", "longest episode [s]"),
     "step_length": ("step_length_s", "simulation step, every step recorded [s]"),
 }
+#: Scenario options that a network of the user's own (--net) decides; given
+#: with --net, --lanes and --lane-width conflict, and --course-length must fit.
+ROAD_OPTIONS = ("course_length", "lanes", "lane_width")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -69,9 +78,23 @@ def register(sub: argparse._SubParsersAction) -> None:
         g.add_argument(
             "--" + option.replace("_", "-"),
             type=type(default),
-            default=default,
-            help=f"{help_text} (default %(default)s)",
+            # None: not given (the road options are then the network's with --net)
+            default=None if option in ROAD_OPTIONS else default,
+            help=f"{help_text} (default {default})",
         )
+    g.add_argument(
+        "--net",
+        metavar="FILE.net.xml",
+        default=None,
+        help="drive on a straight west-east edge of your own SUMO network "
+        "(--sim sumo; its lanes, lane width, length and speed limit)",
+    )
+    g.add_argument(
+        "--edge",
+        metavar="EDGE_ID",
+        default=None,
+        help="the edge of --net to drive on",
+    )
     p.set_defaults(func=run)
 
 
@@ -81,12 +104,30 @@ def config_from_args(args: argparse.Namespace) -> batch.GenerateConfig:
     Raises:
         ValueError: any bad setting (one line).
     """
-    scenario = ScenarioParams(
-        **{
-            name: getattr(args, option)
-            for option, (name, _) in SCENARIO_OPTIONS.items()
-        }
-    )
+    values = {
+        name: getattr(args, option)
+        for option, (name, _) in SCENARIO_OPTIONS.items()
+        if getattr(args, option) is not None
+    }
+    if args.net is None:
+        if args.edge is not None:
+            raise ValueError("--edge needs --net")
+        scenario = ScenarioParams(**values)
+    else:
+        if args.edge is None:
+            raise ValueError("--net needs --edge (the edge to drive on)")
+        conflicting = [
+            "--" + option.replace("_", "-")
+            for option in ("lanes", "lane_width")
+            if getattr(args, option) is not None
+        ]
+        if conflicting:
+            raise ValueError(
+                "--net takes the road from the network: "
+                f"{' and '.join(conflicting)} conflict with it"
+            )
+        edge = read_edge(args.net, args.edge)
+        scenario = scenario_on_edge(edge, values.pop("course_length_m", None), **values)
     styles = tuple(s.strip() for s in str(args.styles).split(",") if s.strip())
     return batch.GenerateConfig(
         sim=args.sim,

@@ -30,7 +30,6 @@ from typing import Protocol
 
 import numpy as np
 
-from bcirl.driving.road import N_LANES
 from bcirl.driving.schema import TRAJECTORY_COLUMNS
 from demo_gen.controllers import (
     Command,
@@ -114,7 +113,7 @@ def limits_for(params: ScenarioParams) -> VehicleLimits:
 
 def road_of(params: ScenarioParams) -> Road:
     """The course geometry the controllers see."""
-    return Road(N_LANES, params.lane_width_m, params.course_length_m)
+    return Road(params.n_lanes, params.lane_width_m, params.course_length_m)
 
 
 @dataclass(frozen=True)

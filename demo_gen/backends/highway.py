@@ -255,6 +255,7 @@ def _drive(
             np.fromiter((v.heading for v in vehicles), float, n),
             np.fromiter((v.lane_index[2] for v in vehicles), np.int64, n),
             width,
+            params.n_lanes,
         )
         snapshot = Snapshot(
             vehicle_ids=[v.vehicle_id for v in vehicles],

@@ -4,7 +4,7 @@ highway-env (Farama, gymnasium API) classes of the highway-env backend
 (:mod:`demo_gen.backends.highway`), which imports this module on its first
 episode only, because importing highway_env (pygame, gymnasium) is slow.
 
-Road: :data:`~bcirl.driving.road.N_LANES` straight highway-env lanes
+Road: the scenario's ``n_lanes`` straight highway-env lanes (its ``lanes_count``)
 (:class:`highway_env.road.lane.StraightLane`) of the scenario's
 ``lane_width_m``, from ``x = -ROAD_MARGIN_M`` to ``course_length_m +
 ROAD_MARGIN_M``, so that every vehicle is always on a lane.
@@ -35,7 +35,7 @@ from highway_env.road.road import RoadNetwork
 from highway_env.vehicle.behavior import IDMVehicle
 from highway_env.vehicle.kinematics import Vehicle
 
-from bcirl.driving.road import N_LANES, lane_centre_y
+from bcirl.driving.road import lane_centre_y
 from demo_gen.backends.base import limits_for
 from demo_gen.backends.highway import MAX_STEERING_RAD
 from sumo_scenarios import EGO_ID, ROAD_SPEED_LIMIT_MPS, ScenarioParams, Traffic
@@ -75,13 +75,14 @@ class CourseNetwork(RoadNetwork):
     """
 
     lane_width_m: float = 1.0
+    n_lanes: int = 1
 
     def get_closest_lane_index(
         self, position: np.ndarray, heading: float | None = None
     ) -> tuple:
         """``("start", "end", i)``: the lane whose band holds ``position[1]``."""
         i = int(position[1] // self.lane_width_m)
-        return ("start", "end", min(max(i, 0), N_LANES - 1))
+        return ("start", "end", min(max(i, 0), self.n_lanes - 1))
 
 
 class ContactRoad(HwRoad):
@@ -164,11 +165,12 @@ class CourseEnv(AbstractEnv):
         width = params.lane_width_m
         network = CourseNetwork()
         network.lane_width_m = width
+        network.n_lanes = n_lanes = params.n_lanes
         start, end = -ROAD_MARGIN_M, params.course_length_m + ROAD_MARGIN_M
-        for i in range(N_LANES):
+        for i in range(n_lanes):
             y_c = float(lane_centre_y(i, width))
             line_left = LineType.CONTINUOUS_LINE if i == 0 else LineType.STRIPED
-            line_right = LineType.CONTINUOUS_LINE if i == N_LANES - 1 else LineType.NONE
+            line_right = LineType.CONTINUOUS_LINE if i == n_lanes - 1 else LineType.NONE
             network.add_lane(
                 "start",
                 "end",
@@ -186,7 +188,7 @@ class CourseEnv(AbstractEnv):
         self.road.contacts = set()
         ego = self.action_type.vehicle_class(
             self.road,
-            [params.vehicle_length_m / 2, _hw_y(params.ego_start_lane, width)],
+            [params.vehicle_length_m / 2, _hw_y(params.ego_start_lane, width, n_lanes)],
             0.0,
             params.ego_start_speed_mps,
         )
@@ -201,7 +203,7 @@ class CourseEnv(AbstractEnv):
             self.traffic.speed_mps,
             strict=True,
         ):
-            position = [float(x), _hw_y(int(lane), width)]
+            position = [float(x), _hw_y(int(lane), width, n_lanes)]
             if params.traffic == "constant":
                 other = ConstantSpeedVehicle(self.road, position, 0.0, float(v))
             else:
@@ -229,9 +231,9 @@ class CourseEnv(AbstractEnv):
         return False
 
 
-def _hw_y(lane: int, lane_width_m: float) -> float:
+def _hw_y(lane: int, lane_width_m: float, n_lanes: int) -> float:
     """highway-env y of the centre of road-frame lane ``lane`` (0 = rightmost)."""
-    return float(lane_centre_y(N_LANES - 1 - lane, lane_width_m))
+    return float(lane_centre_y(n_lanes - 1 - lane, lane_width_m))
 
 
 def _shape(vehicle: Any, params: ScenarioParams, vehicle_id: str) -> None:

@@ -21,9 +21,12 @@ vehicles and contact (a pair still touching in the next step is the same event).
 
 Frame: SUMO reports front bumpers in network coordinates and navigational
 angles; each sample is converted to the road frame of :mod:`bcirl.driving.road`
-(centre ``x = x_net - length / 2 * cos(heading)``, ``y = y_net - length / 2 *
-sin(heading) + road width``, ``heading = radians(90 - angle)``). Vehicles that
-reached the end of the road are gone from later steps.
+(centre ``x = x_net - length / 2 * cos(heading) - x_origin``, ``y = y_net -
+length / 2 * sin(heading) - y_origin``, ``heading = radians(90 - angle)``, the
+origin that of :func:`sumo_scenarios.network.scenario_frame`: ``(0, -road
+width)`` on the generated road, the edge's right road edge at its start on a
+network of the user's own). Vehicles that reached the end of the course are
+gone from later steps.
 
 Episode end: see :mod:`demo_gen.backends.base`; the ego arrives when SUMO
 removes it at the far end.
@@ -57,6 +60,7 @@ from sumo_scenarios import (
     sumo_binary,
     write_episode_files,
 )
+from sumo_scenarios.network import scenario_frame
 
 SIMULATOR = "sumo"
 
@@ -136,7 +140,8 @@ def _drive(
     tc = ls.constants
     dt = params.step_length_s
     road = road_of(params)
-    y_shift = params.road_width_m
+    frame = scenario_frame(params)
+    x_origin, y_origin = frame.x_origin_m, frame.y_origin_m
     variables = (tc.VAR_POSITION, tc.VAR_ANGLE, tc.VAR_SPEED, tc.VAR_LANE_INDEX)
     pos, ang, spd, lan = variables
     ls.simulationStep()  # inserts every vehicle at its place (t = 0)
@@ -177,8 +182,9 @@ def _drive(
         length, width = dims[:, 0], dims[:, 1]
         heading = np.radians(90.0 - raw[:, 2])
         state = np.empty((n, 4))
-        state[:, 0] = raw[:, 0] - length / 2 * np.cos(heading)
-        state[:, 1] = raw[:, 1] - length / 2 * np.sin(heading) + y_shift
+        # on the generated road x_origin is 0 and y_origin minus the road width
+        state[:, 0] = raw[:, 0] - length / 2 * np.cos(heading) - x_origin
+        state[:, 1] = raw[:, 1] - length / 2 * np.sin(heading) - y_origin
         state[:, 2] = raw[:, 3]
         state[:, 3] = heading
         snapshot = Snapshot(

@@ -33,6 +33,20 @@ Several episodes in one file are played one after another: episode ``k``
 starts one step after episode ``k - 1`` ends, and its vehicle ids are
 prefixed with ``"<episode_id>/"``. Export a single episode
 (``episode_id=...``) for an exact round trip.
+
+Replay (``replay_cfg=``, ``bcirl export fcd --replay FILE.sumocfg``): beside the
+FCD it writes a network that matches the course (the dataset's lanes, lane
+width and length; :func:`sumo_scenarios.network.replay_network_xml`), the
+vehicle types and a ``.sumocfg`` that replays the FCD with SUMO's fcd-replay
+device (``sumo -c FILE.sumocfg``, or ``sumo-gui -c``). The network is cut into
+short segments and each FCD lane names its segment, so every vehicle leaves
+at the end of its data (the device routes a vehicle over the edges its data
+visit). Vehicles depart at speed 0 (``--default.departspeed``; the device
+sets their recorded speed from the next step), so that none starts with an
+emergency stop from SUMO's default insertion speed, and episodes are
+:data:`REPLAY_EPISODE_GAP_S` apart, so that one episode's last vehicles have
+left before the next starts. A vehicle whose data end while it stands still
+stays where it stopped.
 """
 
 from __future__ import annotations
@@ -50,13 +64,22 @@ import pandas as pd
 
 from bcirl.driving.atomic import check_writable, refuse_symlink, write_atomic
 from bcirl.driving.dataset import Dataset, read_dataset
+from bcirl.driving.gridding import road_from_data
 from bcirl.driving.road import DEFAULT_EDGE_ID, N_LANES, RoadFrame
+from sumo_scenarios.files import configuration_xml
+from sumo_scenarios.network import (
+    REPLAY_SEGMENT_M,
+    replay_network_xml,
+    replay_segment_ids,
+)
 
 logger = logging.getLogger(__name__)
 
 EGO_TYPE_UNLABELLED = "ego"
 OTHER_TYPE = "other"
 _FCD_SCHEMA = "http://sumo.dlr.de/xsd/fcd_file.xsd"
+#: Pause between two episodes of a replay [s] (module docstring).
+REPLAY_EPISODE_GAP_S = 2.0
 
 
 def frame_for_manifest(manifest: Mapping[str, Any]) -> RoadFrame:
@@ -133,8 +156,13 @@ def _vehicle_types(traj: pd.DataFrame, styles: Mapping[str, Any]) -> pd.Series:
     )
 
 
-def _layout(dataset: Dataset, episode_id: str | None) -> pd.DataFrame:
-    """Rows to export with their FCD ``time`` and ``id`` columns."""
+def _layout(
+    dataset: Dataset, episode_id: str | None, gap_s: float = 0.0
+) -> pd.DataFrame:
+    """Rows to export with their FCD ``time`` and ``id`` columns.
+
+    Episode ``k`` starts one step (plus ``gap_s``) after episode ``k - 1`` ends.
+    """
     traj = dataset.trajectories
     if episode_id is not None:
         if episode_id not in set(dataset.episodes["episode_id"]):
@@ -159,7 +187,7 @@ def _layout(dataset: Dataset, episode_id: str | None) -> pd.DataFrame:
         parts.append(
             part.assign(time=part["t"] + offset, fcd_id=f"{eid}/" + part["vehicle_id"])
         )
-        start = float(times[-1]) + offset + step
+        start = float(times[-1]) + offset + step + gap_s
     return pd.concat(parts, ignore_index=True)
 
 
@@ -170,6 +198,8 @@ def export_fcd(
     episode_id: str | None = None,
     frame: RoadFrame | None = None,
     vtypes_path: str | os.PathLike | None = None,
+    replay_cfg: str | os.PathLike | None = None,
+    centre_positions: bool = True,
 ) -> Path:
     """Write a dataset (or one episode of it) as SUMO FCD XML, atomically.
 
@@ -181,6 +211,14 @@ def export_fcd(
         frame: the road frame; ``None`` = :func:`frame_for_manifest`.
         vtypes_path: also write the vehicle types and their sizes as a SUMO
             additional file here (must not exist); ``None`` skips it.
+        replay_cfg: also write a replay (module docstring): this ``.sumocfg``,
+            the network ``<stem>.net.xml`` beside it and the vehicle types
+            (``vtypes_path``, default ``<stem>.vtypes.xml``); none may exist.
+            The FCD is then in the replay network's frame (``frame`` must be
+            ``None``).
+        centre_positions: with ``replay_cfg``: the dataset holds vehicle
+            centres (else front bumpers; see
+            :class:`~bcirl.driving.road.RoadFrame`).
 
     Returns:
         ``out_path`` as a :class:`~pathlib.Path`.
@@ -194,11 +232,23 @@ def export_fcd(
     if not isinstance(dataset, Dataset):
         dataset = read_dataset(dataset)
     out = Path(out_path)
+    replay = Path(replay_cfg) if replay_cfg is not None else None
+    net_path = None
+    if replay is not None:
+        if replay.suffix != ".sumocfg":
+            raise ValueError(f"replay {str(replay)!r} must be a .sumocfg file")
+        if frame is not None:
+            raise ValueError("a replay builds its own network (no frame or --net)")
+        stem = replay.with_suffix("")
+        net_path = stem.with_name(stem.name + ".net.xml")
+        if vtypes_path is None:
+            vtypes_path = stem.with_name(stem.name + ".vtypes.xml")
     targets = [out] + ([Path(vtypes_path)] if vtypes_path is not None else [])
+    targets += [net_path] if net_path is not None else []
     if len(set(targets)) != len(targets):
         raise ValueError("the FCD file and the vehicle-type file must differ")
-    for target in targets:
-        if target.suffix != ".xml":
+    for target in targets + ([replay] if replay is not None else []):
+        if target.suffix not in (".xml", ".sumocfg"):
             raise ValueError(f"output {str(target)!r} must be an .xml file")
         refuse_symlink(target)
         if target.exists():
@@ -206,8 +256,18 @@ def export_fcd(
         if not target.parent.is_dir():
             raise ValueError(f"output folder {str(target.parent)!r} does not exist")
         check_writable(target.parent)
+    replay_road = None
+    if replay is not None:
+        lanes_seen = int(dataset.trajectories["lane"].max()) + 1
+        n_lanes, lane_width = road_from_data(dataset, lanes_seen)
+        frame = RoadFrame(
+            edge_id=DEFAULT_EDGE_ID,
+            y_origin_m=-float(n_lanes) * lane_width,
+            centre_positions=centre_positions,
+        )
+        replay_road = (n_lanes, lane_width)
     frame = frame_for_manifest(dataset.manifest) if frame is None else frame
-    rows = _layout(dataset, episode_id)
+    rows = _layout(dataset, episode_id, REPLAY_EPISODE_GAP_S if replay else 0.0)
     styles = dict(
         zip(dataset.episodes["episode_id"], dataset.episodes["style"], strict=True)
     )
@@ -230,9 +290,26 @@ def export_fcd(
     ]
     ids = rows["fcd_id"].map({v: quoteattr(v) for v in rows["fcd_id"].unique()})
     types = rows["type"].map({v: quoteattr(v) for v in rows["type"].unique()})
-    lanes = rows["lane"].map(
-        {k: quoteattr(f"{frame.edge_id}_{k}") for k in rows["lane"].unique()}
-    )
+    if replay_road is None:
+        lanes = rows["lane"].map(
+            {k: quoteattr(f"{frame.edge_id}_{k}") for k in rows["lane"].unique()}
+        )
+    else:
+        course = (dataset.manifest.get("scenario") or {}).get("course_length_m")
+        length = max(float(course or 0.0), float(rows["pos"].max()), 1.0)
+        n_seg = int(np.ceil(length / REPLAY_SEGMENT_M - 1e-9))
+        segment = np.minimum(
+            np.floor(rows["pos"].to_numpy() / REPLAY_SEGMENT_M), n_seg - 1
+        ).astype(np.int64)
+        rows["pos"] = rows["pos"].to_numpy() - segment * REPLAY_SEGMENT_M
+        seg_ids = replay_segment_ids(frame.edge_id, n_seg)
+        lanes = pd.Series(
+            [
+                quoteattr(f"{seg_ids[i]}_{k}")
+                for i, k in zip(segment, rows["lane"].to_numpy(), strict=True)
+            ],
+            index=rows.index,
+        )
     template = (
         '        <vehicle id=%s x="%.6f" y="%.6f" angle="%.6f" type=%s '
         'speed="%.6f" pos="%.6f" lane=%s slope="0"/>'
@@ -276,15 +353,47 @@ def export_fcd(
         vtype_lines.append("</additional>")
         vtype_text = "\n".join(vtype_lines) + "\n"
 
-    texts = {out: "\n".join(lines) + "\n"}
+    texts: dict[Path, str | bytes] = {out: "\n".join(lines) + "\n"}
     if vtype_text is not None:
         texts[Path(vtypes_path)] = vtype_text
+    if replay is not None and replay_road is not None and net_path is not None:
+        times = np.unique(rows["time"].to_numpy())
+        step = float(np.median(np.diff(times))) if len(times) > 1 else 1.0
+        texts[net_path] = replay_network_xml(
+            n_seg * REPLAY_SEGMENT_M, replay_road[1], replay_road[0], frame.edge_id
+        )
+        texts[replay] = _replay_cfg_text(
+            replay, out, net_path, Path(vtypes_path), step, float(times[-1])
+        )
     _write_texts(texts)
     logger.info("wrote %s (%d vehicle rows)", out, len(rows))
     return out
 
 
-def _write_texts(texts: Mapping[Path, str]) -> None:
+def _replay_cfg_text(
+    cfg: Path, fcd: Path, net: Path, vtypes: Path, step_s: float, end_s: float
+) -> str:
+    """The ``.sumocfg`` of a replay (paths relative to its folder)."""
+
+    def rel(path: Path) -> str:
+        return os.path.relpath(path.resolve(), cfg.resolve().parent)
+
+    options = {
+        "input": {"net-file": rel(net), "additional-files": rel(vtypes)},
+        "time": {"step-length": f"{step_s:g}", "end": f"{end_s + 60 * step_s:g}"},
+        "processing": {
+            "default.departspeed": "0",
+            "time-to-teleport": "-1",
+            "collision.action": "warn",
+            "collision.mingap-factor": "0",
+        },
+        "devices": {"device.fcd-replay.files": rel(fcd)},
+        "report": {"no-step-log": "true", "duration-log.disable": "true"},
+    }
+    return configuration_xml(options)
+
+
+def _write_texts(texts: Mapping[Path, str | bytes]) -> None:
     """Write every file atomically; on a failure remove those already written."""
     written: list[Path] = []
     try:

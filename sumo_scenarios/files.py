@@ -154,11 +154,23 @@ def sumocfg_xml(
         "random_number": {"seed": str(int(seed))},
     }
     options = sumo_options(params)
+    return configuration_xml(
+        {
+            group: {
+                key: options[key] if value is None else value
+                for key, value in entries.items()
+            }
+            for group, entries in groups.items()
+        }
+    )
+
+
+def configuration_xml(groups: dict[str, dict[str, str]]) -> str:
+    """``.sumocfg`` text of option groups (``{group: {option: value}}``)."""
     lines = ['<?xml version="1.0" encoding="UTF-8"?>', "<configuration>"]
     for group, entries in groups.items():
         lines.append(f"    <{group}>")
         for key, value in entries.items():
-            value = options[key] if value is None else value
             lines.append(f"        <{key} value={quoteattr(value)}/>")
         lines.append(f"    </{group}>")
     lines.append("</configuration>")

@@ -289,13 +289,16 @@ def _sumo_binary(name: str) -> str:
     return found
 
 
-def run_netconvert(nodes: Path, edges: Path, out: Path) -> None:
+def run_netconvert(
+    nodes: Path, edges: Path, out: Path, extra_options: tuple[str, ...] = ()
+) -> None:
     """Build ``out`` (a ``.net.xml``) from plain-XML nodes and edges.
 
     Args:
         nodes: ``*.nod.xml`` file.
         edges: ``*.edg.xml`` file.
         out: network file to write (written atomically).
+        extra_options: further netconvert options.
 
     Raises:
         RuntimeError: netconvert failed (its stderr in the message).
@@ -317,6 +320,7 @@ def run_netconvert(nodes: Path, edges: Path, out: Path) -> None:
             "true",
             "--no-warnings",
             "true",
+            *extra_options,
         ]
         proc = subprocess.run(cmd, capture_output=True, text=True, check=False, cwd=tmp)
         built = Path(tmp) / out.name
@@ -386,6 +390,69 @@ def network_file(
         n_lanes=n_lanes,
         speed_limit_mps=speed_limit_mps,
     )
+
+
+#: Length of each edge of a replay network [m] (:func:`replay_network_xml`).
+REPLAY_SEGMENT_M = 5.0
+
+
+def replay_segment_ids(edge_id: str, n_segments: int) -> list[str]:
+    """Edge ids of a replay network's segments, from its start."""
+    return [f"{edge_id}.{i}" for i in range(n_segments)]
+
+
+def replay_network_xml(
+    length_m: float,
+    lane_width_m: float,
+    n_lanes: int,
+    edge_id: str = DEFAULT_EDGE_ID,
+    segment_m: float = REPLAY_SEGMENT_M,
+) -> bytes:
+    """The network a replay of recorded FCD drives on (``.net.xml`` bytes).
+
+    The road of the scenario (from ``(0, 0)`` along +x, lanes to the right of
+    the edge line), cut into edges of ``segment_m``
+    (:func:`replay_segment_ids`) without internal links. SUMO's fcd-replay
+    device routes a vehicle over the edges its data visit, so each vehicle
+    leaves the road at the end of the segment where its data end, instead of
+    driving on to the end of the road.
+
+    Args:
+        length_m: length of the road [m] (rounded up to whole segments).
+        lane_width_m: lane width [m].
+        n_lanes: lanes.
+        edge_id: stem of the segments' ids.
+        segment_m: segment length [m].
+
+    Returns:
+        The built network file's bytes.
+    """
+    check_positive("length_m", length_m)
+    check_positive("lane_width_m", lane_width_m)
+    check_road(n_lanes, ROAD_SPEED_LIMIT_MPS)
+    n = max(1, int(np.ceil(length_m / segment_m - 1e-9)))
+    nodes = ['<?xml version="1.0" encoding="UTF-8"?>', "<nodes>"]
+    for i in range(n + 1):
+        nodes.append(
+            f'    <node id="n{i}" x="{xml_number(i * segment_m)}" y="0.00" '
+            'type="priority"/>'
+        )
+    nodes.append("</nodes>")
+    edges = ['<?xml version="1.0" encoding="UTF-8"?>', "<edges>"]
+    for i, eid in enumerate(replay_segment_ids(edge_id, n)):
+        edges.append(
+            f'    <edge id="{eid}" from="n{i}" to="n{i + 1}" '
+            f'numLanes="{int(n_lanes)}" speed="{xml_number(ROAD_SPEED_LIMIT_MPS)}" '
+            f'width="{xml_number(lane_width_m)}" spreadType="right"/>'
+        )
+    edges.append("</edges>")
+    with tempfile.TemporaryDirectory(prefix="bcirl-replay-net-") as tmp:
+        folder = Path(tmp)
+        nod = write_atomic(folder / "replay.nod.xml", "\n".join(nodes) + "\n")
+        edg = write_atomic(folder / "replay.edg.xml", "\n".join(edges) + "\n")
+        out = folder / "replay.net.xml"
+        run_netconvert(nod, edg, out, ("--no-internal-links", "true"))
+        return out.read_bytes()
 
 
 def strip_comments(xml_text: str) -> str:

@@ -8,6 +8,11 @@
     bcirl import table FILE.csv|FILE.parquet --out DATASET
     bcirl export fcd DATASET --out FILE.xml [--episode ID] [--vtypes-out FILE.xml]
                  [--net NET.xml] [--edge ID] [--positions centre|front]
+                 [--replay FILE.sumocfg]
+
+``--replay`` also writes a network matching the course, the vehicle types and
+a ``.sumocfg`` that replays the FCD (``sumo-gui -c FILE.sumocfg``;
+:mod:`demo_gen.fcd`).
 
 Bad input raises ``ValueError`` (a one-line ``bcirl: error: ...`` and exit
 status 2 from :func:`analysis.cli.main`) before anything is written.
@@ -50,6 +55,7 @@ class ExportFcdConfig:
     net: str | None = None
     edge: str | None = None
     positions: str = "centre"
+    replay: str | None = None
 
 
 def _add_frame_arguments(parser: argparse.ArgumentParser) -> None:
@@ -132,6 +138,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="also write the vehicle types with their sizes",
     )
     _add_frame_arguments(efcd)
+    efcd.add_argument(
+        "--replay",
+        default=None,
+        metavar="FILE.sumocfg",
+        help="also write a replay: this SUMO configuration, a network matching "
+        "the course (FILE.net.xml) and the vehicle types (--vtypes-out, default "
+        "FILE.vtypes.xml); the FCD is then on that network",
+    )
     add_quiet(efcd)  # accepted everywhere; nothing here shows a bar
     efcd.set_defaults(func=_run_export_fcd)
 
@@ -176,7 +190,10 @@ def _run_export_fcd(args: argparse.Namespace) -> int:
         net=args.net,
         edge=args.edge,
         positions=args.positions,
+        replay=args.replay,
     )
+    if config.replay is not None and (config.net or config.edge):
+        raise ValueError("--replay builds its own network: --net and --edge conflict")
     dataset = read_dataset(config.dataset)
     frame = frame_for_manifest(dataset.manifest)
     if config.edge is not None:
@@ -188,8 +205,10 @@ def _run_export_fcd(args: argparse.Namespace) -> int:
         dataset,
         config.out,
         episode_id=config.episode,
-        frame=frame,
+        frame=frame if config.replay is None else None,
         vtypes_path=config.vtypes_out,
+        replay_cfg=config.replay,
+        centre_positions=config.positions == "centre",
     )
     print(f"wrote {path} ({Path(path).stat().st_size} bytes)")
     return 0

@@ -69,6 +69,7 @@ from bcirl.driving.road import DEFAULT_EDGE_ID, N_LANES, RoadFrame
 from sumo_scenarios.files import configuration_xml
 from sumo_scenarios.network import (
     REPLAY_SEGMENT_M,
+    read_edge,
     replay_network_xml,
     replay_segment_ids,
 )
@@ -85,6 +86,8 @@ REPLAY_EPISODE_GAP_S = 2.0
 def frame_for_manifest(manifest: Mapping[str, Any]) -> RoadFrame:
     """The road frame of a dataset, from its manifest's scenario entries.
 
+    Data generated on a network of the user's own (``net_file``, while it
+    exists) take the frame of its edge (:func:`~sumo_scenarios.network.read_edge`).
     A scenario with ``lane_width_m`` (the bundled highway) measures ``y`` from
     the right road edge of ``n_lanes`` (default
     :data:`~bcirl.driving.road.N_LANES`) lanes lying to the right of the edge
@@ -99,6 +102,9 @@ def frame_for_manifest(manifest: Mapping[str, Any]) -> RoadFrame:
     """
     scenario = manifest.get("scenario") or {}
     edge_id = str(scenario.get("edge_id", DEFAULT_EDGE_ID))
+    net_file = scenario.get("net_file")
+    if net_file and Path(net_file).is_file():  # generated on the user's network
+        return read_edge(net_file, edge_id).frame
     y_origin = 0.0
     if "lane_width_m" in scenario:
         y_origin = -float(scenario.get("n_lanes", N_LANES)) * float(

@@ -17,6 +17,7 @@ from bcirl.driving.dataset import read_dataset
 from bcirl.driving.mdps import grid_any
 from demo_gen.backends import highway, sumo
 from demo_gen.controllers import make_controller
+from demo_gen.fcd import frame_for_manifest
 from sumo_scenarios import ScenarioParams, place_traffic
 from sumo_scenarios.network import run_netconvert, sumo_binary
 
@@ -145,6 +146,11 @@ def test_generate_on_an_edge_of_the_users_network(tmp_path: Path) -> None:
     ego = traj[traj["is_ego"]]
     assert ego["x"].iloc[0] == pytest.approx(2.5, abs=0.01)
     assert ego["x"].max() < lane.getLength()
+    # export fcd puts the data back in the user's network coordinates
+    frame = frame_for_manifest(data.manifest)
+    start = lane.getShape()[0]
+    assert frame.x_origin_m == pytest.approx(start[0]) and start[0] > 90.0
+    assert frame.y_origin_m == pytest.approx(start[1] - 3.5 / 2)
 
 
 @pytest.mark.sumo

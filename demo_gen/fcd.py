@@ -285,7 +285,12 @@ def export_fcd(
         rows["length"].to_numpy(),
     )
     rows["x_net"], rows["y_net"], rows["angle"] = x_net, y_net, angle
-    rows["pos"] = np.maximum(x_net - frame.x_origin_m, 0.0)
+    if frame.direction_rad == 0.0:
+        rows["pos"] = np.maximum(x_net - frame.x_origin_m, 0.0)
+    else:  # the lane position of the front bumper (or of the position held)
+        half = 0.5 * rows["length"].to_numpy() * float(frame.centre_positions)
+        front = rows["x"].to_numpy() + half * np.cos(rows["heading"].to_numpy())
+        rows["pos"] = np.maximum(front, 0.0)
     rows = rows.sort_values(["time", "fcd_id"], kind="mergesort")
 
     lines = [

@@ -159,7 +159,7 @@ def read_vtypes(paths: Iterable[str | os.PathLike]) -> dict[str, tuple[float, fl
 def frame_from_net(
     net_path: str | os.PathLike, edge_id: str, centre_positions: bool = True
 ) -> RoadFrame:
-    """The road frame of a straight west -> east edge of a SUMO network.
+    """The road frame of a straight edge of a SUMO network (any direction).
 
     Dataset ``x = 0`` is the start of the edge and ``y = 0`` its right road
     edge (the outer side of lane 0), as in the bundled highway
@@ -175,7 +175,7 @@ def frame_from_net(
 
     Raises:
         ValueError: a missing file, an unknown edge, or an edge that is not a
-            straight road along +x (see :func:`~sumo_scenarios.network.read_edge`).
+            straight road (see :func:`~sumo_scenarios.network.read_edge`).
     """
     frame = read_edge(net_path, edge_id).frame
     return dataclasses.replace(frame, centre_positions=centre_positions)

@@ -13,9 +13,10 @@ road frame's ``y`` is ``y_net + N_LANES * lane_width_m`` (see
 :class:`bcirl.driving.road.RoadFrame`).
 
 A network of the user's own (``bcirl generate --net FILE --edge ID``) is read,
-not built: :func:`read_edge` takes one straight west -> east multi-lane edge of
-it (its lanes, lane width, length and speed limit, and its road frame: ``x = 0``
-at the edge start, ``y = 0`` at its right road edge).
+not built: :func:`read_edge` takes one straight multi-lane edge of it, in any
+direction (its lanes, lane width, length and speed limit, and its road frame:
+``x = 0`` at the edge start, ``y = 0`` at its right road edge, turned by the
+edge's direction).
 
 Every file is written through :func:`bcirl.driving.atomic.write_atomic`.
 """
@@ -45,8 +46,8 @@ from sumo_scenarios.params import (
     check_positive,
 )
 
-#: Largest lateral deviation of a lane's shape from a straight line along +x
-#: that still counts as a straight road [m].
+#: Largest lateral spread of a lane's shape about the line of lane 0 that
+#: still counts as a straight road [m].
 STRAIGHT_TOLERANCE_M = 0.1
 #: Largest difference between the widths of an edge's lanes [m].
 LANE_WIDTH_TOLERANCE_M = 0.01
@@ -97,7 +98,7 @@ def edges_xml(
 
 @dataclass(frozen=True)
 class NetworkEdge:
-    """A straight west -> east multi-lane edge of a SUMO network.
+    """A straight multi-lane edge of a SUMO network.
 
     Attributes:
         net_file: the ``.net.xml`` file (absolute path).
@@ -107,7 +108,7 @@ class NetworkEdge:
         length_m: its length [m].
         speed_limit_mps: its speed limit [m/s] (the fastest of its lanes).
         frame: its road frame (``x = 0`` at the edge start, ``y = 0`` at its
-            right road edge).
+            right road edge, ``direction_rad`` the edge's direction).
     """
 
     net_file: str
@@ -120,7 +121,7 @@ class NetworkEdge:
 
 
 def read_edge(net_path: str | os.PathLike, edge_id: str) -> NetworkEdge:
-    """Read a straight west -> east multi-lane edge of a SUMO network (sumolib).
+    """Read a straight multi-lane edge of a SUMO network (sumolib), any direction.
 
     Args:
         net_path: the ``.net.xml`` file.
@@ -131,9 +132,9 @@ def read_edge(net_path: str | os.PathLike, edge_id: str) -> NetworkEdge:
 
     Raises:
         ValueError: a missing or unreadable file, an unknown edge, an edge
-            whose lanes are not straight along +x (within
-            :data:`STRAIGHT_TOLERANCE_M`), differ in width, or are closed to
-            passenger cars.
+            whose lanes are not straight (each within
+            :data:`STRAIGHT_TOLERANCE_M` of the line of lane 0's start and
+            end), differ in width, or are closed to passenger cars.
     """
     path = Path(net_path)
     if not path.is_file():
@@ -146,17 +147,25 @@ def read_edge(net_path: str | os.PathLike, edge_id: str) -> NetworkEdge:
         raise ValueError(f"{path}: the network has no edge {edge_id!r}")
     edge = net.getEdge(edge_id)
     lanes = edge.getLanes()
-    for lane in lanes:
-        shape = np.asarray(lane.getShape(), dtype=float)
+    shapes = [np.asarray(lane.getShape(), dtype=float)[:, :2] for lane in lanes]
+    chord = shapes[0][-1] - shapes[0][0]
+    if len(shapes[0]) < 2 or not np.hypot(*chord) > 0:
+        raise ValueError(f"{path}: edge {edge_id!r} has no length")
+    direction = float(np.arctan2(chord[1], chord[0]))
+    along = np.array([np.cos(direction), np.sin(direction)])
+    left = np.array([-along[1], along[0]])
+    start = shapes[0][0]
+    for lane, shape in zip(lanes, shapes, strict=True):
+        offset = (shape - start) @ left  # lateral position of each shape point
         straight = (
             len(shape) >= 2
-            and np.all(np.diff(shape[:, 0]) > 0)
-            and np.ptp(shape[:, 1]) <= STRAIGHT_TOLERANCE_M
+            and np.all(np.diff((shape - start) @ along) > 0)
+            and np.ptp(offset) <= STRAIGHT_TOLERANCE_M
         )
         if not straight:
             raise ValueError(
-                f"{path}: edge {edge_id!r} is not a straight road along +x "
-                f"(west -> east, within {STRAIGHT_TOLERANCE_M:g} m)"
+                f"{path}: edge {edge_id!r} is not a straight road "
+                f"(its lanes bend by more than {STRAIGHT_TOLERANCE_M:g} m)"
             )
         if not lane.allows("passenger"):
             raise ValueError(
@@ -169,11 +178,16 @@ def read_edge(net_path: str | os.PathLike, edge_id: str) -> NetworkEdge:
             f"{path}: the lanes of edge {edge_id!r} differ in width "
             f"({', '.join(f'{w:g}' for w in widths)} m)"
         )
-    lane0 = np.asarray(lanes[0].getShape(), dtype=float)
+    if direction == 0.0:  # west -> east: the origin without rounding
+        origin = (float(start[0]), float(start[1]) - 0.5 * float(widths[0]))
+    else:
+        right_edge = start - 0.5 * float(widths[0]) * left
+        origin = (float(right_edge[0]), float(right_edge[1]))
     frame = RoadFrame(
         edge_id=edge_id,
-        x_origin_m=float(lane0[0, 0]),
-        y_origin_m=float(lane0[0, 1]) - 0.5 * float(widths[0]),
+        x_origin_m=origin[0],
+        y_origin_m=origin[1],
+        direction_rad=direction,
     )
     return NetworkEdge(
         net_file=str(path.resolve()),

@@ -15,6 +15,7 @@ import sumolib
 from analysis.cli import main
 from bcirl.driving.dataset import read_dataset
 from bcirl.driving.mdps import grid_any
+from bcirl.driving.road import RoadFrame
 from demo_gen.backends import highway, sumo
 from demo_gen.controllers import make_controller
 from demo_gen.fcd import frame_for_manifest
@@ -99,22 +100,26 @@ def test_generate_lanes_records_the_road_and_the_fit_grids_on_it(
 
 
 def _user_net(folder: Path) -> Path:
-    """A network of the user's own: a straight 3-lane edge ``main`` that does
-    not start at (0, 0) (netconvert moves it there unless told not to) and a
-    bend ``side`` going north."""
+    """A network of the user's own: a straight 3-lane edge ``main`` west -> east
+    that does not start at (0, 0) (netconvert would move it there unless told
+    not to), a straight 2-lane edge ``diag`` going north-east, and a bent
+    edge ``bend``."""
     nodes = folder / "user.nod.xml"
     nodes.write_text(
         "<nodes>\n"
         '  <node id="a" x="100" y="50"/>\n'
         '  <node id="b" x="450" y="50"/>\n'
-        '  <node id="c" x="450" y="300"/>\n'
+        '  <node id="c" x="750" y="350"/>\n'
+        '  <node id="d" x="750" y="700"/>\n'
         "</nodes>\n"
     )
     edges = folder / "user.edg.xml"
     edges.write_text(
         "<edges>\n"
         '  <edge id="main" from="a" to="b" numLanes="3" speed="33" width="3.5"/>\n'
-        '  <edge id="side" from="b" to="c" numLanes="1" speed="13.9"/>\n'
+        '  <edge id="diag" from="b" to="c" numLanes="2" speed="33" width="3.4"/>\n'
+        '  <edge id="bend" from="c" to="d" numLanes="1" speed="13.9" '
+        'shape="750,350 800,525 750,700"/>\n'
         "</edges>\n"
     )
     net = folder / "user.net.xml"
@@ -158,7 +163,7 @@ def test_generate_on_an_edge_of_the_users_network(tmp_path: Path) -> None:
     "extra, message",
     [
         (["--edge", "nowhere"], "has no edge 'nowhere'"),
-        (["--edge", "side"], "is not a straight road"),
+        (["--edge", "bend"], "is not a straight road"),
         (["--edge", "main", "--course-length", "900"], "shorter than the course"),
         (["--edge", "main", "--lanes", "3"], "--lanes conflict"),
         (["--edge", "main", "--lane-width", "3.5"], "--lane-width conflict"),
@@ -233,3 +238,61 @@ def test_export_fcd_replay_is_clean(tmp_path: Path) -> None:
     assert set(arrivals) == set(last) and len(last) == 2 * 5
     late = {v: arrivals[v] - last[v] for v in last}
     assert all(0.0 <= d <= 0.5 for d in late.values()), late
+
+
+@pytest.mark.sumo
+def test_generate_on_an_edge_in_another_direction_and_its_fcd_round_trip(
+    tmp_path: Path,
+) -> None:
+    net = _user_net(tmp_path)
+    lane = sumolib.net.readNet(str(net)).getEdge("diag").getLane(0)
+    out = tmp_path / "diag"
+    rc = main(
+        ["generate", "--net", str(net), "--edge", "diag", "--episodes", "1"]
+        + ["--styles", "aggressive", "--vehicles", "3", "--out", str(out), "-q"]
+    )
+    assert rc == 0
+    data = read_dataset(out)
+    assert data.manifest["scenario"]["n_lanes"] == 2
+    assert (data.episodes["status"] == "ok").all()
+    traj = data.trajectories
+    ego = traj[traj["is_ego"]]
+    # in the road frame the north-east road runs along +x, its lanes side by side
+    assert set(traj["lane"]) <= {0, 1}
+    assert traj["y"].between(0.0, 2 * 3.4).all()
+    assert ego["x"].iloc[0] == pytest.approx(2.5, abs=0.01)
+    assert ego["x"].max() == pytest.approx(lane.getLength(), abs=5.0)
+    assert np.abs(ego["heading"]).max() < 0.5
+
+    # the FCD is in the network's coordinates: on the edge, heading north-east,
+    # and it imports back to the same road-frame positions
+    fcd = tmp_path / "diag.fcd.xml"
+    assert main(["export", "fcd", str(out), "--out", str(fcd), "-q"]) == 0
+    rows = [v.attrib for v in ET.parse(fcd).getroot().iter("vehicle")]
+    x_net = np.array([float(r["x"]) for r in rows])
+    y_net = np.array([float(r["y"]) for r in rows])
+    assert np.all((x_net > 440) & (x_net < 760) & (y_net > 30) & (y_net < 360))
+    ego_angle = np.array([float(r["angle"]) for r in rows if r["id"] == "ego"])
+    assert np.median(ego_angle) == pytest.approx(45.0, abs=5.0)
+    back = tmp_path / "back"
+    rc = main(
+        ["import", "fcd", str(fcd), "--demonstrators", "^ego$", "--net", str(net)]
+        + ["--edge", "diag", "--out", str(back), "-q"]
+    )
+    assert rc == 0
+    again = read_dataset(back).trajectories
+    ego_back = again[again["is_ego"]].sort_values("t")
+    np.testing.assert_allclose(ego_back["x"], ego["x"], atol=1e-4)
+    np.testing.assert_allclose(ego_back["y"], ego["y"], atol=1e-4)
+
+
+def test_road_frame_turned_by_its_direction() -> None:
+    frame = RoadFrame(x_origin_m=10.0, y_origin_m=-4.0, direction_rad=np.pi / 2)
+    # a car 8 m along a road going north, 1 m left of its right edge, heading
+    # along it: its front bumper (length 4) is 10 m up from the origin, 1 m west
+    x_net, y_net, angle = frame.to_network(
+        np.array([8.0]), np.array([1.0]), np.array([0.0]), np.array([4.0])
+    )
+    np.testing.assert_allclose([x_net[0], y_net[0], angle[0]], [9.0, 6.0, 0.0])
+    x, y, heading = frame.from_network(x_net, y_net, angle, np.array([4.0]))
+    np.testing.assert_allclose([x[0], y[0], heading[0]], [8.0, 1.0, 0.0], atol=1e-12)

@@ -11,8 +11,8 @@ none).
 Every default is the one of :class:`demo_gen.batch.GenerateConfig` (the
 command's frozen config) and of its :class:`sumo_scenarios.ScenarioParams`.
 ``--lanes`` and ``--lane-width`` set the generated road (both simulators);
-``--net FILE.net.xml --edge ID`` (SUMO only) drives on a straight west -> east
-edge of a network of your own instead, whose lanes, lane width, length and
+``--net FILE.net.xml --edge ID`` (SUMO only) drives on a straight edge (any
+direction) of a network of your own instead, whose lanes, lane width, length and
 speed limit decide the road (``--course-length``, if given, must fit on it).
 """
 
@@ -86,7 +86,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--net",
         metavar="FILE.net.xml",
         default=None,
-        help="drive on a straight west-east edge of your own SUMO network "
+        help="drive on a straight edge of your own SUMO network "
         "(--sim sumo; its lanes, lane width, length and speed limit)",
     )
     g.add_argument(

@@ -20,7 +20,15 @@ east = 90). For a straight road running west -> east (along +x)::
     angle = (90 - degrees(heading)) mod 360
 
 with ``f = 1`` when the dataset holds centres (``centre_positions=True``, the
-default) and ``f = 0`` when it holds front bumpers.
+default) and ``f = 0`` when it holds front bumpers. A straight road in another
+direction (``direction_rad`` = ``d``, counter-clockwise from +x) is the same
+road turned by ``d`` about the origin: with ``c = cos d``, ``s = sin d`` and
+``(a, b) = (x + f * length / 2 * cos(heading), y + f * length / 2 *
+sin(heading))``::
+
+    x_net = x_origin_m + c * a - s * b
+    y_net = y_origin_m + s * a + c * b
+    angle = (90 - degrees(heading + d)) mod 360
 
 The grid's actions (the paper's six; used by the driving grid MDP and by
 gridded trajectories)::
@@ -104,12 +112,15 @@ class RoadFrame:
         centre_positions: the dataset holds vehicle centres (SUMO reports front
             bumpers, so half a vehicle length is added along the heading);
             ``False``: the dataset holds front bumpers as SUMO does.
+        direction_rad: direction of the road in network coordinates [rad],
+            counter-clockwise from +x (0: west -> east).
     """
 
     edge_id: str = DEFAULT_EDGE_ID
     x_origin_m: float = 0.0
     y_origin_m: float = 0.0
     centre_positions: bool = True
+    direction_rad: float = 0.0
 
     def _half(self, length: np.ndarray) -> np.ndarray:
         return 0.5 * np.asarray(length, dtype=float) * float(self.centre_positions)
@@ -119,9 +130,16 @@ class RoadFrame:
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Dataset ``(x, y, heading [rad])`` -> network ``(x, y, angle [deg])``."""
         half = self._half(length)
-        x_net = self.x_origin_m + np.asarray(x) + half * np.cos(heading)
-        y_net = self.y_origin_m + np.asarray(y) + half * np.sin(heading)
-        return x_net, y_net, heading_to_angle(heading)
+        if self.direction_rad == 0.0:
+            x_net = self.x_origin_m + np.asarray(x) + half * np.cos(heading)
+            y_net = self.y_origin_m + np.asarray(y) + half * np.sin(heading)
+            return x_net, y_net, heading_to_angle(heading)
+        a = np.asarray(x) + half * np.cos(heading)
+        b = np.asarray(y) + half * np.sin(heading)
+        c, s = np.cos(self.direction_rad), np.sin(self.direction_rad)
+        x_net = self.x_origin_m + c * a - s * b
+        y_net = self.y_origin_m + s * a + c * b
+        return x_net, y_net, heading_to_angle(np.asarray(heading) + self.direction_rad)
 
     def from_network(
         self,
@@ -131,10 +149,20 @@ class RoadFrame:
         length: np.ndarray,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Network ``(x, y, angle [deg])`` -> dataset ``(x, y, heading [rad])``."""
-        heading = angle_to_heading(angle)
         half = self._half(length)
-        x = np.asarray(x_net) - self.x_origin_m - half * np.cos(heading)
-        y = np.asarray(y_net) - self.y_origin_m - half * np.sin(heading)
+        if self.direction_rad == 0.0:
+            heading = angle_to_heading(angle)
+            x = np.asarray(x_net) - self.x_origin_m - half * np.cos(heading)
+            y = np.asarray(y_net) - self.y_origin_m - half * np.sin(heading)
+            return x, y, heading
+        heading = angle_to_heading(
+            heading_to_angle(angle_to_heading(angle) - self.direction_rad)
+        )
+        dx = np.asarray(x_net) - self.x_origin_m
+        dy = np.asarray(y_net) - self.y_origin_m
+        c, s = np.cos(self.direction_rad), np.sin(self.direction_rad)
+        x = c * dx + s * dy - half * np.cos(heading)
+        y = -s * dx + c * dy - half * np.sin(heading)
         return x, y, heading
 
 

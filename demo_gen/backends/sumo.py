@@ -25,8 +25,9 @@ angles; each sample is converted to the road frame of :mod:`bcirl.driving.road`
 length / 2 * sin(heading) - y_origin``, ``heading = radians(90 - angle)``, the
 origin that of :func:`sumo_scenarios.network.scenario_frame`: ``(0, -road
 width)`` on the generated road, the edge's right road edge at its start on a
-network of the user's own). Vehicles that reached the end of the course are
-gone from later steps.
+network of the user's own; an edge of it in another direction than +x is
+turned back by :meth:`bcirl.driving.road.RoadFrame.from_network`). Vehicles
+that reached the end of the course are gone from later steps.
 
 Episode end: see :mod:`demo_gen.backends.base`; the ego arrives when SUMO
 removes it at the far end.
@@ -142,6 +143,7 @@ def _drive(
     road = road_of(params)
     frame = scenario_frame(params)
     x_origin, y_origin = frame.x_origin_m, frame.y_origin_m
+    turned = frame.direction_rad != 0.0
     variables = (tc.VAR_POSITION, tc.VAR_ANGLE, tc.VAR_SPEED, tc.VAR_LANE_INDEX)
     pos, ang, spd, lan = variables
     ls.simulationStep()  # inserts every vehicle at its place (t = 0)
@@ -180,13 +182,18 @@ def _drive(
         ).reshape(n, 5)
         dims = np.array([sizes[v] for v in vids], dtype=float).reshape(n, 2)
         length, width = dims[:, 0], dims[:, 1]
-        heading = np.radians(90.0 - raw[:, 2])
         state = np.empty((n, 4))
-        # on the generated road x_origin is 0 and y_origin minus the road width
-        state[:, 0] = raw[:, 0] - length / 2 * np.cos(heading) - x_origin
-        state[:, 1] = raw[:, 1] - length / 2 * np.sin(heading) - y_origin
+        if turned:  # an edge of the user's network in another direction
+            state[:, 0], state[:, 1], state[:, 3] = frame.from_network(
+                raw[:, 0], raw[:, 1], raw[:, 2], length
+            )
+        else:
+            heading = np.radians(90.0 - raw[:, 2])
+            # on the generated road x_origin is 0 and y_origin minus the road width
+            state[:, 0] = raw[:, 0] - length / 2 * np.cos(heading) - x_origin
+            state[:, 1] = raw[:, 1] - length / 2 * np.sin(heading) - y_origin
+            state[:, 3] = heading
         state[:, 2] = raw[:, 3]
-        state[:, 3] = heading
         snapshot = Snapshot(
             vehicle_ids=vids,
             is_ego=np.array([v == EGO_ID for v in vids], dtype=bool),

@@ -1,12 +1,15 @@
-"""The five-lane highway scenario in SUMO: parameters, traffic, network, files.
+"""The highway scenario in SUMO: parameters, traffic, network, files.
 
-The scenario is a straight highway (one SUMO edge, the road geometry of
-:mod:`bcirl.driving.road`) built with netconvert from the plain-XML sources in
-``data/`` (``highway.nod.xml``, ``highway.edg.xml``). ``data/`` also holds the
-built network (``highway.net.xml``), the vehicle types (``highway.vtypes.xml``),
-an example route file (``highway.rou.xml``, traffic placed with seed 0 and a
-SUMO-driven ego) and ``highway.sumocfg``, so that
-``sumo -c sumo_scenarios/data/highway.sumocfg`` opens the scenario as it is.
+The scenario is a straight highway (one SUMO edge, by default the five-lane
+road geometry of :mod:`bcirl.driving.road`; ``n_lanes`` and ``lane_width_m``
+change it) built with netconvert from the plain-XML sources in
+``data/`` (``highway.nod.xml``, ``highway.edg.xml``), or a straight edge of a
+network of the user's own (:func:`sumo_scenarios.network.read_edge`).
+``data/`` also holds the built network (``highway.net.xml``), the vehicle
+types (``highway.vtypes.xml``), an example route file (``highway.rou.xml``,
+traffic placed with seed 0 and a SUMO-driven ego) and ``highway.sumocfg``, so
+that ``sumo -c sumo_scenarios/data/highway.sumocfg`` opens the scenario as it
+is.
 
 Modules, lowest first:
 

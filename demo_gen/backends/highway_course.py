@@ -4,8 +4,9 @@ highway-env (Farama, gymnasium API) classes of the highway-env backend
 (:mod:`demo_gen.backends.highway`), which imports this module on its first
 episode only, because importing highway_env (pygame, gymnasium) is slow.
 
-Road: the scenario's ``n_lanes`` straight highway-env lanes (its ``lanes_count``)
-(:class:`highway_env.road.lane.StraightLane`) of the scenario's
+Road: the scenario's ``n_lanes`` straight highway-env lanes (what highway-env's
+own highway envs call ``lanes_count``; :class:`highway_env.road.lane.StraightLane`)
+of the scenario's
 ``lane_width_m``, from ``x = -ROAD_MARGIN_M`` to ``course_length_m +
 ROAD_MARGIN_M``, so that every vehicle is always on a lane.
 

@@ -52,8 +52,7 @@ from analysis.outcome import EstimatorResult, FitOutcome, History
 from analysis.road_figure import RoadFigure, RoadPanel
 from bcirl.driving.atomic import (
     atomic_folder,
-    check_writable,
-    refuse_symlink,
+    check_new_output,
     write_atomic,
 )
 
@@ -148,8 +147,10 @@ def next_run_dir(dataset: str | os.PathLike) -> Path:
 def check_run_dir_free(run_dir: str | os.PathLike) -> Path:
     """Check, before any work, that a new results folder can be made at ``run_dir``.
 
-    An absent path or an empty folder is free; it must not be a symbolic link,
-    and its folder must take new files.
+    The rule of every output folder
+    (:func:`bcirl.driving.atomic.check_new_output`): an absent path or an
+    empty folder is free; it must not be a symbolic link, and its folder must
+    take new files.
 
     Returns:
         ``run_dir`` as a :class:`~pathlib.Path`.
@@ -158,12 +159,7 @@ def check_run_dir_free(run_dir: str | os.PathLike) -> Path:
         ValueError: ``run_dir`` holds something or is a symbolic link.
         OSError: its folder cannot be written (naming that folder).
     """
-    path = Path(run_dir)
-    refuse_symlink(path)
-    check_writable(path.parent)
-    if path.exists() and (not path.is_dir() or any(path.iterdir())):
-        raise ValueError(f"output {path} already exists; refusing to overwrite it")
-    return path
+    return check_new_output(run_dir, folder=True)
 
 
 def _json_float(x: float) -> float | None:

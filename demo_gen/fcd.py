@@ -48,7 +48,7 @@ from xml.sax.saxutils import quoteattr
 import numpy as np
 import pandas as pd
 
-from bcirl.driving.atomic import check_writable, refuse_symlink, write_atomic
+from bcirl.driving.atomic import check_new_output, write_atomic
 from bcirl.driving.dataset import Dataset, read_dataset
 from bcirl.driving.road import DEFAULT_EDGE_ID, N_LANES, RoadFrame
 
@@ -175,7 +175,8 @@ def export_fcd(
 
     Args:
         dataset: a :class:`~bcirl.driving.dataset.Dataset` or a dataset folder.
-        out_path: the FCD file to write (``.xml``); it must not exist.
+        out_path: the FCD file to write (``.xml``); it must not exist (the
+            folders above it are created).
         episode_id: export only this episode (exact round trip); ``None``
             exports every episode, one after another (module docstring).
         frame: the road frame; ``None`` = :func:`frame_for_manifest`.
@@ -200,12 +201,7 @@ def export_fcd(
     for target in targets:
         if target.suffix != ".xml":
             raise ValueError(f"output {str(target)!r} must be an .xml file")
-        refuse_symlink(target)
-        if target.exists():
-            raise ValueError(f"output {str(target)!r} already exists")
-        if not target.parent.is_dir():
-            raise ValueError(f"output folder {str(target.parent)!r} does not exist")
-        check_writable(target.parent)
+        check_new_output(target, folder=False)  # its folders are created
     frame = frame_for_manifest(dataset.manifest) if frame is None else frame
     rows = _layout(dataset, episode_id)
     styles = dict(
@@ -289,6 +285,7 @@ def _write_texts(texts: Mapping[Path, str]) -> None:
     written: list[Path] = []
     try:
         for path, text in texts.items():
+            path.parent.mkdir(parents=True, exist_ok=True)
             written.append(write_atomic(path, text, overwrite=False))
     except BaseException:
         for path in written:

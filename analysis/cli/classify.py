@@ -25,7 +25,7 @@ from analysis.classify import classify
 from analysis.cli._progress import Bars, add_quiet, is_quiet
 from analysis.progress import Progress
 from analysis.run_folder import load_run
-from bcirl.driving.atomic import check_writable, refuse_symlink, write_atomic
+from bcirl.driving.atomic import check_new_output, write_atomic
 from bcirl.driving.dataset import read_dataset
 
 
@@ -51,19 +51,13 @@ class ClassifyConfig:
         """Check the outputs before any work.
 
         Raises:
-            ValueError: an output file exists already or is a symbolic link.
+            ValueError: an output file exists already or is a symbolic link
+                (:func:`bcirl.driving.atomic.check_new_output`).
             OSError: the output's folder cannot be written.
         """
         for path in (self.out, self.sidecar()):
-            if path is None:
-                continue
-            refuse_symlink(path)
-            if Path(path).exists():
-                raise ValueError(
-                    f"output {path} already exists; refusing to overwrite it"
-                )
-        if self.out is not None:
-            check_writable(Path(self.out).parent)
+            if path is not None:
+                check_new_output(path, folder=False)
 
 
 def register(sub: argparse._SubParsersAction) -> None:

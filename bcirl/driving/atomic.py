@@ -20,6 +20,10 @@ The rules every writer follows, here in one place:
   links.
 * An output is checked for writability before the work that fills it
   (:func:`check_writable`).
+* A new output (the ``--out`` of every command) is free where nothing is,
+  the folders above it being created by the write, or, for a folder, where an
+  empty folder is; anything else there is refused before the work
+  (:func:`check_new_output`), and again just before the rename.
 * One writer per output at a time (:func:`output_lock`): a second one is
   refused at once, naming the process that holds the output.
 
@@ -49,6 +53,7 @@ __all__ = [
     "OutputInUse",
     "atomic_files",
     "atomic_folder",
+    "check_new_output",
     "check_writable",
     "current_umask",
     "output_lock",
@@ -194,11 +199,29 @@ def _naming(exc: OSError, tmp: str, path: str) -> OSError:
 
 
 def _check_free(path: Path) -> None:
-    if path.is_dir():
-        if any(path.iterdir()):
-            raise FileExistsError(f"{str(path)!r} exists and is not empty")
-    elif path.exists() or path.is_symlink():
-        raise FileExistsError(f"{str(path)!r} exists and is not a folder")
+    taken = _taken(path, folder=True)
+    if taken is not None:
+        raise FileExistsError(taken)
+
+
+def _taken(path: Path, folder: bool) -> str | None:
+    """Why a new output cannot be made at ``path`` (``None``: it is free).
+
+    Args:
+        path: the output.
+        folder: the output is a folder (an empty folder there is free).
+    """
+    if not os.path.lexists(path):
+        return None
+    if not folder:
+        what = ""
+    elif path.is_symlink() or not path.is_dir():
+        what = " and is not a folder"
+    elif any(path.iterdir()):
+        what = " and is not empty"
+    else:
+        return None  # an empty folder
+    return f"output {path} already exists{what}; not overwriting it"
 
 
 def _folder_prefix(path: Path) -> str:
@@ -308,6 +331,35 @@ def refuse_symlink(path: str | os.PathLike) -> None:
             f"{os.fspath(path)}: is a symbolic link; bcirl does not write through "
             "symbolic links (give the real path)"
         )
+
+
+def check_new_output(path: str | os.PathLike, *, folder: bool) -> Path:
+    """Check, before any work, that a new output can be made at ``path``.
+
+    The one rule of every output (the ``--out`` of every command): the path
+    must not be a symbolic link; nothing may be there, or, for a folder, only
+    an empty folder; the nearest existing folder above it must take new
+    files (the folders between are created by the write).
+
+    Args:
+        path: the output file or folder.
+        folder: the output is a folder.
+
+    Returns:
+        ``path`` as a :class:`~pathlib.Path`.
+
+    Raises:
+        ValueError: ``path`` is a symbolic link, or something is there (a
+            file, or a folder that is not empty; for a file output, anything).
+        OSError: no file can be created where it goes (naming that folder).
+    """
+    path = Path(path)
+    refuse_symlink(path)
+    check_writable(path.parent)
+    taken = _taken(path, folder)
+    if taken is not None:
+        raise ValueError(taken)
+    return path
 
 
 def check_writable(folder: str | os.PathLike) -> Path:

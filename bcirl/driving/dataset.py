@@ -35,8 +35,7 @@ import pandas as pd
 from bcirl import __version__
 from bcirl.driving.atomic import (
     atomic_folder,
-    check_writable,
-    refuse_symlink,
+    check_new_output,
     write_atomic,
 )
 from bcirl.driving.schema import (
@@ -365,6 +364,9 @@ def write_dataset(
 def check_output_folder(out_dir: str | os.PathLike) -> None:
     """Check that a dataset can be written to ``out_dir`` (before any work).
 
+    The rule of every output folder
+    (:func:`bcirl.driving.atomic.check_new_output`): absent or empty.
+
     Args:
         out_dir: the intended dataset folder.
 
@@ -374,10 +376,6 @@ def check_output_folder(out_dir: str | os.PathLike) -> None:
         OSError: its folder takes no new file (permissions, read-only, full).
     """
     folder = Path(out_dir)
-    refuse_symlink(folder)
-    check_writable(folder.parent)
-    if folder.exists() and not folder.is_dir():
-        raise ValueError(f"output {str(folder)!r} exists and is not a folder")
-    if folder.is_dir():
-        if holds_dataset(folder):
-            raise ValueError(f"output folder {str(folder)!r} already holds a dataset")
+    if folder.is_dir() and not folder.is_symlink() and holds_dataset(folder):
+        raise ValueError(f"output {folder} already holds a dataset; not overwriting it")
+    check_new_output(folder, folder=True)

@@ -21,7 +21,11 @@ from typing import Any
 
 import pandas as pd
 
-from bcirl.driving.atomic import refuse_symlink, remove_stale_temporaries
+from bcirl.driving.atomic import (
+    check_new_output,
+    refuse_symlink,
+    remove_stale_temporaries,
+)
 from bcirl.driving.dataset import (
     EPISODE_FILE,
     MANIFEST_FILE,
@@ -98,8 +102,8 @@ class EpisodeStore:
         manifest = self._manifest()
         folder = self.out_dir
         refuse_symlink(folder)
-        if folder.exists() and not folder.is_dir():
-            raise ValueError(f"output {str(folder)!r} exists and is not a folder")
+        if folder.exists() and not folder.is_dir():  # refused as by every command
+            check_new_output(folder, folder=True)
         refuse_symlink(self.parts_dir)
         remove_stale_temporaries(folder)
         remove_stale_temporaries(self.parts_dir)
@@ -126,10 +130,7 @@ class EpisodeStore:
             finished = self._finished_parts(check=True)
             logger.info("resuming %s: %d episodes finished", folder, len(finished))
             return set(finished)
-        if folder.is_dir() and any(folder.iterdir()):
-            raise ValueError(
-                f"output folder {str(folder)!r} is not empty and holds no dataset"
-            )
+        check_new_output(folder, folder=True)  # a new dataset: absent or empty
         self.parts_dir.mkdir(parents=True, exist_ok=True)
         write_json(parts_manifest, manifest)
         self._opened = True

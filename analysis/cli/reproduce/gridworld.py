@@ -171,7 +171,7 @@ def run(args: argparse.Namespace) -> int:
 
     Raises:
         ValueError: bad options.
-        FileExistsError: the results folder exists and is not empty (checked
+        ValueError: the results folder exists and is not empty (checked
             before any trial runs).
     """
     cfg = config_from_args(args)

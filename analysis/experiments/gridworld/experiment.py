@@ -16,13 +16,13 @@ from __future__ import annotations
 
 import json
 from dataclasses import asdict
-from pathlib import Path
 from typing import Any
 
 from analysis.experiments.gridworld.config import GridworldConfig
 from analysis.experiments.gridworld.report import write_results
 from analysis.experiments.gridworld.trials import run_trials
 from analysis.progress import Progress
+from analysis.run_folder import check_run_dir_free
 from bcirl.driving.atomic import atomic_folder, write_atomic
 
 
@@ -39,10 +39,10 @@ def run_experiment(
         The content of ``summary.json``.
 
     Raises:
-        FileExistsError: the results folder exists and is not empty (checked
-            before any trial runs).
+        ValueError: the results folder exists and is not empty (checked
+            before any trial runs, :func:`analysis.run_folder.check_run_dir_free`).
     """
-    with atomic_folder(Path(cfg.out)) as tmp:
+    with atomic_folder(check_run_dir_free(cfg.out)) as tmp:
         trials, iters = run_trials(cfg, progress)
         write_atomic(tmp / "config.json", json.dumps(asdict(cfg), indent=2))
         summary = write_results(cfg, trials, iters, tmp)

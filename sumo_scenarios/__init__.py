@@ -58,6 +58,7 @@ from sumo_scenarios.network import (
 from sumo_scenarios.params import (
     EGO_ID,
     ROAD_SPEED_LIMIT_MPS,
+    TRAFFIC_ALIASES,
     TRAFFIC_MODES,
     ScenarioParams,
     validate_params,
@@ -68,6 +69,7 @@ __all__ = [
     "DATA_DIR",
     "EGO_ID",
     "ROAD_SPEED_LIMIT_MPS",
+    "TRAFFIC_ALIASES",
     "TRAFFIC_MODES",
     "EpisodeFiles",
     "ScenarioParams",

@@ -44,7 +44,7 @@ def vtypes_xml(params: ScenarioParams) -> str:
     ``changeSublane`` request of ``v_lat * dt`` is carried out within one step
     (the controller enforces its own lateral-rate limit). ``other``: traffic of
     mode ``constant`` (the backend sets speedMode 0 / laneChangeMode 0).
-    ``other_driver``: traffic of mode ``sumo`` (Krauss with driver imperfection
+    ``other_driver``: traffic of mode ``native`` (Krauss with driver imperfection
     ``sigma`` 0.5, SL2015 sublane lane changing).
     """
     length = xml_number(params.vehicle_length_m)

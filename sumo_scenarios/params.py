@@ -35,7 +35,11 @@ from bcirl.driving.road import (
 
 EGO_ID = "ego"
 OTHER_ID_FORMAT = "veh{:03d}"
-TRAFFIC_MODES = ("constant", "sumo")
+#: how the other vehicles drive: ``constant`` (the paper's) or ``native`` (the
+#: simulator's own drivers: SUMO's Krauss/SL2015, highway-env's IDM/MOBIL)
+TRAFFIC_MODES = ("constant", "native")
+#: older names of a traffic mode -> the mode (``ScenarioParams`` maps them)
+TRAFFIC_ALIASES = {"sumo": "native"}
 
 #: Course length of the committed network (``data/highway.net.xml``) [m].
 DEFAULT_COURSE_LENGTH_M = 1000.0
@@ -58,10 +62,12 @@ class ScenarioParams:
         lane_width_m: lane width [m] (of each of the ``N_LANES`` lanes).
         n_vehicles: number of other vehicles (0 allowed).
         vehicle_speed_mps: speed of the other vehicles [m/s] (constant in the
-            default traffic mode; their desired speed in traffic mode ``sumo``).
+            default traffic mode; their desired speed in traffic mode ``native``).
         traffic: ``"constant"`` (the paper: constant speed, no lane changes, they
-            do not react to the ego) or ``"sumo"`` (ordinary SUMO drivers: Krauss
-            car following and SL2015 sublane lane changes, so they react).
+            do not react to the ego) or ``"native"`` (the simulator's own
+            drivers, so they react: in SUMO Krauss car following and SL2015
+            sublane lane changes, in highway-env IDM and MOBIL); its older name
+            ``"sumo"`` (:data:`TRAFFIC_ALIASES`) is taken as ``"native"``.
         ego_max_speed_mps: top speed of the ego [m/s].
         ego_start_speed_mps: speed of the ego at departure [m/s].
         ego_start_lane: lane of the ego at departure (0 = rightmost).
@@ -97,6 +103,8 @@ class ScenarioParams:
     lateral_resolution_m: float = 0.8
 
     def __post_init__(self) -> None:
+        if isinstance(self.traffic, str) and self.traffic in TRAFFIC_ALIASES:
+            object.__setattr__(self, "traffic", TRAFFIC_ALIASES[self.traffic])
         validate_params(self)
 
     @property

@@ -198,7 +198,7 @@ def test_collisions_come_from_highway_env_crash_detection():
 
 def test_idm_traffic_option_reacts(tmp_path):
     params = ScenarioParams(
-        course_length_m=300.0, n_vehicles=8, time_limit_s=30.0, traffic="sumo"
+        course_length_m=300.0, n_vehicles=8, time_limit_s=30.0, traffic="native"
     )
     ctrl = make_controller(
         "rule", "aggressive", np.random.default_rng(0), hb.limits_for(params)
@@ -303,7 +303,7 @@ def test_resume_after_kill_keeps_finished_episodes_without_duplicates(
         (["--controller", "neural"], "unknown controller"),
         (["--episodes", "0"], "episodes"),
         (["--lane-width", "1.0"], "lane_width_m"),
-        (["--sim", "carla"], "unknown simulator"),
+        (["--sim", "carla"], "invalid choice: 'carla'"),
     ],
 )
 def test_bad_input_exits_2_and_writes_nothing(changes, message, tmp_path, capsys):

@@ -238,8 +238,8 @@ def test_cli_defaults_are_those_of_the_config():
         (["--styles", ""], "no styles"),
         (["--controller", "neural"], "unknown controller 'neural'"),
         (["--controller", "demo_gen.controllers.testing:flaky"], "unknown controller"),
-        (["--sim", "carla"], "unknown simulator 'carla'"),
-        (["--executor", "dask"], "unknown executor"),
+        (["--sim", "carla"], "invalid choice: 'carla'"),
+        (["--executor", "dask"], "invalid choice: 'dask'"),
         (["--episodes", "0"], "episodes must be a positive integer"),
         (["--workers", "-1"], "workers must be a positive integer"),
         (["--seed", "-4"], "seed must be a non-negative integer"),
@@ -247,7 +247,7 @@ def test_cli_defaults_are_those_of_the_config():
         (["--lane-width", "1.0"], "must exceed vehicle_width_m"),
         (["--course-length", "-10"], "course_length_m must be positive"),
         (["--vehicle-speed", "40"], "must be below ego_max_speed_mps"),
-        (["--traffic", "chaos"], "unknown traffic mode"),
+        (["--traffic", "chaos"], "invalid choice: 'chaos'"),
         (["--episodes", "many"], "invalid int value"),
     ],
 )
@@ -329,7 +329,7 @@ def test_aggressive_and_evasive_demonstrations_differ_measurably(tmp_path):
 
 def test_ordinary_sumo_drivers_react_instead_of_keeping_their_speed(tmp_path):
     scenario = ScenarioParams(
-        course_length_m=400.0, n_vehicles=6, time_limit_s=40.0, traffic="sumo"
+        course_length_m=400.0, n_vehicles=6, time_limit_s=40.0, traffic="native"
     )
     ds = batch.generate(
         _config(styles=("aggressive",), episodes=1, workers=1, scenario=scenario),

@@ -217,7 +217,7 @@ def test_a_small_gridworld_shows_its_trials_and_ends_with_its_summary(
 
 def test_a_small_driving_grid_run_shows_its_stages(tmp_path, capsys) -> None:
     out = tmp_path / "dg"
-    argv = ["reproduce", "driving-grid", "--out", str(out), "--n-per-style", "2"]
+    argv = ["reproduce", "driving-grid", "--out", str(out), "--episodes", "2"]
     argv += ["--max-iter", "2", "--alphas", "3,4", "--n-cells", "10"]
     assert main(argv) == 0
     captured = capsys.readouterr()

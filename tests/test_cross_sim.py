@@ -45,7 +45,7 @@ def test_accuracy_and_confusion_count_the_mapped_styles():
 SMALL = [
     "--controllers",
     "potential",
-    "--n-per-style",
+    "--episodes",
     "4",
     "--max-iter",
     "40",
@@ -103,7 +103,7 @@ def test_small_cross_sim_run_reports_both_directions(tmp_path, capsys):
     [
         (["--styles", "aggressive"], "at least two styles"),
         (["--controllers", "neural"], "unknown controller"),
-        (["--n-per-style", "0"], "n-per-style"),
+        (["--episodes", "0"], "--episodes"),
         (["--lr", "-1"], "learning_rate"),
         (["--vehicles", "500"], "do not fit"),
     ],

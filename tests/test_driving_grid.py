@@ -53,6 +53,6 @@ def test_cli_bad_input_writes_nothing(tmp_path, capsys):
     assert not out.exists()
     out.mkdir()
     (out / "keep.txt").write_text("finished result")
-    assert reproduce("--n-per-style", "2", "--max-iter", "2", "--alphas", "") == 2
+    assert reproduce("--episodes", "2", "--max-iter", "2", "--alphas", "") == 2
     assert [p.name for p in out.iterdir()] == ["keep.txt"]
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]

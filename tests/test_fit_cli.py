@@ -164,9 +164,9 @@ def test_classify_new_demonstrations(fitted_run, datasets, capsys) -> None:
 @pytest.mark.parametrize(
     ("extra", "message"),
     [
-        (["--method", "kmeans"], "unknown method"),
+        (["--method", "kmeans"], "invalid choice: 'kmeans'"),
         (["--method", "parametric"], "needs the number of clusters"),
-        (["--method", "maxent", "--features", "fancy"], "unknown feature set"),
+        (["--method", "maxent", "--features", "fancy"], "invalid choice: 'fancy'"),
         (["--method", "maxent", "--max-iter", "0"], "--max-iter"),
         (["--method", "maxent", "--split-merge"], "--split-merge needs"),
     ],

@@ -16,12 +16,33 @@ def register(sub: argparse._SubParsersAction) -> None:
     """Add ``bench`` to the ``bcirl`` parser."""
     parser = sub.add_parser("bench", help="benchmark the library; prints JSON")
     defaults = BenchConfig()
-    parser.add_argument("--n-mdps", type=int, default=defaults.n_mdps)
-    parser.add_argument("--n-cells", type=int, default=defaults.n_cells)
-    parser.add_argument("--horizon", type=int, default=defaults.horizon)
-    parser.add_argument("--iterations", type=int, default=defaults.bcirl_iterations)
-    parser.add_argument("--reference-pairs", type=int, default=defaults.reference_pairs)
-    parser.add_argument("--seed", type=int, default=defaults.seed)
+    parser.add_argument(
+        "--n-mdps", type=int, default=defaults.n_mdps, help="demonstration MDPs"
+    )
+    parser.add_argument(
+        "--n-cells", type=int, default=defaults.n_cells, help="cells along the road"
+    )
+    parser.add_argument(
+        "--horizon",
+        type=int,
+        default=defaults.horizon,
+        help="decisions per demonstration",
+    )
+    parser.add_argument(
+        "--iterations",
+        type=int,
+        default=defaults.bcirl_iterations,
+        help="nonparametric BCIRL iterations timed",
+    )
+    parser.add_argument(
+        "--reference-pairs",
+        type=int,
+        default=defaults.reference_pairs,
+        help="(MDP, cluster) pairs timed with the dense reference",
+    )
+    parser.add_argument(
+        "--seed", type=int, default=defaults.seed, help="seed of the problem"
+    )
     add_quiet(parser)
     parser.set_defaults(func=_main)
 

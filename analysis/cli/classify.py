@@ -70,7 +70,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     cls.add_argument("run", metavar="RUN", help="run folder written by bcirl fit")
     cls.add_argument("dataset", metavar="DATASET", help="dataset folder")
-    cls.add_argument("--out", default=None, metavar="FILE.csv", help="CSV to write")
+    cls.add_argument(
+        "--out",
+        default=None,
+        metavar="FILE.csv",
+        help="CSV to write, new, with FILE.config.json beside it (default: print only)",
+    )
     add_quiet(cls)
     cls.set_defaults(func=run_classify)
 

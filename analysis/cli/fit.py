@@ -30,6 +30,7 @@ from analysis.progress import GRIDDED, Progress
 from analysis.run_folder import RUNS_SUFFIX, check_run_dir_free, load_run, next_run_dir
 from bcirl.driving.atomic import output_lock
 from bcirl.driving.dataset import read_dataset
+from bcirl.driving.mdps import ALL_FEATURE_SETS, MDPS
 
 _DEFAULTS = FitConfig()
 
@@ -66,25 +67,30 @@ def register(sub: argparse._SubParsersAction) -> None:
         "run-001 first; an existing run is never overwritten).",
     )
     fit.add_argument("dataset", metavar="DATASET", help="dataset folder")
+    fit.add_argument("--method", default=d.method, choices=METHODS, help="method")
     fit.add_argument(
-        "--method",
-        default=d.method,
-        help=f"{', '.join(METHODS)} (default %(default)s)",
+        "--k", type=int, default=d.k, help="clusters (parametric only; needed there)"
     )
-    fit.add_argument("--k", type=int, default=d.k, help="clusters (parametric)")
     fit.add_argument("--alpha", type=float, default=d.alpha, help="CRP concentration")
     fit.add_argument(
         "--mdp",
         default=d.mdp,
-        help="driving MDP: paper (default, the paper's grid) or kinematic",
+        choices=MDPS,
+        help="driving MDP: paper (the paper's grid) or kinematic",
     )
     fit.add_argument(
         "--features",
         default=d.features,
-        help="feature set: paper (default) or rich for the paper MDP; kinematic "
-        "(default) for the kinematic MDP",
+        choices=ALL_FEATURE_SETS,
+        help="feature set: paper or rich for the paper MDP, kinematic for the "
+        "kinematic MDP (default: the MDP's first)",
     )
-    fit.add_argument("--lr", type=float, default=d.learning_rate, help="learning rate")
+    fit.add_argument(
+        "--lr",
+        type=float,
+        default=d.learning_rate,
+        help="learning rate (default: the method's)",
+    )
     fit.add_argument(
         "--prior-scale",
         type=float,
@@ -92,7 +98,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="std of a fresh cluster's reward weights (default: the estimator's)",
     )
     fit.add_argument(
-        "--max-iter", type=int, default=d.max_iter, help="iteration budget"
+        "--max-iter",
+        type=int,
+        default=d.max_iter,
+        help="iteration budget (default: the method's)",
     )
     fit.add_argument(
         "--split-merge",
@@ -106,14 +115,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=d.heldout_folds,
         help="folds of the held-out evidence (0: none)",
     )
-    fit.add_argument(
-        "--seed", type=int, default=d.seed, help="random seed (default %(default)s)"
-    )
+    fit.add_argument("--seed", type=int, default=d.seed, help="random seed")
     fit.add_argument(
         "--out",
         default=None,
         metavar="RUN",
-        help=f"run folder to create (default: the next DATASET{RUNS_SUFFIX}/run-NNN)",
+        help="run folder to write, new or empty (default: the next "
+        f"DATASET{RUNS_SUFFIX}/run-NNN)",
     )
     add_quiet(fit)
     fit.set_defaults(func=run_fit)

@@ -19,7 +19,18 @@ import argparse
 from analysis.cli._progress import Bars, add_quiet, is_quiet
 from demo_gen import batch
 from demo_gen.controllers import CONTROLLERS
-from sumo_scenarios import ScenarioParams
+from sumo_scenarios import TRAFFIC_ALIASES, TRAFFIC_MODES, ScenarioParams
+
+#: what ``bcirl generate --help`` says about the command (plain text)
+DESCRIPTION = """\
+Run a batch of headless episodes, each style's controller driving the ego, and
+write the labelled demonstrations into the dataset folder OUT. --episodes
+counts episodes per style.
+
+Running the same command again resumes an interrupted batch (a finished one is
+left as it is). Bad input gives a one-line error, exit status 2, and writes
+nothing. A bar on stderr counts the episodes (--quiet, or its older name
+--no-progress: none)."""
 
 #: CLI option -> (ScenarioParams field, help text).
 SCENARIO_OPTIONS: dict[str, tuple[str, str]] = {
@@ -27,7 +38,11 @@ SCENARIO_OPTIONS: dict[str, tuple[str, str]] = {
     "lane_width": ("lane_width_m", "lane width [m]"),
     "vehicles": ("n_vehicles", "number of other vehicles"),
     "vehicle_speed": ("vehicle_speed_mps", "speed of the other vehicles [m/s]"),
-    "traffic": ("traffic", "constant (paper) | sumo (ordinary SUMO drivers)"),
+    "traffic": (
+        "traffic",
+        "constant (the paper's: constant speed, no lane changes) or native (the "
+        "simulator's own drivers; its older name: sumo)",
+    ),
     "ego_max_speed": ("ego_max_speed_mps", "top speed of the ego [m/s]"),
     "time_limit": ("time_limit_s", "longest episode [s]"),
     "step_length": ("step_length_s", "simulation step, every step recorded [s]"),
@@ -39,40 +54,54 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "generate",
         help="generate labelled driving demonstrations",
-        description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description=DESCRIPTION,
     )
     d = batch.GenerateConfig()
-    p.add_argument("--sim", default=d.sim, help="simulator: sumo | highway-env")
+    p.add_argument("--sim", default=d.sim, choices=batch.SIMULATORS, help="simulator")
     p.add_argument(
         "--styles",
         default=",".join(d.styles),
         help="comma-separated styles: aggressive, evasive, passive",
     )
     p.add_argument(
-        "--controller", default=d.controller, help="controller family: rule | potential"
+        "--controller",
+        default=d.controller,
+        help=f"controller family: {' or '.join(CONTROLLERS)}, or a factory of your "
+        "own as module:attribute",
     )
     p.add_argument(
-        "--episodes",
-        type=int,
-        default=d.episodes,
-        help="episodes per style (default %(default)s)",
+        "--episodes", type=int, default=d.episodes, help="episodes per style"
     )
     p.add_argument("--seed", type=int, default=d.seed, help="batch seed (>= 0)")
     p.add_argument("--workers", type=int, default=d.workers, help="worker processes")
-    p.add_argument("--executor", default=d.executor, help="local | ray")
-    p.add_argument("--out", required=True, help="dataset folder to write or resume")
+    p.add_argument(
+        "--executor",
+        default=d.executor,
+        choices=batch.EXECUTORS,
+        help="where the episodes run: local processes or a Ray cluster",
+    )
+    p.add_argument(
+        "--out",
+        required=True,
+        help="dataset folder to write (new or empty) or to resume",
+    )
     add_quiet(p, "--no-progress")
     g = p.add_argument_group("scenario")
     for option, (name, help_text) in SCENARIO_OPTIONS.items():
         default = getattr(d.scenario, name)
         g.add_argument(
             "--" + option.replace("_", "-"),
-            type=type(default),
+            type=_traffic_mode if option == "traffic" else type(default),
+            choices=TRAFFIC_MODES if option == "traffic" else None,
             default=default,
-            help=f"{help_text} (default %(default)s)",
+            help=help_text,
         )
     p.set_defaults(func=run)
+
+
+def _traffic_mode(text: str) -> str:
+    """``--traffic``'s value, an older name mapped to the mode (``sumo``: native)."""
+    return TRAFFIC_ALIASES.get(text, text)
 
 
 def config_from_args(args: argparse.Namespace) -> batch.GenerateConfig:

@@ -24,6 +24,9 @@ from bcirl.driving.dataset import Dataset, read_dataset
 from demo_gen.fcd import export_fcd, frame_for_manifest
 from demo_gen.importers import frame_from_net, import_fcd, import_table
 
+#: help of an import's ``--out``
+DATASET_OUT = "dataset folder to write (new or empty)"
+
 
 @dataclass(frozen=True)
 class ImportFcdConfig:
@@ -103,13 +106,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="route/additional files whose <vType>s give the sizes",
     )
     _add_frame_arguments(fcd)
-    fcd.add_argument("--out", required=True, metavar="DATASET")
+    fcd.add_argument("--out", required=True, metavar="DATASET", help=DATASET_OUT)
     add_quiet(fcd)  # accepted everywhere; nothing here shows a bar
     fcd.set_defaults(func=_run_import_fcd)
 
     table = imp_sub.add_parser("table", help="long-format CSV or Parquet table")
     table.add_argument("file", metavar="FILE")
-    table.add_argument("--out", required=True, metavar="DATASET")
+    table.add_argument("--out", required=True, metavar="DATASET", help=DATASET_OUT)
     add_quiet(table)  # accepted everywhere; nothing here shows a bar
     table.set_defaults(func=_run_import_table)
 
@@ -118,7 +121,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     exp_sub.required = True
     efcd = exp_sub.add_parser("fcd", help="SUMO FCD XML, e.g. for fcdReplay.py")
     efcd.add_argument("dataset", metavar="DATASET")
-    efcd.add_argument("--out", required=True, metavar="FILE.xml")
+    efcd.add_argument(
+        "--out", required=True, metavar="FILE.xml", help="FCD file to write (new)"
+    )
     efcd.add_argument(
         "--episode",
         default=None,

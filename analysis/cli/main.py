@@ -9,10 +9,13 @@
 * :mod:`analysis.cli.reproduce`: ``reproduce``
 
 Every handler takes the parsed ``argparse.Namespace`` and returns an exit
-status. Every command takes ``-q``/``--quiet``, before or after its name: no
-progress bars (:mod:`analysis.cli._progress`). :func:`main` turns what a user
-can fix into one line on stderr and exit status 2: bad input (``ValueError``
-and its subclasses), operating-system errors (a missing file, permissions, a
+status. Every command takes ``-q``/``--quiet`` (no progress bars,
+:mod:`analysis.cli._progress`) and ``-v``/``--verbose`` (log INFO), before or
+after its name; every ``--help`` shows the defaults
+(:mod:`analysis.cli._parser`); ``bcirl --version`` prints the toolkit's
+version (from the package metadata). :func:`main` turns what a user can fix
+into one line on stderr and exit status 2: bad input (``ValueError`` and its
+subclasses), operating-system errors (a missing file, permissions, a
 read-only folder, a full disk: any ``OSError``), corrupt files (``EOFError``,
 ``zipfile.BadZipFile``) and a problem too large for memory. Ctrl-C ends with
 one line and exit status 130, SIGTERM (``kill``) with one line and exit status
@@ -31,7 +34,9 @@ import zipfile
 from collections.abc import Sequence
 
 from analysis.cli import bench, classify, fit, generate, imports, report, reproduce
+from analysis.cli._parser import HelpFormatter, add_verbose, is_verbose
 from analysis.cli._progress import add_quiet
+from bcirl import __version__
 
 EXIT_BAD_INPUT = 2
 #: exit status after Ctrl-C (128 + SIGINT), as shells report it
@@ -52,7 +57,16 @@ def _raise_terminated(signum: int, frame: object) -> None:
 
 
 class _Parser(argparse.ArgumentParser):
-    """An argument parser whose errors are one line and exit with status 2."""
+    """An argument parser whose errors are one line and exit with status 2.
+
+    Every parser of ``bcirl`` (each command's is made by ``add_parser`` as this
+    class) shows its defaults in ``--help`` and takes ``-v``/``--verbose``.
+    """
+
+    def __init__(self, *args: object, **kwargs: object) -> None:
+        kwargs.setdefault("formatter_class", HelpFormatter)
+        super().__init__(*args, **kwargs)  # type: ignore[arg-type]
+        add_verbose(self)
 
     def error(self, message: str) -> None:  # type: ignore[override]
         sys.stderr.write(f"bcirl: error: {message}\n")
@@ -65,7 +79,9 @@ def build_parser() -> argparse.ArgumentParser:
         prog="bcirl",
         description="Driving demonstrations, behaviour-clustering IRL and reports.",
     )
-    parser.add_argument("-v", "--verbose", action="store_true", help="log INFO")
+    parser.add_argument(
+        "--version", action="version", version=f"%(prog)s {__version__}"
+    )
     add_quiet(parser)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
@@ -90,7 +106,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SystemExit as exc:  # argparse exits on --help and on errors
         return int(exc.code or 0)
     logging.basicConfig(
-        level=logging.INFO if args.verbose else logging.WARNING,
+        level=logging.INFO if is_verbose(args) else logging.WARNING,
         format="%(levelname)s %(name)s: %(message)s",
     )
     previous = None

@@ -31,7 +31,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "report",
         help="write report.md, clusters.csv, summary.json and figures of a run",
         description="Write report.md, clusters.csv, summary.json, tables/*.csv and "
-        "figures/*.png into a run folder written by `bcirl fit`.",
+        "figures/*.png into a run folder written by bcirl fit.",
     )
     parser.add_argument("run", type=Path, metavar="RUN", help="run folder")
     add_quiet(parser)  # accepted everywhere; the report shows no bar

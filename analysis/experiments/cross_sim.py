@@ -141,9 +141,9 @@ class CrossSimConfig:
             set(self.controllers)
         ) != len(self.controllers):
             raise ValueError("each style and controller may be named once")
-        for name in ("n_per_style", "workers"):
+        for name, option in (("n_per_style", "--episodes"), ("workers", "--workers")):
             if int(getattr(self, name)) < 1:
-                raise ValueError(f"{name.replace('_', '-')} must be >= 1")
+                raise ValueError(f"{name} ({option}) must be >= 1")
         if self.seed < 0:
             raise ValueError("seed must be >= 0")
         self.fit_config().validate()

@@ -118,12 +118,12 @@ class DrivingGridConfig:
         if len(set(self.styles)) != len(self.styles):
             raise ValueError("each style may be named once")
         if self.n_per_style < 1:
-            raise ValueError("n-per-style must be >= 1")
+            raise ValueError("episodes per style (--episodes) must be >= 1")
         self.fit_config().validate()
         if any(not a > 0 for a in self.alphas):
             raise ValueError("every alpha of the sweep must be > 0")
         if self.n_cells < 8 or self.n_vehicles < 0:
-            raise ValueError("n-cells must be >= 8 and n-vehicles >= 0")
+            raise ValueError("--n-cells must be >= 8 and --vehicles >= 0")
 
 
 def alpha_sweep(

@@ -109,7 +109,7 @@ class DrivingSumoConfig:
         if len(set(self.styles)) != len(self.styles):
             raise ValueError("each style may be named once")
         if self.n_per_style < 1 or self.workers < 1:
-            raise ValueError("n-per-style and workers must be >= 1")
+            raise ValueError("--episodes (per style) and --workers must be >= 1")
         self.fit_config().validate()
         self.generate_config()  # validates the scenario and generator settings
 

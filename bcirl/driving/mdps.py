@@ -30,6 +30,10 @@ MDP_FEATURE_SETS: dict[str, tuple[str, ...]] = {
     "kinematic": KINEMATIC_FEATURE_SETS,
     "paper": FEATURE_SETS,
 }
+#: every feature set of any MDP, each once
+ALL_FEATURE_SETS: tuple[str, ...] = tuple(
+    dict.fromkeys(s for sets in MDP_FEATURE_SETS.values() for s in sets)
+)
 
 
 def check_mdp(mdp: str, feature_set: str | None = None) -> str:

@@ -23,7 +23,7 @@ Traffic: the other vehicles start where :func:`sumo_scenarios.place_traffic`
 puts them for the episode seed, exactly as in SUMO (the same generator, drawn
 in the same order), so an episode meets the same traffic in both simulators.
 In traffic mode ``constant`` (the default) they keep their speed and lane and
-do not react to the ego; in mode ``sumo`` -- "the simulator's own drivers" --
+do not react to the ego; in mode ``native`` (the simulator's own drivers)
 they are highway-env's IDM/MOBIL vehicles (see
 :mod:`demo_gen.backends.highway_course`).
 

@@ -15,7 +15,7 @@ direction, lane indices from the left (top) lane; lane ``i`` has its centre at
 converts to the road frame of :mod:`bcirl.driving.road`.
 
 Traffic: in mode ``constant`` :class:`ConstantSpeedVehicle` (constant speed, no
-steering, no lane change, no reaction to the ego); in mode ``sumo`` highway-env's
+steering, no lane change, no reaction to the ego); in mode ``native`` highway-env's
 :class:`~highway_env.vehicle.behavior.IDMVehicle` (IDM and MOBIL, reacting to the
 ego) with the scenario's vehicle speed as target speed. Vehicles are not
 ``solid``; :class:`ContactRoad` records contacts instead of crashing.

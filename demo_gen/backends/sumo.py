@@ -13,7 +13,7 @@ vType has a high ``lcAccelLat``), so the lateral motion is continuous.
 
 Traffic: in mode ``constant`` every other vehicle gets speedMode 0, laneChangeMode
 0 and its constant speed, so it neither brakes nor changes lanes (it does not
-react to the ego, as in the paper); in mode ``sumo`` they are ordinary SUMO
+react to the ego, as in the paper); in mode ``native`` they are ordinary SUMO
 drivers. Teleports are disabled (``--time-to-teleport -1``); collisions come from
 SUMO's own detection (``--collision.action warn``, the vehicles go on), and
 ``n_collisions`` counts the collision events SUMO reports, one per pair of

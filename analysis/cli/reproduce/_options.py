@@ -18,7 +18,9 @@ from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
+from analysis.cli._parser import add_old_name
 from analysis.cli._progress import Bars, is_quiet
+from bcirl.driving.mdps import ALL_FEATURE_SETS, MDPS
 
 #: the summary keys a driving experiment prints when it is done (those it has)
 PRINTED_KEYS = (
@@ -43,25 +45,34 @@ def add_run_arguments(
     parser: argparse.ArgumentParser,
     defaults: Any,
     styles_help: str,
-    per_style_help: str = "demonstrations per style",
+    per_style_help: str = "episodes (demonstrations) per style",
 ) -> None:
-    """Add ``--out --seed --styles --n-per-style`` with ``defaults``.
+    """Add ``--out --seed --styles --episodes`` with ``defaults``.
+
+    ``--episodes`` counts per style, as ``bcirl generate --episodes`` does;
+    its older name ``--n-per-style`` is accepted, hidden.
 
     Args:
         parser: the experiment's parser.
         defaults: its config instance (``out``, ``seed``, ``styles``,
             ``n_per_style``).
         styles_help: help of ``--styles``.
-        per_style_help: help of ``--n-per-style``.
+        per_style_help: help of ``--episodes``.
     """
     parser.add_argument(
         "--out", default=defaults.out, help="results folder (new or empty)"
     )
     parser.add_argument("--seed", type=int, default=defaults.seed, help="random seed")
     parser.add_argument("--styles", default=",".join(defaults.styles), help=styles_help)
-    parser.add_argument(
-        "--n-per-style", type=int, default=defaults.n_per_style, help=per_style_help
+    episodes = parser.add_argument(
+        "--episodes",
+        type=int,
+        default=defaults.n_per_style,
+        dest="n_per_style",
+        metavar="N",
+        help=per_style_help,
     )
+    add_old_name(parser, "--n-per-style", episodes)
 
 
 def add_fit_arguments(parser: argparse.ArgumentParser, defaults: Any) -> None:
@@ -72,13 +83,12 @@ def add_fit_arguments(parser: argparse.ArgumentParser, defaults: Any) -> None:
         defaults: its config instance (the fit fields,
             :data:`analysis.experiments._common.FIT_FIELDS`).
     """
-    parser.add_argument(
-        "--mdp", default=defaults.mdp, help="driving MDP: kinematic or paper"
-    )
+    parser.add_argument("--mdp", default=defaults.mdp, choices=MDPS, help="driving MDP")
     parser.add_argument(
         "--features",
         default=defaults.features,
-        help="kinematic (kinematic MDP); paper or rich (paper MDP)",
+        choices=ALL_FEATURE_SETS,
+        help="feature set: kinematic (kinematic MDP); paper or rich (paper MDP)",
     )
     parser.add_argument(
         "--alpha", type=float, default=defaults.alpha, help="CRP concentration"
@@ -120,19 +130,20 @@ def fit_values(args: argparse.Namespace) -> dict[str, Any]:
 def add_scenario_arguments(
     parser: argparse.ArgumentParser,
     defaults: Any,
-    vehicles_flag: str,
     course_help: str,
     vehicles_help: str,
 ) -> None:
-    """Add ``--course-length``, the vehicles option and ``--vehicle-speed``.
+    """Add ``--course-length``, ``--vehicles`` and ``--vehicle-speed``.
+
+    ``--vehicles`` is named as in ``bcirl generate``; its older name
+    ``--n-vehicles`` is accepted, hidden (:func:`add_vehicles`).
 
     Args:
         parser: the experiment's parser.
         defaults: its config instance (``course_length_m``, ``n_vehicles``,
             ``vehicle_speed_mps``).
-        vehicles_flag: the option that sets ``n_vehicles``.
         course_help: help of ``--course-length``.
-        vehicles_help: help of the vehicles option.
+        vehicles_help: help of ``--vehicles``.
     """
     parser.add_argument(
         "--course-length",
@@ -140,19 +151,26 @@ def add_scenario_arguments(
         default=defaults.course_length_m,
         help=course_help,
     )
-    parser.add_argument(
-        vehicles_flag,
-        type=int,
-        default=defaults.n_vehicles,
-        dest="n_vehicles",
-        help=vehicles_help,
-    )
+    add_vehicles(parser, defaults.n_vehicles, vehicles_help)
     parser.add_argument(
         "--vehicle-speed",
         type=float,
         default=defaults.vehicle_speed_mps,
         help="speed of the other vehicles [m/s]",
     )
+
+
+def add_vehicles(parser: argparse.ArgumentParser, default: int, help_text: str) -> None:
+    """Add ``--vehicles`` (destination ``n_vehicles``), old name ``--n-vehicles``."""
+    vehicles = parser.add_argument(
+        "--vehicles",
+        type=int,
+        default=default,
+        dest="n_vehicles",
+        metavar="N",
+        help=help_text,
+    )
+    add_old_name(parser, "--n-vehicles", vehicles)
 
 
 def names(text: str) -> tuple[str, ...]:

@@ -40,7 +40,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_scenario_arguments(
         parser,
         d,
-        "--vehicles",
         "course length of both simulators [m]",
         "other vehicles per episode",
     )

@@ -16,6 +16,7 @@ from analysis.cli.reproduce._options import (
     PRINTED_KEYS,
     add_fit_arguments,
     add_run_arguments,
+    add_vehicles,
     fit_values,
     names,
     print_summary,
@@ -39,12 +40,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--n-cells", type=int, default=d.n_cells, help="columns of the course"
     )
-    parser.add_argument(
-        "--n-vehicles",
-        type=int,
-        default=d.n_vehicles,
-        help="other vehicles per episode",
-    )
+    add_vehicles(parser, d.n_vehicles, "other vehicles per episode")
 
 
 def _floats(text: str, name: str) -> tuple[float, ...]:

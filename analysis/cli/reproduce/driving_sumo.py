@@ -23,6 +23,7 @@ from analysis.cli.reproduce._options import (
     stage_bars,
 )
 from analysis.experiments.driving_sumo import DrivingSumoConfig, run_experiment
+from demo_gen.controllers import CONTROLLERS
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -32,15 +33,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         parser, d, "comma-separated styles (aggressive,evasive[,passive])"
     )
     parser.add_argument(
-        "--controller", default=d.controller, help="ego controllers: potential or rule"
+        "--controller",
+        default=d.controller,
+        choices=tuple(CONTROLLERS),
+        help="ego controller family",
     )
     parser.add_argument(
         "--workers", type=int, default=d.workers, help="simulation processes"
     )
     add_fit_arguments(parser, d)
-    add_scenario_arguments(
-        parser, d, "--n-vehicles", "course length [m]", "other vehicles"
-    )
+    add_scenario_arguments(parser, d, "course length [m]", "other vehicles")
 
 
 def config_from_args(args: argparse.Namespace) -> DrivingSumoConfig:

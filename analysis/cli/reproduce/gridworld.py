@@ -29,9 +29,11 @@ PRINTED_RESULTS = (
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``bcirl reproduce gridworld``."""
     d = GridworldConfig()
-    parser.add_argument("--out", default=d.out, help="results folder (must not exist)")
-    parser.add_argument("--seed", type=int, default=d.seed)
-    parser.add_argument("--trials", type=int, default=d.trials)
+    parser.add_argument("--out", default=d.out, help="results folder (new or empty)")
+    parser.add_argument("--seed", type=int, default=d.seed, help="master seed")
+    parser.add_argument(
+        "--trials", type=int, default=d.trials, help="trials per setting"
+    )
     parser.add_argument(
         "--settings",
         default=",".join(d.settings),
@@ -42,21 +44,47 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=",".join(d.methods),
         help=f"comma list of {sorted(METHODS)}",
     )
-    parser.add_argument("--horizon", type=int, default=d.horizon)
-    parser.add_argument("--max-iter", type=int, default=d.max_iter)
-    parser.add_argument("--alpha", type=float, default=d.alpha)
-    parser.add_argument("--lr", type=float, default=d.learning_rate)
-    parser.add_argument("--prior-scale", type=float, default=d.prior_scale)
-    parser.add_argument("--n-steps", type=int, default=d.n_steps)
+    parser.add_argument(
+        "--horizon", type=int, default=d.horizon, help="decisions per demonstration"
+    )
+    parser.add_argument(
+        "--max-iter", type=int, default=d.max_iter, help="iteration budget per fit"
+    )
+    parser.add_argument(
+        "--alpha", type=float, default=d.alpha, help="CRP concentration"
+    )
+    parser.add_argument(
+        "--lr", type=float, default=d.learning_rate, help="BCIRL learning rate"
+    )
+    parser.add_argument(
+        "--prior-scale",
+        type=float,
+        default=d.prior_scale,
+        help="std of a fresh cluster's reward weights",
+    )
+    parser.add_argument(
+        "--n-steps",
+        type=int,
+        default=d.n_steps,
+        help="BCIRL gradient steps per cluster and iteration",
+    )
     parser.add_argument(
         "--reseat",
         choices=("paper", "sequential"),
         default=d.reseat,
         help="CRP prior when reseating a demonstration",
     )
-    parser.add_argument("--n-fresh", type=int, default=d.n_fresh)
     parser.add_argument(
-        "--fresh-from", choices=("prior", "cluster"), default=d.fresh_from
+        "--n-fresh",
+        type=int,
+        default=d.n_fresh,
+        help="BCIRL fresh clusters drawn from the prior per iteration",
+    )
+    parser.add_argument(
+        "--fresh-from",
+        choices=("prior", "cluster"),
+        default=d.fresh_from,
+        help="where BCIRL's fresh draws are centred",
     )
     parser.add_argument(
         "--no-split-merge",

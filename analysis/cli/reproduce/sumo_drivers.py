@@ -13,7 +13,12 @@ from __future__ import annotations
 
 import argparse
 
-from analysis.cli.reproduce._options import PRINTED_KEYS, print_summary, stage_bars
+from analysis.cli.reproduce._options import (
+    PRINTED_KEYS,
+    add_vehicles,
+    print_summary,
+    stage_bars,
+)
 from analysis.experiments.sumo_drivers import SumoDriversConfig, run_experiment
 from sumo_scenarios.drivers import DRIVER_TYPES, driver_types
 
@@ -38,12 +43,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--episodes", type=int, default=d.episodes, help="SUMO runs (own seed each)"
     )
-    parser.add_argument(
-        "--n-vehicles",
-        type=int,
-        default=d.n_vehicles,
-        help="vehicles per episode, demonstrators included",
-    )
+    add_vehicles(parser, d.n_vehicles, "vehicles per episode, demonstrators included")
     parser.add_argument(
         "--flow", type=float, default=d.flow_vph, help="vehicles entering per hour"
     )

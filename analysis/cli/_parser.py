@@ -1,0 +1,103 @@
+"""What every parser of the command line shares: its help, its common options.
+
+* :class:`HelpFormatter`: every ``--help`` shows each option's default (and
+  keeps a description's paragraphs).
+* :func:`add_verbose`: ``-v``/``--verbose``, accepted before or after a
+  command's name, like ``-q``/``--quiet`` (:func:`analysis.cli._progress.add_quiet`).
+* :func:`add_old_name`: an option's older name, accepted and hidden from the
+  help, so that one quantity has one name (``--vehicles``, not ``--n-vehicles``).
+
+:class:`analysis.cli.main._Parser`, the class of every parser of ``bcirl``,
+uses the first and adds the second to each.
+
+Help text is plain text: no reStructuredText markup (docs/ARCHITECTURE.md,
+"Conventions").
+"""
+
+from __future__ import annotations
+
+import argparse
+import textwrap
+
+
+class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """argparse's ``ArgumentDefaultsHelpFormatter``, with paragraphs.
+
+    Each option's help ends with ``(default: X)``, except where it already
+    says its default in words (the help holds ``default``, e.g. ``default:
+    the next DATASET-runs/run-NNN``) and for required options, which have none.
+    A description keeps its paragraphs (blank lines), each wrapped.
+    """
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        text = action.help or ""
+        if action.required or "default" in text:
+            return action.help
+        return super()._get_help_string(action)
+
+    def _fill_text(self, text: str, width: int, indent: str) -> str:
+        paragraphs = [p for p in text.split("\n\n") if p.strip()]
+        return "\n\n".join(
+            textwrap.fill(
+                _one_line(p),
+                width,
+                initial_indent=indent,
+                subsequent_indent=indent,
+                break_on_hyphens=False,  # keeps --no-progress, DATASET-runs whole
+            )
+            for p in paragraphs
+        )
+
+    def _split_lines(self, text: str, width: int) -> list[str]:
+        return textwrap.wrap(_one_line(text), width, break_on_hyphens=False)
+
+
+def _one_line(text: str) -> str:
+    return " ".join(text.split())
+
+
+def add_verbose(parser: argparse.ArgumentParser) -> None:
+    """Add ``-v``/``--verbose`` (log INFO) to ``parser``.
+
+    The option has no default, so that it may stand before or after a
+    command's name (``bcirl -v fit`` and ``bcirl fit -v``); read it with
+    :func:`is_verbose`.
+    """
+    parser.add_argument(
+        "-v",
+        "--verbose",
+        dest="verbose",
+        action="store_true",
+        default=argparse.SUPPRESS,
+        help="log INFO messages on stderr",
+    )
+
+
+def is_verbose(args: argparse.Namespace) -> bool:
+    """Whether ``-v``/``--verbose`` was given anywhere on the command line."""
+    return bool(getattr(args, "verbose", False))
+
+
+def add_old_name(
+    parser: argparse.ArgumentParser, old: str, action: argparse.Action
+) -> None:
+    """Accept ``old`` as a hidden name of the option ``action``.
+
+    The old name sets the same destination with the same type and choices; it
+    has no default of its own (the new name's stands) and no line in
+    ``--help``.
+
+    Args:
+        parser: the parser that holds ``action``.
+        old: the older option string, e.g. ``--n-vehicles``.
+        action: what ``parser.add_argument`` returned for the new name.
+    """
+    parser.add_argument(
+        old,
+        dest=action.dest,
+        type=action.type,
+        choices=action.choices,
+        metavar=action.metavar,
+        default=argparse.SUPPRESS,
+        help=argparse.SUPPRESS,
+    )

@@ -1,18 +1,28 @@
 # The two commands of the README: `make demo` and `make test`.
 # Each creates .venv from pyproject.toml if needed; nothing is installed by hand.
+# `make demo` installs the package alone (what the main job needs); `make test`
+# adds the [test] extra (test tools, Ray). Each install has its own stamp, named
+# by the hash of pyproject.toml, so that one never undoes or repeats the other.
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
-STAMP := $(VENV)/.installed-$(shell cat pyproject.toml | md5sum | cut -c1-12)
+HASH := $(shell cat pyproject.toml | md5sum | cut -c1-12)
+STAMP := $(VENV)/.installed-base-$(HASH)
+TEST_STAMP := $(VENV)/.installed-test-$(HASH)
 
 .PHONY: demo test lint bench clean venv
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[test]'
-	rm -f $(VENV)/.installed-*
+	$(BIN)/python -m pip install --quiet -e .
+	rm -f $(VENV)/.installed-base-*
 	touch $(STAMP)
+
+$(TEST_STAMP): $(STAMP)
+	$(BIN)/python -m pip install --quiet -e '.[test]'
+	rm -f $(VENV)/.installed-test-*
+	touch $(TEST_STAMP)
 
 venv: $(STAMP)
 
@@ -23,10 +33,14 @@ demo: $(STAMP)
 	  $(BIN)/bcirl reproduce driving-sumo --out results/driving-sumo; \
 	fi
 
-test: $(STAMP)
+test: $(TEST_STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 	$(BIN)/python -m pytest -q
+
+lint: $(TEST_STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
 
 bench: $(STAMP)
 	$(BIN)/bcirl bench

@@ -73,6 +73,7 @@ import numpy as np
 import pandas as pd
 
 from bcirl.driving.atomic import (
+    check_new_output,
     check_writable,
     output_lock,
     refuse_symlink,
@@ -632,7 +633,9 @@ def generate(
         _import_ray()  # before anything is written
     out = Path(out_dir)
     refuse_symlink(out)
-    if not (out / MANIFEST_FILE).is_file():  # a finished dataset is only read
+    if not out.is_dir():  # a new dataset: the rule of every --out
+        check_new_output(out, folder=True)
+    elif not (out / MANIFEST_FILE).is_file():  # a finished dataset is only read
         check_writable(out)
     tasks = episode_tasks(config)
     with output_lock(out):

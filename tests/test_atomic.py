@@ -16,6 +16,7 @@ from bcirl.driving.atomic import (
     OutputInUse,
     atomic_files,
     atomic_folder,
+    check_new_output,
     check_writable,
     current_umask,
     output_lock,
@@ -159,6 +160,31 @@ def test_atomic_folder_refuses_a_non_empty_target(tmp_path: Path) -> None:
     assert not ran
     assert sorted(p.name for p in tmp_path.iterdir()) == ["file", "out"]
     assert [p.name for p in target.iterdir()] == ["theirs.txt"]
+
+
+def test_a_new_output_is_an_absent_path_or_an_empty_folder(tmp_path: Path) -> None:
+    nested = tmp_path / "a" / "b" / "out"
+    assert check_new_output(nested, folder=True) == nested
+    assert check_new_output(nested, folder=False) == nested
+    assert not (tmp_path / "a").exists()  # checked only: nothing is created
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert check_new_output(empty, folder=True) == empty
+    with pytest.raises(ValueError, match=r"empty already exists; not overwriting"):
+        check_new_output(empty, folder=False)  # a file output: a folder is there
+    (empty / "theirs.txt").write_text("keep")
+    with pytest.raises(ValueError, match="already exists and is not empty"):
+        check_new_output(empty, folder=True)
+    with pytest.raises(ValueError, match="already exists and is not a folder"):
+        check_new_output(empty / "theirs.txt", folder=True)
+    with pytest.raises(ValueError, match=r"theirs.txt already exists; not"):
+        check_new_output(empty / "theirs.txt", folder=False)
+    link = tmp_path / "link"
+    link.symlink_to(tmp_path / "nowhere")
+    for folder in (True, False):
+        with pytest.raises(ValueError, match="symbolic link"):
+            check_new_output(link, folder=folder)
+    assert [p.name for p in empty.iterdir()] == ["theirs.txt"]
 
 
 def test_atomic_folder_refuses_a_target_filled_meanwhile(tmp_path: Path) -> None:

@@ -40,7 +40,11 @@ from bcirl.driving.road import (
 
 EGO_ID = "ego"
 OTHER_ID_FORMAT = "veh{:03d}"
-TRAFFIC_MODES = ("constant", "sumo")
+#: how the other vehicles drive: ``constant`` (the paper's) or ``native`` (the
+#: simulator's own drivers: SUMO's Krauss/SL2015, highway-env's IDM/MOBIL)
+TRAFFIC_MODES = ("constant", "native")
+#: older names of a traffic mode -> the mode (``ScenarioParams`` maps them)
+TRAFFIC_ALIASES = {"sumo": "native"}
 
 #: Course length of the committed network (``data/highway.net.xml``) [m].
 DEFAULT_COURSE_LENGTH_M = 1000.0
@@ -64,10 +68,12 @@ class ScenarioParams:
         n_lanes: lanes of the road (default :data:`~bcirl.driving.road.N_LANES`).
         n_vehicles: number of other vehicles (0 allowed).
         vehicle_speed_mps: speed of the other vehicles [m/s] (constant in the
-            default traffic mode; their desired speed in traffic mode ``sumo``).
+            default traffic mode; their desired speed in traffic mode ``native``).
         traffic: ``"constant"`` (the paper: constant speed, no lane changes, they
-            do not react to the ego) or ``"sumo"`` (ordinary SUMO drivers: Krauss
-            car following and SL2015 sublane lane changes, so they react).
+            do not react to the ego) or ``"native"`` (the simulator's own
+            drivers, so they react: in SUMO Krauss car following and SL2015
+            sublane lane changes, in highway-env IDM and MOBIL); its older name
+            ``"sumo"`` (:data:`TRAFFIC_ALIASES`) is taken as ``"native"``.
         ego_max_speed_mps: top speed of the ego [m/s].
         ego_start_speed_mps: speed of the ego at departure [m/s].
         ego_start_lane: lane of the ego at departure (0 = rightmost);
@@ -115,6 +121,8 @@ class ScenarioParams:
         if self.ego_start_lane is None and _is_int(self.n_lanes):
             # a derived default, resolved once so that the manifest holds a lane
             object.__setattr__(self, "ego_start_lane", int(self.n_lanes) // 2)
+        if isinstance(self.traffic, str) and self.traffic in TRAFFIC_ALIASES:
+            object.__setattr__(self, "traffic", TRAFFIC_ALIASES[self.traffic])
         validate_params(self)
 
     @property

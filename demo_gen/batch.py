@@ -1,10 +1,11 @@
 """Headless batch generation of labelled driving demonstrations.
 
-A batch is a list of :class:`EpisodeTask` (``episodes`` per style), run in worker
-processes -- one simulation per process -- by the ``local`` executor (one process
-per episode, ``workers`` at a time, forked from a ``forkserver`` that has
+A batch is a list of :class:`EpisodeTask` (``episodes`` per style), run by the
+``local`` executor -- with ``workers=1`` one after another in the calling
+process itself, otherwise in worker processes, one simulation per process (one
+process per episode, ``workers`` at a time, forked from a ``forkserver`` that has
 imported the episode code and the simulator once; ``spawn`` where there is no
-forkserver) or by ``ray`` (the same tasks as Ray remote functions; the ``ray``
+forkserver) -- or by ``ray`` (the same tasks as Ray remote functions; the ``ray``
 extra). The main process is the only writer: each finished
 episode goes to :class:`bcirl.driving.dataset.EpisodeStore` as one atomic part, and
 :meth:`~bcirl.driving.dataset.EpisodeStore.finalize` consolidates the dataset folder.
@@ -40,9 +41,22 @@ folder named ``bcirl-run.<host>-<pid>.<random>.tmp``: removed at the end of
 the batch, by its last worker when the main process was killed, and otherwise
 (the whole process group killed) by the next batch.
 
+In-process (``workers=1``, local): each episode starts its simulation and
+closes it again before the next (libsumo holds one simulation per process; an
+episode that finds one already running in the process fails with that reason),
+so the data are bit-identical to those of worker processes. Nothing is
+imported again, so it works from a notebook, ``python -`` or a script without
+a guard. Ctrl-C and SIGTERM reach the episode itself, which closes its
+simulation; an episode whose simulator crashes takes the calling process with it.
+
 Worker processes start from a forkserver (or by spawn), which imports the
-caller's ``__main__`` module again: a script that calls :func:`generate` needs the
-usual ``if __name__ == "__main__":`` guard (the ``bcirl`` command has it).
+caller's ``__main__`` module again: a script that calls :func:`generate` with
+``workers > 1`` needs the usual ``if __name__ == "__main__":`` guard (the
+``bcirl`` command has it). Before the first episode, one probe process imports
+it the way the workers will; a main module that calls :func:`generate` while
+it is imported (no guard), cannot be imported (a program read from standard
+input) or fails to import ends the batch with one line naming the fix
+(:func:`check_main_importable`), before anything is written.
 
 Simulators are a plain registry (:data:`SIMULATORS`: name -> backend module,
 each a :class:`~demo_gen.backends.base.SimulatorBackend`): ``sumo`` and
@@ -54,6 +68,7 @@ from __future__ import annotations
 import logging
 import multiprocessing
 import multiprocessing.connection
+import multiprocessing.spawn
 import multiprocessing.util
 import os
 import shutil
@@ -84,7 +99,7 @@ from bcirl.driving.episode_store import EpisodeStore
 from bcirl.driving.schema import TRAJECTORY_COLUMNS
 from demo_gen.backends import highway, sumo
 from demo_gen.backends.base import TIME_LIMIT_REASON, SimulatorBackend
-from demo_gen.controllers import CONTROLLERS, STYLES, make_controller, resolve_factory
+from demo_gen.controllers import controller_styles, make_controller
 from sumo_scenarios import ScenarioParams
 from sumo_scenarios.network import CACHE_ENV, default_cache_dir
 
@@ -106,6 +121,11 @@ RUN_TEMP_STEM = "bcirl-run"
 MP_TEMP_RECORD = "multiprocessing-tempdir"
 #: Exit status of a worker whose main process is gone.
 EXIT_PARENT_GONE = 70
+#: Exit status of a worker process whose import of the caller's main module
+#: called :func:`generate` (a script without a ``__main__`` guard).
+EXIT_MAIN_NOT_GUARDED = 71
+#: The guard a script needs for worker processes, as the messages name it.
+MAIN_GUARD = 'if __name__ == "__main__":'
 #: Simulator name -> the module the forkserver imports for it ahead of the
 #: episodes (what each episode's process would otherwise import anew).
 SIMULATOR_PRELOAD = {
@@ -120,13 +140,16 @@ class GenerateConfig:
 
     Attributes:
         sim: simulator (a key of :data:`SIMULATORS`).
-        styles: styles to demonstrate (each in :data:`demo_gen.controllers.STYLES`).
-        controller: controller family (``rule``, ``potential``) or a
-            ``"module:attribute"`` factory (test hook).
+        styles: styles to demonstrate (each one the controller drives:
+            :func:`demo_gen.controllers.controller_styles`).
+        controller: controller family (``rule``, ``potential``) or a factory
+            of your own, ``"module:attribute"`` or ``"file.py:attribute"``
+            (:mod:`demo_gen.controllers.base`).
         episodes: episodes per style.
         seed: batch seed (>= 0).
         scenario: scenario parameters.
-        workers: worker processes (local) or Ray CPUs when Ray is started here.
+        workers: worker processes (local; 1 runs the episodes in the calling
+            process) or Ray CPUs when Ray is started here.
         executor: ``local`` or ``ray``.
     """
 
@@ -174,8 +197,9 @@ def validate_config(config: GenerateConfig) -> None:
     """Raise a one-line ``ValueError`` naming the first bad setting.
 
     Raises:
-        ValueError: unknown simulator, executor, controller or style; no styles
-            or a repeated one; non-positive episodes or workers, more than
+        ValueError: unknown simulator, executor or controller, a style the
+            controller does not drive; no styles or a repeated one;
+            non-positive episodes or workers, more than
             :data:`MAX_EPISODES_PER_STYLE` episodes; a negative seed.
     """
     if config.sim not in SIMULATORS:
@@ -186,18 +210,14 @@ def validate_config(config: GenerateConfig) -> None:
         raise ValueError(
             f"unknown executor {config.executor!r} (choose from {', '.join(EXECUTORS)})"
         )
-    if config.controller not in CONTROLLERS and ":" not in config.controller:
-        raise ValueError(
-            f"unknown controller {config.controller!r} "
-            f"(choose from {', '.join(sorted(CONTROLLERS))})"
-        )
-    resolve_factory(config.controller)
+    styles = controller_styles(config.controller)
     if not config.styles:
         raise ValueError("no styles given")
     for style in config.styles:
-        if style not in STYLES:
+        if style not in styles:
             raise ValueError(
-                f"unknown style {style!r} (choose from {', '.join(STYLES)})"
+                f"unknown style {style!r} for controller {config.controller!r} "
+                f"(choose from {', '.join(styles)})"
             )
     if len(set(config.styles)) != len(config.styles):
         raise ValueError(f"styles repeat: {','.join(config.styles)}")
@@ -563,6 +583,95 @@ def _run_local(
             reader.close()
 
 
+def _run_in_process(
+    tasks: list[EpisodeTask], workers: int, run_temp: Path
+) -> Iterable[tuple[dict, dict | None]]:
+    """Run the tasks one after another in this process (``workers == 1``).
+
+    Each episode opens and closes its own simulation (the backends do), so
+    nothing carries over from one episode to the next.
+    """
+    for task in tasks:
+        yield run_task(task)
+
+
+def _main_import() -> tuple[str, str] | None:
+    """How a worker process will import the caller's main module, if it will.
+
+    Returns:
+        ``("name", module)`` or ``("path", file)``, as multiprocessing prepares
+        a child (:func:`multiprocessing.spawn.get_preparation_data`), or
+        ``None`` when it imports nothing (``python -c``, a REPL, a notebook).
+    """
+    data = multiprocessing.spawn.get_preparation_data("bcirl-probe")
+    name = data.get("init_main_from_name")
+    if name is not None:
+        if name == "__main__" or name.endswith(".__main__"):
+            return None  # a package's __main__ is never imported again
+        return "name", str(name)
+    path = data.get("init_main_from_path")
+    return None if path is None else ("path", str(path))
+
+
+def _probe_main() -> None:
+    """Body of the probe process: importing the main module is the whole test."""
+
+
+def check_main_importable(ctx: multiprocessing.context.BaseContext) -> None:
+    """Check that worker processes can import the caller's main module.
+
+    One probe process starts as every worker will, importing the main module
+    again; a :func:`generate` called while it is imported makes the probe exit
+    with :data:`EXIT_MAIN_NOT_GUARDED` (:func:`_exit_if_importing_main`).
+
+    Args:
+        ctx: the workers' multiprocessing context.
+
+    Raises:
+        ValueError: the main module lacks the ``__main__`` guard, cannot be
+            imported (standard input) or fails to import (one line naming the
+            fix).
+    """
+    how = _main_import()
+    if how is None:
+        return
+    kind, main = how
+    fix = f"put the call under `{MAIN_GUARD}`, or use workers=1 (in this process)"
+    if kind == "path" and not Path(main).is_file():
+        raise ValueError(
+            f"workers > 1 start processes that import the main module again, "
+            f"and {main} is no file (a program read from standard input?): save "
+            f"it as a script and {fix}"
+        )
+    probe = ctx.Process(target=_probe_main, name="bcirl-probe", daemon=True)
+    with _signals_held():
+        probe.start()
+    probe.join()
+    if probe.exitcode == EXIT_MAIN_NOT_GUARDED:
+        raise ValueError(
+            f"workers > 1 start processes that import the main module {main} "
+            f"again, and it calls generate() when imported: {fix}"
+        )
+    if probe.exitcode != 0:
+        raise ValueError(
+            f"workers > 1 start processes that import the main module {main} "
+            f"again, and that failed ({_describe_exit(probe.exitcode)}): make it "
+            f"importable and {fix}"
+        )
+
+
+def _exit_if_importing_main() -> None:
+    """End a worker process whose import of the caller's main calls generate().
+
+    multiprocessing marks a child as ``_inheriting`` while it prepares, i.e.
+    imports the main module again (its own check before starting a process
+    reads the same flag); a :func:`generate` then comes from a script without
+    the ``__main__`` guard, and would otherwise run the whole batch again.
+    """
+    if getattr(multiprocessing.current_process(), "_inheriting", False):
+        os._exit(EXIT_MAIN_NOT_GUARDED)
+
+
 def _import_ray() -> ModuleType:
     """The ``ray`` module; ``ValueError`` without the ray extra."""
     try:
@@ -627,6 +736,7 @@ def generate(
             written then).
         OSError: ``out_dir`` cannot be written (checked before any work).
     """
+    _exit_if_importing_main()
     validate_config(config)
     if config.executor == "ray":
         _import_ray()  # before anything is written
@@ -634,6 +744,11 @@ def generate(
     refuse_symlink(out)
     if not (out / MANIFEST_FILE).is_file():  # a finished dataset is only read
         check_writable(out)
+    local = config.executor != "ray"
+    in_process = local and config.workers == 1
+    pooled = local and not in_process
+    if pooled:
+        check_main_importable(_mp_context(config.sim))  # before anything is written
     tasks = episode_tasks(config)
     with output_lock(out):
         store = EpisodeStore(out, config.manifest())
@@ -648,9 +763,10 @@ def generate(
         if progress is not None:
             progress(done, len(tasks))
         if todo:
-            local = config.executor != "ray"
-            runner = _run_local if local else _run_ray
-            with run_temp_folder(record_multiprocessing=local) as run_temp:
+            runner = (
+                _run_in_process if in_process else _run_local if pooled else _run_ray
+            )
+            with run_temp_folder(record_multiprocessing=pooled) as run_temp:
                 for row, columns in runner(todo, config.workers, run_temp):
                     store.write_episode(
                         row, trajectory_frame(row["episode_id"], columns)

@@ -7,6 +7,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -17,13 +18,15 @@ from analysis.cli.generate import config_from_args
 from bcirl.driving.dataset import read_dataset
 from bcirl.driving.road import LANE_WIDTH_M, N_LANES, VEHICLE_LENGTH_M
 from demo_gen import batch
+from demo_gen.controllers import testing
 from demo_gen.controllers.metrics import episode_metrics
-from sumo_scenarios import ScenarioParams
+from sumo_scenarios import ScenarioParams, sumo_binary, write_episode_files
 
 pytestmark = pytest.mark.sumo
 
 #: A short course keeps the episodes short (about 15 simulated seconds).
 SMALL = ScenarioParams(course_length_m=400.0, n_vehicles=6, time_limit_s=40.0)
+ROOT = Path(__file__).resolve().parents[1]
 SMALL_ARGS = ["--course-length", "400", "--vehicles", "6", "--time-limit", "40"]
 
 
@@ -237,7 +240,10 @@ def test_cli_defaults_are_those_of_the_config():
         (["--styles", "aggressive,reckless"], "unknown style 'reckless'"),
         (["--styles", ""], "no styles"),
         (["--controller", "neural"], "unknown controller 'neural'"),
-        (["--controller", "demo_gen.controllers.testing:flaky"], "unknown controller"),
+        (["--controller", "nothing.here:factory"], "cannot import controller"),
+        (["--controller", "missing.py:Factory"], "cannot import controller"),
+        (["--controller", "demo_gen.controllers:STYLES"], "is not callable"),
+        (["--styles", "cruiser"], "unknown style 'cruiser' for controller 'rule'"),
         (["--sim", "carla"], "unknown simulator 'carla'"),
         (["--executor", "dask"], "unknown executor"),
         (["--episodes", "0"], "episodes must be a positive integer"),
@@ -369,3 +375,154 @@ def test_collisions_are_counted_from_sumo_once_per_car_hit(tmp_path):
         assert passed.sum() >= 1
         # the blind ego drives through every car of its lane it catches up with
         assert row["n_collisions"] == passed.sum()
+
+
+# ---------------------------------------------------------------------------
+# workers=1 runs in this process; more workers need the __main__ guard
+
+#: a tiny SUMO scenario: episodes of about a third of a second
+TINY = ScenarioParams(course_length_m=200.0, n_vehicles=2, time_limit_s=30.0)
+
+
+def test_one_worker_runs_in_this_process_and_closes_sumo_after_each_episode(
+    tmp_path,
+):
+    libsumo = pytest.importorskip("libsumo")
+    testing.BUILDER_PIDS.clear()
+    config = _config(controller="demo_gen.controllers.testing:recording", workers=1)
+    summary = batch.generate(config, tmp_path / "inline")
+    assert testing.BUILDER_PIDS == [os.getpid()] * 4  # every episode, here
+    assert (summary.dataset.episodes["status"] == "ok").all()
+    assert not libsumo.simulation.isLoaded()
+    testing.BUILDER_PIDS.clear()
+    batch.generate(
+        _config(controller="demo_gen.controllers.testing:recording", workers=2),
+        tmp_path / "pooled",
+    )
+    assert testing.BUILDER_PIDS == []  # built in the worker processes
+    # an episode that raises mid-simulation leaves no simulation behind either:
+    # the next one starts afresh (flaky: evasive raises at step 5, and runs first)
+    flaky = batch.generate(
+        _config(
+            controller="demo_gen.controllers.testing:flaky",
+            styles=("evasive", "aggressive"),
+            workers=1,
+        ),
+        tmp_path / "flaky",
+    ).dataset.episodes.set_index("episode_id")
+    assert flaky["status"].to_dict() == {
+        "evasive-0000": "failed",
+        "evasive-0001": "failed",
+        "aggressive-0000": "ok",
+        "aggressive-0001": "ok",
+    }
+    assert set(flaky["failure_reason"].dropna()) == {
+        "InjectedFault: injected fault at step 5"
+    }
+    assert not libsumo.simulation.isLoaded()
+
+
+def test_in_process_data_are_bit_identical_to_worker_processes(
+    local_two_workers, tmp_path
+):
+    inline = batch.generate(_config(workers=1), tmp_path / "inline").dataset
+    pd.testing.assert_frame_equal(
+        inline.trajectories, local_two_workers.trajectories, check_exact=True
+    )
+    pd.testing.assert_frame_equal(
+        inline.episodes, local_two_workers.episodes, check_exact=True
+    )
+
+
+def test_in_process_leaves_a_running_libsumo_simulation_alone(tmp_path):
+    libsumo = pytest.importorskip("libsumo")
+    files = write_episode_files(tmp_path / "own", TINY, 3)
+    libsumo.start([sumo_binary(), "-c", str(files.sumocfg)])
+    try:
+        libsumo.simulationStep()
+        own_time = libsumo.simulation.getTime()
+        config = batch.GenerateConfig(
+            styles=("aggressive",), episodes=1, seed=1, scenario=TINY, workers=1
+        )
+        row = batch.generate(config, tmp_path / "data").dataset.episodes.iloc[0]
+        assert row["status"] == "failed"
+        assert row["failure_reason"].startswith(
+            "RuntimeError: a libsumo simulation is already running in this process"
+        )
+        assert libsumo.simulation.isLoaded()  # the caller's, untouched
+        assert libsumo.simulation.getTime() == own_time
+    finally:
+        libsumo.close()
+
+
+#: a script that generates with the workers of its first argument, guarded or not
+SCRIPT = """\
+import sys
+from demo_gen import batch
+from sumo_scenarios import ScenarioParams
+
+def generate():
+    scenario = ScenarioParams(course_length_m=200.0, n_vehicles=2, time_limit_s=30.0)
+    config = batch.GenerateConfig(
+        styles=("aggressive",), episodes=2, seed=1, scenario=scenario,
+        workers=int(sys.argv[1]),
+    )
+    summary = batch.generate(config, sys.argv[2])
+    print("statuses", *summary.dataset.episodes["status"])
+
+"""
+GUARDED = SCRIPT + 'if __name__ == "__main__":\n    generate()\n'
+UNGUARDED = SCRIPT + "generate()\n"
+
+
+def _python(args, tmp_path, stdin=None):
+    env = dict(os.environ, PYTHONPATH=str(ROOT), NUMBA_NUM_THREADS="1")
+    return subprocess.run(
+        [sys.executable, *args],
+        input=stdin,
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        env=env,
+        timeout=120,
+    )
+
+
+def _last_line(stderr: str) -> str:
+    return stderr.strip().splitlines()[-1]
+
+
+def test_a_script_without_the_main_guard_is_told_the_fix(tmp_path):
+    (tmp_path / "unguarded.py").write_text(UNGUARDED)
+    (tmp_path / "guarded.py").write_text(GUARDED)
+    # more workers: one line naming the guard, and nothing written
+    bad = _python(["unguarded.py", "2", "out"], tmp_path)
+    assert bad.returncode == 1
+    line = _last_line(bad.stderr)
+    assert line.startswith("ValueError: workers > 1 start processes that import")
+    assert "unguarded.py again, and it calls generate() when imported" in line
+    assert 'if __name__ == "__main__":' in line and "workers=1" in line
+    assert "worker process died" not in bad.stderr
+    assert not (tmp_path / "out").exists()
+    # one worker: in this process, no guard needed
+    one = _python(["unguarded.py", "1", "one"], tmp_path)
+    assert one.returncode == 0, one.stderr
+    assert one.stdout.split() == ["statuses", "ok", "ok"]
+    # the guard: worker processes
+    two = _python(["guarded.py", "2", "two"], tmp_path)
+    assert two.returncode == 0, two.stderr
+    assert two.stdout.split() == ["statuses", "ok", "ok"]
+
+
+def test_a_program_from_standard_input_runs_one_worker_and_is_told_for_more(
+    tmp_path,
+):
+    one = _python(["-", "1", "one"], tmp_path, stdin=GUARDED)
+    assert one.returncode == 0, one.stderr
+    assert one.stdout.split() == ["statuses", "ok", "ok"]
+    more = _python(["-", "2", "two"], tmp_path, stdin=GUARDED)
+    assert more.returncode == 1
+    line = _last_line(more.stderr)
+    assert "is no file (a program read from standard input?)" in line
+    assert 'if __name__ == "__main__":' in line
+    assert not (tmp_path / "two").exists()

@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import sys
+
 import numpy as np
 import pytest
 
 from bcirl.driving.road import LANE_WIDTH_M, N_LANES, VEHICLE_LENGTH_M, VEHICLE_WIDTH_M
+from demo_gen.batch import GenerateConfig
 from demo_gen.controllers import (
     POTENTIAL_STYLES,
     STYLES,
@@ -16,7 +19,9 @@ from demo_gen.controllers import (
     VehicleLimits,
     VehicleState,
     apply_limits,
+    controller_styles,
     make_controller,
+    resolve_factory,
 )
 from demo_gen.controllers._geometry import follow_speed, lane_gaps
 from demo_gen.controllers.potential import potential_force, potential_value
@@ -209,3 +214,83 @@ def test_unknown_names_are_rejected(rng):
         make_controller("potential", "reckless", rng)
     with pytest.raises(ValueError, match="cannot import"):
         make_controller("no.such.module:factory", "aggressive", rng)
+
+
+# ---------------------------------------------------------------------------
+# controllers of your own: "module:attribute" and "file.py:attribute"
+
+OWN = """\
+from demo_gen.controllers import Command
+
+IMPORTS = []
+IMPORTS.append(1)
+
+
+class Steady:
+    styles = ("calm", "brisk")
+
+    def __init__(self, style, rng, limits):
+        self.speed = {"calm": 20.0, "brisk": 28.0}[style]
+
+    def act(self, obs):
+        return Command(self.speed - obs.ego.speed_mps, 0.0)
+
+
+def undeclared(style, rng, limits):
+    return Steady("calm", rng, limits)
+
+
+undeclared_styles = Steady
+"""
+
+
+def _own_file(tmp_path, styles: str | None = None):
+    text = OWN if styles is None else OWN.replace('("calm", "brisk")', styles)
+    path = tmp_path / "own.py"
+    path.write_text(text)
+    return path
+
+
+def test_own_controller_from_a_file_declares_its_styles(tmp_path, rng):
+    spec = f"{_own_file(tmp_path)}:Steady"
+    assert controller_styles(spec) == ("calm", "brisk")
+    controller = make_controller(spec, "brisk", rng, LIMITS)
+    assert controller.act(_obs(ego_speed=25.0)).acceleration_mps2 == 3.0
+    # imported once per process, however often it is named
+    module = sys.modules[resolve_factory(spec).__module__]
+    resolve_factory(spec)
+    make_controller(spec, "calm", rng, LIMITS)
+    assert module.IMPORTS == [1]
+    # a factory that declares no styles drives the built-in ones
+    assert controller_styles(f"{_own_file(tmp_path)}:undeclared") == STYLES
+    assert controller_styles("demo_gen.controllers.testing:flaky") == STYLES
+    assert controller_styles("rule") == STYLES
+
+
+@pytest.mark.parametrize(
+    "styles",
+    ['("calm", "calm")', "()", '"calm"', '("two words",)', '("a/b",)', "(1, 2)"],
+)
+def test_bad_style_declarations_are_one_line(styles, tmp_path):
+    spec = f"{_own_file(tmp_path, styles)}:Steady"
+    with pytest.raises(ValueError, match="styles must be a non-empty tuple") as exc:
+        controller_styles(spec)
+    assert "\n" not in str(exc.value)
+
+
+def test_a_controller_file_that_fails_to_import_is_one_line(tmp_path):
+    broken = tmp_path / "broken.py"
+    broken.write_text("def oops(:\n")
+    with pytest.raises(ValueError, match=r"cannot import controller .*SyntaxError"):
+        resolve_factory(f"{broken}:oops")
+    with pytest.raises(ValueError, match="cannot import controller .*AttributeError"):
+        resolve_factory(f"{_own_file(tmp_path)}:Nothing")
+    with pytest.raises(
+        ValueError,
+        match=r"unknown style .aggressive. for .* \(choose from calm, brisk\)",
+    ):
+        GenerateConfig(controller=f"{_own_file(tmp_path)}:Steady")
+    config = GenerateConfig(
+        controller=f"{_own_file(tmp_path)}:Steady", styles=("brisk", "calm")
+    )
+    assert config.styles == ("brisk", "calm")

@@ -4,6 +4,10 @@
 --episodes N --seed S --workers W [--executor local|ray] --out DATASET`` plus the
 scenario options below. ``--episodes`` counts episodes *per style*. Running the
 same command again resumes an interrupted batch (a finished one is left as it is).
+``--controller`` also takes a controller of your own, ``module:attribute`` or
+``path/to/file.py:attribute``, and ``--styles`` then the styles it declares
+(the protocol: demo_gen/controllers/base.py; an example:
+examples/my_controller.py). ``--workers 1`` runs the episodes in this process.
 Bad input gives a one-line error, exit status 2, and writes nothing. A bar on
 stderr counts the episodes (``--quiet``, or its older name ``--no-progress``:
 none).
@@ -18,7 +22,6 @@ import argparse
 
 from analysis.cli._progress import Bars, add_quiet, is_quiet
 from demo_gen import batch
-from demo_gen.controllers import CONTROLLERS
 from sumo_scenarios import ScenarioParams
 
 #: CLI option -> (ScenarioParams field, help text).
@@ -47,10 +50,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--styles",
         default=",".join(d.styles),
-        help="comma-separated styles: aggressive, evasive, passive",
+        help="comma-separated styles: aggressive, evasive, passive, or those "
+        "your own controller declares",
     )
     p.add_argument(
-        "--controller", default=d.controller, help="controller family: rule | potential"
+        "--controller",
+        default=d.controller,
+        help="controller family: rule | potential, or your own as "
+        "MODULE:ATTRIBUTE or FILE.py:ATTRIBUTE",
     )
     p.add_argument(
         "--episodes",
@@ -59,7 +66,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="episodes per style (default %(default)s)",
     )
     p.add_argument("--seed", type=int, default=d.seed, help="batch seed (>= 0)")
-    p.add_argument("--workers", type=int, default=d.workers, help="worker processes")
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=d.workers,
+        help="worker processes (1: in this process)",
+    )
     p.add_argument("--executor", default=d.executor, help="local | ray")
     p.add_argument("--out", required=True, help="dataset folder to write or resume")
     add_quiet(p, "--no-progress")
@@ -102,11 +114,6 @@ def config_from_args(args: argparse.Namespace) -> batch.GenerateConfig:
 
 def run(args: argparse.Namespace) -> int:
     """Handler of ``bcirl generate``; returns the exit status."""
-    if args.controller not in CONTROLLERS:
-        raise ValueError(
-            f"unknown controller {args.controller!r} "
-            f"(choose from {', '.join(sorted(CONTROLLERS))})"
-        )
     config = config_from_args(args)
     # the bar appears with the first report, after the output folder and the
     # settings were checked, so that an error is the only line printed

@@ -1,8 +1,10 @@
 """libsumo backend: runs one episode of the highway scenario with a scripted ego.
 
 One libsumo simulation per process (libsumo is a singleton); :func:`run_episode`
-starts SUMO, drives the episode and closes SUMO again, so a worker process can
-run many episodes one after another.
+starts SUMO, drives the episode and closes SUMO again (also when the controller
+or SUMO raises, or on Ctrl-C), so a process -- a worker, or the caller itself
+with ``workers=1`` -- can run many episodes one after another; an episode that
+finds a simulation already running in its process fails rather than touch it.
 
 Control of the ego: ``setSpeedMode(ego, 0)`` and ``setLaneChangeMode(ego, 0)``
 hand speed and lane choice to the script; each step the controller's
@@ -118,6 +120,11 @@ def _run(
     limits: VehicleLimits,
 ) -> EpisodeResult:
     ls = load_libsumo()
+    if ls.simulation.isLoaded():  # one libsumo simulation per process
+        raise RuntimeError(
+            "a libsumo simulation is already running in this process: close it "
+            "first, or run the batch in worker processes (workers > 1)"
+        )
     files = write_episode_files(workdir, params, seed)
     ls.start([sumo_binary(), "-c", str(files.sumocfg)])
     try:

@@ -12,6 +12,31 @@ increasing to the left, ``y = 0`` at the right road edge; lane 0 = rightmost
 with centre :func:`~bcirl.driving.road.lane_centre_y`; heading [rad]
 counter-clockwise from +x. Positions are vehicle centres. Arrays of
 :class:`Others` have one entry per surrounding vehicle (shape ``[n]``).
+
+Bringing your own controller (``bcirl generate --controller SPEC``, ``SPEC``
+being ``module:attribute`` for an importable module or ``path/to/file.py:attribute``
+for a file; :func:`demo_gen.controllers.resolve_factory`):
+
+- The attribute is a *factory*: a callable ``factory(style, rng, limits)``
+  that returns a fresh controller for one episode, usually the controller
+  class itself. ``style`` is the episode's style name, ``rng`` the episode's
+  :class:`numpy.random.Generator` (draw every random choice from it, so that
+  the same seed gives the same data), ``limits`` the ego's
+  :class:`VehicleLimits` in this simulator. It may raise ``ValueError`` for a
+  style it does not drive.
+- The controller has one method, ``act(obs: Observation) -> Command``, called
+  once per simulation step (``obs.dt_s``); it may keep state between steps.
+  The backend clips the command with :func:`apply_limits`; :func:`track` turns
+  a target speed and lateral position into a command.
+- The factory declares the style names it drives as its attribute ``styles``
+  (a tuple of names of letters, digits, ``_``, ``.`` and ``-``, e.g. a class
+  attribute ``styles = ("calm", "brisk")``); ``--styles`` must be among them.
+  A factory without ``styles`` drives the built-in ones
+  (:data:`demo_gen.controllers.STYLES`).
+- The module is imported again in every worker process, so it must import
+  without side effects and without a simulator (it sees only these objects).
+
+``examples/my_controller.py`` is a minimal controller of two styles of its own.
 """
 
 from __future__ import annotations

@@ -1,8 +1,10 @@
 """Test hooks: controllers that fail, crash or dawdle on purpose (fault tests).
 
 Pass ``controller="demo_gen.controllers.testing:flaky"`` (or ``crashing``,
-``sleepy``, ``straight_ahead``) to :func:`demo_gen.batch.generate` (the CLI
-accepts only the built-in families).
+``sleepy``, ``straight_ahead``, ``recording``) to :func:`demo_gen.batch.generate`
+or ``bcirl generate --controller`` (controllers of your own:
+:mod:`demo_gen.controllers.base`). None declares styles, so each drives the
+built-in ones.
 """
 
 from __future__ import annotations
@@ -130,3 +132,14 @@ class Sleepy:
 def sleepy(style: str, rng: np.random.Generator, limits: VehicleLimits):
     """Factory of :class:`Sleepy`."""
     return Sleepy(style, rng, limits)
+
+
+#: The process ids that built a :func:`recording` controller, in order (in the
+#: process that built it: a worker's list goes with the worker).
+BUILDER_PIDS: list[int] = []
+
+
+def recording(style: str, rng: np.random.Generator, limits: VehicleLimits):
+    """Factory of :class:`RuleController` that records the building process's id."""
+    BUILDER_PIDS.append(os.getpid())
+    return RuleController(style, rng, limits)

@@ -56,7 +56,9 @@ caller's ``__main__`` module again: a script that calls :func:`generate` with
 it the way the workers will; a main module that calls :func:`generate` while
 it is imported (no guard), cannot be imported (a program read from standard
 input) or fails to import ends the batch with one line naming the fix
-(:func:`check_main_importable`), before anything is written.
+(:func:`check_main_importable`), before anything is written; so does a
+controller ``"__main__:attribute"`` where the workers import no main module (a
+notebook, ``python -c``): such a controller runs with ``workers=1``.
 
 Simulators are a plain registry (:data:`SIMULATORS`: name -> backend module,
 each a :class:`~demo_gen.backends.base.SimulatorBackend`): ``sumo`` and
@@ -617,7 +619,9 @@ def _probe_main() -> None:
     """Body of the probe process: importing the main module is the whole test."""
 
 
-def check_main_importable(ctx: multiprocessing.context.BaseContext) -> None:
+def check_main_importable(
+    ctx: multiprocessing.context.BaseContext, controller: str
+) -> None:
     """Check that worker processes can import the caller's main module.
 
     One probe process starts as every worker will, importing the main module
@@ -626,14 +630,24 @@ def check_main_importable(ctx: multiprocessing.context.BaseContext) -> None:
 
     Args:
         ctx: the workers' multiprocessing context.
+        controller: the batch's controller (a ``"__main__:attribute"`` needs
+            a main module the workers import).
 
     Raises:
         ValueError: the main module lacks the ``__main__`` guard, cannot be
-            imported (standard input) or fails to import (one line naming the
-            fix).
+            imported (standard input) or fails to import, or the controller
+            lives in a main module the workers do not import (a notebook,
+            ``python -c``); one line naming the fix.
     """
     how = _main_import()
     if how is None:
+        if str(controller).startswith("__main__:"):
+            raise ValueError(
+                f"controller {controller!r} is defined in this process's main "
+                "module, which worker processes do not import (a notebook, "
+                "python -c): use workers=1 (in this process), or move it to a "
+                "module or a file (MODULE:ATTRIBUTE, FILE.py:ATTRIBUTE)"
+            )
         return
     kind, main = how
     fix = f"put the call under `{MAIN_GUARD}`, or use workers=1 (in this process)"
@@ -748,7 +762,8 @@ def generate(
     in_process = local and config.workers == 1
     pooled = local and not in_process
     if pooled:
-        check_main_importable(_mp_context(config.sim))  # before anything is written
+        # before anything is written
+        check_main_importable(_mp_context(config.sim), config.controller)
     tasks = episode_tasks(config)
     with output_lock(out):
         store = EpisodeStore(out, config.manifest())

@@ -526,3 +526,44 @@ def test_a_program_from_standard_input_runs_one_worker_and_is_told_for_more(
     assert "is no file (a program read from standard input?)" in line
     assert 'if __name__ == "__main__":' in line
     assert not (tmp_path / "two").exists()
+
+
+#: a program without a main module to import again (python -c, as a notebook)
+#: whose controller is defined in it
+OWN_IN_MAIN = """\
+import sys
+from demo_gen import batch
+from demo_gen.controllers import track
+from sumo_scenarios import ScenarioParams
+
+class Steady:
+    styles = ("calm", "brisk")
+
+    def __init__(self, style, rng, limits):
+        self.speed_mps = {"calm": 20.0, "brisk": 28.0}[style]
+        self.limits = limits
+
+    def act(self, obs):
+        lane_y = obs.road.lane_center(obs.ego.lane)
+        return track(obs, self.speed_mps, lane_y, self.limits)
+
+scenario = ScenarioParams(course_length_m=200.0, n_vehicles=2, time_limit_s=30.0)
+config = batch.GenerateConfig(
+    controller="__main__:Steady", styles=("calm", "brisk"), episodes=1, seed=1,
+    scenario=scenario, workers=int(sys.argv[1]),
+)
+episodes = batch.generate(config, sys.argv[2]).dataset.episodes
+print("statuses", *episodes["status"], *episodes["style"])
+"""
+
+
+def test_a_controller_defined_in_a_notebook_runs_in_process_only(tmp_path):
+    one = _python(["-c", OWN_IN_MAIN, "1", "one"], tmp_path)
+    assert one.returncode == 0, one.stderr
+    assert one.stdout.split() == ["statuses", "ok", "ok", "brisk", "calm"]
+    more = _python(["-c", OWN_IN_MAIN, "2", "two"], tmp_path)
+    assert more.returncode == 1
+    line = _last_line(more.stderr)
+    assert line.startswith("ValueError: controller '__main__:Steady' is defined in")
+    assert "use workers=1" in line
+    assert not (tmp_path / "two").exists()

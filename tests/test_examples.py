@@ -147,6 +147,14 @@ def test_the_pipeline_notebook_runs_and_writes_its_report(tmp_path):
         if out.output_type == "execute_result"
     )
     assert "aggressive-0000" in html and "evasive-0002" in html
+    # the controller defined in the notebook drove its own styles, in process
+    own = read_dataset(tmp_path / "pipeline-demo-own")
+    assert (own.episodes["status"] == "ok").all()
+    assert set(own.episodes["controller"]) == {"__main__:Steady"}
+    ego = own.trajectories[own.trajectories["is_ego"]]
+    speed = ego.groupby("episode_id")["speed"].mean()
+    assert speed["brisk-0000"] > speed["calm-0000"] + 4.0  # 28 against 20 m/s
+    assert "calm-0000" in html and "brisk-0000" in html
     scores = {
         line.split()[0]: float(line.split()[-1])
         for out in outputs

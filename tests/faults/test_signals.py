@@ -115,6 +115,38 @@ def test_a_signal_ends_the_batch_with_one_line_and_keeps_its_episodes(
     assert _store_finds(args, out) == kept  # the same command resumes them
 
 
+@pytest.mark.parametrize(
+    ("sig", "status", "line"),
+    [
+        (signal.SIGINT, EXIT_INTERRUPTED, "bcirl: interrupted"),
+        (signal.SIGTERM, EXIT_TERMINATED, "bcirl: terminated"),
+    ],
+    ids=["ctrl-c", "sigterm"],
+)
+def test_a_signal_ends_an_in_process_batch_with_one_line_and_keeps_its_episodes(
+    tmp_path, sig, status, line
+) -> None:
+    out, tmpdir = tmp_path / "data", tmp_path / "tmp"
+    args = _slow_batch(out, workers=1)  # the episodes run in the main process
+    proc = start_cli(args, tmpdir, slow=True)
+    try:
+        wait_for(lambda: len(parts(out)) >= 1, 60, "a finished episode")
+        assert descendants(proc.pid) == set()  # no worker, no forkserver
+        proc.send_signal(sig)  # lands in the middle of the next episode
+        stdout, stderr = proc.communicate(timeout=CASE_TIMEOUT_S)
+    finally:
+        kill_all({proc.pid})
+    assert proc.returncode == status, stderr
+    assert one_line(stderr, prefix=line) == line
+    assert stdout == ""
+    # the episode's SUMO files went with its simulation; no lock, no half part
+    assert temporaries(tmpdir) == []
+    assert hidden_temporaries(tmp_path) == []
+    kept = {p.stem.removeprefix("ep-") for p in parts(out)}
+    assert 1 <= len(kept) < 6
+    assert _store_finds(args, out) == kept
+
+
 def test_killing_the_main_process_leaves_no_process_and_no_temporary(
     tmp_path,
 ) -> None:

@@ -1,7 +1,10 @@
 """Cluster-versus-truth metrics: purity, ARI and NMI (ARI/NMI from scikit-learn).
 
 Also what counts as a *main* cluster: one holding at least
-:data:`MAIN_CLUSTER_SHARE` of the demonstrations (docs/ARCHITECTURE.md).
+:data:`MAIN_CLUSTER_SHARE` of the demonstrations (docs/ARCHITECTURE.md), and
+the style a cluster stands for: the majority style of its demonstrations
+(:func:`cluster_styles`; the report names clusters by it, cross-sim maps
+clusters to styles with it).
 Labels and truths are 1-D sequences, one entry per demonstration.
 """
 
@@ -15,6 +18,8 @@ from sklearn.metrics import adjusted_rand_score, normalized_mutual_info_score
 
 #: share of the demonstrations a cluster needs to count as a main cluster
 MAIN_CLUSTER_SHARE = 0.1
+#: the style of a cluster that no labelled demonstration has
+UNMAPPED = "unmapped"
 
 
 def purity(truth: Sequence, labels: Sequence) -> float:
@@ -43,6 +48,36 @@ def confusion_table(truth: Sequence, labels: Sequence) -> pd.DataFrame:
     return pd.crosstab(
         pd.Series(labels, name="cluster"), pd.Series(truth, name="style")
     )
+
+
+def cluster_styles(
+    truth: Sequence[str | None], labels: Sequence[int], n_clusters: int
+) -> list[str]:
+    """Majority style of each cluster's labelled demonstrations.
+
+    Ties go to the style first in sorted order; a cluster without labelled
+    demonstrations is :data:`UNMAPPED`.
+
+    Args:
+        truth: ``N`` true styles, ``None`` where unknown (left out).
+        labels: ``[N]`` their clusters.
+        n_clusters: number of clusters ``m``.
+
+    Returns:
+        ``m`` style names.
+    """
+    known = [(str(s), int(j)) for s, j in zip(truth, labels, strict=True) if s]
+    table = pd.crosstab(
+        pd.Series([j for _, j in known], name="cluster", dtype=np.int64),
+        pd.Series([s for s, _ in known], name="style", dtype=object),
+    )
+    out = []
+    for j in range(n_clusters):
+        if j not in table.index or table.loc[j].sum() == 0:
+            out.append(UNMAPPED)
+            continue
+        out.append(str(table.loc[j].sort_index().idxmax()))
+    return out
 
 
 def cluster_scores(truth: Sequence, labels: Sequence) -> dict[str, float]:

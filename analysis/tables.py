@@ -25,6 +25,7 @@ from analysis.config import method_label
 from analysis.metrics import (
     MAIN_CLUSTER_SHARE,
     cluster_scores,
+    cluster_styles,
     confusion_table,
     iterations_to_true_k,
     main_cluster_count,
@@ -106,13 +107,45 @@ def cluster_assignments(outcome: FitOutcome) -> pd.DataFrame:
     )
 
 
+def cluster_names(outcome: FitOutcome) -> list[str]:
+    """How the report names the model's clusters: ``cluster j (majority style)``.
+
+    The majority style of the cluster's labelled demonstrations (MAP labels;
+    :func:`analysis.metrics.cluster_styles`); plain ``cluster j`` where no
+    demonstration has a style.
+    """
+    m = outcome.model.n_clusters
+    if all(s is None for s in outcome.styles):
+        return [f"cluster {j}" for j in range(m)]
+    styles = cluster_styles(outcome.styles, outcome.model.labels, m)
+    return [f"cluster {j} ({style})" for j, style in enumerate(styles)]
+
+
+def style_confusion(outcome: FitOutcome) -> pd.DataFrame | None:
+    """Labelled demonstrations by true style (rows) and MAP cluster (columns).
+
+    Columns are every cluster of the model, named by :func:`cluster_names`;
+    ``None`` where no demonstration has a style.
+    """
+    known = [i for i, s in enumerate(outcome.styles) if s is not None]
+    if not known:
+        return None
+    truth = [outcome.styles[i] for i in known]
+    m = outcome.model.n_clusters
+    conf = confusion_table(truth, outcome.model.labels[known]).T
+    conf = conf.reindex(columns=range(m), fill_value=0)
+    conf.columns = cluster_names(outcome)
+    conf.index.name = "style"
+    return conf.astype(np.int64)
+
+
 def cluster_table(outcome: FitOutcome) -> pd.DataFrame:
-    """Cluster sizes, prior and (where styles are known) style composition."""
+    """Cluster names, sizes, prior and (where styles are known) style composition."""
     model = outcome.model
     clusters = np.arange(model.n_clusters)
     sizes = np.bincount(model.labels, minlength=model.n_clusters)
     table = pd.DataFrame(
-        {"size": sizes, "prior": model.cluster_weights},
+        {"name": cluster_names(outcome), "size": sizes, "prior": model.cluster_weights},
         index=pd.Index(clusters, name="cluster"),
     )
     known = np.array([s is not None for s in outcome.styles], dtype=bool)
@@ -130,8 +163,13 @@ def cluster_table(outcome: FitOutcome) -> pd.DataFrame:
 
 
 def demo_loglik_table(outcome: FitOutcome) -> pd.DataFrame:
-    """Per-demonstration log-likelihood under BCIRL (MAP cluster) and MaxEnt."""
+    """Per-demonstration log-likelihood under BCIRL (MAP cluster) and MaxEnt.
+
+    Beside each MAP cluster its name (:func:`cluster_names`).
+    """
     table = cluster_assignments(outcome)
+    names = cluster_names(outcome)
+    table.insert(3, "cluster_name", [names[j] for j in outcome.model.labels])
     table["loglik_bcirl"] = outcome.model.map_loglik
     table["loglik_maxent"] = outcome.baseline.map_loglik
     table["loglik_gap"] = table["loglik_bcirl"] - table["loglik_maxent"]
@@ -167,11 +205,14 @@ def timing_table(outcome: FitOutcome, window: int = 25) -> pd.DataFrame:
 
 
 def reward_table(outcome: FitOutcome) -> pd.DataFrame:
-    """Reward weights by feature name: one column per cluster, then MaxEnt."""
+    """Reward weights by feature name: one column per cluster, then MaxEnt.
+
+    Clusters are named by :func:`cluster_names`.
+    """
     table = pd.DataFrame(
         outcome.model.reward_weights.T,
         index=pd.Index(outcome.feature_names, name="feature"),
-        columns=[f"cluster {j}" for j in range(outcome.model.n_clusters)],
+        columns=cluster_names(outcome),
     )
     if outcome.method != "maxent":
         table["MaxEnt"] = outcome.baseline.reward_weights[0]

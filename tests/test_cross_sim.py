@@ -9,12 +9,8 @@ import pandas as pd
 import pytest
 
 from analysis.cli import main
-from analysis.experiments.cross_sim import (
-    UNMAPPED,
-    cluster_styles,
-    confusion,
-    transfer_accuracy,
-)
+from analysis.experiments.cross_sim import confusion, transfer_accuracy
+from analysis.metrics import UNMAPPED, cluster_styles
 from analysis.run_folder import load_run
 
 
@@ -24,6 +20,11 @@ def test_clusters_map_to_the_majority_style_of_their_train_demos():
     assert cluster_styles(styles, labels, 3) == ["a", "e", UNMAPPED]
     # a tie goes to the first style in sorted order
     assert cluster_styles(["e", "a"], np.array([0, 0]), 1) == ["a"]
+    # unknown styles are left out: a cluster of unlabelled demos is unmapped
+    assert cluster_styles([None, "e", None], np.array([0, 1, 0]), 2) == [
+        UNMAPPED,
+        "e",
+    ]
 
 
 def test_accuracy_and_confusion_count_the_mapped_styles():

@@ -6,7 +6,8 @@ and every ``bcirl reproduce`` experiment call it with a
 grids the dataset (:func:`bcirl.driving.gridding.grid_dataset`), fits the
 requested method and the single-reward MaxEnt baseline
 (:func:`fit_gridded`), and computes at once what the report will draw
-(:func:`analysis.road_figure.road_figure`), so that a report never goes back
+(:func:`analysis.road_figure.road_figure`,
+:func:`analysis.trajectory_figure.ego_tracks`), so that a report never goes back
 to the dataset. :func:`save_fit` and :func:`write_fit` put the result into a
 run folder (:mod:`analysis.run_folder`).
 
@@ -32,6 +33,7 @@ from analysis.outcome import EstimatorResult, FitOutcome, History
 from analysis.progress import GRIDDED, Progress
 from analysis.road_figure import RoadFigure, road_figure
 from analysis.run_folder import dataset_reference, save_run, write_run
+from analysis.trajectory_figure import EgoTracks, ego_tracks
 from bcirl import __version__
 from bcirl.driving.mdps import grid_any
 from bcirl.estimators import MaxEntIRL, NonparametricBCIRL, ParametricBCIRL
@@ -273,12 +275,14 @@ class DatasetFit:
         gridded: the gridded dataset (``N`` demonstrations).
         outcome: the model and its MaxEnt baseline.
         road: what the report's road figure draws.
+        tracks: what the report's trajectory figure draws.
     """
 
     config: FitConfig
     gridded: Any
     outcome: FitOutcome
     road: RoadFigure | None
+    tracks: EgoTracks | None = None
 
     def run_config(
         self,
@@ -311,7 +315,11 @@ class DatasetFit:
 def fit_dataset(
     dataset: Any, config: FitConfig, progress: Progress | None = None
 ) -> DatasetFit:
-    """Grid ``dataset``, fit it as ``config`` says, and compute the road figure.
+    """Grid ``dataset``, fit it as ``config`` says, and compute the report's figures.
+
+    What the report draws and the run folder does not otherwise hold is
+    computed here: the road figure (:mod:`analysis.road_figure`) and the
+    subsampled ego trajectories (:mod:`analysis.trajectory_figure`).
 
     Args:
         dataset: a :class:`bcirl.driving.dataset.Dataset` (or anything with
@@ -355,7 +363,13 @@ def fit_dataset(
             config.heldout_folds,
         )
     road = road_figure(outcome, gridded, seed=outcome.seed)
-    return DatasetFit(config=config, gridded=gridded, outcome=outcome, road=road)
+    grid = gridded.grid
+    tracks = ego_tracks(
+        dataset.trajectories, outcome.episode_ids, grid.n_lanes, grid.lane_width_m
+    )
+    return DatasetFit(
+        config=config, gridded=gridded, outcome=outcome, road=road, tracks=tracks
+    )
 
 
 #: the task :func:`fit_dataset` reports its held-out refits under (folds done)
@@ -406,7 +420,7 @@ def save_fit(
         ValueError: ``run_dir`` holds something; ``extra`` is not JSON.
     """
     config = fit.run_config(run_dir, dataset, **extra)
-    return save_run(run_dir, fit.outcome, config, fit.road)
+    return save_run(run_dir, fit.outcome, config, fit.road, fit.tracks)
 
 
 def write_fit(
@@ -433,4 +447,4 @@ def write_fit(
         FileExistsError: a run file exists already in ``folder``.
     """
     config = fit.run_config(folder, dataset, **extra)
-    return write_run(folder, fit.outcome, config, fit.road)
+    return write_run(folder, fit.outcome, config, fit.road, fit.tracks)

@@ -11,7 +11,10 @@ Layout (docs/ARCHITECTURE.md, "Run folder"):
   ``[N]``, per-demonstration log-likelihoods ``[N, m]``, history columns
   ``[I]``) and, for a gridded driving dataset, what the road figure draws
   (``road_*``: the grid's shape, then per panel its title, path ``[T + 1, 2]``
-  and traffic ``[T', n_lanes, n_cells]``; :mod:`analysis.road_figure`).
+  and traffic ``[T', n_lanes, n_cells]``; :mod:`analysis.road_figure`) and
+  what the trajectory figure draws (``tracks_*``: each demonstration's ego,
+  subsampled: demonstration index, ``x``, ``y``, speed ``[M]`` and the road's
+  lanes and lane width; :mod:`analysis.trajectory_figure`).
 * the statistics baseline (:mod:`analysis.baseline`), where the fit has one:
   ``fit.json``'s ``gmm_baseline`` (the chosen number of components, the
   statistic names, the BIC per ``K``, the seed, the cluster sizes) and
@@ -50,6 +53,7 @@ from analysis.baseline import BaselineResult
 from analysis.heldout import HeldOutEvidence
 from analysis.outcome import EstimatorResult, FitOutcome, History
 from analysis.road_figure import RoadFigure, RoadPanel
+from analysis.trajectory_figure import EgoTracks
 from bcirl.driving.atomic import (
     atomic_folder,
     check_writable,
@@ -74,12 +78,15 @@ class Run:
         outcome: the fit.
         config: the resolved configuration saved with it.
         road: what the road figure draws, ``None`` where the run has none.
+        tracks: what the trajectory figure draws, ``None`` where the run has
+            none (a fit without a dataset, or an older run).
     """
 
     path: Path
     outcome: FitOutcome
     config: dict[str, Any]
     road: RoadFigure | None = None
+    tracks: EgoTracks | None = None
 
 
 def dataset_reference(
@@ -277,6 +284,30 @@ def _road_arrays(road: RoadFigure) -> dict[str, np.ndarray]:
     return arrays
 
 
+def _tracks_arrays(tracks: EgoTracks) -> dict[str, np.ndarray]:
+    return {
+        "tracks_demo": np.asarray(tracks.demo, dtype=np.int64),
+        "tracks_x": np.asarray(tracks.x, dtype=np.float32),
+        "tracks_y": np.asarray(tracks.y, dtype=np.float32),
+        "tracks_speed": np.asarray(tracks.speed, dtype=np.float32),
+        "tracks_road": np.array([tracks.n_lanes, tracks.lane_width_m]),
+    }
+
+
+def _tracks_from(arrays: dict[str, np.ndarray]) -> EgoTracks | None:
+    if "tracks_demo" not in arrays:
+        return None  # a run without a dataset, or an older one
+    n_lanes, lane_width_m = arrays["tracks_road"]
+    return EgoTracks(
+        demo=arrays["tracks_demo"].astype(np.int64),
+        x=arrays["tracks_x"],
+        y=arrays["tracks_y"],
+        speed=arrays["tracks_speed"],
+        n_lanes=int(n_lanes),
+        lane_width_m=float(lane_width_m),
+    )
+
+
 def _save_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
     # a file object: np.savez would append ".npz" to the temporary file's name
     with open(path, "wb") as fh:
@@ -288,6 +319,7 @@ def write_run(
     outcome: FitOutcome,
     config: dict,
     road: RoadFigure | None = None,
+    tracks: EgoTracks | None = None,
 ) -> Path:
     """Write the run files into an existing folder (none of them may exist).
 
@@ -299,6 +331,7 @@ def write_run(
         outcome: the fit.
         config: the resolved configuration (JSON-serialisable).
         road: what the road figure draws, if the data has a road grid.
+        tracks: what the trajectory figure draws, if the fit had a dataset.
 
     Returns:
         ``folder``.
@@ -341,6 +374,8 @@ def write_run(
         arrays["heldout_maxent"] = held.maxent
     if road is not None:
         arrays.update(_road_arrays(road))
+    if tracks is not None:
+        arrays.update(_tracks_arrays(tracks))
     fit_text = json.dumps(fit, indent=2, allow_nan=False) + "\n"
     write_atomic(path / "config.json", config_text + "\n", overwrite=False)
     write_atomic(path / "fit.json", fit_text, overwrite=False)
@@ -353,6 +388,7 @@ def save_run(
     outcome: FitOutcome,
     config: dict,
     road: RoadFigure | None = None,
+    tracks: EgoTracks | None = None,
 ) -> Path:
     """Write a new run folder atomically (:func:`bcirl.driving.atomic.atomic_folder`).
 
@@ -362,6 +398,7 @@ def save_run(
         config: the resolved configuration (JSON-serialisable); should hold
             ``dataset`` and ``gridding`` so that new data can be gridded alike.
         road: what the road figure draws, if the data has a road grid.
+        tracks: what the trajectory figure draws, if the fit had a dataset.
 
     Returns:
         The run folder.
@@ -372,7 +409,7 @@ def save_run(
     """
     path = check_run_dir_free(run_dir)
     with atomic_folder(path) as tmp:
-        write_run(tmp, outcome, config, road)
+        write_run(tmp, outcome, config, road, tracks)
     log.info("wrote run %s", path)
     return path
 
@@ -461,10 +498,17 @@ def load_run(run_dir: str | os.PathLike) -> Run:
             heldout=_heldout_from(arrays),
         )
         road = _road_from(arrays)
+        tracks = _tracks_from(arrays)
     except (OSError, KeyError, TypeError, ValueError) as exc:
         raise ValueError(f"run folder {path}: corrupt fit files ({exc!r})") from exc
     _check_consistent(path, outcome)
-    return Run(path=path, outcome=outcome, config=config, road=road)
+    if (
+        tracks is not None
+        and tracks.demo.size
+        and (tracks.demo.min() < 0 or tracks.demo.max() >= outcome.n_demos)
+    ):
+        raise ValueError(f"run folder {path}: trajectories disagree with fit.json")
+    return Run(path=path, outcome=outcome, config=config, road=road, tracks=tracks)
 
 
 def _heldout_from(arrays: dict[str, np.ndarray]) -> HeldOutEvidence | None:

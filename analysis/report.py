@@ -4,7 +4,10 @@
 and writes into it (docs/ARCHITECTURE.md, "Report"):
 
 * ``report.md``: the tables of :mod:`analysis.tables` rendered as Markdown
-  (:mod:`analysis.markdown`), and the figures;
+  (:mod:`analysis.markdown`), and the figures; clusters are named by their
+  majority style (:func:`analysis.tables.cluster_names`);
+* ``report.html``: ``report.md`` as one self-contained HTML page, its
+  figures embedded (:func:`analysis.markdown.to_html`);
 * ``clusters.csv``: one row per demonstration: ``episode_id``, ``style``
   (empty where unknown), ``cluster`` (MAP), ``posterior`` (of that cluster);
 * ``summary.json``: :func:`analysis.tables.summarize`;
@@ -12,9 +15,14 @@ and writes into it (docs/ARCHITECTURE.md, "Report"):
   its scores beside the model's and a sentence comparing their ARIs;
 * ``tables/*.csv``: every table of the report;
 * ``figures/*.png`` (:mod:`analysis.figures`): log-likelihood and clusters
-  against iteration, reward weights, and (for runs of a driving dataset)
+  against iteration, reward weights, the true styles against the clusters
+  (a heatmap, where styles are known), and for runs of a driving dataset:
   demonstrations and learned behaviours on the road grid, as in the paper's
-  figure 2, drawn from what the fit saved: the report never reads the
+  figure 2; each demonstration's ego in road coordinates (``x`` against
+  ``y``, speed against ``x``) and the distributions of the statistics
+  baseline's per-demonstration speed, time headway, lane changes per km and
+  acceleration (:data:`DISTRIBUTIONS`), each coloured by cluster and by
+  style. All are drawn from what the fit saved: the report never reads the
   dataset.
 
 The report is derived data: writing it again replaces the previous report
@@ -40,7 +48,8 @@ import pandas as pd
 
 from analysis import figures
 from analysis.config import method_label
-from analysis.markdown import to_markdown
+from analysis.markdown import to_html, to_markdown
+from analysis.outcome import FitOutcome
 from analysis.run_folder import Run, load_run
 from analysis.tables import (
     BASELINE_LABEL,
@@ -48,10 +57,12 @@ from analysis.tables import (
     SUMMARY_KEYS,
     baseline_comparison,
     cluster_assignments,
+    cluster_names,
     cluster_table,
     demo_loglik_table,
     reward_table,
     score_table,
+    style_confusion,
     summarize,
     timing_table,
 )
@@ -61,6 +72,30 @@ log = logging.getLogger(__name__)
 
 _NO_GRID = "No road grid: the run's data is not a gridded driving dataset."
 _NO_ROAD_DATA = "No road grid: the run folder holds no road-figure data (fit.npz)."
+
+#: the statistics baseline's per-demonstration statistics the report draws
+#: by group (:mod:`analysis.baseline`), each with its axis label
+DISTRIBUTIONS: dict[str, str] = {
+    "speed_p50": "median speed [m/s]",
+    "thw_p50": "median time headway [s]",
+    "lane_changes_per_km": "lane changes per km [1/km]",
+    "accel_rms": "RMS acceleration [m/s²]",
+}
+
+#: the caption of each of the report's own figures, by key
+CAPTIONS: dict[str, str] = {
+    "loglik": "Mean log-likelihood per demonstration against iteration",
+    "n_clusters": "Number of clusters against iteration",
+    "reward_weights": "Reward weights of each cluster",
+    "confusion": "Demonstrations by true style and cluster",
+    "road_grid": "Demonstrations and learned behaviours on the road grid",
+    "trajectories": "Each demonstration's ego in road coordinates, by cluster "
+    "and by style",
+    "distributions": "Per-demonstration driving statistics by cluster and by style",
+}
+
+#: how a demonstration without a style is grouped in the figures
+UNKNOWN_STYLE = "unknown"
 
 
 def write_report(
@@ -117,9 +152,10 @@ def write_report(
             staging / "summary.json",
             json.dumps(summary, indent=2, allow_nan=False) + "\n",
         )
-        write_atomic(
-            staging / "report.md", _markdown(run, summary, tables, figs, captions)
-        )
+        text = _markdown(run, summary, tables, figs, captions)
+        write_atomic(staging / "report.md", text)
+        title = f"Run report: {method_label(outcome.method)}"
+        write_atomic(staging / "report.html", to_html(text, staging, title))
     log.info("wrote the report of %s", out)
     return summary
 
@@ -140,16 +176,33 @@ def _figures(
         outcome.model.history, outcome.n_demos, fig_dir / "n_clusters.png"
     )
     weights = outcome.model.reward_weights
-    labels = [f"cluster {j}" for j in range(outcome.model.n_clusters)]
+    names = cluster_names(outcome)
+    labels = list(names)
     if outcome.method != "maxent":
         weights = np.vstack([weights, outcome.baseline.reward_weights])
         labels.append("MaxEnt")
     figs["reward_weights"] = figures.plot_reward_weights(
         weights, outcome.feature_names, fig_dir / "reward_weights.png", labels
     )
+    confusion = style_confusion(outcome)
+    if confusion is not None:
+        figs["confusion"] = figures.plot_confusion(
+            confusion, fig_dir / "confusion.png", "True styles against clusters"
+        )
     if run.road is not None:
         figs["road_grid"] = figures.plot_road_figure(
             run.road, fig_dir / "road_grid.png"
+        )
+    groupings = _groupings(outcome, names)
+    if run.tracks is not None:
+        figs["trajectories"] = figures.plot_trajectories(
+            run.tracks, groupings, fig_dir / "trajectories.png"
+        )
+    gmm = outcome.gmm_baseline
+    if gmm is not None and set(DISTRIBUTIONS) <= set(gmm.statistic_names):
+        stats = pd.DataFrame(gmm.statistics, columns=list(gmm.statistic_names))
+        figs["distributions"] = figures.plot_distributions(
+            stats, groupings, DISTRIBUTIONS, fig_dir / "distributions.png"
         )
     captions = {}
     for caption, png in extra_figs.items():
@@ -159,6 +212,14 @@ def _figures(
         figs[key] = target
         captions[key] = caption
     return figs, captions
+
+
+def _groupings(outcome: FitOutcome, names: list[str]) -> dict[str, list[str]]:
+    """The figures' groupings: by cluster (named), and by style where known."""
+    groupings = {"by cluster": [names[j] for j in outcome.model.labels]}
+    if any(s is not None for s in outcome.styles):
+        groupings["by style"] = [s or UNKNOWN_STYLE for s in outcome.styles]
+    return groupings
 
 
 def _tables(
@@ -302,13 +363,7 @@ def _markdown(
     for title, table, index in tables.values():
         lines += [f"## {title}", "", to_markdown(table, index=index), ""]
     lines += ["## Figures", ""]
-    captions = {
-        "loglik": "Mean log-likelihood per demonstration against iteration",
-        "n_clusters": "Number of clusters against iteration",
-        "reward_weights": "Reward weights of each cluster",
-        "road_grid": "Demonstrations and learned behaviours on the road grid",
-        **(extra_captions or {}),
-    }
+    captions = {**CAPTIONS, **(extra_captions or {})}
     for key, p in figs.items():
         lines += [f"![{captions.get(key, key)}](figures/{p.name})", ""]
     if "road_grid" not in figs:

@@ -12,6 +12,7 @@ import pandas as pd
 import pytest
 import sumo  # the eclipse-sumo wheel: netconvert for build_net
 
+from bcirl.driving.dataset import make_manifest, write_dataset
 from bcirl.driving.grid import DrivingGrid
 from bcirl.driving.road import (
     LANE_WIDTH_M,
@@ -22,6 +23,11 @@ from bcirl.driving.road import (
 )
 from bcirl.mdp import Demonstrations, Features, MDPBatch, Transitions
 from bcirl.softvi import policy
+from demo_gen.scripted import (
+    ScriptedConfig,
+    episodes_to_tables,
+    generate_demonstrations,
+)
 
 
 @pytest.fixture
@@ -390,3 +396,19 @@ def same_data() -> Callable[..., None]:
 def finished_parts() -> Callable[[Path], list[Path]]:
     """``parts(out)``: the finished episode parts of an unfinished dataset."""
     return _finished_parts
+
+
+# ---------------------------------------------------------------------------
+# A small dataset folder for fits end to end (tests of the pipeline and reports)
+
+
+@pytest.fixture(scope="session")
+def scripted_dataset(tmp_path_factory):
+    """A small dataset folder of scripted grid demonstrations, two styles
+    (``aggressive``, ``evasive``: 3 each) on a 12-cell road."""
+    world = ScriptedConfig(n_cells=12, n_vehicles=3)
+    rng = np.random.default_rng(1)
+    episodes = generate_demonstrations(world, {"aggressive": 3, "evasive": 3}, rng)
+    traj, eps = episodes_to_tables(world, episodes, seed=1)
+    manifest = make_manifest(scenario={"n_cells": 12}, generator={"seed": 1})
+    return write_dataset(tmp_path_factory.mktemp("pipe") / "data", traj, eps, manifest)

@@ -19,14 +19,8 @@ from analysis.pipeline import (
 )
 from analysis.road_figure import road_figure
 from analysis.run_folder import load_run
-from bcirl.driving.dataset import make_manifest, write_dataset
 from bcirl.driving.road import N_LANES
 from bcirl.estimators import MaxEntIRL, NonparametricBCIRL
-from demo_gen.scripted import (
-    ScriptedConfig,
-    episodes_to_tables,
-    generate_demonstrations,
-)
 
 
 def test_nonparametric_finds_the_two_planted_styles(toy) -> None:
@@ -115,17 +109,6 @@ def test_no_demonstrations_is_refused(toy) -> None:
 def test_no_road_figure_without_a_grid(toy) -> None:
     out = fit_gridded(toy, "maxent", max_iter=2)
     assert road_figure(out, toy, seed=0) is None
-
-
-@pytest.fixture(scope="module")
-def scripted_dataset(tmp_path_factory):
-    """A small dataset folder of scripted grid demonstrations, two styles."""
-    world = ScriptedConfig(n_cells=12, n_vehicles=3)
-    rng = np.random.default_rng(1)
-    episodes = generate_demonstrations(world, {"aggressive": 3, "evasive": 3}, rng)
-    traj, eps = episodes_to_tables(world, episodes, seed=1)
-    manifest = make_manifest(scenario={"n_cells": 12}, generator={"seed": 1})
-    return write_dataset(tmp_path_factory.mktemp("pipe") / "data", traj, eps, manifest)
 
 
 def test_fit_dataset_grids_fits_and_draws_the_road(scripted_dataset) -> None:

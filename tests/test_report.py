@@ -2,18 +2,22 @@
 
 from __future__ import annotations
 
+import base64
 import json
+import re
+import shutil
 
 import numpy as np
 import pandas as pd
 import pytest
 
 from analysis.cli import main
+from analysis.config import FitConfig
 from analysis.figures import plot_sweep
-from analysis.pipeline import fit_gridded
-from analysis.report import write_report
+from analysis.pipeline import fit_dataset, fit_gridded, save_fit
+from analysis.report import CAPTIONS, write_report
 from analysis.road_figure import RoadFigure, RoadPanel
-from analysis.run_folder import save_run
+from analysis.run_folder import load_run, save_run
 from analysis.tables import SUMMARY_KEYS
 
 
@@ -65,6 +69,7 @@ def test_report_files_summary_and_tables(toy_run, tmp_path) -> None:
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert not (run_dir / "figures" / "road_grid.png").exists()
     assert summary["figures"] == [
+        "figures/confusion.png",
         "figures/loglik.png",
         "figures/n_clusters.png",
         "figures/reward_weights.png",
@@ -83,8 +88,16 @@ def test_report_files_summary_and_tables(toy_run, tmp_path) -> None:
         "steer_left",
         "No road grid",
         "![Main clusters against alpha](figures/sweep.png)",
+        f"![{CAPTIONS['confusion']}](figures/confusion.png)",
     ):
         assert text in report
+    names = sorted(
+        {
+            f"cluster {j} ({s})"
+            for j, s in zip(out.model.labels, out.styles, strict=True)
+        }
+    )
+    assert all(f"| {name} |" in report for name in names) and len(names) == 2
     tables = sorted(p.name for p in (run_dir / "tables").iterdir())
     assert tables == [
         "alpha_sweep.csv",
@@ -99,6 +112,33 @@ def test_report_files_summary_and_tables(toy_run, tmp_path) -> None:
     comp = pd.read_csv(run_dir / "tables" / "clusters.csv", index_col="cluster")
     assert comp["size"].sum() == 16
     assert sorted(comp[["style=left", "style=right"]].max(axis=1)) == [8, 8]
+    assert sorted(comp["name"]) == names
+    weights = pd.read_csv(run_dir / "tables" / "reward_weights.csv")
+    assert sorted(weights.columns[1:-1]) == names
+    assert all(
+        name == f"cluster {j} ({style})"
+        for name, j, style in loglik[["cluster_name", "cluster", "style"]].to_numpy()
+    )
+    _check_html(run_dir, summary["figures"], report)
+
+
+def _check_html(run_dir, figures, report: str) -> None:
+    """report.html is report.md with every figure embedded, and nothing else."""
+    html = (run_dir / "report.html").read_text()
+    sources = re.findall(r'<img alt="([^"]*)" src="([^"]*)"', html)
+    assert [alt for alt, _ in sources] == re.findall(r"!\[([^\]]*)\]", report)
+    pngs = sorted(run_dir / f for f in figures)
+    embedded = []
+    for _, src in sources:
+        assert src.startswith("data:image/png;base64,")
+        embedded.append(base64.b64decode(src.split(",", 1)[1]))
+    assert sorted(embedded) == sorted(p.read_bytes() for p in pngs)
+    assert 'src="figures/' not in html  # no image left linked
+    for heading in re.findall(r"^## (.*)$", report, flags=re.MULTILINE):
+        assert f"<h2>{heading}</h2>" in html
+    assert html.count("<table>") == report.count("\n| --- |") + report.count(
+        "\n| ---: |"
+    )
 
 
 def test_report_without_labels_shows_clusters_alone(tmp_path, make_toy_gridded):
@@ -152,7 +192,8 @@ def test_report_of_a_maxent_run(tmp_path, make_toy_gridded) -> None:
     # one style per demo half, one cluster: purity 0.5, no true k reached
     assert summary["purity"] == 0.5 and summary["iterations_to_true_k"] is None
     weights = pd.read_csv(tmp_path / "run" / "tables" / "reward_weights.csv")
-    assert list(weights.columns) == ["feature", "cluster 0"]
+    # one cluster, 8 demos of each style: the tie goes to the first style
+    assert list(weights.columns) == ["feature", "cluster 0 (left)"]
     timing = pd.read_csv(tmp_path / "run" / "tables" / "timing.csv", index_col="role")
     assert timing.loc["model", "iterations"] == 8
     assert timing.loc["model", "sec_per_iter_first_25"] == pytest.approx(
@@ -187,3 +228,32 @@ def test_report_of_a_gridded_run_without_figure_data_says_so(tmp_path, toy) -> N
     assert "figures/road_grid.png" not in summary["figures"]
     report = (tmp_path / "run" / "report.md").read_text()
     assert "No road grid: the run folder holds no road-figure data" in report
+
+
+def test_report_of_a_dataset_fit_draws_its_trajectories_and_statistics(
+    scripted_dataset, tmp_path
+) -> None:
+    fit = fit_dataset(scripted_dataset, FitConfig(max_iter=6, heldout_folds=0))
+    run_dir = save_fit(tmp_path / "run", fit, scripted_dataset.path)
+    # the run folder alone, moved away from its dataset, draws every figure
+    moved = tmp_path / "elsewhere" / "run"
+    shutil.copytree(run_dir, moved)
+    run = load_run(moved)
+    tracks = run.tracks
+    assert tracks is not None and (tracks.n_lanes, tracks.lane_width_m) == (5, 3.2)
+    traj = scripted_dataset.trajectories
+    for b, episode in enumerate(run.outcome.episode_ids):
+        ego = traj[(traj["episode_id"] == episode) & traj["is_ego"]].sort_values("t")
+        assert len(ego) <= 200  # short demonstrations: every sample kept
+        rows = tracks.rows(b)
+        np.testing.assert_allclose(tracks.x[rows], ego["x"], rtol=1e-6)
+        np.testing.assert_allclose(tracks.y[rows], ego["y"], rtol=1e-6)
+        np.testing.assert_allclose(tracks.speed[rows], ego["speed"], rtol=1e-6)
+    summary = write_report(moved)
+    for name in ("confusion", "road_grid", "trajectories", "distributions"):
+        assert f"figures/{name}.png" in summary["figures"]
+        assert (
+            f"![{CAPTIONS[name]}](figures/{name}.png)"
+            in (moved / "report.md").read_text()
+        )
+    _check_html(moved, summary["figures"], (moved / "report.md").read_text())

@@ -5,7 +5,9 @@ error against iteration, log scale); ``n_clusters.png`` the mean number of
 clusters holding at least 10% of the demonstrations against iteration, with
 the number of planted rewards marked. Both average the per-iteration table of
 :func:`analysis.experiments.gridworld.trials.run_trials` over trials (x axis:
-the 1-based iteration). PNG files (Agg backend), each written atomically.
+the 1-based iteration). PNG files (Agg backend), each written atomically
+(:func:`analysis.figures.save_figure`). Iterations and cluster counts are
+whole numbers, and so are their axes' ticks.
 """
 
 from __future__ import annotations
@@ -18,8 +20,10 @@ matplotlib.use("Agg")
 
 import matplotlib.pyplot as plt  # noqa: E402
 import pandas as pd  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
+from matplotlib.ticker import MaxNLocator  # noqa: E402
 
-from bcirl.driving.atomic import write_atomic  # noqa: E402
+from analysis.figures import save_figure  # noqa: E402
 
 #: (column of the per-iteration table, y label, file stem) of each figure
 FIGURES: tuple[tuple[str, str, str], ...] = (
@@ -28,45 +32,61 @@ FIGURES: tuple[tuple[str, str, str], ...] = (
 )
 
 
+def iteration_figure(
+    iters: pd.DataFrame, value: str, ylabel: str, true_k: int
+) -> Figure:
+    """One of :data:`FIGURES`: the trial mean of ``value`` per iteration.
+
+    Args:
+        iters: the per-iteration table (``setting``, ``method``,
+            ``iteration`` and ``value``).
+        value: the plotted column.
+        ylabel: its axis label.
+        true_k: the number of planted rewards (a dashed line on the cluster
+            counts).
+
+    Returns:
+        The open figure: one panel per setting, one line per method, integer
+        ticks on the iteration axis (and on the cluster-count axis).
+    """
+    settings = list(dict.fromkeys(iters["setting"]))
+    fig, axes = plt.subplots(
+        1, len(settings), figsize=(5 * len(settings), 3.6), squeeze=False
+    )
+    for ax, setting in zip(axes[0], settings, strict=True):
+        sub = iters[iters["setting"] == setting]
+        for method, grp in sub.groupby("method", sort=False):
+            mean = grp.groupby("iteration")[value].mean()
+            ax.plot(mean.index, mean.to_numpy(), label=method)
+        if value == "main_clusters":
+            ax.axhline(true_k, color="grey", lw=0.8, ls="--", label="true")
+            ax.yaxis.set_major_locator(MaxNLocator(integer=True))
+        else:
+            ax.set_yscale("log")
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+        ax.set_title(f"setting: {setting}")
+        ax.set_xlabel("iteration")
+        ax.set_ylabel(ylabel)
+        ax.legend()
+    fig.tight_layout()
+    return fig
+
+
 def plot_iterations(iters: pd.DataFrame, folder: Path, true_k: int) -> list[str]:
-    """Draw :data:`FIGURES` into ``folder``.
+    """Draw :data:`FIGURES` into ``folder`` (:func:`iteration_figure`).
 
     Args:
         iters: the per-iteration table (``setting``, ``method``,
             ``iteration`` and the plotted columns).
         folder: an existing folder for the PNG files.
-        true_k: the number of planted rewards (a dashed line on the cluster
-            counts).
+        true_k: the number of planted rewards.
 
     Returns:
         The file names written, in :data:`FIGURES` order.
     """
     names = []
     for value, ylabel, fname in FIGURES:
-        settings = list(dict.fromkeys(iters["setting"]))
-        fig, axes = plt.subplots(
-            1, len(settings), figsize=(5 * len(settings), 3.6), squeeze=False
-        )
-        for ax, setting in zip(axes[0], settings, strict=True):
-            sub = iters[iters["setting"] == setting]
-            for method, grp in sub.groupby("method", sort=False):
-                mean = grp.groupby("iteration")[value].mean()
-                ax.plot(mean.index, mean.to_numpy(), label=method)
-            if value == "main_clusters":
-                ax.axhline(true_k, color="grey", lw=0.8, ls="--", label="true")
-            else:
-                ax.set_yscale("log")
-            ax.set_title(f"setting: {setting}")
-            ax.set_xlabel("iteration")
-            ax.set_ylabel(ylabel)
-            ax.legend()
-        fig.tight_layout()
-        try:
-            write_atomic(
-                folder / f"{fname}.png",
-                lambda path, fig=fig: fig.savefig(path, dpi=110, format="png"),
-            )
-        finally:
-            plt.close(fig)
+        fig = iteration_figure(iters, value, ylabel, true_k)
+        save_figure(fig, folder / f"{fname}.png")
         names.append(f"{fname}.png")
     return names

@@ -82,9 +82,19 @@ def test_small_cross_sim_run_reports_both_directions(tmp_path, capsys):
         counts = pd.read_csv(out / "confusion" / f"{name}.csv", index_col=0)
         assert counts.to_numpy().sum() == 8
         assert list(counts.index) == ["aggressive", "evasive"]
-    assert (
-        "## Confusion potential_sumo-to-highway-env" in (out / "report.md").read_text()
-    )
+    report = (out / "report.md").read_text()
+    assert "## Confusion potential_sumo-to-highway-env" in report
+    # a heatmap of every confusion table, a frame of each simulator, in the report
+    names = [p.stem for p in sorted((out / "confusion").iterdir())]
+    assert len(names) == 4
+    figures = {f"confusion_{name}.png" for name in names}
+    figures |= {"frame_sumo.png", "frame_highway-env.png"}
+    assert {p.name for p in (out / "figures").iterdir()} == figures
+    for name in figures:
+        assert f"](figures/{name})" in report
+    html = (out / "report.html").read_text()
+    assert html.count('src="data:image/png;base64,') == len(figures)
+    assert "<h2>Confusion potential_sumo-to-highway-env</h2>" in html
     run = load_run(out / "runs" / "potential-highway-env")
     assert set(run.outcome.episode_ids) == {
         f"{s}-{k:04d}" for s in ("aggressive", "evasive") for k in range(4)

@@ -21,16 +21,22 @@ traffic in both). Then, in each direction ``train -> test``:
 The *purity* of each fit on its own simulator is reported too (the
 "highway-env alone" figure is the purity of the highway-env fit).
 
-Output folder ``OUT`` (must not exist or be empty): ``report.md``,
-``summary.json``, ``accuracy.csv`` (one row per controller and direction),
+Output folder ``OUT`` (must not exist or be empty): ``report.md`` and
+``report.html`` (the same, self-contained: figures embedded;
+:func:`analysis.markdown.to_html`), ``summary.json``, ``accuracy.csv`` (one
+row per controller and direction),
 ``confusion/<controller>_<train>-to-<test>.csv`` (true style x predicted
-cluster, with the mapped style), ``datasets/<sim>-<controller>/`` and
-``runs/<controller>-<train>/`` (run folders ``bcirl report`` and
-``bcirl classify`` read; they name their dataset by a relative path), and
-``figures/highway_frame.png`` (a highway-env frame). ``OUT`` is built in a
-temporary sibling folder and renamed into place at the end
-(:func:`bcirl.driving.atomic.atomic_folder`; docs/ARCHITECTURE.md,
-"Conventions").
+cluster, with the mapped style) and its heatmap
+``figures/confusion_<controller>_<train>-to-<test>.png``,
+``datasets/<sim>-<controller>/`` and ``runs/<controller>-<train>/`` (run
+folders ``bcirl report`` and ``bcirl classify`` read; they name their dataset
+by a relative path), and ``figures/frame_<sim>.png``: the same episode (the
+first of the first style and controller that finished in both simulators)
+in each simulator at :data:`FRAME_AT_S`, drawn with matplotlib from its
+recorded positions (:func:`analysis.figures.plot_frame`; no simulator
+rendering). ``OUT`` is built in a temporary sibling folder and renamed into
+place at the end (:func:`bcirl.driving.atomic.atomic_folder`;
+docs/ARCHITECTURE.md, "Conventions").
 """
 
 from __future__ import annotations
@@ -45,19 +51,20 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from analysis import figures
 from analysis.classify import classify
 from analysis.config import FitConfig
 from analysis.experiments._common import experiment_fit, plain
-from analysis.markdown import to_markdown
-from analysis.metrics import purity
+from analysis.markdown import to_html, to_markdown
+from analysis.metrics import cluster_styles, purity
 from analysis.pipeline import fit_dataset, save_fit
 from analysis.progress import Progress, Stages
 from analysis.run_folder import Run, check_run_dir_free, load_run
 from bcirl.driving.atomic import atomic_folder, write_atomic
 from bcirl.driving.dataset import Dataset
+from bcirl.driving.gridding import road_from_data
 from demo_gen import batch
-from demo_gen.backends import highway as hb
-from demo_gen.controllers import CONTROLLERS, STYLES, make_controller
+from demo_gen.controllers import CONTROLLERS, STYLES
 from sumo_scenarios import ScenarioParams
 
 log = logging.getLogger(__name__)
@@ -68,7 +75,8 @@ FIT = replace(
 )
 
 SIMS: tuple[str, ...] = ("sumo", "highway-env")
-UNMAPPED = "unmapped"
+#: time of the simulator frames in the report [s]
+FRAME_AT_S = 5.0
 
 
 @dataclass(frozen=True)
@@ -152,36 +160,6 @@ class CrossSimConfig:
 
 # ---------------------------------------------------------------------------
 # The computation (pure functions over labels)
-
-
-def cluster_styles(
-    train_styles: list[str], train_labels: np.ndarray, n_clusters: int
-) -> list[str]:
-    """Majority style of each cluster's train demonstrations.
-
-    Ties go to the style first in sorted order; a cluster without train
-    demonstrations is :data:`UNMAPPED`.
-
-    Args:
-        train_styles: ``N`` true styles of the train demonstrations.
-        train_labels: ``[N]`` their MAP clusters.
-        n_clusters: number of clusters ``m``.
-
-    Returns:
-        ``m`` style names.
-    """
-    table = pd.crosstab(
-        pd.Series(np.asarray(train_labels), name="cluster"),
-        pd.Series(list(train_styles), name="style"),
-    )
-    out = []
-    for j in range(n_clusters):
-        if j not in table.index or table.loc[j].sum() == 0:
-            out.append(UNMAPPED)
-            continue
-        counts = table.loc[j].sort_index()
-        out.append(str(counts.idxmax()))
-    return out
 
 
 def transfer_accuracy(
@@ -329,28 +307,53 @@ def run_experiment(
                     )
         steps.start("report")
         accuracy = pd.DataFrame(rows)
-        frame_png = _frame(config, work / "figures" / "highway_frame.png")
+        frames = _frames(config, datasets, work / "figures")
         summary = _summary(config, accuracy, time.perf_counter() - t_start)
-        _write(work, config, accuracy, tables, summary, frame_png)
+        _write(work, config, accuracy, tables, summary, frames)
     steps.finish()
     return summary
 
 
-def _frame(config: CrossSimConfig, path: Path) -> Path | None:
-    """A highway-env frame of the first episode of the first style, mid-course."""
-    params = config.scenario()
-    style, controller = config.styles[0], config.controllers[0]
-    seed = batch.episode_seed(config.seed, 0)
-    ctrl = make_controller(
-        controller, style, batch.controller_rng(seed, style), hb.limits_for(params)
-    )
-    try:
-        frame = hb.render_frame(params, ctrl, seed, at_s=5.0)
-    except (ValueError, ImportError, OSError) as exc:  # a figure is optional
-        log.warning("no highway-env frame: %s", exc)
-        return None
-    hb.save_frame_png(frame, path)
-    return path
+def _frames(
+    config: CrossSimConfig, datasets: dict[tuple[str, str], Dataset], folder: Path
+) -> dict[str, Path]:
+    """Each simulator's frame of one episode, from its recorded positions.
+
+    The first episode of the first style and controller that finished in
+    every simulator (episode ``k`` meets the same traffic in both), at
+    :data:`FRAME_AT_S` (the ego's sample nearest it).
+
+    Returns:
+        The PNG file of each simulator; none where no episode finished in all.
+    """
+    controller = config.controllers[0]
+    common = None
+    for sim in SIMS:
+        eps = datasets[sim, controller].episodes
+        mine = eps[
+            (eps["status"].astype(str) == "ok") & (eps["style"] == config.styles[0])
+        ]
+        ids = set(mine["episode_id"].astype(str))
+        common = ids if common is None else common & ids
+    if not common:
+        log.warning("no simulator frames: no %s episode finished in both", controller)
+        return {}
+    episode_id = min(common)
+    out = {}
+    for sim in SIMS:
+        data = datasets[sim, controller]
+        lanes_seen = int(data.trajectories["lane"].max()) + 1
+        n_lanes, lane_width_m = road_from_data(data, lanes_seen)
+        out[sim] = figures.plot_frame(
+            data.trajectories,
+            episode_id,
+            FRAME_AT_S,
+            n_lanes,
+            lane_width_m,
+            folder / f"frame_{sim}.png",
+            title=f"{sim}, {controller} {episode_id}",
+        )
+    return out
 
 
 def _summary(
@@ -390,12 +393,19 @@ def _write(
     accuracy: pd.DataFrame,
     tables: dict[str, pd.DataFrame],
     summary: dict,
-    frame: Path | None,
+    frames: dict[str, Path],
 ) -> None:
     write_atomic(folder / "accuracy.csv", accuracy.to_csv(index=False))
     (folder / "confusion").mkdir(exist_ok=True)
+    heatmaps = {}
     for name, table in tables.items():
         write_atomic(folder / "confusion" / f"{name}.csv", table.to_csv(index=True))
+        heatmaps[name] = figures.plot_confusion(
+            table,
+            folder / "figures" / f"confusion_{name}.png",
+            title=f"Confusion {name}",
+            xlabel="predicted cluster: mapped style",
+        )
     write_atomic(folder / "summary.json", json.dumps(summary, indent=2) + "\n")
     lines = [
         "# Cross-simulator check (SUMO <-> highway-env)",
@@ -419,13 +429,26 @@ def _write(
         "",
     ]
     for name, table in tables.items():
-        lines += [f"## Confusion {name}", "", to_markdown(table), ""]
-    if frame is not None:
         lines += [
-            "## highway-env",
+            f"## Confusion {name}",
             "",
-            "![highway-env frame](figures/highway_frame.png)",
+            to_markdown(table),
+            "",
+            f"![Confusion {name}](figures/{heatmaps[name].name})",
             "",
         ]
+    if frames:
+        lines += [
+            "## The simulators",
+            "",
+            f"The same episode in each simulator at t = {FRAME_AT_S:g} s, drawn "
+            "from its recorded positions.",
+            "",
+        ]
+        for sim, png in frames.items():
+            lines += [f"![{sim} frame](figures/{png.name})", ""]
     lines += [f"Total time {summary['seconds']:g} s.", ""]
-    write_atomic(folder / "report.md", "\n".join(lines))
+    text = "\n".join(lines)
+    write_atomic(folder / "report.md", text)
+    title = "Cross-simulator check (SUMO <-> highway-env)"
+    write_atomic(folder / "report.html", to_html(text, folder, title))

@@ -3,8 +3,10 @@
 :func:`summarise` reduces the per-trial table to one row per (setting,
 method); :func:`write_results` writes, into a results folder,
 ``trials.csv``, ``iterations.csv``, ``summary_table.csv``, ``figures/``,
-``summary.json`` and ``report.md`` (Markdown tables via
-:func:`analysis.markdown.to_markdown`). Every file is written atomically.
+``summary.json``, ``report.md`` (Markdown tables via
+:func:`analysis.markdown.to_markdown`) and ``report.html`` (the same,
+figures embedded: :func:`analysis.markdown.to_html`). Every file is written
+atomically.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ import pandas as pd
 
 from analysis.experiments.gridworld.config import SETTINGS, GridworldConfig
 from analysis.experiments.gridworld.figures import plot_iterations
-from analysis.markdown import to_markdown
+from analysis.markdown import to_html, to_markdown
 from bcirl.driving.atomic import write_atomic
 
 
@@ -106,7 +108,9 @@ def write_results(
         },
     }
     write_atomic(out / "summary.json", json.dumps(summary, indent=2, default=float))
-    write_atomic(out / "report.md", report_markdown(cfg, table, trials, figs))
+    text = report_markdown(cfg, table, trials, figs)
+    write_atomic(out / "report.md", text)
+    write_atomic(out / "report.html", to_html(text, out, "Gridworld experiment"))
     return summary
 
 

@@ -18,6 +18,7 @@ from analysis.run_folder import (
     save_run,
     write_run,
 )
+from analysis.trajectory_figure import EgoTracks
 
 
 def test_save_load_round_trip(tmp_path, toy) -> None:
@@ -72,6 +73,29 @@ def test_the_road_figure_round_trips(tmp_path, toy) -> None:
     np.testing.assert_array_equal(run.road.panels[0].traffic, traffic)
     assert run.road.panels[0].traffic.dtype == bool
     assert run.road.panels[1].traffic is None
+
+
+def test_the_trajectories_round_trip_and_are_checked(tmp_path, toy) -> None:
+    out = fit_gridded(toy, "maxent", max_iter=3)
+    n = out.n_demos
+    tracks = EgoTracks(
+        demo=np.repeat(np.arange(n), 2),
+        x=np.tile(np.array([0.0, 50.0], dtype=np.float32), n),
+        y=np.full(2 * n, 4.8, dtype=np.float32),
+        speed=np.linspace(10, 30, 2 * n).astype(np.float32),
+        n_lanes=4,
+        lane_width_m=3.5,
+    )
+    run = load_run(save_run(tmp_path / "run", out, {}, tracks=tracks))
+    assert (run.tracks.n_lanes, run.tracks.lane_width_m) == (4, 3.5)
+    for name in ("demo", "x", "y", "speed"):
+        np.testing.assert_array_equal(getattr(run.tracks, name), getattr(tracks, name))
+    assert run.tracks.x.dtype == np.float32  # small run folders
+    assert load_run(save_run(tmp_path / "none", out, {})).tracks is None
+    bad = EgoTracks(tracks.demo + 1, tracks.x, tracks.y, tracks.speed, 4, 3.5)
+    save_run(tmp_path / "bad", out, {}, tracks=bad)
+    with pytest.raises(ValueError, match="trajectories disagree"):
+        load_run(tmp_path / "bad")
 
 
 def test_save_refuses_to_overwrite(tmp_path, toy) -> None:

@@ -9,12 +9,8 @@ import pandas as pd
 import pytest
 
 from analysis.cli import main
-from analysis.experiments.cross_sim import (
-    UNMAPPED,
-    cluster_styles,
-    confusion,
-    transfer_accuracy,
-)
+from analysis.experiments.cross_sim import confusion, transfer_accuracy
+from analysis.metrics import UNMAPPED, cluster_styles
 from analysis.run_folder import load_run
 
 
@@ -24,6 +20,11 @@ def test_clusters_map_to_the_majority_style_of_their_train_demos():
     assert cluster_styles(styles, labels, 3) == ["a", "e", UNMAPPED]
     # a tie goes to the first style in sorted order
     assert cluster_styles(["e", "a"], np.array([0, 0]), 1) == ["a"]
+    # unknown styles are left out: a cluster of unlabelled demos is unmapped
+    assert cluster_styles([None, "e", None], np.array([0, 1, 0]), 2) == [
+        UNMAPPED,
+        "e",
+    ]
 
 
 def test_accuracy_and_confusion_count_the_mapped_styles():
@@ -81,9 +82,19 @@ def test_small_cross_sim_run_reports_both_directions(tmp_path, capsys):
         counts = pd.read_csv(out / "confusion" / f"{name}.csv", index_col=0)
         assert counts.to_numpy().sum() == 8
         assert list(counts.index) == ["aggressive", "evasive"]
-    assert (
-        "## Confusion potential_sumo-to-highway-env" in (out / "report.md").read_text()
-    )
+    report = (out / "report.md").read_text()
+    assert "## Confusion potential_sumo-to-highway-env" in report
+    # a heatmap of every confusion table, a frame of each simulator, in the report
+    names = [p.stem for p in sorted((out / "confusion").iterdir())]
+    assert len(names) == 4
+    figures = {f"confusion_{name}.png" for name in names}
+    figures |= {"frame_sumo.png", "frame_highway-env.png"}
+    assert {p.name for p in (out / "figures").iterdir()} == figures
+    for name in figures:
+        assert f"](figures/{name})" in report
+    html = (out / "report.html").read_text()
+    assert html.count('src="data:image/png;base64,') == len(figures)
+    assert "<h2>Confusion potential_sumo-to-highway-env</h2>" in html
     run = load_run(out / "runs" / "potential-highway-env")
     assert set(run.outcome.episode_ids) == {
         f"{s}-{k:04d}" for s in ("aggressive", "evasive") for k in range(4)

@@ -72,3 +72,22 @@ def test_should_stop_on_small_gradients_or_a_calm_likelihood():
     # every cluster's gradient below tol
     assert should_stop(_history([-5.0, -1.0], [2, 2], 1e-4), 1e-3, 1e-3, 5)
     assert not should_stop(_history([-5.0, -1.0], [2, 2], 1e-2), 1e-3, 1e-3, 5)
+
+
+@pytest.mark.parametrize("search", [True, False])
+def test_one_demonstration_scores_what_maxent_scores(three_styles, search):
+    """A fit to one demonstration ends with one converged reward: the MaxEnt
+    reward under the same prior, so the same log-likelihood (issue 12: not
+    131.7 against 68.2 nats)."""
+    from bcirl import MaxEntIRL
+
+    batch, demos, _ = three_styles(np.random.default_rng(2), n_per=1, horizon=20)
+    one_b, one_d = batch.subset(np.array([0])), demos.subset(np.array([0]))
+    est = NonparametricBCIRL(
+        max_iter=5, prior_scale=1.0, search=search, random_state=0
+    ).fit(one_b, one_d)
+    ref = MaxEntIRL(prior_scale=1.0).fit(one_b, one_d)
+    assert est.reward_weights_.shape[0] == 1
+    assert est.demo_loglik_[0, 0] == pytest.approx(ref.demo_loglik_[0, 0], abs=1e-4)
+    # the history ends with the final step, which states what it did
+    assert est.history_[-1].moves == (() if search else ("converged rewards",))

@@ -229,7 +229,9 @@ class NonparametricBCIRL(RewardMixture):
                 (:data:`~bcirl.estimators._base.IterationCallback`).
 
         Returns:
-            ``self``, fitted.
+            ``self``, fitted. The last entry of ``history_`` is the final step
+            (the partition search, or the converged rewards without it), with
+            its seconds, its clusters and its moves (``"search: ..."``).
 
         Raises:
             ValueError: a bad parameter, or data that do not fit.
@@ -283,15 +285,16 @@ class NonparametricBCIRL(RewardMixture):
             thetas, seat, final = final_merges(ctx, thetas, seat)
             if final:
                 history[-1] = replace(history[-1], moves=history[-1].moves + final)
+        t0 = time.perf_counter()
         z = np.argmax(seat, axis=1)
         if self.search:
             thetas, z, found = evidence_search(
                 batch, demos, thetas, z, self.prior_scale, self.alpha, rng
             )
-            if found:
-                history[-1] = replace(history[-1], moves=history[-1].moves + found)
+            final = tuple(f"search: {m}" for m in found)
         else:
             thetas, z = converge_clusters(batch, demos, thetas, z, self.prior_scale)
+            final = ("converged rewards",)
         sizes = np.bincount(z, minlength=thetas.shape[0]).astype(float)
         order = np.argsort(-sizes, kind="stable")
         self.reward_weights_ = thetas[order]
@@ -299,6 +302,22 @@ class NonparametricBCIRL(RewardMixture):
         self.demo_loglik_ = self.predict_log_likelihood(batch, demos)
         self.responsibilities_ = posterior(self.demo_loglik_, self.cluster_weights_)
         self.labels_ = np.argmax(self.responsibilities_, axis=1)
+        # the final step is the history's last entry: its time counts
+        history.append(
+            IterationStats(
+                len(history) + 1,
+                thetas.shape[0],
+                mixture_loglik(self.demo_loglik_, self.cluster_weights_),
+                float("nan"),  # not a gradient step: the rewards are at optimum
+                time.perf_counter() - t0,
+                tuple(float(x) for x in sizes[order]),
+                float("nan"),
+                tuple(int(x) for x in self.labels_),
+                self.reward_weights_.copy(),
+                final,
+            )
+        )
+        report_iteration(callback, history[-1])
         self.history_ = history
         return self
 

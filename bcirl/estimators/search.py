@@ -47,19 +47,20 @@ SPLIT_ROUNDS = 3
 KMEANS_INIT = 10
 
 
-@dataclass(frozen=True)
+@dataclass
 class ClusterFit:
-    """One group's converged MAP reward and its evidence.
+    """One group's converged MAP reward and, once asked for, its evidence.
 
     Attributes:
         theta: ``[d]`` the MAP reward under ``N(0, sigma^2 I)``.
         loglik: ``[n_members]`` each member's log-likelihood under it [nats].
-        score: Laplace evidence plus the CRP factor [nats].
+        score: Laplace evidence plus the CRP factor [nats]; ``None`` until
+            :meth:`SearchContext.score` computes it.
     """
 
     theta: np.ndarray
     loglik: np.ndarray
-    score: float
+    score: float | None = None
 
 
 @dataclass
@@ -93,13 +94,24 @@ class SearchContext:
                 demos=self.demos.subset(members),
                 want_features=False,
             ).loglik
-            fisher = fisher_information(self.batch, self.demos, members, rf.theta)
-            score = laplace_evidence(
-                float(ll.sum()), rf.theta, fisher, self.prior_scale
-            ) + crp_term(members.size, self.alpha)
-            hit = ClusterFit(rf.theta, ll, score)
+            hit = ClusterFit(rf.theta, ll)
             self.fits[key] = hit
         return hit
+
+    def score(self, members: np.ndarray, theta0: np.ndarray) -> float:
+        """The evidence plus CRP factor of ``members`` (its fit and score cached).
+
+        The Fisher information costs ``d + 1`` gradient evaluations, so it is
+        computed only for the groups a decision compares.
+        """
+        hit = self.fit(members, theta0)
+        if hit.score is None:
+            members = np.sort(np.asarray(members, dtype=np.int64))
+            fisher = fisher_information(self.batch, self.demos, members, hit.theta)
+            hit.score = laplace_evidence(
+                float(hit.loglik.sum()), hit.theta, fisher, self.prior_scale
+            ) + crp_term(members.size, self.alpha)
+        return hit.score
 
 
 def split_sides(resid: np.ndarray, rng: np.random.Generator) -> np.ndarray | None:
@@ -163,10 +175,6 @@ def propose_split(
             break
         side = new
     return members[side], members[~side]
-
-
-def _score(ctx: SearchContext, groups: list[np.ndarray], thetas: np.ndarray) -> float:
-    return sum(ctx.fit(g, t).score for g, t in zip(groups, thetas, strict=True))
 
 
 def evidence_search(
@@ -238,8 +246,12 @@ def _try_splits(
         if halves is None:
             continue
         a, b = halves
+        gain = (
+            ctx.score(a, fits[j].theta)
+            + ctx.score(b, fits[j].theta)
+            - ctx.score(groups[j], fits[j].theta)
+        )
         fa, fb = ctx.fit(a, fits[j].theta), ctx.fit(b, fits[j].theta)
-        gain = fa.score + fb.score - fits[j].score
         log.debug("split %d -> %d + %d: gain %.2f", j, a.size, b.size, gain)
         if gain > 0:
             rest = [i for i in range(len(groups)) if i != j]
@@ -274,8 +286,12 @@ def _try_merge(
         start = (groups[j].size * fits[j].theta + groups[k].size * fits[k].theta) / (
             union.size
         )
+        gain = (
+            ctx.score(union, start)
+            - ctx.score(groups[j], fits[j].theta)
+            - ctx.score(groups[k], fits[k].theta)
+        )
         fu = ctx.fit(union, start)
-        gain = fu.score - fits[j].score - fits[k].score
         log.debug("merge %d + %d: gain %.2f", j, k, gain)
         if gain > 0:
             rest = [i for i in range(m) if i not in (j, k)]
@@ -308,8 +324,10 @@ def _try_reseat(
         np.array_equal(a, b) for a, b in zip(new_groups, groups, strict=True)
     ):
         return None
+    gain = sum(ctx.score(new[j], fits[j].theta) for j in keep) - sum(
+        ctx.score(g, f.theta) for g, f in zip(groups, fits, strict=True)
+    )
     new_fits = [ctx.fit(new[j], fits[j].theta) for j in keep]
-    gain = sum(f.score for f in new_fits) - sum(f.score for f in fits)
     log.debug("reseat: gain %.2f", gain)
     if gain <= 0:
         return None

@@ -5,7 +5,9 @@ processes -- one simulation per process -- by the ``local`` executor (one proces
 per episode, ``workers`` at a time, forked from a ``forkserver`` that has
 imported the episode code and the simulator once; ``spawn`` where there is no
 forkserver) or by ``ray`` (the same tasks as Ray remote functions; the ``ray``
-extra). The main process is the only writer: each finished
+extra), on a Ray instance started here or an existing cluster
+(``ray_address`` or ``$RAY_ADDRESS``; :mod:`demo_gen.ray_cluster`, connected
+before anything is written). The main process is the only writer: each finished
 episode goes to :class:`bcirl.driving.dataset.EpisodeStore` as one atomic part, and
 :meth:`~bcirl.driving.dataset.EpisodeStore.finalize` consolidates the dataset folder.
 
@@ -63,10 +65,9 @@ import threading
 import zlib
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
-from types import ModuleType
 from typing import Any
 
 import numpy as np
@@ -85,6 +86,7 @@ from bcirl.driving.schema import TRAJECTORY_COLUMNS
 from demo_gen.backends import highway, sumo
 from demo_gen.backends.base import TIME_LIMIT_REASON, SimulatorBackend
 from demo_gen.controllers import CONTROLLERS, STYLES, make_controller, resolve_factory
+from demo_gen.ray_cluster import check_executor, import_ray, ray_session
 from sumo_scenarios import ScenarioParams
 from sumo_scenarios.network import CACHE_ENV, default_cache_dir
 
@@ -94,7 +96,6 @@ logger = logging.getLogger(__name__)
 SIMULATORS: dict[str, SimulatorBackend] = {
     backend.SIMULATOR: backend for backend in (sumo, highway)
 }
-EXECUTORS = ("local", "ray")
 #: Longest failure_reason kept [characters].
 MAX_REASON_CHARS = 300
 #: Most episodes per style of one batch (``--episodes``); larger batches are
@@ -127,7 +128,9 @@ class GenerateConfig:
         seed: batch seed (>= 0).
         scenario: scenario parameters.
         workers: worker processes (local) or Ray CPUs when Ray is started here.
-        executor: ``local`` or ``ray``.
+        executor: ``local`` or ``ray`` (:data:`demo_gen.ray_cluster.EXECUTORS`).
+        ray_address: an existing Ray cluster (executor ``ray``); ``None``:
+            ``$RAY_ADDRESS``, and without it a Ray instance started here.
     """
 
     sim: str = "sumo"
@@ -138,6 +141,7 @@ class GenerateConfig:
     scenario: ScenarioParams = field(default_factory=ScenarioParams)
     workers: int = 1
     executor: str = "local"
+    ray_address: str | None = None
 
     def __post_init__(self) -> None:
         validate_config(self)
@@ -175,16 +179,13 @@ def validate_config(config: GenerateConfig) -> None:
 
     Raises:
         ValueError: unknown simulator, executor, controller or style; no styles
-            or a repeated one; non-positive episodes or workers, more than
+            or a repeated one; non-positive episodes or workers, a Ray address
+            without executor ``ray``, more than
             :data:`MAX_EPISODES_PER_STYLE` episodes; a negative seed.
     """
     if config.sim not in SIMULATORS:
         raise ValueError(
             f"unknown simulator {config.sim!r} (choose from {', '.join(SIMULATORS)})"
-        )
-    if config.executor not in EXECUTORS:
-        raise ValueError(
-            f"unknown executor {config.executor!r} (choose from {', '.join(EXECUTORS)})"
         )
     if config.controller not in CONTROLLERS and ":" not in config.controller:
         raise ValueError(
@@ -207,7 +208,7 @@ def validate_config(config: GenerateConfig) -> None:
             f"episodes must be at most {MAX_EPISODES_PER_STYLE} per style, "
             f"got {config.episodes}"
         )
-    _positive_int("workers", config.workers)
+    check_executor(config.executor, config.workers, config.ray_address)
     if (
         isinstance(config.seed, bool)
         or not isinstance(config.seed, (int, np.integer))
@@ -563,46 +564,28 @@ def _run_local(
             reader.close()
 
 
-def _import_ray() -> ModuleType:
-    """The ``ray`` module; ``ValueError`` without the ray extra."""
-    try:
-        # imported on use: ray is an optional extra and slow to import
-        import ray
-    except ImportError as exc:  # pragma: no cover - ray is in the test extra
-        raise ValueError(
-            "executor 'ray' needs the ray extra (pip install 'bcirl-toolkit[ray]')"
-        ) from exc
-    return ray
-
-
 def _run_ray(
     tasks: list[EpisodeTask], workers: int, run_temp: Path
 ) -> Iterable[tuple[dict, dict | None]]:
-    ray = _import_ray()
-    started = False
-    if not ray.is_initialized():
-        ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
-        started = True
-    try:
-        remote = ray.remote(num_cpus=1, max_retries=0)(run_task)
-        task_of = {}
-        for task in tasks:
-            task_of[remote.remote(task)] = task
-        pending = list(task_of)
-        while pending:
-            done, pending = ray.wait(pending, num_returns=1)
-            for ref in done:
-                try:
-                    result = ray.get(ref)
-                except ray.exceptions.RayError as exc:  # e.g. its worker died
-                    task = task_of[ref]
-                    reason = f"worker process died ({type(exc).__name__})"
-                    logger.warning("episode %s failed: %s", task.episode_id, reason)
-                    result = (_episode_row(task, reason), None)
-                yield result
-    finally:
-        if started:
-            ray.shutdown()
+    """Run each task as a Ray task on the session :func:`generate` opened."""
+    ray = import_ray()
+    remote = ray.remote(num_cpus=1, max_retries=0)(run_task)
+    task_of = {}
+    for task in tasks:
+        task_of[remote.remote(task)] = task
+    pending = list(task_of)
+    # on an error or Ctrl-C the session's shutdown ends the job and its tasks
+    while pending:
+        done, pending = ray.wait(pending, num_returns=1)
+        for ref in done:
+            try:
+                result = ray.get(ref)
+            except ray.exceptions.RayError as exc:  # e.g. its worker died
+                task = task_of[ref]
+                reason = f"worker process died ({type(exc).__name__})"
+                logger.warning("episode %s failed: %s", task.episode_id, reason)
+                result = (_episode_row(task, reason), None)
+            yield result
 
 
 def generate(
@@ -623,19 +606,22 @@ def generate(
 
     Raises:
         ValueError: bad configuration, ``out_dir`` holds another dataset or is
-            a symbolic link, or another process is writing it (nothing is
-            written then).
+            a symbolic link, another process is writing it, the Ray cluster
+            cannot be reached (nothing is written then).
         OSError: ``out_dir`` cannot be written (checked before any work).
     """
     validate_config(config)
-    if config.executor == "ray":
-        _import_ray()  # before anything is written
     out = Path(out_dir)
     refuse_symlink(out)
     if not (out / MANIFEST_FILE).is_file():  # a finished dataset is only read
         check_writable(out)
     tasks = episode_tasks(config)
-    with output_lock(out):
+    local = config.executor != "ray"
+    # Ray is started or connected before anything is written
+    session = (
+        nullcontext() if local else ray_session(config.workers, config.ray_address)
+    )
+    with session, output_lock(out):
         store = EpisodeStore(out, config.manifest())
         finished = store.open()
         todo = [task for task in tasks if task.episode_id not in finished]
@@ -648,7 +634,6 @@ def generate(
         if progress is not None:
             progress(done, len(tasks))
         if todo:
-            local = config.executor != "ray"
             runner = _run_local if local else _run_ray
             with run_temp_folder(record_multiprocessing=local) as run_temp:
                 for row, columns in runner(todo, config.workers, run_temp):

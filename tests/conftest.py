@@ -2,8 +2,13 @@
 
 from __future__ import annotations
 
+import os
+import shutil
 import subprocess
-from collections.abc import Callable
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -390,3 +395,190 @@ def same_data() -> Callable[..., None]:
 def finished_parts() -> Callable[[Path], list[Path]]:
     """``parts(out)``: the finished episode parts of an unfinished dataset."""
     return _finished_parts
+
+
+# ---------------------------------------------------------------------------
+# A real Ray cluster (the ``ray`` tests: generation and the analysis' executors)
+
+#: the checkout's root (the cluster's nodes import the toolkit from it)
+ROOT = Path(__file__).resolve().parents[1]
+#: the longest one ``ray start`` and the cluster's coming up may take [s]
+RAY_START_TIMEOUT_S = 90
+#: environment variable that marks every process of the test cluster
+RAY_CLUSTER_MARK = "BCIRL_TEST_RAY_CLUSTER"
+#: object store of each node [bytes] (Ray's smallest is 75 MB)
+RAY_OBJECT_STORE_BYTES = 100_000_000
+
+
+@dataclass(frozen=True)
+class RayCluster:
+    """A local Ray cluster of two nodes, one CPU each (:func:`ray_cluster`).
+
+    Attributes:
+        address: the head's ``HOST:PORT``, what ``RAY_ADDRESS`` would hold.
+        temp_dir: the cluster's own Ray temporary folder.
+        n_cpus: the CPUs of all its nodes.
+    """
+
+    address: str
+    temp_dir: Path
+    n_cpus: int
+
+
+def _free_ports(n: int) -> list[int]:
+    """``n`` distinct TCP ports free on this host now."""
+    import socket
+
+    sockets = [socket.socket() for _ in range(n)]
+    try:
+        for s in sockets:
+            s.bind(("127.0.0.1", 0))
+        return [s.getsockname()[1] for s in sockets]
+    finally:
+        for s in sockets:
+            s.close()
+
+
+def _cluster_processes(mark: str) -> list:
+    """The live processes of the test cluster marked ``mark``, and their children.
+
+    Every process ``ray start`` leaves (GCS, raylets, agents, the client
+    server, the workers) inherits the environment variable
+    :data:`RAY_CLUSTER_MARK`; workers whose environment cannot be read are
+    found as children of the raylets.
+    """
+    import psutil
+
+    found = {}
+    for proc in psutil.process_iter():
+        try:
+            if proc.pid != os.getpid() and proc.environ().get(RAY_CLUSTER_MARK) == mark:
+                found[proc.pid] = proc
+                for child in proc.children(recursive=True):
+                    found[child.pid] = child
+        except psutil.Error:
+            continue
+    alive = []
+    for proc in found.values():
+        try:
+            if proc.status() != psutil.STATUS_ZOMBIE:
+                alive.append(proc)
+        except psutil.Error:
+            continue
+    return alive
+
+
+def _stop_cluster(mark: str) -> list:
+    """Stop the test cluster's processes; returns those still alive after.
+
+    ``ray stop`` is not used: it stops *every* Ray process of the machine,
+    also other users' clusters and other test sessions'.
+    """
+    import psutil
+
+    procs = _cluster_processes(mark)
+    for proc in procs:
+        try:
+            proc.terminate()
+        except psutil.Error:
+            pass
+    _, alive = psutil.wait_procs(procs, timeout=5)
+    for proc in alive:
+        try:
+            proc.kill()
+        except psutil.Error:
+            pass
+    psutil.wait_procs(alive, timeout=5)
+    return _cluster_processes(mark)
+
+
+def _ray_start(args: list[str], env: dict[str, str]) -> None:
+    ray_cli = Path(sys.executable).with_name("ray")
+    result = subprocess.run(
+        [str(ray_cli), "start", *args],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=RAY_START_TIMEOUT_S,
+    )
+    if result.returncode != 0:
+        tail = (result.stdout + result.stderr)[-2000:]
+        raise RuntimeError(f"ray start {' '.join(args)} failed:\n{tail}")
+
+
+@pytest.fixture(scope="session")
+def ray_cluster() -> Iterator[RayCluster]:
+    """A real local Ray cluster for the whole session: a head and a worker node.
+
+    Started with ``ray start --head`` and a second ``ray start --address``
+    that joins it (one CPU each), in a temporary folder and on ports of its
+    own, so that it meets no other Ray instance of this machine; each start
+    has a timeout (:data:`RAY_START_TIMEOUT_S`). Its nodes run with this
+    checkout on ``PYTHONPATH`` (a cluster's nodes need the toolkit). The
+    finalizer stops exactly its processes and checks that none is left.
+    Tests connect to it by its address (``RAY_ADDRESS`` or
+    ``--ray-address``); none may leave Ray initialised.
+    """
+    pytest.importorskip("ray")
+    import ray
+
+    temp_dir = Path(tempfile.mkdtemp(prefix="bcirl-ray-", dir="/tmp"))  # short
+    mark = temp_dir.name
+    env = dict(os.environ)
+    env.pop("RAY_ADDRESS", None)
+    env.update(
+        {
+            RAY_CLUSTER_MARK: mark,
+            "RAY_USAGE_STATS_ENABLED": "0",
+            "PYTHONPATH": os.pathsep.join(
+                p for p in (str(ROOT), env.get("PYTHONPATH", "")) if p
+            ),
+        }
+    )
+    gcs, client, dashboard, agent_head, agent_worker = _free_ports(5)
+    common = [
+        "--num-cpus=1",
+        f"--object-store-memory={RAY_OBJECT_STORE_BYTES}",
+        f"--temp-dir={temp_dir}",
+        "--disable-usage-stats",
+    ]
+    address = f"127.0.0.1:{gcs}"
+    try:
+        _ray_start(
+            [
+                "--head",
+                f"--port={gcs}",
+                f"--ray-client-server-port={client}",
+                "--include-dashboard=false",
+                f"--dashboard-port={dashboard}",
+                f"--dashboard-agent-listen-port={agent_head}",
+                *common,
+            ],
+            env,
+        )
+        _ray_start(
+            [
+                f"--address={address}",
+                f"--dashboard-agent-listen-port={agent_worker}",
+                *common,
+            ],
+            env,
+        )
+        # the worker node counts once the head has registered it
+        ray.init(address=address, log_to_driver=False)
+        try:
+            deadline = time.monotonic() + RAY_START_TIMEOUT_S
+            while len([n for n in ray.nodes() if n["Alive"]]) < 2:
+                if time.monotonic() > deadline:
+                    raise RuntimeError("the worker node did not join the cluster")
+                time.sleep(0.2)
+            n_cpus = int(ray.cluster_resources().get("CPU", 0))
+        finally:
+            ray.shutdown()
+        yield RayCluster(address=address, temp_dir=temp_dir, n_cpus=n_cpus)
+    finally:
+        if ray.is_initialized():
+            ray.shutdown()
+        left = _stop_cluster(mark)
+        shutil.rmtree(temp_dir, ignore_errors=True)
+        assert not left, f"Ray processes left behind: {[p.pid for p in left]}"

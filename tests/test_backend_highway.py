@@ -104,9 +104,12 @@ def test_same_seed_same_data_whatever_the_workers(two_workers, tmp_path, same_da
 
 
 @pytest.mark.ray
-def test_ray_executor_gives_the_same_data(two_workers, tmp_path, same_data):
+def test_ray_executor_gives_the_same_data(
+    two_workers, ray_cluster, tmp_path, same_data
+):
     pytest.importorskip("ray")
-    ray_ds = batch.generate(_config(executor="ray"), tmp_path / "ray").dataset
+    config = _config(executor="ray", ray_address=ray_cluster.address)
+    ray_ds = batch.generate(config, tmp_path / "ray").dataset
     same_data(ray_ds, read_dataset(two_workers.path))
 
 

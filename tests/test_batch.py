@@ -96,17 +96,63 @@ def test_same_seed_same_data_whatever_the_workers(
     )
 
 
+#: the generate arguments of the batch of ``local_two_workers`` (add --out)
+CLI_BATCH = [
+    "generate",
+    "--styles",
+    "aggressive,evasive",
+    "--controller",
+    "rule",
+    "--episodes",
+    "2",
+    "--seed",
+    "11",
+    "--workers",
+    "2",
+    "--quiet",
+    *SMALL_ARGS,
+]
+
+
 @pytest.mark.ray
-def test_ray_executor_gives_the_same_data(local_two_workers, tmp_path, same_data):
+def test_ray_executor_on_an_existing_cluster_gives_the_same_data(
+    local_two_workers, ray_cluster, tmp_path, monkeypatch, same_data
+):
     ray = pytest.importorskip("ray")
-    if ray.is_initialized():  # another test's instance
-        ray.shutdown()
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
-    try:
-        ds = batch.generate(_config(executor="ray"), tmp_path / "ray").dataset
-    finally:
-        ray.shutdown()
-    same_data(ds, local_two_workers)
+    # as a cluster's user has it: RAY_ADDRESS set (ray.init was given num_cpus)
+    monkeypatch.setenv("RAY_ADDRESS", ray_cluster.address)
+    out = tmp_path / "ray"
+    assert main([*CLI_BATCH, "--executor", "ray", "--out", str(out)]) == 0
+    same_data(read_dataset(out), local_two_workers)
+    assert not ray.is_initialized()  # disconnected, the cluster left running
+
+
+@pytest.mark.parametrize("how", ["option", "environment"])
+def test_an_unreachable_ray_cluster_is_one_line_and_writes_nothing(
+    how, tmp_path, monkeypatch, capsys
+):
+    pytest.importorskip("ray")
+    import socket
+
+    with socket.socket() as s:  # a port nobody listens on
+        s.bind(("127.0.0.1", 0))
+        address = f"127.0.0.1:{s.getsockname()[1]}"
+    if how == "option":
+        extra = ["--ray-address", address]
+    else:
+        monkeypatch.setenv("RAY_ADDRESS", address)
+        extra = []
+    folder = tmp_path / "data"
+    folder.mkdir()
+    out = folder / "ray"
+    t0 = time.monotonic()
+    argv = [*CLI_BATCH, "--executor", "ray", *extra, "--out", str(out)]
+    assert main(argv) == 2
+    assert time.monotonic() - t0 < 30  # not Ray's minutes of retries
+    err = capsys.readouterr().err
+    assert err.startswith("bcirl: error: cannot reach the Ray cluster at " + address)
+    assert err.count("\n") == 1
+    assert list(folder.iterdir()) == []  # no dataset, no .parts, no lock
 
 
 def test_failed_episodes_are_recorded_and_the_batch_goes_on(tmp_path):
@@ -242,6 +288,8 @@ def test_cli_defaults_are_those_of_the_config():
         (["--executor", "dask"], "unknown executor"),
         (["--episodes", "0"], "episodes must be a positive integer"),
         (["--workers", "-1"], "workers must be a positive integer"),
+        (["--ray-address", "127.0.0.1:1"], "needs --executor ray"),
+        (["--executor", "ray", "--ray-address", "nowhere"], "is not HOST:PORT"),
         (["--seed", "-4"], "seed must be a non-negative integer"),
         (["--vehicles", "900"], "do not fit"),
         (["--lane-width", "1.0"], "must exceed vehicle_width_m"),

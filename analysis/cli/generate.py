@@ -1,7 +1,8 @@
 """``bcirl generate``: headless batch generation of labelled demonstrations.
 
 ``bcirl generate --sim sumo --styles aggressive,evasive --controller rule|potential
---episodes N --seed S --workers W [--executor local|ray] --out DATASET`` plus the
+--episodes N --seed S --workers W [--executor local|ray] [--ray-address
+HOST:PORT] --out DATASET`` plus the
 scenario options below. ``--episodes`` counts episodes *per style*. Running the
 same command again resumes an interrupted batch (a finished one is left as it is).
 Bad input gives a one-line error, exit status 2, and writes nothing. A bar on
@@ -16,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 
+from analysis.cli._parallel import add_executor_arguments
 from analysis.cli._progress import Bars, add_quiet, is_quiet
 from demo_gen import batch
 from demo_gen.controllers import CONTROLLERS
@@ -59,8 +61,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="episodes per style (default %(default)s)",
     )
     p.add_argument("--seed", type=int, default=d.seed, help="batch seed (>= 0)")
-    p.add_argument("--workers", type=int, default=d.workers, help="worker processes")
-    p.add_argument("--executor", default=d.executor, help="local | ray")
+    add_executor_arguments(p, d, "episodes")
     p.add_argument("--out", required=True, help="dataset folder to write or resume")
     add_quiet(p, "--no-progress")
     g = p.add_argument_group("scenario")
@@ -97,6 +98,7 @@ def config_from_args(args: argparse.Namespace) -> batch.GenerateConfig:
         scenario=scenario,
         workers=args.workers,
         executor=args.executor,
+        ray_address=args.ray_address,
     )
 
 

@@ -1,0 +1,257 @@
+"""Independent tasks of the analysis in parallel: local processes or Ray.
+
+The gridworld's trials (:mod:`analysis.experiments.gridworld.trials`), the
+held-out folds (:mod:`analysis.heldout`) and the alpha sweep
+(:func:`analysis.experiments.driving_grid.alpha_sweep`) are independent
+fits. Each runs them through :meth:`Executor.map`, ``fn(shared, item)`` for
+every item, with
+
+- ``workers == 1`` and executor ``local`` (the default): in this process,
+  one after the other;
+- ``local`` and ``workers > 1``: that many worker processes (forkserver,
+  else spawn; ``shared`` is sent once to each); they ignore Ctrl-C (this
+  process stops them, as on any error) and exit when this process is gone;
+- ``ray``: Ray tasks of one CPU each, on a Ray instance started here with
+  ``workers`` CPUs or on an existing cluster (``ray_address`` or
+  ``$RAY_ADDRESS``: :mod:`demo_gen.ray_cluster`); ``shared`` is put into
+  the object store once.
+
+Determinism: every task's seed comes from its item (a trial's index, a
+fold's number, an alpha), never from the worker that runs it or the order
+tasks finish, and :meth:`Executor.map` returns the results in the items'
+order, so the results are identical whatever ``workers`` or the executor.
+
+:func:`open_executor` opens the executor before the work (a Ray cluster is
+connected then, and a bad address refused in one line), so a command opens
+it before it writes anything. ``fn`` and ``shared`` must be picklable for
+``workers > 1`` or Ray: module-level functions, not closures.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import multiprocessing.connection
+import os
+import signal
+import threading
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from contextlib import contextmanager
+from dataclasses import dataclass
+from types import ModuleType
+from typing import Any, TypeVar
+
+from demo_gen.ray_cluster import check_executor, ray_session
+
+S = TypeVar("S")
+T = TypeVar("T")
+R = TypeVar("R")
+
+#: ``progress(done, total)``: ``done`` of the ``total`` tasks finished
+TaskProgress = Callable[[int, int], None]
+#: exit status of a worker whose main process is gone
+EXIT_PARENT_GONE = 70
+
+
+@dataclass(frozen=True)
+class Parallel:
+    """How the independent tasks of a command run (not part of its results).
+
+    Attributes:
+        workers: worker processes (``local``) or the CPUs of a Ray instance
+            started here (``ray``); 1: in this process.
+        executor: ``local`` or ``ray`` (:data:`demo_gen.ray_cluster.EXECUTORS`).
+        ray_address: an existing Ray cluster (``ray`` only); ``None``:
+            ``$RAY_ADDRESS``, and without it a Ray instance started here.
+    """
+
+    workers: int = 1
+    executor: str = "local"
+    ray_address: str | None = None
+
+    def validate(self) -> None:
+        """Raise a one-line ``ValueError`` on a bad setting."""
+        check_executor(self.executor, self.workers, self.ray_address)
+
+
+# --------------------------------------------------------------- local workers
+
+#: the worker process's ``(fn, shared)``, set once by :func:`_worker_init`
+_WORKER: dict[str, Any] = {}
+
+
+def _worker_init(fn: Callable[[Any, Any], Any], shared: Any) -> None:
+    """Set up a local worker: Ctrl-C to the main process, exit with it."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _WORKER["fn"], _WORKER["shared"] = fn, shared
+    parent = multiprocessing.parent_process()
+    if parent is not None:
+        threading.Thread(
+            target=_exit_with_parent,
+            args=(parent.sentinel,),
+            name="bcirl-exit-with-parent",
+            daemon=True,
+        ).start()
+
+
+def _exit_with_parent(sentinel: int) -> None:
+    multiprocessing.connection.wait([sentinel])  # ready when the parent is gone
+    os._exit(EXIT_PARENT_GONE)
+
+
+def _worker_call(item: Any) -> Any:
+    return _WORKER["fn"](_WORKER["shared"], item)
+
+
+#: what the forkserver imports once, so that each worker starts without it
+FORKSERVER_PRELOAD = ["analysis.pipeline", "analysis.experiments.gridworld.trials"]
+
+
+def _mp_context() -> multiprocessing.context.BaseContext:
+    if "forkserver" in multiprocessing.get_all_start_methods():
+        ctx = multiprocessing.get_context("forkserver")
+        # counts where this process starts its forkserver (the first time)
+        ctx.set_forkserver_preload(FORKSERVER_PRELOAD)
+        return ctx
+    return multiprocessing.get_context("spawn")
+
+
+def _ray_call(fn: Callable[[Any, Any], Any], shared: Any, item: Any) -> Any:
+    return fn(shared, item)
+
+
+class Executor:
+    """Runs independent tasks as :class:`Parallel` says (module docstring).
+
+    Args:
+        parallel: the settings.
+        ray: the initialised ``ray`` module (executor ``ray``; from
+            :func:`open_executor`).
+    """
+
+    def __init__(self, parallel: Parallel, ray: ModuleType | None = None):
+        parallel.validate()
+        if (parallel.executor == "ray") != (ray is not None):
+            raise ValueError("executor 'ray' runs on the session open_executor opens")
+        self.parallel = parallel
+        self._ray = ray
+
+    def map(
+        self,
+        fn: Callable[[S, T], R],
+        shared: S,
+        items: Sequence[T],
+        progress: TaskProgress | None = None,
+    ) -> list[R]:
+        """``[fn(shared, item) for item in items]``, run in parallel.
+
+        Args:
+            fn: the task (module-level, for workers or Ray).
+            shared: what every task reads (sent once per worker).
+            items: one per task; each task's seed must come from its item.
+            progress: called with ``(done, total)`` as tasks finish, in this
+                process (first with ``(0, total)``).
+
+        Returns:
+            The results in the order of ``items``.
+
+        Raises:
+            Whatever a task raises (the other tasks are stopped first).
+        """
+        items = list(items)
+        if progress is not None:
+            progress(0, len(items))
+        if self._ray is not None:
+            return self._map_ray(fn, shared, items, progress)
+        if self.parallel.workers == 1 or len(items) <= 1:
+            results = []
+            for item in items:
+                results.append(fn(shared, item))
+                if progress is not None:
+                    progress(len(results), len(items))
+            return results
+        return self._map_local(fn, shared, items, progress)
+
+    def _map_local(
+        self,
+        fn: Callable[[Any, Any], Any],
+        shared: Any,
+        items: list[Any],
+        progress: TaskProgress | None,
+    ) -> list[Any]:
+        pool = ProcessPoolExecutor(
+            max_workers=min(self.parallel.workers, len(items)),
+            mp_context=_mp_context(),
+            initializer=_worker_init,
+            initargs=(fn, shared),
+        )
+        results: list[Any] = [None] * len(items)
+        ok = False
+        try:
+            index_of = {
+                pool.submit(_worker_call, item): i for i, item in enumerate(items)
+            }
+            pending = set(index_of)
+            while pending:
+                done, pending = wait(pending, return_when=FIRST_COMPLETED)
+                for future in done:
+                    results[index_of[future]] = future.result()
+                if progress is not None:
+                    progress(len(items) - len(pending), len(items))
+            ok = True
+        finally:
+            if not ok:  # an error or Ctrl-C: stop the workers now
+                # (no public way to end a pool's busy workers before Python 3.14)
+                for process in list(getattr(pool, "_processes", {}).values()):
+                    process.terminate()
+            pool.shutdown(wait=True, cancel_futures=True)
+        return results
+
+    def _map_ray(
+        self,
+        fn: Callable[[Any, Any], Any],
+        shared: Any,
+        items: list[Any],
+        progress: TaskProgress | None,
+    ) -> list[Any]:
+        ray = self._ray
+        assert ray is not None
+        remote = ray.remote(num_cpus=1, max_retries=0)(_ray_call)
+        fn_ref, shared_ref = ray.put(fn), ray.put(shared)
+        index_of = {
+            remote.remote(fn_ref, shared_ref, item): i for i, item in enumerate(items)
+        }
+        results: list[Any] = [None] * len(items)
+        pending = list(index_of)
+        try:
+            while pending:
+                done, pending = ray.wait(pending, num_returns=1)
+                for ref in done:
+                    results[index_of[ref]] = ray.get(ref)
+                if progress is not None:
+                    progress(len(items) - len(pending), len(items))
+        finally:
+            for ref in pending:  # an error or Ctrl-C: the others are stopped
+                ray.cancel(ref, force=True)
+        return results
+
+
+#: the default: every task in this process, in order
+SERIAL = Executor(Parallel())
+
+
+@contextmanager
+def open_executor(parallel: Parallel | None = None) -> Iterator[Executor]:
+    """An :class:`Executor` for ``parallel``, Ray connected or started first.
+
+    Raises:
+        ValueError: a bad setting; the Ray cluster cannot be reached (one
+            line, before any task runs).
+    """
+    parallel = Parallel() if parallel is None else parallel
+    parallel.validate()
+    if parallel.executor != "ray":
+        yield Executor(parallel)
+        return
+    with ray_session(parallel.workers, parallel.ray_address) as ray:
+        yield Executor(parallel, ray)

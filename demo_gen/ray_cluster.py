@@ -1,0 +1,183 @@
+"""Ray start, connect and shutdown: the toolkit's one place that does.
+
+Both executors that run work on Ray use :func:`ray_session`: batch generation
+(:mod:`demo_gen.batch`) and the independent trials, folds and sweeps of the
+analysis (:mod:`analysis.parallel`). It either
+
+- connects to an **existing cluster**, when an address is given (the
+  ``address`` argument, ``--ray-address`` on the command line, or else the
+  ``RAY_ADDRESS`` environment variable, :data:`ADDRESS_ENV`): then
+  ``ray.init(address=...)`` gets no resource arguments (the cluster's nodes
+  decide how many CPUs there are) and the tasks run on every node of the
+  cluster; or
+- starts a **private local instance** with ``workers`` CPUs, and stops it
+  at the end; or
+- uses the instance the caller has already started (``ray.is_initialized()``)
+  and leaves it running.
+
+An address that cannot be reached is refused with one line
+(``ValueError``) before anything else happens, within
+:data:`CONNECT_TIMEOUT_S`, instead of Ray's own minutes of retries; a
+caller opens the session before it writes anything, so a bad address leaves
+nothing behind.
+
+The tasks a cluster runs import the toolkit on its nodes: every node needs
+the same toolkit installation (e.g. its nodes started with ``ray start``
+from the toolkit's environment).
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import socket
+from collections.abc import Iterator
+from contextlib import contextmanager
+from types import ModuleType
+
+import numpy as np
+
+logger = logging.getLogger(__name__)
+
+#: the executors of generation and of the analysis' independent tasks
+EXECUTORS = ("local", "ray")
+#: environment variable naming an existing cluster (Ray's own)
+ADDRESS_ENV = "RAY_ADDRESS"
+#: how long a cluster's address may take to accept a connection [s]
+CONNECT_TIMEOUT_S = 5.0
+#: addresses Ray resolves itself (no host and port to try first)
+SPECIAL_ADDRESSES = ("auto", "local")
+
+
+def check_executor(executor: str, workers: int, address: str | None) -> None:
+    """Raise a one-line ``ValueError`` on a bad executor setting.
+
+    Args:
+        executor: one of :data:`EXECUTORS`.
+        workers: worker processes (``local``) or the CPUs of a Ray instance
+            started here (``ray``); >= 1.
+        address: an existing cluster's address (``ray`` only), or ``None``.
+
+    Raises:
+        ValueError: unknown executor, workers not a positive integer, an
+            address without executor ``ray``, an empty or malformed one.
+    """
+    if executor not in EXECUTORS:
+        raise ValueError(
+            f"unknown executor {executor!r} (choose from {', '.join(EXECUTORS)})"
+        )
+    if (
+        isinstance(workers, bool)
+        or not isinstance(workers, int | np.integer)
+        or workers <= 0
+    ):
+        raise ValueError(f"workers must be a positive integer, got {workers!r}")
+    if address is not None:
+        if executor != "ray":
+            raise ValueError("a Ray address (--ray-address) needs --executor ray")
+        if not str(address).strip():
+            raise ValueError("the Ray address (--ray-address) is empty")
+        _host_port(str(address).strip())
+
+
+def import_ray() -> ModuleType:
+    """The ``ray`` module; ``ValueError`` without the ray extra."""
+    try:
+        # imported on use: ray is an optional extra and slow to import
+        import ray
+    except ImportError as exc:  # pragma: no cover - ray is in the test extra
+        raise ValueError(
+            "executor 'ray' needs the ray extra (pip install 'bcirl-toolkit[ray]')"
+        ) from exc
+    return ray
+
+
+def resolve_address(address: str | None) -> str | None:
+    """The cluster to connect to: ``address``, else ``$RAY_ADDRESS``, else none."""
+    if address is None:
+        address = os.environ.get(ADDRESS_ENV)
+    if address is None or not address.strip():
+        return None
+    return address.strip()
+
+
+def _host_port(address: str) -> tuple[str, int] | None:
+    """``(host, port)`` of ``[ray://]host:port``; ``None`` for ``auto``/``local``."""
+    if address in SPECIAL_ADDRESSES:
+        return None
+    text = address.split("://", 1)[1] if "://" in address else address
+    host, sep, port = text.rpartition(":")
+    if not sep or not host or not port.isdigit():
+        raise ValueError(
+            f"Ray address {address!r} is not HOST:PORT (or ray://HOST:PORT, auto)"
+        )
+    return host.strip("[]"), int(port)
+
+
+def check_reachable(address: str, timeout_s: float = CONNECT_TIMEOUT_S) -> None:
+    """Raise a one-line ``ValueError`` unless ``address`` accepts a connection.
+
+    Raises:
+        ValueError: a malformed address, or nothing answers at it within
+            ``timeout_s``.
+    """
+    target = _host_port(address)
+    if target is None:
+        return
+    try:
+        with socket.create_connection(target, timeout=timeout_s):
+            pass
+    except OSError as exc:
+        reason = exc.strerror or type(exc).__name__
+        raise ValueError(
+            f"cannot reach the Ray cluster at {address}: {reason.lower()}"
+        ) from None
+
+
+def _first_line(exc: BaseException) -> str:
+    lines = str(exc).strip().splitlines()
+    return lines[0] if lines else type(exc).__name__
+
+
+@contextmanager
+def ray_session(workers: int, address: str | None = None) -> Iterator[ModuleType]:
+    """Ray, connected or started (module docstring); shut down at the end.
+
+    Args:
+        workers: CPUs of a local instance started here (ignored otherwise).
+        address: an existing cluster (``None``: ``$RAY_ADDRESS``, and
+            without it a local instance).
+
+    Yields:
+        The initialised ``ray`` module.
+
+    Raises:
+        ValueError: no ray extra; the address cannot be reached or refused
+            the connection (one line, before any task runs).
+    """
+    ray = import_ray()
+    if ray.is_initialized():  # the caller's own instance: used and kept
+        yield ray
+        return
+    address = resolve_address(address)
+    if address is None:
+        ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+    else:
+        check_reachable(address)
+        try:
+            # resources are the cluster's: num_cpus is refused when connecting
+            ray.init(address=address, log_to_driver=False)
+        except Exception as exc:  # Ray's errors: ConnectionError, RuntimeError
+            ray.shutdown()
+            raise ValueError(
+                f"cannot connect to the Ray cluster at {address}: {_first_line(exc)}"
+            ) from exc
+        logger.info(
+            "connected to the Ray cluster at %s (%g CPUs)",
+            address,
+            ray.cluster_resources().get("CPU", 0),
+        )
+    try:
+        yield ray
+    finally:
+        ray.shutdown()

@@ -10,6 +10,9 @@ rewards. Here both are judged on demonstrations they never saw
 2. For every fold, the model (the fit's method and settings) and the
    single-reward MaxEnt baseline are refitted **without labels** on the other
    folds (:func:`analysis.pipeline.fit_gridded`, seed ``seed + 1 + fold``).
+   The folds are independent tasks (:mod:`analysis.parallel`: in this
+   process, in worker processes or on Ray); a fold's seed is its number's,
+   so the evidence is the same whatever runs them.
 3. Each left-out demonstration is scored by its mixture log-likelihood
    ``log sum_j Psi_j P(tau | theta_j)`` [nats], the learned cluster weights
    ``Psi`` included (for MaxEnt, ``log P(tau | theta)``).
@@ -31,6 +34,7 @@ from typing import Any
 import numpy as np
 from scipy.special import logsumexp
 
+from analysis.parallel import SERIAL, Executor, TaskProgress
 from bcirl.softvi import evaluate_pairs
 
 log = logging.getLogger(__name__)
@@ -109,11 +113,31 @@ def mixture_scores(
     return logsumexp(loglik + log_w[None, :], axis=1)
 
 
+def _fold_task(shared: tuple[Any, np.ndarray, Any, int], f: int) -> tuple:
+    """Refit without fold ``f`` and score it: ``(model, maxent)`` scores of its demos.
+
+    Args:
+        shared: ``(gridded, fold, fit_fold, seed)`` as in :func:`heldout_evidence`.
+        f: the fold.
+    """
+    gridded, fold, fit_fold, seed = shared
+    test = np.flatnonzero(fold == f)
+    train = np.flatnonzero(fold != f)
+    outcome = fit_fold(_subset(gridded, train), seed + 1 + f)
+    res, base = outcome.model, outcome.baseline
+    return (
+        mixture_scores(gridded, test, res.reward_weights, res.cluster_weights),
+        mixture_scores(gridded, test, base.reward_weights, base.cluster_weights),
+    )
+
+
 def heldout_evidence(
     gridded: Any,
     fit_fold: Any,
     n_folds: int = DEFAULT_FOLDS,
     seed: int = 0,
+    executor: Executor = SERIAL,
+    progress: TaskProgress | None = None,
 ) -> HeldOutEvidence:
     """k-fold held-out mixture log-likelihoods (module docstring).
 
@@ -122,9 +146,12 @@ def heldout_evidence(
             ``styles``, ``feature_names``, ``feature_set``).
         fit_fold: ``fit_fold(train, seed) -> FitOutcome``, the fit's method
             and settings on a training subset (the pipeline passes
-            :func:`analysis.pipeline.fit_gridded` with the fit's config).
+            :func:`analysis.pipeline.fit_gridded` with the fit's config);
+            picklable (module-level) for an executor with workers or Ray.
         n_folds: folds.
         seed: seed of the folds; fold ``f`` is refitted with ``seed + 1 + f``.
+        executor: runs the folds (:mod:`analysis.parallel`).
+        progress: gets ``(folds done, n_folds)`` as folds finish.
 
     Returns:
         The :class:`HeldOutEvidence`.
@@ -134,25 +161,19 @@ def heldout_evidence(
     """
     n = gridded.demos.n_demos
     fold = fold_of(n, n_folds, seed)
+    # only what the folds read travels to the workers
+    shared = (_subset(gridded, np.arange(n)), fold, fit_fold, seed)
+    scores = executor.map(_fold_task, shared, range(n_folds), progress)
     model = np.empty(n)
     maxent = np.empty(n)
-    for f in range(n_folds):
+    for f, (model_f, maxent_f) in enumerate(scores):
         test = np.flatnonzero(fold == f)
-        train = np.flatnonzero(fold != f)
-        outcome = fit_fold(_subset(gridded, train), seed + 1 + f)
-        res = outcome.model
-        model[test] = mixture_scores(
-            gridded, test, res.reward_weights, res.cluster_weights
-        )
-        base = outcome.baseline
-        maxent[test] = mixture_scores(
-            gridded, test, base.reward_weights, base.cluster_weights
-        )
+        model[test], maxent[test] = model_f, maxent_f
         log.info(
             "held-out fold %d/%d: model %.3f, MaxEnt %.3f nats per demonstration",
             f + 1,
             n_folds,
-            float(model[test].mean()),
-            float(maxent[test].mean()),
+            float(model_f.mean()),
+            float(maxent_f.mean()),
         )
     return HeldOutEvidence(fold=fold, model=model, maxent=maxent)

@@ -29,6 +29,7 @@ from analysis.baseline import statistics_baseline
 from analysis.config import FitConfig, validate_method
 from analysis.heldout import HeldOutEvidence, heldout_evidence
 from analysis.outcome import EstimatorResult, FitOutcome, History
+from analysis.parallel import SERIAL, Executor
 from analysis.progress import GRIDDED, Progress
 from analysis.road_figure import RoadFigure, road_figure
 from analysis.run_folder import dataset_reference, save_run, write_run
@@ -309,7 +310,10 @@ class DatasetFit:
 
 
 def fit_dataset(
-    dataset: Any, config: FitConfig, progress: Progress | None = None
+    dataset: Any,
+    config: FitConfig,
+    progress: Progress | None = None,
+    executor: Executor = SERIAL,
 ) -> DatasetFit:
     """Grid ``dataset``, fit it as ``config`` says, and compute the road figure.
 
@@ -318,7 +322,10 @@ def fit_dataset(
             the DataFrames ``trajectories`` and ``episodes``).
         config: the fit (validated first).
         progress: gets :data:`analysis.progress.GRIDDED` once the gridding
-            is done, then the iterations of :func:`fit_gridded`.
+            is done, then the iterations of :func:`fit_gridded`, then the
+            held-out folds done (:data:`HELDOUT_TASK`).
+        executor: runs the held-out folds (:mod:`analysis.parallel`; the
+            results do not depend on it).
 
     Returns:
         The :class:`DatasetFit`.
@@ -348,7 +355,8 @@ def fit_dataset(
     stats = statistics_baseline(dataset.trajectories, outcome.episode_ids, config.seed)
     outcome = replace(outcome, gmm_baseline=stats)
     if config.heldout_folds and gridded.n_demos >= config.heldout_folds:
-        outcome = replace(outcome, heldout=_heldout(gridded, config, progress))
+        held = _heldout(gridded, config, progress, executor)
+        outcome = replace(outcome, heldout=held)
     elif config.heldout_folds:
         log.info(
             "too few demonstrations for %d folds: no held-out evidence",
@@ -362,17 +370,21 @@ def fit_dataset(
 HELDOUT_TASK = "held-out folds"
 
 
-def _heldout(
-    gridded: Any, config: FitConfig, progress: Progress | None
-) -> HeldOutEvidence:
-    """The fit's k-fold held-out evidence (:mod:`analysis.heldout`)."""
-    n_folds = config.heldout_folds
-    done = [0]
+@dataclass(frozen=True)
+class FoldFit:
+    """``fit_fold(train, seed)`` of :func:`analysis.heldout.heldout_evidence`.
 
-    def fit_fold(train: Any, seed: int) -> FitOutcome:
-        if progress is not None:
-            progress(HELDOUT_TASK, done[0], n_folds)
-        done[0] += 1
+    The fit's method and settings on a training fold, without progress
+    reports (a module-level class: it travels to worker processes and Ray).
+
+    Attributes:
+        config: the fit.
+    """
+
+    config: FitConfig
+
+    def __call__(self, train: Any, seed: int) -> FitOutcome:
+        config = self.config
         return fit_gridded(
             train,
             config.method,
@@ -382,10 +394,24 @@ def _heldout(
             **config.estimator_params(),
         )
 
-    held = heldout_evidence(gridded, fit_fold, n_folds, config.seed)
-    if progress is not None:
-        progress(HELDOUT_TASK, n_folds, n_folds)
-    return held
+
+def _heldout(
+    gridded: Any, config: FitConfig, progress: Progress | None, executor: Executor
+) -> HeldOutEvidence:
+    """The fit's k-fold held-out evidence (:mod:`analysis.heldout`)."""
+
+    def folds_done(done: int, total: int) -> None:
+        if progress is not None:
+            progress(HELDOUT_TASK, done, total)
+
+    return heldout_evidence(
+        gridded,
+        FoldFit(config),
+        config.heldout_folds,
+        config.seed,
+        executor=executor,
+        progress=folds_done,
+    )
 
 
 def save_fit(

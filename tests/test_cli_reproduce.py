@@ -148,7 +148,7 @@ def test_every_experiment_ends_with_the_same_summary_and_shows_its_stages(
 ) -> None:
     cli = CASES[name][0]
 
-    def fake_run(config, progress=None):
+    def fake_run(config, progress=None, **_):
         for done, stage in enumerate(("generate", "fit")):
             progress(stage, done, 2)
         progress("fit", 2, 2)

@@ -23,8 +23,10 @@ import os
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+from analysis.cli._parallel import add_executor_arguments, parallel_from_args
 from analysis.cli._progress import Bars, add_quiet, is_quiet
 from analysis.config import METHODS, FitConfig
+from analysis.parallel import Parallel, open_executor
 from analysis.pipeline import fit_dataset, save_fit
 from analysis.progress import GRIDDED, Progress
 from analysis.run_folder import RUNS_SUFFIX, check_run_dir_free, load_run, next_run_dir
@@ -42,15 +44,19 @@ class FitCommandConfig:
         dataset: the dataset folder (absolute path).
         out: the run folder to create (absolute path).
         fit: the method, its parameters, the feature set and the seed.
+        parallel: how the held-out folds run (not recorded: the results do
+            not depend on it).
     """
 
     dataset: str
     out: str
     fit: FitConfig = field(default_factory=FitConfig)
+    parallel: Parallel = field(default_factory=Parallel)
 
     def validate(self) -> None:
         """Raise ``ValueError`` on impossible arguments (before any work)."""
         self.fit.validate()
+        self.parallel.validate()
         check_run_dir_free(self.out)
 
 
@@ -115,6 +121,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="RUN",
         help=f"run folder to create (default: the next DATASET{RUNS_SUFFIX}/run-NNN)",
     )
+    add_executor_arguments(fit, Parallel(), "held-out folds")
     add_quiet(fit)
     fit.set_defaults(func=run_fit)
 
@@ -138,6 +145,7 @@ def config_from_args(args: argparse.Namespace) -> FitCommandConfig:
             heldout_folds=int(args.heldout_folds),
             seed=int(args.seed),
         ),
+        parallel=parallel_from_args(args),
     )
 
 
@@ -157,8 +165,10 @@ def fit_command(config: FitCommandConfig, progress: Progress | None = None) -> P
     parent = Path(config.out).parent
     new_parent = not parent.exists()  # e.g. the first run's DATASET-runs
     try:
-        with output_lock(config.out):
-            fit = fit_dataset(read_dataset(config.dataset), config.fit, progress)
+        # Ray is connected before anything is written
+        with open_executor(config.parallel) as executor, output_lock(config.out):
+            dataset = read_dataset(config.dataset)
+            fit = fit_dataset(dataset, config.fit, progress, executor=executor)
             record = {"command": "fit", "out": config.out, **asdict(config.fit)}
             return save_fit(config.out, fit, config.dataset, **record)
     except BaseException:

@@ -30,6 +30,7 @@ import logging
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -40,6 +41,7 @@ from analysis.experiments._common import experiment_fit, plain
 from analysis.figures import plot_sweep
 from analysis.metrics import cluster_scores, main_cluster_count
 from analysis.outcome import EstimatorResult
+from analysis.parallel import SERIAL, Executor
 from analysis.pipeline import build_estimator, fit_dataset, write_fit
 from analysis.progress import Progress, Stages
 from analysis.report import write_report
@@ -126,11 +128,32 @@ class DrivingGridConfig:
             raise ValueError("n-cells must be >= 8 and n-vehicles >= 0")
 
 
+def _sweep_fit(shared: tuple[Any, dict[str, Any], int], alpha: float) -> tuple:
+    """One sweep fit: ``(labels, demo_loglik, n_clusters, n_iterations)``.
+
+    Args:
+        shared: ``(gridded, estimator_params, seed)``.
+        alpha: its CRP concentration.
+    """
+    gridded, params, seed = shared
+    est = build_estimator(
+        "nonparametric", {"alpha": float(alpha), "random_state": seed, **params}
+    )
+    est.fit(gridded.batch, gridded.demos)
+    return (
+        est.labels_,
+        est.demo_loglik_,
+        int(est.reward_weights_.shape[0]),
+        len(est.history_),
+    )
+
+
 def alpha_sweep(
     gridded: GriddedDataset,
     alphas: tuple[float, ...],
     fit: FitConfig,
     done: dict[float, EstimatorResult] | None = None,
+    executor: Executor = SERIAL,
 ) -> pd.DataFrame:
     """One Nonparametric-BCIRL fit per ``alpha``: main clusters and scores.
 
@@ -139,28 +162,33 @@ def alpha_sweep(
         alphas: the CRP concentrations.
         fit: every other setting of the fits (its seed seeds each one).
         done: fits already made, by alpha.
+        executor: runs the fits still to make (:mod:`analysis.parallel`;
+            every fit has the seed ``fit.seed``, so the table does not
+            depend on it).
 
     Returns:
         One row per alpha: ``alpha``, ``main_clusters``, ``n_clusters``,
         ``purity``, ``ari``, ``mean_loglik``, ``iterations``.
     """
-    params = fit.estimator_params()
     known = [i for i, s in enumerate(gridded.styles) if s is not None]
     truth = [gridded.styles[i] for i in known]
+    done = done or {}
+    todo = [float(a) for a in alphas if float(a) not in done]
+    # only what the fits read travels to the workers
+    shared = (
+        SimpleNamespace(batch=gridded.batch, demos=gridded.demos),
+        fit.estimator_params(),
+        fit.seed,
+    )
+    fitted = dict(zip(todo, executor.map(_sweep_fit, shared, todo), strict=True))
     rows = []
     for alpha in alphas:
-        result = (done or {}).get(float(alpha))
+        result = done.get(float(alpha))
         if result is not None:
             labels, loglik = result.labels, result.demo_loglik
             n_clusters, n_iter = result.n_clusters, result.history.n_iterations
         else:
-            est = build_estimator(
-                "nonparametric",
-                {"alpha": float(alpha), "random_state": fit.seed, **params},
-            )
-            est.fit(gridded.batch, gridded.demos)
-            labels, loglik = est.labels_, est.demo_loglik_
-            n_clusters, n_iter = int(est.reward_weights_.shape[0]), len(est.history_)
+            labels, loglik, n_clusters, n_iter = fitted[float(alpha)]
         row = {
             "alpha": float(alpha),
             "main_clusters": main_cluster_count(labels),
@@ -201,7 +229,9 @@ def stages(config: DrivingGridConfig) -> tuple[str, ...]:
 
 
 def run_experiment(
-    config: DrivingGridConfig, progress: Progress | None = None
+    config: DrivingGridConfig,
+    progress: Progress | None = None,
+    executor: Executor = SERIAL,
 ) -> dict[str, Any]:
     """Generate, write, grid, fit and report; return the summary.
 
@@ -209,6 +239,8 @@ def run_experiment(
         config: the experiment's settings (validated first).
         progress: gets each of :func:`stages` as it starts
             (:class:`analysis.progress.Stages`).
+        executor: runs the held-out folds and the sweep's fits
+            (:mod:`analysis.parallel`; the results do not depend on it).
 
     Raises:
         ValueError: bad settings or an output folder that holds something.
@@ -237,7 +269,10 @@ def run_experiment(
         write_dataset(tmp / "dataset", trajectories, table, manifest)
         steps.start("grid")
         fit = fit_dataset(
-            read_dataset(tmp / "dataset"), fit_config, steps.fit_progress()
+            read_dataset(tmp / "dataset"),
+            fit_config,
+            steps.fit_progress(),
+            executor=executor,
         )
         log.info(
             "generated, gridded and fitted %d demonstrations in %.1f s",
@@ -252,6 +287,7 @@ def run_experiment(
                 config.alphas,
                 fit_config,
                 done={float(config.alpha): fit.outcome.model},
+                executor=executor,
             )
         record = {"experiment": "driving-grid", "reproduce": plain(asdict(config))}
         write_fit(tmp, fit, tmp / "dataset", **record)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 
+from analysis.cli._parallel import add_executor_arguments, parallel_from_args
 from analysis.cli.reproduce._options import (
     PRINTED_KEYS,
     add_fit_arguments,
@@ -22,6 +23,7 @@ from analysis.cli.reproduce._options import (
     stage_bars,
 )
 from analysis.experiments.driving_grid import DrivingGridConfig, run_experiment
+from analysis.parallel import Parallel, open_executor
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -45,6 +47,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=d.n_vehicles,
         help="other vehicles per episode",
     )
+    add_executor_arguments(parser, Parallel(), "held-out folds and sweep fits")
 
 
 def _floats(text: str, name: str) -> tuple[float, ...]:
@@ -73,7 +76,8 @@ def config_from_args(args: argparse.Namespace) -> DrivingGridConfig:
 def run(args: argparse.Namespace) -> int:
     """Handler of ``bcirl reproduce driving-grid``; prints the summary."""
     config = config_from_args(args)
-    with stage_bars(args) as bars:
-        summary = run_experiment(config, progress=bars)
+    parallel = parallel_from_args(args)
+    with open_executor(parallel) as executor, stage_bars(args) as bars:
+        summary = run_experiment(config, progress=bars, executor=executor)
     print_summary("driving-grid", summary, PRINTED_KEYS, config.out)
     return 0

@@ -12,10 +12,12 @@ from __future__ import annotations
 
 import argparse
 
+from analysis.cli._parallel import add_executor_arguments, parallel_from_args
 from analysis.cli.reproduce._options import print_summary, stage_bars
 from analysis.experiments.gridworld.config import SETTINGS, GridworldConfig
 from analysis.experiments.gridworld.experiment import run_experiment
 from analysis.experiments.gridworld.methods import METHODS
+from analysis.parallel import Parallel, open_executor
 
 #: what the closing summary gives per setting and method (``ten/bcirl.mean_ari``)
 PRINTED_RESULTS = (
@@ -108,6 +110,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=d.dpm_prior_scale,
         help="std of DPM-BIRL's reward prior (default: --prior-scale)",
     )
+    add_executor_arguments(parser, Parallel(), "trials")
 
 
 def config_from_args(args: argparse.Namespace) -> GridworldConfig:
@@ -175,8 +178,9 @@ def run(args: argparse.Namespace) -> int:
             before any trial runs).
     """
     cfg = config_from_args(args)
-    with stage_bars(args, unit="trial") as bars:
-        summary = run_experiment(cfg, progress=bars)
+    parallel = parallel_from_args(args)
+    with open_executor(parallel) as executor, stage_bars(args, unit="trial") as bars:
+        summary = run_experiment(cfg, progress=bars, executor=executor)
     results = {
         key: {name: res[name] for name in PRINTED_RESULTS}
         for key, res in summary["results"].items()

@@ -22,18 +22,23 @@ from typing import Any
 from analysis.experiments.gridworld.config import GridworldConfig
 from analysis.experiments.gridworld.report import write_results
 from analysis.experiments.gridworld.trials import run_trials
+from analysis.parallel import SERIAL, Executor
 from analysis.progress import Progress
 from bcirl.driving.atomic import atomic_folder, write_atomic
 
 
 def run_experiment(
-    cfg: GridworldConfig, progress: Progress | None = None
+    cfg: GridworldConfig,
+    progress: Progress | None = None,
+    executor: Executor = SERIAL,
 ) -> dict[str, Any]:
     """Run the trials and write the results folder ``cfg.out``.
 
     Args:
         cfg: the validated configuration.
         progress: gets the trials done (:func:`run_trials`).
+        executor: runs the trials (:mod:`analysis.parallel`; the results do
+            not depend on it).
 
     Returns:
         The content of ``summary.json``.
@@ -43,7 +48,7 @@ def run_experiment(
             before any trial runs).
     """
     with atomic_folder(Path(cfg.out)) as tmp:
-        trials, iters = run_trials(cfg, progress)
+        trials, iters = run_trials(cfg, progress, executor)
         write_atomic(tmp / "config.json", json.dumps(asdict(cfg), indent=2))
         summary = write_results(cfg, trials, iters, tmp)
     return summary

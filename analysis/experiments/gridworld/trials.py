@@ -6,7 +6,9 @@ MaxEnt policies and fits every requested method
 (:mod:`analysis.experiments.gridworld.methods`). The problem of trial ``k`` of
 setting ``s`` is drawn from ``[seed, s, k]`` and method ``m``'s fit from
 ``[seed, s, k, 1000 + m]`` (``s``, ``m`` the indices in ``SETTINGS`` and
-``METHODS``), so a trial does not depend on what else runs with it.
+``METHODS``), so a trial does not depend on what else runs with it, nor on
+the worker that runs it: :func:`run_trials` runs the trials (:func:`run_trial`)
+through an :class:`analysis.parallel.Executor`.
 
 Tables: one row per (setting, method, trial), and one per (setting, method,
 trial, iteration) with ``iteration`` 1-based.
@@ -23,94 +25,120 @@ from analysis.experiments.gridworld.config import SETTINGS, GridworldConfig
 from analysis.experiments.gridworld.methods import METHODS
 from analysis.experiments.gridworld.planted import oracle_labels, planted_margin
 from analysis.metrics import cluster_scores, iterations_to_true_k
+from analysis.parallel import SERIAL, Executor
 from analysis.progress import Progress
 from bcirl.gridworld import make_problem
 
 
+def run_trial(cfg: GridworldConfig, item: tuple[str, int]) -> tuple[list, list]:
+    """Every method on one problem: trial ``item = (setting, trial)``.
+
+    Args:
+        cfg: the experiment's configuration.
+        item: the setting's name and the trial's index (its seeds: the
+            module docstring).
+
+    Returns:
+        ``(trial_rows, iteration_rows)`` of this trial (one trial row per
+        method).
+    """
+    setting, trial = item
+    trial_rows, iter_rows = [], []
+    # the setting's place in SETTINGS, not in cfg.settings: a trial's
+    # problem does not depend on which other settings run with it
+    s_idx = list(SETTINGS).index(setting)
+    problem = make_problem(
+        np.random.default_rng([cfg.seed, s_idx, trial]),
+        n_rewards=cfg.n_rewards,
+        n_per_reward=SETTINGS[setting],
+        horizon=cfg.horizon,
+    )
+    oracle = cluster_scores(problem.true_labels, oracle_labels(problem))["ari"]
+    margin = planted_margin(problem, cfg)
+    for method in cfg.methods:
+        m_idx = list(METHODS).index(method)
+        rng = np.random.default_rng([cfg.seed, s_idx, trial, 1000 + m_idx])
+        t0 = time.perf_counter()
+        trace = METHODS[method](problem, rng, cfg)
+        wall = time.perf_counter() - t0
+        scores = cluster_scores(problem.true_labels, trace.labels)
+        to_k = iterations_to_true_k(trace.main_clusters, cfg.n_rewards)
+        converge_iter = to_k if to_k is not None else len(trace.seconds)
+        trial_rows.append(
+            {
+                "setting": setting,
+                "method": method,
+                "trial": trial,
+                "n_demos": problem.demos.n_demos,
+                "iterations": len(trace.seconds),
+                "iterations_to_true_k": to_k,
+                "final_main_clusters": trace.main_clusters[-1],
+                "purity": scores["purity"],
+                "ari": scores["ari"],
+                "oracle_ari": oracle,
+                "planted_margin": margin,
+                "nmi": scores["nmi"],
+                "sec_per_iter": float(np.mean(trace.seconds)),
+                "sec_to_true_k": float(np.sum(trace.seconds[:converge_iter]))
+                if to_k is not None
+                else None,
+                "wall_seconds": wall,
+                "final_feature_error": trace.feature_error[-1],
+            }
+        )
+        for it, (mc, nc, fe, sec) in enumerate(
+            zip(
+                trace.main_clusters,
+                trace.n_clusters,
+                trace.feature_error,
+                trace.seconds,
+                strict=True,
+            ),
+            start=1,
+        ):
+            iter_rows.append(
+                {
+                    "setting": setting,
+                    "method": method,
+                    "trial": trial,
+                    "iteration": it,
+                    "main_clusters": mc,
+                    "n_clusters": nc,
+                    "feature_error": fe,
+                    "seconds": sec,
+                }
+            )
+    return trial_rows, iter_rows
+
+
 def run_trials(
-    cfg: GridworldConfig, progress: Progress | None = None
+    cfg: GridworldConfig,
+    progress: Progress | None = None,
+    executor: Executor = SERIAL,
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Run every (setting, method, trial).
 
     Args:
         cfg: the experiment's configuration.
         progress: gets the trials (every method of one problem) done, of
-            all settings' (task: the setting; :mod:`analysis.progress`).
+            all settings' (task: the setting of the ``done``-th trial
+            in order; :mod:`analysis.progress`).
+        executor: runs the trials (:mod:`analysis.parallel`); the results
+            are the same whichever.
 
     Returns:
-        ``(trials, iterations)``: per-trial and per-iteration tables.
+        ``(trials, iterations)``: per-trial and per-iteration tables, in
+        setting and trial order.
     """
-    trial_rows, iter_rows = [], []
-    total, done = len(cfg.settings) * cfg.trials, 0
-    for setting in cfg.settings:
-        # the setting's place in SETTINGS, not in cfg.settings: a trial's
-        # problem does not depend on which other settings run with it
-        s_idx = list(SETTINGS).index(setting)
-        for trial in range(cfg.trials):
-            if progress is not None:
-                progress(setting, done, total)
-            problem = make_problem(
-                np.random.default_rng([cfg.seed, s_idx, trial]),
-                n_rewards=cfg.n_rewards,
-                n_per_reward=SETTINGS[setting],
-                horizon=cfg.horizon,
-            )
-            oracle = cluster_scores(problem.true_labels, oracle_labels(problem))["ari"]
-            margin = planted_margin(problem, cfg)
-            for method in cfg.methods:
-                m_idx = list(METHODS).index(method)
-                rng = np.random.default_rng([cfg.seed, s_idx, trial, 1000 + m_idx])
-                t0 = time.perf_counter()
-                trace = METHODS[method](problem, rng, cfg)
-                wall = time.perf_counter() - t0
-                scores = cluster_scores(problem.true_labels, trace.labels)
-                to_k = iterations_to_true_k(trace.main_clusters, cfg.n_rewards)
-                converge_iter = to_k if to_k is not None else len(trace.seconds)
-                trial_rows.append(
-                    {
-                        "setting": setting,
-                        "method": method,
-                        "trial": trial,
-                        "n_demos": problem.demos.n_demos,
-                        "iterations": len(trace.seconds),
-                        "iterations_to_true_k": to_k,
-                        "final_main_clusters": trace.main_clusters[-1],
-                        "purity": scores["purity"],
-                        "ari": scores["ari"],
-                        "oracle_ari": oracle,
-                        "planted_margin": margin,
-                        "nmi": scores["nmi"],
-                        "sec_per_iter": float(np.mean(trace.seconds)),
-                        "sec_to_true_k": float(np.sum(trace.seconds[:converge_iter]))
-                        if to_k is not None
-                        else None,
-                        "wall_seconds": wall,
-                        "final_feature_error": trace.feature_error[-1],
-                    }
-                )
-                for it, (mc, nc, fe, sec) in enumerate(
-                    zip(
-                        trace.main_clusters,
-                        trace.n_clusters,
-                        trace.feature_error,
-                        trace.seconds,
-                        strict=True,
-                    ),
-                    start=1,
-                ):
-                    iter_rows.append(
-                        {
-                            "setting": setting,
-                            "method": method,
-                            "trial": trial,
-                            "iteration": it,
-                            "main_clusters": mc,
-                            "n_clusters": nc,
-                            "feature_error": fe,
-                            "seconds": sec,
-                        }
-                    )
-            done += 1
-    if progress is not None and total:
-        progress(cfg.settings[-1], done, total)
+    items = [
+        (setting, trial) for setting in cfg.settings for trial in range(cfg.trials)
+    ]
+
+    def report(done: int, total: int) -> None:
+        if progress is not None and total:
+            progress(items[max(done - 1, 0)][0], done, total)
+
+    results = executor.map(run_trial, cfg, items, report)
+    trial_rows = [row for rows, _ in results for row in rows]
+    iter_rows = [row for _, rows in results for row in rows]
     return pd.DataFrame(trial_rows), pd.DataFrame(iter_rows)

@@ -1,0 +1,156 @@
+"""Independent tasks in parallel (:mod:`analysis.parallel`): same results anywhere.
+
+The gridworld's trials, the held-out folds and the alpha sweep give the same
+results, bit for bit, in this process (workers 1), in two local worker
+processes and on a real Ray cluster of two nodes (``ray_cluster``).
+"""
+
+from __future__ import annotations
+
+import operator
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from analysis.cli import main
+from analysis.config import FitConfig
+from analysis.experiments.driving_grid import alpha_sweep
+from analysis.experiments.gridworld.config import GridworldConfig
+from analysis.experiments.gridworld.trials import run_trials
+from analysis.heldout import heldout_evidence
+from analysis.parallel import SERIAL, Executor, Parallel, open_executor
+from analysis.pipeline import FoldFit
+
+#: the gridworld's columns that measure time, not results
+TIMING_COLUMNS = ("sec_per_iter", "sec_to_true_k", "wall_seconds", "seconds")
+
+
+def _without_timing(frame: pd.DataFrame) -> pd.DataFrame:
+    return frame.drop(columns=[c for c in TIMING_COLUMNS if c in frame.columns])
+
+
+def test_results_come_in_item_order_with_progress():
+    seen = []
+    local = Executor(Parallel(workers=2))
+    for executor in (SERIAL, local):
+        seen.clear()
+        got = executor.map(
+            operator.sub, 100, [5, 1, 7, 3], lambda d, t: seen.append((d, t))
+        )
+        assert got == [95, 99, 93, 97]
+        assert seen[0] == (0, 4) and seen[-1] == (4, 4)
+        assert [d for d, _ in seen] == sorted(d for d, _ in seen)
+
+
+def test_a_task_error_reaches_the_caller():
+    with pytest.raises(ZeroDivisionError):
+        Executor(Parallel(workers=2)).map(operator.truediv, 1.0, [1.0, 0.0, 2.0])
+
+
+@pytest.mark.parametrize(
+    ("settings", "message"),
+    [
+        (dict(executor="dask"), "unknown executor"),
+        (dict(workers=0), "workers must be a positive integer"),
+        (dict(ray_address="127.0.0.1:1"), "needs --executor ray"),
+        (dict(executor="ray", ray_address=" "), "empty"),
+    ],
+)
+def test_bad_settings_are_refused_in_one_line(settings, message):
+    with pytest.raises(ValueError, match=message):
+        with open_executor(Parallel(**settings)):
+            pass
+
+
+def _workloads(executor: Executor, toy) -> dict:
+    """The three kinds of independent tasks, small, run by ``executor``."""
+    cfg = GridworldConfig(
+        trials=2, settings=("paper",), methods=("bcirl",), horizon=20, max_iter=3
+    )
+    trials, iterations = run_trials(cfg, executor=executor)
+    held = heldout_evidence(
+        toy, FoldFit(FitConfig(max_iter=4)), n_folds=3, seed=5, executor=executor
+    )
+    sweep = alpha_sweep(
+        toy, (0.5, 3.0, 8.0), FitConfig(max_iter=4, seed=3), executor=executor
+    )
+    return {
+        "trials": _without_timing(trials),
+        "iterations": _without_timing(iterations),
+        "held": held,
+        "sweep": sweep,
+    }
+
+
+@pytest.fixture(scope="module")
+def small_toy(make_toy_gridded):
+    return make_toy_gridded(np.random.default_rng(7))
+
+
+@pytest.fixture(scope="module")
+def serial_results(small_toy) -> dict:
+    results = _workloads(SERIAL, small_toy)
+    assert list(results["trials"]["trial"]) == [0, 1]
+    assert np.isfinite(results["held"].model).all()
+    assert list(results["sweep"]["alpha"]) == [0.5, 3.0, 8.0]
+    return results
+
+
+def _assert_same(got: dict, want: dict) -> None:
+    for name in ("trials", "iterations", "sweep"):
+        pd.testing.assert_frame_equal(got[name], want[name], check_exact=True)
+    for name in ("fold", "model", "maxent"):
+        np.testing.assert_array_equal(
+            getattr(got["held"], name), getattr(want["held"], name)
+        )
+
+
+def test_two_local_workers_give_the_results_of_one(serial_results, small_toy):
+    with open_executor(Parallel(workers=2)) as executor:
+        _assert_same(_workloads(executor, small_toy), serial_results)
+
+
+@pytest.mark.ray
+def test_a_ray_cluster_gives_the_results_of_one_worker(
+    ray_cluster, serial_results, small_toy
+):
+    cluster = Parallel(executor="ray", ray_address=ray_cluster.address)
+    with open_executor(cluster) as executor:
+        _assert_same(_workloads(executor, small_toy), serial_results)
+
+
+@pytest.mark.ray
+def test_ray_started_here_has_the_workers_cpus_and_stops_after():
+    ray = pytest.importorskip("ray")
+    with open_executor(Parallel(workers=2, executor="ray")) as executor:
+        assert ray.cluster_resources()["CPU"] == 2
+        assert executor.map(operator.mul, 3, [1, 2, 3]) == [3, 6, 9]
+    assert not ray.is_initialized()
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["fit", "DATASET", "--out", "OUT"],
+        ["reproduce", "gridworld", "--trials", "1", "--out", "OUT"],
+        ["reproduce", "driving-grid", "--out", "OUT"],
+    ],
+)
+def test_commands_refuse_an_unreachable_cluster_before_writing(argv, tmp_path, capsys):
+    pytest.importorskip("ray")
+    import socket
+
+    with socket.socket() as s:  # a port nobody listens on
+        s.bind(("127.0.0.1", 0))
+        address = f"127.0.0.1:{s.getsockname()[1]}"
+    folder = tmp_path / "work"
+    folder.mkdir()
+    names = {"DATASET": str(tmp_path / "data"), "OUT": str(folder / "out")}
+    argv = [names.get(a, a) for a in argv]
+    ray_args = ["--executor", "ray", "--ray-address", address, "-q"]
+    assert main([*argv, *ray_args]) == 2
+    err = capsys.readouterr().err
+    want = f"bcirl: error: cannot reach the Ray cluster at {address}: "
+    assert err.startswith(want)
+    assert err.count("\n") == 1 and list(folder.iterdir()) == []

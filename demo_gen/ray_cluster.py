@@ -161,12 +161,19 @@ def ray_session(workers: int, address: str | None = None) -> Iterator[ModuleType
         return
     address = resolve_address(address)
     if address is None:
-        ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+        ray.init(
+            num_cpus=workers,
+            include_dashboard=False,
+            log_to_driver=False,
+            logging_level=logging.WARNING,  # stderr is the command's
+        )
     else:
         check_reachable(address)
         try:
             # resources are the cluster's: num_cpus is refused when connecting
-            ray.init(address=address, log_to_driver=False)
+            ray.init(
+                address=address, log_to_driver=False, logging_level=logging.WARNING
+            )
         except Exception as exc:  # Ray's errors: ConnectionError, RuntimeError
             ray.shutdown()
             raise ValueError(

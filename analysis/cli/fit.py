@@ -10,7 +10,9 @@ another. The resolved options are saved in the run's ``config.json`` (with
 the dataset's path relative to the run folder and the gridding, so that
 ``bcirl classify`` grids new data the same way; docs/ARCHITECTURE.md, "Run
 folder"). A progress bar on stderr counts the iterations of the model, then
-of the MaxEnt baseline (``--quiet``: none).
+of the MaxEnt baseline (``--quiet``: none). The held-out folds are
+independent fits: ``--workers``, ``--executor`` and ``--ray-address`` say
+where they run (:mod:`analysis.cli._parallel`); the run is the same whichever.
 
 Bad input raises ``ValueError`` before anything is written.
 """

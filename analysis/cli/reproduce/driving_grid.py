@@ -5,7 +5,10 @@ resolution into a validated
 :class:`~analysis.experiments.driving_grid.DrivingGridConfig`
 (:func:`config_from_args`) and :func:`run`, which runs
 :func:`analysis.experiments.driving_grid.run_experiment` with a bar of its
-stages and prints the summary (:mod:`._options`).
+stages and prints the summary (:mod:`._options`). The held-out folds and
+the sweep's fits run where ``--workers``, ``--executor`` and
+``--ray-address`` say (:mod:`analysis.cli._parallel`), with the same results
+whichever.
 """
 
 from __future__ import annotations

@@ -5,7 +5,9 @@ validation into a :class:`~analysis.experiments.gridworld.config.GridworldConfig
 (:func:`config_from_args`) and :func:`run`, which runs
 :func:`analysis.experiments.gridworld.experiment.run_experiment` (the trials
 and the results folder) with a bar of its trials and prints the summary
-(:mod:`._options`), four figures per setting and method.
+(:mod:`._options`), four figures per setting and method. The trials run
+where ``--workers``, ``--executor`` and ``--ray-address`` say
+(:mod:`analysis.cli._parallel`), with the same results whichever.
 """
 
 from __future__ import annotations

@@ -6,7 +6,8 @@ and every ``bcirl reproduce`` experiment call it with a
 grids the dataset (:func:`bcirl.driving.gridding.grid_dataset`), fits the
 requested method and the single-reward MaxEnt baseline
 (:func:`fit_gridded`), and computes at once what the report will draw
-(:func:`analysis.road_figure.road_figure`), so that a report never goes back
+(:func:`analysis.road_figure.road_figure`,
+:func:`analysis.trajectory_figure.ego_tracks`), so that a report never goes back
 to the dataset. :func:`save_fit` and :func:`write_fit` put the result into a
 run folder (:mod:`analysis.run_folder`).
 
@@ -18,7 +19,7 @@ from __future__ import annotations
 import logging
 import math
 import os
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -33,16 +34,31 @@ from analysis.parallel import SERIAL, Executor
 from analysis.progress import GRIDDED, Progress
 from analysis.road_figure import RoadFigure, road_figure
 from analysis.run_folder import dataset_reference, save_run, write_run
+from analysis.trajectory_figure import EgoTracks, ego_tracks
 from bcirl import __version__
+from bcirl.driving.dataset import dataset_sha256
 from bcirl.driving.mdps import grid_any
+from bcirl.driving.provenance import provenance
 from bcirl.estimators import MaxEntIRL, NonparametricBCIRL, ParametricBCIRL
 from bcirl.mdp import Demonstrations, MDPBatch
 from bcirl.softvi import compile_kernels
 
 log = logging.getLogger(__name__)
 
-#: parameters of the requested method that the MaxEnt baseline shares.
-BASELINE_SHARED_PARAMS = ("learning_rate", "max_iter")
+
+def baseline_params(estimator: Any) -> dict[str, Any]:
+    """The MaxEnt baseline's arguments for the model ``estimator``.
+
+    The baseline is fitted to convergence (L-BFGS), as the model's final
+    rewards are, and under the model's reward prior ``N(0, prior_scale^2 I)``
+    when it has one, so that both are the same kind of estimate (MAP rewards
+    at convergence).
+    """
+    params = estimator.get_params()
+    if params.get("prior_scale") is not None:
+        return {"prior_scale": float(params["prior_scale"])}
+    return {}
+
 
 _DEFAULTS = FitConfig()
 _ESTIMATORS = {
@@ -185,8 +201,8 @@ def fit_gridded(
     """Fit ``method`` and the single-reward MaxEnt baseline to a gridded dataset.
 
     The requested estimator gets ``random_state=seed``; the
-    baseline is deterministic (zeros start) and shares ``learning_rate`` and
-    ``max_iter`` with it (:data:`BASELINE_SHARED_PARAMS`). The kernels are
+    baseline is deterministic (zeros start), fitted to convergence, and shares
+    the model's reward prior (:func:`baseline_params`). The kernels are
     warmed up once beforehand, so that seconds per iteration do not include
     compilation.
 
@@ -220,9 +236,10 @@ def fit_gridded(
     if method != "maxent":  # MaxEnt IRL is deterministic: no random_state
         params["random_state"] = int(seed)
     estimator = build_estimator(method, params)
-    base_params = {p: params[p] for p in BASELINE_SHARED_PARAMS if p in params}
     baseline_est = (
-        build_estimator("maxent", base_params) if method != "maxent" else None
+        build_estimator("maxent", baseline_params(estimator))
+        if method != "maxent"
+        else None
     )
     batch, demos = gridded.batch, gridded.demos
     _warm_up(batch, demos)
@@ -274,12 +291,14 @@ class DatasetFit:
         gridded: the gridded dataset (``N`` demonstrations).
         outcome: the model and its MaxEnt baseline.
         road: what the report's road figure draws.
+        tracks: what the report's trajectory figure draws.
     """
 
     config: FitConfig
     gridded: Any
     outcome: FitOutcome
     road: RoadFigure | None
+    tracks: EgoTracks | None = None
 
     def run_config(
         self,
@@ -294,8 +313,16 @@ class DatasetFit:
                 path is recorded relative to it.
             dataset: the dataset folder that was gridded (``None``: none).
             **extra: further JSON-serialisable entries (command, ...).
+
+        Returns:
+            ``dataset``, ``gridding``, ``gridding_result``, ``toolkit_version``,
+            ``seed``, ``method``, the estimators' parameters, ``fit_config``
+            (the whole :class:`~analysis.config.FitConfig`, which
+            ``bcirl rerun`` reads back), ``provenance`` (with the dataset's
+            content hash) and ``extra``.
         """
         outcome = self.outcome
+        digest = None if dataset is None else dataset_sha256(dataset)
         return {
             "dataset": dataset_reference(dataset, run_dir),
             "gridding": self.config.gridding(),
@@ -305,6 +332,8 @@ class DatasetFit:
             "method": outcome.method,
             "estimator_params": outcome.model.params,
             "baseline_params": outcome.baseline.params,
+            "fit_config": asdict(self.config),
+            "provenance": provenance(dataset_sha256=digest),
             **{k: _json_value(v) for k, v in extra.items()},
         }
 
@@ -315,7 +344,11 @@ def fit_dataset(
     progress: Progress | None = None,
     executor: Executor = SERIAL,
 ) -> DatasetFit:
-    """Grid ``dataset``, fit it as ``config`` says, and compute the road figure.
+    """Grid ``dataset``, fit it as ``config`` says, and compute the report's figures.
+
+    What the report draws and the run folder does not otherwise hold is
+    computed here: the road figure (:mod:`analysis.road_figure`) and the
+    subsampled ego trajectories (:mod:`analysis.trajectory_figure`).
 
     Args:
         dataset: a :class:`bcirl.driving.dataset.Dataset` (or anything with
@@ -363,7 +396,13 @@ def fit_dataset(
             config.heldout_folds,
         )
     road = road_figure(outcome, gridded, seed=outcome.seed)
-    return DatasetFit(config=config, gridded=gridded, outcome=outcome, road=road)
+    grid = gridded.grid
+    tracks = ego_tracks(
+        dataset.trajectories, outcome.episode_ids, grid.n_lanes, grid.lane_width_m
+    )
+    return DatasetFit(
+        config=config, gridded=gridded, outcome=outcome, road=road, tracks=tracks
+    )
 
 
 #: the task :func:`fit_dataset` reports its held-out refits under (folds done)
@@ -432,7 +471,7 @@ def save_fit(
         ValueError: ``run_dir`` holds something; ``extra`` is not JSON.
     """
     config = fit.run_config(run_dir, dataset, **extra)
-    return save_run(run_dir, fit.outcome, config, fit.road)
+    return save_run(run_dir, fit.outcome, config, fit.road, fit.tracks)
 
 
 def write_fit(
@@ -459,4 +498,4 @@ def write_fit(
         FileExistsError: a run file exists already in ``folder``.
     """
     config = fit.run_config(folder, dataset, **extra)
-    return write_run(folder, fit.outcome, config, fit.road)
+    return write_run(folder, fit.outcome, config, fit.road, fit.tracks)

@@ -11,7 +11,10 @@ Layout (docs/ARCHITECTURE.md, "Run folder"):
   ``[N]``, per-demonstration log-likelihoods ``[N, m]``, history columns
   ``[I]``) and, for a gridded driving dataset, what the road figure draws
   (``road_*``: the grid's shape, then per panel its title, path ``[T + 1, 2]``
-  and traffic ``[T', n_lanes, n_cells]``; :mod:`analysis.road_figure`).
+  and traffic ``[T', n_lanes, n_cells]``; :mod:`analysis.road_figure`) and
+  what the trajectory figure draws (``tracks_*``: each demonstration's ego,
+  subsampled: demonstration index, ``x``, ``y``, speed ``[M]`` and the road's
+  lanes and lane width; :mod:`analysis.trajectory_figure`).
 * the statistics baseline (:mod:`analysis.baseline`), where the fit has one:
   ``fit.json``'s ``gmm_baseline`` (the chosen number of components, the
   statistic names, the BIC per ``K``, the seed, the cluster sizes) and
@@ -27,7 +30,12 @@ Layout (docs/ARCHITECTURE.md, "Run folder"):
   :func:`bcirl.driving.gridding.grid_dataset`) and ``gridding_result``
   (exact-step share, counts and the grid geometry ``grid``), so that new data
   can be gridded the same way (:func:`analysis.classify.grid_like_run`);
-  ``seed``.
+  ``seed``; ``fit_config`` (the :class:`analysis.config.FitConfig` of the
+  fit; runs of ``bcirl fit`` made before it hold its fields at the top
+  level), which :func:`fit_record` reads back for ``bcirl rerun``; and
+  ``provenance`` (:mod:`bcirl.driving.provenance`: versions, git commit,
+  command line, date, the dataset's content hash). Runs without
+  ``provenance`` (older ones) still load.
 
 Axis conventions: ``N`` demonstrations, ``m`` clusters, ``K`` features, ``I``
 iterations.
@@ -40,22 +48,24 @@ import logging
 import math
 import os
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from analysis.baseline import BaselineResult
+from analysis.config import FitConfig
 from analysis.heldout import HeldOutEvidence
 from analysis.outcome import EstimatorResult, FitOutcome, History
 from analysis.road_figure import RoadFigure, RoadPanel
+from analysis.trajectory_figure import EgoTracks
 from bcirl.driving.atomic import (
     atomic_folder,
-    check_writable,
-    refuse_symlink,
+    check_new_output,
     write_atomic,
 )
+from bcirl.driving.provenance import provenance
 
 log = logging.getLogger(__name__)
 
@@ -74,12 +84,15 @@ class Run:
         outcome: the fit.
         config: the resolved configuration saved with it.
         road: what the road figure draws, ``None`` where the run has none.
+        tracks: what the trajectory figure draws, ``None`` where the run has
+            none (a fit without a dataset, or an older run).
     """
 
     path: Path
     outcome: FitOutcome
     config: dict[str, Any]
     road: RoadFigure | None = None
+    tracks: EgoTracks | None = None
 
 
 def dataset_reference(
@@ -135,7 +148,22 @@ def next_run_dir(dataset: str | os.PathLike) -> Path:
         raise ValueError(
             f"no run folder can be made beside {str(dataset)!r}; give --out"
         )
-    runs = folder.parent / f"{folder.name}{RUNS_SUFFIX}"
+    return next_free_run(folder.parent / f"{folder.name}{RUNS_SUFFIX}")
+
+
+def next_free_run(runs: str | os.PathLike) -> Path:
+    """The next ``run-NNN`` in the folder ``runs``: one past the highest there.
+
+    A run being written counts (by its lock or temporary, ``.run-NNN.*``);
+    ``run-001`` when there is none (or no folder yet).
+
+    Args:
+        runs: the folder of the runs (it need not exist).
+
+    Returns:
+        ``runs/run-NNN`` (not created).
+    """
+    runs = Path(runs)
     taken = [0]
     if runs.is_dir():
         for entry in runs.iterdir():
@@ -148,8 +176,10 @@ def next_run_dir(dataset: str | os.PathLike) -> Path:
 def check_run_dir_free(run_dir: str | os.PathLike) -> Path:
     """Check, before any work, that a new results folder can be made at ``run_dir``.
 
-    An absent path or an empty folder is free; it must not be a symbolic link,
-    and its folder must take new files.
+    The rule of every output folder
+    (:func:`bcirl.driving.atomic.check_new_output`): an absent path or an
+    empty folder is free; it must not be a symbolic link, and its folder must
+    take new files.
 
     Returns:
         ``run_dir`` as a :class:`~pathlib.Path`.
@@ -158,12 +188,7 @@ def check_run_dir_free(run_dir: str | os.PathLike) -> Path:
         ValueError: ``run_dir`` holds something or is a symbolic link.
         OSError: its folder cannot be written (naming that folder).
     """
-    path = Path(run_dir)
-    refuse_symlink(path)
-    check_writable(path.parent)
-    if path.exists() and (not path.is_dir() or any(path.iterdir())):
-        raise ValueError(f"output {path} already exists; refusing to overwrite it")
-    return path
+    return check_new_output(run_dir, folder=True)
 
 
 def _json_float(x: float) -> float | None:
@@ -277,6 +302,30 @@ def _road_arrays(road: RoadFigure) -> dict[str, np.ndarray]:
     return arrays
 
 
+def _tracks_arrays(tracks: EgoTracks) -> dict[str, np.ndarray]:
+    return {
+        "tracks_demo": np.asarray(tracks.demo, dtype=np.int64),
+        "tracks_x": np.asarray(tracks.x, dtype=np.float32),
+        "tracks_y": np.asarray(tracks.y, dtype=np.float32),
+        "tracks_speed": np.asarray(tracks.speed, dtype=np.float32),
+        "tracks_road": np.array([tracks.n_lanes, tracks.lane_width_m]),
+    }
+
+
+def _tracks_from(arrays: dict[str, np.ndarray]) -> EgoTracks | None:
+    if "tracks_demo" not in arrays:
+        return None  # a run without a dataset, or an older one
+    n_lanes, lane_width_m = arrays["tracks_road"]
+    return EgoTracks(
+        demo=arrays["tracks_demo"].astype(np.int64),
+        x=arrays["tracks_x"],
+        y=arrays["tracks_y"],
+        speed=arrays["tracks_speed"],
+        n_lanes=int(n_lanes),
+        lane_width_m=float(lane_width_m),
+    )
+
+
 def _save_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
     # a file object: np.savez would append ".npz" to the temporary file's name
     with open(path, "wb") as fh:
@@ -288,6 +337,7 @@ def write_run(
     outcome: FitOutcome,
     config: dict,
     road: RoadFigure | None = None,
+    tracks: EgoTracks | None = None,
 ) -> Path:
     """Write the run files into an existing folder (none of them may exist).
 
@@ -297,8 +347,10 @@ def write_run(
     Args:
         folder: the run folder (it exists).
         outcome: the fit.
-        config: the resolved configuration (JSON-serialisable).
+        config: the resolved configuration (JSON-serialisable); a
+            ``provenance`` block is added where it has none.
         road: what the road figure draws, if the data has a road grid.
+        tracks: what the trajectory figure draws, if the fit had a dataset.
 
     Returns:
         ``folder``.
@@ -309,6 +361,8 @@ def write_run(
     """
     path = Path(folder)
     config = {"run_schema_version": RUN_SCHEMA_VERSION, **config}
+    if "provenance" not in config:  # a run without a dataset's (run_config's)
+        config["provenance"] = provenance()
     try:
         config_text = json.dumps(config, indent=2, sort_keys=True, allow_nan=False)
     except (TypeError, ValueError) as exc:
@@ -341,6 +395,8 @@ def write_run(
         arrays["heldout_maxent"] = held.maxent
     if road is not None:
         arrays.update(_road_arrays(road))
+    if tracks is not None:
+        arrays.update(_tracks_arrays(tracks))
     fit_text = json.dumps(fit, indent=2, allow_nan=False) + "\n"
     write_atomic(path / "config.json", config_text + "\n", overwrite=False)
     write_atomic(path / "fit.json", fit_text, overwrite=False)
@@ -353,6 +409,7 @@ def save_run(
     outcome: FitOutcome,
     config: dict,
     road: RoadFigure | None = None,
+    tracks: EgoTracks | None = None,
 ) -> Path:
     """Write a new run folder atomically (:func:`bcirl.driving.atomic.atomic_folder`).
 
@@ -362,6 +419,7 @@ def save_run(
         config: the resolved configuration (JSON-serialisable); should hold
             ``dataset`` and ``gridding`` so that new data can be gridded alike.
         road: what the road figure draws, if the data has a road grid.
+        tracks: what the trajectory figure draws, if the fit had a dataset.
 
     Returns:
         The run folder.
@@ -372,7 +430,7 @@ def save_run(
     """
     path = check_run_dir_free(run_dir)
     with atomic_folder(path) as tmp:
-        write_run(tmp, outcome, config, road)
+        write_run(tmp, outcome, config, road, tracks)
     log.info("wrote run %s", path)
     return path
 
@@ -461,10 +519,17 @@ def load_run(run_dir: str | os.PathLike) -> Run:
             heldout=_heldout_from(arrays),
         )
         road = _road_from(arrays)
+        tracks = _tracks_from(arrays)
     except (OSError, KeyError, TypeError, ValueError) as exc:
         raise ValueError(f"run folder {path}: corrupt fit files ({exc!r})") from exc
     _check_consistent(path, outcome)
-    return Run(path=path, outcome=outcome, config=config, road=road)
+    if (
+        tracks is not None
+        and tracks.demo.size
+        and (tracks.demo.min() < 0 or tracks.demo.max() >= outcome.n_demos)
+    ):
+        raise ValueError(f"run folder {path}: trajectories disagree with fit.json")
+    return Run(path=path, outcome=outcome, config=config, road=road, tracks=tracks)
 
 
 def _heldout_from(arrays: dict[str, np.ndarray]) -> HeldOutEvidence | None:
@@ -502,3 +567,69 @@ def _check_consistent(path: Path, outcome: FitOutcome) -> None:
         raise ValueError(
             f"run folder {path}: statistics baseline disagrees with fit.json"
         )
+
+
+@dataclass(frozen=True)
+class FitRecord:
+    """What a run's ``config.json`` says its fit was, to repeat it (``bcirl rerun``).
+
+    Attributes:
+        dataset: the dataset folder, absolute (``None``: the run has none).
+        fit: the fit's configuration.
+        dataset_sha256: the dataset's content hash at fit time
+            (:func:`bcirl.driving.dataset.dataset_sha256`); ``None`` for a run
+            made before runs recorded it.
+    """
+
+    dataset: Path | None
+    fit: FitConfig
+    dataset_sha256: str | None
+
+
+def fit_record(config: dict[str, Any], folder: str | os.PathLike) -> FitRecord:
+    """Read back the fit a run's ``config.json`` records.
+
+    The fit is ``config["fit_config"]``; a run of ``bcirl fit`` made before
+    that entry existed has the same fields at the top level. Every field of
+    :class:`~analysis.config.FitConfig` must be there: a default that was
+    not recorded may have changed since.
+
+    Args:
+        config: the parsed ``config.json``.
+        folder: the folder ``config["dataset"]`` is relative to (the run's).
+
+    Returns:
+        The :class:`FitRecord`.
+
+    Raises:
+        ValueError: the record lacks a field, has unknown ones or fails
+            :meth:`~analysis.config.FitConfig.validate`.
+    """
+    names = [f.name for f in fields(FitConfig)]
+    recorded = config.get("fit_config", config)
+    if not isinstance(recorded, dict):
+        raise ValueError("config.json: 'fit_config' is not an object")
+    missing = [name for name in names if name not in recorded]
+    if missing:
+        raise ValueError(
+            f"config.json records no {missing[0]!r}: not the record of a fit "
+            "(bcirl fit or bcirl reproduce)"
+        )
+    if "fit_config" in config:
+        unknown = sorted(set(recorded) - set(names))
+        if unknown:
+            raise ValueError(
+                f"config.json: unknown fit setting {unknown[0]!r} (a newer toolkit?)"
+            )
+    fit = FitConfig(**{name: recorded[name] for name in names})
+    fit.validate()
+    dataset = config.get("dataset")
+    if dataset is not None and not isinstance(dataset, str):
+        raise ValueError("config.json: 'dataset' is not a path")
+    block = config.get("provenance")
+    digest = block.get("dataset_sha256") if isinstance(block, dict) else None
+    return FitRecord(
+        dataset=None if dataset is None else Path(folder, dataset).resolve(),
+        fit=fit,
+        dataset_sha256=None if digest is None else str(digest),
+    )

@@ -128,7 +128,7 @@ def check_reachable(address: str, timeout_s: float = CONNECT_TIMEOUT_S) -> None:
         with socket.create_connection(target, timeout=timeout_s):
             pass
     except OSError as exc:
-        reason = exc.strerror or type(exc).__name__
+        reason = exc.strerror or str(exc) or type(exc).__name__  # e.g. timed out
         raise ValueError(
             f"cannot reach the Ray cluster at {address}: {reason.lower()}"
         ) from None

@@ -16,7 +16,7 @@ import argparse
 from typing import Any
 
 from analysis.parallel import Parallel
-from demo_gen.ray_cluster import ADDRESS_ENV
+from demo_gen.ray_cluster import ADDRESS_ENV, EXECUTORS
 
 
 def add_executor_arguments(
@@ -34,13 +34,14 @@ def add_executor_arguments(
         "--workers",
         type=int,
         default=defaults.workers,
-        help=f"{tasks} at a time: worker processes, or the CPUs of a Ray "
-        "instance started here (default %(default)s)",
+        help=f"{tasks} at a time: worker processes (1: in this process), or "
+        "the CPUs of a Ray instance started here (default %(default)s)",
     )
     parser.add_argument(
         "--executor",
         default=defaults.executor,
-        help="local | ray (default %(default)s)",
+        choices=EXECUTORS,
+        help="where they run: local processes or Ray (default %(default)s)",
     )
     parser.add_argument(
         "--ray-address",

@@ -8,6 +8,11 @@
     bcirl import table FILE.csv|FILE.parquet --out DATASET
     bcirl export fcd DATASET --out FILE.xml [--episode ID] [--vtypes-out FILE.xml]
                  [--net NET.xml] [--edge ID] [--positions centre|front]
+                 [--replay FILE.sumocfg]
+
+``--replay`` also writes a network matching the course, the vehicle types and
+a ``.sumocfg`` that replays the FCD (``sumo-gui -c FILE.sumocfg``;
+:mod:`demo_gen.fcd`).
 
 Bad input raises ``ValueError`` (a one-line ``bcirl: error: ...`` and exit
 status 2 from :func:`analysis.cli.main`) before anything is written.
@@ -23,6 +28,9 @@ from analysis.cli._progress import add_quiet
 from bcirl.driving.dataset import Dataset, read_dataset
 from demo_gen.fcd import export_fcd, frame_for_manifest
 from demo_gen.importers import frame_from_net, import_fcd, import_table
+
+#: help of an import's ``--out``
+DATASET_OUT = "dataset folder to write (new or empty)"
 
 
 @dataclass(frozen=True)
@@ -50,6 +58,7 @@ class ExportFcdConfig:
     net: str | None = None
     edge: str | None = None
     positions: str = "centre"
+    replay: str | None = None
 
 
 def _add_frame_arguments(parser: argparse.ArgumentParser) -> None:
@@ -103,13 +112,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="route/additional files whose <vType>s give the sizes",
     )
     _add_frame_arguments(fcd)
-    fcd.add_argument("--out", required=True, metavar="DATASET")
+    fcd.add_argument("--out", required=True, metavar="DATASET", help=DATASET_OUT)
     add_quiet(fcd)  # accepted everywhere; nothing here shows a bar
     fcd.set_defaults(func=_run_import_fcd)
 
     table = imp_sub.add_parser("table", help="long-format CSV or Parquet table")
     table.add_argument("file", metavar="FILE")
-    table.add_argument("--out", required=True, metavar="DATASET")
+    table.add_argument("--out", required=True, metavar="DATASET", help=DATASET_OUT)
     add_quiet(table)  # accepted everywhere; nothing here shows a bar
     table.set_defaults(func=_run_import_table)
 
@@ -118,7 +127,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     exp_sub.required = True
     efcd = exp_sub.add_parser("fcd", help="SUMO FCD XML, e.g. for fcdReplay.py")
     efcd.add_argument("dataset", metavar="DATASET")
-    efcd.add_argument("--out", required=True, metavar="FILE.xml")
+    efcd.add_argument(
+        "--out", required=True, metavar="FILE.xml", help="FCD file to write (new)"
+    )
     efcd.add_argument(
         "--episode",
         default=None,
@@ -132,6 +143,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="also write the vehicle types with their sizes",
     )
     _add_frame_arguments(efcd)
+    efcd.add_argument(
+        "--replay",
+        default=None,
+        metavar="FILE.sumocfg",
+        help="also write a replay: this SUMO configuration, a network matching "
+        "the course (FILE.net.xml) and the vehicle types (--vtypes-out, default "
+        "FILE.vtypes.xml); the FCD is then on that network",
+    )
     add_quiet(efcd)  # accepted everywhere; nothing here shows a bar
     efcd.set_defaults(func=_run_export_fcd)
 
@@ -176,7 +195,10 @@ def _run_export_fcd(args: argparse.Namespace) -> int:
         net=args.net,
         edge=args.edge,
         positions=args.positions,
+        replay=args.replay,
     )
+    if config.replay is not None and (config.net or config.edge):
+        raise ValueError("--replay builds its own network: --net and --edge conflict")
     dataset = read_dataset(config.dataset)
     frame = frame_for_manifest(dataset.manifest)
     if config.edge is not None:
@@ -188,8 +210,10 @@ def _run_export_fcd(args: argparse.Namespace) -> int:
         dataset,
         config.out,
         episode_id=config.episode,
-        frame=frame,
+        frame=frame if config.replay is None else None,
         vtypes_path=config.vtypes_out,
+        replay_cfg=config.replay,
+        centre_positions=config.positions == "centre",
     )
     print(f"wrote {path} ({Path(path).stat().st_size} bytes)")
     return 0

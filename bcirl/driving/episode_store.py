@@ -21,7 +21,11 @@ from typing import Any
 
 import pandas as pd
 
-from bcirl.driving.atomic import refuse_symlink, remove_stale_temporaries
+from bcirl.driving.atomic import (
+    check_new_output,
+    refuse_symlink,
+    remove_stale_temporaries,
+)
 from bcirl.driving.dataset import (
     EPISODE_FILE,
     MANIFEST_FILE,
@@ -69,13 +73,16 @@ class EpisodeStore:
     Args:
         out_dir: the dataset folder.
         manifest: at least ``scenario`` and ``generator`` dicts; the schema and
-            toolkit versions are filled in when absent.
+            toolkit versions and the provenance block (of the process that
+            opens the store, the one that finishes the dataset) are filled in
+            when absent.
     """
 
     def __init__(self, out_dir: str | os.PathLike, manifest: Mapping[str, Any]) -> None:
         self.out_dir = Path(out_dir)
         self.manifest = manifest
         self._opened = False
+        self._checked: dict | None = None
 
     @property
     def parts_dir(self) -> Path:
@@ -83,7 +90,10 @@ class EpisodeStore:
         return self.out_dir / PARTS_DIR
 
     def _manifest(self) -> dict:
-        return check_manifest(self.manifest)
+        # checked once: the parts and the dataset get the same provenance block
+        if self._checked is None:
+            self._checked = check_manifest(self.manifest)
+        return self._checked
 
     def open(self) -> set[str]:
         """Create the folder, or resume one made with an equal manifest.
@@ -98,8 +108,8 @@ class EpisodeStore:
         manifest = self._manifest()
         folder = self.out_dir
         refuse_symlink(folder)
-        if folder.exists() and not folder.is_dir():
-            raise ValueError(f"output {str(folder)!r} exists and is not a folder")
+        if folder.exists() and not folder.is_dir():  # refused as by every command
+            check_new_output(folder, folder=True)
         refuse_symlink(self.parts_dir)
         remove_stale_temporaries(folder)
         remove_stale_temporaries(self.parts_dir)
@@ -126,10 +136,7 @@ class EpisodeStore:
             finished = self._finished_parts(check=True)
             logger.info("resuming %s: %d episodes finished", folder, len(finished))
             return set(finished)
-        if folder.is_dir() and any(folder.iterdir()):
-            raise ValueError(
-                f"output folder {str(folder)!r} is not empty and holds no dataset"
-            )
+        check_new_output(folder, folder=True)  # a new dataset: absent or empty
         self.parts_dir.mkdir(parents=True, exist_ok=True)
         write_json(parts_manifest, manifest)
         self._opened = True

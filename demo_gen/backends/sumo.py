@@ -1,8 +1,10 @@
 """libsumo backend: runs one episode of the highway scenario with a scripted ego.
 
 One libsumo simulation per process (libsumo is a singleton); :func:`run_episode`
-starts SUMO, drives the episode and closes SUMO again, so a worker process can
-run many episodes one after another.
+starts SUMO, drives the episode and closes SUMO again (also when the controller
+or SUMO raises, or on Ctrl-C), so a process -- a worker, or the caller itself
+with ``workers=1`` -- can run many episodes one after another; an episode that
+finds a simulation already running in its process fails rather than touch it.
 
 Control of the ego: ``setSpeedMode(ego, 0)`` and ``setLaneChangeMode(ego, 0)``
 hand speed and lane choice to the script; each step the controller's
@@ -13,7 +15,7 @@ vType has a high ``lcAccelLat``), so the lateral motion is continuous.
 
 Traffic: in mode ``constant`` every other vehicle gets speedMode 0, laneChangeMode
 0 and its constant speed, so it neither brakes nor changes lanes (it does not
-react to the ego, as in the paper); in mode ``sumo`` they are ordinary SUMO
+react to the ego, as in the paper); in mode ``native`` they are ordinary SUMO
 drivers. Teleports are disabled (``--time-to-teleport -1``); collisions come from
 SUMO's own detection (``--collision.action warn``, the vehicles go on), and
 ``n_collisions`` counts the collision events SUMO reports, one per pair of
@@ -21,9 +23,13 @@ vehicles and contact (a pair still touching in the next step is the same event).
 
 Frame: SUMO reports front bumpers in network coordinates and navigational
 angles; each sample is converted to the road frame of :mod:`bcirl.driving.road`
-(centre ``x = x_net - length / 2 * cos(heading)``, ``y = y_net - length / 2 *
-sin(heading) + road width``, ``heading = radians(90 - angle)``). Vehicles that
-reached the end of the road are gone from later steps.
+(centre ``x = x_net - length / 2 * cos(heading) - x_origin``, ``y = y_net -
+length / 2 * sin(heading) - y_origin``, ``heading = radians(90 - angle)``, the
+origin that of :func:`sumo_scenarios.network.scenario_frame`: ``(0, -road
+width)`` on the generated road, the edge's right road edge at its start on a
+network of the user's own; an edge of it in another direction than +x is
+turned back by :meth:`bcirl.driving.road.RoadFrame.from_network`). Vehicles
+that reached the end of the course are gone from later steps.
 
 Episode end: see :mod:`demo_gen.backends.base`; the ego arrives when SUMO
 removes it at the far end.
@@ -57,6 +63,7 @@ from sumo_scenarios import (
     sumo_binary,
     write_episode_files,
 )
+from sumo_scenarios.network import scenario_frame
 
 SIMULATOR = "sumo"
 
@@ -118,6 +125,11 @@ def _run(
     limits: VehicleLimits,
 ) -> EpisodeResult:
     ls = load_libsumo()
+    if ls.simulation.isLoaded():  # one libsumo simulation per process
+        raise RuntimeError(
+            "a libsumo simulation is already running in this process: close it "
+            "first, or run the batch in worker processes (workers > 1)"
+        )
     files = write_episode_files(workdir, params, seed)
     ls.start([sumo_binary(), "-c", str(files.sumocfg)])
     try:
@@ -136,7 +148,9 @@ def _drive(
     tc = ls.constants
     dt = params.step_length_s
     road = road_of(params)
-    y_shift = params.road_width_m
+    frame = scenario_frame(params)
+    x_origin, y_origin = frame.x_origin_m, frame.y_origin_m
+    turned = frame.direction_rad != 0.0
     variables = (tc.VAR_POSITION, tc.VAR_ANGLE, tc.VAR_SPEED, tc.VAR_LANE_INDEX)
     pos, ang, spd, lan = variables
     ls.simulationStep()  # inserts every vehicle at its place (t = 0)
@@ -175,12 +189,18 @@ def _drive(
         ).reshape(n, 5)
         dims = np.array([sizes[v] for v in vids], dtype=float).reshape(n, 2)
         length, width = dims[:, 0], dims[:, 1]
-        heading = np.radians(90.0 - raw[:, 2])
         state = np.empty((n, 4))
-        state[:, 0] = raw[:, 0] - length / 2 * np.cos(heading)
-        state[:, 1] = raw[:, 1] - length / 2 * np.sin(heading) + y_shift
+        if turned:  # an edge of the user's network in another direction
+            state[:, 0], state[:, 1], state[:, 3] = frame.from_network(
+                raw[:, 0], raw[:, 1], raw[:, 2], length
+            )
+        else:
+            heading = np.radians(90.0 - raw[:, 2])
+            # on the generated road x_origin is 0 and y_origin minus the road width
+            state[:, 0] = raw[:, 0] - length / 2 * np.cos(heading) - x_origin
+            state[:, 1] = raw[:, 1] - length / 2 * np.sin(heading) - y_origin
+            state[:, 3] = heading
         state[:, 2] = raw[:, 3]
-        state[:, 3] = heading
         snapshot = Snapshot(
             vehicle_ids=vids,
             is_ego=np.array([v == EGO_ID for v in vids], dtype=bool),

@@ -6,7 +6,9 @@ process itself, otherwise in worker processes, one simulation per process (one
 process per episode, ``workers`` at a time, forked from a ``forkserver`` that has
 imported the episode code and the simulator once; ``spawn`` where there is no
 forkserver) -- or by ``ray`` (the same tasks as Ray remote functions; the ``ray``
-extra). The main process is the only writer: each finished
+extra), on a Ray instance started here or an existing cluster
+(``ray_address`` or ``$RAY_ADDRESS``; :mod:`demo_gen.ray_cluster`, connected
+before anything is written). The main process is the only writer: each finished
 episode goes to :class:`bcirl.driving.dataset.EpisodeStore` as one atomic part, and
 :meth:`~bcirl.driving.dataset.EpisodeStore.finalize` consolidates the dataset folder.
 
@@ -80,10 +82,9 @@ import threading
 import zlib
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
-from types import ModuleType
 from typing import Any
 
 import numpy as np
@@ -103,6 +104,8 @@ from bcirl.driving.schema import TRAJECTORY_COLUMNS
 from demo_gen.backends import highway, sumo
 from demo_gen.backends.base import TIME_LIMIT_REASON, SimulatorBackend
 from demo_gen.controllers import controller_styles, make_controller
+from demo_gen.ray_cluster import EXECUTORS as EXECUTORS  # re-exported
+from demo_gen.ray_cluster import check_executor, import_ray, ray_session
 from sumo_scenarios import ScenarioParams
 from sumo_scenarios.network import CACHE_ENV, default_cache_dir
 
@@ -112,7 +115,6 @@ logger = logging.getLogger(__name__)
 SIMULATORS: dict[str, SimulatorBackend] = {
     backend.SIMULATOR: backend for backend in (sumo, highway)
 }
-EXECUTORS = ("local", "ray")
 #: Longest failure_reason kept [characters].
 MAX_REASON_CHARS = 300
 #: Most episodes per style of one batch (``--episodes``); larger batches are
@@ -153,7 +155,9 @@ class GenerateConfig:
         scenario: scenario parameters.
         workers: worker processes (local; 1 runs the episodes in the calling
             process) or Ray CPUs when Ray is started here.
-        executor: ``local`` or ``ray``.
+        executor: ``local`` or ``ray`` (:data:`demo_gen.ray_cluster.EXECUTORS`).
+        ray_address: an existing Ray cluster (executor ``ray``); ``None``:
+            ``$RAY_ADDRESS``, and without it a Ray instance started here.
     """
 
     sim: str = "sumo"
@@ -164,6 +168,7 @@ class GenerateConfig:
     scenario: ScenarioParams = field(default_factory=ScenarioParams)
     workers: int = 1
     executor: str = "local"
+    ray_address: str | None = None
 
     def __post_init__(self) -> None:
         validate_config(self)
@@ -202,17 +207,14 @@ def validate_config(config: GenerateConfig) -> None:
     Raises:
         ValueError: unknown simulator, executor or controller, a style the
             controller does not drive; no styles or a repeated one;
-            non-positive episodes or workers, more than
-            :data:`MAX_EPISODES_PER_STYLE` episodes; a negative seed; a
-            network of the user's own with another simulator than SUMO.
+            non-positive episodes or workers, a Ray address without executor
+            ``ray``, more than :data:`MAX_EPISODES_PER_STYLE` episodes; a
+            negative seed; a network of the user's own with another
+            simulator than SUMO.
     """
     if config.sim not in SIMULATORS:
         raise ValueError(
             f"unknown simulator {config.sim!r} (choose from {', '.join(SIMULATORS)})"
-        )
-    if config.executor not in EXECUTORS:
-        raise ValueError(
-            f"unknown executor {config.executor!r} (choose from {', '.join(EXECUTORS)})"
         )
     styles = controller_styles(config.controller)
     if not config.styles:
@@ -231,7 +233,7 @@ def validate_config(config: GenerateConfig) -> None:
             f"episodes must be at most {MAX_EPISODES_PER_STYLE} per style, "
             f"got {config.episodes}"
         )
-    _positive_int("workers", config.workers)
+    check_executor(config.executor, config.workers, config.ray_address)
     if (
         isinstance(config.seed, bool)
         or not isinstance(config.seed, (int, np.integer))
@@ -690,46 +692,28 @@ def _exit_if_importing_main() -> None:
         os._exit(EXIT_MAIN_NOT_GUARDED)
 
 
-def _import_ray() -> ModuleType:
-    """The ``ray`` module; ``ValueError`` without the ray extra."""
-    try:
-        # imported on use: ray is an optional extra and slow to import
-        import ray
-    except ImportError as exc:  # pragma: no cover - ray is in the test extra
-        raise ValueError(
-            "executor 'ray' needs the ray extra (pip install 'bcirl-toolkit[ray]')"
-        ) from exc
-    return ray
-
-
 def _run_ray(
     tasks: list[EpisodeTask], workers: int, run_temp: Path
 ) -> Iterable[tuple[dict, dict | None]]:
-    ray = _import_ray()
-    started = False
-    if not ray.is_initialized():
-        ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
-        started = True
-    try:
-        remote = ray.remote(num_cpus=1, max_retries=0)(run_task)
-        task_of = {}
-        for task in tasks:
-            task_of[remote.remote(task)] = task
-        pending = list(task_of)
-        while pending:
-            done, pending = ray.wait(pending, num_returns=1)
-            for ref in done:
-                try:
-                    result = ray.get(ref)
-                except ray.exceptions.RayError as exc:  # e.g. its worker died
-                    task = task_of[ref]
-                    reason = f"worker process died ({type(exc).__name__})"
-                    logger.warning("episode %s failed: %s", task.episode_id, reason)
-                    result = (_episode_row(task, reason), None)
-                yield result
-    finally:
-        if started:
-            ray.shutdown()
+    """Run each task as a Ray task on the session :func:`generate` opened."""
+    ray = import_ray()
+    remote = ray.remote(num_cpus=1, max_retries=0)(run_task)
+    task_of = {}
+    for task in tasks:
+        task_of[remote.remote(task)] = task
+    pending = list(task_of)
+    # on an error or Ctrl-C the session's shutdown ends the job and its tasks
+    while pending:
+        done, pending = ray.wait(pending, num_returns=1)
+        for ref in done:
+            try:
+                result = ray.get(ref)
+            except ray.exceptions.RayError as exc:  # e.g. its worker died
+                task = task_of[ref]
+                reason = f"worker process died ({type(exc).__name__})"
+                logger.warning("episode %s failed: %s", task.episode_id, reason)
+                result = (_episode_row(task, reason), None)
+            yield result
 
 
 def generate(
@@ -750,14 +734,12 @@ def generate(
 
     Raises:
         ValueError: bad configuration, ``out_dir`` holds another dataset or is
-            a symbolic link, or another process is writing it (nothing is
-            written then).
+            a symbolic link, another process is writing it, the Ray cluster
+            cannot be reached (nothing is written then).
         OSError: ``out_dir`` cannot be written (checked before any work).
     """
     _exit_if_importing_main()
     validate_config(config)
-    if config.executor == "ray":
-        _import_ray()  # before anything is written
     out = Path(out_dir)
     refuse_symlink(out)
     if not out.is_dir():  # a new dataset: the rule of every --out
@@ -771,7 +753,11 @@ def generate(
         # before anything is written
         check_main_importable(_mp_context(config.sim), config.controller)
     tasks = episode_tasks(config)
-    with output_lock(out):
+    # Ray is started or connected before anything is written
+    session = (
+        nullcontext() if local else ray_session(config.workers, config.ray_address)
+    )
+    with session, output_lock(out):
         store = EpisodeStore(out, config.manifest())
         finished = store.open()
         todo = [task for task in tasks if task.episode_id not in finished]

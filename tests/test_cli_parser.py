@@ -128,6 +128,8 @@ def test_verbose_before_or_after_the_command(argv, tmp_path, monkeypatch, capsys
 CHOICES = [
     (("generate",), "--sim", tuple(SIMULATORS)),
     (("generate",), "--executor", EXECUTORS),
+    (("fit",), "--executor", EXECUTORS),
+    (("reproduce", "gridworld"), "--executor", EXECUTORS),
     (("generate",), "--traffic", TRAFFIC_MODES),
     (("fit",), "--method", METHODS),
     (("fit",), "--mdp", MDPS),

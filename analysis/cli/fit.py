@@ -13,7 +13,10 @@ folder"). A progress bar on stderr counts the iterations of the model, then
 of the MaxEnt baseline (``--quiet``: none). ``--config FILE`` takes the fit
 options' defaults from a run's ``config.json`` (:func:`read_fit_config`); the
 options given on the command line override it. ``bcirl rerun``
-(:mod:`analysis.cli.rerun`) runs through :func:`fit_and_print` too.
+(:mod:`analysis.cli.rerun`) runs through :func:`fit_and_print` too. The
+held-out folds are independent fits: ``--workers``, ``--executor`` and
+``--ray-address`` say where they run (:mod:`analysis.cli._parallel`); the run
+is the same whichever.
 
 Bad input raises ``ValueError`` before anything is written.
 """
@@ -28,8 +31,10 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from analysis.cli._parallel import add_executor_arguments, parallel_from_args
 from analysis.cli._progress import Bars, add_quiet, is_quiet
 from analysis.config import METHODS, FitConfig
+from analysis.parallel import Parallel, open_executor
 from analysis.pipeline import fit_dataset, save_fit
 from analysis.progress import GRIDDED, Progress
 from analysis.run_folder import (
@@ -54,15 +59,19 @@ class FitCommandConfig:
         dataset: the dataset folder (absolute path).
         out: the run folder to create (absolute path).
         fit: the method, its parameters, the feature set and the seed.
+        parallel: how the held-out folds run (not recorded: the results do
+            not depend on it).
     """
 
     dataset: str
     out: str
     fit: FitConfig = field(default_factory=FitConfig)
+    parallel: Parallel = field(default_factory=Parallel)
 
     def validate(self) -> None:
         """Raise ``ValueError`` on impossible arguments (before any work)."""
         self.fit.validate()
+        self.parallel.validate()
         check_run_dir_free(self.out)
 
 
@@ -141,6 +150,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="take the fit options' defaults from FILE, a run's config.json (or its "
         "run folder); the options given on the command line override it",
     )
+    add_executor_arguments(fit, Parallel(), "held-out folds")
     add_quiet(fit)
     fit.set_defaults(func=run_fit)
     _defaults_from_config_file(fit)
@@ -225,6 +235,7 @@ def config_from_args(args: argparse.Namespace) -> FitCommandConfig:
             heldout_folds=int(args.heldout_folds),
             seed=int(args.seed),
         ),
+        parallel=parallel_from_args(args),
     )
 
 
@@ -248,8 +259,10 @@ def fit_command(
     parent = Path(config.out).parent
     new_parent = not parent.exists()  # e.g. the first run's DATASET-runs
     try:
-        with output_lock(config.out):
-            fit = fit_dataset(read_dataset(config.dataset), config.fit, progress)
+        # Ray is connected before anything is written
+        with open_executor(config.parallel) as executor, output_lock(config.out):
+            dataset = read_dataset(config.dataset)
+            fit = fit_dataset(dataset, config.fit, progress, executor=executor)
             entries = {
                 "command": "fit",
                 "out": config.out,

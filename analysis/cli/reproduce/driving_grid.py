@@ -5,13 +5,17 @@ resolution into a validated
 :class:`~analysis.experiments.driving_grid.DrivingGridConfig`
 (:func:`config_from_args`) and :func:`run`, which runs
 :func:`analysis.experiments.driving_grid.run_experiment` with a bar of its
-stages and prints the summary (:mod:`._options`).
+stages and prints the summary (:mod:`._options`). The held-out folds and
+the sweep's fits run where ``--workers``, ``--executor`` and
+``--ray-address`` say (:mod:`analysis.cli._parallel`), with the same results
+whichever.
 """
 
 from __future__ import annotations
 
 import argparse
 
+from analysis.cli._parallel import add_executor_arguments, parallel_from_args
 from analysis.cli.reproduce._options import (
     PRINTED_KEYS,
     add_fit_arguments,
@@ -23,6 +27,7 @@ from analysis.cli.reproduce._options import (
     stage_bars,
 )
 from analysis.experiments.driving_grid import DrivingGridConfig, run_experiment
+from analysis.parallel import Parallel, open_executor
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -41,6 +46,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--n-cells", type=int, default=d.n_cells, help="columns of the course"
     )
     add_vehicles(parser, d.n_vehicles, "other vehicles per episode")
+    add_executor_arguments(parser, Parallel(), "held-out folds and sweep fits")
 
 
 def _floats(text: str, name: str) -> tuple[float, ...]:
@@ -69,7 +75,8 @@ def config_from_args(args: argparse.Namespace) -> DrivingGridConfig:
 def run(args: argparse.Namespace) -> int:
     """Handler of ``bcirl reproduce driving-grid``; prints the summary."""
     config = config_from_args(args)
-    with stage_bars(args) as bars:
-        summary = run_experiment(config, progress=bars)
+    parallel = parallel_from_args(args)
+    with open_executor(parallel) as executor, stage_bars(args) as bars:
+        summary = run_experiment(config, progress=bars, executor=executor)
     print_summary("driving-grid", summary, PRINTED_KEYS, config.out)
     return 0

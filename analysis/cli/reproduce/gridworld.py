@@ -5,17 +5,21 @@ validation into a :class:`~analysis.experiments.gridworld.config.GridworldConfig
 (:func:`config_from_args`) and :func:`run`, which runs
 :func:`analysis.experiments.gridworld.experiment.run_experiment` (the trials
 and the results folder) with a bar of its trials and prints the summary
-(:mod:`._options`), four figures per setting and method.
+(:mod:`._options`), four figures per setting and method. The trials run
+where ``--workers``, ``--executor`` and ``--ray-address`` say
+(:mod:`analysis.cli._parallel`), with the same results whichever.
 """
 
 from __future__ import annotations
 
 import argparse
 
+from analysis.cli._parallel import add_executor_arguments, parallel_from_args
 from analysis.cli.reproduce._options import print_summary, stage_bars
 from analysis.experiments.gridworld.config import SETTINGS, GridworldConfig
 from analysis.experiments.gridworld.experiment import run_experiment
 from analysis.experiments.gridworld.methods import METHODS
+from analysis.parallel import Parallel, open_executor
 
 #: what the closing summary gives per setting and method (``ten/bcirl.mean_ari``)
 PRINTED_RESULTS = (
@@ -136,6 +140,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=d.dpm_prior_scale,
         help="std of DPM-BIRL's reward prior (default: --prior-scale)",
     )
+    add_executor_arguments(parser, Parallel(), "trials")
 
 
 def config_from_args(args: argparse.Namespace) -> GridworldConfig:
@@ -203,8 +208,9 @@ def run(args: argparse.Namespace) -> int:
             before any trial runs).
     """
     cfg = config_from_args(args)
-    with stage_bars(args, unit="trial") as bars:
-        summary = run_experiment(cfg, progress=bars)
+    parallel = parallel_from_args(args)
+    with open_executor(parallel) as executor, stage_bars(args, unit="trial") as bars:
+        summary = run_experiment(cfg, progress=bars, executor=executor)
     results = {
         key: {name: res[name] for name in PRINTED_RESULTS}
         for key, res in summary["results"].items()

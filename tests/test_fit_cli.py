@@ -16,6 +16,7 @@ import pytest
 
 from analysis.cli import main
 from bcirl.driving.dataset import make_manifest, write_dataset
+from bcirl.estimators import MaxEntIRL
 
 gridding = pytest.importorskip("bcirl.driving.gridding")
 scripted = pytest.importorskip("demo_gen.scripted")
@@ -90,15 +91,15 @@ def test_fit_writes_a_run_folder_with_its_config(fitted_run, datasets) -> None:
     assert config["gridding"] == {"mdp": "paper", "feature_set": "paper"}
     assert config["method"] == "nonparametric" and config["seed"] == 0
     assert config["estimator_params"]["max_iter"] == 15
-    assert config["baseline_params"]["max_iter"] == 15
+    # the baseline is fitted to convergence, not to the model's budget
+    assert config["baseline_params"]["max_iter"] == MaxEntIRL().max_iter
     assert 0.0 < config["gridding_result"]["exact_step_share"] <= 1.0
     fit = json.loads((fitted_run / "fit.json").read_text())
     assert fit["n_demos"] == 10 and fit["feature_set"] == "paper"
     assert len(fit["feature_names"]) == 19
-    assert (
-        len(fit["model"]["history"]) == 15
-        or fit["model"]["history"][-1]["iteration"] < 15
-    )
+    # 15 iterations (or fewer, stopped) and the final step
+    history = fit["model"]["history"]
+    assert len(history) == 16 or history[-1]["iteration"] < 16
 
 
 def test_fit_with_split_merge_records_it(datasets, tmp_path, capsys) -> None:
@@ -124,7 +125,8 @@ def test_report_of_the_run(fitted_run, capsys) -> None:
     assert summary["feature_set"] == "paper"
     assert 0.5 <= summary["purity"] <= 1.0
     assert summary["iterations"] >= 10
-    assert summary["mean_loglik_bcirl"] >= summary["mean_loglik_maxent"] - 1e-6
+    # at worst one cluster: the MaxEnt fit itself, equal to L-BFGS's tolerance
+    assert summary["mean_loglik_bcirl"] >= summary["mean_loglik_maxent"] - 1e-4
     assert "figures/road_grid.png" in summary["figures"]
     config = json.loads((fitted_run / "config.json").read_text())
     share = config["gridding_result"]["exact_step_share"]

@@ -46,7 +46,7 @@ class MaxEntIRL(RewardMixture):
         self,
         prior_scale: float | None = None,
         max_iter: int = 500,
-        tol: float = 1e-5,
+        tol: float = 1e-6,
     ):
         self.prior_scale = prior_scale
         self.max_iter = max_iter

@@ -305,7 +305,7 @@ def fit_reward(
     members: np.ndarray,
     prior_scale: float | None = None,
     theta0: np.ndarray | None = None,
-    gtol: float = 1e-5,
+    gtol: float = 1e-6,
     max_iter: int = 500,
     callback: Callable[[np.ndarray, float, float], None] | None = None,
 ) -> RewardFit:

@@ -1,8 +1,9 @@
 """Compiled (numba) kernels behind :mod:`bcirl.softvi`.
 
 Everything here works on the raw arrays of :class:`bcirl.mdp.MDPBatch`
-(axis conventions in :mod:`bcirl.mdp`). The kernels are single-threaded and
-loop over (MDP, cluster) *pairs*; within a pair they only touch the states
+(axis conventions in :mod:`bcirl.mdp`). The kernels loop over
+(MDP, cluster) *pairs*, spread over threads by their reachable work
+(:func:`balanced_buckets`); within a pair they only touch the states
 that are reachable from the MDP's start state at each time step (the
 "levels" computed by :func:`reachable_levels`).
 
@@ -168,6 +169,57 @@ def _exp_inplace(x, lo, hi):
 
 
 @njit(cache=True)
+def balanced_buckets(work, group_ptr, n_buckets):
+    """Spread groups of items over ``n_buckets`` threads by their work (LPT).
+
+    Greedy longest-processing-time split: the groups, heaviest first, each go
+    to the bucket with the least work so far (ties: the lowest bucket). The
+    split depends only on ``work``, ``group_ptr`` and ``n_buckets``; what each
+    item computes does not depend on its bucket.
+
+    Args:
+        work: ``[n_items]`` cost of each item (reachable rows).
+        group_ptr: ``[n_groups + 1]`` items ``group_ptr[g]:group_ptr[g + 1]``
+            stay together (the pairs of one MDP share a backward pass).
+        n_buckets: threads.
+
+    Returns:
+        ``(order [n_items], bucket_ptr [n_buckets + 1])``: bucket ``t`` runs
+        items ``order[bucket_ptr[t]:bucket_ptr[t + 1]]``, its groups in their
+        original order.
+    """
+    n_groups = group_ptr.shape[0] - 1
+    g_work = np.zeros(n_groups, dtype=np.int64)
+    for g in range(n_groups):
+        for i in range(group_ptr[g], group_ptr[g + 1]):
+            g_work[g] += work[i]
+    heavy = np.argsort(-g_work, kind="mergesort")
+    load = np.zeros(n_buckets, dtype=np.int64)
+    bucket = np.empty(n_groups, dtype=np.int64)
+    for r in range(n_groups):
+        g = heavy[r]
+        best = 0
+        for t in range(1, n_buckets):
+            if load[t] < load[best]:
+                best = t
+        bucket[g] = best
+        load[best] += g_work[g]
+    by_bucket = np.argsort(bucket, kind="mergesort")
+    order = np.empty(work.shape[0], dtype=np.int64)
+    bucket_ptr = np.zeros(n_buckets + 1, dtype=np.int64)
+    pos = 0
+    for r in range(n_groups):
+        g = by_bucket[r]
+        for i in range(group_ptr[g], group_ptr[g + 1]):
+            order[pos] = i
+            pos += 1
+        bucket_ptr[bucket[g] + 1] = pos
+    for t in range(1, n_buckets + 1):
+        bucket_ptr[t] = max(bucket_ptr[t], bucket_ptr[t - 1])
+    return order, bucket_ptr
+
+
+@njit(cache=True)
 def _widest_level(level_ptr, base, horizon):
     """Most states in one of an MDP's levels ``t = 0..horizon - 1``."""
     width = 0
@@ -213,6 +265,8 @@ def _backward_group(
     v_cur,
     qf,
     demo_dq,
+    q_max,
+    r_buf,
     loglik,
     v_start,
 ):
@@ -238,12 +292,16 @@ def _backward_group(
         qf: scratch of at least (widest level) * ``n_actions * C`` floats.
         demo_dq: scratch of at least ``C`` floats (each cluster's
             ``Q - max Q`` of the demonstrated action at the current level).
+        q_max, r_buf: scratch of at least ``C`` floats (each cluster's
+            ``max_a Q`` of the current state, and its reward of one action).
         loglik, v_start: ``[C]`` outputs: the demonstration's log-likelihood
             (policy and transition terms) and ``V_0(start)``.
     """
     n_c = theta_t.shape[1]
     n_actions = successors.shape[1]
     n_succ = successors.shape[2]
+    n_groups = ind.shape[4]
+    n_dense = dense.shape[4]
     multi_t_i = ind.shape[1] > 1
     multi_t_d = dense.shape[1] > 1
     slot0 = level_ptr[base]
@@ -268,27 +326,50 @@ def _backward_group(
         for j in range(lo, hi):
             s = reach[j]
             row = (j - lo) * n_actions
+            for c in range(n_c):
+                q_max[c] = -np.inf
+            for a in range(n_actions):
+                off = (row + a) * n_c
+                # the reward of every cluster: each feature is read once, and
+                # each cluster's sum runs in the order of one cluster alone
+                for c in range(n_c):
+                    r_buf[c] = 0.0
+                for g in range(n_groups):
+                    k = ind[bi, ti, s, a, g]
+                    if k >= 0:
+                        for c in range(n_c):
+                            r_buf[c] += theta_t[k, c]
+                for d in range(n_dense):
+                    f = dense[bd, td, s, a, d]
+                    for c in range(n_c):
+                        r_buf[c] += theta_t[n_ind + d, c] * f
+                if n_succ == 2:
+                    # the common case (intended cell or stay): successors and
+                    # probabilities read once for all clusters
+                    s_0 = successors[s, a, 0]
+                    s_1 = successors[s, a, 1]
+                    p_0 = prob[s, a, 0]
+                    p_1 = prob[s, a, 1]
+                    for c in range(n_c):
+                        qa = r_buf[c] * scale
+                        qa += p_0 * v_next[s_0, c]
+                        qa += p_1 * v_next[s_1, c]
+                        qf[off + c] = qa
+                        q_max[c] = max(q_max[c], qa)
+                else:
+                    for c in range(n_c):
+                        qa = r_buf[c] * scale
+                        for k in range(n_succ):
+                            qa += prob[s, a, k] * v_next[successors[s, a, k], c]
+                        qf[off + c] = qa
+                        q_max[c] = max(q_max[c], qa)
+            # the max-shift found while Q was formed
+            for c in range(n_c):
+                v_cur[s, c] = q_max[c]
             for a in range(n_actions):
                 off = (row + a) * n_c
                 for c in range(n_c):
-                    r = 0.0
-                    for g in range(ind.shape[4]):
-                        k = ind[bi, ti, s, a, g]
-                        if k >= 0:
-                            r += theta_t[k, c]
-                    for d in range(dense.shape[4]):
-                        r += theta_t[n_ind + d, c] * dense[bd, td, s, a, d]
-                    qa = r * scale
-                    for k in range(n_succ):
-                        qa += prob[s, a, k] * v_next[successors[s, a, k], c]
-                    qf[off + c] = qa
-            for c in range(n_c):
-                qmax = qf[row * n_c + c]
-                for a in range(1, n_actions):
-                    qmax = max(qmax, qf[(row + a) * n_c + c])
-                v_cur[s, c] = qmax
-                for a in range(n_actions):
-                    qf[(row + a) * n_c + c] -= qmax
+                    qf[off + c] -= q_max[c]
             if s == ds:
                 dq_off = (row + da) * n_c
                 s_next = demo_states[t + 1]
@@ -416,7 +497,8 @@ def evaluate_pairs(
     fe_out,
     loglik_out,
     log_z_out,
-    n_threads,
+    order,
+    bucket_ptr,
     pi_store,
     pi_offsets,
 ):
@@ -430,21 +512,18 @@ def evaluate_pairs(
         fe_out: ``[n_pairs, n_features]`` expected discounted feature counts.
         loglik_out: ``[n_pairs]`` log P(demo_b | theta_c).
         log_z_out: ``[n_pairs]`` soft value ``V_0(start_b)``.
-        n_threads: chunks of pairs to spread over numba's threads.
+        order, bucket_ptr: thread ``t`` evaluates pairs
+            ``order[bucket_ptr[t]:bucket_ptr[t + 1]]`` (:func:`balanced_buckets`).
         pi_store: ``[sum of spans, n_actions]`` where pair ``p``'s policy is
             kept, rows ``pi_offsets[p]:pi_offsets[p + 1]`` (shape ``(0, A)``:
             keep nothing).
         pi_offsets: ``[n_pairs + 1]`` row offsets into ``pi_store``.
     """
     max_slots = _widest_span(time_ptr, level_ptr, horizon)
-    n_pairs = pair_b.shape[0]
-    n_chunks = min(n_pairs, n_threads)
-    # Pairs are independent: each chunk of pairs runs on its own thread with
+    # Pairs are independent: each bucket of pairs runs on its own thread with
     # its own scratch, and every pair writes only its own output rows, so the
-    # result does not depend on the number of threads.
-    for chunk in prange(n_chunks):
-        lo = chunk * n_pairs // n_chunks
-        hi = (chunk + 1) * n_pairs // n_chunks
+    # result does not depend on the number of threads or the buckets.
+    for bucket in prange(bucket_ptr.shape[0] - 1):
         _evaluate_chunk(
             successors,
             prob,
@@ -468,8 +547,9 @@ def evaluate_pairs(
             fe_out,
             loglik_out,
             log_z_out,
-            lo,
-            hi,
+            order,
+            bucket_ptr[bucket],
+            bucket_ptr[bucket + 1],
             max_slots,
             pi_store,
             pi_offsets,
@@ -504,13 +584,14 @@ def _evaluate_chunk(
     fe_out,
     loglik_out,
     log_z_out,
-    p_lo,
-    p_hi,
+    order,
+    q_lo,
+    q_hi,
     max_slots,
     pi_store,
     pi_offsets,
 ):
-    """Pairs ``p_lo..p_hi - 1`` of :func:`evaluate_pairs`, with one scratch set.
+    """Pairs ``order[q_lo:q_hi]`` of :func:`evaluate_pairs`, with one scratch set.
 
     Consecutive pairs of one MDP (up to :data:`_GROUP_MAX`) run their backward
     passes together (:func:`_backward_group`); the results are bitwise those
@@ -522,8 +603,8 @@ def _evaluate_chunk(
     # the longest run of one MDP's pairs, and the widest level
     g_max = 1
     run = 1
-    for p in range(p_lo + 1, p_hi):
-        run = run + 1 if pair_b[p] == pair_b[p - 1] else 1
+    for q in range(q_lo + 1, q_hi):
+        run = run + 1 if pair_b[order[q]] == pair_b[order[q - 1]] else 1
         if run > g_max:
             g_max = run
     g_max = min(g_max, _GROUP_MAX)
@@ -536,27 +617,30 @@ def _evaluate_chunk(
     v_cur = np.zeros((n_states, g_max))
     qf = np.empty(width * n_actions * g_max)
     demo_dq = np.empty(g_max)
+    q_max = np.empty(g_max)
+    r_buf = np.empty(g_max)
     ll_g = np.empty(g_max)
     vz_g = np.empty(g_max)
     pi_first = np.zeros(g_max, dtype=np.int64)
     theta_t = np.empty((n_feat, g_max))
     d_cur = np.zeros(n_states)
     d_next = np.zeros(n_states)
-    p = p_lo
-    while p < p_hi:
-        b = pair_b[p]
-        e = p + 1
-        while e < p_hi and e - p < g_max and pair_b[e] == b:
+    q = q_lo
+    while q < q_hi:
+        b = pair_b[order[q]]
+        e = q + 1
+        while e < q_hi and e - q < g_max and pair_b[order[e]] == b:
             e += 1
-        n_c = e - p
+        n_c = e - q
         base = time_ptr[b]
         span = level_ptr[base + horizon[b]] - level_ptr[base]
         bi = b if ind.shape[0] > 1 else 0
         bd = b if dense.shape[0] > 1 else 0
         for c in range(n_c):
+            p = order[q + c]
             for k in range(n_feat):
-                theta_t[k, c] = thetas[pair_c[p + c], k]
-            pi_first[c] = pi_offsets[p + c] if keep else c * span
+                theta_t[k, c] = thetas[pair_c[p], k]
+            pi_first[c] = pi_offsets[p] if keep else c * span
         pi_rows = pi_store if keep else scratch
         write_pi = keep or want_fe
         _backward_group(
@@ -584,12 +668,15 @@ def _evaluate_chunk(
             v_cur[:, :n_c],
             qf,
             demo_dq,
+            q_max,
+            r_buf,
             ll_g[:n_c],
             vz_g[:n_c],
         )
         for c in range(n_c):
-            loglik_out[p + c] = ll_g[c]
-            log_z_out[p + c] = vz_g[c]
+            p = order[q + c]
+            loglik_out[p] = ll_g[c]
+            log_z_out[p] = vz_g[c]
             if want_fe:
                 _forward_pair(
                     successors,
@@ -608,9 +695,9 @@ def _evaluate_chunk(
                     pi_rows[pi_first[c] : pi_first[c] + span],
                     d_cur,
                     d_next,
-                    fe_out[p + c],
+                    fe_out[p],
                 )
-        p = e
+        q = e
 
 
 @njit(cache=True)
@@ -667,6 +754,8 @@ def policy_pair(
         v_cur[:, :1],
         np.empty(width * n_actions),
         np.empty(1),
+        np.empty(1),
+        np.empty(1),
         out[:1],
         out[1:],
     )
@@ -692,18 +781,20 @@ def forward_stored(
     pi_offsets,
     which,
     fe_out,
-    n_threads,
+    order,
+    bucket_ptr,
 ):
-    """Feature expectations of stored pairs ``which`` (rows of ``fe_out``)."""
+    """Feature expectations of stored pairs ``which`` (rows of ``fe_out``).
+
+    Thread ``t`` runs rows ``order[bucket_ptr[t]:bucket_ptr[t + 1]]``
+    (:func:`balanced_buckets`); each row's figures do not depend on its thread.
+    """
     n_states = successors.shape[0]
-    n_out = which.shape[0]
-    n_chunks = min(n_out, n_threads)
-    for chunk in prange(n_chunks):
-        lo = chunk * n_out // n_chunks
-        hi = (chunk + 1) * n_out // n_chunks
+    for bucket in prange(bucket_ptr.shape[0] - 1):
         d_cur = np.zeros(n_states)
         d_next = np.zeros(n_states)
-        for r in range(lo, hi):
+        for q in range(bucket_ptr[bucket], bucket_ptr[bucket + 1]):
+            r = order[q]
             p = which[r]
             b = pair_b[p]
             _forward_pair(
@@ -756,11 +847,12 @@ def evaluate_pairs_serial(
     fe_out,
     loglik_out,
     log_z_out,
-    n_threads,
+    order,
+    bucket_ptr,
     pi_store,
     pi_offsets,
 ):
-    """:func:`evaluate_pairs` on the calling thread (``n_threads`` is ignored)."""
+    """:func:`evaluate_pairs` on the calling thread, in the order ``order``."""
     max_slots = _widest_span(time_ptr, level_ptr, horizon)
     _evaluate_chunk(
         successors,
@@ -785,8 +877,9 @@ def evaluate_pairs_serial(
         fe_out,
         loglik_out,
         log_z_out,
+        order,
         0,
-        pair_b.shape[0],
+        order.shape[0],
         max_slots,
         pi_store,
         pi_offsets,
@@ -811,13 +904,15 @@ def forward_stored_serial(
     pi_offsets,
     which,
     fe_out,
-    n_threads,
+    order,
+    bucket_ptr,
 ):
-    """:func:`forward_stored` on the calling thread (``n_threads`` is ignored)."""
+    """:func:`forward_stored` on the calling thread, in the order ``order``."""
     n_states = successors.shape[0]
     d_cur = np.zeros(n_states)
     d_next = np.zeros(n_states)
-    for r in range(which.shape[0]):
+    for q in range(order.shape[0]):
+        r = order[q]
         p = which[r]
         b = pair_b[p]
         _forward_pair(

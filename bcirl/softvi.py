@@ -120,6 +120,34 @@ def _pick(parallel, serial, updates: int):
     return serial, 1
 
 
+def _schedule(
+    work: np.ndarray, group_of: np.ndarray, n_threads: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Which thread runs which items: ``(order, bucket_ptr)`` for the kernels.
+
+    One thread runs every item in order. Several get the runs of equal
+    ``group_of`` (the pairs of one MDP, evaluated together) split by their
+    reachable work, heaviest first to the least-loaded thread
+    (:func:`bcirl._kernels.balanced_buckets`). No item's figures depend on
+    the split, so results are bitwise the same for any number of threads.
+
+    Args:
+        work: ``[n_items]`` reachable ``(t, s)`` rows of each item.
+        group_of: ``[n_items]`` the group (MDP) of each item.
+        n_threads: threads the kernel runs on.
+    """
+    n_items = work.shape[0]
+    if n_threads <= 1 or n_items <= 1:
+        return np.arange(n_items, dtype=np.int64), np.array([0, n_items])
+    starts = np.flatnonzero(np.diff(group_of)) + 1
+    group_ptr = np.concatenate([[0], starts, [n_items]]).astype(np.int64)
+    return _kernels.balanced_buckets(
+        np.ascontiguousarray(work, dtype=np.int64),
+        group_ptr,
+        min(n_threads, group_ptr.shape[0] - 1),
+    )
+
+
 def compile_kernels(batch: MDPBatch, demos: Demonstrations | None = None) -> None:
     """Compile (or load from numba's cache) every kernel for ``batch``'s types.
 
@@ -139,6 +167,7 @@ def compile_kernels(batch: MDPBatch, demos: Demonstrations | None = None) -> Non
                 flat, zero, one, one, demos=flat_demos, keep_policies=True
             )
             stored_feature_expectations(flat, ev.policies, one)
+        _kernels.balanced_buckets(one, np.array([0, 1]), 2)
     finally:
         _FORCE[0] = None
     policy(flat, 0, zero[0])
@@ -214,6 +243,7 @@ def evaluate_pairs(
         _kernels.evaluate_pairs_serial,
         int(counts[pair_mdp].sum()) * batch.n_actions,
     )
+    order, bucket_ptr = _schedule(counts[pair_mdp], pair_mdp, n_threads)
     kernel(
         tr.successors,
         tr.prob,
@@ -237,7 +267,8 @@ def evaluate_pairs(
         fe,
         loglik,
         log_z,
-        n_threads,
+        order,
+        bucket_ptr,
         pi_store,
         offsets,
     )
@@ -332,11 +363,13 @@ def stored_feature_expectations(
     time_ptr, level_ptr, reach = batch.reach
     tr, feats = batch.transitions, batch.features
     counts = batch.reachable_counts()
+    work = counts[stored.pair_mdp[which]]
     kernel, n_threads = _pick(
         _kernels.forward_stored,
         _kernels.forward_stored_serial,
-        int(counts[stored.pair_mdp[which]].sum()) * batch.n_actions,
+        int(work.sum()) * batch.n_actions,
     )
+    order, bucket_ptr = _schedule(work, np.arange(which.shape[0]), n_threads)
     kernel(
         tr.successors,
         tr.prob,
@@ -354,7 +387,8 @@ def stored_feature_expectations(
         stored.offsets,
         which,
         fe,
-        n_threads,
+        order,
+        bucket_ptr,
     )
     return fe
 

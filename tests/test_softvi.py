@@ -3,6 +3,10 @@
 from __future__ import annotations
 
 import itertools
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 import numba
 import numpy as np
@@ -14,6 +18,7 @@ from bcirl import (
     Features,
     MDPBatch,
     Transitions,
+    _kernels,
     demo_feature_counts,
     discounted_occupancy,
     discounted_soft_value_iteration,
@@ -418,3 +423,87 @@ def test_compile_kernels_runs_every_build_and_leaves_the_choice_by_size(rng):
     after = evaluate_pairs(batch, theta)
     np.testing.assert_array_equal(before.log_z, after.log_z)
     np.testing.assert_array_equal(before.feature_expectation, after.feature_expectation)
+
+
+#: a child process that evaluates :func:`uneven_batch` on two real threads
+_TWO_THREADS = """
+import sys
+import numba
+import numpy as np
+sys.path.insert(0, sys.argv[2])
+from test_softvi import uneven_batch
+from bcirl import softvi
+numba.set_num_threads(2)
+softvi._FORCE[0] = "parallel"
+batch, demos, thetas = uneven_batch()
+ev = softvi.evaluate_pairs(batch, thetas, demos=demos, keep_policies=True)
+fe = softvi.stored_feature_expectations(batch, ev.policies, np.arange(24)[::-1])
+np.savez(sys.argv[1], ll=ev.loglik, lz=ev.log_z, fe=ev.feature_expectation,
+         pi=ev.policies.pi, sfe=fe)
+"""
+
+
+def uneven_batch():
+    """MDPs of very different reachable sizes (horizons 1 to 40), 3 clusters."""
+    rng = np.random.default_rng(7)
+    p = random_mdp(rng, n_states=30, n_actions=3, sparsity=6.0)
+    horizons = np.array([40, 1, 2, 35, 3, 1, 30, 2])
+    phi = rng.normal(size=(8, 40, 30, 3, 3))
+    ind = rng.integers(-1, 4, size=(8, 40, 30, 3, 1)).astype(np.int8)
+    batch = MDPBatch(
+        Transitions.from_dense(p),
+        Features(ind, phi, 4),
+        rng.integers(0, 30, size=8),
+        horizons,
+        0.97,
+    )
+    states, actions = [], []
+    for b in range(8):
+        pi = policy(batch, b, rng.normal(size=7))
+        s_seq, a_seq = sample_trajectory(
+            rng, batch.transitions, pi, batch.start_state[b]
+        )
+        states.append(s_seq)
+        actions.append(a_seq)
+    return batch, Demonstrations.from_lists(states, actions), rng.normal(size=(3, 7))
+
+
+def test_balanced_buckets_split_by_work_and_keep_groups_whole():
+    # 6 light MDPs then 6 heavy ones, 2 pairs each: a contiguous split puts
+    # all the heavy work on one thread; the split by work does not
+    work = np.repeat(np.array([1] * 6 + [10] * 6), 2)
+    group_ptr = np.arange(0, 25, 2)
+    order, ptr = _kernels.balanced_buckets(work, group_ptr, 2)
+    assert sorted(order) == list(range(24))
+    loads = [work[order[ptr[t] : ptr[t + 1]]].sum() for t in range(2)]
+    assert loads == [66, 66]
+    for t in range(2):
+        mine = order[ptr[t] : ptr[t + 1]]
+        assert np.all(np.diff(mine) > 0)  # in the original order
+        assert np.all(mine[::2] % 2 == 0) and np.all(mine[1::2] == mine[::2] + 1)
+    # more threads than groups: the spare ones get nothing
+    order, ptr = _kernels.balanced_buckets(work[:4], group_ptr[:3], 4)
+    assert list(ptr) == [0, 2, 4, 4, 4] and sorted(order) == [0, 1, 2, 3]
+
+
+def test_results_are_bitwise_the_same_on_one_and_two_threads(tmp_path):
+    batch, demos, thetas = uneven_batch()
+    counts = batch.reachable_counts()
+    assert counts.max() > 20 * counts.min()  # very different sizes
+    serial = evaluate_pairs(batch, thetas, demos=demos, keep_policies=True)
+    fe_serial = stored_feature_expectations(batch, serial.policies, np.arange(24)[::-1])
+    # the threaded build, in one process per thread count (numba's pool has
+    # NUMBA_NUM_THREADS threads at most: the test suite may run with 1)
+    env = dict(os.environ, NUMBA_NUM_THREADS="2")
+    out = tmp_path / "two.npz"
+    here = str(Path(__file__).parent)
+    subprocess.run(
+        [sys.executable, "-c", _TWO_THREADS, str(out), here], env=env, check=True
+    )
+    two = np.load(out)
+    np.testing.assert_array_equal(two["ll"], serial.loglik)
+    np.testing.assert_array_equal(two["lz"], serial.log_z)
+    np.testing.assert_array_equal(two["fe"], serial.feature_expectation)
+    np.testing.assert_array_equal(two["pi"], serial.policies.pi)
+    np.testing.assert_array_equal(two["sfe"], fe_serial)
+    assert np.all(np.isfinite(serial.loglik)) and np.all(serial.loglik < 0)

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import logging
+
 import numpy as np
 
 from bcirl import evaluate_pairs
+from bcirl.estimators import crp
 from bcirl.estimators.crp import CRPRule, draw_fresh, e_step, reseat
 from bcirl.softvi import stored_feature_expectations
 
@@ -125,3 +128,25 @@ def test_sequential_sweep_draws_from_the_enumerated_conditional():
     # binomial standard errors, 5 sigma
     se = np.sqrt(want * (1 - want) / n)
     assert np.all(np.abs(freq - want) <= 5 * se + 1e-12)
+
+
+def test_e_step_above_the_policy_cap_keeps_none_and_says_so(
+    rng, three_styles, monkeypatch, caplog
+):
+    batch, demos, _ = three_styles(rng, n_per=2, horizon=8)
+    n = demos.n_demos
+    thetas = rng.normal(size=(3, batch.n_features))
+    seat = np.eye(3)[np.arange(n) % 3]
+    rule = CRPRule(3.0, 2, 1.0, "prior", 1, "sequential")
+    span = float(batch.reachable_counts().mean())
+    need = n * 5 * span * batch.n_actions * 8  # 3 clusters + 2 fresh
+    monkeypatch.setattr(crp, "POLICY_BYTES", int(need))  # just fits
+    kept = e_step(np.random.default_rng(1), batch, demos, thetas, seat, rule, span)
+    assert kept.stored is not None
+    monkeypatch.setattr(crp, "POLICY_BYTES", int(need) - 1)
+    with caplog.at_level(logging.INFO, logger="bcirl.estimators.crp"):
+        e = e_step(np.random.default_rng(1), batch, demos, thetas, seat, rule, span)
+    assert e.stored is None
+    np.testing.assert_array_equal(e.loglik, kept.loglik)  # the same E-step
+    (record,) = caplog.records
+    assert "POLICY_BYTES" in record.getMessage() and "not kept" in record.getMessage()

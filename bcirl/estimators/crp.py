@@ -14,17 +14,20 @@ are the fresh clusters.
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.special import logsumexp
 
 from bcirl.mdp import Demonstrations, MDPBatch
 from bcirl.softvi import StoredPolicies, evaluate_pairs
 
 #: a cluster count at or below this is empty
 EMPTY = 1e-12
-#: keep the E-step's policies for the M-step up to this many bytes (1 GiB)
+logger = logging.getLogger(__name__)
+
+#: keep the E-step's policies for the M-step up to this many bytes (1 GiB):
+#: above it the M-step redoes its clusters' backward passes (logged at INFO)
 POLICY_BYTES = 1 << 30
 FRESH_FROM = ("prior", "cluster")
 RESEAT_RULES = ("paper", "sequential", "algorithm8")
@@ -195,7 +198,10 @@ def reseat(
             prior[m:][empty_new] = new_mass
         with np.errstate(divide="ignore"):
             logp = np.log(prior) + loglik[i]
-        post = np.exp(logp - logsumexp(logp))
+        # the normalised posterior: exp of the max-shifted logs over their sum
+        # (exp(logp - logsumexp(logp)) up to rounding, without its overhead)
+        post = np.exp(logp - logp.max())
+        post /= post.sum()
         draws = rng.choice(n_cand, size=n_bootstrap, p=post)  # bootStrap
         seat[i] = np.bincount(draws, minlength=n_cand) / n_bootstrap
         counts += seat[i]
@@ -235,7 +241,15 @@ def e_step(
     )
     cand = np.vstack([thetas, fresh])  # line 8: theta_(m+1) from the prior
     n_cand = cand.shape[0]
-    keep_pi = n * n_cand * span_rows * batch.n_actions * 8 <= POLICY_BYTES
+    policy_bytes = n * n_cand * span_rows * batch.n_actions * 8
+    keep_pi = policy_bytes <= POLICY_BYTES
+    if not keep_pi:
+        logger.info(
+            "E-step policies (%.0f MiB) above the %.0f MiB cap (POLICY_BYTES): "
+            "not kept, the M-step redoes its backward passes",
+            policy_bytes / 2**20,
+            POLICY_BYTES / 2**20,
+        )
     ev = evaluate_pairs(
         batch, cand, demos=demos, want_features=False, keep_policies=keep_pi
     )

@@ -18,9 +18,17 @@ Figures (JSON on stdout):
   updated, after pruning those unreachable from the start) and *effective*
   (every state of every step);
 * seconds per nonparametric BCIRL iteration;
+* peak memory: the process's peak resident size (``getrusage``) and the
+  policies the E-step keeps for the M-step;
 * the same for the plain reference (:mod:`bcirl.reference`: dense numpy with
   ``scipy.special.logsumexp``, one MDP and one cluster at a time), measured in
   the same run on a few pairs and scaled per update, and the ratios.
+
+``--scaling`` (:func:`run_scaling`) measures instead the scaling tables
+(seconds per iteration and peak memory against demonstrations, course length
+and clusters, each point in a fresh process), the cold start (:func:`cold_start`),
+1 against 2 threads (:func:`thread_speedup`) and, when ``imitation`` is
+installed (the ``[peer]`` extra), its MCE functions (:func:`peer_comparison`).
 
 Everything runs on one core: numba runs one thread (the library spreads
 (MDP, cluster) pairs over ``numba.get_num_threads()`` threads otherwise) and
@@ -29,9 +37,18 @@ BLAS is limited to one thread for the reference.
 
 from __future__ import annotations
 
+import json
+import multiprocessing
+import os
+import resource
+import subprocess
+import sys
+import tempfile
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass, replace
+from types import SimpleNamespace
 
 import numba
 import numpy as np
@@ -39,11 +56,13 @@ from threadpoolctl import threadpool_limits
 
 from analysis.progress import Progress, Stages
 from bcirl import reference as ref
+from bcirl import softvi
 from bcirl.driving.grid import DrivingGrid, cell_to_lane_x, driving_transitions
-from bcirl.driving.road import N_LANES
-from bcirl.estimators import NonparametricBCIRL
+from bcirl.driving.road import N_LANES, VEHICLE_LENGTH_M
+from bcirl.estimators import NonparametricBCIRL, ParametricBCIRL
 from bcirl.mdp import Demonstrations, Features, MDPBatch
 from bcirl.softvi import (
+    compile_kernels,
     evaluate_pairs,
     policy,
     sample_trajectory,
@@ -211,6 +230,10 @@ def _run_bench(cfg: BenchConfig, stages: Stages) -> dict:
             "sec_per_iter": sec_iter,
             "mean_clusters": clusters_seen,
         },
+        "memory": {
+            "policy_store_mib": ev.policies.pi.nbytes / 2**20,
+            "peak_rss_mib": _peak_rss_mib(),
+        },
         "reference": {
             "soft_vi_updates_per_s": ref_vi_rate,
             "forward_updates_per_s": ref_fwd_rate,
@@ -229,3 +252,353 @@ def _run_bench(cfg: BenchConfig, stages: Stages) -> dict:
     }
     stages.finish()
     return out
+
+
+# --------------------------------------------------------------------------
+# bcirl bench --scaling
+
+
+@dataclass(frozen=True)
+class ScalingConfig:
+    """Sizes of ``bcirl bench --scaling`` (every other size is :class:`BenchConfig`'s).
+
+    Each point of a table is the benchmark's problem with one size changed,
+    fitted by :class:`~bcirl.estimators.ParametricBCIRL` with a fixed number
+    of clusters (so that an iteration's work is set by the size alone), in a
+    fresh process of its own (so that its peak memory is its own).
+
+    Attributes:
+        demonstrations: MDPs of the demonstrations table.
+        course_m: road lengths of the course table [m]; the horizon grows
+            with the course (the default problem's steps per cell).
+        clusters: clusters of the clusters table.
+        n_mdps: MDPs of the course and clusters tables, the threads and peer.
+        base_course_m: road length of the other tables [m] (the default
+            problem's 120 cells).
+        n_clusters: clusters of the other two tables, the threads and peer.
+        iterations: fit iterations timed per point (the median is reported).
+        peer_pairs: (MDP, cluster) pairs timed with imitation's functions.
+        cold_start: also time two fresh processes (:func:`cold_start`; the
+            first compiles every kernel, a minute or more).
+        seed: seed of the problems.
+    """
+
+    demonstrations: tuple[int, ...] = (50, 800, 5000)
+    course_m: tuple[float, ...] = (200.0, 400.0, 800.0, 1600.0)
+    clusters: tuple[int, ...] = (1, 2, 4, 8)
+    n_mdps: int = 50
+    base_course_m: float = 120 * VEHICLE_LENGTH_M
+    n_clusters: int = 4
+    iterations: int = 2
+    peer_pairs: int = 3
+    cold_start: bool = True
+    seed: int = 0
+
+
+#: the stages :func:`run_scaling` reports
+SCALING_STAGES = (
+    "demonstrations",
+    "course",
+    "clusters",
+    "cold start",
+    "threads",
+    "peer",
+)
+
+
+def _peak_rss_mib() -> float:
+    """Peak resident memory of this process so far [MiB] (Linux: KiB units)."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def _cells(course_m: float) -> int:
+    """Cells of a course of ``course_m`` metres on the driving grid."""
+    return max(2, int(round(course_m / VEHICLE_LENGTH_M)))
+
+
+def _horizon(n_cells: int) -> int:
+    """The default problem's steps per cell, for a road of ``n_cells``."""
+    cfg = BenchConfig()
+    return max(1, int(round(n_cells * cfg.horizon / cfg.n_cells)))
+
+
+def _base(cfg: ScalingConfig) -> BenchConfig:
+    """The problem of the scaling tables before one size is changed."""
+    n_cells = _cells(cfg.base_course_m)
+    return BenchConfig(
+        n_mdps=cfg.n_mdps,
+        n_cells=n_cells,
+        horizon=_horizon(n_cells),
+        n_clusters=cfg.n_clusters,
+        seed=cfg.seed,
+    )
+
+
+def scaling_point(cfg: BenchConfig, iterations: int) -> dict:
+    """One point of a scaling table: seconds per fit iteration and peak memory.
+
+    Meant to run in a fresh process (:func:`run_scaling` spawns one per
+    point): the peak memory is the process's own. The kernels are compiled
+    (or loaded) before the timed iterations; numba runs one thread.
+    """
+    numba.set_num_threads(1)
+    t0 = time.perf_counter()
+    batch, demos, _ = synthetic_problem(cfg)
+    t_problem = time.perf_counter() - t0
+    compile_kernels(batch, demos)
+    est = ParametricBCIRL(
+        n_clusters=cfg.n_clusters, max_iter=iterations, tol=0.0, random_state=cfg.seed
+    )
+    est.fit(batch, demos)
+    counts = batch.reachable_counts()
+    return {
+        "n_mdps": cfg.n_mdps,
+        "course_m": cfg.n_cells * VEHICLE_LENGTH_M,
+        "n_states": batch.n_states,
+        "horizon": cfg.horizon,
+        "n_clusters": cfg.n_clusters,
+        "reachable_rows": int(counts.sum()),
+        "sec_per_iter": float(np.median([h.seconds for h in est.history_])),
+        "iterations": len(est.history_),
+        "problem_s": t_problem,
+        "peak_rss_mib": _peak_rss_mib(),
+    }
+
+
+#: what :func:`cold_start` runs in a fresh interpreter: import, a tiny
+#: problem, every kernel, one fit iteration; prints the times as JSON
+_COLD_START = """
+import json, time
+t0 = time.perf_counter()
+import numpy as np
+from analysis.bench import BenchConfig, synthetic_problem
+from bcirl.estimators import NonparametricBCIRL
+from bcirl.softvi import compile_kernels
+t1 = time.perf_counter()
+cfg = BenchConfig(n_mdps=4, n_cells=12, horizon=15)
+batch, demos, _ = synthetic_problem(cfg)
+t2 = time.perf_counter()
+compile_kernels(batch, demos)
+t3 = time.perf_counter()
+NonparametricBCIRL(max_iter=1, min_iter=1, random_state=0).fit(batch, demos)
+t4 = time.perf_counter()
+print(json.dumps({"import_s": t1 - t0, "problem_s": t2 - t1,
+                  "compile_kernels_s": t3 - t2, "first_iteration_s": t4 - t3,
+                  "total_s": t4 - t0}))
+"""
+
+
+def cold_start() -> dict:
+    """Start-up times of a fresh process, with an empty numba cache and a filled one.
+
+    Runs :data:`_COLD_START` twice in new interpreters sharing one new, empty
+    ``NUMBA_CACHE_DIR``: the first compiles every kernel (a cache miss), the
+    second loads them.
+    """
+    out = {}
+    with tempfile.TemporaryDirectory(prefix="bcirl-numba-") as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache, NUMBA_NUM_THREADS="1")
+        for name in ("cold", "warm"):
+            t0 = time.perf_counter()
+            done = subprocess.run(
+                [sys.executable, "-c", _COLD_START],
+                env=env,
+                capture_output=True,
+                text=True,
+                check=True,
+            )
+            out[name] = json.loads(done.stdout.strip().splitlines()[-1])
+            out[name]["wall_s"] = time.perf_counter() - t0
+    return out
+
+
+def _uneven(batch: MDPBatch) -> MDPBatch:
+    """``batch`` with its first half of MDPs cut to a third of the horizon."""
+    horizon = batch.horizon.copy()
+    horizon[: batch.n_mdps // 2] = np.maximum(1, horizon[: batch.n_mdps // 2] // 3)
+    return MDPBatch(
+        batch.transitions, batch.features, batch.start_state, horizon, batch.discount
+    )
+
+
+def _median_wall(fn: Callable[[], object], repeats: int = 5) -> float:
+    """The median of ``repeats`` timed calls of ``fn`` [s, wall clock]."""
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times))
+
+
+def thread_speedup(cfg: ScalingConfig) -> dict:
+    """The E-step's pair evaluation on 1 and on 2 threads (wall clock, medians).
+
+    The problem's MDPs in two sizes (the first half with a third of the
+    horizon) against ``n_clusters`` rewards, log-likelihoods and kept
+    policies as the E-step runs them: on one thread, on two threads with
+    contiguous chunks of pairs (the split before this one) and on two threads
+    split by reachable work.
+    """
+    if numba.config.NUMBA_NUM_THREADS < 2:
+        return {"skipped": "numba has one thread (NUMBA_NUM_THREADS=1)"}
+    batch, _, _ = synthetic_problem(_base(cfg))
+    batch = _uneven(batch)
+    rng = np.random.default_rng(cfg.seed + 1)
+    thetas = rng.normal(size=(cfg.n_clusters, batch.n_features))
+
+    def e_step() -> None:
+        evaluate_pairs(batch, thetas, want_features=False, keep_policies=True)
+
+    threads = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)
+        e_step()
+        one = _median_wall(e_step)
+        numba.set_num_threads(2)
+        softvi._FORCE[0] = "parallel"
+        e_step()
+        two = _median_wall(e_step)
+        softvi._CONTIGUOUS[0] = True
+        contiguous = _median_wall(e_step)
+    finally:
+        softvi._CONTIGUOUS[0] = False
+        softvi._FORCE[0] = None
+        numba.set_num_threads(threads)
+    counts = batch.reachable_counts()
+    half = batch.n_mdps // 2
+    return {
+        "n_mdps": batch.n_mdps,
+        "n_clusters": cfg.n_clusters,
+        "reachable_rows_small_half": int(counts[:half].sum()),
+        "reachable_rows_large_half": int(counts[half:].sum()),
+        "one_thread_s": one,
+        "two_threads_s": two,
+        "two_threads_contiguous_s": contiguous,
+        "speedup": one / two,
+        "speedup_contiguous": one / contiguous,
+    }
+
+
+def peer_comparison(cfg: ScalingConfig) -> dict:
+    """Ours against imitation's ``mce_partition_fh`` + ``mce_occupancy_measures``.
+
+    On the benchmark's road and horizon with a state-only reward (imitation's
+    functions take ``R[s]``), no discount: one backward and forward pass per
+    (MDP, cluster) pair, timed on ``peer_pairs`` pairs with imitation and on
+    every pair of the problem with :func:`~bcirl.softvi.evaluate_pairs`. The
+    log partition functions and expected rewards of the timed pairs are
+    compared. Skipped when ``imitation`` is not installed (the ``[peer]``
+    extra).
+    """
+    try:
+        from imitation.algorithms import mce_irl  # optional: the [peer] extra
+    except ImportError:
+        return {
+            "skipped": "imitation is not installed (pip install 'bcirl-toolkit[peer]')"
+        }
+    bench = _base(cfg)
+    batch, _, _ = synthetic_problem(bench)
+    rng = np.random.default_rng(cfg.seed + 3)
+    n_states, n_actions = batch.n_states, batch.n_actions
+    rewards = rng.normal(0.0, 1.0, size=(cfg.n_clusters, n_states))
+    # feature s is "in state s": theta_c is cluster c's R[s]
+    ind = np.broadcast_to(
+        np.arange(n_states, dtype=np.int32)[:, None, None], (n_states, n_actions, 1)
+    )[None, None]
+    feats = Features(ind, np.zeros((1, 1, n_states, n_actions, 0)), n_states)
+    ours = MDPBatch(batch.transitions, feats, batch.start_state, batch.horizon, 1.0)
+    p_dense = batch.transitions.to_dense()
+    t_ours = _best_time(lambda: evaluate_pairs(ours, rewards))
+    ev = evaluate_pairs(ours, rewards)
+    n_pairs = ours.n_mdps * cfg.n_clusters
+    peer_times, gaps_z, gaps_fe = [], [], []
+    with threadpool_limits(limits=1):
+        for j in range(cfg.peer_pairs):
+            b, c = j % ours.n_mdps, j % cfg.n_clusters
+            start = np.zeros(n_states)
+            start[ours.start_state[b]] = 1.0
+            env = SimpleNamespace(
+                horizon=int(ours.horizon[b]),
+                state_dim=n_states,
+                action_dim=n_actions,
+                transition_matrix=p_dense,
+                reward_matrix=rewards[c],
+                initial_state_dist=start,
+            )
+            t0 = time.perf_counter()
+            value, _, pi = mce_irl.mce_partition_fh(env, reward=rewards[c])
+            d_ts, _ = mce_irl.mce_occupancy_measures(env, reward=rewards[c], pi=pi)
+            peer_times.append(time.perf_counter() - t0)
+            p = b * cfg.n_clusters + c
+            gaps_z.append(abs(value[0, ours.start_state[b]] - ev.log_z[p]))
+            fe_peer = d_ts[: env.horizon].sum(axis=0)  # expected visits per state
+            gaps_fe.append(float(np.max(np.abs(fe_peer - ev.feature_expectation[p]))))
+    per_pair_peer = float(np.median(peer_times))
+    per_pair_ours = t_ours / n_pairs
+    return {
+        "imitation": mce_irl.__name__,
+        "n_states": n_states,
+        "horizon": bench.horizon,
+        "pairs_ours": n_pairs,
+        "pairs_imitation": cfg.peer_pairs,
+        "imitation_s_per_pair": per_pair_peer,
+        "ours_s_per_pair": per_pair_ours,
+        "speedup": per_pair_peer / per_pair_ours,
+        "max_log_z_gap": float(max(gaps_z)),
+        "max_visit_gap": float(max(gaps_fe)),
+    }
+
+
+def _spawned(cfgs: list[BenchConfig], iterations: int) -> list[dict]:
+    """:func:`scaling_point` of each config, each in a fresh spawned process."""
+    out = []
+    ctx = multiprocessing.get_context("spawn")
+    for cfg in cfgs:
+        with ProcessPoolExecutor(1, mp_context=ctx) as pool:
+            out.append(pool.submit(scaling_point, cfg, iterations).result())
+    return out
+
+
+def run_scaling(cfg: ScalingConfig, progress: Progress | None = None) -> dict:
+    """The scaling tables, the cold start, threads and the peer (``--scaling``).
+
+    Args:
+        cfg: the sizes.
+        progress: gets each of :data:`SCALING_STAGES` as it starts.
+    """
+    stages = Stages(progress, SCALING_STAGES)
+    base = _base(cfg)
+
+    stages.start("demonstrations")
+    demos = _spawned(
+        [replace(base, n_mdps=n) for n in cfg.demonstrations], cfg.iterations
+    )
+    stages.start("course")
+    course = _spawned(
+        [
+            replace(base, n_cells=_cells(m), horizon=_horizon(_cells(m)))
+            for m in cfg.course_m
+        ],
+        cfg.iterations,
+    )
+    stages.start("clusters")
+    clusters = _spawned(
+        [replace(base, n_clusters=k) for k in cfg.clusters], cfg.iterations
+    )
+    stages.start("cold start")
+    cold = cold_start() if cfg.cold_start else {"skipped": "not asked for"}
+    stages.start("threads")
+    threads = thread_speedup(cfg)
+    stages.start("peer")
+    peer = peer_comparison(cfg)
+    stages.finish()
+    return {
+        "config": asdict(cfg),
+        "demonstrations": demos,
+        "course": course,
+        "clusters": clusters,
+        "cold_start": cold,
+        "threads": threads,
+        "peer": peer,
+    }

@@ -90,18 +90,6 @@ def reachable_levels(successors, log_prob, start, horizon):
     return time_ptr, level_ptr, states[:pos].copy()
 
 
-@njit(cache=True, inline="always")
-def _reward(theta, ind, dense, n_ind, bi, ti, bd, td, s, a, scale):
-    r = 0.0
-    for g in range(ind.shape[4]):
-        k = ind[bi, ti, s, a, g]
-        if k >= 0:
-            r += theta[k]
-    for d in range(dense.shape[4]):
-        r += theta[n_ind + d] * dense[bd, td, s, a, d]
-    return r * scale
-
-
 @intrinsic
 def _i64_as_f64(typingctx, value):
     """Reinterpret an int64's bits as a float64 (for building ``2**k``)."""
@@ -315,8 +303,9 @@ def _backward_group(
         lo = level_ptr[base + t]
         hi = level_ptr[base + t + 1]
         scale = gamma**t
-        ti = t if multi_t_i else 0
-        td = t if multi_t_d else 0
+        # this level's features (C-contiguous views: cheaper indexing)
+        ind_t = ind[bi, t if multi_t_i else 0]
+        dense_t = dense[bd, t if multi_t_d else 0]
         if t < demo_len:
             ds = demo_states[t]
             da = demo_actions[t]
@@ -335,12 +324,12 @@ def _backward_group(
                 for c in range(n_c):
                     r_buf[c] = 0.0
                 for g in range(n_groups):
-                    k = ind[bi, ti, s, a, g]
+                    k = ind_t[s, a, g]
                     if k >= 0:
                         for c in range(n_c):
                             r_buf[c] += theta_t[k, c]
                 for d in range(n_dense):
-                    f = dense[bd, td, s, a, d]
+                    f = dense_t[s, a, d]
                     for c in range(n_c):
                         r_buf[c] += theta_t[n_ind + d, c] * f
                 if n_succ == 2:
@@ -613,8 +602,9 @@ def _evaluate_chunk(
         width = max(width, _widest_level(level_ptr, time_ptr[b], horizon[b]))
     n_scratch = 1 if keep else (max_slots * g_max if want_fe else 1)
     scratch = np.empty((n_scratch, n_actions))
-    v_next = np.zeros((n_states, g_max))
-    v_cur = np.zeros((n_states, g_max))
+    # flat buffers, viewed as C-contiguous [rows, n_c] for each group
+    v_next_buf = np.zeros(n_states * g_max)
+    v_cur_buf = np.zeros(n_states * g_max)
     qf = np.empty(width * n_actions * g_max)
     demo_dq = np.empty(g_max)
     q_max = np.empty(g_max)
@@ -622,7 +612,7 @@ def _evaluate_chunk(
     ll_g = np.empty(g_max)
     vz_g = np.empty(g_max)
     pi_first = np.zeros(g_max, dtype=np.int64)
-    theta_t = np.empty((n_feat, g_max))
+    theta_buf = np.empty(n_feat * g_max)
     d_cur = np.zeros(n_states)
     d_next = np.zeros(n_states)
     q = q_lo
@@ -636,6 +626,7 @@ def _evaluate_chunk(
         span = level_ptr[base + horizon[b]] - level_ptr[base]
         bi = b if ind.shape[0] > 1 else 0
         bd = b if dense.shape[0] > 1 else 0
+        theta_t = theta_buf[: n_feat * n_c].reshape(n_feat, n_c)
         for c in range(n_c):
             p = order[q + c]
             for k in range(n_feat):
@@ -658,14 +649,14 @@ def _evaluate_chunk(
             demo_states[b],
             demo_actions[b],
             demo_len[b],
-            theta_t[:, :n_c],
+            theta_t,
             bi,
             bd,
             pi_rows,
             pi_first[:n_c],
             write_pi,
-            v_next[:, :n_c],
-            v_cur[:, :n_c],
+            v_next_buf[: n_states * n_c].reshape(n_states, n_c),
+            v_cur_buf[: n_states * n_c].reshape(n_states, n_c),
             qf,
             demo_dq,
             q_max,
@@ -723,12 +714,12 @@ def policy_pair(
     pi = np.empty((max(span, 1), n_actions))
     width = max(1, _widest_level(level_ptr, base, horizon))
     dummy = np.full(1, -1, dtype=np.int64)
-    # the same (non-contiguous) array types as in _evaluate_chunk: one build
-    theta_t = np.empty((theta.shape[0], 2))
+    # the same (C-contiguous) array types as in _evaluate_chunk: one build
+    theta_t = np.empty((theta.shape[0], 1))
     theta_t[:, 0] = theta
     out = np.zeros(2)
-    v_next = np.zeros((n_states, 2))
-    v_cur = np.zeros((n_states, 2))
+    v_next = np.zeros((n_states, 1))
+    v_cur = np.zeros((n_states, 1))
     _backward_group(
         successors,
         prob,
@@ -744,14 +735,14 @@ def policy_pair(
         dummy,
         dummy,
         0,
-        theta_t[:, :1],
+        theta_t,
         bi,
         bd,
         pi,
         np.zeros(2, dtype=np.int64)[:1],
         True,
-        v_next[:, :1],
-        v_cur[:, :1],
+        v_next,
+        v_cur,
         np.empty(width * n_actions),
         np.empty(1),
         np.empty(1),

@@ -120,6 +120,11 @@ def _pick(parallel, serial, updates: int):
     return serial, 1
 
 
+#: set by the benchmark only: True splits pairs into contiguous, equally long
+#: chunks (the split before the one by work), to measure what balancing gains
+_CONTIGUOUS: list[bool] = [False]
+
+
 def _schedule(
     work: np.ndarray, group_of: np.ndarray, n_threads: int
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -139,6 +144,10 @@ def _schedule(
     n_items = work.shape[0]
     if n_threads <= 1 or n_items <= 1:
         return np.arange(n_items, dtype=np.int64), np.array([0, n_items])
+    if _CONTIGUOUS[0]:
+        n_chunks = min(n_threads, n_items)
+        ptr = np.arange(n_chunks + 1, dtype=np.int64) * n_items // n_chunks
+        return np.arange(n_items, dtype=np.int64), ptr
     starts = np.flatnonzero(np.diff(group_of)) + 1
     group_ptr = np.concatenate([[0], starts, [n_items]]).astype(np.int64)
     return _kernels.balanced_buckets(

@@ -13,7 +13,7 @@ import analysis.bench as bench
 from analysis.bench import BenchConfig, run_bench, synthetic_problem
 from analysis.cli import main
 from bcirl.driving.grid import DrivingGrid, cell_to_lane_x
-from bcirl.driving.road import N_ACTIONS
+from bcirl.driving.road import N_ACTIONS, N_LANES
 
 SMALL = BenchConfig(
     n_mdps=4, n_cells=12, horizon=15, bcirl_iterations=2, reference_pairs=1
@@ -68,6 +68,9 @@ def test_bench_counts_the_work_it_times(monkeypatch):
         assert out[part]["seconds"] == 1.0
         assert out[part]["actual_updates_per_s"] == actual
         assert out[part]["effective_updates_per_s"] == effective
+    # the kept policies: one float per reachable (t, s, a) of every pair
+    assert out["memory"]["policy_store_mib"] == actual * 8 / 2**20
+    assert out["memory"]["peak_rss_mib"] > out["memory"]["policy_store_mib"]
     ref = out["reference"]
     assert ref["soft_vi_updates_per_s"] == per_pair  # the dense reference
     assert ref["forward_updates_per_s"] == per_pair
@@ -124,3 +127,51 @@ def test_bench_quiet_prints_the_figures_alone(capsys):
     assert main(args + ["--iterations", "1", "--reference-pairs", "1"]) == 0
     captured = capsys.readouterr()
     assert captured.err == "" and json.loads(captured.out)["bcirl"]["sec_per_iter"] > 0
+
+
+@pytest.mark.slow
+def test_bench_scaling_tables_at_a_tiny_size(capsys):
+    # one point per table (each runs in a fresh process of its own)
+    args = ["bench", "--scaling", "--n-mdps", "2", "--n-cells", "8", "-q"]
+    args += ["--demonstrations", "3", "--courses-m", "30", "--clusters", "1"]
+    assert main(args + ["--scaling-iterations", "1", "--no-cold-start"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    (demos,) = out["demonstrations"]
+    assert demos["n_mdps"] == 3 and demos["n_states"] == 8 * N_LANES
+    (course,) = out["course"]
+    assert course["course_m"] == 30.0 and course["n_states"] == 6 * N_LANES
+    assert course["horizon"] == round(6 * BenchConfig().horizon / BenchConfig().n_cells)
+    (clusters,) = out["clusters"]
+    assert clusters["n_clusters"] == 1 and demos["n_clusters"] == 4
+    # the shorter road (and horizon) of the course point has fewer rows
+    assert clusters["reachable_rows"] > course["reachable_rows"] > 0
+    for point in out["demonstrations"] + out["course"] + out["clusters"]:
+        assert point["iterations"] == 1 and point["sec_per_iter"] > 0
+        assert point["peak_rss_mib"] > 10  # a Python process with numpy, numba
+    assert out["cold_start"] == {"skipped": "not asked for"}
+    threads = out["threads"]
+    if numba.config.NUMBA_NUM_THREADS < 2:
+        assert "one thread" in threads["skipped"]
+    else:
+        assert threads["speedup"] == pytest.approx(
+            threads["one_thread_s"] / threads["two_threads_s"]
+        )
+        assert (
+            threads["reachable_rows_small_half"] < threads["reachable_rows_large_half"]
+        )
+    if "skipped" in out["peer"]:
+        assert "imitation" in out["peer"]["skipped"]
+
+
+@pytest.mark.parametrize(
+    ("flag", "value", "message"),
+    [
+        ("--demonstrations", "0,5", "--demonstrations values must be > 0"),
+        ("--courses-m", "far", "--courses-m must be comma-separated numbers"),
+        ("--scaling-iterations", "0", "--scaling-iterations must be >= 1"),
+    ],
+)
+def test_bench_scaling_bad_sizes_exit_2(capsys, flag, value, message):
+    assert main(["bench", "--scaling", flag, value]) == 2
+    err = capsys.readouterr().err
+    assert message in err and err.count("\n") == 1

@@ -1,0 +1,133 @@
+"""A/B timing of the soft-VI kernels against another checkout's, in one process.
+
+On a shared, loaded machine two separate runs cannot be compared; this
+script loads a baseline ``bcirl/_kernels.py`` (for example a ``git archive``
+of main) beside the current one and times them alternately on the same
+arrays, in CPU seconds of this process, reporting the median of the
+per-round ratios. Both kernels' results are also compared bitwise.
+
+    python benchmarks/ab_kernels.py /tmp/main-src/bcirl/_kernels.py [--rounds 7]
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import inspect
+import json
+import sys
+import time
+
+import numba
+import numpy as np
+
+from analysis.bench import BenchConfig, synthetic_problem
+from bcirl import _kernels
+from bcirl.softvi import _schedule
+
+
+def _load(path: str):
+    spec = importlib.util.spec_from_file_location("baseline_kernels", path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # numba's cache rebuilds by module name
+    spec.loader.exec_module(module)
+    return module
+
+
+def _args(kernels, batch, demos, thetas, keep: bool, want_fe: bool):
+    """The serial evaluate kernel's arguments for this module's signature."""
+    n_c = thetas.shape[0]
+    pair_b = np.repeat(np.arange(batch.n_mdps), n_c)
+    pair_c = np.tile(np.arange(n_c), batch.n_mdps)
+    counts = batch.reachable_counts()
+    time_ptr, level_ptr, reach = batch.reach
+    if keep:
+        offsets = np.zeros(pair_b.shape[0] + 1, dtype=np.int64)
+        np.cumsum(counts[pair_b], out=offsets[1:])
+        pi_store = np.empty((int(offsets[-1]), batch.n_actions))
+    else:
+        offsets = np.zeros(1, dtype=np.int64)
+        pi_store = np.empty((0, batch.n_actions))
+    n_pairs = pair_b.shape[0]
+    fe = np.zeros((n_pairs, batch.n_features)) if want_fe else np.zeros((1, 1))
+    tr, feats = batch.transitions, batch.features
+    head = (
+        tr.successors,
+        tr.prob,
+        tr.log_prob,
+        feats.indicator,
+        feats.dense,
+        feats.n_indicator,
+        batch.discount,
+        batch.start_state,
+        batch.horizon,
+        time_ptr,
+        level_ptr,
+        reach,
+        demos.states,
+        demos.actions,
+        demos.lengths,
+        thetas,
+        pair_b,
+        pair_c,
+        want_fe,
+        fe,
+        np.zeros(n_pairs),
+        np.zeros(n_pairs),
+    )
+    params = inspect.signature(kernels.evaluate_pairs_serial.py_func).parameters
+    if "order" in params:
+        sched = _schedule(counts[pair_b], pair_b, 1)
+    else:
+        sched = (1,)
+    return head + tuple(sched) + (pi_store, offsets)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("baseline", help="path of the baseline bcirl/_kernels.py")
+    parser.add_argument("--rounds", type=int, default=7)
+    args = parser.parse_args()
+    numba.set_num_threads(1)
+    base = _load(args.baseline)
+    batch, demos, rewards = synthetic_problem(BenchConfig())
+    rng = np.random.default_rng(1)
+    thetas = np.vstack([rewards, rng.normal(size=(1, batch.n_features))])
+    updates = int(batch.reachable_counts().sum()) * batch.n_actions * thetas.shape[0]
+    out = {"actual_updates": updates}
+    for name, keep, want_fe in (
+        ("loglik", False, False),
+        ("loglik+policies", True, False),
+        ("loglik+features", False, True),
+    ):
+        a_args = _args(base, batch, demos, thetas, keep, want_fe)
+        b_args = _args(_kernels, batch, demos, thetas, keep, want_fe)
+        base.evaluate_pairs_serial(*a_args)  # compile / load
+        _kernels.evaluate_pairs_serial(*b_args)
+        for i in (19, 20, 21):  # fe, loglik, log_z
+            assert np.array_equal(a_args[i], b_args[i]), name
+        if keep:
+            assert np.array_equal(a_args[-2], b_args[-2]), name
+        ratios, t_base, t_new = [], [], []
+        for _ in range(args.rounds):
+            t0 = time.process_time()
+            base.evaluate_pairs_serial(*a_args)
+            t1 = time.process_time()
+            _kernels.evaluate_pairs_serial(*b_args)
+            t2 = time.process_time()
+            t_base.append(t1 - t0)
+            t_new.append(t2 - t1)
+            ratios.append((t1 - t0) / (t2 - t1))
+        out[name] = {
+            "baseline_cpu_s": float(np.median(t_base)),
+            "current_cpu_s": float(np.median(t_new)),
+            "current_updates_per_cpu_s": updates / float(np.median(t_new)),
+            "speedup_median": float(np.median(ratios)),
+            "speedups": [round(r, 3) for r in ratios],
+            "bitwise_equal": True,
+        }
+    print(json.dumps(out, indent=2))
+
+
+if __name__ == "__main__":
+    main()

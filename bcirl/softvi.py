@@ -22,6 +22,7 @@ Discounted infinite horizon: :func:`discounted_soft_value_iteration` and
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass
 
 import numba
@@ -75,6 +76,29 @@ class StoredPolicies:
     offsets: np.ndarray
     pi: np.ndarray
     pair_ptr: np.ndarray | None = None
+
+
+class PolicyBuffer:
+    """Memory for kept policies that one call after another reuses.
+
+    A new array of hundreds of MB costs its page faults on every call; the
+    E-step keeps its policies each iteration and drops the last iteration's,
+    so it hands the same buffer to every call. Each :meth:`take` overwrites
+    what the previous one handed out. The memory is held only while a taken
+    array (or the policies stored in it) is alive.
+    """
+
+    def __init__(self) -> None:
+        self._flat: weakref.ref[np.ndarray] | None = None
+
+    def take(self, shape: tuple[int, int]) -> np.ndarray:
+        """A C-contiguous float64 array of ``shape``, in reused memory if it fits."""
+        size = shape[0] * shape[1]
+        flat = None if self._flat is None else self._flat()
+        if flat is None or flat.shape[0] < size:
+            flat = np.empty(size)
+            self._flat = weakref.ref(flat)
+        return flat[:size].reshape(shape)
 
 
 def _check_thetas(batch: MDPBatch, thetas: np.ndarray) -> np.ndarray:
@@ -190,6 +214,7 @@ def evaluate_pairs(
     demos: Demonstrations | None = None,
     want_features: bool = True,
     keep_policies: bool = False,
+    policy_buffer: PolicyBuffer | None = None,
 ) -> PairEvaluation:
     """Batched soft value iteration (and forward pass) over (MDP, cluster) pairs.
 
@@ -204,6 +229,9 @@ def evaluate_pairs(
         keep_policies: keep every pair's policy (``PairEvaluation.policies``)
             for :func:`stored_feature_expectations`; memory is
             ``sum_pairs reachable (t, s) * n_actions`` floats.
+        policy_buffer: where to keep them (:class:`PolicyBuffer`: the memory
+            of an earlier call is reused, and that call's policies are
+            overwritten); ``None``: new memory.
 
     Returns:
         A :class:`PairEvaluation`.
@@ -227,7 +255,14 @@ def evaluate_pairs(
         raise ValueError("one demonstration per MDP is needed")
     if batch.segments is not None:
         return _evaluate_windowed(
-            batch, thetas, pair_mdp, pair_cluster, demos, want_features, keep_policies
+            batch,
+            thetas,
+            pair_mdp,
+            pair_cluster,
+            demos,
+            want_features,
+            keep_policies,
+            policy_buffer,
         )
     if demos is None:
         d_states, d_actions, d_len = _no_demos(batch)
@@ -243,7 +278,10 @@ def evaluate_pairs(
     if keep_policies:
         offsets = np.zeros(n_pairs + 1, dtype=np.int64)
         np.cumsum(counts[pair_mdp], out=offsets[1:])
-        pi_store = np.empty((int(offsets[-1]), batch.n_actions))
+        shape = (int(offsets[-1]), batch.n_actions)
+        pi_store = (
+            np.empty(shape) if policy_buffer is None else policy_buffer.take(shape)
+        )
     else:
         offsets = np.zeros(1, dtype=np.int64)
         pi_store = np.empty((0, batch.n_actions))
@@ -310,6 +348,7 @@ def _evaluate_windowed(
     demos: Demonstrations | None,
     want_features: bool,
     keep_policies: bool,
+    policy_buffer: PolicyBuffer | None,
 ) -> PairEvaluation:
     """:func:`evaluate_pairs` of a windowed batch: sums over each pair's windows."""
     if demos is not None and not np.array_equal(demos.segments, batch.segments):
@@ -326,6 +365,7 @@ def _evaluate_windowed(
         None if demos is None else demos.flat(),
         want_features,
         keep_policies,
+        policy_buffer,
     )
     starts = ptr[:-1]
     fe = None

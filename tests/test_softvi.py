@@ -507,3 +507,37 @@ def test_results_are_bitwise_the_same_on_one_and_two_threads(tmp_path):
     np.testing.assert_array_equal(two["pi"], serial.policies.pi)
     np.testing.assert_array_equal(two["sfe"], fe_serial)
     assert np.all(np.isfinite(serial.loglik)) and np.all(serial.loglik < 0)
+
+
+def test_a_policy_buffer_reuses_its_memory_and_gives_the_same_policies(rng):
+    p = random_mdp(rng, n_states=7, n_actions=3)
+    phi = rng.normal(size=(3, 5, 7, 3, 4))
+    batch = MDPBatch(
+        Transitions.from_dense(p), Features.from_dense_array(phi), [0, 3, 5], [5, 4, 2]
+    )
+    thetas = rng.normal(size=(2, 4))
+    new = evaluate_pairs(batch, thetas, want_features=False, keep_policies=True)
+    buffer = softvi.PolicyBuffer()
+    first = evaluate_pairs(
+        batch, thetas, want_features=False, keep_policies=True, policy_buffer=buffer
+    )
+    np.testing.assert_array_equal(first.policies.pi, new.policies.pi)
+    # a smaller call reuses the memory (overwriting the first call's policies)
+    second = evaluate_pairs(
+        batch.subset(np.array([2])),
+        thetas,
+        want_features=False,
+        keep_policies=True,
+        policy_buffer=buffer,
+    )
+    assert np.shares_memory(first.policies.pi, second.policies.pi)
+    lo, hi = new.policies.offsets[4], new.policies.offsets[6]  # MDP 2's pairs
+    np.testing.assert_array_equal(second.policies.pi, new.policies.pi[lo:hi])
+    fe = stored_feature_expectations(batch.subset(np.array([2])), second.policies, [1])
+    np.testing.assert_array_equal(
+        fe, evaluate_pairs(batch, thetas).feature_expectation[[5]]
+    )
+    # once no policies taken from it are alive, its memory is freed
+    assert buffer._flat() is not None
+    del first, second, fe
+    assert buffer._flat() is None

@@ -15,12 +15,13 @@ are the fresh clusters.
 from __future__ import annotations
 
 import logging
+import threading
 from dataclasses import dataclass
 
 import numpy as np
 
 from bcirl.mdp import Demonstrations, MDPBatch
-from bcirl.softvi import StoredPolicies, evaluate_pairs
+from bcirl.softvi import PolicyBuffer, StoredPolicies, evaluate_pairs
 
 #: a cluster count at or below this is empty
 EMPTY = 1e-12
@@ -29,6 +30,8 @@ logger = logging.getLogger(__name__)
 #: keep the E-step's policies for the M-step up to this many bytes (1 GiB):
 #: above it the M-step redoes its clusters' backward passes (logged at INFO)
 POLICY_BYTES = 1 << 30
+#: each thread's E-steps keep their policies in one reused buffer
+_BUFFERS = threading.local()
 FRESH_FROM = ("prior", "cluster")
 RESEAT_RULES = ("paper", "sequential", "algorithm8")
 
@@ -66,8 +69,9 @@ class EStep:
         stored: ``(policies, column, n_columns)`` for
             :func:`bcirl.estimators.mstep.m_step`: every candidate's policy on
             every demonstration (pair ``i * n_columns + c``) and the candidate
-            ``column[j]`` of each kept cluster; ``None`` when the policies were
-            too large to keep.
+            ``column[j]`` of each kept cluster (valid until the next E-step of
+            the thread, which reuses their memory); ``None`` when the policies
+            were too large to keep.
     """
 
     thetas: np.ndarray
@@ -221,7 +225,9 @@ def e_step(
 
     Every candidate's policy is computed once for all demonstrations
     (erratum 4) and kept for the M-step when it fits in
-    :data:`POLICY_BYTES`.
+    :data:`POLICY_BYTES`, in memory that the next E-step of the same thread
+    reuses (:class:`~bcirl.softvi.PolicyBuffer`): an E-step's kept policies
+    are valid until the next E-step.
 
     Args:
         rng: the draws.
@@ -250,8 +256,16 @@ def e_step(
             policy_bytes / 2**20,
             POLICY_BYTES / 2**20,
         )
+    buffer = getattr(_BUFFERS, "policies", None)
+    if buffer is None:
+        buffer = _BUFFERS.policies = PolicyBuffer()
     ev = evaluate_pairs(
-        batch, cand, demos=demos, want_features=False, keep_policies=keep_pi
+        batch,
+        cand,
+        demos=demos,
+        want_features=False,
+        keep_policies=keep_pi,
+        policy_buffer=buffer,
     )
     loglik = ev.loglik.reshape(n, n_cand)
     seat, counts = reseat(rng, loglik, seat, rule.alpha, rule.n_bootstrap, rule.reseat)

@@ -431,6 +431,33 @@ def _median_wall(fn: Callable[[], object], repeats: int = 5) -> float:
     return float(np.median(times))
 
 
+def thread_split(batch: MDPBatch, n_clusters: int) -> dict:
+    """Reachable rows per thread of two threads, by each split of the pairs.
+
+    For every MDP against ``n_clusters`` rewards: the split by work (the
+    library's) and contiguous chunks (the one before it), with the speed-up
+    two free cores could reach with each (total rows over the busier
+    thread's), which a loaded machine cannot show in seconds.
+    """
+    counts = batch.reachable_counts()
+    pair_b = np.repeat(np.arange(batch.n_mdps), n_clusters)
+    out = {}
+    try:
+        for name, contiguous in (("balanced", False), ("contiguous", True)):
+            softvi._CONTIGUOUS[0] = contiguous
+            order, ptr = softvi._schedule(counts[pair_b], pair_b, 2)
+            loads = [
+                int(counts[pair_b[order[ptr[t] : ptr[t + 1]]]].sum()) for t in (0, 1)
+            ]
+            out[name] = {
+                "rows_per_thread": loads,
+                "speedup_cap": sum(loads) / max(loads),
+            }
+    finally:
+        softvi._CONTIGUOUS[0] = False
+    return out
+
+
 def thread_speedup(cfg: ScalingConfig) -> dict:
     """The E-step's pair evaluation on 1 and on 2 threads (wall clock, medians).
 
@@ -477,6 +504,7 @@ def thread_speedup(cfg: ScalingConfig) -> dict:
         "two_threads_contiguous_s": contiguous,
         "speedup": one / two,
         "speedup_contiguous": one / contiguous,
+        "split": thread_split(batch, cfg.n_clusters),
     }
 
 

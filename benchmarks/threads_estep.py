@@ -21,6 +21,7 @@ import time
 import numba
 import numpy as np
 
+from analysis.bench import thread_split
 from bcirl import softvi
 from bcirl.driving.dataset import read_dataset
 from bcirl.driving.mdps import grid_any
@@ -66,15 +67,6 @@ def main() -> None:
     one = np.array(times["one"])
     counts = batch.reachable_counts()
     labels = gridded.styles if hasattr(gridded, "styles") else None
-    pair_b = np.repeat(np.arange(batch.n_mdps), args.clusters)
-    caps = {}
-    for name, contiguous in (("balanced", False), ("contiguous", True)):
-        softvi._CONTIGUOUS[0] = contiguous
-        order, ptr = softvi._schedule(counts[pair_b], pair_b, 2)
-        softvi._CONTIGUOUS[0] = False
-        loads = [int(counts[pair_b[order[ptr[t] : ptr[t + 1]]]].sum()) for t in (0, 1)]
-        # the speed-up two equal threads could reach with this split
-        caps[name] = {"rows_per_thread": loads, "speedup_cap": sum(loads) / max(loads)}
     out = {
         "n_demos": batch.n_mdps,
         "n_clusters": args.clusters,
@@ -88,7 +80,7 @@ def main() -> None:
             np.median(one / np.array(times["two_contiguous"]))
         ),
         "bitwise_equal": True,
-        "split": caps,
+        "split": thread_split(batch, args.clusters),
     }
     if labels is not None:
         out["styles"] = sorted(set(map(str, labels)))

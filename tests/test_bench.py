@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 import json
+from dataclasses import replace
 
 import numba
 import numpy as np
@@ -175,3 +176,17 @@ def test_bench_scaling_bad_sizes_exit_2(capsys, flag, value, message):
     assert main(["bench", "--scaling", flag, value]) == 2
     err = capsys.readouterr().err
     assert message in err and err.count("\n") == 1
+
+
+def test_thread_split_by_work_beats_contiguous_chunks_on_uneven_mdps():
+    batch, _, _ = synthetic_problem(replace(SMALL, n_mdps=6))
+    uneven = bench._uneven(batch)  # the first 3 MDPs a third as long
+    split = bench.thread_split(uneven, 2)
+    total = 2 * int(uneven.reachable_counts().sum())
+    for name in ("balanced", "contiguous"):
+        rows = split[name]["rows_per_thread"]
+        assert sum(rows) == total
+        assert split[name]["speedup_cap"] == total / max(rows)
+    # contiguous: the 3 short MDPs on one thread, the 3 long on the other
+    assert split["contiguous"]["speedup_cap"] < 1.5
+    assert split["balanced"]["speedup_cap"] > split["contiguous"]["speedup_cap"]

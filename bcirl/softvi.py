@@ -22,6 +22,7 @@ Discounted infinite horizon: :func:`discounted_soft_value_iteration` and
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass
 
 import numba
@@ -77,6 +78,29 @@ class StoredPolicies:
     pair_ptr: np.ndarray | None = None
 
 
+class PolicyBuffer:
+    """Memory for kept policies that one call after another reuses.
+
+    A new array of hundreds of MB costs its page faults on every call; the
+    E-step keeps its policies each iteration and drops the last iteration's,
+    so it hands the same buffer to every call. Each :meth:`take` overwrites
+    what the previous one handed out. The memory is held only while a taken
+    array (or the policies stored in it) is alive.
+    """
+
+    def __init__(self) -> None:
+        self._flat: weakref.ref[np.ndarray] | None = None
+
+    def take(self, shape: tuple[int, int]) -> np.ndarray:
+        """A C-contiguous float64 array of ``shape``, in reused memory if it fits."""
+        size = shape[0] * shape[1]
+        flat = None if self._flat is None else self._flat()
+        if flat is None or flat.shape[0] < size:
+            flat = np.empty(size)
+            self._flat = weakref.ref(flat)
+        return flat[:size].reshape(shape)
+
+
 def _check_thetas(batch: MDPBatch, thetas: np.ndarray) -> np.ndarray:
     thetas = np.ascontiguousarray(thetas, dtype=np.float64)
     if thetas.ndim == 1:
@@ -120,6 +144,43 @@ def _pick(parallel, serial, updates: int):
     return serial, 1
 
 
+#: set by the benchmark only: True splits pairs into contiguous, equally long
+#: chunks (the split before the one by work), to measure what balancing gains
+_CONTIGUOUS: list[bool] = [False]
+
+
+def _schedule(
+    work: np.ndarray, group_of: np.ndarray, n_threads: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Which thread runs which items: ``(order, bucket_ptr)`` for the kernels.
+
+    One thread runs every item in order. Several get the runs of equal
+    ``group_of`` (the pairs of one MDP, evaluated together) split by their
+    reachable work, heaviest first to the least-loaded thread
+    (:func:`bcirl._kernels.balanced_buckets`). No item's figures depend on
+    the split, so results are bitwise the same for any number of threads.
+
+    Args:
+        work: ``[n_items]`` reachable ``(t, s)`` rows of each item.
+        group_of: ``[n_items]`` the group (MDP) of each item.
+        n_threads: threads the kernel runs on.
+    """
+    n_items = work.shape[0]
+    if n_threads <= 1 or n_items <= 1:
+        return np.arange(n_items, dtype=np.int64), np.array([0, n_items])
+    if _CONTIGUOUS[0]:
+        n_chunks = min(n_threads, n_items)
+        ptr = np.arange(n_chunks + 1, dtype=np.int64) * n_items // n_chunks
+        return np.arange(n_items, dtype=np.int64), ptr
+    starts = np.flatnonzero(np.diff(group_of)) + 1
+    group_ptr = np.concatenate([[0], starts, [n_items]]).astype(np.int64)
+    return _kernels.balanced_buckets(
+        np.ascontiguousarray(work, dtype=np.int64),
+        group_ptr,
+        min(n_threads, group_ptr.shape[0] - 1),
+    )
+
+
 def compile_kernels(batch: MDPBatch, demos: Demonstrations | None = None) -> None:
     """Compile (or load from numba's cache) every kernel for ``batch``'s types.
 
@@ -139,6 +200,7 @@ def compile_kernels(batch: MDPBatch, demos: Demonstrations | None = None) -> Non
                 flat, zero, one, one, demos=flat_demos, keep_policies=True
             )
             stored_feature_expectations(flat, ev.policies, one)
+        _kernels.balanced_buckets(one, np.array([0, 1]), 2)
     finally:
         _FORCE[0] = None
     policy(flat, 0, zero[0])
@@ -152,6 +214,7 @@ def evaluate_pairs(
     demos: Demonstrations | None = None,
     want_features: bool = True,
     keep_policies: bool = False,
+    policy_buffer: PolicyBuffer | None = None,
 ) -> PairEvaluation:
     """Batched soft value iteration (and forward pass) over (MDP, cluster) pairs.
 
@@ -166,6 +229,9 @@ def evaluate_pairs(
         keep_policies: keep every pair's policy (``PairEvaluation.policies``)
             for :func:`stored_feature_expectations`; memory is
             ``sum_pairs reachable (t, s) * n_actions`` floats.
+        policy_buffer: where to keep them (:class:`PolicyBuffer`: the memory
+            of an earlier call is reused, and that call's policies are
+            overwritten); ``None``: new memory.
 
     Returns:
         A :class:`PairEvaluation`.
@@ -189,7 +255,14 @@ def evaluate_pairs(
         raise ValueError("one demonstration per MDP is needed")
     if batch.segments is not None:
         return _evaluate_windowed(
-            batch, thetas, pair_mdp, pair_cluster, demos, want_features, keep_policies
+            batch,
+            thetas,
+            pair_mdp,
+            pair_cluster,
+            demos,
+            want_features,
+            keep_policies,
+            policy_buffer,
         )
     if demos is None:
         d_states, d_actions, d_len = _no_demos(batch)
@@ -205,7 +278,10 @@ def evaluate_pairs(
     if keep_policies:
         offsets = np.zeros(n_pairs + 1, dtype=np.int64)
         np.cumsum(counts[pair_mdp], out=offsets[1:])
-        pi_store = np.empty((int(offsets[-1]), batch.n_actions))
+        shape = (int(offsets[-1]), batch.n_actions)
+        pi_store = (
+            np.empty(shape) if policy_buffer is None else policy_buffer.take(shape)
+        )
     else:
         offsets = np.zeros(1, dtype=np.int64)
         pi_store = np.empty((0, batch.n_actions))
@@ -214,6 +290,7 @@ def evaluate_pairs(
         _kernels.evaluate_pairs_serial,
         int(counts[pair_mdp].sum()) * batch.n_actions,
     )
+    order, bucket_ptr = _schedule(counts[pair_mdp], pair_mdp, n_threads)
     kernel(
         tr.successors,
         tr.prob,
@@ -237,7 +314,8 @@ def evaluate_pairs(
         fe,
         loglik,
         log_z,
-        n_threads,
+        order,
+        bucket_ptr,
         pi_store,
         offsets,
     )
@@ -270,6 +348,7 @@ def _evaluate_windowed(
     demos: Demonstrations | None,
     want_features: bool,
     keep_policies: bool,
+    policy_buffer: PolicyBuffer | None,
 ) -> PairEvaluation:
     """:func:`evaluate_pairs` of a windowed batch: sums over each pair's windows."""
     if demos is not None and not np.array_equal(demos.segments, batch.segments):
@@ -286,6 +365,7 @@ def _evaluate_windowed(
         None if demos is None else demos.flat(),
         want_features,
         keep_policies,
+        policy_buffer,
     )
     starts = ptr[:-1]
     fe = None
@@ -332,11 +412,13 @@ def stored_feature_expectations(
     time_ptr, level_ptr, reach = batch.reach
     tr, feats = batch.transitions, batch.features
     counts = batch.reachable_counts()
+    work = counts[stored.pair_mdp[which]]
     kernel, n_threads = _pick(
         _kernels.forward_stored,
         _kernels.forward_stored_serial,
-        int(counts[stored.pair_mdp[which]].sum()) * batch.n_actions,
+        int(work.sum()) * batch.n_actions,
     )
+    order, bucket_ptr = _schedule(work, np.arange(which.shape[0]), n_threads)
     kernel(
         tr.successors,
         tr.prob,
@@ -354,7 +436,8 @@ def stored_feature_expectations(
         stored.offsets,
         which,
         fe,
-        n_threads,
+        order,
+        bucket_ptr,
     )
     return fe
 

@@ -20,6 +20,13 @@ from bcirl.driving.mdps import check_mdp
 #: the methods :func:`analysis.pipeline.fit_gridded` knows.
 METHODS = ("nonparametric", "parametric", "maxent")
 
+#: the FitConfig fields each method's estimator takes
+METHOD_PARAMS = {
+    "nonparametric": ("learning_rate", "prior_scale", "max_iter", "split_merge"),
+    "parametric": ("learning_rate", "max_iter"),
+    "maxent": ("prior_scale",),
+}
+
 #: how reports and figures name each method.
 METHOD_LABELS = {
     "nonparametric": "Nonparametric BCIRL",
@@ -64,12 +71,19 @@ class FitConfig:
         method: ``nonparametric``, ``parametric`` or ``maxent``.
         k: number of clusters (``parametric`` only).
         alpha: CRP concentration (``nonparametric`` only).
-        learning_rate: step on the per-step log-likelihood gradient (model
-            and baseline).
-        prior_scale: standard deviation of a fresh cluster's reward weights.
-        max_iter: iteration budget (model and baseline).
-        mdp: the driving MDP, ``paper`` (default: it measures best so far)
-            or ``kinematic`` (:mod:`bcirl.driving.mdps`).
+        learning_rate: step on the per-step log-likelihood gradient of the
+            EM (nonparametric and parametric BCIRL).
+        prior_scale: ``sigma`` of the reward prior ``N(0, sigma^2 I)``: the
+            CRP's base measure (fresh clusters, the MAP rewards and the
+            Laplace evidence of the final search) and the MaxEnt baseline's
+            prior. 2 measured best on the driving reproductions (on both
+            controller families' SUMO data the evidence rises from 0.25 to 2;
+            0.5 merges the rule-based styles).
+        max_iter: iteration budget of the EM (the partition search and the
+            MaxEnt baseline then run to convergence).
+        mdp: the driving MDP, ``kinematic`` (default: it separates the styles
+            of both controller families, the paper's grid only the
+            potential-field ones) or ``paper`` (:mod:`bcirl.driving.mdps`).
         features: feature set of the gridding; ``None``: the MDP's default
             (``kinematic``; ``paper`` for the paper's MDP, which also has
             ``rich``).
@@ -83,10 +97,10 @@ class FitConfig:
     method: str = "nonparametric"
     k: int | None = None
     alpha: float = 3.0
-    learning_rate: float | None = None
-    prior_scale: float | None = None
-    max_iter: int | None = None
-    mdp: str = "paper"
+    learning_rate: float | None = 0.3
+    prior_scale: float | None = 2.0
+    max_iter: int | None = 10
+    mdp: str = "kinematic"
     features: str | None = None
     split_merge: bool = False
     seed: int = 0
@@ -126,7 +140,12 @@ class FitConfig:
         return {"mdp": self.mdp, "feature_set": self.feature_set}
 
     def estimator_params(self) -> dict[str, Any]:
-        """The estimator arguments that are set (``alpha``/``k`` aside)."""
+        """The estimator arguments that are set (``alpha``/``k`` aside).
+
+        Only those the method takes (:data:`METHOD_PARAMS`): MaxEnt IRL is
+        fitted to convergence by L-BFGS (no learning rate, no iteration
+        budget of the EM), parametric BCIRL has no reward prior.
+        """
         params: dict[str, Any] = {}
         if self.learning_rate is not None:
             params["learning_rate"] = self.learning_rate
@@ -136,4 +155,5 @@ class FitConfig:
             params["max_iter"] = self.max_iter
         if self.split_merge:
             params["split_merge"] = True
-        return params
+        taken = METHOD_PARAMS[self.method]
+        return {k: v for k, v in params.items() if k in taken}

@@ -44,7 +44,7 @@ from __future__ import annotations
 import json
 import logging
 import time
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -69,10 +69,8 @@ from sumo_scenarios import ScenarioParams
 
 log = logging.getLogger(__name__)
 
-#: this experiment's fit: the toolkit's defaults with the values it has used
-FIT = replace(
-    FitConfig(), features="rich", learning_rate=0.3, prior_scale=0.5, max_iter=60
-)
+#: this experiment's fit: the toolkit's defaults (:class:`FitConfig`), unchanged
+FIT = FitConfig()
 
 SIMS: tuple[str, ...] = ("sumo", "highway-env")
 #: time of the simulator frames in the report [s]
@@ -92,11 +90,12 @@ class CrossSimConfig:
         course_length_m: course length of both simulators [m].
         n_vehicles: other vehicles per episode.
         vehicle_speed_mps: their speed [m/s] (slow traffic: many overtakes).
-        features: gridding feature set (``paper`` or ``rich``).
+        mdp: the driving MDP (``kinematic`` or ``paper``).
+        features: its feature set (``None``: the MDP's default).
         alpha: CRP concentration.
-        learning_rate: gradient step of BCIRL and MaxEnt.
-        prior_scale: standard deviation of a fresh cluster's weights.
-        max_iter: iteration budget of every fit.
+        learning_rate: gradient step of the EM.
+        prior_scale: ``sigma`` of the reward prior (:class:`FitConfig`).
+        max_iter: iteration budget of the EM.
         workers: generation worker processes.
     """
 
@@ -415,8 +414,10 @@ def _write(
         f"{config.course_length_m:g} m, {config.n_vehicles} other vehicles at "
         f"{config.vehicle_speed_mps:g} m/s; "
         f"Nonparametric BCIRL (alpha {config.alpha:g}, lr "
-        f"{config.learning_rate:g}, {config.max_iter} iterations), "
-        f"`{config.features}` features; seed {config.seed}.",
+        f"{config.learning_rate:g}, prior scale {config.prior_scale:g}, "
+        f"{config.max_iter} EM iterations, then the partition search), "
+        f"the `{config.mdp}` MDP with "
+        f"`{config.fit_config().feature_set}` features; seed {config.seed}.",
         "",
         "Each cluster of a fit is mapped to the majority style of its "
         "training demonstrations; *accuracy* is the share of test "

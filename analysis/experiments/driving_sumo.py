@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import logging
 import os
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -46,10 +46,8 @@ from sumo_scenarios import ScenarioParams
 
 log = logging.getLogger(__name__)
 
-#: this experiment's fit: the toolkit's defaults with the values it has used
-FIT = replace(
-    FitConfig(), features="rich", learning_rate=0.3, prior_scale=0.5, max_iter=60
-)
+#: this experiment's fit: the toolkit's defaults (:class:`FitConfig`), unchanged
+FIT = FitConfig()
 
 
 @dataclass(frozen=True)
@@ -63,11 +61,12 @@ class DrivingSumoConfig:
         styles: styles to demonstrate.
         n_per_style: demonstrations per style.
         workers: simulation processes.
-        features: ``paper`` or ``rich``.
+        mdp: the driving MDP (``kinematic`` or ``paper``).
+        features: its feature set (``None``: the MDP's default).
         alpha: CRP concentration.
-        learning_rate: step on the per-step gradient (BCIRL and MaxEnt).
-        prior_scale: standard deviation of a fresh cluster's weights.
-        max_iter: iteration budget of both fits.
+        learning_rate: step on the per-step gradient of the EM.
+        prior_scale: ``sigma`` of the reward prior (:class:`FitConfig`).
+        max_iter: iteration budget of the EM.
         course_length_m: length of the course [m].
         n_vehicles: other vehicles.
         vehicle_speed_mps: their constant speed [m/s].

@@ -17,7 +17,7 @@ from bcirl.estimators._base import as_generator, mixture_loglik, posterior
 
 #: every estimator with non-default parameters, and a short fit's settings
 ESTIMATORS = [
-    (MaxEntIRL, dict(learning_rate=0.3, max_iter=4)),
+    (MaxEntIRL, dict(prior_scale=0.5, max_iter=4)),
     (ParametricBCIRL, dict(n_clusters=3, max_iter=4, init_scale=0.5)),
     (NonparametricBCIRL, dict(alpha=2.0, n_fresh=2, max_iter=4, min_iter=4)),
     (DPMBIRL, dict(alpha=2.0, n_iter=4, n_mh_steps=1)),

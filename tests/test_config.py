@@ -11,16 +11,30 @@ from analysis.config import FitConfig, method_label, validate_method
 from analysis.experiments import cross_sim, driving_grid, driving_sumo
 
 
-def test_defaults_leave_the_estimators_their_own() -> None:
+def test_defaults_are_the_measured_best() -> None:
     config = FitConfig()
     assert config.method == "nonparametric" and config.alpha == 3.0
-    assert config.mdp == "paper" and config.features is None
+    assert config.mdp == "kinematic" and config.features is None
     assert config.seed == 0
-    assert config.estimator_params() == {}
-    assert config.gridding() == {"mdp": "paper", "feature_set": "paper"}
-    kinematic = FitConfig(mdp="kinematic")
-    assert kinematic.gridding() == {"mdp": "kinematic", "feature_set": "kinematic"}
+    assert config.estimator_params() == {
+        "learning_rate": 0.3,
+        "prior_scale": 2.0,
+        "max_iter": 10,
+    }
+    assert config.gridding() == {"mdp": "kinematic", "feature_set": "kinematic"}
+    paper = FitConfig(mdp="paper")
+    assert paper.gridding() == {"mdp": "paper", "feature_set": "paper"}
     config.validate()
+
+
+def test_each_method_gets_only_what_it_takes() -> None:
+    """MaxEnt is fitted to convergence (no learning rate, no EM budget);
+    parametric BCIRL has no reward prior."""
+    assert FitConfig(method="maxent").estimator_params() == {"prior_scale": 2.0}
+    assert FitConfig(method="parametric", k=2).estimator_params() == {
+        "learning_rate": 0.3,
+        "max_iter": 10,
+    }
 
 
 def test_estimator_params_hold_what_is_set() -> None:
@@ -82,27 +96,42 @@ def test_bcirl_fit_takes_its_defaults_from_fitconfig() -> None:
 @pytest.mark.parametrize(
     ("module", "config_cls", "expected"),
     [
-        (driving_grid, driving_grid.DrivingGridConfig, ("paper", 1.0)),
-        (driving_sumo, driving_sumo.DrivingSumoConfig, ("rich", 0.3)),
-        (cross_sim, cross_sim.CrossSimConfig, ("rich", 0.3)),
+        (driving_sumo, driving_sumo.DrivingSumoConfig, FitConfig()),
+        (cross_sim, cross_sim.CrossSimConfig, FitConfig()),
     ],
 )
-def test_each_experiment_states_its_fit_as_overrides(
+def test_the_simulator_experiments_fit_with_the_defaults(
     module, config_cls, expected
 ) -> None:
-    features, lr = expected
-    assert module.FIT == replace(
-        FitConfig(),
-        features=features,
-        learning_rate=lr,
-        prior_scale=0.5,
-        max_iter=60,
-    )
+    """One source of defaults: the simulator reproductions use FitConfig as is."""
+    assert module.FIT == expected
     config = config_cls(seed=4, alpha=5.0)
     fit = config.fit_config()
     assert fit == replace(module.FIT, alpha=5.0, seed=5)
     args = build_parser().parse_args(
         ["reproduce", module.__name__.split(".")[-1].replace("_", "-")]
     )
-    assert (args.features, args.lr, args.max_iter) == (features, lr, 60)
-    assert (args.alpha, args.prior_scale) == (3.0, 0.5)
+    d = FitConfig()
+    assert (args.mdp, args.features, args.lr, args.max_iter) == (
+        d.mdp,
+        d.features,
+        d.learning_rate,
+        d.max_iter,
+    )
+    assert (args.alpha, args.prior_scale) == (d.alpha, d.prior_scale)
+
+
+def test_driving_grid_states_its_fit_as_overrides() -> None:
+    """driving-grid is defined on the paper's grid: it says where it departs."""
+    fit = driving_grid.FIT
+    assert (fit.mdp, fit.features) == ("paper", "paper")
+    assert fit == replace(
+        FitConfig(),
+        mdp="paper",
+        features="paper",
+        learning_rate=fit.learning_rate,
+        prior_scale=fit.prior_scale,
+        max_iter=fit.max_iter,
+    )
+    config = driving_grid.DrivingGridConfig(seed=4, alpha=5.0)
+    assert config.fit_config() == replace(fit, alpha=5.0, seed=5)

@@ -36,6 +36,7 @@ from typing import Any
 
 from analysis.config import FitConfig
 from analysis.experiments._common import experiment_fit, plain
+from analysis.parallel import Parallel, open_executor
 from analysis.pipeline import fit_dataset, save_fit
 from analysis.progress import Progress, Stages
 from analysis.report import write_report
@@ -60,7 +61,8 @@ class DrivingSumoConfig:
         controller: ``potential`` (the paper's) or ``rule``.
         styles: styles to demonstrate.
         n_per_style: demonstrations per style.
-        workers: simulation processes.
+        workers: simulation processes, then the processes of the held-out
+            folds' fits.
         mdp: the driving MDP (``kinematic`` or ``paper``).
         features: its feature set (``None``: the MDP's default).
         alpha: CRP concentration.
@@ -164,7 +166,11 @@ def run_experiment(
     if summary.n_failed:
         log.warning("%d episodes failed and are left out", summary.n_failed)
     stages.start("grid")
-    fit = fit_dataset(summary.dataset, config.fit_config(), stages.fit_progress())
+    # the held-out folds are independent fits: on the simulation's workers
+    with open_executor(Parallel(workers=config.workers)) as executor:
+        fit = fit_dataset(
+            summary.dataset, config.fit_config(), stages.fit_progress(), executor
+        )
     record = {
         "experiment": "driving-sumo",
         "reproduce": plain(asdict(config)),

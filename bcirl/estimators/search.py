@@ -45,6 +45,10 @@ log = logging.getLogger(__name__)
 SPLIT_ROUNDS = 3
 #: k-means restarts of a split proposal
 KMEANS_INIT = 10
+#: L-BFGS tolerance (per-step gradient) of the fits the search compares: a
+#: score error far below a nat; the final rewards are then polished to
+#: :func:`~bcirl.estimators.mstep.fit_reward`'s own tolerance
+SEARCH_GTOL = 1e-4
 
 
 @dataclass
@@ -72,6 +76,8 @@ class SearchContext:
         prior_scale: ``sigma`` of the base measure ``N(0, sigma^2 I)``.
         alpha: CRP concentration.
         fits: converged fits by membership (sorted demonstration indices).
+        refused: the memberships whose split proposal was refused (a cluster
+            is not proposed for a split again until its members change).
     """
 
     batch: MDPBatch
@@ -80,6 +86,7 @@ class SearchContext:
     prior_scale: float
     alpha: float
     fits: dict[tuple[int, ...], ClusterFit] = field(default_factory=dict)
+    refused: set[tuple[int, ...]] = field(default_factory=set)
 
     def fit(self, members: np.ndarray, theta0: np.ndarray) -> ClusterFit:
         """The converged fit of ``members`` (cached), warm-started at ``theta0``."""
@@ -87,7 +94,14 @@ class SearchContext:
         key = tuple(int(i) for i in members)
         hit = self.fits.get(key)
         if hit is None:
-            rf = fit_reward(self.batch, self.demos, members, self.prior_scale, theta0)
+            rf = fit_reward(
+                self.batch,
+                self.demos,
+                members,
+                self.prior_scale,
+                theta0,
+                gtol=SEARCH_GTOL,
+            )
             ll = evaluate_pairs(
                 self.batch.subset(members),
                 rf.theta[None],
@@ -159,9 +173,12 @@ def propose_split(
     side = split_sides(cg.grad / ctx.demos.steps[members, None], rng)
     if side is None:
         return None
+    start_a = start_b = parent.theta
     for _ in range(SPLIT_ROUNDS):
-        fa = ctx.fit(members[side], parent.theta)
-        fb = ctx.fit(members[~side], parent.theta)
+        # each round starts from the last round's rewards: a few members moved
+        fa = ctx.fit(members[side], start_a)
+        fb = ctx.fit(members[~side], start_b)
+        start_a, start_b = fa.theta, fb.theta
         both = evaluate_pairs(
             ctx.batch,
             np.vstack([fa.theta, fb.theta]),
@@ -226,7 +243,13 @@ def evidence_search(
     out_labels = np.empty(demos.n_demos, dtype=np.int64)
     for rank, j in enumerate(order):
         out_labels[groups[j]] = rank
-    return np.array([fits[j].theta for j in order]), out_labels, tuple(moves)
+    final = np.array(
+        [
+            fit_reward(batch, demos, groups[j], prior_scale, fits[j].theta).theta
+            for j in order
+        ]
+    )
+    return final, out_labels, tuple(moves)
 
 
 Move = tuple[list[np.ndarray], list[ClusterFit], str]
@@ -240,10 +263,12 @@ def _try_splits(
 ) -> Move | None:
     """The first split (largest cluster first) that raises the score."""
     for j in np.argsort([-g.size for g in groups], kind="stable"):
-        if groups[j].size < 2:
+        key = tuple(int(i) for i in np.sort(groups[j]))
+        if groups[j].size < 2 or key in ctx.refused:
             continue
         halves = propose_split(ctx, groups[j], fits[j], rng)
         if halves is None:
+            ctx.refused.add(key)
             continue
         a, b = halves
         gain = (
@@ -253,7 +278,9 @@ def _try_splits(
         )
         fa, fb = ctx.fit(a, fits[j].theta), ctx.fit(b, fits[j].theta)
         log.debug("split %d -> %d + %d: gain %.2f", j, a.size, b.size, gain)
-        if gain > 0:
+        if gain <= 0:
+            ctx.refused.add(key)
+        else:
             rest = [i for i in range(len(groups)) if i != j]
             return (
                 [groups[i] for i in rest] + [a, b],

@@ -57,6 +57,9 @@ class GridworldConfig:
             with converged fits (``NonparametricBCIRL(converged_moves=True)``).
         dpm_iterations: DPM-BIRL sweeps; ``None``: ``max_iter``.
         dpm_proposal_scale: DPM-BIRL Langevin proposal scale per decision.
+        search: method ``bcirl`` ends with the partition search on converged
+            rewards (``NonparametricBCIRL(search=True)``); ``bcirl-paper``
+            never does.
         dpm_mh_steps: DPM-BIRL MH steps per cluster and sweep.
         dpm_prior_scale: std of DPM-BIRL's Gaussian reward prior; ``None``:
             ``prior_scale`` (BCIRL's fresh-cluster prior).
@@ -82,6 +85,7 @@ class GridworldConfig:
     split_criterion: str = "aic"
     precondition: bool = False
     converged_moves: bool = True
+    search: bool = True
     dpm_iterations: int | None = None
     dpm_proposal_scale: float = 1.0
     dpm_mh_steps: int = 3

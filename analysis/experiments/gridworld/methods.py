@@ -81,6 +81,7 @@ def run_bcirl(
         split_criterion=cfg.split_criterion,
         precondition=cfg.precondition,
         converged_moves=cfg.converged_moves and cfg.split_merge,
+        search=cfg.search,
         max_iter=cfg.max_iter,
         min_iter=cfg.max_iter,
         random_state=rng,
@@ -107,14 +108,19 @@ def run_dpm_birl(
 def run_bcirl_paper_reseat(
     problem: GridworldProblem, rng: np.random.Generator, cfg: GridworldConfig
 ) -> Trace:
-    """Nonparametric BCIRL as Algorithm 1 has it: its literal CRP prior, no split-merge.
+    """Nonparametric BCIRL as Algorithm 1 has it: its literal CRP prior, no moves.
+
+    No split-merge moves and no final partition search (its rewards are
+    still fitted to convergence at the end).
 
     With leave-one-out counts (``sequential``) a cluster that holds a single
     demonstration cannot persist, which is the right answer when every reward
     has one demonstration (the paper's setting); the literal prior
     (``reseat="paper"``) keeps it.
     """
-    return run_bcirl(problem, rng, replace(cfg, reseat="paper", split_merge=False))
+    return run_bcirl(
+        problem, rng, replace(cfg, reseat="paper", split_merge=False, search=False)
+    )
 
 
 #: method name -> trial runner (its index here seeds its generator)

@@ -36,7 +36,7 @@ from analysis.road_figure import RoadFigure, road_figure
 from analysis.run_folder import dataset_reference, save_run, write_run
 from analysis.trajectory_figure import EgoTracks, ego_tracks
 from bcirl import __version__
-from bcirl.driving.dataset import dataset_sha256
+from bcirl.driving.dataset import DATASET_FILES, dataset_sha256
 from bcirl.driving.mdps import grid_any
 from bcirl.driving.provenance import provenance
 from bcirl.estimators import MaxEntIRL, NonparametricBCIRL, ParametricBCIRL
@@ -292,6 +292,9 @@ class DatasetFit:
         outcome: the model and its MaxEnt baseline.
         road: what the report's road figure draws.
         tracks: what the report's trajectory figure draws.
+        dataset_sha256: the content hash of the dataset folder that was read
+            (``None``: a dataset not read from a folder), taken when it was
+            fitted, so that an experiment may move the folder afterwards.
     """
 
     config: FitConfig
@@ -299,6 +302,7 @@ class DatasetFit:
     outcome: FitOutcome
     road: RoadFigure | None
     tracks: EgoTracks | None = None
+    dataset_sha256: str | None = None
 
     def run_config(
         self,
@@ -322,7 +326,9 @@ class DatasetFit:
             content hash) and ``extra``.
         """
         outcome = self.outcome
-        digest = None if dataset is None else dataset_sha256(dataset)
+        digest = self.dataset_sha256
+        if digest is None and dataset is not None:
+            digest = dataset_sha256(dataset)
         return {
             "dataset": dataset_reference(dataset, run_dir),
             "gridding": self.config.gridding(),
@@ -400,9 +406,24 @@ def fit_dataset(
     tracks = ego_tracks(
         dataset.trajectories, outcome.episode_ids, grid.n_lanes, grid.lane_width_m
     )
+    folder = getattr(dataset, "path", None)
     return DatasetFit(
-        config=config, gridded=gridded, outcome=outcome, road=road, tracks=tracks
+        config=config,
+        gridded=gridded,
+        outcome=outcome,
+        road=road,
+        tracks=tracks,
+        dataset_sha256=_read_from_folder_hash(folder),
     )
+
+
+def _read_from_folder_hash(folder: Any) -> str | None:
+    """The content hash of the dataset folder ``folder``; ``None`` if it has none."""
+    if folder is None or not all(
+        (Path(folder) / name).is_file() for name in DATASET_FILES
+    ):
+        return None
+    return dataset_sha256(folder)
 
 
 #: the task :func:`fit_dataset` reports its held-out refits under (folds done)

@@ -29,6 +29,7 @@ def _fit(problem, seed, **kw):
         map_prior=True,
         max_iter=12,
         min_iter=12,
+        search=False,  # the EM's moves alone
     )
     params.update(kw)
     return NonparametricBCIRL(random_state=seed, **params).fit(

@@ -82,12 +82,16 @@ def ego_tracks(
     ids = [str(e) for e in episode_ids]
     codes = pd.Index(ids).get_indexer(trajectories["episode_id"].astype(str))
     ego = trajectories["is_ego"].astype(bool).to_numpy() & (codes >= 0)
+    if "y" in trajectories:
+        y = trajectories["y"].to_numpy(dtype=np.float64)
+    else:  # a table without lateral positions: the centre of the recorded lane
+        y = (trajectories["lane"].to_numpy(dtype=np.float64) + 0.5) * lane_width_m
     rows = pd.DataFrame(
         {
             "demo": codes[ego].astype(np.int64),
             "t": trajectories["t"].to_numpy(dtype=np.float64)[ego],
             "x": trajectories["x"].to_numpy(dtype=np.float64)[ego],
-            "y": trajectories["y"].to_numpy(dtype=np.float64)[ego],
+            "y": y[ego],
             "speed": trajectories["speed"].to_numpy(dtype=np.float64)[ego],
         }
     ).sort_values(["demo", "t"], kind="stable")

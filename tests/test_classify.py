@@ -46,7 +46,7 @@ def scripted_run(tmp_path_factory):
     """A nonparametric run of six scripted demonstrations, and its dataset."""
     root = tmp_path_factory.mktemp("classify")
     train = _scripted(root / "train", WORLD, {"aggressive": 3, "evasive": 3}, 1)
-    fit = fit_dataset(train, FitConfig(max_iter=10, seed=0))
+    fit = fit_dataset(train, FitConfig(mdp="paper", max_iter=10, seed=0))
     return load_run(save_fit(root / "run", fit, train.path)), train
 
 

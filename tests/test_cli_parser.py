@@ -159,7 +159,7 @@ def test_controller_lists_the_families_and_takes_module_attribute(capsys) -> Non
     entry = _entry(_help(("generate",), capsys), "--controller")
     for family in CONTROLLERS:
         assert family in entry
-    assert "module:attribute" in entry
+    assert "MODULE:ATTRIBUTE" in entry
     args = build_parser().parse_args(
         ["generate", "--out", "x", "--controller", "my.pkg:Factory"]
     )

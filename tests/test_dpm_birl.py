@@ -235,7 +235,8 @@ def test_both_methods_recover_three_planted_clusters(method, three_styles):
     assert adjusted_rand_score(labels, est.labels_) > 0.9
     proba = est.predict_proba(batch, demos)
     np.testing.assert_allclose(proba.sum(axis=1), 1.0)
-    assert len(est.history_) == 40
+    # BCIRL's history ends with its final step (the partition search)
+    assert len(est.history_) == 40 + (method == "bcirl")
     assert est.reward_weights_.shape[0] == est.cluster_weights_.size == proba.shape[1]
     np.testing.assert_allclose(est.cluster_weights_.sum(), 1.0)
 

@@ -15,6 +15,7 @@ import pandas as pd
 import pytest
 
 from analysis.cli import main
+from analysis.config import FitConfig
 from bcirl.driving.dataset import make_manifest, write_dataset
 from bcirl.estimators import MaxEntIRL
 
@@ -88,15 +89,14 @@ def test_fit_writes_a_run_folder_with_its_config(fitted_run, datasets) -> None:
     # the dataset is named relative to the run folder
     assert config["dataset"] == os.path.relpath(train.resolve(), fitted_run.resolve())
     assert (fitted_run / config["dataset"]).resolve() == train.resolve()
-    assert config["gridding"] == {"mdp": "paper", "feature_set": "paper"}
+    assert config["gridding"] == FitConfig().gridding()  # the defaults
     assert config["method"] == "nonparametric" and config["seed"] == 0
     assert config["estimator_params"]["max_iter"] == 15
     # the baseline is fitted to convergence, not to the model's budget
     assert config["baseline_params"]["max_iter"] == MaxEntIRL().max_iter
     assert 0.0 < config["gridding_result"]["exact_step_share"] <= 1.0
     fit = json.loads((fitted_run / "fit.json").read_text())
-    assert fit["n_demos"] == 10 and fit["feature_set"] == "paper"
-    assert len(fit["feature_names"]) == 19
+    assert fit["n_demos"] == 10 and fit["feature_set"] == FitConfig().feature_set
     # 15 iterations (or fewer, stopped) and the final step
     history = fit["model"]["history"]
     assert len(history) == 16 or history[-1]["iteration"] < 16
@@ -122,7 +122,7 @@ def test_report_of_the_run(fitted_run, capsys) -> None:
     assert main(["report", str(fitted_run)]) == 0
     summary = json.loads((fitted_run / "summary.json").read_text())
     assert summary["n_demos"] == 10 and summary["n_styles"] == 2
-    assert summary["feature_set"] == "paper"
+    assert summary["feature_set"] == FitConfig().feature_set
     assert 0.5 <= summary["purity"] <= 1.0
     assert summary["iterations"] >= 10
     # at worst one cluster: the MaxEnt fit itself, equal to L-BFGS's tolerance

@@ -115,14 +115,16 @@ def test_no_road_figure_without_a_grid(toy) -> None:
 
 
 def test_fit_dataset_grids_fits_and_draws_the_road(scripted_dataset) -> None:
-    config = FitConfig(max_iter=8, seed=4)
+    config = FitConfig(mdp="paper", max_iter=8, seed=4)  # grid data
     fit = fit_dataset(scripted_dataset, config)
     assert isinstance(fit, DatasetFit) and fit.config == config
     assert fit.gridded.n_demos == 6 and fit.outcome.n_demos == 6
     assert fit.outcome.seed == 4 and fit.outcome.feature_set == "paper"
     assert fit.outcome.episode_ids == fit.gridded.episode_ids
     # the same fit as gridding and fitting by hand
-    by_hand = fit_gridded(fit.gridded, "nonparametric", seed=4, max_iter=8)
+    by_hand = fit_gridded(
+        fit.gridded, "nonparametric", seed=4, **config.estimator_params()
+    )
     np.testing.assert_array_equal(
         by_hand.model.reward_weights, fit.outcome.model.reward_weights
     )

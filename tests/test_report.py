@@ -195,7 +195,9 @@ def test_report_of_a_maxent_run(tmp_path, make_toy_gridded) -> None:
     # one cluster, 8 demos of each style: the tie goes to the first style
     assert list(weights.columns) == ["feature", "cluster 0 (left)"]
     timing = pd.read_csv(tmp_path / "run" / "tables" / "timing.csv", index_col="role")
-    assert timing.loc["model", "iterations"] == 8
+    # L-BFGS to convergence, within its budget of 8
+    n_iter = out.model.history.n_iterations
+    assert 1 <= n_iter <= 8 and timing.loc["model", "iterations"] == n_iter
     assert timing.loc["model", "sec_per_iter_first_25"] == pytest.approx(
         timing.loc["model", "sec_per_iter_mean"]
     )

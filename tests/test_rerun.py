@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from analysis.cli import main
+from analysis.config import FitConfig
 from bcirl.driving.dataset import dataset_sha256, make_manifest, write_dataset
 from demo_gen.scripted import (
     ScriptedConfig,
@@ -74,10 +75,10 @@ def test_a_run_records_its_fit_and_provenance(fitted) -> None:
         "method": "nonparametric",
         "k": None,
         "alpha": 3.0,
-        "learning_rate": None,
-        "prior_scale": None,
+        "learning_rate": FitConfig().learning_rate,
+        "prior_scale": FitConfig().prior_scale,
         "max_iter": 8,
-        "mdp": "paper",
+        "mdp": FitConfig().mdp,
         "features": None,
         "split_merge": False,
         "seed": 3,

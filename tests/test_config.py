@@ -97,7 +97,18 @@ def test_bcirl_fit_takes_its_defaults_from_fitconfig() -> None:
     ("module", "config_cls", "expected"),
     [
         (driving_sumo, driving_sumo.DrivingSumoConfig, FitConfig()),
-        (cross_sim, cross_sim.CrossSimConfig, FitConfig()),
+        (
+            cross_sim,
+            cross_sim.CrossSimConfig,
+            replace(
+                FitConfig(),
+                mdp="paper",
+                features="rich",
+                learning_rate=0.3,
+                prior_scale=0.5,
+                max_iter=60,
+            ),
+        ),
     ],
 )
 def test_the_simulator_experiments_fit_with_the_defaults(
@@ -111,7 +122,7 @@ def test_the_simulator_experiments_fit_with_the_defaults(
     args = build_parser().parse_args(
         ["reproduce", module.__name__.split(".")[-1].replace("_", "-")]
     )
-    d = FitConfig()
+    d = expected
     assert (args.mdp, args.features, args.lr, args.max_iter) == (
         d.mdp,
         d.features,

@@ -155,7 +155,7 @@ def test_quick_sumo_drivers_reproduction(tmp_path):
     assert summary["n_demos"] == 8
     assert summary["styles"] == ["assertive", "cautious"]
     assert summary["exact_step_share"] >= 0.9
-    assert summary["iterations"] <= 10
+    assert summary["iterations"] <= 11  # 10 EM iterations and the final step
     assert summary["seconds_generation"] > 0 and summary["seconds_fit"] > 0
     saved = json.loads((out / "summary.json").read_text())
     for key in ("purity", "ari", "nmi"):

@@ -44,7 +44,7 @@ from __future__ import annotations
 import json
 import logging
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -69,8 +69,17 @@ from sumo_scenarios import ScenarioParams
 
 log = logging.getLogger(__name__)
 
-#: this experiment's fit: the toolkit's defaults (:class:`FitConfig`), unchanged
-FIT = FitConfig()
+#: this experiment's fit: the paper's grid with the rich features, where the
+#: toolkit's defaults (the kinematic MDP) depart: across simulators the
+#: kinematic MDP classified the quick run's styles at chance (accuracy 0.5)
+FIT = replace(
+    FitConfig(),
+    mdp="paper",
+    features="rich",
+    learning_rate=0.3,
+    prior_scale=0.5,
+    max_iter=60,
+)
 
 SIMS: tuple[str, ...] = ("sumo", "highway-env")
 #: time of the simulator frames in the report [s]

@@ -22,7 +22,13 @@ METHODS = ("nonparametric", "parametric", "maxent")
 
 #: the FitConfig fields each method's estimator takes
 METHOD_PARAMS = {
-    "nonparametric": ("learning_rate", "prior_scale", "max_iter", "split_merge"),
+    "nonparametric": (
+        "learning_rate",
+        "prior_scale",
+        "max_iter",
+        "split_merge",
+        "search",
+    ),
     "parametric": ("learning_rate", "max_iter"),
     "maxent": ("prior_scale",),
 }
@@ -89,6 +95,10 @@ class FitConfig:
             ``rich``).
         split_merge: nonparametric BCIRL proposes a split and a merge per
             iteration (:class:`bcirl.estimators.NonparametricBCIRL`).
+        search: nonparametric BCIRL ends with the partition search on
+            converged rewards (:mod:`bcirl.estimators.search`); ``False``
+            keeps the EM's partition (its rewards still fitted to
+            convergence).
         seed: seed of the fit's ``np.random.default_rng``.
         heldout_folds: folds of the held-out evidence (:mod:`analysis.heldout`:
             model and MaxEnt refitted on every training fold); 0: none.
@@ -103,6 +113,7 @@ class FitConfig:
     mdp: str = "kinematic"
     features: str | None = None
     split_merge: bool = False
+    search: bool = True
     seed: int = 0
     heldout_folds: int = 5
 
@@ -155,5 +166,7 @@ class FitConfig:
             params["max_iter"] = self.max_iter
         if self.split_merge:
             params["split_merge"] = True
+        if not self.search:
+            params["search"] = False
         taken = METHOD_PARAMS[self.method]
         return {k: v for k, v in params.items() if k in taken}

@@ -107,6 +107,7 @@ def test_bcirl_fit_takes_its_defaults_from_fitconfig() -> None:
                 learning_rate=0.3,
                 prior_scale=0.5,
                 max_iter=60,
+                search=False,
             ),
         ),
     ],

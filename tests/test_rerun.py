@@ -81,6 +81,7 @@ def test_a_run_records_its_fit_and_provenance(fitted) -> None:
         "mdp": FitConfig().mdp,
         "features": None,
         "split_merge": False,
+        "search": True,
         "seed": 3,
         "heldout_folds": 2,
     }

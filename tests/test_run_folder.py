@@ -218,6 +218,7 @@ def test_fit_record_reads_new_and_older_records(tmp_path) -> None:
         "mdp": FitConfig().mdp,
         "features": None,
         "split_merge": False,
+        "search": True,
         "seed": 9,
         "heldout_folds": 5,
     }

@@ -69,9 +69,11 @@ from sumo_scenarios import ScenarioParams
 
 log = logging.getLogger(__name__)
 
-#: this experiment's fit: the paper's grid with the rich features, where the
-#: toolkit's defaults (the kinematic MDP) depart: across simulators the
-#: kinematic MDP classified the quick run's styles at chance (accuracy 0.5)
+#: this experiment's fit, where it departs from the toolkit's defaults: the
+#: paper's grid with the rich features and the EM's own partition (measured on
+#: the quick run, 4 + 4 demonstrations per simulator: the kinematic MDP
+#: classified across simulators at chance, and the partition search kept the
+#: SUMO styles in one cluster, accuracy 0.5)
 FIT = replace(
     FitConfig(),
     mdp="paper",
@@ -79,6 +81,7 @@ FIT = replace(
     learning_rate=0.3,
     prior_scale=0.5,
     max_iter=60,
+    search=False,
 )
 
 SIMS: tuple[str, ...] = ("sumo", "highway-env")

@@ -96,7 +96,12 @@ def test_full_disk_is_one_line_without_summary_or_temporaries(
     assert not [p for p in run_dir.rglob(".*.tmp")]  # no temporary left behind
 
 
-def test_ctrl_c_is_one_line_and_exit_130(tmp_path) -> None:
+def test_ctrl_c_is_one_line_and_exit_130(tmp_path, capsys) -> None:
+    # compile the benchmark's kernels into numba's cache first, so that the
+    # signal below lands in the benchmark's work, not in a cold compilation
+    tiny = ["bench", "--n-mdps", "2", "--iterations", "1", "--reference-pairs", "1"]
+    assert main([*tiny, "--quiet"]) == 0
+    capsys.readouterr()
     proc = subprocess.Popen(
         [
             sys.executable,

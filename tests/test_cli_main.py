@@ -118,6 +118,9 @@ def test_ctrl_c_is_one_line_and_exit_130(tmp_path, capsys) -> None:
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        # a user's shell starts it with Ctrl-C at its default, whatever an
+        # earlier test left in this process
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     try:
         time.sleep(8)  # past start-up, inside the benchmark's work

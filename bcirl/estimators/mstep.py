@@ -308,6 +308,7 @@ def fit_reward(
     gtol: float = 1e-6,
     max_iter: int = 500,
     callback: Callable[[np.ndarray, float, float], None] | None = None,
+    curvature: np.ndarray | None = None,
 ) -> RewardFit:
     """The reward that the M-step's gradient ascent converges to, by L-BFGS.
 
@@ -332,6 +333,14 @@ def fit_reward(
         callback: called after each L-BFGS iteration with the weights, the
             per-step log-likelihood (prior included) and the largest
             component of its per-step gradient.
+        curvature: ``[d, d]`` an approximation of the objective's negative
+            Hessian near the optimum (for example a parent group's Fisher
+            information, scaled to this group's size, plus the prior
+            precision), symmetric positive definite. L-BFGS then works in
+            the coordinates ``u`` of ``theta = theta0 + L^-T u`` with
+            ``curvature = L L^T``, where the objective is close to an
+            isotropic quadratic: the same optimum and stopping rule in
+            fewer iterations.
 
     Returns:
         The :class:`RewardFit`.
@@ -345,34 +354,51 @@ def fit_reward(
     sub_b, sub_d = batch.subset(members), demos.subset(members)
     phi = demo_feature_counts(sub_b, sub_d).sum(axis=0)
     scale = float(sub_d.steps.sum())  # per step, as the M-step's gradient
+    start = np.zeros(batch.n_features) if theta0 is None else np.asarray(theta0, float)
+    # theta = start + back @ u; back = L^-T for curvature = L L^T, else I
+    if curvature is None:
+        back = np.eye(start.size)
+    else:
+        chol = np.linalg.cholesky(np.asarray(curvature, dtype=float))
+        back = np.linalg.inv(chol).T
     last: dict[str, tuple[np.ndarray, float, np.ndarray]] = {}
 
-    def negative(theta: np.ndarray) -> tuple[float, np.ndarray]:
+    def negative(u: np.ndarray) -> tuple[float, np.ndarray]:
+        theta = start + back @ u
         ct = causal_terms(sub_b, sub_d, theta[None])
         value = float(ct.loglik.sum())
         grad = phi + ct.grad.sum(axis=0)
         if prior_scale is not None:
             value -= theta @ theta / (2.0 * prior_scale**2)
             grad = grad - theta / prior_scale**2
-        last["at"] = (theta.copy(), value, grad)
-        return -value / scale, -grad / scale
+        last["at"] = (u.copy(), theta, value, grad)
+        return -value / scale, -(back.T @ grad) / scale
 
-    def report(theta: np.ndarray) -> None:
-        at, value, grad = last["at"]
-        if callback is not None and np.array_equal(at, theta):
-            callback(theta.copy(), value / scale, float(np.max(np.abs(grad))) / scale)
+    done = {"converged": False}
 
-    start = np.zeros(batch.n_features) if theta0 is None else np.asarray(theta0, float)
+    def report(u: np.ndarray) -> None:
+        at, theta, value, grad = last["at"]
+        if not np.array_equal(at, u):
+            return
+        largest = float(np.max(np.abs(grad))) / scale
+        if callback is not None:
+            callback(theta.copy(), value / scale, largest)
+        if largest <= gtol:  # the stopping rule is on theta's gradient
+            done["converged"] = True
+            raise StopIteration
+
     res = minimize(
         negative,
-        start,
+        np.zeros(start.size),
         jac=True,
         method="L-BFGS-B",
         callback=report,
-        options={"maxiter": max_iter, "gtol": gtol, "ftol": 1e-14},
+        options={"maxiter": max_iter, "gtol": 0.0, "ftol": 1e-14},
     )
-    ll = evaluate_pairs(sub_b, res.x[None], demos=sub_d, want_features=False).loglik
-    return RewardFit(res.x, float(ll.sum()), int(res.nit), bool(res.success))
+    theta = start + back @ res.x
+    ll = evaluate_pairs(sub_b, theta[None], demos=sub_d, want_features=False).loglik
+    converged = done["converged"] or bool(res.success)
+    return RewardFit(theta, float(ll.sum()), int(res.nit), converged)
 
 
 def converge_clusters(

@@ -20,6 +20,11 @@ of the partition (:func:`~bcirl.estimators.evidence.crp_term`).
 * **Reseat** every demonstration in the cluster of its largest posterior,
   and refit.
 
+The search merges first, while merges raise the score, then tries splits,
+merges and reseats in that order. Each fit is warm-started from the rewards
+of the groups it comes from and preconditioned by their Fisher information
+(:meth:`SearchContext.curvature`).
+
 A move is kept only if it raises the score, so the search ends (at a local
 maximum) after finitely many moves. Every score is cached by membership.
 Axis conventions: ``labels[i]``, ``thetas[j, k]``.
@@ -28,6 +33,7 @@ Axis conventions: ``labels[i]``, ``thetas[j, k]``.
 from __future__ import annotations
 
 import logging
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -60,11 +66,14 @@ class ClusterFit:
         loglik: ``[n_members]`` each member's log-likelihood under it [nats].
         score: Laplace evidence plus the CRP factor [nats]; ``None`` until
             :meth:`SearchContext.score` computes it.
+        fisher: ``[d, d]`` the Fisher information at ``theta``, computed
+            with the score.
     """
 
     theta: np.ndarray
     loglik: np.ndarray
     score: float | None = None
+    fisher: np.ndarray | None = None
 
 
 @dataclass
@@ -88,8 +97,22 @@ class SearchContext:
     fits: dict[tuple[int, ...], ClusterFit] = field(default_factory=dict)
     refused: set[tuple[int, ...]] = field(default_factory=set)
 
-    def fit(self, members: np.ndarray, theta0: np.ndarray) -> ClusterFit:
-        """The converged fit of ``members`` (cached), warm-started at ``theta0``."""
+    def fit(
+        self,
+        members: np.ndarray,
+        theta0: np.ndarray,
+        near: Sequence[tuple[ClusterFit, np.ndarray]] = (),
+    ) -> ClusterFit:
+        """The converged fit of ``members`` (cached), warm-started at ``theta0``.
+
+        Args:
+            members: the group.
+            theta0: where L-BFGS starts.
+            near: ``(fit, its members)`` of groups that overlap this one
+                (the parent of a split, the two halves of a merge); their
+                Fisher information, where known, preconditions L-BFGS
+                (:meth:`curvature`).
+        """
         members = np.sort(np.asarray(members, dtype=np.int64))
         key = tuple(int(i) for i in members)
         hit = self.fits.get(key)
@@ -101,6 +124,7 @@ class SearchContext:
                 self.prior_scale,
                 theta0,
                 gtol=SEARCH_GTOL,
+                curvature=self.curvature(members, near),
             )
             ll = evaluate_pairs(
                 self.batch.subset(members),
@@ -112,20 +136,50 @@ class SearchContext:
             self.fits[key] = hit
         return hit
 
-    def score(self, members: np.ndarray, theta0: np.ndarray) -> float:
+    def score(
+        self,
+        members: np.ndarray,
+        theta0: np.ndarray,
+        near: Sequence[tuple[ClusterFit, np.ndarray]] = (),
+    ) -> float:
         """The evidence plus CRP factor of ``members`` (its fit and score cached).
 
         The Fisher information costs ``d + 1`` gradient evaluations, so it is
         computed only for the groups a decision compares.
         """
-        hit = self.fit(members, theta0)
+        hit = self.fit(members, theta0, near)
         if hit.score is None:
             members = np.sort(np.asarray(members, dtype=np.int64))
             fisher = fisher_information(self.batch, self.demos, members, hit.theta)
+            hit.fisher = fisher
             hit.score = laplace_evidence(
                 float(hit.loglik.sum()), hit.theta, fisher, self.prior_scale
             ) + crp_term(members.size, self.alpha)
         return hit.score
+
+    def curvature(
+        self, members: np.ndarray, near: Sequence[tuple[ClusterFit, np.ndarray]]
+    ) -> np.ndarray | None:
+        """A preconditioner for the fit of ``members``, or None.
+
+        The known Fisher informations of the ``near`` groups, each scaled by
+        the share of its decisions that ``members`` holds (information adds
+        up over decisions), plus the prior precision: close to the negative
+        Hessian of ``members``' log posterior when its styles are theirs.
+        """
+        steps = self.demos.steps
+        total = np.zeros((self.phi_demo.shape[1],) * 2)
+        known = False
+        for fit, group in near:
+            if fit.fisher is None:
+                continue
+            shared = np.intersect1d(group, members, assume_unique=True)
+            share = steps[shared].sum() / steps[group].sum()
+            total += share * fit.fisher
+            known = True
+        if not known:
+            return None
+        return total + np.eye(total.shape[0]) / self.prior_scale**2
 
 
 def split_sides(resid: np.ndarray, rng: np.random.Generator) -> np.ndarray | None:
@@ -174,10 +228,11 @@ def propose_split(
     if side is None:
         return None
     start_a = start_b = parent.theta
+    near = [(parent, members)]
     for _ in range(SPLIT_ROUNDS):
         # each round starts from the last round's rewards: a few members moved
-        fa = ctx.fit(members[side], start_a)
-        fb = ctx.fit(members[~side], start_b)
+        fa = ctx.fit(members[side], start_a, near)
+        fb = ctx.fit(members[~side], start_b, near)
         start_a, start_b = fa.theta, fb.theta
         both = evaluate_pairs(
             ctx.batch,
@@ -228,6 +283,16 @@ def evidence_search(
     starts = [np.asarray(thetas[j], dtype=float) for j in keep]
     fits = [ctx.fit(g, t) for g, t in zip(groups, starts, strict=True)]
     moves: list[str] = []
+    # merges first while they raise the score: a stochastic EM's partition
+    # is often finer than the evidence supports, and splitting each of its
+    # clusters before merging them would score proposals that go
+    while len(moves) < max_moves:
+        move = _try_merge(ctx, groups, fits)
+        if move is None:
+            break
+        groups, fits, text = move
+        moves.append(text)
+        log.info("%s", text)
     while len(moves) < max_moves:
         move = (
             _try_splits(ctx, groups, fits, rng)
@@ -245,7 +310,14 @@ def evidence_search(
         out_labels[groups[j]] = rank
     final = np.array(
         [
-            fit_reward(batch, demos, groups[j], prior_scale, fits[j].theta).theta
+            fit_reward(
+                batch,
+                demos,
+                groups[j],
+                prior_scale,
+                fits[j].theta,
+                curvature=ctx.curvature(groups[j], [(fits[j], groups[j])]),
+            ).theta
             for j in order
         ]
     )
@@ -266,15 +338,19 @@ def _try_splits(
         key = tuple(int(i) for i in np.sort(groups[j]))
         if groups[j].size < 2 or key in ctx.refused:
             continue
+        # the parent's score first: its Fisher information preconditions the
+        # halves' fits
+        parent = ctx.score(groups[j], fits[j].theta)
         halves = propose_split(ctx, groups[j], fits[j], rng)
         if halves is None:
             ctx.refused.add(key)
             continue
         a, b = halves
+        near = [(fits[j], groups[j])]
         gain = (
-            ctx.score(a, fits[j].theta)
-            + ctx.score(b, fits[j].theta)
-            - ctx.score(groups[j], fits[j].theta)
+            ctx.score(a, fits[j].theta, near)
+            + ctx.score(b, fits[j].theta, near)
+            - parent
         )
         fa, fb = ctx.fit(a, fits[j].theta), ctx.fit(b, fits[j].theta)
         log.debug("split %d -> %d + %d: gain %.2f", j, a.size, b.size, gain)
@@ -313,11 +389,11 @@ def _try_merge(
         start = (groups[j].size * fits[j].theta + groups[k].size * fits[k].theta) / (
             union.size
         )
-        gain = (
-            ctx.score(union, start)
-            - ctx.score(groups[j], fits[j].theta)
-            - ctx.score(groups[k], fits[k].theta)
+        parts = ctx.score(groups[j], fits[j].theta) + ctx.score(
+            groups[k], fits[k].theta
         )
+        near = [(fits[j], groups[j]), (fits[k], groups[k])]
+        gain = ctx.score(union, start, near) - parts
         fu = ctx.fit(union, start)
         log.debug("merge %d + %d: gain %.2f", j, k, gain)
         if gain > 0:
@@ -351,9 +427,9 @@ def _try_reseat(
         np.array_equal(a, b) for a, b in zip(new_groups, groups, strict=True)
     ):
         return None
-    gain = sum(ctx.score(new[j], fits[j].theta) for j in keep) - sum(
-        ctx.score(g, f.theta) for g, f in zip(groups, fits, strict=True)
-    )
+    old = sum(ctx.score(g, f.theta) for g, f in zip(groups, fits, strict=True))
+    near = list(zip(fits, groups, strict=True))
+    gain = sum(ctx.score(new[j], fits[j].theta, near) for j in keep) - old
     new_fits = [ctx.fit(new[j], fits[j].theta) for j in keep]
     log.debug("reseat: gain %.2f", gain)
     if gain <= 0:

@@ -136,3 +136,30 @@ def test_m_step_with_the_e_step_policies_is_the_m_step_without(precondition_step
     assert stored.grad_norm == pytest.approx(fresh.grad_norm, rel=1e-12)
     np.testing.assert_array_equal(stored.pair_i, np.arange(n))
     np.testing.assert_array_equal(stored.pair_j, np.arange(n) % 3)
+
+
+def test_fit_reward_preconditioned_by_the_fisher_information_meets_the_same_optimum():
+    from bcirl.estimators.evidence import fisher_information
+
+    problem = make_problem(np.random.default_rng(5), 2, 4, horizon=60)
+    members = np.arange(problem.demos.n_demos)
+    prior = 0.5
+    plain = fit_reward(problem.batch, problem.demos, members, prior, gtol=1e-7)
+    curvature = fisher_information(problem.batch, problem.demos, members, plain.theta)
+    curvature += np.eye(plain.theta.size) / prior**2
+    start = np.full(plain.theta.size, 0.3)
+    pre = fit_reward(
+        problem.batch, problem.demos, members, prior, start, 1e-7, curvature=curvature
+    )
+    cold = fit_reward(problem.batch, problem.demos, members, prior, start, 1e-7)
+    assert pre.converged and cold.converged
+    # the stopping rule is on theta's own per-step gradient, whatever the
+    # coordinates L-BFGS works in
+    sub_b, sub_d = problem.batch.subset(members), problem.demos.subset(members)
+    grad = causal_gradient(sub_b, sub_d, pre.theta[None]).grad.sum(axis=0)
+    grad -= pre.theta / prior**2
+    assert np.max(np.abs(grad)) / sub_d.steps.sum() <= 1e-7
+    np.testing.assert_allclose(pre.theta, plain.theta, atol=1e-4)
+    # the exact curvature makes the objective an isotropic quadratic near
+    # the optimum: far fewer iterations
+    assert pre.iterations < cold.iterations

@@ -68,12 +68,20 @@ class ClusterFit:
             :meth:`SearchContext.score` computes it.
         fisher: ``[d, d]`` the Fisher information at ``theta``, computed
             with the score.
+        bare: the score without the Occam factor: the log-likelihood, the
+            log prior density at ``theta`` and the CRP factor [nats].
     """
 
     theta: np.ndarray
     loglik: np.ndarray
+    bare: float
     score: float | None = None
     fisher: np.ndarray | None = None
+
+    @property
+    def occam(self) -> float:
+        """The Occam factor ``1/2 log det(I + sigma^2 F)`` (once scored)."""
+        return self.bare - self.score
 
 
 @dataclass
@@ -132,7 +140,12 @@ class SearchContext:
                 demos=self.demos.subset(members),
                 want_features=False,
             ).loglik
-            hit = ClusterFit(rf.theta, ll)
+            bare = (
+                float(ll.sum())
+                - rf.theta @ rf.theta / (2.0 * self.prior_scale**2)
+                + crp_term(members.size, self.alpha)
+            )
+            hit = ClusterFit(rf.theta, ll, bare)
             self.fits[key] = hit
         return hit
 
@@ -347,13 +360,18 @@ def _try_splits(
             continue
         a, b = halves
         near = [(fits[j], groups[j])]
-        gain = (
-            ctx.score(a, fits[j].theta, near)
-            + ctx.score(b, fits[j].theta, near)
-            - parent
-        )
-        fa, fb = ctx.fit(a, fits[j].theta), ctx.fit(b, fits[j].theta)
-        log.debug("split %d -> %d + %d: gain %.2f", j, a.size, b.size, gain)
+        fa, fb = ctx.fit(a, fits[j].theta, near), ctx.fit(b, fits[j].theta, near)
+        # the halves' Occam factors add up to at least the parent's
+        # (det(I + X + Y) <= det(I + X) det(I + Y) for PSD X, Y), so a split
+        # that does not gain without them does not gain
+        bound = fa.bare + fb.bare - fits[j].bare
+        if bound <= 0:
+            log.debug("split %d -> %d + %d: bound %.2f", j, a.size, b.size, bound)
+            ctx.refused.add(key)
+            continue
+        gain = ctx.score(a, fa.theta) + ctx.score(b, fb.theta) - parent
+        text = f"{a.size} + {b.size}: gain {gain:.2f} (bound {bound:.2f})"
+        log.debug("split %d -> %s", j, text)
         if gain <= 0:
             ctx.refused.add(key)
         else:
@@ -393,9 +411,16 @@ def _try_merge(
             groups[k], fits[k].theta
         )
         near = [(fits[j], groups[j]), (fits[k], groups[k])]
-        gain = ctx.score(union, start, near) - parts
-        fu = ctx.fit(union, start)
-        log.debug("merge %d + %d: gain %.2f", j, k, gain)
+        fu = ctx.fit(union, start, near)
+        # the union's Occam factor is at least either part's (its Fisher
+        # information holds theirs), so a merge gains at most this
+        bound = fu.bare - fits[j].bare - fits[k].bare
+        bound += min(fits[j].occam, fits[k].occam)
+        if bound <= 0:
+            log.debug("merge %d + %d: bound %.2f", j, k, bound)
+            continue
+        gain = ctx.score(union, start) - parts
+        log.debug("merge %d + %d: gain %.2f (bound %.2f)", j, k, gain, bound)
         if gain > 0:
             rest = [i for i in range(m) if i not in (j, k)]
             return (

@@ -109,19 +109,21 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--lr",
         type=float,
         default=d.learning_rate,
-        help="learning rate (default: the method's)",
+        help="learning rate of the EM's gradient steps (nonparametric, parametric)",
     )
     fit.add_argument(
         "--prior-scale",
         type=float,
         default=d.prior_scale,
-        help="std of a fresh cluster's reward weights (default: the estimator's)",
+        help="sigma of the reward prior N(0, sigma^2 I): fresh clusters, the MAP "
+        "rewards, the Laplace evidence and the MaxEnt baseline",
     )
     fit.add_argument(
         "--max-iter",
         type=int,
         default=d.max_iter,
-        help="iteration budget (default: the method's)",
+        help="iteration budget of the EM (the partition search and MaxEnt run to "
+        "convergence)",
     )
     fit.add_argument(
         "--split-merge",

@@ -100,13 +100,14 @@ def add_fit_arguments(parser: argparse.ArgumentParser, defaults: Any) -> None:
         "--prior-scale",
         type=float,
         default=defaults.prior_scale,
-        help="std of a fresh cluster's reward weights",
+        help="sigma of the reward prior N(0, sigma^2 I) (fresh clusters, MAP "
+        "rewards, Laplace evidence, MaxEnt baseline)",
     )
     parser.add_argument(
         "--max-iter",
         type=int,
         default=defaults.max_iter,
-        help="iteration budget per fit",
+        help="iteration budget of the EM per fit",
     )
 
 

@@ -64,7 +64,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--prior-scale",
         type=float,
         default=d.prior_scale,
-        help="std of a fresh cluster's reward weights",
+        help="sigma of the reward prior N(0, sigma^2 I) (fresh clusters, MAP "
+        "rewards, Laplace evidence, MaxEnt baseline)",
     )
     parser.add_argument(
         "--n-steps",

@@ -53,13 +53,9 @@ def test_reseat_rules_differ_on_a_singleton_cluster():
     assert abs(stays["paper"] - 1.0 / (1.0 + alpha)) < 0.03
 
 
-def test_draw_fresh_from_a_cluster_centres_on_a_held_reward(rng):
-    thetas = np.array([[5.0, 0.0], [0.0, -5.0], [9.0, 9.0]])
-    seat = np.zeros((4, 3))
-    seat[:, 1] = 1.0  # only cluster 1 holds demonstrations
-    fresh = draw_fresh(rng, thetas, seat, 6, 1e-6, "cluster")
-    np.testing.assert_allclose(fresh, np.tile(thetas[1], (6, 1)), atol=1e-4)
-    prior = draw_fresh(rng, thetas, seat, 2000, 2.0, "prior")
+def test_draw_fresh_draws_from_the_prior(rng):
+    prior = draw_fresh(rng, 2000, 2, 2.0)
+    assert prior.shape == (2000, 2)
     assert abs(prior.mean()) < 0.1 and abs(prior.std() - 2.0) < 0.1
 
 
@@ -68,7 +64,7 @@ def test_e_step_keeps_the_occupied_candidates_and_their_policies(rng, three_styl
     n = demos.n_demos
     thetas = rng.normal(size=(3, batch.n_features))
     seat = np.eye(3)[np.arange(n) % 3]
-    rule = CRPRule(3.0, 2, 1.0, "prior", 1, "sequential")
+    rule = CRPRule(3.0, 2, 1.0, 1, "sequential")
     e = e_step(rng, batch, demos, thetas, seat, rule, 1.0)
     m = e.thetas.shape[0]
     assert e.seat.shape == e.loglik.shape == (n, m)
@@ -137,7 +133,7 @@ def test_e_step_above_the_policy_cap_keeps_none_and_says_so(
     n = demos.n_demos
     thetas = rng.normal(size=(3, batch.n_features))
     seat = np.eye(3)[np.arange(n) % 3]
-    rule = CRPRule(3.0, 2, 1.0, "prior", 1, "sequential")
+    rule = CRPRule(3.0, 2, 1.0, 1, "sequential")
     span = float(batch.reachable_counts().mean())
     need = n * 5 * span * batch.n_actions * 8  # 3 clusters + 2 fresh
     monkeypatch.setattr(crp, "POLICY_BYTES", int(need))  # just fits

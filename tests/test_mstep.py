@@ -6,14 +6,7 @@ import numpy as np
 import pytest
 
 from bcirl.causal import causal_gradient
-from bcirl.estimators.mstep import (
-    PRECOND_FLOOR,
-    StepRule,
-    fit_reward,
-    m_step,
-    precondition,
-    refine,
-)
+from bcirl.estimators.mstep import StepRule, fit_reward, m_step
 from bcirl.gridworld import make_problem
 from bcirl.softvi import demo_feature_counts, evaluate_pairs, trajectory_loglik
 
@@ -58,63 +51,7 @@ def test_fit_reward_needs_a_demonstration():
         fit_reward(problem.batch, problem.demos, np.array([], dtype=np.int64))
 
 
-def test_precondition_scales_indicator_steps_by_occupancy():
-    grad = np.ones((2, 4))
-    occ = np.array([[0.5, 0.3, 0.2, 7.0], [0.25, 0.25, 0.5, -1.0]])
-    out = precondition(grad, occ, n_ind=3)
-    mean0 = occ[0, :3].mean()
-    np.testing.assert_allclose(out[0, :3], mean0 / occ[0, :3])  # above the floor
-    floor = PRECOND_FLOOR * occ[1, :3].mean()
-    assert floor < 0.25
-    np.testing.assert_allclose(out[1, :3], occ[1, :3].mean() / occ[1, :3])
-    np.testing.assert_array_equal(out[:, 3], grad[:, 3])  # dense: plain step
-    rare = precondition(np.ones((1, 2)), np.array([[1.0, 0.0]]), n_ind=2)
-    np.testing.assert_allclose(rare, [[0.5, 0.5 / (PRECOND_FLOOR * 0.5)]])
-
-
-def test_precondition_fits_a_rarely_visited_feature_faster():
-    # style 1 of this trial goes to one of two rewarding macro-cells depending
-    # on its start; the plain gradient is slow to raise the rarer one
-    problem = make_problem(
-        np.random.default_rng([0, 0, 11]), n_rewards=3, n_per_reward=10, horizon=200
-    )
-    batch, demos = problem.batch, problem.demos
-    group = np.flatnonzero(problem.true_labels == 1)
-    phi = demo_feature_counts(batch, demos)
-
-    def loglik(precondition, lr):
-        theta = refine(
-            batch,
-            demos,
-            phi,
-            np.zeros((1, 16)),
-            [group],
-            30,
-            lr,
-            0.3,
-            200.0,
-            precondition,
-        )
-        zero = np.zeros(group.size, dtype=np.int64)
-        return evaluate_pairs(
-            batch, theta, group, zero, demos=demos, want_features=False
-        ).loglik.sum()
-
-    plain, fast = loglik(False, 1.0), loglik(True, 0.5)
-    truth = evaluate_pairs(
-        batch,
-        problem.true_rewards[1:2],
-        group,
-        np.zeros(group.size, dtype=np.int64),
-        demos=demos,
-        want_features=False,
-    ).loglik.sum()
-    assert fast > plain + 50.0
-    assert fast > truth - 40.0
-
-
-@pytest.mark.parametrize("precondition_steps", [False, True])
-def test_m_step_with_the_e_step_policies_is_the_m_step_without(precondition_steps):
+def test_m_step_with_the_e_step_policies_is_the_m_step_without():
     problem = make_problem(np.random.default_rng(2), 2, 3, horizon=30)
     batch, demos = problem.batch, problem.demos
     n = demos.n_demos
@@ -126,7 +63,7 @@ def test_m_step_with_the_e_step_policies_is_the_m_step_without(precondition_step
     seat[np.arange(n), np.arange(n) % 3] = 1.0
     sizes = seat.sum(axis=0)
     ev = evaluate_pairs(batch, cand, demos=demos, keep_policies=True)
-    rule = StepRule(2, 0.5, 0.3, precondition_steps)
+    rule = StepRule(2, 0.5, 0.3)
     mean_h = float(np.mean(demos.lengths))
     args = (batch, demos, phi, mean_h, rule, cand[column], seat, sizes)
     stored = m_step(*args, (ev.policies, column, cand.shape[0]))

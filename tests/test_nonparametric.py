@@ -42,7 +42,6 @@ def test_nonparametric_is_reproducible(three_styles):
         ("learning_rate", -1.0),
         ("n_bootstrap", 0),
         ("n_fresh", 0),
-        ("fresh_from", "posterior"),
         ("reseat", "gibbs"),
         ("split_merge", 1),
         ("split_criterion", "aicc"),

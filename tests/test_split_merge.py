@@ -70,7 +70,7 @@ def test_bisect_separates_two_groups_and_refuses_identical_rows():
 
 def _context(batch, demos):
     phi = demo_feature_counts(batch, demos)
-    rule = StepRule(3, 1.0, PRIOR, False)
+    rule = StepRule(3, 1.0, PRIOR)
     mean_h = float(np.mean(demos.lengths))
     return MoveContext(batch, demos, phi, mean_h, rule, ALPHA, "aic", False)
 

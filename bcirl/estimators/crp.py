@@ -32,7 +32,6 @@ logger = logging.getLogger(__name__)
 POLICY_BYTES = 1 << 30
 #: each thread's E-steps keep their policies in one reused buffer
 _BUFFERS = threading.local()
-FRESH_FROM = ("prior", "cluster")
 RESEAT_RULES = ("paper", "sequential", "algorithm8")
 
 
@@ -44,7 +43,6 @@ class CRPRule:
         alpha: CRP concentration.
         n_fresh: fresh clusters per E-step.
         prior_scale: standard deviation of a fresh reward's draw.
-        fresh_from: ``"prior"`` or ``"cluster"`` (:func:`draw_fresh`).
         n_bootstrap: draws per demonstration (:func:`reseat`).
         reseat: ``"paper"``, ``"sequential"`` or ``"algorithm8"``
             (:func:`reseat`).
@@ -53,7 +51,6 @@ class CRPRule:
     alpha: float
     n_fresh: int
     prior_scale: float
-    fresh_from: str
     n_bootstrap: int
     reseat: str
 
@@ -81,37 +78,20 @@ class EStep:
 
 
 def draw_fresh(
-    rng: np.random.Generator,
-    thetas: np.ndarray,
-    seat: np.ndarray,
-    n_fresh: int,
-    prior_scale: float,
-    fresh_from: str,
+    rng: np.random.Generator, n_fresh: int, n_features: int, prior_scale: float
 ) -> np.ndarray:
-    """Fresh rewards for one E-step (Algorithm 1 line 8).
+    """Fresh rewards for one E-step (Algorithm 1 line 8), from the prior.
 
     Args:
-        rng: draws the rewards (and their parents).
-        thetas: ``[m, d]`` the current clusters' rewards.
-        seat: ``[n_demos, m]`` the current seats.
+        rng: draws the rewards.
         n_fresh: fresh rewards to draw.
+        n_features: weights per reward.
         prior_scale: ``theta_new ~ N(0, prior_scale^2 I)``.
-        fresh_from: ``"prior"``: that draw; ``"cluster"``: that draw plus the
-            reward of an existing cluster picked with probability proportional
-            to its size (none while there is no cluster).
 
     Returns:
-        ``[n_fresh, d]`` the fresh rewards.
+        ``[n_fresh, n_features]`` the fresh rewards.
     """
-    m, n_feat = thetas.shape
-    fresh = rng.normal(0.0, prior_scale, size=(n_fresh, n_feat))
-    if fresh_from == "cluster" and m > 0:
-        # a perturbation of an existing reward, picked by size: it
-        # proposes to split that cluster along a random direction
-        held = seat.sum(axis=0)
-        parent = rng.choice(m, size=n_fresh, p=held / held.sum())
-        fresh += thetas[parent]
-    return fresh
+    return rng.normal(0.0, prior_scale, size=(n_fresh, n_features))
 
 
 def crp_prior(counts: np.ndarray, own: np.ndarray, m: int, alpha: float) -> np.ndarray:
@@ -242,9 +222,7 @@ def e_step(
         The :class:`EStep`.
     """
     n = demos.n_demos
-    fresh = draw_fresh(
-        rng, thetas, seat, rule.n_fresh, rule.prior_scale, rule.fresh_from
-    )
+    fresh = draw_fresh(rng, rule.n_fresh, thetas.shape[1], rule.prior_scale)
     cand = np.vstack([thetas, fresh])  # line 8: theta_(m+1) from the prior
     n_cand = cand.shape[0]
     policy_bytes = n * n_cand * span_rows * batch.n_actions * 8

@@ -27,9 +27,6 @@ from bcirl.causal import causal_terms, stored_causal_terms
 from bcirl.mdp import Demonstrations, MDPBatch
 from bcirl.softvi import StoredPolicies, demo_feature_counts, evaluate_pairs
 
-#: precondition: occupancy floor, as a share of the mean occupancy
-PRECOND_FLOOR = 0.3
-
 
 @dataclass(frozen=True)
 class StepRule:
@@ -40,14 +37,11 @@ class StepRule:
         learning_rate: step size on the per-step gradient.
         prior_scale: MAP rewards under ``N(0, prior_scale^2 I)``; ``None``:
             maximum likelihood.
-        precondition: precondition the indicator features
-            (:func:`precondition`).
     """
 
     n_steps: int
     learning_rate: float
     prior_scale: float | None
-    precondition: bool
 
 
 @dataclass(frozen=True)
@@ -83,9 +77,8 @@ def cluster_step(
     sizes: np.ndarray,
     mean_h: float,
     prior_scale: float | None,
-    n_ind: int | None,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Per-step gradient of each cluster's log-likelihood, and the step to take.
+) -> np.ndarray:
+    """Per-step gradient of each cluster's log-likelihood: the ascent direction.
 
     Args:
         thetas: ``[m, d]`` the clusters' rewards.
@@ -95,49 +88,16 @@ def cluster_step(
         sizes: ``[m]`` total seat weight of each cluster.
         mean_h: mean horizon (the gradient is per step).
         prior_scale: add the gradient of ``log N(theta; 0, prior_scale^2 I)``.
-        n_ind: precondition the first ``n_ind`` features (:func:`precondition`).
 
     Returns:
-        The plain gradient (for the stopping rule) and the ascent direction.
+        ``[m, d]`` the gradient.
     """
     grad = np.zeros_like(thetas)
     np.add.at(grad, pair_j, weight[:, None] * (phi - fe))
     if prior_scale is not None:
         grad -= thetas / prior_scale**2
     grad /= sizes[:, None] * mean_h
-    if n_ind is None:
-        return grad, grad
-    occ = np.zeros_like(thetas)
-    np.add.at(occ, pair_j, weight[:, None] * (phi + fe))
-    return grad, precondition(grad, occ / (2.0 * sizes[:, None] * mean_h), n_ind)
-
-
-def precondition(grad: np.ndarray, occ: np.ndarray, n_ind: int) -> np.ndarray:
-    """Scale each indicator feature's step by the inverse of its occupancy.
-
-    ``occ[j, k]`` is feature ``k``'s mean count per step in cluster ``j`` (the
-    mean of the demonstrations' and the policy's). For an indicator feature
-    that is about its Fisher information per step, so this is a diagonal
-    natural-gradient step: rarely visited features, whose gradient is small,
-    move as fast as common ones. Scaled to the mean occupancy, so the step
-    size stays comparable with the plain gradient; floored at
-    :data:`PRECOND_FLOOR` of the mean. Dense features keep the plain step.
-
-    Args:
-        grad: ``[m, d]`` the plain gradient.
-        occ: ``[m, d]`` occupancy per step.
-        n_ind: the first ``n_ind`` features are indicators.
-
-    Returns:
-        ``[m, d]`` the preconditioned step direction.
-    """
-    out = grad.copy()
-    if n_ind == 0:
-        return out
-    ind = occ[:, :n_ind]
-    mean = ind.mean(axis=1, keepdims=True)
-    out[:, :n_ind] *= mean / np.maximum(ind, PRECOND_FLOOR * mean)
-    return out
+    return grad
 
 
 def policy_terms(
@@ -200,7 +160,6 @@ def m_step(
         The :class:`MStep`.
     """
     n = seat.shape[0]
-    n_ind = batch.features.n_indicator if rule.precondition else None
     pair_i, pair_j = np.nonzero(seat > 0)
     weight = seat[pair_i, pair_j]
     for step in range(rule.n_steps):
@@ -213,7 +172,7 @@ def m_step(
             stored if step == 0 else None,
         )
         diff = phi_demo[pair_i] - fe
-        raw, grad = cluster_step(
+        grad = cluster_step(
             thetas,
             pair_j,
             weight,
@@ -222,12 +181,11 @@ def m_step(
             sizes,
             mean_h,
             rule.prior_scale,
-            n_ind,
         )
         thetas = thetas + rule.learning_rate * grad  # erratum 1: ascent
         if step == 0:
             diff0 = diff
-            gnorm = float(np.max(np.abs(raw)))
+            gnorm = float(np.max(np.abs(grad)))
             fe_err = float(np.sum(weight * np.sum(diff**2, axis=1)) / n)
     return MStep(thetas, gnorm, fe_err, pair_i, pair_j, diff0)
 
@@ -242,20 +200,18 @@ def refine(
     learning_rate: float,
     prior_scale: float | None,
     mean_h: float,
-    precondition: bool = False,
 ) -> np.ndarray:
     """Gradient-ascent steps of reward ``theta0[g]`` on demonstrations ``groups[g]``.
 
     The step is the M-step's (:func:`cluster_step`): per-step gradient, the
-    prior's gradient when ``prior_scale`` is given, preconditioned when asked,
-    every demonstration with seat weight 1.
+    prior's gradient when ``prior_scale`` is given, every demonstration with
+    seat weight 1.
 
     Args:
         batch, demos, phi_demo: the data and its feature counts.
         theta0: ``[n_groups, d]`` starting rewards.
         groups: the demonstrations of each group.
-        n_steps, learning_rate, prior_scale, precondition: as in
-            :class:`StepRule`.
+        n_steps, learning_rate, prior_scale: as in :class:`StepRule`.
         mean_h: mean horizon (the gradient is per step).
 
     Returns:
@@ -267,7 +223,7 @@ def refine(
     thetas = np.array(theta0, dtype=float)
     for _ in range(n_steps):
         fe = policy_terms(batch, demos, thetas, pair_i, pair_j)
-        _, grad = cluster_step(
+        grad = cluster_step(
             thetas,
             pair_j,
             np.ones(pair_i.size),
@@ -276,7 +232,6 @@ def refine(
             sizes,
             mean_h,
             prior_scale,
-            batch.features.n_indicator if precondition else None,
         )
         thetas = thetas + learning_rate * grad
     return thetas

@@ -27,7 +27,7 @@ from bcirl.estimators._base import (
     prepare,
     report_iteration,
 )
-from bcirl.estimators.crp import FRESH_FROM, RESEAT_RULES, CRPRule, e_step
+from bcirl.estimators.crp import RESEAT_RULES, CRPRule, e_step
 from bcirl.estimators.evidence import CRITERIA
 from bcirl.estimators.mstep import MStep, StepRule, converge_clusters, m_step
 from bcirl.estimators.search import evidence_search
@@ -73,12 +73,6 @@ class NonparametricBCIRL(RewardMixture):
             likelier that one of them explains a group of demonstrations that
             the current clusters lump together, at the cost of one value
             iteration each.
-        fresh_from: ``"prior"`` draws a fresh reward from ``N(0, prior_scale^2
-            I)`` (Algorithm 1 line 8); ``"cluster"`` centres that draw on an
-            existing cluster's reward, chosen with probability proportional
-            to its size (an empirical-Bayes prior that proposes to split a
-            cluster). A draw from the zero-mean prior can rarely compete with
-            a fitted cluster on long demonstrations.
         prior_scale: standard deviation of a fresh cluster's weights,
             ``theta_new ~ N(0, prior_scale^2 I)``.
         map_prior: also use the fresh-cluster prior ``N(0, prior_scale^2 I)``
@@ -125,15 +119,6 @@ class NonparametricBCIRL(RewardMixture):
             ill-conditioned problems. Costs a few L-BFGS fits per accepted
             move. Use it with ``map_prior`` unless every group visits every
             feature.
-        precondition: scale each indicator feature's gradient step by the
-            inverse of its occupancy per step
-            (:func:`~bcirl.estimators.mstep.precondition`, a diagonal
-            natural-gradient step; dense features keep the plain step). The
-            plain gradient is slow on rarely visited features: a style whose
-            demonstrations reach one of two rewarding places, depending on
-            where they start, is then fitted better by two clusters than by
-            one for many iterations. Not in the paper; ``False`` is its step.
-            About half the plain learning rate suits.
         search: after the last iteration, search partitions on converged
             rewards (:func:`~bcirl.estimators.search.evidence_search`): every
             cluster's MAP reward under ``N(0, prior_scale^2 I)`` fitted to
@@ -162,13 +147,11 @@ class NonparametricBCIRL(RewardMixture):
         n_bootstrap: int = 1,
         n_steps: int = 1,
         n_fresh: int = 1,
-        fresh_from: str = "prior",
         prior_scale: float = 1.0,
         map_prior: bool = False,
         reseat: str = "sequential",
         split_merge: bool = False,
         split_criterion: str = "aic",
-        precondition: bool = False,
         converged_moves: bool = False,
         search: bool = True,
         max_iter: int = 100,
@@ -183,13 +166,11 @@ class NonparametricBCIRL(RewardMixture):
         self.n_bootstrap = n_bootstrap
         self.n_steps = n_steps
         self.n_fresh = n_fresh
-        self.fresh_from = fresh_from
         self.prior_scale = prior_scale
         self.map_prior = map_prior
         self.reseat = reseat
         self.split_merge = split_merge
         self.split_criterion = split_criterion
-        self.precondition = precondition
         self.converged_moves = converged_moves
         self.search = search
         self.max_iter = max_iter
@@ -205,7 +186,6 @@ class NonparametricBCIRL(RewardMixture):
             positive=("alpha", "learning_rate", "prior_scale"),
             at_least={"n_bootstrap": 1, "n_steps": 1, "n_fresh": 1, "max_iter": 1},
             options={
-                "fresh_from": FRESH_FROM,
                 "reseat": RESEAT_RULES,
                 "split_criterion": CRITERIA,
             },
@@ -327,7 +307,6 @@ class NonparametricBCIRL(RewardMixture):
             self.alpha,
             self.n_fresh,
             self.prior_scale,
-            self.fresh_from,
             self.n_bootstrap,
             self.reseat,
         )
@@ -344,7 +323,6 @@ class NonparametricBCIRL(RewardMixture):
             self.n_steps,
             self.learning_rate,
             self.prior_scale if self.map_prior else None,
-            self.precondition,
         )
         return MoveContext(
             batch,

@@ -117,7 +117,6 @@ def _refine(
         ctx.rule.learning_rate,
         ctx.rule.prior_scale,
         ctx.mean_h,
-        ctx.rule.precondition,
     )
 
 

@@ -86,12 +86,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="BCIRL fresh clusters drawn from the prior per iteration",
     )
     parser.add_argument(
-        "--fresh-from",
-        choices=("prior", "cluster"),
-        default=d.fresh_from,
-        help="where BCIRL's fresh draws are centred",
-    )
-    parser.add_argument(
         "--no-split-merge",
         action="store_true",
         help="method bcirl without its split and merge moves",
@@ -101,11 +95,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         choices=("aic", "bic"),
         default=d.split_criterion,
         help="penalty that a split or merge must beat",
-    )
-    parser.add_argument(
-        "--precondition",
-        action="store_true",
-        help="BCIRL: diagonal natural-gradient steps (by feature occupancy)",
     )
     parser.add_argument(
         "--no-converged-moves",
@@ -182,10 +171,8 @@ def config_from_args(args: argparse.Namespace) -> GridworldConfig:
         map_prior=not args.no_map_prior,
         reseat=args.reseat,
         n_fresh=args.n_fresh,
-        fresh_from=args.fresh_from,
         split_merge=not args.no_split_merge,
         split_criterion=args.split_criterion,
-        precondition=args.precondition,
         converged_moves=not args.no_converged_moves,
         dpm_iterations=args.dpm_iterations,
         dpm_proposal_scale=args.dpm_proposal_scale,

@@ -47,12 +47,9 @@ class GridworldConfig:
         map_prior: BCIRL uses the reward prior in its M-step.
         reseat: BCIRL's CRP prior when reseating (``paper`` or ``sequential``).
         n_fresh: BCIRL fresh clusters drawn from the prior per iteration.
-        fresh_from: where BCIRL's fresh draws are centred (``prior``/``cluster``).
         split_merge: method ``bcirl`` proposes a split and a merge per
             iteration (``bcirl-paper`` never does: it is Algorithm 1).
         split_criterion: ``aic`` or ``bic`` penalty of those moves.
-        precondition: BCIRL's diagonal natural-gradient step
-            (:class:`bcirl.estimators.NonparametricBCIRL`).
         converged_moves: method ``bcirl`` checks each accepted split or merge
             with converged fits (``NonparametricBCIRL(converged_moves=True)``).
         dpm_iterations: DPM-BIRL sweeps; ``None``: ``max_iter``.
@@ -80,10 +77,8 @@ class GridworldConfig:
     map_prior: bool = True
     reseat: str = "sequential"
     n_fresh: int = 4
-    fresh_from: str = "prior"
     split_merge: bool = FIT.split_merge
     split_criterion: str = "aic"
-    precondition: bool = False
     converged_moves: bool = True
     search: bool = True
     dpm_iterations: int | None = None

@@ -33,7 +33,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from bcirl.mdp import Demonstrations, MDPBatch, segment_rows
 from bcirl.softvi import StoredPolicies, demo_feature_counts, evaluate_pairs
@@ -265,3 +265,221 @@ def causal_gradient(
     if phi_demo is None:
         phi_demo = demo_feature_counts(batch, demos)
     return CausalGradient(ct.loglik, phi_demo[np.asarray(pair_mdp)] + ct.grad)
+
+
+@njit(cache=True, parallel=True)
+def _signed_hessian(
+    successors,
+    prob,
+    ind,
+    dense,
+    n_ind,
+    gamma,
+    start,
+    horizon,
+    time_ptr,
+    level_ptr,
+    reach,
+    demo_states,
+    demo_actions,
+    demo_len,
+    pair_b,
+    pi_store,
+    pi_offsets,
+    which,
+    out,
+):
+    """``out[r, k, l] = d grad_l / d theta_k`` of stored pair ``which[r]``.
+
+    The derivative of :func:`_signed_forward`'s sum along every feature at
+    once (forward over reverse): a backward pass of the directional
+    derivatives ``dV_t(s) = sum_a pi (dQ_t(s, a))`` with ``dQ_t(s, a) =
+    gamma**t phi_t(s, a) + sum_s' P(s'|s, a) dV_{t+1}(s')``, then a forward
+    pass of the signed measure ``D`` and its derivative ``dD``, with ``d pi =
+    pi (dQ - dV)``. Only multiplications and additions: the stored policies
+    are the backward pass's.
+    """
+    n_states, n_actions, n_succ = successors.shape
+    d = out.shape[2]
+    multi_t_i = ind.shape[1] > 1
+    multi_t_d = dense.shape[1] > 1
+    for r in prange(which.shape[0]):
+        p = which[r]
+        b = pair_b[p]
+        base = time_ptr[b]
+        n_t = demo_len[b]
+        h = horizon[b]
+        bi = b if ind.shape[0] > 1 else 0
+        bd = b if dense.shape[0] > 1 else 0
+        pi = pi_store[pi_offsets[p] : pi_offsets[p + 1]]
+        slot0 = level_ptr[base]
+        hess = out[r]
+        hess[:, :] = 0.0
+        if n_t == 0:
+            continue
+        dv = np.zeros((level_ptr[base + h + 1] - slot0, d))
+        nxt = np.zeros((n_states, d))
+        dq = np.zeros(d)
+        x = np.zeros(d)
+        for t in range(h - 1, -1, -1):
+            lo = level_ptr[base + t]
+            hi = level_ptr[base + t + 1]
+            for j in range(hi, level_ptr[base + t + 2]):
+                nxt[reach[j], :] = dv[j - slot0, :]
+            scale = gamma**t
+            ti = t if multi_t_i else 0
+            td = t if multi_t_d else 0
+            for j in range(lo, hi):
+                s = reach[j]
+                slot = j - slot0
+                for a in range(n_actions):
+                    pa = pi[slot, a]
+                    if pa == 0.0:
+                        continue
+                    dq[:] = 0.0
+                    for g in range(ind.shape[4]):
+                        k = ind[bi, ti, s, a, g]
+                        if k >= 0:
+                            dq[k] += scale
+                    for e in range(dense.shape[4]):
+                        dq[n_ind + e] += scale * dense[bd, td, s, a, e]
+                    for m in range(n_succ):
+                        pm = prob[s, a, m]
+                        if pm != 0.0:
+                            sp = successors[s, a, m]
+                            for k in range(d):
+                                dq[k] += pm * nxt[sp, k]
+                    for k in range(d):
+                        dv[slot, k] += pa * dq[k]
+        d_cur = np.zeros(n_states)
+        d_next = np.zeros(n_states)
+        dd_cur = np.zeros((n_states, d))
+        dd_next = np.zeros((n_states, d))
+        d_cur[start[b]] = -1.0
+        for t in range(h):
+            lo = level_ptr[base + t]
+            hi = level_ptr[base + t + 1]
+            nhi = level_ptr[base + t + 2]
+            for j in range(hi, nhi):
+                sn = reach[j]
+                d_next[sn] = 0.0
+                dd_next[sn, :] = 0.0
+                nxt[sn, :] = dv[j - slot0, :]
+            scale = gamma**t
+            ti = t if multi_t_i else 0
+            td = t if multi_t_d else 0
+            for j in range(lo, hi):
+                s = reach[j]
+                ps = d_cur[s]
+                live = ps != 0.0
+                if not live:
+                    for k in range(d):
+                        if dd_cur[s, k] != 0.0:
+                            live = True
+                            break
+                if not live:
+                    continue
+                slot = j - slot0
+                for a in range(n_actions):
+                    pa = pi[slot, a]
+                    if pa == 0.0:
+                        continue
+                    dq[:] = 0.0
+                    for g in range(ind.shape[4]):
+                        k = ind[bi, ti, s, a, g]
+                        if k >= 0:
+                            dq[k] += scale
+                    for e in range(dense.shape[4]):
+                        dq[n_ind + e] += scale * dense[bd, td, s, a, e]
+                    for m in range(n_succ):
+                        pm = prob[s, a, m]
+                        if pm != 0.0:
+                            sp = successors[s, a, m]
+                            for k in range(d):
+                                dq[k] += pm * nxt[sp, k]
+                    for k in range(d):
+                        x[k] = pa * (dd_cur[s, k] + ps * (dq[k] - dv[slot, k]))
+                    for g in range(ind.shape[4]):
+                        col = ind[bi, ti, s, a, g]
+                        if col >= 0:
+                            for k in range(d):
+                                hess[k, col] += scale * x[k]
+                    for e in range(dense.shape[4]):
+                        f = scale * dense[bd, td, s, a, e]
+                        if f != 0.0:
+                            for k in range(d):
+                                hess[k, n_ind + e] += f * x[k]
+                    xp = ps * pa
+                    for m in range(n_succ):
+                        pm = prob[s, a, m]
+                        if pm != 0.0:
+                            sp = successors[s, a, m]
+                            d_next[sp] += xp * pm
+                            for k in range(d):
+                                dd_next[sp, k] += x[k] * pm
+            if t < n_t:
+                s_t = demo_states[b, t]
+                a_t = demo_actions[b, t]
+                for m in range(n_succ):
+                    d_next[successors[s_t, a_t, m]] += prob[s_t, a_t, m]
+                if t + 1 < n_t:
+                    d_next[demo_states[b, t + 1]] -= 1.0
+            d_cur, d_next = d_next, d_cur
+            dd_cur, dd_next = dd_next, dd_cur
+
+
+def causal_hessian(
+    batch: MDPBatch, demos: Demonstrations, theta: np.ndarray
+) -> np.ndarray:
+    """``d^2/dtheta^2 sum_b log P(tau_b | theta)`` over every demonstration.
+
+    Exact (no difference step): one backward pass with its policies kept,
+    then :func:`_signed_hessian`'s derivative passes, about the cost of a
+    few gradient evaluations whatever the number of features.
+
+    Args:
+        batch, demos: the MDPs and their demonstrations.
+        theta: ``[n_features]``.
+
+    Returns:
+        ``[n_features, n_features]`` symmetric.
+    """
+    theta = np.asarray(theta, dtype=np.float64)
+    ev = evaluate_pairs(
+        batch,
+        theta[None],
+        demos=demos,
+        want_features=False,
+        keep_policies=True,
+    )
+    stored = ev.policies
+    flat_b, flat_d = (
+        (batch.flat(), demos.flat()) if stored.pair_ptr is not None else (batch, demos)
+    )
+    which = np.arange(stored.pair_mdp.shape[0], dtype=np.int64)
+    out = np.zeros((which.size, batch.n_features, batch.n_features))
+    time_ptr, level_ptr, reach = flat_b.reach
+    tr, feats = flat_b.transitions, flat_b.features
+    _signed_hessian(
+        tr.successors,
+        tr.prob,
+        feats.indicator,
+        feats.dense,
+        feats.n_indicator,
+        flat_b.discount,
+        flat_b.start_state,
+        flat_b.horizon,
+        time_ptr,
+        level_ptr,
+        reach,
+        flat_d.states,
+        flat_d.actions,
+        flat_d.lengths,
+        stored.pair_mdp,
+        stored.pi,
+        stored.offsets,
+        which,
+        out,
+    )
+    hess = out.sum(axis=0)
+    return 0.5 * (hess + hess.T)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from bcirl import Demonstrations, MDPBatch, evaluate_pairs, trajectory_loglik
-from bcirl.causal import causal_gradient, stored_causal_terms
+from bcirl.causal import causal_gradient, causal_hessian, stored_causal_terms
 from bcirl.mdp import Features, Transitions
 from bcirl.softvi import demo_feature_counts
 from tests.test_softvi import make_batch, random_mdp
@@ -126,3 +126,63 @@ def test_batches_of_pairs_and_windows_match_one_at_a_time(rng):
         rtol=1e-12,
         atol=1e-12,
     )
+
+
+@pytest.mark.parametrize("discount", [1.0, 0.9])
+@pytest.mark.parametrize("short", [False, True])
+def test_causal_hessian_matches_second_differences_of_the_likelihood(
+    rng, discount, short
+):
+    """The exact Hessian against second differences of the reported
+    log-likelihood, on paths whose next states never follow P."""
+    p = random_mdp(rng, n_states=6, n_actions=3)
+    horizon = 6
+    batch, _ = make_batch(rng, p, horizon, discount=discount, start=0)
+    theta = rng.normal(size=4)
+    paths = [_unlikely_path(rng, p, 0, horizon - 2 if short else horizon)]
+    paths.append(_unlikely_path(rng, p, 0, horizon))
+    demos = Demonstrations.from_lists([s for s, _ in paths], [a for _, a in paths])
+    batch = batch.subset(np.array([0, 0]))
+
+    def f(t):
+        return trajectory_loglik(batch, demos, t)[:, 0].sum()
+
+    eps, d = 1e-3, theta.size
+    fd = np.zeros((d, d))
+    for k in range(d):
+        for m in range(d):
+            ek, em = eps * np.eye(d)[k], eps * np.eye(d)[m]
+            fd[k, m] = (
+                f(theta + ek + em)
+                - f(theta + ek - em)
+                - f(theta - ek + em)
+                + f(theta - ek - em)
+            ) / (4 * eps**2)
+    hess = causal_hessian(batch, demos, theta)
+    np.testing.assert_allclose(hess, fd, rtol=1e-4, atol=1e-5)
+    assert np.abs(hess).max() > 1e-2  # not trivially zero
+
+
+def test_causal_hessian_of_windows_sums_to_the_whole(rng):
+    """A windowed batch's Hessian is the sum of its windows' (the flat path)."""
+    p = random_mdp(rng, n_states=6, n_actions=2)
+    n_mdps, horizon = 4, 5
+    phi = rng.normal(size=(n_mdps, 1, 6, 2, 3))
+    starts = rng.integers(0, 6, size=n_mdps)
+    args = (Transitions.from_dense(p), Features.from_dense_array(phi), starts)
+    batch = MDPBatch(*args, [horizon] * n_mdps, 0.9)
+    paths = [_unlikely_path(rng, p, int(s), horizon) for s in starts]
+    demos = Demonstrations.from_lists([s for s, _ in paths], [a for _, a in paths])
+    segments = np.array([0, 2, 4])
+    w_batch = MDPBatch(*args, [horizon] * n_mdps, 0.9, segments=segments)
+    w_demos = Demonstrations(demos.states, demos.actions, demos.lengths, segments)
+    theta = rng.normal(size=3)
+    whole = causal_hessian(batch, demos, theta)
+    np.testing.assert_allclose(
+        causal_hessian(w_batch, w_demos, theta), whole, rtol=1e-12, atol=1e-12
+    )
+    parts = [
+        causal_hessian(batch.subset(np.array([b])), demos.subset(np.array([b])), theta)
+        for b in range(n_mdps)
+    ]
+    np.testing.assert_allclose(sum(parts), whole, rtol=1e-12, atol=1e-12)

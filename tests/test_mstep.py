@@ -80,23 +80,26 @@ def test_fit_reward_preconditioned_by_the_fisher_information_meets_the_same_opti
 
     problem = make_problem(np.random.default_rng(5), 2, 4, horizon=60)
     members = np.arange(problem.demos.n_demos)
-    prior = 0.5
-    plain = fit_reward(problem.batch, problem.demos, members, prior, gtol=1e-7)
+    prior, d = 0.5, problem.batch.n_features
+    args = (problem.batch, problem.demos, members, prior)
+    # curvature = I: plain L-BFGS in theta's own coordinates
+    plain = fit_reward(*args, gtol=1e-9, curvature=np.eye(d))
+    assert plain.converged
     curvature = fisher_information(problem.batch, problem.demos, members, plain.theta)
-    curvature += np.eye(plain.theta.size) / prior**2
-    start = np.full(plain.theta.size, 0.3)
-    pre = fit_reward(
-        problem.batch, problem.demos, members, prior, start, 1e-7, curvature=curvature
-    )
-    cold = fit_reward(problem.batch, problem.demos, members, prior, start, 1e-7)
-    assert pre.converged and cold.converged
-    # the stopping rule is on theta's own per-step gradient, whatever the
-    # coordinates L-BFGS works in
+    curvature += np.eye(d) / prior**2
+    start = np.full(d, 0.3)
+    pre = fit_reward(*args, start, 1e-7, curvature=curvature)
+    cold = fit_reward(*args, start, 1e-7, curvature=np.eye(d))
+    two_stage = fit_reward(*args, start, 1e-7)  # the default: Hessian on the way
     sub_b, sub_d = problem.batch.subset(members), problem.demos.subset(members)
-    grad = causal_gradient(sub_b, sub_d, pre.theta[None]).grad.sum(axis=0)
-    grad -= pre.theta / prior**2
-    assert np.max(np.abs(grad)) / sub_d.steps.sum() <= 1e-7
-    np.testing.assert_allclose(pre.theta, plain.theta, atol=1e-4)
+    for fit in (pre, cold, two_stage):
+        assert fit.converged
+        # the stopping rule is on theta's own per-step gradient, whatever
+        # the coordinates L-BFGS works in
+        grad = causal_gradient(sub_b, sub_d, fit.theta[None]).grad.sum(axis=0)
+        grad -= fit.theta / prior**2
+        assert np.max(np.abs(grad)) / sub_d.steps.sum() <= 1e-7
+        np.testing.assert_allclose(fit.theta, plain.theta, atol=1e-4)
     # the exact curvature makes the objective an isotropic quadratic near
     # the optimum: far fewer iterations
     assert pre.iterations < cold.iterations

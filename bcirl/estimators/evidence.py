@@ -20,12 +20,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.special import gammaln
 
-from bcirl.causal import causal_terms
+from bcirl.causal import causal_hessian
 from bcirl.mdp import Demonstrations, MDPBatch
-
-#: most (demonstration, perturbation) policy rows held at once by
-#: :func:`fisher_information` (float64 each)
-FISHER_MAX_ROWS = 4_000_000
 
 CRITERIA = ("aic", "bic")
 
@@ -80,44 +76,24 @@ def fisher_information(
     demos: Demonstrations,
     members: np.ndarray,
     theta: np.ndarray,
-    eps: float = 1e-5,
 ) -> np.ndarray:
     """``-d^2/dtheta^2 sum_i log P(tau_i | theta)`` over demonstrations ``members``.
 
-    Forward differences of the exact gradient (:mod:`bcirl.causal`), which
-    is smooth in ``theta``: ``d + 1`` gradient evaluations, error ``O(eps)``
-    relative to the curvature's own scale, far below what a log-determinant
-    resolves. For deterministic moves this is the covariance of the
-    trajectory feature counts under the policy, summed over the
-    demonstrations (and their windows). The perturbed rewards are evaluated
-    as clusters of one batch call, in chunks of at most
-    :data:`FISHER_MAX_ROWS` stored policy rows.
+    The exact Hessian of :func:`bcirl.causal.causal_hessian` (one backward
+    pass and its derivative passes, no difference step). For deterministic
+    moves this is the covariance of the trajectory feature counts under the
+    policy, summed over the demonstrations (and their windows).
 
     Args:
         batch, demos: the data.
         members: the demonstrations.
         theta: ``[d]`` where.
-        eps: the difference step.
 
     Returns:
         ``[d, d]`` symmetric.
     """
     members = np.asarray(members, dtype=np.int64)
-    sub_b, sub_d = batch.subset(members), demos.subset(members)
-    d = theta.shape[0]
-    steps = np.vstack([theta[None, :], theta + eps * np.eye(d)])
-    rows = int(sub_b.reachable_counts().sum()) * batch.n_actions
-    chunk = max(1, FISHER_MAX_ROWS // max(rows, 1))
-    grads = np.empty((d + 1, d))
-    for lo in range(0, d + 1, chunk):
-        part = steps[lo : lo + chunk]
-        ct = causal_terms(sub_b, sub_d, part)
-        # the demonstrations' own counts do not depend on theta: they cancel
-        grads[lo : lo + part.shape[0]] = ct.grad.reshape(
-            members.size, part.shape[0], d
-        ).sum(axis=0)
-    hess = (grads[1:] - grads[0]) / eps
-    return -0.5 * (hess + hess.T)
+    return -causal_hessian(batch.subset(members), demos.subset(members), theta)
 
 
 def laplace_evidence(

@@ -4,8 +4,8 @@ The baseline of the clustering methods: one reward for all demonstrations,
 the maximum of ``sum_i log P(tau_i | theta)`` (minus the prior's
 ``|theta|^2 / (2 prior_scale^2)`` when given) found by L-BFGS
 (:func:`bcirl.estimators.mstep.fit_reward`, the exact gradient of
-:mod:`bcirl.causal`) from zeros, preconditioned by the Fisher information
-once near the optimum. Axis conventions are those of
+:mod:`bcirl.causal`) from zeros, preconditioned by the exact Hessian once
+near the optimum. Axis conventions are those of
 :mod:`bcirl.estimators._base`. See ``docs/ARCHITECTURE.md``.
 """
 
@@ -22,15 +22,8 @@ from bcirl.estimators._base import (
     prepare,
     report_iteration,
 )
-from bcirl.estimators.evidence import fisher_information
 from bcirl.estimators.mstep import fit_reward
 from bcirl.mdp import Demonstrations, MDPBatch
-
-#: L-BFGS first stops at this per-step gradient; the Fisher information there
-#: then preconditions the rest of the way to ``tol`` (with a prior). Measured on
-#: driving-sumo rule-based data (50 demonstrations): 10 + 9 iterations and one
-#: Fisher information, 7.7 s, against 107 iterations and 21.4 s in one stage.
-ROUGH_GTOL = 1e-2
 
 
 class MaxEntIRL(RewardMixture):
@@ -106,41 +99,20 @@ class MaxEntIRL(RewardMixture):
             clock[0] = now
             report_iteration(callback, history[-1])
 
-        members = np.arange(n)
         fit = fit_reward(
             batch,
             demos,
-            members,
+            np.arange(n),
             self.prior_scale,
-            gtol=max(self.tol, ROUGH_GTOL),
+            gtol=self.tol,
             max_iter=self.max_iter,
             callback=record,
         )
-        left = self.max_iter - fit.iterations
-        converged = fit.converged and self.tol >= ROUGH_GTOL
-        if self.tol < ROUGH_GTOL and left > 0:
-            # near the optimum: its Fisher information preconditions the rest
-            curvature = None
-            if self.prior_scale is not None:
-                curvature = fisher_information(batch, demos, members, fit.theta)
-                curvature += np.eye(fit.theta.size) / self.prior_scale**2
-            fit = fit_reward(
-                batch,
-                demos,
-                members,
-                self.prior_scale,
-                fit.theta,
-                gtol=self.tol,
-                max_iter=left,
-                callback=record,
-                curvature=curvature,
-            )
-            converged = fit.converged
         self.reward_weights_ = fit.theta[None, :]
         self.cluster_weights_ = np.ones(1)
         self.demo_loglik_ = self.predict_log_likelihood(batch, demos)
         self.responsibilities_ = np.ones((n, 1))
         self.labels_ = np.zeros(n, dtype=np.int64)
-        self.converged_ = converged
+        self.converged_ = fit.converged
         self.history_ = history
         return self

@@ -23,9 +23,15 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import minimize
 
-from bcirl.causal import causal_terms, stored_causal_terms
+from bcirl.causal import causal_hessian, causal_terms, stored_causal_terms
 from bcirl.mdp import Demonstrations, MDPBatch
 from bcirl.softvi import StoredPolicies, demo_feature_counts, evaluate_pairs
+
+#: :func:`fit_reward` without a curvature first stops at this per-step
+#: gradient, then preconditions the rest by the exact Hessian there. Measured on
+#: driving-sumo rule-based data (50 demonstrations, to 1e-6): 10 + 9 iterations
+#: and one Hessian, 7.7 s, against 107 iterations and 21.4 s in one stage.
+ROUGH_GTOL = 1e-2
 
 
 @dataclass(frozen=True)
@@ -295,10 +301,13 @@ def fit_reward(
             the coordinates ``u`` of ``theta = theta0 + L^-T u`` with
             ``curvature = L L^T``, where the objective is close to an
             isotropic quadratic: the same optimum and stopping rule in
-            fewer iterations.
+            fewer iterations. ``None`` (with a prior and ``gtol <``
+            :data:`ROUGH_GTOL`): L-BFGS first runs to :data:`ROUGH_GTOL`,
+            and the exact Hessian there (:func:`bcirl.causal.causal_hessian`)
+            plus the prior precision preconditions the rest of the way.
 
     Returns:
-        The :class:`RewardFit`.
+        The :class:`RewardFit` (``iterations`` counts both stages).
 
     Raises:
         ValueError: an empty group.
@@ -310,50 +319,91 @@ def fit_reward(
     phi = demo_feature_counts(sub_b, sub_d).sum(axis=0)
     scale = float(sub_d.steps.sum())  # per step, as the M-step's gradient
     start = np.zeros(batch.n_features) if theta0 is None else np.asarray(theta0, float)
-    # theta = start + back @ u; back = L^-T for curvature = L L^T, else I
-    if curvature is None:
-        back = np.eye(start.size)
-    else:
-        chol = np.linalg.cholesky(np.asarray(curvature, dtype=float))
-        back = np.linalg.inv(chol).T
-    last: dict[str, tuple[np.ndarray, float, np.ndarray]] = {}
+    stage = _Lbfgs(sub_b, sub_d, phi, scale, prior_scale, callback)
+    if curvature is None and prior_scale is not None and gtol < ROUGH_GTOL:
+        theta, nit, converged = stage.run(start, None, ROUGH_GTOL, max_iter)
+        if not converged or nit >= max_iter:
+            return stage.result(theta, nit, False)
+        curvature = -causal_hessian(sub_b, sub_d, theta)
+        curvature += np.eye(theta.size) / prior_scale**2
+        theta, more, converged = stage.run(theta, curvature, gtol, max_iter - nit)
+        return stage.result(theta, nit + more, converged)
+    theta, nit, converged = stage.run(start, curvature, gtol, max_iter)
+    return stage.result(theta, nit, converged)
 
-    def negative(u: np.ndarray) -> tuple[float, np.ndarray]:
-        theta = start + back @ u
-        ct = causal_terms(sub_b, sub_d, theta[None])
-        value = float(ct.loglik.sum())
-        grad = phi + ct.grad.sum(axis=0)
-        if prior_scale is not None:
-            value -= theta @ theta / (2.0 * prior_scale**2)
-            grad = grad - theta / prior_scale**2
-        last["at"] = (u.copy(), theta, value, grad)
-        return -value / scale, -(back.T @ grad) / scale
 
-    done = {"converged": False}
+class _Lbfgs:
+    """One group's L-BFGS runs on the per-step log posterior (:func:`fit_reward`)."""
 
-    def report(u: np.ndarray) -> None:
-        at, theta, value, grad = last["at"]
-        if not np.array_equal(at, u):
-            return
-        largest = float(np.max(np.abs(grad))) / scale
-        if callback is not None:
-            callback(theta.copy(), value / scale, largest)
-        if largest <= gtol:  # the stopping rule is on theta's gradient
-            done["converged"] = True
-            raise StopIteration
+    def __init__(
+        self,
+        sub_b: MDPBatch,
+        sub_d: Demonstrations,
+        phi: np.ndarray,
+        scale: float,
+        prior_scale: float | None,
+        callback: Callable[[np.ndarray, float, float], None] | None,
+    ):
+        self.sub_b, self.sub_d, self.phi, self.scale = sub_b, sub_d, phi, scale
+        self.prior_scale, self.callback = prior_scale, callback
 
-    res = minimize(
-        negative,
-        np.zeros(start.size),
-        jac=True,
-        method="L-BFGS-B",
-        callback=report,
-        options={"maxiter": max_iter, "gtol": 0.0, "ftol": 1e-14},
-    )
-    theta = start + back @ res.x
-    ll = evaluate_pairs(sub_b, theta[None], demos=sub_d, want_features=False).loglik
-    converged = done["converged"] or bool(res.success)
-    return RewardFit(theta, float(ll.sum()), int(res.nit), converged)
+    def run(
+        self,
+        start: np.ndarray,
+        curvature: np.ndarray | None,
+        gtol: float,
+        max_iter: int,
+    ) -> tuple[np.ndarray, int, bool]:
+        """``(theta, iterations, converged)`` from ``start``."""
+        # theta = start + back @ u; back = L^-T for curvature = L L^T, else I
+        if curvature is None:
+            back = np.eye(start.size)
+        else:
+            chol = np.linalg.cholesky(np.asarray(curvature, dtype=float))
+            back = np.linalg.inv(chol).T
+        last: dict[str, tuple[np.ndarray, np.ndarray, float, np.ndarray]] = {}
+        scale, prior_scale = self.scale, self.prior_scale
+
+        def negative(u: np.ndarray) -> tuple[float, np.ndarray]:
+            theta = start + back @ u
+            ct = causal_terms(self.sub_b, self.sub_d, theta[None])
+            value = float(ct.loglik.sum())
+            grad = self.phi + ct.grad.sum(axis=0)
+            if prior_scale is not None:
+                value -= theta @ theta / (2.0 * prior_scale**2)
+                grad = grad - theta / prior_scale**2
+            last["at"] = (u.copy(), theta, value, grad)
+            return -value / scale, -(back.T @ grad) / scale
+
+        done = {"converged": False}
+
+        def report(u: np.ndarray) -> None:
+            at, theta, value, grad = last["at"]
+            if not np.array_equal(at, u):
+                return
+            largest = float(np.max(np.abs(grad))) / scale
+            if self.callback is not None:
+                self.callback(theta.copy(), value / scale, largest)
+            if largest <= gtol:  # the stopping rule is on theta's gradient
+                done["converged"] = True
+                raise StopIteration
+
+        res = minimize(
+            negative,
+            np.zeros(start.size),
+            jac=True,
+            method="L-BFGS-B",
+            callback=report,
+            options={"maxiter": max_iter, "gtol": 0.0, "ftol": 1e-14},
+        )
+        theta = start + back @ res.x
+        return theta, int(res.nit), done["converged"] or bool(res.success)
+
+    def result(self, theta: np.ndarray, nit: int, converged: bool) -> RewardFit:
+        ll = evaluate_pairs(
+            self.sub_b, theta[None], demos=self.sub_d, want_features=False
+        ).loglik
+        return RewardFit(theta, float(ll.sum()), nit, converged)
 
 
 def converge_clusters(

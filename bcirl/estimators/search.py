@@ -157,16 +157,15 @@ class SearchContext:
     ) -> float:
         """The evidence plus CRP factor of ``members`` (its fit and score cached).
 
-        The Fisher information costs ``d + 1`` gradient evaluations, so it is
+        The Fisher information costs a few gradient evaluations, so it is
         computed only for the groups a decision compares.
         """
         hit = self.fit(members, theta0, near)
         if hit.score is None:
             members = np.sort(np.asarray(members, dtype=np.int64))
-            fisher = fisher_information(self.batch, self.demos, members, hit.theta)
-            hit.fisher = fisher
+            hit.fisher = fisher_information(self.batch, self.demos, members, hit.theta)
             hit.score = laplace_evidence(
-                float(hit.loglik.sum()), hit.theta, fisher, self.prior_scale
+                float(hit.loglik.sum()), hit.theta, hit.fisher, self.prior_scale
             ) + crp_term(members.size, self.alpha)
         return hit.score
 
@@ -179,6 +178,8 @@ class SearchContext:
         the share of its decisions that ``members`` holds (information adds
         up over decisions), plus the prior precision: close to the negative
         Hessian of ``members``' log posterior when its styles are theirs.
+        (Each member's own Fisher information at the near group's reward,
+        which is exact there, measured no fewer iterations.)
         """
         steps = self.demos.steps
         total = np.zeros((self.phi_demo.shape[1],) * 2)

@@ -363,8 +363,9 @@ def _try_splits(
         near = [(fits[j], groups[j])]
         fa, fb = ctx.fit(a, fits[j].theta, near), ctx.fit(b, fits[j].theta, near)
         # the halves' Occam factors add up to at least the parent's
-        # (det(I + X + Y) <= det(I + X) det(I + Y) for PSD X, Y), so a split
-        # that does not gain without them does not gain
+        # (det(I + X + Y) <= det(I + X) det(I + Y) for PSD X, Y; exact for
+        # Fisher informations taken at one reward, a screen for the halves'
+        # own), so a split that does not gain without them does not gain
         bound = fa.bare + fb.bare - fits[j].bare
         if bound <= 0:
             log.debug("split %d -> %d + %d: bound %.2f", j, a.size, b.size, bound)
@@ -414,7 +415,8 @@ def _try_merge(
         near = [(fits[j], groups[j]), (fits[k], groups[k])]
         fu = ctx.fit(union, start, near)
         # the union's Occam factor is at least either part's (its Fisher
-        # information holds theirs), so a merge gains at most this
+        # information holds theirs, at one reward), so a merge gains at most
+        # this
         bound = fu.bare - fits[j].bare - fits[k].bare
         bound += min(fits[j].occam, fits[k].occam)
         if bound <= 0:

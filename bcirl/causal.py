@@ -142,6 +142,33 @@ def _signed_forward(
             d_next[reach[j]] = 0.0
 
 
+def _kernel_args(
+    batch: MDPBatch, demos: Demonstrations, stored: StoredPolicies
+) -> tuple:
+    """The leading arguments of :func:`_signed_forward` and :func:`_signed_hessian`."""
+    time_ptr, level_ptr, reach = batch.reach
+    tr, feats = batch.transitions, batch.features
+    return (
+        tr.successors,
+        tr.prob,
+        feats.indicator,
+        feats.dense,
+        feats.n_indicator,
+        batch.discount,
+        batch.start_state,
+        batch.horizon,
+        time_ptr,
+        level_ptr,
+        reach,
+        demos.states,
+        demos.actions,
+        demos.lengths,
+        stored.pair_mdp,
+        stored.pi,
+        stored.offsets,
+    )
+
+
 def stored_causal_terms(
     batch: MDPBatch,
     demos: Demonstrations,
@@ -171,29 +198,7 @@ def stored_causal_terms(
     if which.size and (which.min() < 0 or which.max() >= stored.pair_mdp.shape[0]):
         raise ValueError("stored pair index out of range")
     out = np.zeros((which.shape[0], batch.n_features))
-    time_ptr, level_ptr, reach = batch.reach
-    tr, feats = batch.transitions, batch.features
-    _signed_forward(
-        tr.successors,
-        tr.prob,
-        feats.indicator,
-        feats.dense,
-        feats.n_indicator,
-        batch.discount,
-        batch.start_state,
-        batch.horizon,
-        time_ptr,
-        level_ptr,
-        reach,
-        demos.states,
-        demos.actions,
-        demos.lengths,
-        stored.pair_mdp,
-        stored.pi,
-        stored.offsets,
-        which,
-        out,
-    )
+    _signed_forward(*_kernel_args(batch, demos, stored), which, out)
     return out
 
 
@@ -267,6 +272,26 @@ def causal_gradient(
     return CausalGradient(ct.loglik, phi_demo[np.asarray(pair_mdp)] + ct.grad)
 
 
+@njit(cache=True, inline="always")
+def _dq(dq, ind_sa, dense_sa, n_ind, scale, succ_sa, prob_sa, dv_next):
+    """``dq = scale * phi(s, a) + sum_s' P(s'|s, a) dV_{t+1}(s')``, every feature."""
+    n_f = dq.shape[0]
+    for k in range(n_f):
+        dq[k] = 0.0
+    for g in range(ind_sa.shape[0]):
+        k = ind_sa[g]
+        if k >= 0:
+            dq[k] += scale
+    for e in range(dense_sa.shape[0]):
+        dq[n_ind + e] += scale * dense_sa[e]
+    for m in range(succ_sa.shape[0]):
+        pm = prob_sa[m]
+        if pm != 0.0:
+            sp = succ_sa[m]
+            for k in range(n_f):
+                dq[k] += pm * dv_next[sp, k]
+
+
 @njit(cache=True, parallel=True)
 def _signed_hessian(
     successors,
@@ -336,19 +361,16 @@ def _signed_hessian(
                     pa = pi[slot, a]
                     if pa == 0.0:
                         continue
-                    dq[:] = 0.0
-                    for g in range(ind.shape[4]):
-                        k = ind[bi, ti, s, a, g]
-                        if k >= 0:
-                            dq[k] += scale
-                    for e in range(dense.shape[4]):
-                        dq[n_ind + e] += scale * dense[bd, td, s, a, e]
-                    for m in range(n_succ):
-                        pm = prob[s, a, m]
-                        if pm != 0.0:
-                            sp = successors[s, a, m]
-                            for k in range(d):
-                                dq[k] += pm * nxt[sp, k]
+                    _dq(
+                        dq,
+                        ind[bi, ti, s, a],
+                        dense[bd, td, s, a],
+                        n_ind,
+                        scale,
+                        successors[s, a],
+                        prob[s, a],
+                        nxt,
+                    )
                     for k in range(d):
                         dv[slot, k] += pa * dq[k]
         d_cur = np.zeros(n_states)
@@ -384,19 +406,16 @@ def _signed_hessian(
                     pa = pi[slot, a]
                     if pa == 0.0:
                         continue
-                    dq[:] = 0.0
-                    for g in range(ind.shape[4]):
-                        k = ind[bi, ti, s, a, g]
-                        if k >= 0:
-                            dq[k] += scale
-                    for e in range(dense.shape[4]):
-                        dq[n_ind + e] += scale * dense[bd, td, s, a, e]
-                    for m in range(n_succ):
-                        pm = prob[s, a, m]
-                        if pm != 0.0:
-                            sp = successors[s, a, m]
-                            for k in range(d):
-                                dq[k] += pm * nxt[sp, k]
+                    _dq(
+                        dq,
+                        ind[bi, ti, s, a],
+                        dense[bd, td, s, a],
+                        n_ind,
+                        scale,
+                        successors[s, a],
+                        prob[s, a],
+                        nxt,
+                    )
                     for k in range(d):
                         x[k] = pa * (dd_cur[s, k] + ps * (dq[k] - dv[slot, k]))
                     for g in range(ind.shape[4]):
@@ -458,28 +477,6 @@ def causal_hessian(
     )
     which = np.arange(stored.pair_mdp.shape[0], dtype=np.int64)
     out = np.zeros((which.size, batch.n_features, batch.n_features))
-    time_ptr, level_ptr, reach = flat_b.reach
-    tr, feats = flat_b.transitions, flat_b.features
-    _signed_hessian(
-        tr.successors,
-        tr.prob,
-        feats.indicator,
-        feats.dense,
-        feats.n_indicator,
-        flat_b.discount,
-        flat_b.start_state,
-        flat_b.horizon,
-        time_ptr,
-        level_ptr,
-        reach,
-        flat_d.states,
-        flat_d.actions,
-        flat_d.lengths,
-        stored.pair_mdp,
-        stored.pi,
-        stored.offsets,
-        which,
-        out,
-    )
+    _signed_hessian(*_kernel_args(flat_b, flat_d, stored), which, out)
     hess = out.sum(axis=0)
     return 0.5 * (hess + hess.T)

@@ -429,6 +429,16 @@ def _worker_init(run_temp: str, cache_root: str) -> Path:
 
 def _exit_with_parent(sentinel: int, own: Path) -> None:
     multiprocessing.connection.wait([sentinel])  # ready when the parent is gone
+    # nobody reads this worker any more: silence it before its files go, so
+    # that the episode its main thread still runs does not report their
+    # removal as its failure on the terminal (seen in a loaded test run)
+    logging.disable(logging.CRITICAL)
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, 2)
+        os.dup2(devnull, 1)
+    except OSError:
+        pass
     shutil.rmtree(own, ignore_errors=True)
     run_temp = own.parent
     try:

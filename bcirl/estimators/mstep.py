@@ -252,12 +252,15 @@ class RewardFit:
         loglik: ``sum_i log P(tau_i | theta)`` over the group [nats].
         iterations: L-BFGS iterations.
         converged: whether L-BFGS met its tolerance.
+        demo_loglik: ``[n_members]`` each member's ``log P(tau_i | theta)``
+            (in the order of ``members``).
     """
 
     theta: np.ndarray
     loglik: float
     iterations: int
     converged: bool
+    demo_loglik: np.ndarray
 
 
 def fit_reward(
@@ -346,6 +349,8 @@ class _Lbfgs:
     ):
         self.sub_b, self.sub_d, self.phi, self.scale = sub_b, sub_d, phi, scale
         self.prior_scale, self.callback = prior_scale, callback
+        #: ``(theta, per-member log-likelihood)`` of the last evaluation
+        self.last: tuple[np.ndarray, np.ndarray] | None = None
 
     def run(
         self,
@@ -373,6 +378,7 @@ class _Lbfgs:
                 value -= theta @ theta / (2.0 * prior_scale**2)
                 grad = grad - theta / prior_scale**2
             last["at"] = (u.copy(), theta, value, grad)
+            self.last = (theta, ct.loglik)
             return -value / scale, -(back.T @ grad) / scale
 
         done = {"converged": False}
@@ -400,10 +406,15 @@ class _Lbfgs:
         return theta, int(res.nit), done["converged"] or bool(res.success)
 
     def result(self, theta: np.ndarray, nit: int, converged: bool) -> RewardFit:
-        ll = evaluate_pairs(
-            self.sub_b, theta[None], demos=self.sub_d, want_features=False
-        ).loglik
-        return RewardFit(theta, float(ll.sum()), nit, converged)
+        """The fit at ``theta``: its log-likelihoods are the last evaluation's
+        when L-BFGS ended where it last evaluated (the usual case)."""
+        if self.last is not None and np.array_equal(self.last[0], theta):
+            ll = self.last[1]
+        else:
+            ll = evaluate_pairs(
+                self.sub_b, theta[None], demos=self.sub_d, want_features=False
+            ).loglik
+        return RewardFit(theta, float(ll.sum()), nit, converged, ll)
 
 
 def converge_clusters(

@@ -134,12 +134,7 @@ class SearchContext:
                 gtol=SEARCH_GTOL,
                 curvature=self.curvature(members, near),
             )
-            ll = evaluate_pairs(
-                self.batch.subset(members),
-                rf.theta[None],
-                demos=self.demos.subset(members),
-                want_features=False,
-            ).loglik
+            ll = rf.demo_loglik
             bare = (
                 float(ll.sum())
                 - rf.theta @ rf.theta / (2.0 * self.prior_scale**2)

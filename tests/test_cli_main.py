@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from analysis.cli import EXIT_BAD_INPUT, EXIT_INTERRUPTED, main
-from analysis.cli.main import describe_error
+from analysis.cli.main import _raising, describe_error
 from analysis.pipeline import fit_gridded
 from analysis.run_folder import save_run
 from bcirl.driving.dataset import write_dataset
@@ -134,6 +134,81 @@ def test_ctrl_c_is_one_line_and_exit_130(tmp_path, capsys) -> None:
     assert proc.returncode == EXIT_INTERRUPTED, err
     assert err.strip().splitlines() == ["bcirl: interrupted"]
     assert out == ""
+
+
+class _SignalWhileUnpickled:
+    """Unpickles by sending SIGINT to this process and letting it be handled."""
+
+    handled_inside = False
+
+    def __reduce__(self):
+        return (_SignalWhileUnpickled._deliver, ())
+
+    @staticmethod
+    def _deliver():
+        os.kill(os.getpid(), signal.SIGINT)
+        for _ in range(1000):  # bytecodes: the handler runs at one of them
+            pass
+        _SignalWhileUnpickled.handled_inside = True
+        return "unpickled"
+
+
+def test_a_signal_inside_numbas_callback_is_raised_after_it_returns() -> None:
+    # numba's compiled code calls _numba_unpickle while it boxes a returned
+    # array and ignores an exception raised there (a segfault or SystemError):
+    # the handler lets the callback finish and raises the signal just after
+    import cloudpickle
+    from numba.core import serialize
+
+    data = cloudpickle.dumps(_SignalWhileUnpickled())
+    previous = signal.signal(signal.SIGINT, _raising(KeyboardInterrupt))
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            try:
+                value = serialize._numba_unpickle(0, data, os.urandom(8))
+            except KeyboardInterrupt:
+                pytest.fail("the signal was raised inside numba's callback")
+            assert value == "unpickled"
+            assert _SignalWhileUnpickled.handled_inside
+            time.sleep(5)  # the retry raises here, not inside the callback
+        # anywhere else it is raised where it lands
+        with pytest.raises(KeyboardInterrupt):
+            os.kill(os.getpid(), signal.SIGINT)
+            for _ in range(1000):
+                pass
+            pytest.fail("the signal was not raised")
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+_INTERRUPTED_WHILE_LOADING = """
+import sys
+
+
+class CtrlC:  # the user presses Ctrl-C while numba loads
+    def find_spec(self, name, path=None, target=None):
+        if name == "numba":
+            raise KeyboardInterrupt
+
+
+sys.meta_path.insert(0, CtrlC())
+from analysis.console import main
+
+sys.exit(main())
+"""
+
+
+def test_ctrl_c_while_the_toolkit_loads_is_one_line_and_exit_130() -> None:
+    proc = subprocess.run(
+        [sys.executable, "-c", _INTERRUPTED_WHILE_LOADING, "bench"],
+        env=dict(os.environ, PYTHONPATH=str(ROOT)),
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == EXIT_INTERRUPTED, proc.stderr
+    assert proc.stderr.strip().splitlines() == ["bcirl: interrupted"]
+    assert proc.stdout == ""
 
 
 def test_generate_into_another_dataset_prints_only_the_error(

@@ -22,17 +22,28 @@ read-only folder, a full disk: any ``OSError``), corrupt files (``EOFError``,
 one line and exit status 130, SIGTERM (``kill``) with one line and exit status
 143; both run the cleanup that an error runs (worker processes stopped,
 temporaries removed) (docs/ARCHITECTURE.md, "Conventions").
+
+Both signals are raised as exceptions by handlers of :func:`main` that first
+look where the signal landed. Numba's compiled code calls back into Python
+while it converts an array it returns (``numba.core.serialize._numba_unpickle``)
+and ignores an exception raised there: the process then dies of a segmentation
+fault or raises ``SystemError``. A signal that lands in that callback is asked
+for again a moment later, once the callback has returned.
 """
 
 from __future__ import annotations
 
+import _thread
 import argparse
 import logging
 import signal
 import sys
 import threading
 import zipfile
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from types import FrameType
+
+from numba.core import serialize as _numba_serialize
 
 from analysis.cli import (
     bench,
@@ -63,8 +74,31 @@ class Terminated(BaseException):
     """SIGTERM, raised in the main thread so that the cleanup runs."""
 
 
-def _raise_terminated(signum: int, frame: object) -> None:
-    raise Terminated
+#: Python functions that numba's compiled code calls and whose exceptions it
+#: drops (module docstring); a signal is never raised inside them
+_UNRAISABLE = frozenset(
+    f.__code__
+    for f in (getattr(_numba_serialize, "_numba_unpickle", None),)
+    if f is not None
+)
+#: seconds before a signal that landed in :data:`_UNRAISABLE` is asked for again
+_RETRY_S = 0.01
+
+
+def _raising(exc: type[BaseException]) -> Callable[[int, FrameType | None], None]:
+    """A signal handler raising ``exc`` where the interpreter can unwind it."""
+
+    def handler(signum: int, frame: FrameType | None) -> None:
+        while frame is not None:
+            if frame.f_code in _UNRAISABLE:
+                retry = threading.Timer(_RETRY_S, _thread.interrupt_main, (signum,))
+                retry.daemon = True
+                retry.start()
+                return
+            frame = frame.f_back
+        raise exc
+
+    return handler
 
 
 class _Parser(argparse.ArgumentParser):
@@ -121,9 +155,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         level=logging.INFO if is_verbose(args) else logging.WARNING,
         format="%(levelname)s %(name)s: %(message)s",
     )
-    previous = None
+    previous = {}
     if threading.current_thread() is threading.main_thread():
-        previous = signal.signal(signal.SIGTERM, _raise_terminated)
+        previous[signal.SIGTERM] = signal.signal(signal.SIGTERM, _raising(Terminated))
+        # a Ctrl-C that the caller ignores (a background job) stays ignored
+        if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+            previous[signal.SIGINT] = signal.signal(
+                signal.SIGINT, _raising(KeyboardInterrupt)
+            )
     try:
         with command_line(["bcirl", *argv]):  # the provenance of what it writes
             return int(args.func(args))
@@ -136,28 +175,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except USER_ERRORS as exc:
         sys.stderr.write(f"bcirl: error: {describe_error(exc)}\n")
         return EXIT_BAD_INPUT
-    except SystemError as exc:
-        # Ctrl-C inside a compiled (numba) kernel surfaces as a SystemError
-        # ("returned a result with an exception set") caused by the interrupt
-        if not _caused_by_interrupt(exc):
-            raise
-        sys.stderr.write("bcirl: interrupted\n")
-        return EXIT_INTERRUPTED
     finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
-
-
-def _caused_by_interrupt(exc: BaseException) -> bool:
-    """Whether ``exc`` was raised because of a ``KeyboardInterrupt``."""
-    seen: set[int] = set()
-    cause: BaseException | None = exc
-    while cause is not None and id(cause) not in seen:
-        if isinstance(cause, KeyboardInterrupt):
-            return True
-        seen.add(id(cause))
-        cause = cause.__cause__ or cause.__context__
-    return False
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
 
 
 def describe_error(exc: BaseException) -> str:

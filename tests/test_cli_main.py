@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from analysis.cli import EXIT_BAD_INPUT, EXIT_INTERRUPTED, main
-from analysis.cli.main import _raising, describe_error
+from analysis.cli.main import _keeping_signals, _raising, describe_error
 from analysis.pipeline import fit_gridded
 from analysis.run_folder import save_run
 from bcirl.driving.dataset import write_dataset
@@ -178,6 +178,35 @@ def test_a_signal_inside_numbas_callback_is_raised_after_it_returns() -> None:
                 pass
             pytest.fail("the signal was not raised")
     finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+class _SignalWhileFinalised:
+    """Sends SIGINT to this process from its finaliser and lets it be handled."""
+
+    def __del__(self):
+        os.kill(os.getpid(), signal.SIGINT)
+        for _ in range(1000):  # bytecodes: the handler runs at one of them
+            pass
+
+
+def test_a_signal_swallowed_in_a_finaliser_is_asked_for_again() -> None:
+    # an exception raised in __del__ goes to sys.unraisablehook and is lost
+    seen = []
+    previous = signal.signal(signal.SIGINT, _raising(KeyboardInterrupt))
+    hook = sys.unraisablehook
+    sys.unraisablehook = _keeping_signals(seen.append, (signal.SIGINT,))
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            probe = _SignalWhileFinalised()
+            del probe  # the handler raises inside __del__: swallowed
+            time.sleep(5)  # asked for again: raised here
+        assert seen == []  # a signal's exception is not passed on
+        other = type("Unraisable", (), {"exc_value": ZeroDivisionError()})()
+        sys.unraisablehook(other)  # anything else is
+        assert seen == [other]
+    finally:
+        sys.unraisablehook = hook
         signal.signal(signal.SIGINT, previous)
 
 

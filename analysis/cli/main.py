@@ -28,7 +28,9 @@ look where the signal landed. Numba's compiled code calls back into Python
 while it converts an array it returns (``numba.core.serialize._numba_unpickle``)
 and ignores an exception raised there: the process then dies of a segmentation
 fault or raises ``SystemError``. A signal that lands in that callback is asked
-for again a moment later, once the callback has returned.
+for again a moment later, once the callback has returned. One whose exception
+the interpreter swallows (raised in a finaliser such as ``__del__``: it goes
+to ``sys.unraisablehook``) is asked for again too, so that no Ctrl-C is lost.
 """
 
 from __future__ import annotations
@@ -81,8 +83,17 @@ _UNRAISABLE = frozenset(
     for f in (getattr(_numba_serialize, "_numba_unpickle", None),)
     if f is not None
 )
-#: seconds before a signal that landed in :data:`_UNRAISABLE` is asked for again
+#: seconds before a signal whose exception could not be raised is asked for again
 _RETRY_S = 0.01
+#: the exception each handled signal raises
+_RAISES = {signal.SIGINT: KeyboardInterrupt, signal.SIGTERM: Terminated}
+
+
+def _ask_again(signum: int) -> None:
+    """Deliver ``signum`` to the main thread's handler again, shortly."""
+    retry = threading.Timer(_RETRY_S, _thread.interrupt_main, (signum,))
+    retry.daemon = True
+    retry.start()
 
 
 def _raising(exc: type[BaseException]) -> Callable[[int, FrameType | None], None]:
@@ -91,14 +102,27 @@ def _raising(exc: type[BaseException]) -> Callable[[int, FrameType | None], None
     def handler(signum: int, frame: FrameType | None) -> None:
         while frame is not None:
             if frame.f_code in _UNRAISABLE:
-                retry = threading.Timer(_RETRY_S, _thread.interrupt_main, (signum,))
-                retry.daemon = True
-                retry.start()
+                _ask_again(signum)
                 return
             frame = frame.f_back
         raise exc
 
     return handler
+
+
+def _keeping_signals(
+    hook: Callable[[sys.UnraisableHookArgs], object], handled: Sequence[int]
+) -> Callable[[sys.UnraisableHookArgs], None]:
+    """An unraisable hook that asks again for a signal whose exception it gets."""
+
+    def keep(unraisable: sys.UnraisableHookArgs) -> None:
+        for signum in handled:
+            if isinstance(unraisable.exc_value, _RAISES[signum]):
+                _ask_again(signum)
+                return
+        hook(unraisable)
+
+    return keep
 
 
 class _Parser(argparse.ArgumentParser):
@@ -157,12 +181,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     previous = {}
     if threading.current_thread() is threading.main_thread():
-        previous[signal.SIGTERM] = signal.signal(signal.SIGTERM, _raising(Terminated))
-        # a Ctrl-C that the caller ignores (a background job) stays ignored
-        if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
-            previous[signal.SIGINT] = signal.signal(
-                signal.SIGINT, _raising(KeyboardInterrupt)
-            )
+        for signum, exc in _RAISES.items():
+            # a Ctrl-C that the caller ignores (a background job) stays ignored
+            if signum == signal.SIGINT and (
+                signal.getsignal(signum) is not signal.default_int_handler
+            ):
+                continue
+            previous[signum] = signal.signal(signum, _raising(exc))
+    unraisable_hook = sys.unraisablehook
+    if previous:
+        sys.unraisablehook = _keeping_signals(unraisable_hook, tuple(previous))
     try:
         with command_line(["bcirl", *argv]):  # the provenance of what it writes
             return int(args.func(args))
@@ -176,6 +204,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         sys.stderr.write(f"bcirl: error: {describe_error(exc)}\n")
         return EXIT_BAD_INPUT
     finally:
+        sys.unraisablehook = unraisable_hook
         for signum, handler in previous.items():
             signal.signal(signum, handler)
 

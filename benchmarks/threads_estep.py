@@ -1,9 +1,11 @@
 """The E-step's pair evaluation of a real dataset on 1 and 2 threads.
 
 Grids a dataset folder (for example the one ``bcirl reproduce driving-sumo``
-leaves in its results folder) into the paper's MDP and times what one
-nonparametric E-step evaluates: every demonstration under ``--clusters``
-rewards (drawn as fresh ones are), log-likelihoods and kept policies. Three
+leaves in its results folder) into the MDP the fit uses by default
+(``--mdp``, ``--features``: :class:`analysis.config.FitConfig`) and times
+what one nonparametric E-step evaluates: every demonstration under
+``--clusters`` rewards (drawn as fresh ones are), log-likelihoods and kept
+policies. Three
 timings per round, in one process: one thread; two threads with pairs split
 by reachable work (the library's split); two threads with contiguous chunks
 (the split before it). Reports medians of wall-clock seconds and of the
@@ -22,6 +24,7 @@ import numba
 import numpy as np
 
 from analysis.bench import thread_split
+from analysis.config import FitConfig
 from bcirl import softvi
 from bcirl.driving.dataset import read_dataset
 from bcirl.driving.mdps import grid_any
@@ -30,13 +33,14 @@ from bcirl.driving.mdps import grid_any
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("dataset")
-    parser.add_argument("--features", default="rich")
+    parser.add_argument("--mdp", default=FitConfig().mdp)
+    parser.add_argument("--features", default=FitConfig().feature_set)
     parser.add_argument("--clusters", type=int, default=3)
     parser.add_argument("--rounds", type=int, default=7)
     args = parser.parse_args()
     if numba.config.NUMBA_NUM_THREADS < 2:
         raise SystemExit("needs NUMBA_NUM_THREADS >= 2")
-    gridded = grid_any(read_dataset(args.dataset), "paper", args.features)
+    gridded = grid_any(read_dataset(args.dataset), args.mdp, args.features)
     batch, demos = gridded.batch, gridded.demos
     rng = np.random.default_rng(0)
     thetas = rng.normal(0.0, 0.5, size=(args.clusters, batch.n_features))

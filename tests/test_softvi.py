@@ -336,11 +336,28 @@ def test_stored_policies_give_the_same_feature_expectations(rng):
     np.testing.assert_array_equal(kept.loglik, full.loglik)
 
 
-def test_clusters_of_one_mdp_together_equal_one_pair_at_a_time(rng):
+def _two_successor_mdp(rng, n_states, n_actions):
+    """Every move leads to one of two states (the driving MDPs' case)."""
+    p = np.zeros((n_states, n_actions, n_states))
+    for s in range(n_states):
+        for a in range(n_actions):
+            two = rng.choice(n_states, size=2, replace=False)
+            p[s, a, two] = [0.7, 0.3]
+    return p
+
+
+@pytest.mark.parametrize("successors", ["many", "two"])
+def test_clusters_of_one_mdp_together_equal_one_pair_at_a_time(rng, successors):
     # Consecutive pairs of one MDP share one backward pass (the clusters are
-    # the kernel's innermost axis); every figure must be bitwise that of one
-    # pair at a time, in any pair order.
-    p = random_mdp(rng, n_states=8, n_actions=3)
+    # the kernel's innermost axis; from _VECTOR_CLUSTERS on, their rewards are
+    # formed side by side); every figure must be bitwise that of one pair at
+    # a time, in any pair order.
+    if successors == "two":
+        p = _two_successor_mdp(rng, n_states=8, n_actions=3)
+        assert Transitions.from_dense(p).successors.shape[2] == 2
+    else:
+        p = random_mdp(rng, n_states=8, n_actions=3)
+        assert Transitions.from_dense(p).successors.shape[2] > 2
     n_mdps, horizon = 3, 6
     phi = rng.normal(size=(n_mdps, horizon, 8, 3, 2))
     ind = rng.integers(-1, 4, size=(n_mdps, horizon, 8, 3, 2)).astype(np.int16)
@@ -359,6 +376,8 @@ def test_clusters_of_one_mdp_together_equal_one_pair_at_a_time(rng):
     thetas = rng.normal(size=(5, 6)) * 3.0
     pair_b = np.array([0, 0, 0, 0, 0, 1, 2, 2, 1, 1, 1, 2])
     pair_c = np.array([0, 1, 2, 3, 4, 2, 4, 0, 0, 1, 1, 3])
+    # MDP 0's five pairs take the side-by-side path, MDP 2's two the other
+    assert 2 < _kernels._VECTOR_CLUSTERS <= 5
     together = evaluate_pairs(
         batch, thetas, pair_b, pair_c, demos=demos, keep_policies=True
     )

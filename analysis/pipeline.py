@@ -35,7 +35,7 @@ from analysis.progress import GRIDDED, Progress
 from analysis.road_figure import RoadFigure, road_figure
 from analysis.run_folder import dataset_reference, save_run, write_run
 from analysis.trajectory_figure import EgoTracks, ego_tracks
-from bcirl import __version__
+from bcirl import __version__, causal
 from bcirl.driving.dataset import DATASET_FILES, dataset_sha256
 from bcirl.driving.mdps import grid_any
 from bcirl.driving.provenance import provenance
@@ -150,6 +150,7 @@ def _check_gridded(gridded: GriddedLike) -> None:
 def _warm_up(batch: MDPBatch, demos: Demonstrations) -> None:
     """Compile/load every kernel once so no fit's first iteration pays for it."""
     compile_kernels(batch, demos)
+    causal.compile_kernels(batch, demos)
 
 
 def _style(style: Any) -> str | None:

@@ -36,7 +36,13 @@ import numpy as np
 from numba import njit, prange
 
 from bcirl.mdp import Demonstrations, MDPBatch, segment_rows
-from bcirl.softvi import StoredPolicies, demo_feature_counts, evaluate_pairs
+from bcirl.softvi import (
+    StoredPolicies,
+    _pick,
+    _schedule,
+    demo_feature_counts,
+    evaluate_pairs,
+)
 
 
 @dataclass(frozen=True)
@@ -53,7 +59,7 @@ class CausalGradient:
 
 
 @njit(cache=True)
-def _signed_forward(
+def _signed_forward_rows(
     successors,
     prob,
     ind,
@@ -73,20 +79,25 @@ def _signed_forward(
     pi_offsets,
     which,
     out,
+    order,
+    q_lo,
+    q_hi,
+    d_cur,
+    d_next,
 ):
     """``sum_t sum_s,a D_t(s) pi_t(a|s) gamma**t phi_t(s, a)`` of the signed measure.
 
     ``D_0 = -delta(s_0)``; ``D_t = (D_{t-1} propagated by pi and P)
     + P(.|s_{t-1}, a_{t-1}) - delta(s_t)`` along the pair's demonstration
     (the ``-delta`` only for ``t < T``). Written to ``out[r]`` for stored pair
-    ``which[r]``.
+    ``which[r]``, for the rows ``r = order[q_lo:q_hi]``; ``d_cur`` and
+    ``d_next`` are ``[n_states]`` zeros, and are left so.
     """
     n_states, n_actions, n_succ = successors.shape
-    d_cur = np.zeros(n_states)
-    d_next = np.zeros(n_states)
     multi_t_i = ind.shape[1] > 1
     multi_t_d = dense.shape[1] > 1
-    for r in range(which.shape[0]):
+    for q in range(q_lo, q_hi):
+        r = order[q]
         p = which[r]
         b = pair_b[p]
         base = time_ptr[b]
@@ -140,6 +151,120 @@ def _signed_forward(
         for j in range(level_ptr[base], level_ptr[base + horizon[b] + 1]):
             d_cur[reach[j]] = 0.0
             d_next[reach[j]] = 0.0
+
+
+@njit(cache=True, parallel=True)
+def _signed_forward(
+    successors,
+    prob,
+    ind,
+    dense,
+    n_ind,
+    gamma,
+    start,
+    horizon,
+    time_ptr,
+    level_ptr,
+    reach,
+    demo_states,
+    demo_actions,
+    demo_len,
+    pair_b,
+    pi_store,
+    pi_offsets,
+    which,
+    out,
+    order,
+    bucket_ptr,
+):
+    """:func:`_signed_forward_rows` of every row, on threads.
+
+    Thread ``t`` runs the rows ``order[bucket_ptr[t]:bucket_ptr[t + 1]]``
+    (:func:`bcirl.softvi._schedule`) with its own scratch; a row's figures do
+    not depend on its thread.
+    """
+    n_states = successors.shape[0]
+    for bucket in prange(bucket_ptr.shape[0] - 1):
+        _signed_forward_rows(
+            successors,
+            prob,
+            ind,
+            dense,
+            n_ind,
+            gamma,
+            start,
+            horizon,
+            time_ptr,
+            level_ptr,
+            reach,
+            demo_states,
+            demo_actions,
+            demo_len,
+            pair_b,
+            pi_store,
+            pi_offsets,
+            which,
+            out,
+            order,
+            bucket_ptr[bucket],
+            bucket_ptr[bucket + 1],
+            np.zeros(n_states),
+            np.zeros(n_states),
+        )
+
+
+@njit(cache=True)
+def _signed_forward_serial(
+    successors,
+    prob,
+    ind,
+    dense,
+    n_ind,
+    gamma,
+    start,
+    horizon,
+    time_ptr,
+    level_ptr,
+    reach,
+    demo_states,
+    demo_actions,
+    demo_len,
+    pair_b,
+    pi_store,
+    pi_offsets,
+    which,
+    out,
+    order,
+    bucket_ptr,
+):
+    """:func:`_signed_forward` on the calling thread (small problems)."""
+    n_states = successors.shape[0]
+    _signed_forward_rows(
+        successors,
+        prob,
+        ind,
+        dense,
+        n_ind,
+        gamma,
+        start,
+        horizon,
+        time_ptr,
+        level_ptr,
+        reach,
+        demo_states,
+        demo_actions,
+        demo_len,
+        pair_b,
+        pi_store,
+        pi_offsets,
+        which,
+        out,
+        order,
+        0,
+        order.shape[0],
+        np.zeros(n_states),
+        np.zeros(n_states),
+    )
 
 
 def _kernel_args(
@@ -198,7 +323,12 @@ def stored_causal_terms(
     if which.size and (which.min() < 0 or which.max() >= stored.pair_mdp.shape[0]):
         raise ValueError("stored pair index out of range")
     out = np.zeros((which.shape[0], batch.n_features))
-    _signed_forward(*_kernel_args(batch, demos, stored), which, out)
+    work = batch.reachable_counts()[stored.pair_mdp[which]]
+    kernel, n_threads = _pick(
+        _signed_forward, _signed_forward_serial, int(work.sum()) * batch.n_actions
+    )
+    order, bucket_ptr = _schedule(work, np.arange(which.shape[0]), n_threads)
+    kernel(*_kernel_args(batch, demos, stored), which, out, order, bucket_ptr)
     return out
 
 
@@ -480,3 +610,22 @@ def causal_hessian(
     _signed_hessian(*_kernel_args(flat_b, flat_d, stored), which, out)
     hess = out.sum(axis=0)
     return 0.5 * (hess + hess.T)
+
+
+def compile_kernels(batch: MDPBatch, demos: Demonstrations) -> None:
+    """Compile (or load from numba's cache) the signed passes for ``batch``'s types.
+
+    Runs the serial and the threaded signed forward pass and the Hessian
+    kernel once on one (window, cluster) pair, so that no timed fit
+    iteration pays for their compilation (:func:`bcirl.softvi.compile_kernels`
+    does the same for the backward and forward passes).
+    """
+    one = np.zeros(1, dtype=np.int64)
+    flat, flat_demos = batch.flat(), demos.flat()
+    zero = np.zeros((1, flat.n_features))
+    ev = evaluate_pairs(flat, zero, one, one, demos=flat_demos, keep_policies=True)
+    out = np.zeros((1, flat.n_features))
+    bucket_ptr = np.array([0, 1], dtype=np.int64)
+    for kernel in (_signed_forward, _signed_forward_serial):
+        kernel(*_kernel_args(flat, flat_demos, ev.policies), one, out, one, bucket_ptr)
+    causal_hessian(flat.subset(one), flat_demos.subset(one), zero[0])

@@ -2,11 +2,23 @@
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 import pytest
 
-from bcirl import Demonstrations, MDPBatch, evaluate_pairs, trajectory_loglik
-from bcirl.causal import causal_gradient, causal_hessian, stored_causal_terms
+from bcirl import (
+    Demonstrations,
+    MDPBatch,
+    evaluate_pairs,
+    softvi,
+    trajectory_loglik,
+)
+from bcirl.causal import (
+    causal_gradient,
+    causal_hessian,
+    compile_kernels,
+    stored_causal_terms,
+)
 from bcirl.mdp import Features, Transitions
 from bcirl.softvi import demo_feature_counts
 from tests.test_softvi import make_batch, random_mdp
@@ -186,3 +198,47 @@ def test_causal_hessian_of_windows_sums_to_the_whole(rng):
         for b in range(n_mdps)
     ]
     np.testing.assert_allclose(sum(parts), whole, rtol=1e-12, atol=1e-12)
+
+
+def test_threaded_and_serial_causal_terms_agree(rng, monkeypatch):
+    # the signed forward pass runs rows on threads, balanced by their work:
+    # every row's figures must be bitwise those of the serial build
+    p = random_mdp(rng, n_states=9, n_actions=3)
+    phi = rng.normal(size=(6, 7, 9, 3, 4))
+    batch = MDPBatch(
+        Transitions.from_dense(p), Features.from_dense_array(phi), np.arange(6), [7] * 6
+    )
+    states, actions = [], []
+    for b in range(6):
+        s_seq, a_seq = _unlikely_path(rng, p, b, 4 + b % 3)
+        states.append(s_seq)
+        actions.append(a_seq)
+    demos = Demonstrations.from_lists(states, actions)
+    ev = evaluate_pairs(batch, rng.normal(size=(3, 4)), demos=demos, keep_policies=True)
+    which = np.array([17, 2, 9, 0, 11, 5, 14])
+    monkeypatch.setattr(softvi, "PARALLEL_MIN_UPDATES", 10**12)
+    serial = stored_causal_terms(batch, demos, ev.policies, which)
+    monkeypatch.setattr(softvi, "PARALLEL_MIN_UPDATES", 0)
+    threads = numba.get_num_threads()
+    numba.set_num_threads(min(2, numba.config.NUMBA_NUM_THREADS))
+    try:
+        threaded = stored_causal_terms(batch, demos, ev.policies, which)
+    finally:
+        numba.set_num_threads(threads)
+    assert np.abs(serial).max() > 0
+    np.testing.assert_array_equal(serial, threaded)
+    one_by_one = [stored_causal_terms(batch, demos, ev.policies, [w]) for w in which]
+    np.testing.assert_array_equal(serial, np.concatenate(one_by_one))
+
+
+def test_compile_kernels_runs_the_signed_passes_and_changes_nothing(rng):
+    p = random_mdp(rng, n_states=6, n_actions=3)
+    batch, _ = make_batch(rng, p, horizon=4)
+    s_seq, a_seq = _unlikely_path(rng, p, 0, 3)
+    demos = Demonstrations.from_lists([s_seq], [a_seq])
+    theta = rng.normal(size=(1, batch.n_features))
+    before = causal_gradient(batch, demos, theta)
+    compile_kernels(batch, demos)
+    after = causal_gradient(batch, demos, theta)
+    np.testing.assert_array_equal(before.grad, after.grad)
+    assert np.abs(after.grad).max() > 0

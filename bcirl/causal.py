@@ -213,60 +213,6 @@ def _signed_forward(
         )
 
 
-@njit(cache=True)
-def _signed_forward_serial(
-    successors,
-    prob,
-    ind,
-    dense,
-    n_ind,
-    gamma,
-    start,
-    horizon,
-    time_ptr,
-    level_ptr,
-    reach,
-    demo_states,
-    demo_actions,
-    demo_len,
-    pair_b,
-    pi_store,
-    pi_offsets,
-    which,
-    out,
-    order,
-    bucket_ptr,
-):
-    """:func:`_signed_forward` on the calling thread (small problems)."""
-    n_states = successors.shape[0]
-    _signed_forward_rows(
-        successors,
-        prob,
-        ind,
-        dense,
-        n_ind,
-        gamma,
-        start,
-        horizon,
-        time_ptr,
-        level_ptr,
-        reach,
-        demo_states,
-        demo_actions,
-        demo_len,
-        pair_b,
-        pi_store,
-        pi_offsets,
-        which,
-        out,
-        order,
-        0,
-        order.shape[0],
-        np.zeros(n_states),
-        np.zeros(n_states),
-    )
-
-
 def _kernel_args(
     batch: MDPBatch, demos: Demonstrations, stored: StoredPolicies
 ) -> tuple:
@@ -324,11 +270,17 @@ def stored_causal_terms(
         raise ValueError("stored pair index out of range")
     out = np.zeros((which.shape[0], batch.n_features))
     work = batch.reachable_counts()[stored.pair_mdp[which]]
-    kernel, n_threads = _pick(
-        _signed_forward, _signed_forward_serial, int(work.sum()) * batch.n_actions
-    )
+    args = (*_kernel_args(batch, demos, stored), which, out)
+    # threads for a large problem, as for the backward pass (softvi._pick)
+    threaded, n_threads = _pick(True, False, int(work.sum()) * batch.n_actions)
     order, bucket_ptr = _schedule(work, np.arange(which.shape[0]), n_threads)
-    kernel(*_kernel_args(batch, demos, stored), which, out, order, bucket_ptr)
+    if threaded:
+        _signed_forward(*args, order, bucket_ptr)
+    else:
+        n_states = batch.n_states
+        _signed_forward_rows(
+            *args, order, 0, order.shape[0], np.zeros(n_states), np.zeros(n_states)
+        )
     return out
 
 
@@ -615,17 +567,18 @@ def causal_hessian(
 def compile_kernels(batch: MDPBatch, demos: Demonstrations) -> None:
     """Compile (or load from numba's cache) the signed passes for ``batch``'s types.
 
-    Runs the serial and the threaded signed forward pass and the Hessian
-    kernel once on one (window, cluster) pair, so that no timed fit
-    iteration pays for their compilation (:func:`bcirl.softvi.compile_kernels`
-    does the same for the backward and forward passes).
+    Runs the threaded signed forward pass, its rows on the calling thread
+    (the build for small problems) and the Hessian kernel once on one
+    (window, cluster) pair, so that no timed fit iteration pays for their
+    compilation (:func:`bcirl.softvi.compile_kernels` does the same for the
+    backward and forward passes).
     """
     one = np.zeros(1, dtype=np.int64)
     flat, flat_demos = batch.flat(), demos.flat()
     zero = np.zeros((1, flat.n_features))
     ev = evaluate_pairs(flat, zero, one, one, demos=flat_demos, keep_policies=True)
     out = np.zeros((1, flat.n_features))
-    bucket_ptr = np.array([0, 1], dtype=np.int64)
-    for kernel in (_signed_forward, _signed_forward_serial):
-        kernel(*_kernel_args(flat, flat_demos, ev.policies), one, out, one, bucket_ptr)
+    args = (*_kernel_args(flat, flat_demos, ev.policies), one, out, one)
+    _signed_forward(*args, np.array([0, 1], dtype=np.int64))
+    _signed_forward_rows(*args, 0, 1, np.zeros(flat.n_states), np.zeros(flat.n_states))
     causal_hessian(flat.subset(one), flat_demos.subset(one), zero[0])

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import secrets
 import shutil
 import subprocess
 import sys
@@ -430,6 +431,35 @@ RAY_START_TIMEOUT_S = 90
 RAY_CLUSTER_MARK = "BCIRL_TEST_RAY_CLUSTER"
 #: object store of each node [bytes] (Ray's smallest is 75 MB)
 RAY_OBJECT_STORE_BYTES = 100_000_000
+
+
+@pytest.fixture(scope="session", autouse=True)
+def ray_auth_token() -> Iterator[Path]:
+    """A Ray authentication token of the session's own, in a temporary folder.
+
+    Ray 2.61 turns token authentication on for local clusters: ``ray start``
+    refuses to start without a token, and ``ray.init()`` writes one to
+    ``~/.ray/auth_token``. Every Ray process of the tests (the two-node
+    cluster, its clients, the instances tests start themselves, the workers)
+    reads this one instead (``RAY_AUTH_MODE=token``, ``RAY_AUTH_TOKEN_PATH``);
+    older Ray ignores the variables.
+    """
+    folder = Path(tempfile.mkdtemp(prefix="bcirl-ray-auth-"))
+    token = folder / "auth_token"
+    token.write_text(secrets.token_hex(32))
+    token.chmod(0o600)
+    names = ("RAY_AUTH_MODE", "RAY_AUTH_TOKEN_PATH")
+    before = {name: os.environ.get(name) for name in names}
+    os.environ.update({"RAY_AUTH_MODE": "token", "RAY_AUTH_TOKEN_PATH": str(token)})
+    try:
+        yield token
+    finally:
+        for name, value in before.items():
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value
+        shutil.rmtree(folder, ignore_errors=True)
 
 
 @dataclass(frozen=True)

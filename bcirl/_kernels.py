@@ -90,6 +90,37 @@ def reachable_levels(successors, log_prob, start, horizon):
     return time_ptr, level_ptr, states[:pos].copy()
 
 
+@njit(cache=True)
+def subset_levels(time_ptr, level_ptr, states, rows):
+    """:func:`reachable_levels`' result for the MDPs ``rows`` of a batch.
+
+    Reachability is each MDP's own, so the subset's levels are copies of the
+    batch's: the same arrays as :func:`reachable_levels` on the subset's
+    starts and horizons (tested), without the search.
+    """
+    n = rows.shape[0]
+    new_time = np.zeros(n + 1, dtype=np.int64)
+    total = 0
+    for i in range(n):
+        b = rows[i]
+        new_time[i + 1] = new_time[i] + time_ptr[b + 1] - time_ptr[b]
+        total += level_ptr[time_ptr[b + 1]] - level_ptr[time_ptr[b]]
+    new_level = np.zeros(new_time[n] + 1, dtype=np.int64)
+    new_states = np.empty(total, dtype=np.int64)
+    pos = 0
+    level = 0
+    for i in range(n):
+        b = rows[i]
+        for old in range(time_ptr[b], time_ptr[b + 1]):
+            new_level[level] = pos
+            for j in range(level_ptr[old], level_ptr[old + 1]):
+                new_states[pos] = states[j]
+                pos += 1
+            level += 1
+    new_level[level] = pos
+    return new_time, new_level, new_states
+
+
 @intrinsic
 def _i64_as_f64(typingctx, value):
     """Reinterpret an int64's bits as a float64 (for building ``2**k``)."""

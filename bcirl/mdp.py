@@ -453,7 +453,10 @@ class MDPBatch:
         return out
 
     def subset(self, idx: np.ndarray) -> MDPBatch:
-        """The MDPs at ``idx`` (features keep a shared batch axis if they had one)."""
+        """The MDPs at ``idx`` (features keep a shared batch axis if they had one).
+
+        Their reachable levels are copied from this batch's, not searched again.
+        """
         rows, seg = segment_rows(self.segments, idx)
         ind, dense = self.features.indicator, self.features.dense
         feats = Features(
@@ -468,6 +471,7 @@ class MDPBatch:
             self.start_state[rows],
             self.horizon[rows],
             self.discount,
+            _kernels.subset_levels(*self.reach, np.arange(self.n_windows)[rows]),
             segments=seg,
         )
 

@@ -560,3 +560,30 @@ def test_a_policy_buffer_reuses_its_memory_and_gives_the_same_policies(rng):
     assert buffer._flat() is not None
     del first, second, fe
     assert buffer._flat() is None
+
+
+def test_a_subset_copies_its_reachable_levels_from_the_batch(rng):
+    # reachability is each MDP's own: a subset's levels (copied, not searched
+    # again) are those a search on its own starts and horizons finds
+    p = random_mdp(rng, n_states=9, n_actions=2, sparsity=6.0)
+    n_windows = 7
+    horizons = rng.integers(1, 6, size=n_windows)
+    phi = rng.normal(size=(n_windows, 6, 9, 2, 2))
+    batch = MDPBatch(
+        Transitions.from_dense(p),
+        Features.from_dense_array(phi),
+        rng.integers(0, 9, size=n_windows),
+        horizons,
+        segments=np.array([0, 2, 3, 7]),  # demonstrations of 2, 1 and 4 windows
+    )
+    for idx in ([2, 0], [1], [0, 1, 2], [2, 2, 1]):
+        sub = batch.subset(np.array(idx))
+        searched = _kernels.reachable_levels(
+            batch.transitions.successors,
+            batch.transitions.log_prob,
+            sub.start_state,
+            sub.horizon,
+        )
+        for got, want in zip(sub.reach, searched, strict=True):
+            np.testing.assert_array_equal(got, want)
+        assert sub.reachable_counts().sum() > 0

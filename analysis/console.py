@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import sys
 
-#: :data:`analysis.cli.main.EXIT_INTERRUPTED`, known before that module loads
+#: exit status after Ctrl-C (128 + SIGINT), as shells report it; known here,
+#: before the command line loads (:mod:`analysis.cli.main` uses this one)
 EXIT_INTERRUPTED = 130
 
 

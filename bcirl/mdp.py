@@ -442,12 +442,8 @@ class MDPBatch:
         With ``segments``, the sum over each demonstration's windows.
         """
         time_ptr, level_ptr, _ = self.reach
-        n = self.n_windows
-        out = np.empty(n, dtype=np.int64)
-        for b in range(n):
-            lo = level_ptr[time_ptr[b]]
-            hi = level_ptr[time_ptr[b] + self.horizon[b]]
-            out[b] = hi - lo
+        first = time_ptr[:-1]
+        out = level_ptr[first + self.horizon] - level_ptr[first]
         if self.segments is not None:
             return np.add.reduceat(out, self.segments[:-1])
         return out

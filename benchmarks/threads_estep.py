@@ -5,11 +5,11 @@ leaves in its results folder) into the MDP the fit uses by default
 (``--mdp``, ``--features``: :class:`analysis.config.FitConfig`) and times
 what one nonparametric E-step evaluates: every demonstration under
 ``--clusters`` rewards (drawn as fresh ones are), log-likelihoods and kept
-policies. Three
-timings per round, in one process: one thread; two threads with pairs split
-by reachable work (the library's split); two threads with contiguous chunks
-(the split before it). Reports medians of wall-clock seconds and of the
-per-round speed-ups, and checks that the three give bitwise equal results.
+policies. Three timings per round, in one process: one thread; two threads
+with pairs split by reachable work (the library's split); two threads with
+contiguous chunks (the split before it). Reports medians of wall-clock
+seconds and of the per-round speed-ups, and checks that the three give
+bitwise equal results.
 
     NUMBA_NUM_THREADS=2 python benchmarks/threads_estep.py results/driving-sumo/dataset
 """

@@ -59,12 +59,11 @@ from analysis.cli import (
 )
 from analysis.cli._parser import HelpFormatter, add_verbose, is_verbose
 from analysis.cli._progress import add_quiet
+from analysis.console import EXIT_INTERRUPTED
 from bcirl import __version__
 from bcirl.driving.provenance import command_line
 
 EXIT_BAD_INPUT = 2
-#: exit status after Ctrl-C (128 + SIGINT), as shells report it
-EXIT_INTERRUPTED = 130
 #: exit status after SIGTERM (128 + SIGTERM), as shells report it
 EXIT_TERMINATED = 143
 

@@ -103,3 +103,10 @@ def test_fit_reward_preconditioned_by_the_fisher_information_meets_the_same_opti
     # the exact curvature makes the objective an isotropic quadratic near
     # the optimum: far fewer iterations
     assert pre.iterations < cold.iterations
+    # a curvature with a direction of negative curvature (as the causal
+    # Hessian can have) is floored, not refused: the same optimum
+    lam, vec = np.linalg.eigh(curvature)
+    lam[0] = -lam[-1]
+    indefinite = fit_reward(*args, start, 1e-7, curvature=(vec * lam) @ vec.T)
+    assert indefinite.converged
+    np.testing.assert_allclose(indefinite.theta, plain.theta, atol=1e-4)

@@ -300,7 +300,8 @@ def fit_reward(
         curvature: ``[d, d]`` an approximation of the objective's negative
             Hessian near the optimum (for example a parent group's Fisher
             information, scaled to this group's size, plus the prior
-            precision), symmetric positive definite. L-BFGS then works in
+            precision), symmetric (directions of negative curvature are floored, see
+            :func:`_preconditioner`). L-BFGS then works in
             the coordinates ``u`` of ``theta = theta0 + L^-T u`` with
             ``curvature = L L^T``, where the objective is close to an
             isotropic quadratic: the same optimum and stopping rule in
@@ -335,6 +336,26 @@ def fit_reward(
     return stage.result(theta, nit, converged)
 
 
+def _preconditioner(curvature: np.ndarray, prior_scale: float | None) -> np.ndarray:
+    """``L^-T`` of a positive definite ``L L^T`` close to ``curvature``.
+
+    The negative Hessian of the causal log-likelihood need not be positive
+    semi-definite where the observed next states do not follow ``P`` (and a
+    Fisher information scaled from another group is an estimate), so
+    ``curvature`` may have directions of negative curvature. Its
+    eigenvalues are floored at the prior precision ``1 / sigma^2`` (without a
+    prior, at ``1e-9`` of the largest): ``L = V diag(sqrt(lambda))``. Only
+    the coordinates of L-BFGS change; its optimum and stopping rule do not.
+    """
+    sym = 0.5 * (curvature + curvature.T)
+    lam, vec = np.linalg.eigh(np.asarray(sym, dtype=float))
+    if prior_scale is not None:
+        floor = 1.0 / prior_scale**2
+    else:
+        floor = 1e-9 * max(float(lam.max()), 1.0)
+    return vec / np.sqrt(np.maximum(lam, floor))[None, :]
+
+
 class _Lbfgs:
     """One group's L-BFGS runs on the per-step log posterior (:func:`fit_reward`)."""
 
@@ -364,8 +385,7 @@ class _Lbfgs:
         if curvature is None:
             back = np.eye(start.size)
         else:
-            chol = np.linalg.cholesky(np.asarray(curvature, dtype=float))
-            back = np.linalg.inv(chol).T
+            back = _preconditioner(curvature, self.prior_scale)
         last: dict[str, tuple[np.ndarray, np.ndarray, float, np.ndarray]] = {}
         scale, prior_scale = self.scale, self.prior_scale
 

@@ -3,6 +3,9 @@
 # `make demo` installs the package alone (what the main job needs); `make test`
 # adds the [test] extra (test tools, Ray). Each install has its own stamp, named
 # by the hash of pyproject.toml, so that one never undoes or repeats the other.
+# The base install also compiles every numba kernel into numba's cache
+# (`python -m bcirl.precompile`, a few minutes once), so that no run after it
+# compiles.
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
@@ -16,6 +19,7 @@ $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e .
+	$(BIN)/python -m bcirl.precompile
 	rm -f $(VENV)/.installed-base-*
 	touch $(STAMP)
 

@@ -98,12 +98,29 @@ def main_cluster_count(labels: Sequence, min_share: float = MAIN_CLUSTER_SHARE) 
     return int(np.sum(counts >= min_share * labels.size))
 
 
-def iterations_to_true_k(main_clusters: Sequence[int], true_k: int) -> int | None:
-    """First 1-based iteration from which ``main_clusters`` equals ``true_k`` for good.
+def iterations_to_true_k(
+    main_clusters: Sequence[int], true_k: int, run: int | None = None
+) -> int | None:
+    """First 1-based iteration at which ``main_clusters`` reaches ``true_k``.
 
-    Returns ``None`` if the final count is not ``true_k``.
+    Args:
+        main_clusters: the estimate's number of main clusters per iteration.
+        true_k: the number to reach.
+        run: ``None``: the first iteration from which it stays ``true_k`` to
+            the end (``None`` if the final count is not ``true_k``); else the
+            first iteration that starts ``run`` iterations running at
+            ``true_k`` (``None`` if there is none).
     """
     seq = list(main_clusters)
+    if run is not None:
+        if run < 1:
+            raise ValueError("run must be >= 1")
+        streak = 0
+        for it, k in enumerate(seq, start=1):
+            streak = streak + 1 if k == true_k else 0
+            if streak == run:
+                return it - run + 1
+        return None
     if not seq or seq[-1] != true_k:
         return None
     it = len(seq)

@@ -104,7 +104,9 @@ FAKE_SUMMARIES = {
         "results": {
             "ten/bcirl": {
                 "median_iterations_to_true_k": 2.0,
+                "median_sec_to_true_k": 1.5,
                 "found_true_k": 0.75,
+                "mean_p_true_k": 0.6,
                 "mean_ari": 0.86512,
                 "mean_sec_per_iter": 0.0123,
                 "not_printed": 1,
@@ -126,7 +128,9 @@ FAKE_SUMMARIES = {
 EXPECTED_LINES = {
     "gridworld": {
         "ten/bcirl.median_iterations_to_true_k": "2",
+        "ten/bcirl.median_sec_to_true_k": "1.5",
         "ten/bcirl.found_true_k": "0.75",
+        "ten/bcirl.mean_p_true_k": "0.6",
         "ten/bcirl.mean_ari": "0.8651",
         "ten/bcirl.mean_sec_per_iter": "0.0123",
     },

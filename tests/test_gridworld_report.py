@@ -124,9 +124,10 @@ def test_write_results_writes_every_file(tmp_path):
     )
     assert len(pd.read_csv(tmp_path / "iterations.csv")) == 4
     assert len(pd.read_csv(tmp_path / "summary_table.csv")) == 2
-    for name in ("report.md", "figures/feature_error.png", "figures/n_clusters.png"):
+    figures = ("feature_error.png", "n_clusters.png", "true_k_share.png")
+    for name in ("report.md", *(f"figures/{f}" for f in figures)):
         assert (tmp_path / name).is_file(), name
     html = (tmp_path / "report.html").read_text()  # the same, figures embedded
-    assert html.count('src="data:image/png;base64,') == 2
+    assert html.count('src="data:image/png;base64,') == 3
     assert "<table>" in html and 'src="figures/' not in html
     assert not [p for p in tmp_path.rglob(".*")]  # no temporary files left

@@ -24,7 +24,9 @@ from analysis.parallel import Parallel, open_executor
 #: what the closing summary gives per setting and method (``ten/bcirl.mean_ari``)
 PRINTED_RESULTS = (
     "median_iterations_to_true_k",
+    "median_sec_to_true_k",
     "found_true_k",
+    "mean_p_true_k",
     "mean_ari",
     "mean_sec_per_iter",
 )

@@ -5,6 +5,18 @@ Each method is a function ``(problem, rng, config) -> Trace`` registered in
 axis first, 1-based in the tables) and its final labels (one per
 demonstration). The estimators are constructed and fitted here and nowhere
 else in the experiment.
+
+How a method is scored for "found the true K" (issue 12): BCIRL's current
+clusters are its estimate, and it has found K at the first iteration from
+which they hold K main clusters to the end. DPM-BIRL's sampled state is a
+draw from a chain, not an estimate; its estimate after sweep ``s`` is the
+Dahl (2006) least-squares partition of the sweeps ``s // 2 + 1 .. s`` (the
+first half burnt in, as :class:`~bcirl.estimators.DPMBIRL` does at the end:
+the last sweep's estimate is its ``labels_``), and it has found K at the
+first sweep from which that estimate has K main clusters for
+:data:`DAHL_RUN` sweeps running. Both also report the share of the second
+half of their iterations in which the current state has K main clusters
+(for DPM-BIRL the posterior ``P(K)`` over the sweeps after burn-in).
 """
 
 from __future__ import annotations
@@ -16,7 +28,14 @@ import numpy as np
 
 from analysis.experiments.gridworld.config import GridworldConfig
 from bcirl.estimators import DPMBIRL, IterationStats, NonparametricBCIRL
+from bcirl.estimators.dpm_birl import least_squares_sample
 from bcirl.gridworld import GridworldProblem, expert_feature_error
+
+#: DPM-BIRL has found K once its Dahl estimate has it this many sweeps running
+DAHL_RUN = 5
+
+#: a cluster holding at least this share of the demonstrations is a main one
+MAIN_SHARE = 0.1
 
 
 @dataclass(frozen=True)
@@ -24,11 +43,17 @@ class Trace:
     """What one method did on one trial.
 
     Attributes:
-        main_clusters: clusters holding >= 10% of the demos, per iteration.
-        n_clusters: all clusters, per iteration.
+        main_clusters: main clusters (holding >= 10% of the demos) of the
+            method's estimate after each iteration: what it is scored on.
+        n_clusters: all clusters of the current state, per iteration.
         feature_error: ``||E_learned[phi] - E_expert[phi]||^2`` per iteration.
         seconds: wall seconds per iteration.
         labels: ``[n_demos]`` final cluster of each demonstration.
+        state_main_clusters: main clusters of the current state (the chain's
+            sample for DPM-BIRL) per iteration; ``None``: ``main_clusters``.
+        true_k_run: the estimate must have K for this many iterations running
+            (:func:`analysis.metrics.iterations_to_true_k`); ``None``: to the
+            end.
     """
 
     main_clusters: tuple[int, ...]
@@ -36,6 +61,45 @@ class Trace:
     feature_error: tuple[float, ...]
     seconds: tuple[float, ...]
     labels: np.ndarray
+    state_main_clusters: tuple[int, ...] | None = None
+    true_k_run: int | None = None
+
+    @property
+    def state_clusters(self) -> tuple[int, ...]:
+        """Main clusters of the current state per iteration."""
+        if self.state_main_clusters is None:
+            return self.main_clusters
+        return self.state_main_clusters
+
+
+def main_cluster_count(labels: np.ndarray) -> int:
+    """Clusters of a partition holding at least :data:`MAIN_SHARE` of it."""
+    labels = np.asarray(labels)
+    sizes = np.unique(labels, return_counts=True)[1]
+    return int(np.sum(sizes >= MAIN_SHARE * labels.size))
+
+
+def dahl_estimates(history: list[IterationStats]) -> list[np.ndarray]:
+    """A sampler's point estimate after each sweep (module docstring).
+
+    After sweep ``s`` (1-based): of the sweeps ``s // 2 + 1 .. s``, the
+    sample whose co-assignment matrix is closest in squared error to their
+    mean one (:func:`bcirl.estimators.dpm_birl.least_squares_sample`).
+
+    Returns:
+        One ``[n_demos]`` assignment per sweep.
+    """
+    same = [
+        np.equal.outer(np.asarray(h.assignments), np.asarray(h.assignments))
+        for h in history
+    ]
+    out = []
+    for s in range(1, len(history) + 1):
+        lo = s // 2
+        coassign = np.mean(same[lo:s], axis=0)
+        best = lo + least_squares_sample(history[lo:s], coassign)
+        out.append(np.asarray(history[best].assignments))
+    return out
 
 
 def trace_of(
@@ -55,7 +119,7 @@ def trace_of(
     mains, counts, errors, secs = [], [], [], []
     for h in history:
         sizes = np.asarray(h.cluster_sizes)
-        mains.append(int(np.sum(sizes >= 0.1 * n)))
+        mains.append(int(np.sum(sizes >= MAIN_SHARE * n)))
         counts.append(h.n_clusters)
         errors.append(
             expert_feature_error(problem, h.reward_weights, np.asarray(h.assignments))
@@ -100,16 +164,25 @@ def run_dpm_birl(
         prior_scale=prior,
         random_state=rng,
     ).fit(problem.batch, problem.demos)
-    return trace_of(problem, est.history_, est.labels_)
+    trace = trace_of(problem, est.history_, est.labels_)
+    dahl = tuple(main_cluster_count(c) for c in dahl_estimates(est.history_))
+    return replace(
+        trace,
+        main_clusters=dahl,
+        state_main_clusters=trace.main_clusters,
+        true_k_run=DAHL_RUN,
+    )
 
 
 def run_bcirl_paper_reseat(
     problem: GridworldProblem, rng: np.random.Generator, cfg: GridworldConfig
 ) -> Trace:
-    """Nonparametric BCIRL as Algorithm 1 has it: its literal CRP prior, no moves.
+    """Nonparametric BCIRL with Algorithm 1's literal CRP prior and no moves.
 
     No split-merge moves and no final partition search (its rewards are
-    still fitted to convergence at the end).
+    still fitted to convergence at the end). It keeps the experiment's other
+    settings (``n_fresh``, ``n_steps``, ``map_prior``), so it is not
+    Algorithm 1 itself: that is :func:`run_algorithm1`.
 
     With leave-one-out counts (``sequential``) a cluster that holds a single
     demonstration cannot persist, which is the right answer when every reward
@@ -121,6 +194,33 @@ def run_bcirl_paper_reseat(
     )
 
 
+def run_algorithm1(
+    problem: GridworldProblem, rng: np.random.Generator, cfg: GridworldConfig
+) -> Trace:
+    """Nonparametric BCIRL as the paper's Algorithm 1 has it, literally.
+
+    One fresh draw from the prior per iteration, one gradient step per
+    cluster, the maximum-likelihood M-step (no reward prior), the literal CRP
+    prior when reseating (``reseat="paper"``), no split-merge moves and no
+    partition search. Only the end differs: the rewards are fitted to
+    convergence after the last iteration (``search=False``), as every
+    reported reward is.
+    """
+    return run_bcirl(
+        problem,
+        rng,
+        replace(
+            cfg,
+            n_fresh=1,
+            n_steps=1,
+            map_prior=False,
+            reseat="paper",
+            split_merge=False,
+            search=False,
+        ),
+    )
+
+
 #: method name -> trial runner (its index here seeds its generator)
 METHODS: dict[
     str, Callable[[GridworldProblem, np.random.Generator, GridworldConfig], Trace]
@@ -128,4 +228,5 @@ METHODS: dict[
     "bcirl": run_bcirl,
     "bcirl-paper": run_bcirl_paper_reseat,
     "dpm-birl": run_dpm_birl,
+    "algorithm-1": run_algorithm1,
 }

@@ -20,6 +20,7 @@ import pandas as pd
 
 from analysis.experiments.gridworld.config import SETTINGS, GridworldConfig
 from analysis.experiments.gridworld.figures import plot_iterations
+from analysis.experiments.gridworld.methods import DAHL_RUN
 from analysis.markdown import to_html, to_markdown
 from bcirl.driving.atomic import write_atomic
 
@@ -56,6 +57,9 @@ def summarise(trials: pd.DataFrame) -> pd.DataFrame:
                 ),
                 "q25_iterations": float(its.quantile(0.25)) if len(its) else None,
                 "q75_iterations": float(its.quantile(0.75)) if len(its) else None,
+                "mean_p_true_k": float(grp["p_true_k"].mean())
+                if "p_true_k" in grp
+                else None,
                 "mean_ari": float(grp["ari"].mean()),
                 "median_ari": float(grp["ari"].median()),
                 "mean_oracle_ari": float(grp["oracle_ari"].mean()),
@@ -154,7 +158,11 @@ def report_markdown(
             if cfg.split_merge
             else ""
         )
-        + ". `bcirl-paper`: Algorithm 1's literal CRP prior, no split-merge.",
+        + ". `bcirl-paper`: Algorithm 1's literal CRP prior, no split-merge, no "
+        "search, the other settings as `bcirl`. `algorithm-1`: the paper's "
+        "Algorithm 1 literally (one fresh draw, one gradient step, the "
+        "maximum-likelihood M-step, the literal CRP prior, no moves); its "
+        "rewards are fitted to convergence after the last iteration.",
         "",
         *(
             [
@@ -173,9 +181,16 @@ def report_markdown(
         "",
         to_markdown(table, index=False),
         "",
-        "`iterations_to_true_k`: first iteration from which the number of clusters "
-        "holding at least 10% of the demonstrations equals the number of planted "
-        "rewards and stays so; `median_iterations_to_true_k` is over the trials "
+        "`iterations_to_true_k`: for BCIRL, the first iteration from which the "
+        "number of clusters holding at least 10% of the demonstrations equals the "
+        "number of planted rewards and stays so. DPM-BIRL's sampled state is a "
+        "draw, not an estimate: its estimate after sweep s is the Dahl "
+        "least-squares partition of sweeps s//2+1..s, and it has found K at the "
+        f"first sweep from which that estimate has K for {DAHL_RUN} sweeps "
+        "running. `p_true_k`: the share of the second half of the iterations in "
+        "which the current state has K main clusters (for DPM-BIRL, the "
+        "posterior P(K) after burn-in). `median_iterations_to_true_k` is over "
+        "the trials "
         "that got there, `median_iterations_all_trials` counts the others as never "
         "(empty when most never did). The paper reports 7 (BCIRL) against 13 "
         "(DPM-BIRL). `mean_oracle_ari`: the ARI of labelling each demonstration "

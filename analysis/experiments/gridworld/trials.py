@@ -11,7 +11,9 @@ the worker that runs it: :func:`run_trials` runs the trials (:func:`run_trial`)
 through an :class:`analysis.parallel.Executor`.
 
 Tables: one row per (setting, method, trial), and one per (setting, method,
-trial, iteration) with ``iteration`` 1-based.
+trial, iteration) with ``iteration`` 1-based. How each method is scored
+(``iterations_to_true_k``, ``p_true_k``, ``main_clusters`` against
+``state_main_clusters``): :mod:`analysis.experiments.gridworld.methods`.
 """
 
 from __future__ import annotations
@@ -62,7 +64,10 @@ def run_trial(cfg: GridworldConfig, item: tuple[str, int]) -> tuple[list, list]:
         trace = METHODS[method](problem, rng, cfg)
         wall = time.perf_counter() - t0
         scores = cluster_scores(problem.true_labels, trace.labels)
-        to_k = iterations_to_true_k(trace.main_clusters, cfg.n_rewards)
+        to_k = iterations_to_true_k(
+            trace.main_clusters, cfg.n_rewards, run=trace.true_k_run
+        )
+        state = np.asarray(trace.state_clusters)
         converge_iter = to_k if to_k is not None else len(trace.seconds)
         trial_rows.append(
             {
@@ -73,6 +78,8 @@ def run_trial(cfg: GridworldConfig, item: tuple[str, int]) -> tuple[list, list]:
                 "iterations": len(trace.seconds),
                 "iterations_to_true_k": to_k,
                 "final_main_clusters": trace.main_clusters[-1],
+                # the share of the second half in which the state has K
+                "p_true_k": float(np.mean(state[len(state) // 2 :] == cfg.n_rewards)),
                 "purity": scores["purity"],
                 "ari": scores["ari"],
                 "oracle_ari": oracle,
@@ -86,9 +93,10 @@ def run_trial(cfg: GridworldConfig, item: tuple[str, int]) -> tuple[list, list]:
                 "final_feature_error": trace.feature_error[-1],
             }
         )
-        for it, (mc, nc, fe, sec) in enumerate(
+        for it, (mc, sc, nc, fe, sec) in enumerate(
             zip(
                 trace.main_clusters,
+                trace.state_clusters,
                 trace.n_clusters,
                 trace.feature_error,
                 trace.seconds,
@@ -103,6 +111,7 @@ def run_trial(cfg: GridworldConfig, item: tuple[str, int]) -> tuple[list, list]:
                     "trial": trial,
                     "iteration": it,
                     "main_clusters": mc,
+                    "state_main_clusters": sc,
                     "n_clusters": nc,
                     "feature_error": fe,
                     "seconds": sec,

@@ -80,10 +80,14 @@ class Transitions:
         successors: int32 ``[n_states, n_actions, max_successors]``.
         log_prob: float64 ``[n_states, n_actions, max_successors]``, log
             probabilities; each ``(s, a)`` row log-sums to 0.
+        prob: derived, ``exp(log_prob)``.
     """
 
     successors: np.ndarray
     log_prob: np.ndarray
+    #: derived: ``exp(log_prob)``, computed once (the kernels take it on
+    #: every pass)
+    prob: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         succ = np.ascontiguousarray(self.successors, dtype=np.int32)
@@ -101,6 +105,7 @@ class Transitions:
             raise ValueError("transition probabilities of some (s, a) do not sum to 1")
         object.__setattr__(self, "successors", succ)
         object.__setattr__(self, "log_prob", logp)
+        object.__setattr__(self, "prob", np.exp(logp))
 
     @property
     def n_states(self) -> int:
@@ -109,11 +114,6 @@ class Transitions:
     @property
     def n_actions(self) -> int:
         return int(self.successors.shape[1])
-
-    @property
-    def prob(self) -> np.ndarray:
-        """Linear probabilities ``[n_states, n_actions, max_successors]``."""
-        return np.exp(self.log_prob)
 
     @classmethod
     def from_dense(cls, p_sas: np.ndarray, atol: float = 0.0) -> Transitions:

@@ -34,6 +34,22 @@ from scipy.special import logsumexp
 from bcirl import _kernels
 from bcirl.mdp import Demonstrations, MDPBatch, Transitions, segment_rows
 
+#: soft value iteration passes run in this process, one per (MDP, cluster)
+#: pair (a windowed pair: one per window); read it with
+#: :func:`soft_vi_passes`
+_PASSES = [0]
+
+
+def soft_vi_passes() -> int:
+    """Backward passes (soft value iteration) of this process so far.
+
+    One per (MDP, cluster) pair that :func:`evaluate_pairs` evaluates (per
+    window in a windowed batch) and one per :func:`policy`. A cost measure that
+    does not depend on the machine: the gridworld experiment reports the
+    passes each method takes to find the true number of clusters.
+    """
+    return _PASSES[0]
+
 
 @dataclass(frozen=True)
 class PairEvaluation:
@@ -319,6 +335,7 @@ def evaluate_pairs(
         pi_store,
         offsets,
     )
+    _PASSES[0] += n_pairs
     actual = int(counts[pair_mdp].sum()) * batch.n_actions
     effective = int(batch.horizon[pair_mdp].sum()) * batch.n_states * batch.n_actions
     stored = StoredPolicies(pair_mdp, offsets, pi_store) if keep_policies else None
@@ -460,6 +477,7 @@ def policy(batch: MDPBatch, b: int, theta: np.ndarray) -> np.ndarray:
     horizon = int(batch.horizon[b])
     bi = b if feats.indicator.shape[0] > 1 else 0
     bd = b if feats.dense.shape[0] > 1 else 0
+    _PASSES[0] += 1
     pi_slots, _ = _kernels.policy_pair(
         tr.successors,
         tr.prob,

@@ -105,6 +105,7 @@ FAKE_SUMMARIES = {
             "ten/bcirl": {
                 "median_iterations_to_true_k": 2.0,
                 "median_sec_to_true_k": 1.5,
+                "median_passes_to_true_k": 120.0,
                 "found_true_k": 0.75,
                 "mean_p_true_k": 0.6,
                 "mean_ari": 0.86512,
@@ -129,6 +130,7 @@ EXPECTED_LINES = {
     "gridworld": {
         "ten/bcirl.median_iterations_to_true_k": "2",
         "ten/bcirl.median_sec_to_true_k": "1.5",
+        "ten/bcirl.median_passes_to_true_k": "120",
         "ten/bcirl.found_true_k": "0.75",
         "ten/bcirl.mean_p_true_k": "0.6",
         "ten/bcirl.mean_ari": "0.8651",

@@ -587,3 +587,28 @@ def test_a_subset_copies_its_reachable_levels_from_the_batch(rng):
         for got, want in zip(sub.reach, searched, strict=True):
             np.testing.assert_array_equal(got, want)
         assert sub.reachable_counts().sum() > 0
+
+
+def test_soft_vi_passes_count_one_per_pair_window_and_policy():
+    from bcirl.precompile import tiny_problem
+    from bcirl.softvi import soft_vi_passes
+
+    batch, demos = tiny_problem(np.int8)
+    thetas = np.zeros((3, batch.n_features))
+    before = soft_vi_passes()
+    evaluate_pairs(batch, thetas, demos=demos)  # 2 MDPs x 3 clusters
+    assert soft_vi_passes() - before == 6
+    evaluate_pairs(batch, thetas, np.array([1]), np.array([2]))
+    assert soft_vi_passes() - before == 7
+    policy(batch, 0, thetas[0])
+    assert soft_vi_passes() - before == 8
+    # one demonstration of two windows: two passes per cluster
+    windowed = MDPBatch(
+        batch.transitions,
+        batch.features,
+        batch.start_state,
+        batch.horizon,
+        segments=np.array([0, 2]),
+    )
+    evaluate_pairs(windowed, thetas)
+    assert soft_vi_passes() - before == 14

@@ -25,6 +25,7 @@ from analysis.parallel import Parallel, open_executor
 PRINTED_RESULTS = (
     "median_iterations_to_true_k",
     "median_sec_to_true_k",
+    "median_passes_to_true_k",
     "found_true_k",
     "mean_p_true_k",
     "mean_ari",

@@ -30,6 +30,7 @@ from analysis.experiments.gridworld.config import GridworldConfig
 from bcirl.estimators import DPMBIRL, IterationStats, NonparametricBCIRL
 from bcirl.estimators.dpm_birl import least_squares_sample
 from bcirl.gridworld import GridworldProblem, expert_feature_error
+from bcirl.softvi import soft_vi_passes
 
 #: DPM-BIRL has found K once its Dahl estimate has it this many sweeps running
 DAHL_RUN = 5
@@ -54,6 +55,8 @@ class Trace:
         true_k_run: the estimate must have K for this many iterations running
             (:func:`analysis.metrics.iterations_to_true_k`); ``None``: to the
             end.
+        passes: soft value iteration passes per iteration
+            (:func:`bcirl.softvi.soft_vi_passes`); empty if not counted.
     """
 
     main_clusters: tuple[int, ...]
@@ -63,6 +66,7 @@ class Trace:
     labels: np.ndarray
     state_main_clusters: tuple[int, ...] | None = None
     true_k_run: int | None = None
+    passes: tuple[int, ...] = ()
 
     @property
     def state_clusters(self) -> tuple[int, ...]:
@@ -70,6 +74,19 @@ class Trace:
         if self.state_main_clusters is None:
             return self.main_clusters
         return self.state_main_clusters
+
+
+class PassCounter:
+    """A fit's ``callback``: the soft-VI passes of each of its iterations."""
+
+    def __init__(self) -> None:
+        self.last = soft_vi_passes()
+        self.passes: list[int] = []
+
+    def __call__(self, stats: IterationStats) -> None:
+        now = soft_vi_passes()
+        self.passes.append(now - self.last)
+        self.last = now
 
 
 def main_cluster_count(labels: np.ndarray) -> int:
@@ -103,7 +120,10 @@ def dahl_estimates(history: list[IterationStats]) -> list[np.ndarray]:
 
 
 def trace_of(
-    problem: GridworldProblem, history: list[IterationStats], labels: np.ndarray
+    problem: GridworldProblem,
+    history: list[IterationStats],
+    labels: np.ndarray,
+    passes: tuple[int, ...] = (),
 ) -> Trace:
     """A fit's :class:`Trace` from its per-iteration history.
 
@@ -111,6 +131,7 @@ def trace_of(
         problem: the trial's problem (for the expert feature expectations).
         history: the fit's ``history_``, one entry per iteration.
         labels: the fit's ``labels_``.
+        passes: the soft-VI passes of each iteration (:class:`PassCounter`).
 
     Returns:
         The trace, one value per iteration of ``history``.
@@ -125,7 +146,14 @@ def trace_of(
             expert_feature_error(problem, h.reward_weights, np.asarray(h.assignments))
         )
         secs.append(h.seconds)
-    return Trace(tuple(mains), tuple(counts), tuple(errors), tuple(secs), labels)
+    return Trace(
+        tuple(mains),
+        tuple(counts),
+        tuple(errors),
+        tuple(secs),
+        labels,
+        passes=tuple(passes),
+    )
 
 
 def run_bcirl(
@@ -147,8 +175,10 @@ def run_bcirl(
         max_iter=cfg.max_iter,
         min_iter=cfg.max_iter,
         random_state=rng,
-    ).fit(problem.batch, problem.demos)
-    return trace_of(problem, est.history_, est.labels_)
+    )
+    counter = PassCounter()
+    est.fit(problem.batch, problem.demos, callback=counter)
+    return trace_of(problem, est.history_, est.labels_, tuple(counter.passes))
 
 
 def run_dpm_birl(
@@ -163,8 +193,10 @@ def run_dpm_birl(
         proposal_scale=cfg.dpm_proposal_scale,
         prior_scale=prior,
         random_state=rng,
-    ).fit(problem.batch, problem.demos)
-    trace = trace_of(problem, est.history_, est.labels_)
+    )
+    counter = PassCounter()
+    est.fit(problem.batch, problem.demos, callback=counter)
+    trace = trace_of(problem, est.history_, est.labels_, tuple(counter.passes))
     dahl = tuple(main_cluster_count(c) for c in dahl_estimates(est.history_))
     return replace(
         trace,

@@ -74,6 +74,11 @@ def summarise(trials: pd.DataFrame) -> pd.DataFrame:
                 "median_sec_to_true_k": float(grp["sec_to_true_k"].dropna().median())
                 if grp["sec_to_true_k"].notna().any()
                 else None,
+                "median_passes_to_true_k": float(
+                    grp["passes_to_true_k"].dropna().median()
+                )
+                if "passes_to_true_k" in grp and grp["passes_to_true_k"].notna().any()
+                else None,
             }
         )
     return pd.DataFrame(rows)
@@ -189,7 +194,10 @@ def report_markdown(
         f"first sweep from which that estimate has K for {DAHL_RUN} sweeps "
         "running. `p_true_k`: the share of the second half of the iterations in "
         "which the current state has K main clusters (for DPM-BIRL, the "
-        "posterior P(K) after burn-in). `median_iterations_to_true_k` is over "
+        "posterior P(K) after burn-in). `passes_to_true_k`: the soft value "
+        "iteration passes (one per demonstration and cluster) until then, a "
+        "cost that does not depend on the machine. `median_iterations_to_true_k` "
+        "is over "
         "the trials "
         "that got there, `median_iterations_all_trials` counts the others as never "
         "(empty when most never did). The paper reports 7 (BCIRL) against 13 "

@@ -89,17 +89,22 @@ def run_trial(cfg: GridworldConfig, item: tuple[str, int]) -> tuple[list, list]:
                 "sec_to_true_k": float(np.sum(trace.seconds[:converge_iter]))
                 if to_k is not None
                 else None,
+                "passes_to_true_k": int(np.sum(trace.passes[:converge_iter]))
+                if to_k is not None and trace.passes
+                else None,
                 "wall_seconds": wall,
                 "final_feature_error": trace.feature_error[-1],
             }
         )
-        for it, (mc, sc, nc, fe, sec) in enumerate(
+        passes = trace.passes or (None,) * len(trace.seconds)
+        for it, (mc, sc, nc, fe, sec, n_pass) in enumerate(
             zip(
                 trace.main_clusters,
                 trace.state_clusters,
                 trace.n_clusters,
                 trace.feature_error,
                 trace.seconds,
+                passes,
                 strict=True,
             ),
             start=1,
@@ -115,6 +120,7 @@ def run_trial(cfg: GridworldConfig, item: tuple[str, int]) -> tuple[list, list]:
                     "n_clusters": nc,
                     "feature_error": fe,
                     "seconds": sec,
+                    "soft_vi_passes": n_pass,
                 }
             )
     return trial_rows, iter_rows

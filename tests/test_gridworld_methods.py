@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from itertools import product
+
 import numpy as np
 import pytest
 
@@ -12,7 +14,7 @@ from analysis.experiments.gridworld.methods import (
     main_cluster_count,
     trace_of,
 )
-from analysis.metrics import cluster_scores
+from analysis.metrics import cluster_scores, iterations_to_true_k
 from bcirl.estimators import DPMBIRL, IterationStats
 from bcirl.estimators.dpm_birl import least_squares_sample
 from bcirl.gridworld import make_problem
@@ -133,3 +135,29 @@ def test_algorithm1_is_the_literal_algorithm(rng, monkeypatch):
         "reseat": "paper",
     }
     assert not seen["split_merge"] and not seen["search"]
+
+
+def _brute_force_to_k(seq, k, run):
+    """The first iteration of a stretch as :func:`iterations_to_true_k` defines it."""
+    n = len(seq)
+    for start in range(1, n + 1):
+        tail = seq[start - 1 :] if run is None else seq[start - 1 : start - 1 + run]
+        if run is not None and len(tail) < run:
+            return None
+        if tail and all(x == k for x in tail):
+            return start
+    return None
+
+
+@pytest.mark.parametrize("run", [None, 1, 2, 3, 5])
+def test_iterations_to_true_k_against_enumeration(run):
+    for seq in product((2, 3), repeat=6):
+        assert iterations_to_true_k(seq, 3, run=run) == _brute_force_to_k(
+            list(seq), 3, run
+        ), seq
+    assert iterations_to_true_k([], 3, run=run) is None
+
+
+def test_iterations_to_true_k_needs_a_positive_run():
+    with pytest.raises(ValueError, match="run"):
+        iterations_to_true_k([3, 3], 3, run=0)

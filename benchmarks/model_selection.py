@@ -1,0 +1,182 @@
+"""Which partition score picks the true styles: Laplace evidence or AIC / BIC.
+
+Issue 12 asks that the Laplace-approximated marginal likelihood plus the CRP
+prior (:func:`bcirl.estimators.evidence.laplace_evidence`, the score of the
+final partition search) be compared with the AIC + CRP score that the
+split-merge moves use during the EM
+(:func:`bcirl.estimators.evidence.cluster_evidence`, also with its BIC
+penalty). This script does it with an oracle: on each problem it fits the
+MAP reward (:func:`bcirl.estimators.mstep.fit_reward` to the search's
+tolerance, prior ``N(0, sigma^2 I)``) of every group of a set of candidate
+partitions built around the true one, and asks each score which candidate is
+best:
+
+* ``true``: the true styles (the planted rewards);
+* ``merge A+B``: two true clusters merged, for every pair;
+* ``one``: every demonstration in one cluster (three or more styles);
+* ``split A``: true cluster ``A`` split in two by k-means (2 means,
+  ``n_init`` 10, seed 0) on its demonstrations' standardised feature counts
+  (clusters of two or more demonstrations).
+
+Every score uses the same fits, so the comparison is between the scores
+alone: ``laplace`` is ``l(theta) + log N(theta; 0, sigma^2 I) -
+1/2 log det(I + sigma^2 F) + CRP``; ``aic`` is ``l(theta) - d + CRP``;
+``bic`` is ``l(theta) - d/2 log(decisions) + CRP`` (``d`` features per
+cluster, ``theta`` the MAP reward for all three). Per problem and score: the
+candidate it prefers, whether that is the true partition, and the true
+partition's margin over the best other candidate [nats].
+
+Problems: the gridworld trials of ``bcirl reproduce gridworld`` (the same
+generator, horizon and seeds: trial ``k`` of setting ``s`` is drawn from
+``[seed, s, k]``), and any driving dataset folders given with ``--dataset``
+(gridded into the fit's default MDP, the styles from the dataset's labels).
+Each is scored with its own experiment's prior: the gridworld's ``sigma`` and
+``alpha`` (:data:`analysis.experiments.gridworld.config.FIT`) for its trials,
+the toolkit's (:class:`analysis.config.FitConfig`) for the datasets.
+
+    python benchmarks/model_selection.py --trials 100 --settings ten
+    python benchmarks/model_selection.py --trials 0 \\
+        --dataset results/driving-sumo/dataset
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import sys
+
+import numpy as np
+import pandas as pd
+from sklearn.cluster import KMeans
+from tqdm import tqdm
+
+from analysis.config import FitConfig
+from analysis.experiments.gridworld.config import SETTINGS, GridworldConfig
+from bcirl.driving.dataset import read_dataset
+from bcirl.driving.mdps import grid_any
+from bcirl.estimators._base import prepare
+from bcirl.estimators.evidence import cluster_evidence
+from bcirl.estimators.search import SearchContext
+from bcirl.gridworld import make_problem
+
+SCORES = ("laplace", "aic", "bic")
+
+
+def candidates(labels: np.ndarray, phi_demo: np.ndarray) -> dict[str, list]:
+    """The candidate partitions around the true ``labels`` (module docstring)."""
+    names = sorted(set(labels.tolist()))
+    groups = {c: np.flatnonzero(labels == c) for c in names}
+    out: dict[str, list] = {"true": [groups[c] for c in names]}
+    for a, b in itertools.combinations(names, 2):
+        rest = [groups[c] for c in names if c not in (a, b)]
+        out[f"merge {a}+{b}"] = [np.concatenate([groups[a], groups[b]]), *rest]
+    if len(names) > 2:
+        out["one"] = [np.arange(labels.shape[0])]
+    for c in names:
+        members = groups[c]
+        if members.size < 2:
+            continue
+        x = phi_demo[members]
+        x = (x - x.mean(axis=0)) / np.where(x.std(axis=0) > 0, x.std(axis=0), 1.0)
+        side = KMeans(2, n_init=10, random_state=0).fit_predict(x)
+        if side.min() == side.max():
+            continue
+        rest = [groups[o] for o in names if o != c]
+        out[f"split {c}"] = [members[side == 0], members[side == 1], *rest]
+    return out
+
+
+def score_problem(
+    batch, demos, labels: np.ndarray, prior_scale: float, alpha: float
+) -> list[dict]:
+    """One row per score: its choice among the candidates and the true margin."""
+    phi_demo, _ = prepare(batch, demos)
+    ctx = SearchContext(batch, demos, phi_demo, prior_scale, alpha)
+    d = phi_demo.shape[1]
+    steps = demos.steps
+    table: dict[str, dict[str, float]] = {s: {} for s in SCORES}
+    for name, groups in candidates(labels, phi_demo).items():
+        total = dict.fromkeys(SCORES, 0.0)
+        for members in groups:
+            total["laplace"] += ctx.score(members, np.zeros(d))
+            fit = ctx.fit(members, np.zeros(d))
+            ll = float(fit.loglik.sum())
+            n_dec = float(steps[members].sum())
+            for crit in ("aic", "bic"):
+                total[crit] += cluster_evidence(ll, members.size, n_dec, d, alpha, crit)
+        for s in SCORES:
+            table[s][name] = total[s]
+    rows = []
+    for s in SCORES:
+        scores = pd.Series(table[s])
+        others = scores.drop("true")
+        rows.append(
+            {
+                "score": s,
+                "choice": str(scores.idxmax()),
+                "true_best": bool(scores["true"] > others.max()),
+                "margin": float(scores["true"] - others.max()),
+                "beats_merges": bool(
+                    scores["true"] > others[~others.index.str.startswith("split")].max()
+                ),
+                "beats_splits": bool(
+                    not others.index.str.startswith("split").any()
+                    or scores["true"]
+                    > others[others.index.str.startswith("split")].max()
+                ),
+            }
+        )
+    return rows
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--trials", type=int, default=100, help="per setting")
+    parser.add_argument("--settings", default="ten", help="of the gridworld")
+    parser.add_argument("--dataset", action="append", default=[], help="folder")
+    parser.add_argument("--csv", help="write the per-problem rows here")
+    parser.add_argument("-q", "--quiet", action="store_true")
+    args = parser.parse_args(argv)
+    fit, grid_cfg = FitConfig(), GridworldConfig()
+    problems = [
+        (f"gridworld-{s}", k)
+        for s in args.settings.split(",")
+        if s
+        for k in range(args.trials)
+    ] + [(path, None) for path in args.dataset]
+    rows = []
+    for name, trial in tqdm(problems, disable=args.quiet, file=sys.stderr):
+        if trial is not None:
+            setting = name.removeprefix("gridworld-")
+            problem = make_problem(
+                np.random.default_rng(
+                    [grid_cfg.seed, list(SETTINGS).index(setting), trial]
+                ),
+                n_rewards=grid_cfg.n_rewards,
+                n_per_reward=SETTINGS[setting],
+                horizon=grid_cfg.horizon,
+            )
+            batch, demos, labels = problem.batch, problem.demos, problem.true_labels
+            prior = (grid_cfg.prior_scale, grid_cfg.alpha)
+        else:
+            gridded = grid_any(read_dataset(name), fit.mdp, fit.feature_set)
+            batch, demos = gridded.batch, gridded.demos
+            labels = np.unique(np.asarray(gridded.styles), return_inverse=True)[1]
+            prior = (fit.prior_scale, fit.alpha)
+        for row in score_problem(batch, demos, labels, *prior):
+            rows.append({"problem": name, "trial": trial, **row})
+    table = pd.DataFrame(rows)
+    if args.csv:
+        table.to_csv(args.csv, index=False)
+    summary = table.groupby(["problem", "score"]).agg(
+        n=("true_best", "size"),
+        true_best=("true_best", "mean"),
+        beats_merges=("beats_merges", "mean"),
+        beats_splits=("beats_splits", "mean"),
+        median_margin=("margin", "median"),
+    )
+    print(summary.to_string())
+
+
+if __name__ == "__main__":
+    main()

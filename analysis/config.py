@@ -93,6 +93,10 @@ class FitConfig:
         features: feature set of the gridding; ``None``: the MDP's default
             (``kinematic``; ``paper`` for the paper's MDP, which also has
             ``rich``).
+        cell_length_m: kinematic MDP only: cell length [m]; ``None``: one
+            car, 5 m (:mod:`bcirl.driving.kinematic`). The speed levels are
+            ``cell_length_m / dt_s`` apart.
+        dt_s: kinematic MDP only: decision interval [s]; ``None``: 1 s.
         split_merge: nonparametric BCIRL proposes a split and a merge per
             iteration (:class:`bcirl.estimators.NonparametricBCIRL`).
         search: nonparametric BCIRL ends with the partition search on
@@ -112,6 +116,8 @@ class FitConfig:
     max_iter: int | None = 10
     mdp: str = "kinematic"
     features: str | None = None
+    cell_length_m: float | None = None
+    dt_s: float | None = None
     split_merge: bool = False
     search: bool = True
     seed: int = 0
@@ -125,6 +131,8 @@ class FitConfig:
             ("alpha", "--alpha"),
             ("learning_rate", "--lr"),
             ("prior_scale", "--prior-scale"),
+            ("cell_length_m", "--cell-length"),
+            ("dt_s", "--dt"),
         ):
             value = getattr(self, name)
             if value is not None and not (math.isfinite(value) and value > 0):
@@ -138,6 +146,10 @@ class FitConfig:
                 "heldout_folds (--heldout-folds) must be 0 (none) or >= 2, "
                 f"got {self.heldout_folds}"
             )
+        if self.mdp != "kinematic" and (
+            self.cell_length_m is not None or self.dt_s is not None
+        ):
+            raise ValueError("--cell-length and --dt need --mdp kinematic")
         if self.split_merge and self.method != "nonparametric":
             raise ValueError("--split-merge needs --method nonparametric")
 
@@ -148,7 +160,12 @@ class FitConfig:
 
     def gridding(self) -> dict[str, Any]:
         """Keyword arguments of :func:`bcirl.driving.mdps.grid_any`."""
-        return {"mdp": self.mdp, "feature_set": self.feature_set}
+        options: dict[str, Any] = {"mdp": self.mdp, "feature_set": self.feature_set}
+        if self.cell_length_m is not None:
+            options["cell_length_m"] = float(self.cell_length_m)
+        if self.dt_s is not None:
+            options["dt_s"] = float(self.dt_s)
+        return options
 
     def estimator_params(self) -> dict[str, Any]:
         """The estimator arguments that are set (``alpha``/``k`` aside).

@@ -586,13 +586,20 @@ class FitRecord:
     dataset_sha256: str | None
 
 
+#: FitConfig fields added after runs were recorded without them, with the
+#: value their absence meant (the kinematic resolution: the MDP's default,
+#: which the run's grid records as well)
+_ADDED_FIELDS: dict[str, Any] = {"cell_length_m": None, "dt_s": None}
+
+
 def fit_record(config: dict[str, Any], folder: str | os.PathLike) -> FitRecord:
     """Read back the fit a run's ``config.json`` records.
 
     The fit is ``config["fit_config"]``; a run of ``bcirl fit`` made before
     that entry existed has the same fields at the top level. Every field of
     :class:`~analysis.config.FitConfig` must be there: a default that was
-    not recorded may have changed since.
+    not recorded may have changed since. The exceptions are the fields of
+    :data:`_ADDED_FIELDS`, added later, whose absence has one meaning.
 
     Args:
         config: the parsed ``config.json``.
@@ -609,6 +616,7 @@ def fit_record(config: dict[str, Any], folder: str | os.PathLike) -> FitRecord:
     recorded = config.get("fit_config", config)
     if not isinstance(recorded, dict):
         raise ValueError("config.json: 'fit_config' is not an object")
+    recorded = {**_ADDED_FIELDS, **recorded}
     missing = [name for name in names if name not in recorded]
     if missing:
         raise ValueError(

@@ -27,6 +27,17 @@ def test_defaults_are_the_measured_best() -> None:
     config.validate()
 
 
+def test_the_kinematic_resolution_reaches_the_gridding() -> None:
+    config = FitConfig(cell_length_m=2.5, dt_s=0.5)
+    config.validate()
+    assert config.gridding() == {
+        "mdp": "kinematic",
+        "feature_set": "kinematic",
+        "cell_length_m": 2.5,
+        "dt_s": 0.5,
+    }
+
+
 def test_each_method_gets_only_what_it_takes() -> None:
     """MaxEnt is fitted to convergence (no learning rate, no EM budget);
     parametric BCIRL has no reward prior."""
@@ -64,6 +75,9 @@ def test_estimator_params_hold_what_is_set() -> None:
         ({"prior_scale": 0.0}, "--prior-scale"),
         ({"max_iter": 0}, "--max-iter"),
         ({"method": "maxent", "split_merge": True}, "--split-merge needs"),
+        ({"cell_length_m": 0.0}, "cell_length_m .--cell-length. must be"),
+        ({"dt_s": float("nan")}, "dt_s .--dt. must be"),
+        ({"mdp": "paper", "dt_s": 0.5}, "need --mdp kinematic"),
     ],
 )
 def test_impossible_settings_are_refused(changes, message) -> None:
@@ -91,6 +105,7 @@ def test_bcirl_fit_takes_its_defaults_from_fitconfig() -> None:
         d.max_iter,
     )
     assert args.split_merge is d.split_merge
+    assert (args.cell_length, args.dt) == (d.cell_length_m, d.dt_s)
 
 
 @pytest.mark.parametrize(

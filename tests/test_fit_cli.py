@@ -102,6 +102,30 @@ def test_fit_writes_a_run_folder_with_its_config(fitted_run, datasets) -> None:
     assert len(history) == 16 or history[-1]["iteration"] < 16
 
 
+def test_fit_at_another_resolution_grids_and_records_it(datasets, tmp_path) -> None:
+    """--cell-length and --dt reach the kinematic grid, config.json records
+    them, and --config takes them back as defaults."""
+    _, train, _ = datasets
+    run = tmp_path / "run"
+    argv = ["fit", str(train), "--method", "maxent", "--cell-length", "2.5"]
+    assert main([*argv, "--dt", "0.5", "--seed", "0", "--out", str(run)]) == 0
+    config = json.loads((run / "config.json").read_text())
+    assert (config["cell_length_m"], config["dt_s"]) == (2.5, 0.5)
+    assert config["gridding"]["cell_length_m"] == 2.5
+    grid = config["gridding_result"]["grid"]
+    assert (grid["cell_length_m"], grid["dt_s"]) == (2.5, 0.5)
+    default = tmp_path / "default"
+    assert main(["fit", str(train), "--method", "maxent", "--out", str(default)]) == 0
+    plain = json.loads((default / "config.json").read_text())["gridding_result"]
+    assert (plain["grid"]["cell_length_m"], plain["grid"]["dt_s"]) == (5.0, 1.0)
+    # twice the decisions at half the interval
+    assert config["gridding_result"]["n_steps"] > 1.5 * plain["n_steps"]
+    again = tmp_path / "again"
+    assert main(["fit", str(train), "--config", str(run), "--out", str(again)]) == 0
+    redone = json.loads((again / "config.json").read_text())
+    assert (redone["cell_length_m"], redone["dt_s"]) == (2.5, 0.5)
+
+
 def test_fit_with_split_merge_records_it(datasets, tmp_path, capsys) -> None:
     _, train, _ = datasets
     run = tmp_path / "run"

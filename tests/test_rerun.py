@@ -80,6 +80,8 @@ def test_a_run_records_its_fit_and_provenance(fitted) -> None:
         "max_iter": 8,
         "mdp": FitConfig().mdp,
         "features": None,
+        "cell_length_m": None,
+        "dt_s": None,
         "split_merge": False,
         "search": True,
         "seed": 3,

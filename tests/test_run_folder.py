@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -237,6 +238,11 @@ def test_fit_record_reads_new_and_older_records(tmp_path) -> None:
     assert older.dataset_sha256 is None
     with pytest.raises(ValueError, match="records no 'heldout_folds'"):
         fit_record({k: v for k, v in fields.items() if k != "heldout_folds"}, tmp_path)
+    # the kinematic resolution came later: a record without it had the default
+    finer = {**fields, "cell_length_m": 2.5, "dt_s": 0.5}
+    assert fit_record({"fit_config": finer}, tmp_path).fit == replace(
+        fit, cell_length_m=2.5, dt_s=0.5
+    )
     with pytest.raises(ValueError, match="unknown fit setting 'beta'"):
         fit_record({"fit_config": {**fields, "beta": 1}}, tmp_path)
     with pytest.raises(ValueError, match="needs the number of clusters"):

@@ -106,6 +106,21 @@ def register(sub: argparse._SubParsersAction) -> None:
         "kinematic MDP (default: the MDP's first)",
     )
     fit.add_argument(
+        "--cell-length",
+        type=float,
+        default=d.cell_length_m,
+        metavar="M",
+        help="kinematic MDP: cell length [m]; the speed levels are cell length / "
+        "dt apart (default: 5, one car)",
+    )
+    fit.add_argument(
+        "--dt",
+        type=float,
+        default=d.dt_s,
+        metavar="S",
+        help="kinematic MDP: decision interval [s] (default: 1)",
+    )
+    fit.add_argument(
         "--lr",
         type=float,
         default=d.learning_rate,
@@ -159,7 +174,11 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 #: the ``bcirl fit`` option of each FitConfig field whose name differs
-_FIELD_DESTS = {"learning_rate": "lr"}
+_FIELD_DESTS = {
+    "learning_rate": "lr",
+    "cell_length_m": "cell_length",
+    "dt_s": "dt",
+}
 
 
 def read_fit_config(path: str | os.PathLike) -> FitConfig:
@@ -233,6 +252,8 @@ def config_from_args(args: argparse.Namespace) -> FitCommandConfig:
             max_iter=args.max_iter,
             mdp=str(args.mdp),
             features=args.features,
+            cell_length_m=args.cell_length,
+            dt_s=args.dt,
             split_merge=bool(args.split_merge),
             heldout_folds=int(args.heldout_folds),
             seed=int(args.seed),

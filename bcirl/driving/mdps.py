@@ -68,8 +68,14 @@ def grid_any(
     feature_set: str | None = None,
     *,
     grid: DrivingGrid | KinematicGrid | None = None,
+    cell_length_m: float | None = None,
+    dt_s: float | None = None,
 ) -> Any:
     """Grid ``dataset`` into the MDP ``mdp`` (a run's ``grid`` if given).
+
+    ``cell_length_m`` [m] and ``dt_s`` [s] set the kinematic MDP's resolution
+    (:func:`~bcirl.driving.kinematic_gridding.grid_kinematic`; ``None``: its
+    defaults); a run's ``grid`` fixes them instead.
 
     ``mdp`` defaults to ``paper`` for the configs of runs that predate the
     kinematic MDP, which recorded no MDP.
@@ -84,8 +90,17 @@ def grid_any(
     feature_set = check_mdp(mdp, feature_set)
     if grid is not None and isinstance(grid, KinematicGrid) != (mdp == "kinematic"):
         raise ValueError(f"the run's grid is not one of the {mdp} MDP")
+    resolution = {
+        k: float(v)
+        for k, v in (("cell_length_m", cell_length_m), ("dt_s", dt_s))
+        if v is not None
+    }
     if mdp == "kinematic":
-        return grid_kinematic(dataset, feature_set, grid=grid)  # type: ignore[arg-type]
+        return grid_kinematic(dataset, feature_set, grid=grid, **resolution)  # type: ignore[arg-type]
+    if resolution:
+        raise ValueError(
+            "the cell length and the decision interval need --mdp kinematic"
+        )
     if grid is not None:
         return grid_dataset(dataset, feature_set, grid=grid)  # type: ignore[arg-type]
     n_lanes, width = road_from_data(dataset, _lanes_seen(dataset))

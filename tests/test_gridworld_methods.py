@@ -11,10 +11,9 @@ from analysis.experiments.gridworld.config import GridworldConfig
 from analysis.experiments.gridworld.methods import (
     METHODS,
     dahl_estimates,
-    main_cluster_count,
     trace_of,
 )
-from analysis.metrics import cluster_scores, iterations_to_true_k
+from analysis.metrics import cluster_scores, iterations_to_true_k, main_cluster_count
 from bcirl.estimators import DPMBIRL, IterationStats
 from bcirl.estimators.dpm_birl import least_squares_sample
 from bcirl.gridworld import make_problem

@@ -27,6 +27,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from analysis.experiments.gridworld.config import GridworldConfig
+from analysis.metrics import MAIN_CLUSTER_SHARE, main_cluster_count
 from bcirl.estimators import DPMBIRL, IterationStats, NonparametricBCIRL
 from bcirl.estimators.dpm_birl import least_squares_sample
 from bcirl.gridworld import GridworldProblem, expert_feature_error
@@ -34,9 +35,6 @@ from bcirl.softvi import soft_vi_passes
 
 #: DPM-BIRL has found K once its Dahl estimate has it this many sweeps running
 DAHL_RUN = 5
-
-#: a cluster holding at least this share of the demonstrations is a main one
-MAIN_SHARE = 0.1
 
 
 @dataclass(frozen=True)
@@ -89,13 +87,6 @@ class PassCounter:
         self.last = now
 
 
-def main_cluster_count(labels: np.ndarray) -> int:
-    """Clusters of a partition holding at least :data:`MAIN_SHARE` of it."""
-    labels = np.asarray(labels)
-    sizes = np.unique(labels, return_counts=True)[1]
-    return int(np.sum(sizes >= MAIN_SHARE * labels.size))
-
-
 def dahl_estimates(history: list[IterationStats]) -> list[np.ndarray]:
     """A sampler's point estimate after each sweep (module docstring).
 
@@ -140,7 +131,7 @@ def trace_of(
     mains, counts, errors, secs = [], [], [], []
     for h in history:
         sizes = np.asarray(h.cluster_sizes)
-        mains.append(int(np.sum(sizes >= MAIN_SHARE * n)))
+        mains.append(int(np.sum(sizes >= MAIN_CLUSTER_SHARE * n)))
         counts.append(h.n_clusters)
         errors.append(
             expert_feature_error(problem, h.reward_weights, np.asarray(h.assignments))

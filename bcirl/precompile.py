@@ -23,6 +23,7 @@ import sys
 import time
 
 import numpy as np
+from tqdm import tqdm
 
 from bcirl import _kernels, causal, softvi
 from bcirl.mdp import Demonstrations, Features, MDPBatch, Transitions
@@ -54,10 +55,21 @@ def tiny_problem(indicator_type: type) -> tuple[MDPBatch, Demonstrations]:
     return batch, demos
 
 
-def precompile() -> float:
-    """Compile (or load) every kernel for every indicator type; returns seconds."""
+def precompile(progress: bool = False) -> float:
+    """Compile (or load) every kernel for every indicator type; returns seconds.
+
+    Args:
+        progress: show a bar on stderr, one step per indicator type.
+    """
     t0 = time.perf_counter()
-    for indicator_type in INDICATOR_TYPES:
+    types = tqdm(
+        INDICATOR_TYPES,
+        desc="bcirl: compiling kernels",
+        unit="type",
+        disable=not progress,
+        file=sys.stderr,
+    )
+    for indicator_type in types:
         batch, demos = tiny_problem(indicator_type)
         softvi.compile_kernels(batch, demos)
         softvi.compile_kernels(batch)
@@ -71,9 +83,11 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="python -m bcirl.precompile", description=__doc__.splitlines()[0]
     )
-    parser.add_argument("-q", "--quiet", action="store_true", help="print nothing")
+    parser.add_argument(
+        "-q", "--quiet", action="store_true", help="no progress bar, print nothing"
+    )
     args = parser.parse_args(argv)
-    seconds = precompile()
+    seconds = precompile(progress=not args.quiet)
     if not args.quiet:
         print(f"bcirl: kernels compiled or loaded in {seconds:.1f} s", file=sys.stderr)
     return 0

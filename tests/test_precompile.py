@@ -86,8 +86,10 @@ def test_tiny_problems_hold_each_indicator_type() -> None:
         assert batch.n_mdps == demos.n_demos == 2
 
 
-def test_main_reports_its_time(capsys) -> None:
+def test_main_reports_its_time_and_shows_a_bar(capsys) -> None:
     assert main([]) == 0
-    assert "kernels compiled or loaded in" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "kernels compiled or loaded in" in err
+    assert "bcirl: compiling kernels" in err and "3/3" in err  # the bar
     assert main(["-q"]) == 0
     assert capsys.readouterr().err == ""

@@ -91,6 +91,42 @@ def test_sumo_drivers_types_option():
     assert named.fit_config() == replace(FitConfig(), seed=named.seed + 1)
 
 
+@pytest.mark.parametrize(
+    ("name", "mdp"),
+    [
+        ("driving-sumo", []),
+        # cross-sim fits the paper's grid by default
+        ("cross-sim", ["--mdp", "kinematic", "--features", "kinematic"]),
+        ("sumo-drivers", []),
+    ],
+)
+def test_the_kinematic_resolution_reaches_the_fit(name, mdp):
+    cli = CASES[name][0]
+    parser = _parser(cli)
+    argv = [*mdp, "--cell-length", "2.5", "--dt", "0.5"]
+    fit = cli.config_from_args(parser.parse_args(argv)).fit_config()
+    assert (fit.cell_length_m, fit.dt_s) == (2.5, 0.5)
+    assert fit.gridding()["cell_length_m"] == 2.5
+    default = cli.config_from_args(parser.parse_args(mdp)).fit_config()
+    assert (default.cell_length_m, default.dt_s) == (None, None)
+    with pytest.raises(ValueError, match="--dt"):
+        cli.config_from_args(parser.parse_args([*mdp, "--dt", "-1"]))
+
+
+def test_the_resolution_needs_the_kinematic_mdp():
+    parser = _parser(driving_sumo_cli)
+    args = parser.parse_args(["--mdp", "paper", "--features", "paper", "--dt", "0.5"])
+    with pytest.raises(ValueError, match="--mdp kinematic"):
+        driving_sumo_cli.config_from_args(args)
+
+
+def test_gridworld_dpm_split_merge_option():
+    parser = _parser(gridworld_cli)
+    assert gridworld_cli.config_from_args(parser.parse_args([])).dpm_split_merge
+    off = gridworld_cli.config_from_args(parser.parse_args(["--no-dpm-split-merge"]))
+    assert not off.dpm_split_merge
+
+
 def _summary_dict(text: str) -> dict[str, str]:
     """The ``key: value`` lines of a closing summary, checked for form."""
     lines = text.strip().splitlines()

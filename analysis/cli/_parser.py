@@ -4,6 +4,8 @@
   keeps a description's paragraphs).
 * :func:`add_verbose`: ``-v``/``--verbose``, accepted before or after a
   command's name, like ``-q``/``--quiet`` (:func:`analysis.cli._progress.add_quiet`).
+* :func:`add_resolution`: ``--cell-length`` and ``--dt``, the kinematic
+  MDP's resolution (``bcirl fit`` and the simulator reproductions).
 * :func:`add_old_name`: an option's older name, accepted and hidden from the
   help, so that one quantity has one name (``--vehicles``, not ``--n-vehicles``).
 
@@ -100,4 +102,30 @@ def add_old_name(
         metavar=action.metavar,
         default=argparse.SUPPRESS,
         help=argparse.SUPPRESS,
+    )
+
+
+def add_resolution(
+    parser: argparse.ArgumentParser, cell_length_m: float | None, dt_s: float | None
+) -> None:
+    """Add ``--cell-length M`` and ``--dt S`` (the kinematic MDP's resolution).
+
+    Args:
+        parser: the command's parser (or an argument group).
+        cell_length_m, dt_s: their defaults (``None``: the MDP's own).
+    """
+    parser.add_argument(
+        "--cell-length",
+        type=float,
+        default=cell_length_m,
+        metavar="M",
+        help="kinematic MDP: cell length [m]; the speed levels are cell length / "
+        "dt apart (default: 5, one car)",
+    )
+    parser.add_argument(
+        "--dt",
+        type=float,
+        default=dt_s,
+        metavar="S",
+        help="kinematic MDP: decision interval [s] (default: 1)",
     )

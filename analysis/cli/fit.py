@@ -32,6 +32,7 @@ from pathlib import Path
 from typing import Any
 
 from analysis.cli._parallel import add_executor_arguments, parallel_from_args
+from analysis.cli._parser import add_resolution
 from analysis.cli._progress import Bars, add_quiet, is_quiet
 from analysis.config import METHODS, FitConfig
 from analysis.parallel import Parallel, open_executor
@@ -105,21 +106,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="feature set: paper or rich for the paper MDP, kinematic for the "
         "kinematic MDP (default: the MDP's first)",
     )
-    fit.add_argument(
-        "--cell-length",
-        type=float,
-        default=d.cell_length_m,
-        metavar="M",
-        help="kinematic MDP: cell length [m]; the speed levels are cell length / "
-        "dt apart (default: 5, one car)",
-    )
-    fit.add_argument(
-        "--dt",
-        type=float,
-        default=d.dt_s,
-        metavar="S",
-        help="kinematic MDP: decision interval [s] (default: 1)",
-    )
+    add_resolution(fit, d.cell_length_m, d.dt_s)
     fit.add_argument(
         "--lr",
         type=float,

@@ -19,6 +19,8 @@ from analysis.config import FitConfig
 
 #: the fields an experiment's config shares with :class:`FitConfig`
 FIT_FIELDS = ("mdp", "features", "alpha", "learning_rate", "prior_scale", "max_iter")
+#: the kinematic MDP's resolution, in the configs of the simulator experiments
+RESOLUTION_FIELDS = ("cell_length_m", "dt_s")
 
 
 def experiment_fit(defaults: FitConfig, config: Any) -> FitConfig:
@@ -26,12 +28,14 @@ def experiment_fit(defaults: FitConfig, config: Any) -> FitConfig:
 
     Args:
         defaults: the experiment's :class:`FitConfig`.
-        config: its resolved config (the :data:`FIT_FIELDS` and ``seed``).
+        config: its resolved config (the :data:`FIT_FIELDS`, those of
+            :data:`RESOLUTION_FIELDS` it has, and ``seed``).
 
     Returns:
         The fit, seeded with ``config.seed + 1`` (the data take ``seed``).
     """
     values = {name: getattr(config, name) for name in FIT_FIELDS}
+    values |= {n: getattr(config, n) for n in RESOLUTION_FIELDS if hasattr(config, n)}
     return replace(defaults, seed=config.seed + 1, **values)
 
 

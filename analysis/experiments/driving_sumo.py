@@ -69,6 +69,8 @@ class DrivingSumoConfig:
         learning_rate: step on the per-step gradient of the EM.
         prior_scale: ``sigma`` of the reward prior (:class:`FitConfig`).
         max_iter: iteration budget of the EM.
+        cell_length_m: kinematic MDP: cell length [m] (``None``: its default).
+        dt_s: kinematic MDP: decision interval [s] (``None``: its default).
         course_length_m: length of the course [m].
         n_vehicles: other vehicles.
         vehicle_speed_mps: their constant speed [m/s].
@@ -86,6 +88,8 @@ class DrivingSumoConfig:
     learning_rate: float | None = FIT.learning_rate
     prior_scale: float | None = FIT.prior_scale
     max_iter: int | None = FIT.max_iter
+    cell_length_m: float | None = FIT.cell_length_m
+    dt_s: float | None = FIT.dt_s
     course_length_m: float = 200.0
     n_vehicles: int = 11
     vehicle_speed_mps: float = 12.0

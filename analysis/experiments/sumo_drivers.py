@@ -85,6 +85,9 @@ class SumoDriversConfig:
         workers: SUMO processes at once.
         max_iter: iteration budget of the fit; ``None`` = the toolkit's
             default (:class:`analysis.config.FitConfig`).
+        cell_length_m: the kinematic MDP's cell length [m]; ``None``: its
+            default.
+        dt_s: its decision interval [s]; ``None``: its default.
     """
 
     out: str = "results/sumo-drivers"
@@ -100,10 +103,18 @@ class SumoDriversConfig:
     speed_limit_mps: float = DEFAULT_SPEED_LIMIT_MPS
     workers: int = 2
     max_iter: int | None = None
+    cell_length_m: float | None = None
+    dt_s: float | None = None
 
     def fit_config(self) -> FitConfig:
-        """The toolkit's default fit, seeded ``seed + 1`` (and ``max_iter``)."""
-        fit = replace(FitConfig(), seed=self.seed + 1)
+        """The toolkit's default fit, seeded ``seed + 1`` (``max_iter`` and the
+        resolution where given)."""
+        fit = replace(
+            FitConfig(),
+            seed=self.seed + 1,
+            cell_length_m=self.cell_length_m,
+            dt_s=self.dt_s,
+        )
         if self.max_iter is not None:
             fit = replace(fit, max_iter=self.max_iter)
         return fit

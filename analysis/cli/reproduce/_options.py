@@ -18,7 +18,7 @@ from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
-from analysis.cli._parser import add_old_name
+from analysis.cli._parser import add_old_name, add_resolution
 from analysis.cli._progress import Bars, is_quiet
 from bcirl.driving.mdps import ALL_FEATURE_SETS, MDPS
 
@@ -109,6 +109,17 @@ def add_fit_arguments(parser: argparse.ArgumentParser, defaults: Any) -> None:
         default=defaults.max_iter,
         help="iteration budget of the EM per fit",
     )
+
+
+def add_resolution_arguments(parser: argparse.ArgumentParser, defaults: Any) -> None:
+    """Add ``--cell-length`` and ``--dt`` with ``defaults``' ``cell_length_m``
+    and ``dt_s`` (:func:`analysis.cli._parser.add_resolution`)."""
+    add_resolution(parser, defaults.cell_length_m, defaults.dt_s)
+
+
+def resolution_values(args: argparse.Namespace) -> dict[str, Any]:
+    """``{cell_length_m, dt_s}`` from :func:`add_resolution_arguments`' options."""
+    return {"cell_length_m": args.cell_length, "dt_s": args.dt}
 
 
 def fit_values(args: argparse.Namespace) -> dict[str, Any]:

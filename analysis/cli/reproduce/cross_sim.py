@@ -13,11 +13,13 @@ import argparse
 
 from analysis.cli.reproduce._options import (
     add_fit_arguments,
+    add_resolution_arguments,
     add_run_arguments,
     add_scenario_arguments,
     fit_values,
     names,
     print_summary,
+    resolution_values,
     stage_bars,
 )
 from analysis.experiments.cross_sim import CrossSimConfig, run_experiment
@@ -44,6 +46,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "other vehicles per episode",
     )
     add_fit_arguments(parser, d)
+    add_resolution_arguments(parser, d)
     parser.add_argument(
         "--workers", type=int, default=d.workers, help="generation worker processes"
     )
@@ -61,6 +64,7 @@ def config_from_args(args: argparse.Namespace) -> CrossSimConfig:
         n_vehicles=args.n_vehicles,
         vehicle_speed_mps=args.vehicle_speed,
         **fit_values(args),
+        **resolution_values(args),
         workers=args.workers,
     )
     config.validate()

@@ -15,11 +15,13 @@ import argparse
 from analysis.cli.reproduce._options import (
     PRINTED_KEYS,
     add_fit_arguments,
+    add_resolution_arguments,
     add_run_arguments,
     add_scenario_arguments,
     fit_values,
     names,
     print_summary,
+    resolution_values,
     stage_bars,
 )
 from analysis.experiments.driving_sumo import DrivingSumoConfig, run_experiment
@@ -42,6 +44,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--workers", type=int, default=d.workers, help="simulation processes"
     )
     add_fit_arguments(parser, d)
+    add_resolution_arguments(parser, d)
     add_scenario_arguments(parser, d, "course length [m]", "other vehicles")
 
 
@@ -55,6 +58,7 @@ def config_from_args(args: argparse.Namespace) -> DrivingSumoConfig:
         n_per_style=args.n_per_style,
         workers=args.workers,
         **fit_values(args),
+        **resolution_values(args),
         course_length_m=args.course_length,
         n_vehicles=args.n_vehicles,
         vehicle_speed_mps=args.vehicle_speed,

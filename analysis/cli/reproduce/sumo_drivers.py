@@ -15,8 +15,10 @@ import argparse
 
 from analysis.cli.reproduce._options import (
     PRINTED_KEYS,
+    add_resolution_arguments,
     add_vehicles,
     print_summary,
+    resolution_values,
     stage_bars,
 )
 from analysis.experiments.sumo_drivers import SumoDriversConfig, run_experiment
@@ -69,6 +71,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=d.max_iter,
         help="iteration budget of the fit (default: the toolkit's)",
     )
+    add_resolution_arguments(parser, d)
 
 
 def config_from_args(args: argparse.Namespace) -> SumoDriversConfig:
@@ -87,6 +90,7 @@ def config_from_args(args: argparse.Namespace) -> SumoDriversConfig:
         speed_limit_mps=args.speed_limit,
         workers=args.workers,
         max_iter=args.max_iter,
+        **resolution_values(args),
     )
     config.validate()
     return config

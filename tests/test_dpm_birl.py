@@ -90,10 +90,12 @@ def canonical(assign) -> tuple[int, ...]:
     return tuple(seen.setdefault(int(c), len(seen)) for c in assign)
 
 
-def test_partition_posterior_matches_enumeration():
-    """Long run on 4 demos: sampled partitions follow the exact posterior."""
-    ones, horizon, alpha, prior_scale = [4, 4, 3, 0], 4, 1.0, 2.0
-    batch, demos = coin_problem(ones, horizon)
+def exact_partition_posterior(batch, demos, alpha, prior_scale):
+    """``{canonical partition: probability}`` of a 1-D reward mixture.
+
+    Each cluster's marginal likelihood is integrated on a fine grid of the
+    reward, times the CRP prior, over every partition (Bell(n) of them).
+    """
     n = demos.n_demos
     grid = np.linspace(-12, 12, 6001)
     ll = grid_loglik(batch, demos, grid)
@@ -109,10 +111,37 @@ def test_partition_posterior_matches_enumeration():
         for j, b in enumerate(part):
             assign[b] = j
         exact[canonical(assign)] = log_crp + log_marg
+    logw = np.array(list(exact.values()))
+    return dict(zip(exact, np.exp(logw - logsumexp(logw)), strict=True))
+
+
+def no_gibbs_reassignment(batch, demos, thetas, assign, *args):
+    """Stand-in for Algorithm 8 that keeps every assignment (a chain of
+    split-merge moves and reward steps alone)."""
+    return thetas, assign, np.zeros((demos.n_demos, thetas.shape[0]))
+
+
+@pytest.mark.parametrize(
+    "split_merge, gibbs",
+    [(False, True), (True, True), (True, False)],
+    ids=["algorithm-8", "algorithm-8+split-merge", "split-merge-only"],
+)
+def test_partition_posterior_matches_enumeration(split_merge, gibbs, monkeypatch):
+    """Long run on 4 demos: sampled partitions follow the exact posterior.
+
+    With split-merge moves alone (no Gibbs reassignment) the chain still
+    reaches every partition, so this checks the Jain-Neal acceptance ratio
+    on its own.
+    """
+    if not gibbs:
+        monkeypatch.setattr(dpm_birl, "reassign_algorithm8", no_gibbs_reassignment)
+    ones, horizon, alpha, prior_scale = [4, 4, 3, 0], 4, 1.0, 2.0
+    batch, demos = coin_problem(ones, horizon)
+    n = demos.n_demos
+    exact = exact_partition_posterior(batch, demos, alpha, prior_scale)
     assert len(exact) == 15  # Bell(4)
     keys = list(exact)
-    logw = np.array([exact[k] for k in keys])
-    p_exact = np.exp(logw - logsumexp(logw))
+    p_exact = np.array([exact[k] for k in keys])
     n_sweeps, burn = 4000, 200
     est = DPMBIRL(
         alpha=alpha,
@@ -121,6 +150,7 @@ def test_partition_posterior_matches_enumeration():
         proposal_scale=5.0,
         prior_scale=prior_scale,
         n_auxiliary=2,
+        split_merge=split_merge,
         random_state=1,
     ).fit(batch, demos)
     sampled = [canonical(h.assignments) for h in est.history_[burn:]]
@@ -135,6 +165,13 @@ def test_partition_posterior_matches_enumeration():
     # The exact posterior is spread over cluster counts, so this is a real test.
     assert sorted(p_exact[k_of == k].sum() for k in range(1, n + 1))[-2] > 0.1
     np.testing.assert_allclose(est.coassignment_.diagonal(), 1.0)
+    proposed = {kind: p for kind, (p, _) in est.split_merge_moves_.items()}
+    taken = {kind: a for kind, (_, a) in est.split_merge_moves_.items()}
+    if split_merge:
+        assert sum(proposed.values()) == n_sweeps
+        assert min(taken.values()) > 0.05 * n_sweeps  # the moves do the work
+    else:
+        assert sum(proposed.values()) == 0
 
 
 def _reward_chain(proposal, n_draws=12000, seed=5):

@@ -97,6 +97,7 @@ def test_dpm_birl_is_scored_on_its_dahl_estimate(rng):
         n_mh_steps=1,
         proposal_scale=cfg.dpm_proposal_scale,
         prior_scale=cfg.prior_scale,
+        split_merge=cfg.dpm_split_merge,
         random_state=np.random.default_rng(3),
     ).fit(problem.batch, problem.demos)
     history = again.history_

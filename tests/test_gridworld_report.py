@@ -10,6 +10,7 @@ import pytest
 
 from analysis.experiments.gridworld.config import GridworldConfig
 from analysis.experiments.gridworld.report import (
+    head_to_head,
     report_markdown,
     summarise,
     write_results,
@@ -131,3 +132,78 @@ def test_write_results_writes_every_file(tmp_path):
     assert html.count('src="data:image/png;base64,') == 3
     assert "<table>" in html and 'src="figures/' not in html
     assert not [p for p in tmp_path.rglob(".*")]  # no temporary files left
+
+
+def test_head_to_head_counts_where_dpm_birl_wins():
+    """Five shared trials (and one bcirl trial alone), checked by hand."""
+    # (ari, found-at, seconds, passes) per trial: bcirl, dpm-birl
+    bcirl = [
+        (1.0, 2, 4.0, 100),
+        (0.5, None, None, None),
+        (0.8, 3, 2.0, 50),
+        (0.7, 2, 1.0, 90),
+        (0.6, None, None, None),
+        (0.9, 1, 1.0, 10),
+    ]
+    dpm = [
+        (1.0, 4, 3.0, 200),
+        (0.9, 6, 5.0, 300),
+        (0.7, None, None, None),
+        (0.9, 5, 2.0, 40),
+        (0.6, None, None, None),
+    ]
+    rows = []
+    for method, runs in (("bcirl", bcirl), ("dpm-birl", dpm)):
+        for trial, (ari, to_k, sec, passes) in enumerate(runs):
+            rows.append(
+                dict(
+                    setting="ten",
+                    method=method,
+                    trial=trial,
+                    ari=ari,
+                    iterations_to_true_k=to_k,
+                    sec_to_true_k=sec,
+                    passes_to_true_k=passes,
+                )
+            )
+    rows.append(
+        dict(
+            setting="paper",
+            method="bcirl",
+            trial=0,
+            ari=1.0,
+            iterations_to_true_k=1,
+            sec_to_true_k=1.0,
+            passes_to_true_k=1,
+        )
+    )
+    got = head_to_head(pd.DataFrame(rows))
+    assert got.to_dict("records") == [
+        {
+            "setting": "ten",
+            "method": "dpm-birl",
+            "against": "bcirl",
+            "trials": 5,
+            "higher_ari": 2,  # trials 1 and 3
+            "equal_ari": 2,  # trials 0 and 4
+            "lower_ari": 1,  # trial 2
+            "only_found_k": 1,  # trial 1
+            "only_other_found_k": 1,  # trial 2
+            "both_found_k": 2,  # trials 0 and 3
+            "fewer_seconds": 1,  # trial 0
+            "fewer_passes": 1,  # trial 3
+        }
+    ]
+    assert head_to_head(pd.DataFrame(rows[-1:])).empty  # never ran together
+    text = report_markdown(
+        GridworldConfig(),
+        summarise(
+            pd.DataFrame(rows).assign(
+                oracle_ari=1.0, planted_margin=1.0, purity=1.0, sec_per_iter=1.0
+            )
+        ),
+        pd.DataFrame(rows),
+        [],
+        got,
+    )
+    assert "## Where DPM-BIRL wins" in text

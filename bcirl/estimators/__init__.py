@@ -6,8 +6,10 @@ One module per estimator (:mod:`~bcirl.estimators.maxent`,
 pure-function steps: :mod:`~bcirl.estimators._base` (iteration metrics, the
 posterior, prediction), :mod:`~bcirl.estimators.crp` (the CRP E-step),
 :mod:`~bcirl.estimators.mstep` (gradient steps, ``fit_reward``),
-:mod:`~bcirl.estimators.split_merge` (split and merge moves) and
-:mod:`~bcirl.estimators.evidence` (their score). See ``docs/ARCHITECTURE.md``.
+:mod:`~bcirl.estimators.split_merge` (split and merge moves),
+:mod:`~bcirl.estimators.evidence` (their score) and
+:mod:`~bcirl.estimators.jain_neal` (DPM-BIRL's split-merge moves).
+See ``docs/ARCHITECTURE.md``.
 """
 
 from bcirl.estimators._base import IterationCallback, IterationStats

@@ -18,7 +18,10 @@ One iteration of the sampler (:meth:`DPMBIRL.fit`) is one sweep:
    clusters and ``alpha / n_auxiliary * P(tau_i | theta_aux)`` for each
    auxiliary one (a demonstration alone in its cluster keeps that cluster's
    reward as the first auxiliary).
-2. **Reward updates**: ``n_mh_steps`` Metropolis-Hastings steps on each
+2. **Split-merge** (``split_merge=True``): one Jain–Neal (2007) split or
+   merge proposal per sweep (:mod:`bcirl.estimators.jain_neal`), the
+   data-driven move that opens or closes a whole cluster at once.
+3. **Reward updates**: ``n_mh_steps`` Metropolis-Hastings steps on each
    cluster's reward, whose target is the cluster posterior
    ``N(theta; 0, prior_scale^2 I) * prod_{i in j} P(tau_i | theta)``. All
    clusters' proposals of one step are evaluated in one
@@ -78,6 +81,7 @@ from bcirl.estimators._base import (
     prepare,
     report_iteration,
 )
+from bcirl.estimators.jain_neal import LaplaceCache, split_merge_step
 from bcirl.mdp import Demonstrations, MDPBatch
 from bcirl.softvi import evaluate_pairs
 
@@ -365,6 +369,8 @@ class DPMBIRL(RewardMixture):
         prior_scale: reward prior ``N(0, prior_scale^2 I)``; also the
             auxiliary clusters' and the initial cluster's distribution.
         n_auxiliary: auxiliary clusters per reassignment (Algorithm 8's ``m``).
+        split_merge: one Jain–Neal split-merge proposal per sweep
+            (:mod:`bcirl.estimators.jain_neal`).
         burn_in: sweeps left out of ``coassignment_``; default ``n_iter // 2``.
         random_state: the only source of randomness: an int seed, a
             ``np.random.Generator`` (used and advanced) or None.
@@ -379,6 +385,7 @@ class DPMBIRL(RewardMixture):
         proposal_scale: float = 2.0,
         prior_scale: float = 1.0,
         n_auxiliary: int = 2,
+        split_merge: bool = True,
         burn_in: int | None = None,
         random_state: RandomState = None,
     ):
@@ -389,6 +396,7 @@ class DPMBIRL(RewardMixture):
         self.proposal_scale = proposal_scale
         self.prior_scale = prior_scale
         self.n_auxiliary = n_auxiliary
+        self.split_merge = split_merge
         self.burn_in = burn_in
         self.random_state = random_state
 
@@ -420,7 +428,9 @@ class DPMBIRL(RewardMixture):
         by decreasing size), and ``responsibilities_`` (Eq. 5 under that
         sample; its argmax can differ from ``labels_`` for a demo that the
         chain moves between clusters). Also ``n_clusters_trace_``,
-        ``acceptance_rate_`` and ``history_`` (every sweep's sample).
+        ``acceptance_rate_`` (of the reward steps), ``split_merge_moves_``
+        (``{"split": (proposed, accepted), "merge": (...)}``) and
+        ``history_`` (every sweep's sample).
 
         Args:
             batch: one MDP per demonstration.
@@ -447,6 +457,8 @@ class DPMBIRL(RewardMixture):
         co = np.zeros((n, n))
         n_kept = 0
         accepted = proposed = 0
+        moves = {"split": [0, 0], "merge": [0, 0]}  # [proposed, accepted]
+        cache = LaplaceCache(batch, demos, self.prior_scale)
         history: list[IterationStats] = []
         for it in range(1, self.n_iter + 1):
             t0 = time.perf_counter()
@@ -461,6 +473,11 @@ class DPMBIRL(RewardMixture):
                 self.prior_scale,
                 rng,
             )
+            if self.split_merge and n >= 2:
+                move = split_merge_step(cache, thetas, assign, self.alpha, rng)
+                thetas, assign = move.thetas, move.assign
+                moves[move.kind][0] += 1
+                moves[move.kind][1] += int(move.accepted)
             m = thetas.shape[0]
             sizes = np.bincount(assign, minlength=m).astype(float)
             steps = self.proposal_scale / np.sqrt(
@@ -536,5 +553,6 @@ class DPMBIRL(RewardMixture):
         self.coassignment_ = coassign
         self.n_clusters_trace_ = np.array([h.n_clusters for h in history])
         self.acceptance_rate_ = accepted / max(proposed, 1)
+        self.split_merge_moves_ = {k: tuple(v) for k, v in moves.items()}
         self.history_ = history
         return self

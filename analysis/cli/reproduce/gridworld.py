@@ -128,6 +128,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="DPM-BIRL MH steps per cluster and sweep",
     )
     parser.add_argument(
+        "--no-dpm-split-merge",
+        action="store_true",
+        help="DPM-BIRL without its Jain-Neal split-merge moves",
+    )
+    parser.add_argument(
         "--dpm-prior-scale",
         type=float,
         default=d.dpm_prior_scale,
@@ -180,6 +185,7 @@ def config_from_args(args: argparse.Namespace) -> GridworldConfig:
         dpm_iterations=args.dpm_iterations,
         dpm_proposal_scale=args.dpm_proposal_scale,
         dpm_mh_steps=args.dpm_mh_steps,
+        dpm_split_merge=not args.no_dpm_split_merge,
         dpm_prior_scale=args.dpm_prior_scale,
     )
 

@@ -58,6 +58,8 @@ class GridworldConfig:
             rewards (``NonparametricBCIRL(search=True)``); ``bcirl-paper``
             never does.
         dpm_mh_steps: DPM-BIRL MH steps per cluster and sweep.
+        dpm_split_merge: DPM-BIRL proposes one Jain–Neal split or merge per
+            sweep (``DPMBIRL(split_merge=True)``).
         dpm_prior_scale: std of DPM-BIRL's Gaussian reward prior; ``None``:
             ``prior_scale`` (BCIRL's fresh-cluster prior).
     """
@@ -84,4 +86,5 @@ class GridworldConfig:
     dpm_iterations: int | None = None
     dpm_proposal_scale: float = 1.0
     dpm_mh_steps: int = 3
+    dpm_split_merge: bool = True
     dpm_prior_scale: float | None = None

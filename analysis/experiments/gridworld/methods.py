@@ -181,6 +181,7 @@ def run_dpm_birl(
         alpha=cfg.alpha,
         n_iter=cfg.max_iter if cfg.dpm_iterations is None else cfg.dpm_iterations,
         n_mh_steps=cfg.dpm_mh_steps,
+        split_merge=cfg.dpm_split_merge,
         proposal_scale=cfg.dpm_proposal_scale,
         prior_scale=prior,
         random_state=rng,

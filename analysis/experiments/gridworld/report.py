@@ -84,6 +84,78 @@ def summarise(trials: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def head_to_head(
+    trials: pd.DataFrame, method: str = "dpm-birl", other: str = "bcirl"
+) -> pd.DataFrame:
+    """Where ``method`` wins against ``other``, trial by trial, per setting.
+
+    Both ran on the same problems; a trial counts for a row's figure only if
+    it has both methods' rows (and, for the time figures, both found K).
+
+    Args:
+        trials: the per-trial table.
+        method, other: the two methods compared.
+
+    Returns:
+        One row per setting where both ran: ``trials``; ``higher_ari``,
+        ``equal_ari``, ``lower_ari`` (``method``'s ARI against ``other``'s,
+        equal within 1e-9); ``only_found_k`` (``method`` found K and
+        ``other`` did not) and ``only_other_found_k``; ``both_found_k``
+        and, over those, ``fewer_seconds`` and ``fewer_passes`` to K.
+        Empty (with these columns) when the two never ran together.
+    """
+    columns = [
+        "setting",
+        "method",
+        "against",
+        "trials",
+        "higher_ari",
+        "equal_ari",
+        "lower_ari",
+        "only_found_k",
+        "only_other_found_k",
+        "both_found_k",
+        "fewer_seconds",
+        "fewer_passes",
+    ]
+    rows = []
+    for setting, grp in trials.groupby("setting", sort=False):
+        a = grp[grp["method"] == method].set_index("trial")
+        b = grp[grp["method"] == other].set_index("trial")
+        common = a.index.intersection(b.index)
+        if common.empty:
+            continue
+        a, b = a.loc[common], b.loc[common]
+        diff = a["ari"] - b["ari"]
+        found_a = a["iterations_to_true_k"].notna()
+        found_b = b["iterations_to_true_k"].notna()
+        both = found_a & found_b
+        rows.append(
+            {
+                "setting": setting,
+                "method": method,
+                "against": other,
+                "trials": int(common.size),
+                "higher_ari": int((diff > 1e-9).sum()),
+                "equal_ari": int((diff.abs() <= 1e-9).sum()),
+                "lower_ari": int((diff < -1e-9).sum()),
+                "only_found_k": int((found_a & ~found_b).sum()),
+                "only_other_found_k": int((found_b & ~found_a).sum()),
+                "both_found_k": int(both.sum()),
+                "fewer_seconds": int(
+                    (a.loc[both, "sec_to_true_k"] < b.loc[both, "sec_to_true_k"]).sum()
+                ),
+                "fewer_passes": int(
+                    (
+                        a.loc[both, "passes_to_true_k"]
+                        < b.loc[both, "passes_to_true_k"]
+                    ).sum()
+                ),
+            }
+        )
+    return pd.DataFrame(rows, columns=columns)
+
+
 def write_results(
     cfg: GridworldConfig, trials: pd.DataFrame, iters: pd.DataFrame, out: Path
 ) -> dict:
@@ -108,6 +180,7 @@ def write_results(
     ):
         write_atomic(out / f"{name}.csv", lambda p, f=frame: f.to_csv(p, index=False))
     figs = plot_iterations(iters, out / "figures", cfg.n_rewards)
+    versus = head_to_head(trials)
     summary = {
         "experiment": "gridworld",
         "config": asdict(cfg),
@@ -115,16 +188,26 @@ def write_results(
             f"{r['setting']}/{r['method']}": {k: r[k] for k in table.columns}
             for r in table.to_dict("records")
         },
+        "head_to_head": {
+            f"{r['setting']}/{r['method']}-vs-{r['against']}": {
+                k: r[k] for k in versus.columns[3:]
+            }
+            for r in versus.to_dict("records")
+        },
     }
     write_atomic(out / "summary.json", json.dumps(summary, indent=2, default=float))
-    text = report_markdown(cfg, table, trials, figs)
+    text = report_markdown(cfg, table, trials, figs, versus)
     write_atomic(out / "report.md", text)
     write_atomic(out / "report.html", to_html(text, out, "Gridworld experiment"))
     return summary
 
 
 def report_markdown(
-    cfg: GridworldConfig, table: pd.DataFrame, trials: pd.DataFrame, figs: list[str]
+    cfg: GridworldConfig,
+    table: pd.DataFrame,
+    trials: pd.DataFrame,
+    figs: list[str],
+    versus: pd.DataFrame | None = None,
 ) -> str:
     """The text of ``report.md``.
 
@@ -133,6 +216,7 @@ def report_markdown(
         table: :func:`summarise` of ``trials``.
         trials: the per-trial table.
         figs: file names in ``figures/``.
+        versus: :func:`head_to_head` of ``trials`` (a section when it has rows).
 
     Returns:
         Markdown: setup, summary table, figures, per-trial table.
@@ -176,7 +260,13 @@ def report_markdown(
                 f"{cfg.dpm_mh_steps} Langevin MH step(s) per cluster and sweep, "
                 f"proposal scale {cfg.dpm_proposal_scale}, "
                 f"{cfg.dpm_iterations or cfg.max_iter} sweeps "
-                "(one iteration = one sweep: Algorithm 8 reassignment + MH).",
+                "(one iteration = one sweep: Algorithm 8 reassignment"
+                + (
+                    ", one Jain-Neal split-merge proposal"
+                    if cfg.dpm_split_merge
+                    else ""
+                )
+                + " + MH).",
                 "",
             ]
             if "dpm-birl" in cfg.methods
@@ -212,6 +302,21 @@ def report_markdown(
         "rewards nearly alike), and no fit that follows that score can be "
         "expected to separate them.",
         "",
+        *(
+            [
+                "## Where DPM-BIRL wins",
+                "",
+                to_markdown(versus, index=False),
+                "",
+                "Trial by trial on the same problems: in how many DPM-BIRL's ARI is "
+                "higher, equal or lower than BCIRL's; in how many only one of them "
+                "found K; and, where both did, in how many DPM-BIRL got there in "
+                "fewer seconds and in fewer soft-VI passes.",
+                "",
+            ]
+            if versus is not None and len(versus)
+            else []
+        ),
         "## Figures",
         "",
     ]

@@ -8,6 +8,7 @@ enumerated partition posterior in ``test_dpm_birl.py``
 from __future__ import annotations
 
 import itertools
+import math
 
 import numba
 import numpy as np
@@ -20,6 +21,7 @@ from bcirl.estimators.jain_neal import (
     laplace_proposal,
     restricted_scan,
     split_merge_step,
+    split_over_merge,
 )
 from bcirl.estimators.mstep import fit_reward
 
@@ -125,3 +127,35 @@ def test_split_merge_step_keeps_a_consistent_state(three_styles):
     # a filled cache changes no draw
     assert first.log_ratio == second.log_ratio
     np.testing.assert_array_equal(first.assign, second.assign)
+
+
+def _log_joint(assign, thetas, loglik, alpha, prior_scale):
+    """log CRP(partition) + sum_j log N(theta_j) + sum_i loglik_i, from scratch."""
+    labels = sorted(set(assign))
+    sizes = [assign.count(c) for c in labels]
+    crp = len(labels) * math.log(alpha) + sum(math.lgamma(n) for n in sizes)
+    prior = sum(
+        multivariate_normal(np.zeros(2), prior_scale**2 * np.eye(2)).logpdf(thetas[c])
+        for c in labels
+    )
+    return crp + prior + sum(loglik)
+
+
+def test_split_over_merge_is_the_ratio_of_the_full_posteriors(rng):
+    """Against the joint posterior of whole partitions (other clusters too):
+    a 3 + 2 split of a cluster of 5, beside an untouched cluster of 2."""
+    alpha, sigma = 0.7, 1.3
+    th = {c: rng.normal(size=2) for c in ("a", "b", "m", "other")}
+    ll = {c: float(rng.normal(-20, 3)) for c in ("a", "b", "m", "other")}
+    split = ["a"] * 3 + ["b"] * 2 + ["other"] * 2
+    merged = ["m"] * 5 + ["other"] * 2
+    # each demo's log-likelihood, shared out so that the clusters' sums are ll
+    per_demo = {c: ll[c] / split.count(c) for c in ("a", "b", "other")}
+    per_demo["m"] = ll["m"] / 5
+    expected = _log_joint(
+        split, th, [per_demo[c] for c in split], alpha, sigma
+    ) - _log_joint(merged, th, [per_demo[c] for c in merged], alpha, sigma)
+    got = split_over_merge(
+        alpha, 3, 2, th["a"], th["b"], th["m"], ll["a"], ll["b"], ll["m"], sigma
+    )
+    assert got == pytest.approx(expected, abs=1e-9)

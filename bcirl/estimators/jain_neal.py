@@ -286,6 +286,40 @@ def _log_prior(theta: np.ndarray, prior_scale: float) -> float:
     )
 
 
+def split_over_merge(
+    alpha: float,
+    n_a: int,
+    n_b: int,
+    theta_a: np.ndarray,
+    theta_b: np.ndarray,
+    theta_m: np.ndarray,
+    ll_a: float,
+    ll_b: float,
+    ll_m: float,
+    prior_scale: float,
+) -> float:
+    """``log pi(split) - log pi(merged)``: the posterior ratio of the two states.
+
+    The states differ only in the clusters of ``S + {i, j}``: two clusters of
+    ``n_a`` and ``n_b`` demonstrations with rewards ``theta_a``, ``theta_b``
+    and log-likelihoods ``ll_a``, ``ll_b`` [nats], or one with ``theta_m`` and
+    ``ll_m``. The CRP's ratio is ``alpha Gamma(n_a) Gamma(n_b) / Gamma(n_a +
+    n_b)``, times the rewards' prior densities and the likelihoods.
+    """
+    return float(
+        np.log(alpha)
+        + gammaln(n_a)
+        + gammaln(n_b)
+        - gammaln(n_a + n_b)
+        + _log_prior(theta_a, prior_scale)
+        + _log_prior(theta_b, prior_scale)
+        - _log_prior(theta_m, prior_scale)
+        + ll_a
+        + ll_b
+        - ll_m
+    )
+
+
 def split_merge_step(
     cache: LaplaceCache,
     thetas: np.ndarray,
@@ -340,18 +374,8 @@ def split_merge_step(
         )
         log_q_merge = prop_m.log_density(theta_m)
     ll = _loglik(batch, demos, np.stack([theta_a, theta_b, theta_m]), [a, b, pool])
-    # log pi(split) - log pi(merged): CRP, reward prior, likelihood
-    log_split_over_merge = (
-        np.log(alpha)
-        + gammaln(a.size)
-        + gammaln(b.size)
-        - gammaln(pool.size)
-        + _log_prior(theta_a, sigma)
-        + _log_prior(theta_b, sigma)
-        - _log_prior(theta_m, sigma)
-        + ll[0]
-        + ll[1]
-        - ll[2]
+    log_split_over_merge = split_over_merge(
+        alpha, a.size, b.size, theta_a, theta_b, theta_m, ll[0], ll[1], ll[2], sigma
     )
     if ci == cj:
         kind = "split"

@@ -1,5 +1,8 @@
 """What every estimator shares: iteration metrics, data checks, the posterior.
 
+Also the reward prior's density (:func:`log_gaussian_prior`), which
+DPM-BIRL's reward steps and its split-merge moves both use.
+
 The estimators follow scikit-learn's conventions (``sklearn.base.BaseEstimator``):
 ``__init__`` stores its arguments, ``fit(batch, demos)`` validates them and
 returns ``self``, randomness comes in as ``random_state`` and learned
@@ -235,3 +238,11 @@ class RewardMixture(BaseEstimator):
         """
         check_is_fitted(self)
         return np.argmax(self.predict_proba(batch, demos), axis=1)
+
+
+def log_gaussian_prior(thetas: np.ndarray, prior_scale: float) -> np.ndarray:
+    """``log N(theta_j; 0, prior_scale^2 I)`` of each row ``[n_clusters]``."""
+    k = thetas.shape[1]
+    return -0.5 * np.sum(thetas**2, axis=1) / prior_scale**2 - k * (
+        np.log(prior_scale) + 0.5 * np.log(2 * np.pi)
+    )

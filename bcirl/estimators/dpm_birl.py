@@ -77,6 +77,7 @@ from bcirl.estimators._base import (
     RewardMixture,
     as_generator,
     check_params,
+    log_gaussian_prior,
     posterior,
     prepare,
     report_iteration,
@@ -114,14 +115,6 @@ class RewardState:
     grad: np.ndarray
     demo_loglik: np.ndarray
     demo_fe: np.ndarray | None
-
-
-def log_gaussian_prior(thetas: np.ndarray, prior_scale: float) -> np.ndarray:
-    """``log N(theta_j; 0, prior_scale^2 I)`` of each row ``[n_clusters]``."""
-    k = thetas.shape[1]
-    return -0.5 * np.sum(thetas**2, axis=1) / prior_scale**2 - k * (
-        np.log(prior_scale) + 0.5 * np.log(2 * np.pi)
-    )
 
 
 def langevin_log_q(

@@ -51,6 +51,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.special import gammaln
 
+from bcirl.estimators._base import log_gaussian_prior
 from bcirl.estimators.evidence import fisher_information
 from bcirl.estimators.mstep import fit_reward
 from bcirl.mdp import Demonstrations, MDPBatch
@@ -277,15 +278,6 @@ def launch_state(
     return side, ll
 
 
-def _log_prior(theta: np.ndarray, prior_scale: float) -> float:
-    """``log N(theta; 0, prior_scale^2 I)``."""
-    d = theta.size
-    return float(
-        -0.5 * theta @ theta / prior_scale**2
-        - d * (np.log(prior_scale) + 0.5 * np.log(2 * np.pi))
-    )
-
-
 def split_over_merge(
     alpha: float,
     n_a: int,
@@ -311,9 +303,9 @@ def split_over_merge(
         + gammaln(n_a)
         + gammaln(n_b)
         - gammaln(n_a + n_b)
-        + _log_prior(theta_a, prior_scale)
-        + _log_prior(theta_b, prior_scale)
-        - _log_prior(theta_m, prior_scale)
+        + log_gaussian_prior(theta_a[None], prior_scale)[0]
+        + log_gaussian_prior(theta_b[None], prior_scale)[0]
+        - log_gaussian_prior(theta_m[None], prior_scale)[0]
         + ll_a
         + ll_b
         - ll_m

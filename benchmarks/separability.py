@@ -1,0 +1,146 @@
+"""How separable are a dataset's true styles at all? Supervised ceilings, held out.
+
+A clustering can only recover styles that the data tell apart. This script
+measures, with the labels, how well the true styles of driving datasets can
+be told apart on demonstrations held out of the training, so that a
+clustering's purity can be read against what the data allow:
+
+* ``irl``: one MAP reward per true style (:func:`bcirl.estimators.mstep.
+  fit_reward`, the fit's prior ``N(0, sigma^2 I)``), fitted on the training
+  folds; a held-out demonstration goes to the style whose reward gives it the
+  largest log-likelihood plus the log share of that style in the training
+  folds. This is the best a mixture of the fit's MDP and features can do
+  when it is handed the true partition: a clustering that reaches a higher
+  purity would be lucky.
+* ``logistic-stats``: a logistic regression (standardised inputs, scikit-
+  learn defaults) on the statistics of the reports' baseline
+  (:func:`analysis.baseline.demo_statistics`).
+* ``logistic-features``: the same on the fit's per-decision feature counts
+  (each demonstration's feature counts over its decisions): what a linear
+  classifier reads from the reward's features.
+
+Each is the accuracy over ``--folds`` stratified folds (shuffled, seeded).
+Beside them, the reports' unsupervised statistics baseline (its ARI and
+purity against the styles), for reference. Every dataset is gridded into the
+fit's default MDP (:class:`analysis.config.FitConfig`), or at
+``--cell-length M --dt S``.
+
+    python benchmarks/separability.py results/driving-sumo/dataset \\
+        results/sumo-drivers/dataset
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+import numpy as np
+import pandas as pd
+from sklearn.linear_model import LogisticRegression
+from sklearn.metrics import adjusted_rand_score
+from sklearn.model_selection import StratifiedKFold, cross_val_predict
+from sklearn.pipeline import make_pipeline
+from sklearn.preprocessing import StandardScaler
+from tqdm import tqdm
+
+from analysis.baseline import demo_statistics, fit_baseline
+from analysis.config import FitConfig
+from analysis.metrics import purity
+from bcirl.driving.dataset import read_dataset
+from bcirl.driving.mdps import grid_any
+from bcirl.estimators._base import prepare
+from bcirl.estimators.mstep import fit_reward
+from bcirl.softvi import evaluate_pairs
+
+
+def irl_predictions(
+    batch, demos, labels: np.ndarray, folds: list, prior_scale: float
+) -> np.ndarray:
+    """``[N]`` the style each held-out demonstration is assigned (``irl``)."""
+    n_styles = int(labels.max()) + 1
+    predicted = np.full(labels.shape[0], -1, dtype=np.int64)
+    for train, test in folds:
+        thetas = np.stack(
+            [
+                fit_reward(batch, demos, train[labels[train] == c], prior_scale).theta
+                for c in range(n_styles)
+            ]
+        )
+        share = np.bincount(labels[train], minlength=n_styles) / train.size
+        ev = evaluate_pairs(
+            batch.subset(test), thetas, demos=demos.subset(test), want_features=False
+        )
+        score = ev.loglik.reshape(test.size, n_styles) + np.log(share)
+        predicted[test] = np.argmax(score, axis=1)
+    return predicted
+
+
+def logistic_predictions(x: np.ndarray, labels: np.ndarray, folds: list) -> np.ndarray:
+    """``[N]`` held-out predictions of a standardised logistic regression."""
+    model = make_pipeline(StandardScaler(), LogisticRegression(max_iter=5000))
+    return cross_val_predict(model, x, labels, cv=folds)
+
+
+def separability(path: str, args: argparse.Namespace, fit: FitConfig) -> dict:
+    """One row of the table for the dataset folder ``path``."""
+    dataset = read_dataset(path)
+    gridded = grid_any(
+        dataset,
+        fit.mdp,
+        fit.feature_set,
+        cell_length_m=args.cell_length,
+        dt_s=args.dt,
+    )
+    batch, demos = gridded.batch, gridded.demos
+    names, labels = np.unique(np.asarray(gridded.styles), return_inverse=True)
+    folds = list(
+        StratifiedKFold(args.folds, shuffle=True, random_state=args.seed).split(
+            np.zeros(labels.shape[0]), labels
+        )
+    )
+    stats = demo_statistics(dataset.trajectories, list(gridded.episode_ids))
+    phi_demo, _ = prepare(batch, demos)
+    per_step = phi_demo / demos.steps[:, None]
+    baseline = fit_baseline(stats.to_numpy(), args.seed)
+    row = {
+        "dataset": path,
+        "demos": int(labels.shape[0]),
+        "styles": ",".join(str(n) for n in names),
+        "features": int(phi_demo.shape[1]),
+    }
+    for name, predicted in (
+        ("irl", irl_predictions(batch, demos, labels, folds, fit.prior_scale)),
+        ("logistic-stats", logistic_predictions(stats.to_numpy(), labels, folds)),
+        ("logistic-features", logistic_predictions(per_step, labels, folds)),
+    ):
+        row[f"{name} accuracy"] = float(np.mean(predicted == labels))
+    row["baseline K"] = baseline.n_components
+    row["baseline purity"] = purity(labels, baseline.labels)
+    row["baseline ARI"] = adjusted_rand_score(labels, baseline.labels)
+    return row
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("datasets", nargs="+", help="dataset folders")
+    parser.add_argument("--folds", type=int, default=5)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--cell-length", type=float, default=None)
+    parser.add_argument("--dt", type=float, default=None)
+    parser.add_argument("--csv", help="also write the table here")
+    parser.add_argument("-q", "--quiet", action="store_true")
+    args = parser.parse_args(argv)
+    fit = FitConfig()
+    rows = [
+        separability(path, args, fit)
+        for path in tqdm(args.datasets, disable=args.quiet, file=sys.stderr)
+    ]
+    table = pd.DataFrame(rows)
+    if args.csv:
+        table.to_csv(args.csv, index=False)
+    with pd.option_context("display.width", 200, "display.max_columns", 20):
+        print(table.round(3).to_string(index=False))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,52 @@
+"""benchmarks/separability.py: supervised ceilings on held-out demonstrations."""
+
+from __future__ import annotations
+
+import numpy as np
+from sklearn.model_selection import StratifiedKFold
+
+from benchmarks.separability import irl_predictions, logistic_predictions
+
+
+def _folds(labels: np.ndarray, n_folds: int = 3) -> list:
+    cv = StratifiedKFold(n_folds, shuffle=True, random_state=0)
+    return list(cv.split(np.zeros(labels.shape[0]), labels))
+
+
+def test_irl_ceiling_tells_planted_styles_apart(rng, three_styles):
+    """Three strong planted rewards: every held-out demonstration goes to the
+    reward it was sampled from, and each is predicted only from the folds
+    that did not hold it."""
+    batch, demos, labels = three_styles(rng, n_per=6, horizon=25)
+    folds = _folds(labels)
+    predicted = irl_predictions(batch, demos, labels, folds, 1.0)
+    assert predicted.min() >= 0
+    assert np.mean(predicted == labels) >= 0.9
+
+
+def test_irl_ceiling_is_near_chance_for_made_up_styles(rng, sample_demos):
+    """One reward, labels dealt at random, a reward with a weight per cell:
+    an in-sample ceiling fits each made-up style to its own cells (it gets
+    0.9 right here); the held-out one must stay near chance."""
+    from bcirl.gridworld import gridworld_transitions
+    from bcirl.mdp import Features
+
+    tr = gridworld_transitions(6, 0.1)
+    one_hot = np.repeat(np.eye(36)[:, None, :], tr.n_actions, axis=1)
+    features = Features.from_dense_array(one_hot)
+    reward = np.zeros((1, 36))
+    reward[0, 14] = 2.0
+    n = 30
+    batch, demos = sample_demos(rng, tr, features, reward, np.zeros(n, dtype=int), 3)
+    labels = rng.permutation(np.arange(n) % 2)
+    predicted = irl_predictions(batch, demos, labels, _folds(labels), 3.0)
+    # 30 coin flips: 24 or more right has probability below 1e-3
+    assert np.mean(predicted == labels) < 0.8
+
+
+def test_logistic_ceiling_separates_shifted_statistics(rng):
+    labels = np.repeat(np.arange(2), 20)
+    x = rng.normal(size=(40, 3)) + 4.0 * labels[:, None]
+    assert np.mean(logistic_predictions(x, labels, _folds(labels)) == labels) >= 0.95
+    noise = rng.normal(size=(40, 3))
+    assert np.mean(logistic_predictions(noise, labels, _folds(labels)) == labels) < 0.8

@@ -33,6 +33,18 @@ METHOD_PARAMS = {
     "maxent": ("prior_scale",),
 }
 
+#: ``prior_scale`` value that chooses the scale by evidence
+#: (:func:`bcirl.estimators.evidence.evidence_prior_scale`)
+PRIOR_SCALE_EVIDENCE = "evidence"
+
+
+def prior_scale_text(prior_scale: float | str | None) -> str:
+    """``prior_scale`` as a report says it (``"by evidence"``, ``"2"``, ``"none"``)."""
+    if prior_scale == PRIOR_SCALE_EVIDENCE:
+        return "by evidence"
+    return "none" if prior_scale is None else f"{float(prior_scale):g}"
+
+
 #: how reports and figures name each method.
 METHOD_LABELS = {
     "nonparametric": "Nonparametric BCIRL",
@@ -82,9 +94,14 @@ class FitConfig:
         prior_scale: ``sigma`` of the reward prior ``N(0, sigma^2 I)``: the
             CRP's base measure (fresh clusters, the MAP rewards and the
             Laplace evidence of the final search) and the MaxEnt baseline's
-            prior. 2 measured best on the driving reproductions (on both
-            controller families' SUMO data the evidence rises from 0.25 to 2;
-            0.5 merges the rule-based styles).
+            prior. ``"evidence"`` (the default) chooses it on the data being
+            fitted: the scale of largest Laplace evidence of one reward for
+            every demonstration, on a grid a factor of sqrt(2) apart
+            (:func:`bcirl.estimators.evidence.evidence_prior_scale`). On the
+            driving reproductions' SUMO data it picks 1.4 to 2.8 (2 was the
+            fixed default, and the clusters found are the same), on the
+            paper's gridworld a median 0.25 (planted weights of that size;
+            0.3 was that experiment's fixed value).
         max_iter: iteration budget of the EM (the partition search and the
             MaxEnt baseline then run to convergence).
         mdp: the driving MDP, ``kinematic`` (default: it separates the styles
@@ -112,7 +129,7 @@ class FitConfig:
     k: int | None = None
     alpha: float = 3.0
     learning_rate: float | None = 0.3
-    prior_scale: float | None = 2.0
+    prior_scale: float | str | None = PRIOR_SCALE_EVIDENCE
     max_iter: int | None = 10
     mdp: str = "kinematic"
     features: str | None = None
@@ -127,6 +144,13 @@ class FitConfig:
         """Raise ``ValueError`` naming the first impossible setting."""
         validate_method(self.method, self.k)
         check_mdp(self.mdp, self.features)
+        if isinstance(self.prior_scale, str) and (
+            self.prior_scale != PRIOR_SCALE_EVIDENCE
+        ):
+            raise ValueError(
+                f"prior_scale (--prior-scale) must be {PRIOR_SCALE_EVIDENCE!r} or "
+                f"a finite number > 0, got {self.prior_scale!r}"
+            )
         for name, option in (
             ("alpha", "--alpha"),
             ("learning_rate", "--lr"),
@@ -135,6 +159,8 @@ class FitConfig:
             ("dt_s", "--dt"),
         ):
             value = getattr(self, name)
+            if name == "prior_scale" and isinstance(value, str):
+                continue
             if value is not None and not (math.isfinite(value) and value > 0):
                 raise ValueError(
                     f"{name} ({option}) must be a finite number > 0, got {value}"

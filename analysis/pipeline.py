@@ -27,7 +27,7 @@ import numpy as np
 import pandas as pd
 
 from analysis.baseline import statistics_baseline
-from analysis.config import FitConfig, validate_method
+from analysis.config import PRIOR_SCALE_EVIDENCE, FitConfig, validate_method
 from analysis.heldout import HeldOutEvidence, heldout_evidence
 from analysis.outcome import EstimatorResult, FitOutcome, History
 from analysis.parallel import SERIAL, Executor
@@ -40,6 +40,7 @@ from bcirl.driving.dataset import DATASET_FILES, dataset_sha256
 from bcirl.driving.mdps import grid_any
 from bcirl.driving.provenance import provenance
 from bcirl.estimators import MaxEntIRL, NonparametricBCIRL, ParametricBCIRL
+from bcirl.estimators.evidence import evidence_prior_scale
 from bcirl.mdp import Demonstrations, MDPBatch
 from bcirl.softvi import compile_kernels
 
@@ -218,7 +219,10 @@ def fit_gridded(
             then of the baseline (task: ``maxent``), each against its
             iteration budget (:mod:`analysis.progress`).
         **estimator_params: further constructor arguments of the estimator
-            (e.g. ``learning_rate``, ``max_iter``, ``tol``).
+            (e.g. ``learning_rate``, ``max_iter``, ``tol``); ``prior_scale=
+            "evidence"`` is chosen on ``gridded``'s demonstrations first
+            (:func:`bcirl.estimators.evidence.evidence_prior_scale`), and the
+            model and the baseline get the scale chosen.
 
     Returns:
         The :class:`analysis.outcome.FitOutcome`.
@@ -230,6 +234,10 @@ def fit_gridded(
     validate_method(method, k)
     _check_gridded(gridded)
     params = dict(estimator_params)
+    batch, demos = gridded.batch, gridded.demos
+    _warm_up(batch, demos)
+    if params.get("prior_scale") == PRIOR_SCALE_EVIDENCE:
+        params["prior_scale"] = evidence_prior_scale(batch, demos).prior_scale
     if method == "nonparametric":
         params["alpha"] = float(alpha)
     elif method == "parametric":
@@ -242,8 +250,6 @@ def fit_gridded(
         if method != "maxent"
         else None
     )
-    batch, demos = gridded.batch, gridded.demos
-    _warm_up(batch, demos)
     log.info("fitting %s to %d demonstrations", method, demos.n_demos)
     _fit(estimator, method, batch, demos, progress)
     model = _result(method, estimator)

@@ -18,7 +18,7 @@ def test_defaults_are_the_measured_best() -> None:
     assert config.seed == 0
     assert config.estimator_params() == {
         "learning_rate": 0.3,
-        "prior_scale": 2.0,
+        "prior_scale": "evidence",
         "max_iter": 10,
     }
     assert config.gridding() == {"mdp": "kinematic", "feature_set": "kinematic"}
@@ -41,7 +41,7 @@ def test_the_kinematic_resolution_reaches_the_gridding() -> None:
 def test_each_method_gets_only_what_it_takes() -> None:
     """MaxEnt is fitted to convergence (no learning rate, no EM budget);
     parametric BCIRL has no reward prior."""
-    assert FitConfig(method="maxent").estimator_params() == {"prior_scale": 2.0}
+    assert FitConfig(method="maxent").estimator_params() == {"prior_scale": "evidence"}
     assert FitConfig(method="parametric", k=2).estimator_params() == {
         "learning_rate": 0.3,
         "max_iter": 10,
@@ -73,6 +73,7 @@ def test_estimator_params_hold_what_is_set() -> None:
         ({"prior_scale": float("inf")}, "--prior-scale"),
         ({"learning_rate": -1.0}, "learning_rate"),
         ({"prior_scale": 0.0}, "--prior-scale"),
+        ({"prior_scale": "bayes"}, "must be 'evidence' or a finite number"),
         ({"max_iter": 0}, "--max-iter"),
         ({"method": "maxent", "split_merge": True}, "--split-merge needs"),
         ({"cell_length_m": 0.0}, "cell_length_m .--cell-length. must be"),
@@ -91,6 +92,16 @@ def test_validate_method_and_labels() -> None:
         validate_method("parametric", True)
     assert method_label("nonparametric") == "Nonparametric BCIRL"
     assert method_label("other") == "other"
+
+
+def test_the_prior_scale_option_takes_evidence_or_a_number(capsys) -> None:
+    parse = build_parser().parse_args
+    assert parse(["fit", "data", "--prior-scale", "evidence"]).prior_scale == "evidence"
+    assert parse(["fit", "data", "--prior-scale", "0.5"]).prior_scale == 0.5
+    with pytest.raises(SystemExit) as exc:
+        parse(["fit", "data", "--prior-scale", "big"])
+    assert exc.value.code == 2
+    assert "expected 'evidence' or a number, got 'big'" in capsys.readouterr().err
 
 
 def test_bcirl_fit_takes_its_defaults_from_fitconfig() -> None:

@@ -12,10 +12,12 @@ from analysis.experiments.gridworld.methods import (
     METHODS,
     dahl_estimates,
     trace_of,
+    with_prior_scale,
 )
 from analysis.metrics import cluster_scores, iterations_to_true_k, main_cluster_count
 from bcirl.estimators import DPMBIRL, IterationStats
 from bcirl.estimators.dpm_birl import least_squares_sample
+from bcirl.estimators.evidence import evidence_prior_scale
 from bcirl.gridworld import make_problem
 
 
@@ -91,6 +93,10 @@ def test_dpm_birl_is_scored_on_its_dahl_estimate(rng):
     problem = make_problem(rng, n_rewards=2, n_per_reward=4, horizon=15)
     cfg = GridworldConfig(max_iter=8, dpm_mh_steps=1)
     trace = METHODS["dpm-birl"](problem, np.random.default_rng(3), cfg)
+    # the prior scale the method chose on the demonstrations (no labels)
+    cfg = with_prior_scale(problem, cfg)
+    chosen = evidence_prior_scale(problem.batch, problem.demos)
+    assert cfg.prior_scale == chosen.prior_scale
     again = DPMBIRL(
         alpha=cfg.alpha,
         n_iter=8,

@@ -21,6 +21,7 @@ from analysis.road_figure import road_figure
 from analysis.run_folder import load_run
 from bcirl.driving.road import N_LANES
 from bcirl.estimators import MaxEntIRL, NonparametricBCIRL
+from bcirl.estimators.evidence import evidence_prior_scale
 
 
 def test_nonparametric_finds_the_two_planted_styles(toy) -> None:
@@ -59,6 +60,32 @@ def test_same_seed_same_fit_other_seed_other_draws(toy) -> None:
     assert c.model.n_clusters == 2
     assert not np.allclose(c.model.reward_weights, d.model.reward_weights)
     np.testing.assert_array_equal(c.baseline.reward_weights, d.baseline.reward_weights)
+
+
+def test_prior_scale_by_evidence_is_chosen_once_for_model_and_baseline(toy) -> None:
+    """``prior_scale="evidence"``: the scale of largest one-reward evidence on
+    the data being fitted, given to the model and to the baseline alike; a
+    fixed scale is passed through."""
+    chosen = evidence_prior_scale(toy.batch, toy.demos).prior_scale
+    out = fit_gridded(toy, "nonparametric", seed=3, max_iter=3, prior_scale="evidence")
+    assert out.model.params["prior_scale"] == chosen
+    assert out.baseline.params["prior_scale"] == chosen
+    fixed = fit_gridded(toy, "nonparametric", seed=3, max_iter=3, prior_scale=0.7)
+    assert fixed.model.params["prior_scale"] == 0.7
+    # on a training subset the choice is that subset's own
+    half = np.arange(0, toy.demos.n_demos, 2)
+    sub = replace(
+        toy,
+        batch=toy.batch.subset(half),
+        demos=toy.demos.subset(half),
+        episode_ids=tuple(toy.episode_ids[i] for i in half),
+        styles=tuple(toy.styles[i] for i in half),
+    )
+    own = evidence_prior_scale(sub.batch, sub.demos).prior_scale
+    assert (
+        fit_gridded(sub, "maxent", prior_scale="evidence").model.params["prior_scale"]
+        == own
+    )
 
 
 def test_maxent_method_is_its_own_baseline(toy) -> None:

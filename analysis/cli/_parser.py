@@ -21,6 +21,8 @@ from __future__ import annotations
 import argparse
 import textwrap
 
+from analysis.config import PRIOR_SCALE_EVIDENCE
+
 
 class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
     """argparse's ``ArgumentDefaultsHelpFormatter``, with paragraphs.
@@ -128,4 +130,29 @@ def add_resolution(
         default=dt_s,
         metavar="S",
         help="kinematic MDP: decision interval [s] (default: 1)",
+    )
+
+
+def prior_scale(text: str) -> float | str:
+    """``--prior-scale`` values: ``evidence`` or a number (checked by the config)."""
+    if text == PRIOR_SCALE_EVIDENCE:
+        return text
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected {PRIOR_SCALE_EVIDENCE!r} or a number, got {text!r}"
+        ) from None
+
+
+def add_prior_scale(parser: argparse.ArgumentParser, default: float | str) -> None:
+    """Add ``--prior-scale evidence|SIGMA`` (the reward prior's scale)."""
+    parser.add_argument(
+        "--prior-scale",
+        type=prior_scale,
+        default=default,
+        metavar="evidence|SIGMA",
+        help="sigma of the reward prior N(0, sigma^2 I) (fresh clusters, the MAP "
+        "rewards, the Laplace evidence, the MaxEnt baseline); evidence: the "
+        "scale of largest evidence of one reward for all demonstrations",
     )

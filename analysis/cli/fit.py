@@ -32,7 +32,7 @@ from pathlib import Path
 from typing import Any
 
 from analysis.cli._parallel import add_executor_arguments, parallel_from_args
-from analysis.cli._parser import add_resolution
+from analysis.cli._parser import add_prior_scale, add_resolution
 from analysis.cli._progress import Bars, add_quiet, is_quiet
 from analysis.config import METHODS, FitConfig
 from analysis.parallel import Parallel, open_executor
@@ -113,13 +113,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=d.learning_rate,
         help="learning rate of the EM's gradient steps (nonparametric, parametric)",
     )
-    fit.add_argument(
-        "--prior-scale",
-        type=float,
-        default=d.prior_scale,
-        help="sigma of the reward prior N(0, sigma^2 I): fresh clusters, the MAP "
-        "rewards, the Laplace evidence and the MaxEnt baseline",
-    )
+    add_prior_scale(fit, d.prior_scale)
     fit.add_argument(
         "--max-iter",
         type=int,

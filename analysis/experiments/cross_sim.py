@@ -53,7 +53,7 @@ import pandas as pd
 
 from analysis import figures
 from analysis.classify import classify
-from analysis.config import FitConfig
+from analysis.config import FitConfig, prior_scale_text
 from analysis.experiments._common import experiment_fit, plain
 from analysis.markdown import to_html, to_markdown
 from analysis.metrics import cluster_styles, purity
@@ -125,7 +125,7 @@ class CrossSimConfig:
     features: str | None = FIT.features
     alpha: float = FIT.alpha
     learning_rate: float | None = FIT.learning_rate
-    prior_scale: float | None = FIT.prior_scale
+    prior_scale: float | str | None = FIT.prior_scale
     max_iter: int | None = FIT.max_iter
     cell_length_m: float | None = FIT.cell_length_m
     dt_s: float | None = FIT.dt_s
@@ -430,7 +430,8 @@ def _write(
         f"{config.course_length_m:g} m, {config.n_vehicles} other vehicles at "
         f"{config.vehicle_speed_mps:g} m/s; "
         f"Nonparametric BCIRL (alpha {config.alpha:g}, lr "
-        f"{config.learning_rate:g}, prior scale {config.prior_scale:g}, "
+        f"{config.learning_rate:g}, "
+        f"prior scale {prior_scale_text(config.prior_scale)}, "
         f"{config.max_iter} EM iterations, then the partition search), "
         f"the `{config.mdp}` MDP with "
         f"`{config.fit_config().feature_set}` features; seed {config.seed}.",

@@ -100,7 +100,7 @@ class DrivingGridConfig:
     features: str | None = FIT.features
     alpha: float = FIT.alpha
     learning_rate: float | None = FIT.learning_rate
-    prior_scale: float | None = FIT.prior_scale
+    prior_scale: float | str | None = FIT.prior_scale
     max_iter: int | None = FIT.max_iter
     alphas: tuple[float, ...] = DEFAULT_ALPHAS
     n_cells: int = 50

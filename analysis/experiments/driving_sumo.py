@@ -86,7 +86,7 @@ class DrivingSumoConfig:
     features: str | None = FIT.features
     alpha: float = FIT.alpha
     learning_rate: float | None = FIT.learning_rate
-    prior_scale: float | None = FIT.prior_scale
+    prior_scale: float | str | None = FIT.prior_scale
     max_iter: int | None = FIT.max_iter
     cell_length_m: float | None = FIT.cell_length_m
     dt_s: float | None = FIT.dt_s

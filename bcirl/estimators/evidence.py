@@ -11,19 +11,38 @@ evidence plus the Chinese restaurant process's log prior of the partition,
   fresh clusters are drawn from).
 * :func:`cluster_evidence`: the log-likelihood less an AIC or BIC penalty
   (the split-merge moves' score during the stochastic EM).
+* :func:`evidence_prior_scale`: the base measure's scale ``sigma`` chosen by
+  the same evidence (empirical Bayes, type-II maximum likelihood), on the
+  model of one reward for every demonstration.
 
 See ``docs/ARCHITECTURE.md``.
 """
 
 from __future__ import annotations
 
+import logging
+from dataclasses import dataclass
+
 import numpy as np
 from scipy.special import gammaln
 
 from bcirl.causal import causal_hessian
+from bcirl.estimators.mstep import fit_reward
 from bcirl.mdp import Demonstrations, MDPBatch
 
+log = logging.getLogger(__name__)
+
 CRITERIA = ("aic", "bic")
+#: the prior scales :func:`evidence_prior_scale` chooses from: a factor of
+#: sqrt(2) apart, 1/32 to 16
+PRIOR_SCALE_GRID: tuple[float, ...] = tuple(2.0 ** (k / 2) for k in range(-10, 9))
+#: where its walk over the grid starts: the toolkit's former fixed scale,
+#: which the driving data choose or a neighbour of it (where the evidence is
+#: unimodal in sigma, only the number of fits depends on it, not the choice)
+PRIOR_SCALE_START = 2.0
+#: L-BFGS tolerance (per-step gradient) of its fits: evidence errors far
+#: below the differences between neighbouring scales
+PRIOR_SCALE_GTOL = 1e-4
 
 
 def cluster_evidence(
@@ -121,3 +140,121 @@ def laplace_evidence(
     if sign <= 0:
         raise ValueError("the Fisher information is not positive semi-definite")
     return float(loglik - theta @ theta / (2.0 * prior_scale**2) - 0.5 * logdet)
+
+
+@dataclass(frozen=True)
+class PriorScaleChoice:
+    """The prior scale of :func:`evidence_prior_scale` and what it measured.
+
+    Attributes:
+        prior_scale: the chosen ``sigma``.
+        evidence: ``{sigma: log evidence [nats]}`` of every scale tried, in
+            the order tried.
+    """
+
+    prior_scale: float
+    evidence: dict[float, float]
+
+
+def evidence_prior_scale(
+    batch: MDPBatch,
+    demos: Demonstrations,
+    grid: tuple[float, ...] = PRIOR_SCALE_GRID,
+    start: float = PRIOR_SCALE_START,
+) -> PriorScaleChoice:
+    """The reward prior's scale ``sigma`` of largest evidence (empirical Bayes).
+
+    The model is one reward for every demonstration with the prior
+    ``N(0, sigma^2 I)``; its :func:`laplace_evidence` at the MAP reward is a
+    smooth function of ``sigma`` that the data choose: too small a scale
+    cannot reach the rewards the demonstrations need, too large a one pays
+    an Occam factor for weights the data do not ask for. The scale is the
+    same for every cluster of a mixture (it is the base measure's), and
+    this one-reward model needs no partition, so it can be chosen before
+    the clusters are.
+
+    The scales are those of ``grid``. The first fit is at the one nearest
+    ``start``; from it, MacKay's re-estimate ``sigma^2 = |theta|^2 / gamma``
+    (``gamma = sum_i lambda_i sigma^2 / (1 + lambda_i sigma^2)`` over the
+    eigenvalues ``lambda_i`` of the Fisher information: the number of
+    weights the data determine) says where to look next. From the better of
+    the two, the walk looks at both neighbours and moves towards the larger
+    evidence while it rises. Each fit is warm-started from the reward of the
+    nearest scale fitted and preconditioned by its Fisher information. It
+    finds the grid's largest evidence whenever the evidence is unimodal in
+    ``sigma`` (checked against the whole grid in the tests).
+
+    Args:
+        batch, demos: the data (every demonstration).
+        grid: the candidate scales, increasing.
+        start: the first scale fitted (the nearest grid point).
+
+    Returns:
+        The :class:`PriorScaleChoice`.
+
+    Raises:
+        ValueError: an empty or non-increasing grid, a scale that is not
+            positive, no demonstrations.
+    """
+    scales = np.asarray(grid, dtype=np.float64)
+    if scales.ndim != 1 or scales.size == 0 or np.any(scales <= 0):
+        raise ValueError("the prior-scale grid must be positive numbers")
+    if np.any(np.diff(scales) <= 0):
+        raise ValueError("the prior-scale grid must be increasing")
+    members = np.arange(demos.n_demos)
+    if members.size == 0:
+        raise ValueError("choosing a prior scale needs demonstrations")
+    tried: dict[int, float] = {}
+    fits: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # theta, Fisher
+
+    def nearest(sigma: float) -> int:
+        return int(np.argmin(np.abs(np.log(scales) - np.log(sigma))))
+
+    def evidence(i: int) -> float:
+        if i not in tried:
+            sigma = float(scales[i])
+            near = min(fits, key=lambda j: abs(j - i), default=None)
+            theta0 = curvature = None
+            if near is not None:
+                theta0, f_near = fits[near]
+                curvature = f_near + np.eye(f_near.shape[0]) / sigma**2
+            fit = fit_reward(
+                batch,
+                demos,
+                members,
+                sigma,
+                theta0,
+                gtol=PRIOR_SCALE_GTOL,
+                curvature=curvature,
+            )
+            f = fisher_information(batch, demos, members, fit.theta)
+            tried[i] = laplace_evidence(
+                float(fit.demo_loglik.sum()), fit.theta, f, sigma
+            )
+            fits[i] = (fit.theta, f)
+        return tried[i]
+
+    first = nearest(float(start))
+    evidence(first)
+    theta, f = fits[first]
+    lam = np.clip(np.linalg.eigvalsh(f), 0.0, None) * scales[first] ** 2
+    gamma = float(np.sum(lam / (1.0 + lam)))
+    best = first
+    if gamma > 0 and theta @ theta > 0:
+        jump = nearest(float(np.sqrt(theta @ theta / gamma)))
+        best = max((first, jump), key=evidence)
+    while True:
+        around = [j for j in (best - 1, best + 1) if 0 <= j < scales.size]
+        step = max(around, key=evidence, default=best)
+        if step == best or evidence(step) <= evidence(best):
+            break
+        best = step
+    sigma = float(scales[best])
+    log.info(
+        "reward prior scale %.3g (largest one-reward evidence, %d fits)",
+        sigma,
+        len(tried),
+    )
+    return PriorScaleChoice(
+        sigma, {float(scales[i]): value for i, value in tried.items()}
+    )

@@ -18,7 +18,7 @@ from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
-from analysis.cli._parser import add_old_name, add_resolution
+from analysis.cli._parser import add_old_name, add_prior_scale, add_resolution
 from analysis.cli._progress import Bars, is_quiet
 from bcirl.driving.mdps import ALL_FEATURE_SETS, MDPS
 
@@ -96,13 +96,7 @@ def add_fit_arguments(parser: argparse.ArgumentParser, defaults: Any) -> None:
     parser.add_argument(
         "--lr", type=float, default=defaults.learning_rate, help="learning rate"
     )
-    parser.add_argument(
-        "--prior-scale",
-        type=float,
-        default=defaults.prior_scale,
-        help="sigma of the reward prior N(0, sigma^2 I) (fresh clusters, MAP "
-        "rewards, Laplace evidence, MaxEnt baseline)",
-    )
+    add_prior_scale(parser, defaults.prior_scale)
     parser.add_argument(
         "--max-iter",
         type=int,

@@ -15,7 +15,9 @@ from __future__ import annotations
 import argparse
 
 from analysis.cli._parallel import add_executor_arguments, parallel_from_args
+from analysis.cli._parser import add_prior_scale
 from analysis.cli.reproduce._options import print_summary, stage_bars
+from analysis.config import FitConfig
 from analysis.experiments.gridworld.config import SETTINGS, GridworldConfig
 from analysis.experiments.gridworld.experiment import run_experiment
 from analysis.experiments.gridworld.methods import METHODS
@@ -63,13 +65,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--lr", type=float, default=d.learning_rate, help="BCIRL learning rate"
     )
-    parser.add_argument(
-        "--prior-scale",
-        type=float,
-        default=d.prior_scale,
-        help="sigma of the reward prior N(0, sigma^2 I) (fresh clusters, MAP "
-        "rewards, Laplace evidence, MaxEnt baseline)",
-    )
+    add_prior_scale(parser, d.prior_scale)
     parser.add_argument(
         "--n-steps",
         type=int,
@@ -156,8 +152,9 @@ def config_from_args(args: argparse.Namespace) -> GridworldConfig:
     for name in ("trials", "horizon", "max_iter", "n_steps", "n_fresh"):
         if getattr(args, name) < 1:
             raise ValueError(f"--{name.replace('_', '-')} must be >= 1")
-    if args.alpha <= 0 or args.lr <= 0 or args.prior_scale <= 0:
-        raise ValueError("--alpha, --lr and --prior-scale must be > 0")
+    if args.alpha <= 0 or args.lr <= 0:
+        raise ValueError("--alpha and --lr must be > 0")
+    FitConfig(prior_scale=args.prior_scale).validate()
     if args.dpm_iterations is not None and args.dpm_iterations < 1:
         raise ValueError("--dpm-iterations must be >= 1")
     if args.dpm_mh_steps < 0 or args.dpm_proposal_scale <= 0:

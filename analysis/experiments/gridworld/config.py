@@ -12,12 +12,13 @@ from dataclasses import dataclass, replace
 
 from analysis.config import FitConfig
 
-#: the gridworld's fit, as explicit overrides of the toolkit's defaults
+#: the gridworld's fit, as explicit overrides of the toolkit's defaults (the
+#: reward prior's scale is the toolkit's: chosen by evidence on each trial's
+#: demonstrations: a median 0.25 here, where the planted weights are that small)
 FIT = replace(
     FitConfig(),
     alpha=3.0,
     learning_rate=1.0,
-    prior_scale=0.3,
     max_iter=30,
     split_merge=True,
 )
@@ -42,7 +43,11 @@ class GridworldConfig:
         max_iter: iteration budget per fit.
         alpha: CRP concentration.
         learning_rate: BCIRL step on the per-step gradient.
-        prior_scale: std of a fresh cluster's reward weights.
+        prior_scale: ``sigma`` of the reward prior ``N(0, sigma^2 I)`` (fresh
+            clusters, MAP rewards, Laplace evidence; DPM-BIRL's prior too);
+            ``"evidence"``: chosen on each trial's demonstrations, once for
+            every method (:func:`bcirl.estimators.evidence.
+            evidence_prior_scale`).
         n_steps: BCIRL gradient steps per cluster and iteration.
         map_prior: BCIRL uses the reward prior in its M-step.
         reseat: BCIRL's CRP prior when reseating (``paper`` or ``sequential``).
@@ -74,7 +79,7 @@ class GridworldConfig:
     max_iter: int = FIT.max_iter  # type: ignore[assignment]
     alpha: float = FIT.alpha
     learning_rate: float = FIT.learning_rate  # type: ignore[assignment]
-    prior_scale: float = FIT.prior_scale  # type: ignore[assignment]
+    prior_scale: float | str = FIT.prior_scale  # type: ignore[assignment]
     n_steps: int = 3
     map_prior: bool = True
     reseat: str = "sequential"

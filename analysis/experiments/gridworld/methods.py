@@ -26,10 +26,12 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from analysis.config import PRIOR_SCALE_EVIDENCE
 from analysis.experiments.gridworld.config import GridworldConfig
 from analysis.metrics import MAIN_CLUSTER_SHARE, main_cluster_count
 from bcirl.estimators import DPMBIRL, IterationStats, NonparametricBCIRL
 from bcirl.estimators.dpm_birl import least_squares_sample
+from bcirl.estimators.evidence import evidence_prior_scale
 from bcirl.gridworld import GridworldProblem, expert_feature_error
 from bcirl.softvi import soft_vi_passes
 
@@ -147,10 +149,26 @@ def trace_of(
     )
 
 
+def with_prior_scale(
+    problem: GridworldProblem, cfg: GridworldConfig
+) -> GridworldConfig:
+    """``cfg`` with its prior scale resolved on ``problem``'s demonstrations.
+
+    ``"evidence"`` becomes the scale of
+    :func:`~bcirl.estimators.evidence.evidence_prior_scale` (no labels
+    used); a number is kept.
+    """
+    if cfg.prior_scale != PRIOR_SCALE_EVIDENCE:
+        return cfg
+    choice = evidence_prior_scale(problem.batch, problem.demos)
+    return replace(cfg, prior_scale=choice.prior_scale)
+
+
 def run_bcirl(
     problem: GridworldProblem, rng: np.random.Generator, cfg: GridworldConfig
 ) -> Trace:
     """Nonparametric BCIRL on one trial, for exactly ``cfg.max_iter`` iterations."""
+    cfg = with_prior_scale(problem, cfg)
     est = NonparametricBCIRL(
         alpha=cfg.alpha,
         learning_rate=cfg.learning_rate,
@@ -176,6 +194,7 @@ def run_dpm_birl(
     problem: GridworldProblem, rng: np.random.Generator, cfg: GridworldConfig
 ) -> Trace:
     """DPM-BIRL (Choi & Kim 2012) on one trial; one iteration is one sweep."""
+    cfg = with_prior_scale(problem, cfg)
     prior = cfg.prior_scale if cfg.dpm_prior_scale is None else cfg.dpm_prior_scale
     est = DPMBIRL(
         alpha=cfg.alpha,

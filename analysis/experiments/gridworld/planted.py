@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from analysis.experiments.gridworld.config import GridworldConfig
+from analysis.experiments.gridworld.methods import with_prior_scale
 from bcirl.estimators import cluster_evidence, fit_reward
 from bcirl.gridworld import GridworldProblem
 from bcirl.softvi import evaluate_pairs
@@ -61,7 +62,7 @@ def planted_margin(problem: GridworldProblem, cfg: GridworldConfig) -> float:
     groups = [np.flatnonzero(labels == k) for k in np.unique(labels)]
     if len(groups) < 2:
         return float("nan")
-    prior = cfg.prior_scale if cfg.map_prior else None
+    prior = with_prior_scale(problem, cfg).prior_scale if cfg.map_prior else None
     lengths = problem.demos.lengths
     n_feat = problem.batch.n_features
 

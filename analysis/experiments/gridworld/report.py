@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from analysis.config import PRIOR_SCALE_EVIDENCE, prior_scale_text
 from analysis.experiments.gridworld.config import SETTINGS, GridworldConfig
 from analysis.experiments.gridworld.figures import plot_iterations
 from analysis.experiments.gridworld.methods import DAHL_RUN
@@ -202,6 +203,18 @@ def write_results(
     return summary
 
 
+def _prior_scale_text(cfg: GridworldConfig, trials: pd.DataFrame) -> str:
+    """The setup's prior scale: fixed, or chosen per trial with its range."""
+    if cfg.prior_scale != PRIOR_SCALE_EVIDENCE or "prior_scale" not in trials:
+        return prior_scale_text(cfg.prior_scale)
+    chosen = trials["prior_scale"].to_numpy(dtype=float)
+    return (
+        "chosen by evidence on each trial's demonstrations (median "
+        f"{np.median(chosen):.3g}, {chosen.min():.3g} to {chosen.max():.3g}; "
+        "every method of a trial uses it)"
+    )
+
+
 def report_markdown(
     cfg: GridworldConfig,
     table: pd.DataFrame,
@@ -231,7 +244,8 @@ def report_markdown(
         + ".",
         "",
         f"BCIRL: alpha {cfg.alpha}, learning rate {cfg.learning_rate}, prior scale "
-        f"{cfg.prior_scale}, {cfg.n_steps} gradient step(s) per iteration, MAP prior "
+        f"{_prior_scale_text(cfg, trials)}, {cfg.n_steps} gradient step(s) per "
+        "iteration, MAP prior "
         f"{'on' if cfg.map_prior else 'off'}, {cfg.max_iter} iterations, "
         f"{cfg.n_fresh} fresh draw(s) per iteration. `bcirl`: {cfg.reseat} "
         "reseating"
@@ -256,7 +270,13 @@ def report_markdown(
         *(
             [
                 f"DPM-BIRL (Choi & Kim 2012): alpha {cfg.alpha}, Gaussian reward prior "
-                f"std {cfg.dpm_prior_scale or cfg.prior_scale}, "
+                "std "
+                + (
+                    f"{cfg.dpm_prior_scale:g}"
+                    if cfg.dpm_prior_scale is not None
+                    else "BCIRL's"
+                )
+                + ", "
                 f"{cfg.dpm_mh_steps} Langevin MH step(s) per cluster and sweep, "
                 f"proposal scale {cfg.dpm_proposal_scale}, "
                 f"{cfg.dpm_iterations or cfg.max_iter} sweeps "

@@ -24,7 +24,7 @@ import numpy as np
 import pandas as pd
 
 from analysis.experiments.gridworld.config import SETTINGS, GridworldConfig
-from analysis.experiments.gridworld.methods import METHODS
+from analysis.experiments.gridworld.methods import METHODS, with_prior_scale
 from analysis.experiments.gridworld.planted import oracle_labels, planted_margin
 from analysis.metrics import cluster_scores, iterations_to_true_k
 from analysis.parallel import SERIAL, Executor
@@ -55,6 +55,9 @@ def run_trial(cfg: GridworldConfig, item: tuple[str, int]) -> tuple[list, list]:
         n_per_reward=SETTINGS[setting],
         horizon=cfg.horizon,
     )
+    t0 = time.perf_counter()
+    cfg = with_prior_scale(problem, cfg)  # every method of the trial uses it
+    prior_seconds = time.perf_counter() - t0
     oracle = cluster_scores(problem.true_labels, oracle_labels(problem))["ari"]
     margin = planted_margin(problem, cfg)
     for method in cfg.methods:
@@ -84,6 +87,8 @@ def run_trial(cfg: GridworldConfig, item: tuple[str, int]) -> tuple[list, list]:
                 "ari": scores["ari"],
                 "oracle_ari": oracle,
                 "planted_margin": margin,
+                "prior_scale": float(cfg.prior_scale),
+                "prior_scale_seconds": prior_seconds,
                 "nmi": scores["nmi"],
                 "sec_per_iter": float(np.mean(trace.seconds)),
                 "sec_to_true_k": float(np.sum(trace.seconds[:converge_iter]))

@@ -61,6 +61,19 @@ def baseline_params(estimator: Any) -> dict[str, Any]:
     return {}
 
 
+def resolve_prior_scale(
+    params: dict[str, Any], batch: MDPBatch, demos: Demonstrations
+) -> dict[str, Any]:
+    """``params`` with ``prior_scale="evidence"`` replaced by the scale chosen.
+
+    The scale of :func:`bcirl.estimators.evidence.evidence_prior_scale` on
+    ``batch`` and ``demos`` (no labels); other values are kept.
+    """
+    if params.get("prior_scale") != PRIOR_SCALE_EVIDENCE:
+        return dict(params)
+    return {**params, "prior_scale": evidence_prior_scale(batch, demos).prior_scale}
+
+
 _DEFAULTS = FitConfig()
 _ESTIMATORS = {
     "nonparametric": NonparametricBCIRL,
@@ -236,8 +249,7 @@ def fit_gridded(
     params = dict(estimator_params)
     batch, demos = gridded.batch, gridded.demos
     _warm_up(batch, demos)
-    if params.get("prior_scale") == PRIOR_SCALE_EVIDENCE:
-        params["prior_scale"] = evidence_prior_scale(batch, demos).prior_scale
+    params = resolve_prior_scale(params, batch, demos)
     if method == "nonparametric":
         params["alpha"] = float(alpha)
     elif method == "parametric":

@@ -6,12 +6,13 @@ be told apart on demonstrations held out of the training, so that a
 clustering's purity can be read against what the data allow:
 
 * ``irl``: one MAP reward per true style (:func:`bcirl.estimators.mstep.
-  fit_reward`, the fit's prior ``N(0, sigma^2 I)``), fitted on the training
-  folds; a held-out demonstration goes to the style whose reward gives it the
-  largest log-likelihood plus the log share of that style in the training
-  folds. This is the best a mixture of the fit's MDP and features can do
-  when it is handed the true partition: a clustering that reaches a higher
-  purity would be lucky.
+  fit_reward`, the fit's prior ``N(0, sigma^2 I)``, whose default scale is
+  chosen by evidence on all the demonstrations without their labels),
+  fitted on the training folds; a held-out demonstration goes to the style
+  whose reward gives it the largest log-likelihood plus the log share of
+  that style in the training folds. This is the best a mixture of the
+  fit's MDP and features can do when it is handed the true partition: a
+  clustering that reaches a higher purity would be lucky.
 * ``logistic-stats``: a logistic regression (standardised inputs, scikit-
   learn defaults) on the statistics of the reports' baseline
   (:func:`analysis.baseline.demo_statistics`).
@@ -44,11 +45,12 @@ from sklearn.preprocessing import StandardScaler
 from tqdm import tqdm
 
 from analysis.baseline import demo_statistics, fit_baseline
-from analysis.config import FitConfig
+from analysis.config import PRIOR_SCALE_EVIDENCE, FitConfig
 from analysis.metrics import purity
 from bcirl.driving.dataset import read_dataset
 from bcirl.driving.mdps import grid_any
 from bcirl.estimators._base import prepare
+from bcirl.estimators.evidence import evidence_prior_scale
 from bcirl.estimators.mstep import fit_reward
 from bcirl.softvi import evaluate_pairs
 
@@ -108,8 +110,12 @@ def separability(path: str, args: argparse.Namespace, fit: FitConfig) -> dict:
         "styles": ",".join(str(n) for n in names),
         "features": int(phi_demo.shape[1]),
     }
+    prior_scale = fit.prior_scale
+    if prior_scale == PRIOR_SCALE_EVIDENCE:  # chosen on all of them, no labels
+        prior_scale = evidence_prior_scale(batch, demos).prior_scale
+    row["prior scale"] = float(prior_scale)
     for name, predicted in (
-        ("irl", irl_predictions(batch, demos, labels, folds, fit.prior_scale)),
+        ("irl", irl_predictions(batch, demos, labels, folds, prior_scale)),
         ("logistic-stats", logistic_predictions(stats.to_numpy(), labels, folds)),
         ("logistic-features", logistic_predictions(per_step, labels, folds)),
     ):

@@ -23,7 +23,13 @@ from analysis.parallel import SERIAL, Executor, Parallel, open_executor
 from analysis.pipeline import FoldFit
 
 #: the gridworld's columns that measure time, not results
-TIMING_COLUMNS = ("sec_per_iter", "sec_to_true_k", "wall_seconds", "seconds")
+TIMING_COLUMNS = (
+    "sec_per_iter",
+    "sec_to_true_k",
+    "wall_seconds",
+    "seconds",
+    "prior_scale_seconds",
+)
 
 
 def _without_timing(frame: pd.DataFrame) -> pd.DataFrame:

@@ -42,7 +42,12 @@ from analysis.figures import plot_sweep
 from analysis.metrics import cluster_scores, main_cluster_count
 from analysis.outcome import EstimatorResult
 from analysis.parallel import SERIAL, Executor
-from analysis.pipeline import build_estimator, fit_dataset, write_fit
+from analysis.pipeline import (
+    build_estimator,
+    fit_dataset,
+    resolve_prior_scale,
+    write_fit,
+)
 from analysis.progress import Progress, Stages
 from analysis.report import write_report
 from analysis.run_folder import check_run_dir_free
@@ -177,7 +182,7 @@ def alpha_sweep(
     # only what the fits read travels to the workers
     shared = (
         SimpleNamespace(batch=gridded.batch, demos=gridded.demos),
-        fit.estimator_params(),
+        resolve_prior_scale(fit.estimator_params(), gridded.batch, gridded.demos),
         fit.seed,
     )
     fitted = dict(zip(todo, executor.map(_sweep_fit, shared, todo), strict=True))

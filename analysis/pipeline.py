@@ -69,9 +69,17 @@ def resolve_prior_scale(
     The scale of :func:`bcirl.estimators.evidence.evidence_prior_scale` on
     ``batch`` and ``demos`` (no labels); other values are kept.
     """
+    return _resolve_prior_scale(params, batch, demos)[0]
+
+
+def _resolve_prior_scale(
+    params: dict[str, Any], batch: MDPBatch, demos: Demonstrations
+) -> tuple[dict[str, Any], np.ndarray | None]:
+    """:func:`resolve_prior_scale` and the MaxEnt warm start it found (or None)."""
     if params.get("prior_scale") != PRIOR_SCALE_EVIDENCE:
-        return dict(params)
-    return {**params, "prior_scale": evidence_prior_scale(batch, demos).prior_scale}
+        return dict(params), None
+    choice = evidence_prior_scale(batch, demos)
+    return {**params, "prior_scale": choice.prior_scale}, choice.theta
 
 
 _DEFAULTS = FitConfig()
@@ -182,15 +190,17 @@ def _fit(
     batch: MDPBatch,
     demos: Demonstrations,
     progress: Progress | None,
+    **fit_params: Any,
 ) -> None:
     """Fit ``estimator``, reporting its iterations to ``progress`` as ``task``.
 
     The fit starts with ``(task, 0, max_iter)``, each iteration reports
     ``(task, iteration, max_iter)``, and the fit ends with ``(task, n, n)``
-    for its ``n`` iterations, also when it stopped early.
+    for its ``n`` iterations, also when it stopped early. ``fit_params`` go
+    to ``estimator.fit``.
     """
     if progress is None:
-        estimator.fit(batch, demos)
+        estimator.fit(batch, demos, **fit_params)
         return
     budget = int(estimator.get_params()["max_iter"])
     progress(task, 0, budget)
@@ -198,7 +208,7 @@ def _fit(
     def callback(stats: Any) -> None:
         progress(task, int(stats.iteration), budget)
 
-    estimator.fit(batch, demos, callback=callback)
+    estimator.fit(batch, demos, callback=callback, **fit_params)
     n = len(estimator.history_)
     progress(task, n, n)
 
@@ -249,7 +259,8 @@ def fit_gridded(
     params = dict(estimator_params)
     batch, demos = gridded.batch, gridded.demos
     _warm_up(batch, demos)
-    params = resolve_prior_scale(params, batch, demos)
+    # the MaxEnt reward at the chosen scale, fitted on the way: its warm start
+    params, maxent_start = _resolve_prior_scale(params, batch, demos)
     if method == "nonparametric":
         params["alpha"] = float(alpha)
     elif method == "parametric":
@@ -263,13 +274,21 @@ def fit_gridded(
         else None
     )
     log.info("fitting %s to %d demonstrations", method, demos.n_demos)
-    _fit(estimator, method, batch, demos, progress)
+    start = {"theta0": maxent_start} if maxent_start is not None else {}
+    _fit(
+        estimator,
+        method,
+        batch,
+        demos,
+        progress,
+        **(start if method == "maxent" else {}),
+    )
     model = _result(method, estimator)
     if baseline_est is None:
         baseline = model
     else:
         log.info("fitting the MaxEnt baseline")
-        _fit(baseline_est, "maxent", batch, demos, progress)
+        _fit(baseline_est, "maxent", batch, demos, progress, **start)
         baseline = _result("maxent", baseline_est)
     return FitOutcome(
         method=method,

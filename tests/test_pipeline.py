@@ -70,6 +70,14 @@ def test_prior_scale_by_evidence_is_chosen_once_for_model_and_baseline(toy) -> N
     out = fit_gridded(toy, "nonparametric", seed=3, max_iter=3, prior_scale="evidence")
     assert out.model.params["prior_scale"] == chosen
     assert out.baseline.params["prior_scale"] == chosen
+    # the baseline starts where the choice's fit ended, and ends where a fit
+    # from zero does (the same model and stopping rule)
+    cold = MaxEntIRL(prior_scale=chosen).fit(toy.batch, toy.demos)
+    np.testing.assert_allclose(
+        out.baseline.reward_weights, cold.reward_weights_, atol=1e-4
+    )
+    np.testing.assert_allclose(out.baseline.demo_loglik, cold.demo_loglik_, atol=1e-6)
+    assert len(out.baseline.history.seconds) < len(cold.history_)
     fixed = fit_gridded(toy, "nonparametric", seed=3, max_iter=3, prior_scale=0.7)
     assert fixed.model.params["prior_scale"] == 0.7
     # on a training subset the choice is that subset's own

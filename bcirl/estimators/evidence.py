@@ -150,10 +150,14 @@ class PriorScaleChoice:
         prior_scale: the chosen ``sigma``.
         evidence: ``{sigma: log evidence [nats]}`` of every scale tried, in
             the order tried.
+        theta: ``[d]`` the one reward's MAP weights at the chosen scale
+            (to :data:`PRIOR_SCALE_GTOL`): a warm start for MaxEnt IRL,
+            which fits the same model.
     """
 
     prior_scale: float
     evidence: dict[float, float]
+    theta: np.ndarray
 
 
 def evidence_prior_scale(
@@ -256,5 +260,7 @@ def evidence_prior_scale(
         len(tried),
     )
     return PriorScaleChoice(
-        sigma, {float(scales[i]): value for i, value in tried.items()}
+        sigma,
+        {float(scales[i]): value for i, value in tried.items()},
+        fits[best][0],
     )

@@ -59,6 +59,7 @@ class MaxEntIRL(RewardMixture):
         demos: Demonstrations,
         *,
         callback: IterationCallback | None = None,
+        theta0: np.ndarray | None = None,
     ) -> MaxEntIRL:
         """Fit one reward to all demonstrations.
 
@@ -68,6 +69,11 @@ class MaxEntIRL(RewardMixture):
             callback: called after each L-BFGS iteration with its
                 :class:`~bcirl.estimators._base.IterationStats`
                 (:data:`~bcirl.estimators._base.IterationCallback`).
+            theta0: ``[d]`` where L-BFGS starts (zeros by default), for
+                example the same model's MAP reward fitted to a looser
+                tolerance (:func:`~bcirl.estimators.evidence.
+                evidence_prior_scale`'s): the same stopping rule in fewer
+                iterations.
 
         Returns:
             ``self``, fitted.
@@ -104,6 +110,7 @@ class MaxEntIRL(RewardMixture):
             demos,
             np.arange(n),
             self.prior_scale,
+            theta0,
             gtol=self.tol,
             max_iter=self.max_iter,
             callback=record,

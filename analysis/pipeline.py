@@ -69,16 +69,37 @@ def resolve_prior_scale(
     The scale of :func:`bcirl.estimators.evidence.evidence_prior_scale` on
     ``batch`` and ``demos`` (no labels); other values are kept.
     """
-    return _resolve_prior_scale(params, batch, demos)[0]
+    return _resolve_prior_scale(params, batch, demos, None)[0]
+
+
+#: the task :func:`fit_gridded` reports the prior scale's fits under
+PRIOR_SCALE_TASK = "prior scale"
 
 
 def _resolve_prior_scale(
-    params: dict[str, Any], batch: MDPBatch, demos: Demonstrations
+    params: dict[str, Any],
+    batch: MDPBatch,
+    demos: Demonstrations,
+    progress: Progress | None,
 ) -> tuple[dict[str, Any], np.ndarray | None]:
-    """:func:`resolve_prior_scale` and the MaxEnt warm start it found (or None)."""
+    """:func:`resolve_prior_scale` and the MaxEnt warm start it found (or None).
+
+    ``progress`` gets ``(PRIOR_SCALE_TASK, fits, fits + 1)`` after each fit
+    of the choice (its length is not known in advance) and ``(..., n, n)``
+    at its end.
+    """
     if params.get("prior_scale") != PRIOR_SCALE_EVIDENCE:
         return dict(params), None
-    choice = evidence_prior_scale(batch, demos)
+    report = None
+    if progress is not None:
+        progress(PRIOR_SCALE_TASK, 0, 1)
+
+        def report(fits: int) -> None:
+            progress(PRIOR_SCALE_TASK, fits, fits + 1)
+
+    choice = evidence_prior_scale(batch, demos, callback=report)
+    if progress is not None:
+        progress(PRIOR_SCALE_TASK, len(choice.evidence), len(choice.evidence))
     return {**params, "prior_scale": choice.prior_scale}, choice.theta
 
 
@@ -238,9 +259,10 @@ def fit_gridded(
         alpha: CRP concentration (``nonparametric`` only).
         k: number of clusters (``parametric`` only; required there).
         seed: seed of the fit's random generator.
-        progress: gets the iterations of the model (task: ``method``) and
-            then of the baseline (task: ``maxent``), each against its
-            iteration budget (:mod:`analysis.progress`).
+        progress: gets the fits of the prior scale's choice, if any (task:
+            :data:`PRIOR_SCALE_TASK`), the iterations of the model (task:
+            ``method``) and then of the baseline (task: ``maxent``), each
+            against its iteration budget (:mod:`analysis.progress`).
         **estimator_params: further constructor arguments of the estimator
             (e.g. ``learning_rate``, ``max_iter``, ``tol``); ``prior_scale=
             "evidence"`` is chosen on ``gridded``'s demonstrations first
@@ -260,7 +282,7 @@ def fit_gridded(
     batch, demos = gridded.batch, gridded.demos
     _warm_up(batch, demos)
     # the MaxEnt reward at the chosen scale, fitted on the way: its warm start
-    params, maxent_start = _resolve_prior_scale(params, batch, demos)
+    params, maxent_start = _resolve_prior_scale(params, batch, demos, progress)
     if method == "nonparametric":
         params["alpha"] = float(alpha)
     elif method == "parametric":

@@ -332,9 +332,13 @@ def test_fit_shows_its_iterations_on_stderr_and_quiet_silences_them(
     argv = ["fit", str(train), "--max-iter", "3", "--seed", "0"]
     assert main([*argv, "--out", str(tmp_path / "loud")]) == 0
     captured = capsys.readouterr()
-    # a bar per estimator, with the time estimate, on stderr only
+    # a bar for the prior scale's fits, then one per estimator, with the time
+    # estimate, on stderr only
     lines = [line for line in captured.err.replace("\r", "\n").splitlines() if line]
-    assert lines[0].startswith("fit: nonparametric:") and "0/3" in lines[0]
+    assert lines[0].startswith("fit: prior scale:") and "0/1" in lines[0]
+    assert any(line.startswith("fit: prior scale: 100%") for line in lines)
+    model = [line for line in lines if line.startswith("fit: nonparametric:")]
+    assert "0/3" in model[0]
     model_done = [line for line in lines if line.startswith("fit: nonparametric: 100%")]
     assert model_done and "<" in model_done[-1]  # elapsed<remaining
     assert any(line.startswith("fit: maxent: 100%") for line in lines)

@@ -11,6 +11,7 @@ from analysis.baseline import demo_statistics
 from analysis.config import FitConfig
 from analysis.outcome import FitOutcome
 from analysis.pipeline import (
+    PRIOR_SCALE_TASK,
     DatasetFit,
     build_estimator,
     fit_dataset,
@@ -67,7 +68,21 @@ def test_prior_scale_by_evidence_is_chosen_once_for_model_and_baseline(toy) -> N
     the data being fitted, given to the model and to the baseline alike; a
     fixed scale is passed through."""
     chosen = evidence_prior_scale(toy.batch, toy.demos).prior_scale
-    out = fit_gridded(toy, "nonparametric", seed=3, max_iter=3, prior_scale="evidence")
+    reports = []
+    out = fit_gridded(
+        toy,
+        "nonparametric",
+        seed=3,
+        max_iter=3,
+        prior_scale="evidence",
+        progress=lambda *r: reports.append(r),
+    )
+    # the choice's fits come first, one report each, then its end
+    mine = [r for r in reports if r[0] == PRIOR_SCALE_TASK]
+    assert reports[: len(mine)] == mine and mine[0] == (PRIOR_SCALE_TASK, 0, 1)
+    n_fits = mine[-1][1]
+    assert n_fits >= 3 and mine[-1] == (PRIOR_SCALE_TASK, n_fits, n_fits)
+    assert [r[1] for r in mine[1:-1]] == list(range(1, n_fits + 1))
     assert out.model.params["prior_scale"] == chosen
     assert out.baseline.params["prior_scale"] == chosen
     # the baseline starts where the choice's fit ended, and ends where a fit

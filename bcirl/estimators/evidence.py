@@ -21,6 +21,7 @@ See ``docs/ARCHITECTURE.md``.
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -165,6 +166,7 @@ def evidence_prior_scale(
     demos: Demonstrations,
     grid: tuple[float, ...] = PRIOR_SCALE_GRID,
     start: float = PRIOR_SCALE_START,
+    callback: Callable[[int], None] | None = None,
 ) -> PriorScaleChoice:
     """The reward prior's scale ``sigma`` of largest evidence (empirical Bayes).
 
@@ -192,6 +194,9 @@ def evidence_prior_scale(
         batch, demos: the data (every demonstration).
         grid: the candidate scales, increasing.
         start: the first scale fitted (the nearest grid point).
+        callback: called with the number of scales fitted so far, after
+            each fit (a progress report; the walk's length is not known in
+            advance).
 
     Returns:
         The :class:`PriorScaleChoice`.
@@ -236,6 +241,8 @@ def evidence_prior_scale(
                 float(fit.demo_loglik.sum()), fit.theta, f, sigma
             )
             fits[i] = (fit.theta, f)
+            if callback is not None:
+                callback(len(tried))
         return tried[i]
 
     first = nearest(float(start))

@@ -125,6 +125,21 @@ def test_failed_episode_without_rows(
     assert back.manifest["n_failed"] == 1
 
 
+def test_seeds_above_two_to_the_53_come_back_exactly(
+    tmp_path: Path, rng, dataset_tables, dataset_manifest
+) -> None:
+    """Seeds go through no float64 (the property test below found 2**53 + 1
+    coming back as 2**53)."""
+    traj, eps = dataset_tables(rng)
+    seeds = [2**53 + 1, None, 2**62 - 1]
+    eps["seed"] = pd.Series(seeds, dtype=object)
+    back = read_dataset(
+        write_dataset(tmp_path / "ds", traj, eps, dataset_manifest).path
+    )
+    got = back.episodes["seed"].tolist()
+    assert got[0] == 2**53 + 1 and pd.isna(got[1]) and got[2] == 2**62 - 1
+
+
 def test_read_rejects_other_schema_version_and_missing_files(
     tmp_path: Path, rng, dataset_tables, dataset_manifest
 ) -> None:

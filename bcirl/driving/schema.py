@@ -198,7 +198,14 @@ def coerce_column(
     if bad.any():
         raise ValueError(f"{where} must hold integers ({_first_bad(values, bad)})")
     if dtype == "Int64":
-        return numeric.astype("float64").astype("Int64")
+        # from the values themselves where they are integers: through float64
+        # an integer above 2**53 would lose its last digits
+        exact = [None if n else v for v, n in zip(values.tolist(), null, strict=True)]
+        try:
+            column = pd.array(exact, dtype="Int64")
+        except (TypeError, ValueError):
+            column = numeric.astype("float64").astype("Int64")
+        return pd.Series(column, index=values.index, name=values.name)
     return numeric.astype("int64")
 
 

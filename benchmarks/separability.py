@@ -45,12 +45,12 @@ from sklearn.preprocessing import StandardScaler
 from tqdm import tqdm
 
 from analysis.baseline import demo_statistics, fit_baseline
-from analysis.config import PRIOR_SCALE_EVIDENCE, FitConfig
+from analysis.config import FitConfig
 from analysis.metrics import purity
+from analysis.pipeline import resolve_prior_scale
 from bcirl.driving.dataset import read_dataset
 from bcirl.driving.mdps import grid_any
 from bcirl.estimators._base import prepare
-from bcirl.estimators.evidence import evidence_prior_scale
 from bcirl.estimators.mstep import fit_reward
 from bcirl.softvi import evaluate_pairs
 
@@ -110,9 +110,9 @@ def separability(path: str, args: argparse.Namespace, fit: FitConfig) -> dict:
         "styles": ",".join(str(n) for n in names),
         "features": int(phi_demo.shape[1]),
     }
-    prior_scale = fit.prior_scale
-    if prior_scale == PRIOR_SCALE_EVIDENCE:  # chosen on all of them, no labels
-        prior_scale = evidence_prior_scale(batch, demos).prior_scale
+    # chosen on all of them, without labels, where it is "evidence"
+    params = resolve_prior_scale({"prior_scale": fit.prior_scale}, batch, demos)
+    prior_scale = params["prior_scale"]
     row["prior scale"] = float(prior_scale)
     for name, predicted in (
         ("irl", irl_predictions(batch, demos, labels, folds, prior_scale)),

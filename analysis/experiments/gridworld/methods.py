@@ -26,12 +26,11 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from analysis.config import PRIOR_SCALE_EVIDENCE
 from analysis.experiments.gridworld.config import GridworldConfig
 from analysis.metrics import MAIN_CLUSTER_SHARE, main_cluster_count
+from analysis.pipeline import resolve_prior_scale
 from bcirl.estimators import DPMBIRL, IterationStats, NonparametricBCIRL
 from bcirl.estimators.dpm_birl import least_squares_sample
-from bcirl.estimators.evidence import evidence_prior_scale
 from bcirl.gridworld import GridworldProblem, expert_feature_error
 from bcirl.softvi import soft_vi_passes
 
@@ -158,10 +157,9 @@ def with_prior_scale(
     :func:`~bcirl.estimators.evidence.evidence_prior_scale` (no labels
     used); a number is kept.
     """
-    if cfg.prior_scale != PRIOR_SCALE_EVIDENCE:
-        return cfg
-    choice = evidence_prior_scale(problem.batch, problem.demos)
-    return replace(cfg, prior_scale=choice.prior_scale)
+    params = {"prior_scale": cfg.prior_scale}
+    resolved = resolve_prior_scale(params, problem.batch, problem.demos)
+    return replace(cfg, prior_scale=resolved["prior_scale"])
 
 
 def run_bcirl(

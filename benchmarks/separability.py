@@ -13,6 +13,14 @@ clustering's purity can be read against what the data allow:
   that style in the training folds. This is the best a mixture of the
   fit's MDP and features can do when it is handed the true partition: a
   clustering that reaches a higher purity would be lucky.
+* ``true-partition gain``: on the same folds, the held-out log-likelihood
+  per demonstration of the styles' rewards as a mixture (weighted by the
+  styles' training shares) minus that of one reward fitted to every training
+  demonstration [nats], mean and standard deviation over the folds: whether
+  the true styles, each reward fitted to convergence, explain new
+  demonstrations better than one reward does (issue 11's held-out
+  evidence; the fit's own held-out gain, in every report, is the same
+  figure for the partition it found without labels).
 * ``logistic-stats``: a logistic regression (standardised inputs, scikit-
   learn defaults) on the statistics of the reports' baseline
   (:func:`analysis.baseline.demo_statistics`).
@@ -34,9 +42,11 @@ from __future__ import annotations
 
 import argparse
 import sys
+from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
+from scipy.special import logsumexp
 from sklearn.linear_model import LogisticRegression
 from sklearn.metrics import adjusted_rand_score
 from sklearn.model_selection import StratifiedKFold, cross_val_predict
@@ -55,26 +65,61 @@ from bcirl.estimators.mstep import fit_reward
 from bcirl.softvi import evaluate_pairs
 
 
-def irl_predictions(
+@dataclass(frozen=True)
+class HeldOutStyles:
+    """The true styles' rewards, judged on demonstrations they were not fitted to.
+
+    Attributes:
+        predicted: int64 ``[N]`` each demonstration's style of largest
+            log-likelihood plus log training share (``irl``).
+        mixture: float ``[N]`` its log-likelihood under the mixture of the
+            styles' rewards, weighted by their training shares:
+            ``log sum_c w_c P(tau | theta_c)`` [nats].
+        one: float ``[N]`` its log-likelihood under one reward fitted to every
+            training demonstration [nats].
+    """
+
+    predicted: np.ndarray
+    mixture: np.ndarray
+    one: np.ndarray
+
+    def gain(self, folds: list) -> np.ndarray:
+        """``[F]`` mixture minus one reward, per demonstration of each fold [nats]."""
+        return np.array([np.mean(self.mixture[t] - self.one[t]) for _, t in folds])
+
+
+def heldout_styles(
     batch, demos, labels: np.ndarray, folds: list, prior_scale: float
-) -> np.ndarray:
-    """``[N]`` the style each held-out demonstration is assigned (``irl``)."""
+) -> HeldOutStyles:
+    """The ``irl`` ceiling and the true partition's held-out likelihood gain.
+
+    On each fold: one MAP reward per true style and one for all the training
+    demonstrations (:func:`~bcirl.estimators.mstep.fit_reward`, to its
+    default tolerance, prior ``N(0, sigma^2 I)``), then the left-out
+    demonstrations' log-likelihoods under each.
+    """
     n_styles = int(labels.max()) + 1
-    predicted = np.full(labels.shape[0], -1, dtype=np.int64)
+    n = labels.shape[0]
+    predicted = np.full(n, -1, dtype=np.int64)
+    mixture, one = np.full(n, np.nan), np.full(n, np.nan)
     for train, test in folds:
         thetas = np.stack(
             [
                 fit_reward(batch, demos, train[labels[train] == c], prior_scale).theta
                 for c in range(n_styles)
             ]
+            + [fit_reward(batch, demos, train, prior_scale).theta]
         )
         share = np.bincount(labels[train], minlength=n_styles) / train.size
         ev = evaluate_pairs(
             batch.subset(test), thetas, demos=demos.subset(test), want_features=False
         )
-        score = ev.loglik.reshape(test.size, n_styles) + np.log(share)
+        ll = ev.loglik.reshape(test.size, n_styles + 1)
+        score = ll[:, :n_styles] + np.log(share)
         predicted[test] = np.argmax(score, axis=1)
-    return predicted
+        mixture[test] = logsumexp(score, axis=1)
+        one[test] = ll[:, n_styles]
+    return HeldOutStyles(predicted, mixture, one)
 
 
 def logistic_predictions(x: np.ndarray, labels: np.ndarray, folds: list) -> np.ndarray:
@@ -114,12 +159,16 @@ def separability(path: str, args: argparse.Namespace, fit: FitConfig) -> dict:
     params = resolve_prior_scale({"prior_scale": fit.prior_scale}, batch, demos)
     prior_scale = params["prior_scale"]
     row["prior scale"] = float(prior_scale)
+    held = heldout_styles(batch, demos, labels, folds, prior_scale)
     for name, predicted in (
-        ("irl", irl_predictions(batch, demos, labels, folds, prior_scale)),
+        ("irl", held.predicted),
         ("logistic-stats", logistic_predictions(stats.to_numpy(), labels, folds)),
         ("logistic-features", logistic_predictions(per_step, labels, folds)),
     ):
         row[f"{name} accuracy"] = float(np.mean(predicted == labels))
+    gain = held.gain(folds)
+    row["true-partition gain"] = float(gain.mean())
+    row["gain std"] = float(gain.std(ddof=1)) if gain.size > 1 else float("nan")
     row["baseline K"] = baseline.n_components
     row["baseline purity"] = purity(labels, baseline.labels)
     row["baseline ARI"] = adjusted_rand_score(labels, baseline.labels)

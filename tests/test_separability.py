@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from sklearn.model_selection import StratifiedKFold
 
-from benchmarks.separability import irl_predictions, logistic_predictions
+from benchmarks.separability import heldout_styles, logistic_predictions
 
 
 def _folds(labels: np.ndarray, n_folds: int = 3) -> list:
@@ -19,9 +19,9 @@ def test_irl_ceiling_tells_planted_styles_apart(rng, three_styles):
     that did not hold it."""
     batch, demos, labels = three_styles(rng, n_per=6, horizon=25)
     folds = _folds(labels)
-    predicted = irl_predictions(batch, demos, labels, folds, 1.0)
-    assert predicted.min() >= 0
-    assert np.mean(predicted == labels) >= 0.9
+    held = heldout_styles(batch, demos, labels, folds, 1.0)
+    assert held.predicted.min() >= 0
+    assert np.mean(held.predicted == labels) >= 0.9
 
 
 def test_irl_ceiling_is_near_chance_for_made_up_styles(rng, sample_demos):
@@ -39,9 +39,49 @@ def test_irl_ceiling_is_near_chance_for_made_up_styles(rng, sample_demos):
     n = 30
     batch, demos = sample_demos(rng, tr, features, reward, np.zeros(n, dtype=int), 3)
     labels = rng.permutation(np.arange(n) % 2)
-    predicted = irl_predictions(batch, demos, labels, _folds(labels), 3.0)
+    folds = _folds(labels)
+    held = heldout_styles(batch, demos, labels, folds, 3.0)
     # 30 coin flips: 24 or more right has probability below 1e-3
-    assert np.mean(predicted == labels) < 0.8
+    assert np.mean(held.predicted == labels) < 0.8
+
+
+def _action_styles(rng, sample_demos, rewards, labels):
+    """Demonstrations on a 6 x 6 gridworld whose features are the actions."""
+    from bcirl.gridworld import gridworld_transitions
+    from bcirl.mdp import Features
+
+    tr = gridworld_transitions(6, 0.1)
+    acts = np.repeat(np.eye(tr.n_actions)[None], tr.n_states, axis=0)
+    return sample_demos(rng, tr, Features.from_dense_array(acts), rewards, labels, 20)
+
+
+def test_true_partition_gain_is_large_for_conflicting_styles(rng, sample_demos):
+    """Two styles that prefer different actions in the same cells: one reward
+    cannot hold both, so the styles' mixture gains on every held-out fold
+    (1.7-3.5 nats per demonstration over four seeds)."""
+    rewards = np.zeros((2, 4))
+    rewards[0, 0] = rewards[1, 1] = 1.5
+    labels = np.repeat(np.arange(2), 8)
+    batch, demos = _action_styles(rng, sample_demos, rewards, labels)
+    folds = _folds(labels)
+    held = heldout_styles(batch, demos, labels, folds, 2.0)
+    assert np.all(np.isfinite(held.mixture)) and np.all(np.isfinite(held.one))
+    assert np.all(held.gain(folds) > 1.0)
+
+
+def test_true_partition_gain_is_near_zero_for_made_up_styles(rng, sample_demos):
+    """One reward, labels dealt at random: the made-up styles' mixture, weighted
+    by their shares, scores new demonstrations as one reward does (mean gains
+    within 0.03 over four seeds; leaving out the log shares would add
+    log 2 = 0.69)."""
+    rewards = np.zeros((1, 4))
+    rewards[0, 0] = 1.5
+    n = 30
+    batch, demos = _action_styles(rng, sample_demos, rewards, np.zeros(n, dtype=int))
+    labels = rng.permutation(np.arange(n) % 2)
+    folds = _folds(labels)
+    held = heldout_styles(batch, demos, labels, folds, 2.0)
+    assert abs(held.gain(folds).mean()) < 0.1
 
 
 def test_logistic_ceiling_separates_shifted_statistics(rng):

@@ -70,10 +70,12 @@ from sumo_scenarios import ScenarioParams
 log = logging.getLogger(__name__)
 
 #: this experiment's fit, where it departs from the toolkit's defaults: the
-#: paper's grid with the rich features and the EM's own partition (measured on
-#: the quick run, 4 + 4 demonstrations per simulator: the kinematic MDP
-#: classified across simulators at chance, and the partition search kept the
-#: SUMO styles in one cluster, accuracy 0.5)
+#: paper's grid with the rich features and the EM's own partition. Measured
+#: at this experiment's defaults (10 demonstrations per style and simulator,
+#: seed 0): potential-field accuracy 1.0 in all four directions with these,
+#: against 0.85 (from SUMO) and 1.0 (from highway-env) with the toolkit's
+#: defaults (the kinematic MDP, the prior scale by evidence, the partition
+#: search); rule-based 0.5 (one cluster) with either
 FIT = replace(
     FitConfig(),
     mdp="paper",

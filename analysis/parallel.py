@@ -16,6 +16,12 @@ every item, with
   ``$RAY_ADDRESS``: :mod:`demo_gen.ray_cluster`); ``shared`` is put into
   the object store once.
 
+One fit's demonstrations are sharded, not its tasks: with ``ray``,
+:meth:`Executor.sharded_batch` splits a batch over one Ray actor per CPU of
+the cluster (:mod:`bcirl.sharded`), each keeping its shard's MDPs for the
+whole fit; a fit of the sharded batch is bitwise the fit of the batch. The
+other executors give the batch itself (the kernels' threads share it).
+
 Determinism: every task's seed comes from its item (a trial's index, a
 fold's number, an alpha), never from the worker that runs it or the order
 tasks finish, and :meth:`Executor.map` returns the results in the items'
@@ -41,6 +47,8 @@ from dataclasses import dataclass
 from types import ModuleType
 from typing import Any, TypeVar
 
+from bcirl.mdp import Demonstrations, MDPBatch
+from bcirl.sharded import ShardedBatch, ShardWorker, plan_shards
 from demo_gen.ray_cluster import check_executor, ray_session
 
 S = TypeVar("S")
@@ -118,6 +126,33 @@ def _mp_context() -> multiprocessing.context.BaseContext:
 
 def _ray_call(fn: Callable[[Any, Any], Any], shared: Any, item: Any) -> Any:
     return fn(shared, item)
+
+
+class _ShardActor(ShardWorker):
+    """A :class:`bcirl.sharded.ShardWorker` as a Ray actor of one CPU."""
+
+    def __init__(self, batch: MDPBatch, demos: Demonstrations):
+        import numba  # here: only the actor's process sets its threads
+
+        numba.set_num_threads(1)  # its one CPU (the figures do not depend on it)
+        super().__init__(batch, demos)
+
+    def ready(self) -> bool:
+        return True
+
+
+class _RayShards:
+    """The transport of a :class:`bcirl.sharded.ShardedBatch` on Ray actors."""
+
+    def __init__(self, ray: ModuleType, actors: list[Any]):
+        self._ray, self.actors = ray, actors
+        self.n_shards = len(actors)
+
+    def call(self, requests: Sequence[tuple[int, str, tuple]]) -> list[Any]:
+        refs = [
+            getattr(self.actors[s], name).remote(*args) for s, name, args in requests
+        ]
+        return self._ray.get(refs)
 
 
 class Executor:
@@ -234,6 +269,42 @@ class Executor:
             for ref in pending:  # an error or Ctrl-C: the others are stopped
                 ray.cancel(ref, force=True)
         return results
+
+    @property
+    def n_shards(self) -> int:
+        """The shards :meth:`sharded_batch` splits a batch into (1: not split)."""
+        if self._ray is None:
+            return 1
+        return max(int(self._ray.cluster_resources().get("CPU", 1)), 1)
+
+    @contextmanager
+    def sharded_batch(
+        self, batch: MDPBatch, demos: Demonstrations
+    ) -> Iterator[MDPBatch | ShardedBatch]:
+        """``batch`` for one fit: split over Ray actors (``ray``), else itself.
+
+        On Ray: one actor of one CPU per CPU of the cluster (at most one per
+        demonstration), each built on its shard of
+        :func:`bcirl.sharded.plan_shards`, its kernels warmed up before this
+        yields; the actors are ended when the block ends, so that tasks run
+        on their CPUs afterwards. Results do not depend on it.
+        """
+        n_shards = min(self.n_shards, batch.n_mdps)
+        if self._ray is None or n_shards <= 1:
+            yield batch
+            return
+        ray = self._ray
+        plan = plan_shards(batch, n_shards)
+        actor = ray.remote(num_cpus=1, max_restarts=0)(_ShardActor)
+        actors = []
+        try:
+            for idx in plan:
+                actors.append(actor.remote(batch.subset(idx), demos.subset(idx)))
+            ray.get([a.ready.remote() for a in actors])
+            yield ShardedBatch.from_shards(_RayShards(ray, actors), plan, batch, demos)
+        finally:
+            for a in actors:
+                ray.kill(a)
 
 
 #: the default: every task in this process, in order

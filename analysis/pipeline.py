@@ -42,6 +42,7 @@ from bcirl.driving.provenance import provenance
 from bcirl.estimators import MaxEntIRL, NonparametricBCIRL, ParametricBCIRL
 from bcirl.estimators.evidence import evidence_prior_scale
 from bcirl.mdp import Demonstrations, MDPBatch
+from bcirl.sharded import ShardedBatch
 from bcirl.softvi import compile_kernels
 
 log = logging.getLogger(__name__)
@@ -242,6 +243,7 @@ def fit_gridded(
     k: int | None = _DEFAULTS.k,
     seed: int = _DEFAULTS.seed,
     progress: Progress | None = None,
+    executor: Executor = SERIAL,
     **estimator_params: Any,
 ) -> FitOutcome:
     """Fit ``method`` and the single-reward MaxEnt baseline to a gridded dataset.
@@ -263,6 +265,11 @@ def fit_gridded(
             :data:`PRIOR_SCALE_TASK`), the iterations of the model (task:
             ``method``) and then of the baseline (task: ``maxent``), each
             against its iteration budget (:mod:`analysis.progress`).
+        executor: where the fit's computations run: on Ray, the
+            demonstrations are sharded over the cluster's CPUs for the prior
+            scale's choice, the model and the baseline
+            (:meth:`analysis.parallel.Executor.sharded_batch`); the results
+            are the same, bit for bit.
         **estimator_params: further constructor arguments of the estimator
             (e.g. ``learning_rate``, ``max_iter``, ``tol``); ``prior_scale=
             "evidence"`` is chosen on ``gridded``'s demonstrations first
@@ -278,8 +285,37 @@ def fit_gridded(
     """
     validate_method(method, k)
     _check_gridded(gridded)
+    with executor.sharded_batch(gridded.batch, gridded.demos) as batch:
+        outcome = _fit_batch(
+            gridded, batch, method, alpha, k, seed, progress, estimator_params
+        )
+    if isinstance(batch, ShardedBatch):
+        stats = batch.stats
+        log.info(
+            "sharded over %d Ray workers: %d round trips, %.1f s, of which "
+            "%.1f s transport overhead (%.0f ms per model iteration)",
+            executor.n_shards,
+            stats.calls,
+            stats.seconds,
+            stats.overhead_seconds,
+            1e3 * stats.overhead_seconds / max(outcome.model.history.iteration.size, 1),
+        )
+    return outcome
+
+
+def _fit_batch(
+    gridded: GriddedLike,
+    batch: MDPBatch | ShardedBatch,
+    method: str,
+    alpha: float,
+    k: int | None,
+    seed: int,
+    progress: Progress | None,
+    estimator_params: dict[str, Any],
+) -> FitOutcome:
+    """:func:`fit_gridded`'s fits, on ``batch`` (``gridded``'s, or it sharded)."""
     params = dict(estimator_params)
-    batch, demos = gridded.batch, gridded.demos
+    demos = gridded.demos
     _warm_up(batch, demos)
     # the MaxEnt reward at the chosen scale, fitted on the way: its warm start
     params, maxent_start = _resolve_prior_scale(params, batch, demos, progress)
@@ -423,8 +459,9 @@ def fit_dataset(
         progress: gets :data:`analysis.progress.GRIDDED` once the gridding
             is done, then the iterations of :func:`fit_gridded`, then the
             held-out folds done (:data:`HELDOUT_TASK`).
-        executor: runs the held-out folds (:mod:`analysis.parallel`; the
-            results do not depend on it).
+        executor: runs the held-out folds (:mod:`analysis.parallel`) and,
+            on Ray, shards the fit's demonstrations (:func:`fit_gridded`); the
+            results do not depend on it.
 
     Returns:
         The :class:`DatasetFit`.
@@ -448,6 +485,7 @@ def fit_dataset(
         k=config.k,
         seed=config.seed,
         progress=progress,
+        executor=executor,
         **config.estimator_params(),
     )
     # the report's statistics baseline, from the dataset (analysis.baseline)

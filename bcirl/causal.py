@@ -35,7 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit, prange
 
-from bcirl.mdp import Demonstrations, MDPBatch, segment_rows
+from bcirl.mdp import Demonstrations, MDPBatch, RemoteBatch, segment_rows
 from bcirl.softvi import (
     StoredPolicies,
     _pick,
@@ -258,6 +258,8 @@ def stored_causal_terms(
         (:func:`bcirl.softvi.demo_feature_counts`), the exact gradient of
         their log-likelihoods.
     """
+    if isinstance(batch, RemoteBatch):
+        return batch.stored_causal_terms(demos, stored, which)
     which = np.ascontiguousarray(which, dtype=np.int64)
     if stored.pair_ptr is not None:
         if which.size == 0:
@@ -305,6 +307,9 @@ def causal_terms(
     Returns:
         A :class:`CausalGradient` whose ``grad`` lacks ``phi(tau_b)``.
     """
+    if isinstance(batch, RemoteBatch):
+        loglik, grad = batch.causal_terms(demos, thetas, pair_mdp, pair_cluster)
+        return CausalGradient(loglik, grad)
     thetas = np.atleast_2d(np.asarray(thetas, dtype=np.float64))
     if pair_mdp is None or pair_cluster is None:
         pair_mdp = np.repeat(np.arange(batch.n_mdps), thetas.shape[0])
@@ -536,7 +541,8 @@ def causal_hessian(
 
     Exact (no difference step): one backward pass with its policies kept,
     then :func:`_signed_hessian`'s derivative passes, about the cost of a
-    few gradient evaluations whatever the number of features.
+    few gradient evaluations whatever the number of features. The sum of
+    :func:`causal_hessian_terms` in demonstration order, symmetrised.
 
     Args:
         batch, demos: the MDPs and their demonstrations.
@@ -545,7 +551,26 @@ def causal_hessian(
     Returns:
         ``[n_features, n_features]`` symmetric.
     """
+    hess = causal_hessian_terms(batch, demos, theta).sum(axis=0)
+    return 0.5 * (hess + hess.T)
+
+
+def causal_hessian_terms(
+    batch: MDPBatch, demos: Demonstrations, theta: np.ndarray
+) -> np.ndarray:
+    """Each demonstration's ``d^2/dtheta^2 log P(tau_b | theta)`` (not symmetrised).
+
+    Args:
+        batch, demos: the MDPs and their demonstrations.
+        theta: ``[n_features]``.
+
+    Returns:
+        ``[n_mdps, n_features, n_features]``; a windowed demonstration's is
+        the sum over its windows.
+    """
     theta = np.asarray(theta, dtype=np.float64)
+    if isinstance(batch, RemoteBatch):
+        return batch.causal_hessian_terms(demos, theta)
     ev = evaluate_pairs(
         batch,
         theta[None],
@@ -560,8 +585,9 @@ def causal_hessian(
     which = np.arange(stored.pair_mdp.shape[0], dtype=np.int64)
     out = np.zeros((which.size, batch.n_features, batch.n_features))
     _signed_hessian(*_kernel_args(flat_b, flat_d, stored), which, out)
-    hess = out.sum(axis=0)
-    return 0.5 * (hess + hess.T)
+    if stored.pair_ptr is not None and which.size:
+        out = np.add.reduceat(out, stored.pair_ptr[:-1], axis=0)
+    return out
 
 
 def compile_kernels(batch: MDPBatch, demos: Demonstrations) -> None:
@@ -573,6 +599,8 @@ def compile_kernels(batch: MDPBatch, demos: Demonstrations) -> None:
     compilation (:func:`bcirl.softvi.compile_kernels` does the same for the
     backward and forward passes).
     """
+    if isinstance(batch, RemoteBatch):  # its shards compiled theirs
+        return
     one = np.zeros(1, dtype=np.int64)
     flat, flat_demos = batch.flat(), demos.flat()
     zero = np.zeros((1, flat.n_features))

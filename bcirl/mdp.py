@@ -472,12 +472,30 @@ class MDPBatch:
         )
 
 
+class RemoteBatch:
+    """A batch whose pair computations run elsewhere (:mod:`bcirl.sharded`).
+
+    :func:`bcirl.softvi.evaluate_pairs`,
+    :func:`~bcirl.softvi.stored_feature_expectations`,
+    :func:`~bcirl.softvi.demo_feature_counts`, the :mod:`bcirl.causal`
+    functions and :func:`check_demonstrations` hand such a batch's work to
+    its methods of the same names, so that an estimator fits it as it fits
+    an :class:`MDPBatch`. What the estimators read of a batch besides
+    (``n_mdps``, ``n_features``, ``n_actions``, ``reachable_counts()``,
+    ``subset(idx)``) it has as well.
+    """
+
+
 def check_demonstrations(batch: MDPBatch, demos: Demonstrations) -> None:
     """Raise ``ValueError`` unless ``demos`` fit ``batch`` one to one.
 
     Checks the count, the windows, the start states, the horizons and that
-    every observed transition has non-zero probability.
+    every observed transition has non-zero probability. A
+    :class:`RemoteBatch` checks that ``demos`` are its own.
     """
+    if isinstance(batch, RemoteBatch):
+        batch.check_demonstrations(demos)
+        return
     if demos.n_demos != batch.n_mdps:
         raise ValueError(f"{demos.n_demos} demonstrations for {batch.n_mdps} MDPs")
     if (demos.segments is None) != (batch.segments is None) or (

@@ -32,7 +32,7 @@ import scipy.sparse.linalg as spla
 from scipy.special import logsumexp
 
 from bcirl import _kernels
-from bcirl.mdp import Demonstrations, MDPBatch, Transitions, segment_rows
+from bcirl.mdp import Demonstrations, MDPBatch, RemoteBatch, Transitions, segment_rows
 
 #: soft value iteration passes run in this process, one per (MDP, cluster)
 #: pair (a windowed pair: one per window); read it with
@@ -49,6 +49,14 @@ def soft_vi_passes() -> int:
     passes each method takes to find the true number of clusters.
     """
     return _PASSES[0]
+
+
+def count_passes(n: int) -> None:
+    """Count ``n`` backward passes run elsewhere for this process's fit.
+
+    (:mod:`bcirl.sharded`: its workers' passes.)
+    """
+    _PASSES[0] += int(n)
 
 
 @dataclass(frozen=True)
@@ -205,6 +213,8 @@ def compile_kernels(batch: MDPBatch, demos: Demonstrations | None = None) -> Non
     cluster) pair, so that no timed fit iteration pays for compilation
     whichever build its problem size picks.
     """
+    if isinstance(batch, RemoteBatch):  # its shards compiled theirs
+        return
     flat = batch.flat()
     flat_demos = None if demos is None else demos.flat()
     one = np.zeros(1, dtype=np.int64)
@@ -252,6 +262,16 @@ def evaluate_pairs(
     Returns:
         A :class:`PairEvaluation`.
     """
+    if isinstance(batch, RemoteBatch):
+        return batch.evaluate_pairs(
+            thetas,
+            pair_mdp,
+            pair_cluster,
+            demos,
+            want_features,
+            keep_policies,
+            policy_buffer,
+        )
     thetas = _check_thetas(batch, thetas)
     n_clusters = thetas.shape[0]
     if pair_mdp is None or pair_cluster is None:
@@ -411,6 +431,8 @@ def stored_feature_expectations(
         ``[len(which), n_features]``, equal to what :func:`evaluate_pairs` with
         ``want_features=True`` gives for those pairs.
     """
+    if isinstance(batch, RemoteBatch):
+        return batch.stored_feature_expectations(stored, which)
     which = np.ascontiguousarray(which, dtype=np.int64)
     if stored.pair_ptr is not None:
         n_pairs = stored.pair_ptr.shape[0] - 1
@@ -508,6 +530,8 @@ def demo_feature_counts(batch: MDPBatch, demos: Demonstrations) -> np.ndarray:
     Returns:
         ``[n_demos, n_features]``.
     """
+    if isinstance(batch, RemoteBatch):
+        return batch.demo_feature_counts(demos)
     if demos.n_demos != batch.n_mdps:
         raise ValueError("one demonstration per MDP is needed")
     if batch.segments is not None or demos.segments is not None:

@@ -2,8 +2,9 @@
 
 ``--workers W --executor local|ray [--ray-address HOST:PORT]``: ``bcirl
 generate`` (episodes, :mod:`demo_gen.batch`), ``bcirl fit`` (held-out
-folds), ``bcirl reproduce gridworld`` (trials) and ``bcirl reproduce
-driving-grid`` (held-out folds, alpha sweep; :mod:`analysis.parallel`).
+folds; on Ray also the fit's demonstrations, sharded), ``bcirl reproduce
+gridworld`` (trials) and ``bcirl reproduce driving-grid`` (held-out folds,
+alpha sweep, the sharded fit; :mod:`analysis.parallel`).
 The defaults are those of the command's config (``workers``, ``executor``,
 ``ray_address``). Without ``--ray-address`` the executor ``ray`` connects to
 the cluster of ``$RAY_ADDRESS`` when it is set, and otherwise starts a Ray
@@ -20,7 +21,7 @@ from demo_gen.ray_cluster import ADDRESS_ENV, EXECUTORS
 
 
 def add_executor_arguments(
-    parser: argparse.ArgumentParser, defaults: Any, tasks: str
+    parser: argparse.ArgumentParser, defaults: Any, tasks: str, sharded: bool = False
 ) -> None:
     """Add ``--workers --executor --ray-address`` with ``defaults``.
 
@@ -29,7 +30,15 @@ def add_executor_arguments(
         defaults: its config instance (``workers``, ``executor``,
             ``ray_address``).
         tasks: what runs in parallel (for the help).
+        sharded: the command's fit shards its demonstrations on Ray
+            (:meth:`analysis.parallel.Executor.sharded_batch`; for the help).
     """
+    shard_help = (
+        "; ray also splits the fit's demonstrations over the cluster's CPUs, "
+        "one Ray worker each, for the same fit bit for bit"
+        if sharded
+        else ""
+    )
     parser.add_argument(
         "--workers",
         type=int,
@@ -41,7 +50,8 @@ def add_executor_arguments(
         "--executor",
         default=defaults.executor,
         choices=EXECUTORS,
-        help="where they run: local processes or Ray (default %(default)s)",
+        help=f"where they run: local processes or Ray{shard_help} "
+        "(default %(default)s)",
     )
     parser.add_argument(
         "--ray-address",

@@ -15,8 +15,9 @@ options' defaults from a run's ``config.json`` (:func:`read_fit_config`); the
 options given on the command line override it. ``bcirl rerun``
 (:mod:`analysis.cli.rerun`) runs through :func:`fit_and_print` too. The
 held-out folds are independent fits: ``--workers``, ``--executor`` and
-``--ray-address`` say where they run (:mod:`analysis.cli._parallel`); the run
-is the same whichever.
+``--ray-address`` say where they run (:mod:`analysis.cli._parallel`); with
+``--executor ray`` the fit's demonstrations are also sharded over the
+cluster's CPUs (:mod:`bcirl.sharded`). The run is the same whichever.
 
 Bad input raises ``ValueError`` before anything is written.
 """
@@ -148,7 +149,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="take the fit options' defaults from FILE, a run's config.json (or its "
         "run folder); the options given on the command line override it",
     )
-    add_executor_arguments(fit, Parallel(), "held-out folds")
+    add_executor_arguments(fit, Parallel(), "held-out folds", sharded=True)
     add_quiet(fit)
     fit.set_defaults(func=run_fit)
     _defaults_from_config_file(fit)

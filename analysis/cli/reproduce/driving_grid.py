@@ -46,7 +46,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--n-cells", type=int, default=d.n_cells, help="columns of the course"
     )
     add_vehicles(parser, d.n_vehicles, "other vehicles per episode")
-    add_executor_arguments(parser, Parallel(), "held-out folds and sweep fits")
+    add_executor_arguments(
+        parser, Parallel(), "held-out folds and sweep fits", sharded=True
+    )
 
 
 def _floats(text: str, name: str) -> tuple[float, ...]:

@@ -77,9 +77,8 @@ def main() -> None:
         t_ray = time.perf_counter() - start
     iterations = local.model.history.iteration.size
     print(f"dataset: {args.dataset} ({gridded.n_demos} demonstrations)")
-    print(
-        f"model: {local.model.reward_weights.shape[0]} clusters, {iterations} iterations"
-    )
+    n_clusters = local.model.reward_weights.shape[0]
+    print(f"model: {n_clusters} clusters, {iterations} iterations")
     print(f"local fit: {t_local:.1f} s")
     print(f"ray fit, {args.workers} workers (actors' start included): {t_ray:.1f} s")
     print(f"ray / local: {t_ray / t_local:.2f}")

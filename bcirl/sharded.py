@@ -442,20 +442,9 @@ class ShardedBatch(RemoteBatch):
     ) -> softvi.PairEvaluation:
         """:func:`bcirl.softvi.evaluate_pairs` (same arguments and results)."""
         thetas = softvi._check_thetas(self, thetas)  # type: ignore[arg-type]
-        n_clusters = thetas.shape[0]
-        if pair_mdp is None or pair_cluster is None:
-            pair_mdp = np.repeat(np.arange(self.n_mdps), n_clusters)
-            pair_cluster = np.tile(np.arange(n_clusters), self.n_mdps)
-        pair_mdp = np.ascontiguousarray(pair_mdp, dtype=np.int64)
-        pair_cluster = np.ascontiguousarray(pair_cluster, dtype=np.int64)
-        if pair_mdp.shape != pair_cluster.shape or pair_mdp.ndim != 1:
-            raise ValueError("pair_mdp and pair_cluster must be equal 1-D arrays")
-        if pair_mdp.size and (pair_mdp.min() < 0 or pair_mdp.max() >= self.n_mdps):
-            raise ValueError("pair_mdp outside [0, n_mdps)")
-        if pair_cluster.size and (
-            pair_cluster.min() < 0 or pair_cluster.max() >= n_clusters
-        ):
-            raise ValueError("pair_cluster outside [0, n_clusters)")
+        pair_mdp, pair_cluster = softvi.check_pairs(
+            self, thetas, pair_mdp, pair_cluster
+        )
         if demos is not None:
             self.check_demonstrations(demos)
         keep = self._keep_slot(policy_buffer) if keep_policies else None
@@ -537,11 +526,9 @@ class ShardedBatch(RemoteBatch):
         """:func:`bcirl.causal.causal_terms`: ``(loglik, grad)``."""
         self.check_demonstrations(demos)
         thetas = softvi._check_thetas(self, thetas)  # type: ignore[arg-type]
-        if pair_mdp is None or pair_cluster is None:
-            pair_mdp = np.repeat(np.arange(self.n_mdps), thetas.shape[0])
-            pair_cluster = np.tile(np.arange(thetas.shape[0]), self.n_mdps)
-        pair_mdp = np.asarray(pair_mdp, dtype=np.int64)
-        pair_cluster = np.asarray(pair_cluster, dtype=np.int64)
+        pair_mdp, pair_cluster = softvi.check_pairs(
+            self, thetas, pair_mdp, pair_cluster
+        )
         groups = self._groups(pair_mdp)
         requests = [
             (s, "causal_terms", (thetas, local, pair_cluster[pos]))

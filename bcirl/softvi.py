@@ -138,6 +138,34 @@ def _check_thetas(batch: MDPBatch, thetas: np.ndarray) -> np.ndarray:
     return thetas
 
 
+def check_pairs(
+    batch: MDPBatch | RemoteBatch,
+    thetas: np.ndarray,
+    pair_mdp: np.ndarray | None,
+    pair_cluster: np.ndarray | None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(pair_mdp, pair_cluster)`` as int64, checked; default every pair.
+
+    The default is every MDP with every cluster of ``thetas``
+    (``[n_clusters, n_features]``), MDP-major.
+    """
+    n_clusters = thetas.shape[0]
+    if pair_mdp is None or pair_cluster is None:
+        pair_mdp = np.repeat(np.arange(batch.n_mdps), n_clusters)
+        pair_cluster = np.tile(np.arange(n_clusters), batch.n_mdps)
+    pair_mdp = np.ascontiguousarray(pair_mdp, dtype=np.int64)
+    pair_cluster = np.ascontiguousarray(pair_cluster, dtype=np.int64)
+    if pair_mdp.shape != pair_cluster.shape or pair_mdp.ndim != 1:
+        raise ValueError("pair_mdp and pair_cluster must be equal 1-D arrays")
+    if pair_mdp.size and (pair_mdp.min() < 0 or pair_mdp.max() >= batch.n_mdps):
+        raise ValueError("pair_mdp outside [0, n_mdps)")
+    if pair_cluster.size and (
+        pair_cluster.min() < 0 or pair_cluster.max() >= n_clusters
+    ):
+        raise ValueError("pair_cluster outside [0, n_clusters)")
+    return pair_mdp, pair_cluster
+
+
 def _no_demos(batch: MDPBatch) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Empty demonstration arrays (length 0) for pairs without a likelihood."""
     n = batch.n_mdps
@@ -273,20 +301,7 @@ def evaluate_pairs(
             policy_buffer,
         )
     thetas = _check_thetas(batch, thetas)
-    n_clusters = thetas.shape[0]
-    if pair_mdp is None or pair_cluster is None:
-        pair_mdp = np.repeat(np.arange(batch.n_mdps), n_clusters)
-        pair_cluster = np.tile(np.arange(n_clusters), batch.n_mdps)
-    pair_mdp = np.ascontiguousarray(pair_mdp, dtype=np.int64)
-    pair_cluster = np.ascontiguousarray(pair_cluster, dtype=np.int64)
-    if pair_mdp.shape != pair_cluster.shape or pair_mdp.ndim != 1:
-        raise ValueError("pair_mdp and pair_cluster must be equal 1-D arrays")
-    if pair_mdp.size and (pair_mdp.min() < 0 or pair_mdp.max() >= batch.n_mdps):
-        raise ValueError("pair_mdp outside [0, n_mdps)")
-    if pair_cluster.size and (
-        pair_cluster.min() < 0 or pair_cluster.max() >= n_clusters
-    ):
-        raise ValueError("pair_cluster outside [0, n_clusters)")
+    pair_mdp, pair_cluster = check_pairs(batch, thetas, pair_mdp, pair_cluster)
     if demos is not None and demos.n_demos != batch.n_mdps:
         raise ValueError("one demonstration per MDP is needed")
     if batch.segments is not None:

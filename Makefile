@@ -13,7 +13,7 @@ HASH := $(shell cat pyproject.toml | md5sum | cut -c1-12)
 STAMP := $(VENV)/.installed-base-$(HASH)
 TEST_STAMP := $(VENV)/.installed-test-$(HASH)
 
-.PHONY: demo test lint bench clean venv
+.PHONY: demo test lint bench bench-peer clean venv
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -49,5 +49,15 @@ lint: $(TEST_STAMP)
 bench: $(STAMP)
 	$(BIN)/bcirl bench
 
+# imitation's MCE functions against the kernels, in .venv-peer: imitation needs
+# gymnasium 0.29, highway-env 1.x, so the toolkit goes in without its simulators
+PEER := .venv-peer/bin
+bench-peer:
+	test -x $(PEER)/python || $(PYTHON) -m venv .venv-peer
+	$(PEER)/python -m pip install --quiet --upgrade pip
+	$(PEER)/python -m pip install --quiet imitation $$($(PEER)/python benchmarks/peer.py --requirements)
+	$(PEER)/python -m pip install --quiet --no-deps -e .
+	NUMBA_CACHE_DIR=.venv-peer/numba-cache $(PEER)/python benchmarks/peer.py
+
 clean:
-	rm -rf $(VENV) results build *.egg-info
+	rm -rf $(VENV) .venv-peer results build *.egg-info

@@ -28,7 +28,8 @@ Figures (JSON on stdout):
 (seconds per iteration and peak memory against demonstrations, course length
 and clusters, each point in a fresh process), the cold start (:func:`cold_start`),
 1 against 2 threads (:func:`thread_speedup`) and, when ``imitation`` is
-installed (the ``[peer]`` extra), its MCE functions (:func:`peer_comparison`).
+installed, its MCE functions (:func:`peer_comparison`; ``make bench-peer``
+runs it in an environment of its own, ``benchmarks/peer.py``).
 
 Everything runs on one core: numba runs one thread (the library spreads
 (MDP, cluster) pairs over ``numba.get_num_threads()`` threads otherwise) and
@@ -48,7 +49,7 @@ import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, replace
-from types import SimpleNamespace
+from types import ModuleType, SimpleNamespace
 
 import numba
 import numpy as np
@@ -60,6 +61,7 @@ from bcirl import softvi
 from bcirl.driving.grid import DrivingGrid, cell_to_lane_x, driving_transitions
 from bcirl.driving.road import N_LANES, VEHICLE_LENGTH_M
 from bcirl.estimators import NonparametricBCIRL, ParametricBCIRL
+from bcirl.gridworld import make_problem
 from bcirl.mdp import Demonstrations, Features, MDPBatch
 from bcirl.softvi import (
     compile_kernels,
@@ -511,22 +513,38 @@ def thread_speedup(cfg: ScalingConfig) -> dict:
 def peer_comparison(cfg: ScalingConfig) -> dict:
     """Ours against imitation's ``mce_partition_fh`` + ``mce_occupancy_measures``.
 
-    On the benchmark's road and horizon with a state-only reward (imitation's
-    functions take ``R[s]``), no discount: one backward and forward pass per
-    (MDP, cluster) pair, timed on ``peer_pairs`` pairs with imitation and on
-    every pair of the problem with :func:`~bcirl.softvi.evaluate_pairs`. The
-    log partition functions and expected rewards of the timed pairs are
-    compared. Skipped when ``imitation`` is not installed (the ``[peer]``
-    extra).
+    On two problems: the benchmark's driving grid at its horizon
+    (``driving_grid``), and the paper's 8 × 8 gridworld
+    (:func:`bcirl.gridworld.make_problem`: 20% failed moves, horizon 40;
+    ``gridworld``). Both with a state-only reward (imitation's functions take
+    ``R[s]``) and no discount: one backward and forward pass per (MDP,
+    cluster) pair, timed on ``peer_pairs`` pairs with imitation and on every
+    pair of the problem with :func:`~bcirl.softvi.evaluate_pairs`, one
+    thread each. The log partition functions and expected visits of the
+    timed pairs are compared. Skipped when ``imitation`` is not installed:
+    it does not install beside highway-env (gymnasium 0.29 against 1.x), and
+    ``make bench-peer`` runs this in an environment of its own
+    (``benchmarks/peer.py``).
     """
     try:
-        from imitation.algorithms import mce_irl  # optional: the [peer] extra
+        from imitation.algorithms import mce_irl  # optional: benchmarks/peer.py
     except ImportError:
         return {
-            "skipped": "imitation is not installed (pip install 'bcirl-toolkit[peer]')"
+            "skipped": "imitation is not installed (make bench-peer runs the "
+            "comparison in an environment of its own)"
         }
     bench = _base(cfg)
-    batch, _, _ = synthetic_problem(bench)
+    road, _, _ = synthetic_problem(bench)
+    grid = make_problem(np.random.default_rng(cfg.seed), n_per_reward=bench.n_mdps // 3)
+    return {
+        "imitation": mce_irl.__name__,
+        "driving_grid": _peer_on(road, cfg, mce_irl),
+        "gridworld": _peer_on(grid.batch, cfg, mce_irl),
+    }
+
+
+def _peer_on(batch: MDPBatch, cfg: ScalingConfig, mce_irl: ModuleType) -> dict:
+    """:func:`peer_comparison` on the MDPs of ``batch``."""
     rng = np.random.default_rng(cfg.seed + 3)
     n_states, n_actions = batch.n_states, batch.n_actions
     rewards = rng.normal(0.0, 1.0, size=(cfg.n_clusters, n_states))
@@ -537,11 +555,17 @@ def peer_comparison(cfg: ScalingConfig) -> dict:
     feats = Features(ind, np.zeros((1, 1, n_states, n_actions, 0)), n_states)
     ours = MDPBatch(batch.transitions, feats, batch.start_state, batch.horizon, 1.0)
     p_dense = batch.transitions.to_dense()
-    t_ours = _best_time(lambda: evaluate_pairs(ours, rewards))
-    ev = evaluate_pairs(ours, rewards)
-    n_pairs = ours.n_mdps * cfg.n_clusters
-    peer_times, gaps_z, gaps_fe = [], [], []
     with threadpool_limits(limits=1):
+        threads = numba.get_num_threads()
+        numba.set_num_threads(1)
+        try:
+            evaluate_pairs(ours, rewards)  # compiled (or loaded) before the timing
+            t_ours = _best_time(lambda: evaluate_pairs(ours, rewards))
+        finally:
+            numba.set_num_threads(threads)
+        ev = evaluate_pairs(ours, rewards)
+        n_pairs = ours.n_mdps * cfg.n_clusters
+        peer_times, gaps_z, gaps_fe = [], [], []
         for j in range(cfg.peer_pairs):
             b, c = j % ours.n_mdps, j % cfg.n_clusters
             start = np.zeros(n_states)
@@ -565,9 +589,9 @@ def peer_comparison(cfg: ScalingConfig) -> dict:
     per_pair_peer = float(np.median(peer_times))
     per_pair_ours = t_ours / n_pairs
     return {
-        "imitation": mce_irl.__name__,
         "n_states": n_states,
-        "horizon": bench.horizon,
+        "n_actions": n_actions,
+        "horizon": int(ours.horizon.max()),
         "pairs_ours": n_pairs,
         "pairs_imitation": cfg.peer_pairs,
         "imitation_s_per_pair": per_pair_peer,

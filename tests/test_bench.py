@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import itertools
 import json
+import tomllib
 from dataclasses import replace
+from pathlib import Path
 
 import numba
 import numpy as np
@@ -15,6 +17,7 @@ from analysis.bench import BenchConfig, run_bench, synthetic_problem
 from analysis.cli import main
 from bcirl.driving.grid import DrivingGrid, cell_to_lane_x
 from bcirl.driving.road import N_ACTIONS, N_LANES
+from benchmarks.peer import SIMULATORS, requirements
 
 SMALL = BenchConfig(
     n_mdps=4, n_cells=12, horizon=15, bcirl_iterations=2, reference_pairs=1
@@ -190,3 +193,13 @@ def test_thread_split_by_work_beats_contiguous_chunks_on_uneven_mdps():
     # contiguous: the 3 short MDPs on one thread, the 3 long on the other
     assert split["contiguous"]["speedup_cap"] < 1.5
     assert split["balanced"]["speedup_cap"] > split["contiguous"]["speedup_cap"]
+
+
+def test_the_peer_environment_gets_every_dependency_but_the_simulators():
+    pyproject = Path(__file__).resolve().parents[1] / "pyproject.toml"
+    deps = tomllib.loads(pyproject.read_text())["project"]["dependencies"]
+    got = requirements()
+    assert not any(d.startswith(SIMULATORS) for d in got)
+    assert set(deps) - set(got) == {d for d in deps if d.startswith(SIMULATORS)}
+    assert any(d.startswith("numba") for d in got)
+    assert any(d.startswith("highway-env") for d in deps)  # what peer leaves out

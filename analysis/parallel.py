@@ -274,12 +274,12 @@ class Executor:
     def n_shards(self) -> int:
         """The shards :meth:`sharded_batch` splits a batch into (1: not split).
 
-        On Ray, the cluster's CPUs free now (each actor takes one, so that
-        none waits for a CPU another job holds).
+        On Ray, the cluster's CPUs (each actor takes one; an actor whose CPU
+        another job holds waits for it, as Ray tasks do).
         """
         if self._ray is None:
             return 1
-        return max(int(self._ray.available_resources().get("CPU", 1)), 1)
+        return max(int(self._ray.cluster_resources().get("CPU", 1)), 1)
 
     @contextmanager
     def sharded_batch(
@@ -287,8 +287,8 @@ class Executor:
     ) -> Iterator[MDPBatch | ShardedBatch]:
         """``batch`` for one fit: split over Ray actors (``ray``), else itself.
 
-        On Ray: one actor of one CPU per free CPU of the cluster (at most one
-        per demonstration, :attr:`n_shards`), each built on its shard of
+        On Ray: one actor of one CPU per CPU of the cluster (at most one per
+        demonstration, :attr:`n_shards`), each built on its shard of
         :func:`bcirl.sharded.plan_shards`, its kernels warmed up before this
         yields; the actors are ended when the block ends, so that tasks run
         on their CPUs afterwards. Results do not depend on it.

@@ -294,7 +294,7 @@ def fit_gridded(
         log.info(
             "sharded over %d Ray workers: %d round trips, %.1f s, of which "
             "%.1f s transport overhead (%.0f ms per model iteration)",
-            executor.n_shards,
+            batch.n_shards,
             stats.calls,
             stats.seconds,
             stats.overhead_seconds,

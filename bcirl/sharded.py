@@ -353,6 +353,11 @@ class ShardedBatch(RemoteBatch):
         return self._shared.n_features
 
     @property
+    def n_shards(self) -> int:
+        """The shards the demonstrations are split over."""
+        return int(self._shared.shards.n_shards)
+
+    @property
     def stats(self) -> ShardStats:
         """The shards' cost so far (:class:`ShardStats`), shared by every view."""
         return self._shared.stats

@@ -155,7 +155,7 @@ def test_a_fit_of_three_shards_is_the_fit_of_the_batch(styles_gridded, local_fit
     sharded = _Gridded(g, in_process(g.batch, g.demos, 3))
     got = fit_gridded(sharded, "nonparametric", seed=2, prior_scale="evidence")
     _assert_same_fit(got, local_fit)
-    assert sharded.batch.stats.calls > 0
+    assert sharded.batch.n_shards == 3 and sharded.batch.stats.calls > 0
 
 
 @pytest.mark.ray

@@ -409,9 +409,7 @@ def _signed_hessian(
     gamma**t phi_t(s, a) + sum_s' P(s'|s, a) dV_{t+1}(s')``, then a forward
     pass of the signed measure ``D`` and its derivative ``dD``, with ``d pi =
     pi (dQ - dV)``. Only multiplications and additions: the stored policies
-    are the backward pass's. Each pair keeps its ``dQ`` rows from the
-    backward pass for the forward one (``rows * n_actions * d`` floats per
-    pair at a time, per thread).
+    are the backward pass's.
     """
     n_states, n_actions, n_succ = successors.shape
     d = out.shape[2]
@@ -432,9 +430,8 @@ def _signed_hessian(
         if n_t == 0:
             continue
         dv = np.zeros((level_ptr[base + h + 1] - slot0, d))
-        # dQ of every (slot, action) the policy takes, for the forward pass
-        dq_rows = np.empty((level_ptr[base + h] - slot0, n_actions, d))
         nxt = np.zeros((n_states, d))
+        dq = np.zeros(d)
         x = np.zeros(d)
         for t in range(h - 1, -1, -1):
             lo = level_ptr[base + t]
@@ -451,7 +448,6 @@ def _signed_hessian(
                     pa = pi[slot, a]
                     if pa == 0.0:
                         continue
-                    dq = dq_rows[slot, a]
                     _dq(
                         dq,
                         ind[bi, ti, s, a],
@@ -477,6 +473,7 @@ def _signed_hessian(
                 sn = reach[j]
                 d_next[sn] = 0.0
                 dd_next[sn, :] = 0.0
+                nxt[sn, :] = dv[j - slot0, :]
             scale = gamma**t
             ti = t if multi_t_i else 0
             td = t if multi_t_d else 0
@@ -496,7 +493,16 @@ def _signed_hessian(
                     pa = pi[slot, a]
                     if pa == 0.0:
                         continue
-                    dq = dq_rows[slot, a]  # the backward pass's
+                    _dq(
+                        dq,
+                        ind[bi, ti, s, a],
+                        dense[bd, td, s, a],
+                        n_ind,
+                        scale,
+                        successors[s, a],
+                        prob[s, a],
+                        nxt,
+                    )
                     for k in range(d):
                         x[k] = pa * (dd_cur[s, k] + ps * (dq[k] - dv[slot, k]))
                     for g in range(ind.shape[4]):

@@ -42,7 +42,8 @@ def test_accuracy_and_confusion_count_the_mapped_styles():
 
 
 #: Potential-field styles, 4 demonstrations per style and simulator, the default
-#: road (300 m, 16 cars at 12 m/s); two simulators, four fits (marked slow).
+#: road (300 m, 16 cars at 12 m/s); two simulators, four fits, 2 held-out folds
+#: (marked slow).
 SMALL = [
     "--controllers",
     "potential",
@@ -50,6 +51,8 @@ SMALL = [
     "4",
     "--max-iter",
     "40",
+    "--heldout-folds",
+    "2",
     "--seed",
     "0",
 ]

@@ -10,7 +10,14 @@ from analysis.cli import main
 from analysis.experiments.driving_grid import DrivingGridConfig, run_experiment
 from bcirl.driving.dataset import read_dataset
 
-SMALL = dict(n_per_style=8, n_cells=30, n_vehicles=8, max_iter=30, alphas=(3.0, 8.0))
+SMALL = dict(
+    n_per_style=8,
+    n_cells=30,
+    n_vehicles=8,
+    max_iter=30,
+    alphas=(3.0, 8.0),
+    heldout_folds=2,
+)
 
 
 def test_quick_reproduction_separates_the_two_styles(tmp_path):

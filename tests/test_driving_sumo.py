@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 
 import pytest
 
@@ -16,7 +17,10 @@ from bcirl.driving.dataset import read_dataset
 
 pytestmark = pytest.mark.sumo
 
-SMALL = dict(n_per_style=6, course_length_m=200.0, n_vehicles=10, max_iter=20)
+#: 2 held-out folds, as issue 12 allows quick tests on small data
+SMALL = dict(
+    n_per_style=6, course_length_m=200.0, n_vehicles=10, max_iter=20, heldout_folds=2
+)
 
 
 def test_quick_sumo_reproduction(tmp_path):
@@ -27,6 +31,7 @@ def test_quick_sumo_reproduction(tmp_path):
     assert summary["purity"] >= 0.8
     assert summary["main_clusters"] >= 2
     assert summary["mean_loglik_bcirl"] > summary["mean_loglik_maxent"]
+    assert summary["heldout_folds"] == 2 and math.isfinite(summary["heldout_gain"])
     for name in ("report.md", "summary.json", "clusters.csv", "config.json"):
         assert (out / name).is_file(), name
     data = read_dataset(out / "dataset")

@@ -107,15 +107,16 @@ def test_fit_at_another_resolution_grids_and_records_it(datasets, tmp_path) -> N
     them, and --config takes them back as defaults."""
     _, train, _ = datasets
     run = tmp_path / "run"
-    argv = ["fit", str(train), "--method", "maxent", "--cell-length", "2.5"]
-    assert main([*argv, "--dt", "0.5", "--seed", "0", "--out", str(run)]) == 0
+    base = ["fit", str(train), "--method", "maxent", "--heldout-folds", "2"]
+    argv = [*base, "--cell-length", "2.5", "--dt", "0.5", "--seed", "0"]
+    assert main([*argv, "--out", str(run)]) == 0
     config = json.loads((run / "config.json").read_text())
     assert (config["cell_length_m"], config["dt_s"]) == (2.5, 0.5)
     assert config["gridding"]["cell_length_m"] == 2.5
     grid = config["gridding_result"]["grid"]
     assert (grid["cell_length_m"], grid["dt_s"]) == (2.5, 0.5)
     default = tmp_path / "default"
-    assert main(["fit", str(train), "--method", "maxent", "--out", str(default)]) == 0
+    assert main([*base, "--out", str(default)]) == 0
     plain = json.loads((default / "config.json").read_text())["gridding_result"]
     assert (plain["grid"]["cell_length_m"], plain["grid"]["dt_s"]) == (5.0, 1.0)
     # twice the decisions at half the interval
@@ -329,7 +330,7 @@ def test_fit_shows_its_iterations_on_stderr_and_quiet_silences_them(
     datasets, tmp_path, capsys
 ) -> None:
     _, train, _ = datasets
-    argv = ["fit", str(train), "--max-iter", "3", "--seed", "0"]
+    argv = ["fit", str(train), "--max-iter", "3", "--heldout-folds", "2", "--seed", "0"]
     assert main([*argv, "--out", str(tmp_path / "loud")]) == 0
     captured = capsys.readouterr()
     # a bar for the prior scale's fits, then one per estimator, with the time

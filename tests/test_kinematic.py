@@ -323,7 +323,9 @@ def test_kinematic_fit_saves_reports_and_classifies(rng, tmp_path):
     from analysis.run_folder import load_run
 
     data, _ = synthetic_dataset(rng, n_demos=6, steps=14)
-    fit = fit_dataset(data, FitConfig(mdp="kinematic", max_iter=5, seed=3))
+    fit = fit_dataset(
+        data, FitConfig(mdp="kinematic", max_iter=5, seed=3, heldout_folds=2)
+    )
     assert fit.outcome.feature_set == "kinematic"
     assert fit.outcome.feature_names == kinematic_feature_names(fit.gridded.grid)
     # the road figure holds the demonstrations' own cells, in absolute columns

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import gzip
 import json
+import math
 import os
 import re
 import signal
@@ -47,7 +48,12 @@ from sumo_scenarios.network import strip_comments
 
 SMALL_ROAD = DriversScenario(course_length_m=300.0, n_vehicles=20)
 SMALL = dict(
-    course_length_m=300.0, n_vehicles=20, n_per_type=4, episodes=2, max_iter=10
+    course_length_m=300.0,
+    n_vehicles=20,
+    n_per_type=4,
+    episodes=2,
+    max_iter=10,
+    heldout_folds=2,
 )
 
 
@@ -161,6 +167,7 @@ def test_quick_sumo_drivers_reproduction(tmp_path):
     for key in ("purity", "ari", "nmi"):
         assert saved[key] is not None and saved[key] == pytest.approx(summary[key])
     assert 0.5 <= saved["purity"] <= 1 and -1 <= saved["ari"] <= 1
+    assert saved["heldout_folds"] == 2 and math.isfinite(saved["heldout_gain"])
     for name in ("report.md", "clusters.csv", "config.json", "fit.json", "fit.npz"):
         assert (out / name).is_file(), name
     assert TYPES_TABLE in (out / "report.md").read_text()

@@ -156,3 +156,15 @@ def add_prior_scale(parser: argparse.ArgumentParser, default: float | str) -> No
         "rewards, the Laplace evidence, the MaxEnt baseline); evidence: the "
         "scale of largest evidence of one reward for all demonstrations",
     )
+
+
+def add_heldout_folds(parser: argparse.ArgumentParser, default: int) -> None:
+    """Add ``--heldout-folds K`` (the folds of the held-out evidence, 0: none)."""
+    parser.add_argument(
+        "--heldout-folds",
+        type=int,
+        default=default,
+        metavar="K",
+        help="folds of the held-out evidence: the model and MaxEnt refitted "
+        "without labels on every training fold (0: none)",
+    )

@@ -33,7 +33,7 @@ from pathlib import Path
 from typing import Any
 
 from analysis.cli._parallel import add_executor_arguments, parallel_from_args
-from analysis.cli._parser import add_prior_scale, add_resolution
+from analysis.cli._parser import add_heldout_folds, add_prior_scale, add_resolution
 from analysis.cli._progress import Bars, add_quiet, is_quiet
 from analysis.config import METHODS, FitConfig
 from analysis.parallel import Parallel, open_executor
@@ -128,12 +128,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=d.split_merge,
         help="nonparametric: propose a split and a merge of clusters per iteration",
     )
-    fit.add_argument(
-        "--heldout-folds",
-        type=int,
-        default=d.heldout_folds,
-        help="folds of the held-out evidence (0: none)",
-    )
+    add_heldout_folds(fit, d.heldout_folds)
     fit.add_argument("--seed", type=int, default=d.seed, help="random seed")
     fit.add_argument(
         "--out",

@@ -18,7 +18,15 @@ from typing import Any
 from analysis.config import FitConfig
 
 #: the fields an experiment's config shares with :class:`FitConfig`
-FIT_FIELDS = ("mdp", "features", "alpha", "learning_rate", "prior_scale", "max_iter")
+FIT_FIELDS = (
+    "mdp",
+    "features",
+    "alpha",
+    "learning_rate",
+    "prior_scale",
+    "max_iter",
+    "heldout_folds",
+)
 #: the kinematic MDP's resolution, in the configs of the simulator experiments
 RESOLUTION_FIELDS = ("cell_length_m", "dt_s")
 

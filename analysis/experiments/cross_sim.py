@@ -110,6 +110,7 @@ class CrossSimConfig:
         learning_rate: gradient step of the EM.
         prior_scale: ``sigma`` of the reward prior (:class:`FitConfig`).
         max_iter: iteration budget of the EM.
+        heldout_folds: folds of the held-out evidence (0: none).
         cell_length_m: kinematic MDP: cell length [m] (``None``: its default).
         dt_s: kinematic MDP: decision interval [s] (``None``: its default).
         workers: generation worker processes.
@@ -129,6 +130,7 @@ class CrossSimConfig:
     learning_rate: float | None = FIT.learning_rate
     prior_scale: float | str | None = FIT.prior_scale
     max_iter: int | None = FIT.max_iter
+    heldout_folds: int = FIT.heldout_folds
     cell_length_m: float | None = FIT.cell_length_m
     dt_s: float | None = FIT.dt_s
     workers: int = 2

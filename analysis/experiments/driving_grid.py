@@ -92,6 +92,7 @@ class DrivingGridConfig:
         learning_rate: step on the per-step gradient (BCIRL and MaxEnt).
         prior_scale: standard deviation of a fresh cluster's weights.
         max_iter: iteration budget of every fit.
+        heldout_folds: folds of the held-out evidence (0: none).
         alphas: the alpha sweep (empty: no sweep).
         n_cells: columns of the scripted course (goal included).
         n_vehicles: other vehicles per episode.
@@ -107,6 +108,7 @@ class DrivingGridConfig:
     learning_rate: float | None = FIT.learning_rate
     prior_scale: float | str | None = FIT.prior_scale
     max_iter: int | None = FIT.max_iter
+    heldout_folds: int = FIT.heldout_folds
     alphas: tuple[float, ...] = DEFAULT_ALPHAS
     n_cells: int = 50
     n_vehicles: int = 12

@@ -69,6 +69,7 @@ class DrivingSumoConfig:
         learning_rate: step on the per-step gradient of the EM.
         prior_scale: ``sigma`` of the reward prior (:class:`FitConfig`).
         max_iter: iteration budget of the EM.
+        heldout_folds: folds of the held-out evidence (0: none).
         cell_length_m: kinematic MDP: cell length [m] (``None``: its default).
         dt_s: kinematic MDP: decision interval [s] (``None``: its default).
         course_length_m: length of the course [m].
@@ -88,6 +89,7 @@ class DrivingSumoConfig:
     learning_rate: float | None = FIT.learning_rate
     prior_scale: float | str | None = FIT.prior_scale
     max_iter: int | None = FIT.max_iter
+    heldout_folds: int = FIT.heldout_folds
     cell_length_m: float | None = FIT.cell_length_m
     dt_s: float | None = FIT.dt_s
     course_length_m: float = 200.0

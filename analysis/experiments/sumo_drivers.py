@@ -85,6 +85,7 @@ class SumoDriversConfig:
         workers: SUMO processes at once.
         max_iter: iteration budget of the fit; ``None`` = the toolkit's
             default (:class:`analysis.config.FitConfig`).
+        heldout_folds: folds of the held-out evidence (0: none).
         cell_length_m: the kinematic MDP's cell length [m]; ``None``: its
             default.
         dt_s: its decision interval [s]; ``None``: its default.
@@ -103,15 +104,17 @@ class SumoDriversConfig:
     speed_limit_mps: float = DEFAULT_SPEED_LIMIT_MPS
     workers: int = 2
     max_iter: int | None = None
+    heldout_folds: int = FitConfig().heldout_folds
     cell_length_m: float | None = None
     dt_s: float | None = None
 
     def fit_config(self) -> FitConfig:
-        """The toolkit's default fit, seeded ``seed + 1`` (``max_iter`` and the
-        resolution where given)."""
+        """The toolkit's default fit, seeded ``seed + 1`` (``max_iter``, the
+        held-out folds and the resolution where given)."""
         fit = replace(
             FitConfig(),
             seed=self.seed + 1,
+            heldout_folds=self.heldout_folds,
             cell_length_m=self.cell_length_m,
             dt_s=self.dt_s,
         )

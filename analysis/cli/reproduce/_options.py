@@ -18,7 +18,12 @@ from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
-from analysis.cli._parser import add_old_name, add_prior_scale, add_resolution
+from analysis.cli._parser import (
+    add_heldout_folds,
+    add_old_name,
+    add_prior_scale,
+    add_resolution,
+)
 from analysis.cli._progress import Bars, is_quiet
 from bcirl.driving.mdps import ALL_FEATURE_SETS, MDPS
 
@@ -76,7 +81,7 @@ def add_run_arguments(
 
 
 def add_fit_arguments(parser: argparse.ArgumentParser, defaults: Any) -> None:
-    """Add ``--mdp --features --alpha --lr --prior-scale --max-iter``.
+    """Add ``--mdp --features --alpha --lr --prior-scale --max-iter --heldout-folds``.
 
     Args:
         parser: the experiment's parser.
@@ -103,6 +108,7 @@ def add_fit_arguments(parser: argparse.ArgumentParser, defaults: Any) -> None:
         default=defaults.max_iter,
         help="iteration budget of the EM per fit",
     )
+    add_heldout_folds(parser, defaults.heldout_folds)
 
 
 def add_resolution_arguments(parser: argparse.ArgumentParser, defaults: Any) -> None:
@@ -120,7 +126,8 @@ def fit_values(args: argparse.Namespace) -> dict[str, Any]:
     """An experiment config's fit fields, from :func:`add_fit_arguments`'s options.
 
     Returns:
-        ``{mdp, features, alpha, learning_rate, prior_scale, max_iter}``
+        ``{mdp, features, alpha, learning_rate, prior_scale, max_iter,
+        heldout_folds}``
         (:data:`analysis.experiments._common.FIT_FIELDS`).
     """
     return {
@@ -130,6 +137,7 @@ def fit_values(args: argparse.Namespace) -> dict[str, Any]:
         "learning_rate": args.lr,
         "prior_scale": args.prior_scale,
         "max_iter": args.max_iter,
+        "heldout_folds": args.heldout_folds,
     }
 
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 
+from analysis.cli._parser import add_heldout_folds
 from analysis.cli.reproduce._options import (
     PRINTED_KEYS,
     add_resolution_arguments,
@@ -71,6 +72,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=d.max_iter,
         help="iteration budget of the fit (default: the toolkit's)",
     )
+    add_heldout_folds(parser, d.heldout_folds)
     add_resolution_arguments(parser, d)
 
 
@@ -90,6 +92,7 @@ def config_from_args(args: argparse.Namespace) -> SumoDriversConfig:
         speed_limit_mps=args.speed_limit,
         workers=args.workers,
         max_iter=args.max_iter,
+        heldout_folds=args.heldout_folds,
         **resolution_values(args),
     )
     config.validate()

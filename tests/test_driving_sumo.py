@@ -67,4 +67,9 @@ def test_cli_bad_input_writes_nothing(tmp_path, capsys):
         main(["reproduce", "driving-sumo", "--out", str(out), "--course-length", "-5"])
         == 2
     )
+    capsys.readouterr()
+    folds = ["reproduce", "driving-sumo", "--out", str(out), "--heldout-folds", "-1"]
+    assert main(folds) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--heldout-folds" in err
     assert not out.exists() and not partial_dataset_dir(out).exists()

@@ -323,6 +323,7 @@ def test_cli_bad_input_writes_nothing(tmp_path, capsys):
         (["--n-per-type", "90", "--episodes", "1"], "do not fit"),
         (["--lanes", "0"], "lanes"),
         (["--course-length", "-5"], "course_length_m"),
+        (["--heldout-folds", "1"], "--heldout-folds"),
     ):
         assert main([*base, *extra]) == 2, extra
         assert word in capsys.readouterr().err

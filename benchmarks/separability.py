@@ -21,6 +21,17 @@ clustering's purity can be read against what the data allow:
   demonstrations better than one reward does (issue 11's held-out
   evidence; the fit's own held-out gain, in every report, is the same
   figure for the partition it found without labels).
+* ``true-partition margin``: the score the fit's partition search ranks
+  partitions by (:mod:`bcirl.estimators.search`: each cluster's Laplace
+  evidence plus its CRP factor, rewards fitted to convergence, at the
+  toolkit's ``alpha``) of the true partition less that of one reward for
+  every demonstration, and less that of its best merge of two styles
+  (``over merge``; the same with two styles) [nats], **in-sample**: every
+  demonstration, with its label. Negative: the fit's own criterion prefers
+  fewer clusters than styles, so no search can be expected to find them.
+  Beside it, its parts over one reward: the in-sample log-likelihood gain
+  of the styles' MAP rewards, the CRP factors' change and the rest (the
+  prior densities and Occam factors).
 * ``logistic-stats``: a logistic regression (standardised inputs, scikit-
   learn defaults) on the statistics of the reports' baseline
   (:func:`analysis.baseline.demo_statistics`).
@@ -61,8 +72,10 @@ from analysis.pipeline import resolve_prior_scale
 from bcirl.driving.dataset import read_dataset
 from bcirl.driving.mdps import grid_any
 from bcirl.estimators._base import prepare
+from bcirl.estimators.evidence import crp_term
 from bcirl.estimators.mstep import fit_reward
-from bcirl.softvi import evaluate_pairs
+from bcirl.estimators.search import SearchContext
+from bcirl.softvi import demo_feature_counts, evaluate_pairs
 
 
 @dataclass(frozen=True)
@@ -122,6 +135,75 @@ def heldout_styles(
     return HeldOutStyles(predicted, mixture, one)
 
 
+@dataclass(frozen=True)
+class PartitionMargin:
+    """The true partition under the partition search's own score, in-sample.
+
+    Attributes:
+        over_one: its score less that of one reward for every demonstration
+            [nats].
+        over_merge: its score less that of its best merge of two styles
+            (``over_one`` with two styles) [nats].
+        loglik_gain: the log-likelihood of every demonstration under its
+            style's MAP reward less that under the one reward [nats].
+        crp: the CRP factors' part of ``over_one`` [nats].
+        occam: the rest of ``over_one``: the prior densities and the Occam
+            factors [nats].
+    """
+
+    over_one: float
+    over_merge: float
+    loglik_gain: float
+    crp: float
+    occam: float
+
+
+def partition_margin(
+    batch, demos, labels: np.ndarray, prior_scale: float, alpha: float
+) -> PartitionMargin:
+    """Score the partition ``labels`` as the fit's search would, against fewer clusters.
+
+    Every group's reward is fitted to convergence and scored by
+    :class:`bcirl.estimators.search.SearchContext` (Laplace evidence under
+    ``N(0, prior_scale^2 I)`` plus the CRP factor at ``alpha``); a union
+    starts from its groups' rewards weighted by their sizes.
+    """
+    ctx = SearchContext(
+        batch, demos, demo_feature_counts(batch, demos), prior_scale, alpha
+    )
+    groups = [np.flatnonzero(labels == c) for c in range(int(labels.max()) + 1)]
+    zero = np.zeros(batch.n_features)
+    thetas = [ctx.fit(g, zero).theta for g in groups]
+    own = [ctx.score(g, zero) for g in groups]
+
+    def union(parts: list[int]) -> tuple[np.ndarray, np.ndarray]:
+        members = np.concatenate([groups[j] for j in parts])
+        start = sum(groups[j].size * thetas[j] for j in parts) / members.size
+        return members, start
+
+    everyone, start = union(list(range(len(groups))))
+    one = ctx.score(everyone, start)
+    merges = []
+    for j in range(len(groups)):
+        for k in range(j + 1, len(groups)):
+            members, start_jk = union([j, k])
+            rest = sum(own) - own[j] - own[k]
+            merges.append(rest + ctx.score(members, start_jk))
+    over_one = float(sum(own) - one)
+    loglik_gain = float(
+        sum(ctx.fit(g, zero).loglik.sum() for g in groups)
+        - ctx.fit(everyone, start).loglik.sum()
+    )
+    crp = sum(crp_term(g.size, alpha) for g in groups) - crp_term(everyone.size, alpha)
+    return PartitionMargin(
+        over_one=over_one,
+        over_merge=float(sum(own) - max(merges)),
+        loglik_gain=loglik_gain,
+        crp=float(crp),
+        occam=over_one - loglik_gain - float(crp),
+    )
+
+
 def logistic_predictions(x: np.ndarray, labels: np.ndarray, folds: list) -> np.ndarray:
     """``[N]`` held-out predictions of a standardised logistic regression."""
     model = make_pipeline(StandardScaler(), LogisticRegression(max_iter=5000))
@@ -169,6 +251,12 @@ def separability(path: str, args: argparse.Namespace, fit: FitConfig) -> dict:
     gain = held.gain(folds)
     row["true-partition gain"] = float(gain.mean())
     row["gain std"] = float(gain.std(ddof=1)) if gain.size > 1 else float("nan")
+    margin = partition_margin(batch, demos, labels, prior_scale, fit.alpha)
+    row["true-partition margin"] = margin.over_one
+    row["over merge"] = margin.over_merge
+    row["loglik gain"] = margin.loglik_gain
+    row["crp"] = margin.crp
+    row["occam"] = margin.occam
     row["baseline K"] = baseline.n_components
     row["baseline purity"] = purity(labels, baseline.labels)
     row["baseline ARI"] = adjusted_rand_score(labels, baseline.labels)
@@ -193,7 +281,7 @@ def main(argv: list[str] | None = None) -> None:
     table = pd.DataFrame(rows)
     if args.csv:
         table.to_csv(args.csv, index=False)
-    with pd.option_context("display.width", 200, "display.max_columns", 20):
+    with pd.option_context("display.width", 250, "display.max_columns", 30):
         print(table.round(3).to_string(index=False))
 
 

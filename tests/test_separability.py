@@ -3,9 +3,15 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
+from scipy.special import gammaln
 from sklearn.model_selection import StratifiedKFold
 
-from benchmarks.separability import heldout_styles, logistic_predictions
+from benchmarks.separability import (
+    heldout_styles,
+    logistic_predictions,
+    partition_margin,
+)
 
 
 def _folds(labels: np.ndarray, n_folds: int = 3) -> list:
@@ -90,3 +96,44 @@ def test_logistic_ceiling_separates_shifted_statistics(rng):
     assert np.mean(logistic_predictions(x, labels, _folds(labels)) == labels) >= 0.95
     noise = rng.normal(size=(40, 3))
     assert np.mean(logistic_predictions(noise, labels, _folds(labels)) == labels) < 0.8
+
+
+def test_partition_margin_prefers_planted_styles_and_refuses_made_up_ones(
+    rng, sample_demos
+):
+    """The search's own score: two styles that want different actions beat
+    one reward; labels dealt at random over one reward lose to it, the
+    in-sample gain of their rewards being less than what the extra cluster
+    costs (over eight seeds: +31 to +47 nats planted, -23 to -27 made up).
+    The CRP part is the Chinese restaurant process's partition probability,
+    log(alpha) + log Gamma(n) per cluster."""
+    rewards = np.zeros((2, 4))
+    rewards[0, 0] = rewards[1, 1] = 1.5
+    labels = np.repeat(np.arange(2), 8)
+    batch, demos = _action_styles(rng, sample_demos, rewards, labels)
+    planted = partition_margin(batch, demos, labels, 2.0, 3.0)
+    assert planted.over_one > 5.0 and planted.loglik_gain > planted.over_one
+    assert planted.over_merge == planted.over_one  # two styles: the merge is one
+    crp = np.log(3.0) + 2 * gammaln(8) - gammaln(16)
+    assert planted.crp == pytest.approx(crp, rel=1e-12)
+    assert planted.over_one == pytest.approx(
+        planted.loglik_gain + planted.crp + planted.occam, abs=1e-9
+    )
+
+    one = np.zeros((1, 4))
+    one[0, 0] = 1.5
+    n = 30
+    batch, demos = _action_styles(rng, sample_demos, one, np.zeros(n, dtype=int))
+    made_up = partition_margin(
+        batch, demos, rng.permutation(np.arange(n) % 2), 2.0, 3.0
+    )
+    assert made_up.over_one < 0.0 and made_up.loglik_gain >= 0.0
+
+
+def test_partition_margin_over_the_best_merge_of_three_styles(rng, three_styles):
+    """Three strong planted styles: the planted partition beats every merge of
+    two of them (by 3.7-9.5 nats over eight seeds), and one reward by more."""
+    batch, demos, labels = three_styles(rng, n_per=6, horizon=25)
+    margin = partition_margin(batch, demos, labels, 1.0, 3.0)
+    assert margin.over_merge > 0.0
+    assert margin.over_one > margin.over_merge

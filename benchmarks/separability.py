@@ -143,7 +143,7 @@ class PartitionMargin:
         over_one: its score less that of one reward for every demonstration
             [nats].
         over_merge: its score less that of its best merge of two styles
-            (``over_one`` with two styles) [nats].
+            (``over_one`` with two styles, NaN with one) [nats].
         loglik_gain: the log-likelihood of every demonstration under its
             style's MAP reward less that under the one reward [nats].
         crp: the CRP factors' part of ``over_one`` [nats].
@@ -197,7 +197,7 @@ def partition_margin(
     crp = sum(crp_term(g.size, alpha) for g in groups) - crp_term(everyone.size, alpha)
     return PartitionMargin(
         over_one=over_one,
-        over_merge=float(sum(own) - max(merges)),
+        over_merge=float(sum(own) - max(merges)) if merges else float("nan"),
         loglik_gain=loglik_gain,
         crp=float(crp),
         occam=over_one - loglik_gain - float(crp),

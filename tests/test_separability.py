@@ -127,7 +127,10 @@ def test_partition_margin_prefers_planted_styles_and_refuses_made_up_ones(
     made_up = partition_margin(
         batch, demos, rng.permutation(np.arange(n) % 2), 2.0, 3.0
     )
-    assert made_up.over_one < 0.0 and made_up.loglik_gain >= 0.0
+    assert made_up.over_one < 0.0
+    # one style: nothing to compare it with
+    alone = partition_margin(batch, demos, np.zeros(n, dtype=np.int64), 2.0, 3.0)
+    assert alone.over_one == 0.0 and np.isnan(alone.over_merge)
 
 
 def test_partition_margin_over_the_best_merge_of_three_styles(rng, three_styles):

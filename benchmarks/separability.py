@@ -173,12 +173,12 @@ def partition_margin(
     )
     groups = [np.flatnonzero(labels == c) for c in range(int(labels.max()) + 1)]
     zero = np.zeros(batch.n_features)
-    thetas = [ctx.fit(g, zero).theta for g in groups]
+    fits = [ctx.fit(g, zero) for g in groups]
     own = [ctx.score(g, zero) for g in groups]
 
     def union(parts: list[int]) -> tuple[np.ndarray, np.ndarray]:
         members = np.concatenate([groups[j] for j in parts])
-        start = sum(groups[j].size * thetas[j] for j in parts) / members.size
+        start = sum(groups[j].size * fits[j].theta for j in parts) / members.size
         return members, start
 
     everyone, start = union(list(range(len(groups))))
@@ -191,8 +191,7 @@ def partition_margin(
             merges.append(rest + ctx.score(members, start_jk))
     over_one = float(sum(own) - one)
     loglik_gain = float(
-        sum(ctx.fit(g, zero).loglik.sum() for g in groups)
-        - ctx.fit(everyone, start).loglik.sum()
+        sum(f.loglik.sum() for f in fits) - ctx.fit(everyone, start).loglik.sum()
     )
     crp = sum(crp_term(g.size, alpha) for g in groups) - crp_term(everyone.size, alpha)
     return PartitionMargin(

@@ -60,6 +60,7 @@ from analysis.tables import (
     cluster_names,
     cluster_table,
     demo_loglik_table,
+    measured_on,
     reward_table,
     score_table,
     style_confusion,
@@ -236,7 +237,11 @@ def _tables(
     }
     if summary["purity"] is not None:
         scores = score_table(outcome, summary)
-        tables["scores"] = ("Clusters against the true styles", scores, False)
+        tables["scores"] = (
+            "Clusters against the true styles (in-sample: the fitted demonstrations)",
+            scores,
+            False,
+        )
     tables["reward_weights"] = (
         "Reward weights by feature",
         reward_table(outcome),
@@ -244,7 +249,8 @@ def _tables(
     )
     tables["timing"] = ("Seconds per iteration", timing_table(outcome), True)
     tables["demo_loglik"] = (
-        "Per-demonstration log-likelihood [nats] under BCIRL (MAP cluster) and MaxEnt",
+        "Per-demonstration log-likelihood [nats] under BCIRL (MAP cluster) and "
+        "MaxEnt, in-sample",
         demo_loglik_table(outcome),
         False,
     )
@@ -354,7 +360,10 @@ def _markdown(
         lines.append(f"- true styles: {', '.join(summary['styles'])}")
     keys = [k for k in (*SUMMARY_KEYS, *SUMMARY_EXTRA_KEYS) if k in summary]
     summary_rows = pd.DataFrame(
-        {"value": [summary[k] for k in keys]},
+        {
+            "value": [summary[k] for k in keys],
+            "measured on": [measured_on(k) for k in keys],
+        },
         index=pd.Index(keys, name="key"),
     )
     lines += ["", "## Summary", "", to_markdown(summary_rows), ""]

@@ -54,8 +54,6 @@ SUMMARY_KEYS = (
     "iterations_to_true_k",
 )
 
-#: summary keys of the statistics baseline (:mod:`analysis.baseline`), where
-#: the run has one: its clusters and its scores against the true styles
 #: the held-out evidence's keys of ``summary.json`` (:mod:`analysis.heldout`)
 HELDOUT_SUMMARY_KEYS = (
     "heldout_folds",
@@ -65,6 +63,8 @@ HELDOUT_SUMMARY_KEYS = (
     "heldout_gain_std",
     "heldout_likelihood_ratio",
 )
+#: summary keys of the statistics baseline (:mod:`analysis.baseline`), where
+#: the run has one: its clusters and its scores against the true styles
 BASELINE_SUMMARY_KEYS = (
     "baseline_n_clusters",
     "baseline_purity",
@@ -82,6 +82,37 @@ SUMMARY_EXTRA_KEYS = (
     "sec_per_iter_ratio",
     "exact_step_share",
 )
+
+#: summary keys measured on the demonstrations the models were fitted to: the
+#: clusterings' scores against the true styles and the in-sample
+#: log-likelihoods (report.md's summary table says so beside each)
+IN_SAMPLE_SUMMARY_KEYS = (
+    "purity",
+    "ari",
+    "nmi",
+    "mean_loglik_bcirl",
+    "mean_loglik_maxent",
+    "baseline_purity",
+    "baseline_ari",
+    "baseline_nmi",
+    "loglik_gap",
+    "likelihood_bcirl",
+    "likelihood_maxent",
+)
+
+
+def measured_on(key: str) -> str:
+    """What a summary figure was measured on, for report.md's summary table.
+
+    ``"in-sample"`` (:data:`IN_SAMPLE_SUMMARY_KEYS`), ``"held out"``
+    (:data:`HELDOUT_SUMMARY_KEYS` but the fold count) or ``""`` (a count, a
+    setting or a time).
+    """
+    if key in IN_SAMPLE_SUMMARY_KEYS:
+        return "in-sample"
+    if key in HELDOUT_SUMMARY_KEYS and key != "heldout_folds":
+        return "held out"
+    return ""
 
 
 def _json_num(x: Any) -> Any:

@@ -334,8 +334,22 @@ def test_kinematic_fit_saves_reports_and_classifies(rng, tmp_path):
     np.testing.assert_array_equal(panel.cells, fit.gridded.paths[b][:, :2])
     assert fit.road.n_cells == fit.gridded.grid.course_columns
     save_fit(tmp_path / "run", fit)
-    write_report(tmp_path / "run")
-    assert (tmp_path / "run" / "report.md").is_file()
+    summary = write_report(tmp_path / "run")
+    # the summary table says what each figure was measured on
+    rows = {
+        cells[0]: cells[1:]
+        for line in (tmp_path / "run" / "report.md").read_text().splitlines()
+        if line.startswith("| ")
+        and len(cells := [c.strip() for c in line.strip("|").split("|")]) == 3
+    }
+    assert rows["key"] == ["value", "measured on"]
+    for key in ("purity", "ari", "mean_loglik_bcirl", "baseline_ari", "loglik_gap"):
+        assert rows[key][1] == "in-sample", key
+    for key in ("heldout_gain", "heldout_loglik_maxent", "heldout_likelihood_ratio"):
+        assert rows[key][1] == "held out", key
+    for key in ("n_demos", "heldout_folds", "sec_per_iter_bcirl", "iterations"):
+        assert rows[key][1] == "", key
+    assert int(rows["heldout_folds"][0]) == summary["heldout_folds"] == 2
     run = load_run(tmp_path / "run")
     table = classify(run, data)
     np.testing.assert_allclose(

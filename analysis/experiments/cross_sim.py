@@ -443,7 +443,8 @@ def _write(
         "Each cluster of a fit is mapped to the majority style of its "
         "training demonstrations; *accuracy* is the share of test "
         "demonstrations whose MAP cluster maps to their own style "
-        "(train = test: the fit's own data).",
+        "(train = test: the fit's own data, in-sample; otherwise the other "
+        "simulator's demonstrations, which the fit never saw).",
         "",
         "## Accuracy",
         "",

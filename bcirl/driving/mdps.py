@@ -1,11 +1,12 @@
 """The two driving MDPs, by name: which feature sets each has, and gridding by name.
 
 * ``paper`` (:mod:`bcirl.driving.grid`): the paper's six-action grid of
-  car-length cells with its 0.95 success model; the fit's default, because
-  it still clusters best on the reproductions (docs/ARCHITECTURE.md).
+  car-length cells with its 0.95 success model; ``reproduce driving-grid``
+  is defined on it.
 * ``kinematic`` (:mod:`bcirl.driving.kinematic`): lane x cell x speed level at
   a fixed decision interval, in windows, for drivers that differ in speed,
-  time gaps, acceleration and lane changes.
+  time gaps, acceleration and lane changes; the default of ``bcirl fit``
+  and of the simulator reproductions (docs/ARCHITECTURE.md).
 
 See docs/ARCHITECTURE.md, "The two driving MDPs".
 """
@@ -23,7 +24,7 @@ from bcirl.driving.kinematic import KinematicGrid
 from bcirl.driving.kinematic_features import KINEMATIC_FEATURE_SETS
 from bcirl.driving.kinematic_gridding import grid_kinematic
 
-#: the driving MDPs, the fit's default first
+#: the driving MDPs (the fit defaults to ``kinematic``: docs/ARCHITECTURE.md)
 MDPS: tuple[str, ...] = ("paper", "kinematic")
 #: the feature sets of each MDP, its default first
 MDP_FEATURE_SETS: dict[str, tuple[str, ...]] = {

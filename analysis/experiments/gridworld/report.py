@@ -296,6 +296,8 @@ def report_markdown(
         "",
         to_markdown(table, index=False),
         "",
+        "`mean_ari`, `median_ari`: the clusters of the demonstrations each "
+        "method was fitted to (in-sample) against the planted rewards. "
         "`iterations_to_true_k`: for BCIRL, the first iteration from which the "
         "number of clusters holding at least 10% of the demonstrations equals the "
         "number of planted rewards and stays so. DPM-BIRL's sampled state is a "

@@ -535,6 +535,7 @@ def evaluate_pairs(
     log_prob,
     ind,
     dense,
+    feat_rows,
     n_ind,
     gamma,
     start,
@@ -585,6 +586,7 @@ def evaluate_pairs(
             log_prob,
             ind,
             dense,
+            feat_rows,
             n_ind,
             gamma,
             start,
@@ -622,6 +624,7 @@ def _evaluate_chunk(
     log_prob,
     ind,
     dense,
+    feat_rows,
     n_ind,
     gamma,
     start,
@@ -690,8 +693,8 @@ def _evaluate_chunk(
         n_c = e - q
         base = time_ptr[b]
         span = level_ptr[base + horizon[b]] - level_ptr[base]
-        bi = b if ind.shape[0] > 1 else 0
-        bd = b if dense.shape[0] > 1 else 0
+        bi = feat_rows[b, 0]
+        bd = feat_rows[b, 1]
         theta_t = theta_buf[: n_feat * n_c].reshape(n_feat, n_c)
         for c in range(n_c):
             p = order[q + c]
@@ -826,6 +829,7 @@ def forward_stored(
     prob,
     ind,
     dense,
+    feat_rows,
     n_ind,
     gamma,
     start,
@@ -866,8 +870,8 @@ def forward_stored(
                 time_ptr[b],
                 horizon[b],
                 start[b],
-                b if ind.shape[0] > 1 else 0,
-                b if dense.shape[0] > 1 else 0,
+                feat_rows[b, 0],
+                feat_rows[b, 1],
                 pi_store[pi_offsets[p] : pi_offsets[p + 1]],
                 d_cur,
                 d_next,
@@ -887,6 +891,7 @@ def evaluate_pairs_serial(
     log_prob,
     ind,
     dense,
+    feat_rows,
     n_ind,
     gamma,
     start,
@@ -917,6 +922,7 @@ def evaluate_pairs_serial(
         log_prob,
         ind,
         dense,
+        feat_rows,
         n_ind,
         gamma,
         start,
@@ -949,6 +955,7 @@ def forward_stored_serial(
     prob,
     ind,
     dense,
+    feat_rows,
     n_ind,
     gamma,
     start,
@@ -984,8 +991,8 @@ def forward_stored_serial(
             time_ptr[b],
             horizon[b],
             start[b],
-            b if ind.shape[0] > 1 else 0,
-            b if dense.shape[0] > 1 else 0,
+            feat_rows[b, 0],
+            feat_rows[b, 1],
             pi_store[pi_offsets[p] : pi_offsets[p + 1]],
             d_cur,
             d_next,

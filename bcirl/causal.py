@@ -64,6 +64,7 @@ def _signed_forward_rows(
     prob,
     ind,
     dense,
+    feat_rows,
     n_ind,
     gamma,
     start,
@@ -102,8 +103,8 @@ def _signed_forward_rows(
         b = pair_b[p]
         base = time_ptr[b]
         n_t = demo_len[b]
-        bi = b if ind.shape[0] > 1 else 0
-        bd = b if dense.shape[0] > 1 else 0
+        bi = feat_rows[b, 0]
+        bd = feat_rows[b, 1]
         pi = pi_store[pi_offsets[p] : pi_offsets[p + 1]]
         slot0 = level_ptr[base]
         fe = out[r]
@@ -159,6 +160,7 @@ def _signed_forward(
     prob,
     ind,
     dense,
+    feat_rows,
     n_ind,
     gamma,
     start,
@@ -190,6 +192,7 @@ def _signed_forward(
             prob,
             ind,
             dense,
+            feat_rows,
             n_ind,
             gamma,
             start,
@@ -224,6 +227,7 @@ def _kernel_args(
         tr.prob,
         feats.indicator,
         feats.dense,
+        batch.feature_rows,
         feats.n_indicator,
         batch.discount,
         batch.start_state,
@@ -385,6 +389,7 @@ def _signed_hessian(
     prob,
     ind,
     dense,
+    feat_rows,
     n_ind,
     gamma,
     start,
@@ -421,8 +426,8 @@ def _signed_hessian(
         base = time_ptr[b]
         n_t = demo_len[b]
         h = horizon[b]
-        bi = b if ind.shape[0] > 1 else 0
-        bd = b if dense.shape[0] > 1 else 0
+        bi = feat_rows[b, 0]
+        bd = feat_rows[b, 1]
         pi = pi_store[pi_offsets[p] : pi_offsets[p + 1]]
         slot0 = level_ptr[base]
         hess = out[r]

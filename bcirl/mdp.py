@@ -177,12 +177,17 @@ class Features:
             feature ``d`` has index ``n_indicator + d``.
         n_indicator: number of indicator features (indices ``0..n_indicator-1``).
         names: one name per feature (``n_indicator + n_dense`` of them).
+        rows: ``None``, or int64 ``[n]``: MDP ``b``'s features are at batch row
+            ``rows[b]`` of the arrays whose batch axis is not 1. A batch's
+            :meth:`MDPBatch.subset` is such a view on its arrays, with no copy;
+            a pickled view holds only its own rows.
     """
 
     indicator: np.ndarray
     dense: np.ndarray
     n_indicator: int
     names: tuple[str, ...] = ()
+    rows: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         ind = np.asarray(self.indicator)
@@ -210,10 +215,66 @@ class Features:
         object.__setattr__(self, "indicator", ind)  # int8/16/32 kept: memory
         object.__setattr__(self, "dense", dense)
         object.__setattr__(self, "names", names)
+        if self.rows is not None:
+            rows = np.ascontiguousarray(self.rows, dtype=np.int64).reshape(-1)
+            n_rows = max(ind.shape[0], dense.shape[0])
+            if rows.size and (rows.min() < 0 or rows.max() >= n_rows):
+                raise ValueError(f"feature rows outside [0, {n_rows})")
+            object.__setattr__(self, "rows", rows)
 
     @property
     def n_features(self) -> int:
         return self.n_indicator + int(self.dense.shape[4])
+
+    @property
+    def batch_size(self) -> int:
+        """MDPs the features describe (1: the same for every MDP)."""
+        if self.rows is not None:
+            return int(self.rows.shape[0])
+        return max(int(self.indicator.shape[0]), int(self.dense.shape[0]))
+
+    def row_map(self, n_mdps: int) -> np.ndarray:
+        """int64 ``[n_mdps, 2]``: each MDP's batch row of ``indicator``, ``dense``.
+
+        A shared array (batch axis 1) is row 0 for every MDP; the kernels read
+        MDP ``b``'s features at these rows.
+        """
+        out = np.zeros((n_mdps, 2), dtype=np.int64)
+        own = self.rows if self.rows is not None else np.arange(n_mdps)
+        for col, arr in enumerate((self.indicator, self.dense)):
+            if arr.shape[0] > 1:
+                out[:, col] = own
+        return out
+
+    def take(self, idx: np.ndarray) -> Features:
+        """The features of MDPs ``idx``: a view on these arrays (no copy, no checks)."""
+        idx = np.asarray(idx, dtype=np.int64).reshape(-1)
+        view = object.__new__(Features)
+        for name in ("indicator", "dense", "n_indicator", "names"):
+            object.__setattr__(view, name, getattr(self, name))
+        if max(self.indicator.shape[0], self.dense.shape[0]) == 1:
+            rows = None  # shared by every MDP: nothing to select
+        else:
+            rows = self.rows[idx] if self.rows is not None else idx.copy()
+        object.__setattr__(view, "rows", rows)
+        return view
+
+    def compact(self) -> Features:
+        """These features with arrays of their own rows only (a copy of a view)."""
+        if self.rows is None:
+            return self
+        ind, dense = self.indicator, self.dense
+        return Features(
+            ind if ind.shape[0] == 1 else ind[self.rows],
+            dense if dense.shape[0] == 1 else dense[self.rows],
+            self.n_indicator,
+            self.names,
+        )
+
+    def __reduce__(self):
+        # a view travels as its own rows, not its parent's whole arrays
+        own = self.compact()
+        return (Features, (own.indicator, own.dense, own.n_indicator, own.names))
 
     @classmethod
     def from_dense_array(cls, phi: np.ndarray, names: tuple[str, ...] = ()) -> Features:
@@ -226,8 +287,9 @@ class Features:
 
     def to_dense_array(self, b: int = 0) -> np.ndarray:
         """Dense ``phi[T|1, S, A, K]`` of MDP ``b`` (small problems only)."""
-        ind = self.indicator[min(b, self.indicator.shape[0] - 1)]
-        dense = self.dense[min(b, self.dense.shape[0] - 1)]
+        i_row, d_row = self.row_map(max(self.batch_size, b + 1))[b]
+        ind = self.indicator[i_row]
+        dense = self.dense[d_row]
         n_t = max(ind.shape[0], dense.shape[0])
         phi = np.zeros((n_t,) + ind.shape[1:3] + (self.n_features,))
         ind = np.broadcast_to(ind, (n_t,) + ind.shape[1:])
@@ -358,6 +420,9 @@ class MDPBatch:
         compare=False,  # type: ignore[assignment]
     )
     segments: np.ndarray | None = None
+    #: derived: int64 ``[n_windows, 2]``, each window's batch row of the
+    #: indicator and of the dense features (:meth:`Features.row_map`)
+    feature_rows: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         start = np.ascontiguousarray(self.start_state, dtype=np.int64).reshape(-1)
@@ -376,10 +441,11 @@ class MDPBatch:
             raise ValueError("start state outside [0, n_states)")
         if horizon.size and horizon.min() < 1:
             raise ValueError("every horizon must be >= 1")
-        n_b = self.features.indicator.shape[0]
-        if n_b not in (1, start.shape[0]) or self.features.dense.shape[0] not in (
-            1,
-            start.shape[0],
+        if self.features.rows is not None:
+            if self.features.rows.shape[0] != start.shape[0]:
+                raise ValueError("the features' rows need one row per MDP")
+        elif self.features.indicator.shape[0] not in (1, start.shape[0]) or (
+            self.features.dense.shape[0] not in (1, start.shape[0])
         ):
             raise ValueError("features need a batch axis of size 1 or n_mdps")
         for arr in (self.features.indicator, self.features.dense):
@@ -398,6 +464,21 @@ class MDPBatch:
                 self.transitions.successors, self.transitions.log_prob, start, horizon
             )
             object.__setattr__(self, "reach", reach)
+        object.__setattr__(self, "feature_rows", self.features.row_map(start.shape[0]))
+
+    def __getstate__(self) -> dict:
+        # the features travel as their own rows (Features.__reduce__), so the
+        # row map is made again on arrival
+        state = dict(self.__dict__)
+        del state["feature_rows"]
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        for name, value in state.items():
+            object.__setattr__(self, name, value)
+        object.__setattr__(
+            self, "feature_rows", self.features.row_map(self.start_state.shape[0])
+        )
 
     @property
     def n_mdps(self) -> int:
@@ -449,21 +530,16 @@ class MDPBatch:
         return out
 
     def subset(self, idx: np.ndarray) -> MDPBatch:
-        """The MDPs at ``idx`` (features keep a shared batch axis if they had one).
+        """The MDPs at ``idx``.
 
-        Their reachable levels are copied from this batch's, not searched again.
+        Their features are a view on this batch's (:meth:`Features.take`: no
+        copy), and their reachable levels are copied from this batch's, not
+        searched again.
         """
         rows, seg = segment_rows(self.segments, idx)
-        ind, dense = self.features.indicator, self.features.dense
-        feats = Features(
-            ind if ind.shape[0] == 1 else ind[rows],
-            dense if dense.shape[0] == 1 else dense[rows],
-            self.features.n_indicator,
-            self.features.names,
-        )
         return MDPBatch(
             self.transitions,
-            feats,
+            self.features.take(rows),
             self.start_state[rows],
             self.horizon[rows],
             self.discount,

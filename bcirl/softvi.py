@@ -348,6 +348,7 @@ def evaluate_pairs(
         tr.log_prob,
         feats.indicator,
         feats.dense,
+        batch.feature_rows,
         feats.n_indicator,
         batch.discount,
         batch.start_state,
@@ -478,6 +479,7 @@ def stored_feature_expectations(
         tr.prob,
         feats.indicator,
         feats.dense,
+        batch.feature_rows,
         feats.n_indicator,
         batch.discount,
         batch.start_state,
@@ -512,8 +514,7 @@ def policy(batch: MDPBatch, b: int, theta: np.ndarray) -> np.ndarray:
     tr, feats = batch.transitions, batch.features
     base = int(time_ptr[b])
     horizon = int(batch.horizon[b])
-    bi = b if feats.indicator.shape[0] > 1 else 0
-    bd = b if feats.dense.shape[0] > 1 else 0
+    bi, bd = (int(r) for r in batch.feature_rows[b])
     _PASSES[0] += 1
     pi_slots, _ = _kernels.policy_pair(
         tr.successors,
@@ -563,13 +564,13 @@ def demo_feature_counts(batch: MDPBatch, demos: Demonstrations) -> np.ndarray:
     scale = batch.discount ** t_idx.astype(np.float64)
     out = np.zeros((n, feats.n_features))
     ind, dense = feats.indicator, feats.dense
-    bi = i_idx if ind.shape[0] > 1 else np.zeros_like(i_idx)
+    bi = batch.feature_rows[i_idx, 0]
     ti = t_idx if ind.shape[1] > 1 else np.zeros_like(t_idx)
     for g in range(ind.shape[4]):
         k = ind[bi, ti, s, a, g].astype(np.int64)
         ok = k >= 0
         np.add.at(out, (i_idx[ok], k[ok]), scale[ok])
-    bd = i_idx if dense.shape[0] > 1 else np.zeros_like(i_idx)
+    bd = batch.feature_rows[i_idx, 1]
     td = t_idx if dense.shape[1] > 1 else np.zeros_like(t_idx)
     if dense.shape[4]:
         vals = dense[bd, td, s, a, :] * scale[:, None]

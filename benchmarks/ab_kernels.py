@@ -51,12 +51,16 @@ def _args(kernels, batch, demos, thetas, keep: bool, want_fe: bool):
     n_pairs = pair_b.shape[0]
     fe = np.zeros((n_pairs, batch.n_features)) if want_fe else np.zeros((1, 1))
     tr, feats = batch.transitions, batch.features
+    params = inspect.signature(kernels.evaluate_pairs_serial.py_func).parameters
+    # kernels from before the features' row map take none
+    rows = (batch.feature_rows,) if "feat_rows" in params else ()
     head = (
         tr.successors,
         tr.prob,
         tr.log_prob,
         feats.indicator,
         feats.dense,
+        *rows,
         feats.n_indicator,
         batch.discount,
         batch.start_state,
@@ -75,12 +79,12 @@ def _args(kernels, batch, demos, thetas, keep: bool, want_fe: bool):
         np.zeros(n_pairs),
         np.zeros(n_pairs),
     )
-    params = inspect.signature(kernels.evaluate_pairs_serial.py_func).parameters
     if "order" in params:
         sched = _schedule(counts[pair_b], pair_b, 1)
     else:
         sched = (1,)
-    return head + tuple(sched) + (pi_store, offsets)
+    outputs = (len(head) - 3, len(head) - 2, len(head) - 1)  # fe, loglik, log_z
+    return head + tuple(sched) + (pi_store, offsets), outputs
 
 
 def main() -> None:
@@ -100,12 +104,12 @@ def main() -> None:
         ("loglik+policies", True, False),
         ("loglik+features", False, True),
     ):
-        a_args = _args(base, batch, demos, thetas, keep, want_fe)
-        b_args = _args(_kernels, batch, demos, thetas, keep, want_fe)
+        a_args, a_out = _args(base, batch, demos, thetas, keep, want_fe)
+        b_args, b_out = _args(_kernels, batch, demos, thetas, keep, want_fe)
         base.evaluate_pairs_serial(*a_args)  # compile / load
         _kernels.evaluate_pairs_serial(*b_args)
-        for i in (19, 20, 21):  # fe, loglik, log_z
-            assert np.array_equal(a_args[i], b_args[i]), name
+        for i, j in zip(a_out, b_out, strict=True):  # fe, loglik, log_z
+            assert np.array_equal(a_args[i], b_args[j]), name
         if keep:
             assert np.array_equal(a_args[-2], b_args[-2]), name
         ratios, t_base, t_new = [], [], []

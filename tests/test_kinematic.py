@@ -357,3 +357,72 @@ def test_kinematic_fit_saves_reports_and_classifies(rng, tmp_path):
         fit.outcome.model.responsibilities.max(axis=1),
         rtol=1e-9,
     )
+
+
+def test_a_subset_views_its_batch_features_and_computes_what_a_copy_does(rng):
+    import pickle
+
+    from bcirl.causal import causal_hessian, causal_terms
+    from bcirl.mdp import Features
+
+    data, _ = synthetic_dataset(rng, n_demos=4, steps=14)
+    batch, demos = grid_kinematic(data).batch, grid_kinematic(data).demos
+    assert batch.features.indicator.shape[0] == batch.n_windows > 1
+    idx = np.array([3, 1, 1])
+    sub, sub_d = batch.subset(idx), demos.subset(idx)
+    # no copy: the subset reads its batch's arrays at its own rows
+    assert np.shares_memory(sub.features.indicator, batch.features.indicator)
+    rows = np.concatenate(
+        [np.arange(batch.segments[i], batch.segments[i + 1]) for i in idx]
+    )
+    np.testing.assert_array_equal(sub.features.rows, rows)
+    np.testing.assert_array_equal(sub.feature_rows[:, 0], rows)
+    # the same MDPs with arrays of their own
+    own_f = sub.features.compact()
+    assert own_f.rows is None and own_f.indicator.shape[0] == rows.size
+    np.testing.assert_array_equal(own_f.indicator, batch.features.indicator[rows])
+    own = MDPBatch(
+        batch.transitions,
+        own_f,
+        sub.start_state,
+        sub.horizon,
+        sub.discount,
+        segments=sub.segments,
+    )
+    back = pickle.loads(pickle.dumps(sub))  # travels as its own rows only
+    assert back.features.rows is None
+    np.testing.assert_array_equal(back.features.indicator, own_f.indicator)
+    thetas = rng.normal(size=(2, batch.n_features)) * 0.3
+    ref_ev = evaluate_pairs(own, thetas, demos=sub_d, keep_policies=True)
+    for b in (sub, back, batch.subset(np.array([0, 3, 1, 2])).subset([1, 2, 2])):
+        ev = evaluate_pairs(b, thetas, demos=sub_d, keep_policies=True)
+        np.testing.assert_array_equal(ev.loglik, ref_ev.loglik)
+        np.testing.assert_array_equal(ev.log_z, ref_ev.log_z)
+        np.testing.assert_array_equal(
+            ev.feature_expectation, ref_ev.feature_expectation
+        )
+        np.testing.assert_array_equal(
+            stored_feature_expectations(b, ev.policies, [0, 5]),
+            stored_feature_expectations(own, ref_ev.policies, [0, 5]),
+        )
+        np.testing.assert_array_equal(
+            demo_feature_counts(b, sub_d), demo_feature_counts(own, sub_d)
+        )
+        got, want = causal_terms(b, sub_d, thetas), causal_terms(own, sub_d, thetas)
+        np.testing.assert_array_equal(got.grad, want.grad)
+        np.testing.assert_array_equal(
+            causal_hessian(b, sub_d, thetas[0]), causal_hessian(own, sub_d, thetas[0])
+        )
+        np.testing.assert_array_equal(
+            policy(b.flat(), 4, thetas[1]), policy(own.flat(), 4, thetas[1])
+        )
+        np.testing.assert_array_equal(
+            b.features.to_dense_array(4), own.features.to_dense_array(4)
+        )
+    f = batch.features
+    with pytest.raises(ValueError, match="feature rows outside"):
+        Features(
+            f.indicator, f.dense, f.n_indicator, f.names, rows=[0, f.indicator.shape[0]]
+        )
+    with pytest.raises(ValueError, match="one row per MDP"):
+        MDPBatch(batch.transitions, sub.features, batch.start_state, batch.horizon)

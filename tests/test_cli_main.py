@@ -240,6 +240,48 @@ def test_ctrl_c_while_the_toolkit_loads_is_one_line_and_exit_130() -> None:
     assert proc.stdout == ""
 
 
+_CTRL_C_HOOK = """
+import sys
+
+
+class CtrlC:  # the user presses Ctrl-C while numba loads
+    def find_spec(self, name, path=None, target=None):
+        if name == "numba":
+            raise KeyboardInterrupt
+
+
+sys.meta_path.insert(0, CtrlC())
+"""
+
+
+def test_ctrl_c_while_python_m_loads_the_toolkit_is_one_line_and_exit_130(
+    tmp_path,
+) -> None:
+    # sitecustomize runs before ``python -m analysis.cli`` locates the package
+    (tmp_path / "sitecustomize.py").write_text(_CTRL_C_HOOK)
+    proc = subprocess.run(
+        [sys.executable, "-m", "analysis.cli", "bench"],
+        env=dict(os.environ, PYTHONPATH=os.pathsep.join([str(tmp_path), str(ROOT)])),
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == EXIT_INTERRUPTED, proc.stderr
+    assert proc.stderr.strip().splitlines() == ["bcirl: interrupted"]
+    assert proc.stdout == ""
+    # the same hook in a program that imports the package: its own Ctrl-C
+    code = "import analysis.cli"
+    proc = subprocess.run(
+        [sys.executable, "-c", code],
+        env=dict(os.environ, PYTHONPATH=os.pathsep.join([str(tmp_path), str(ROOT)])),
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode != EXIT_INTERRUPTED
+    assert "KeyboardInterrupt" in proc.stderr
+
+
 def test_generate_into_another_dataset_prints_only_the_error(
     tmp_path, capsys, dataset_tables, dataset_manifest
 ) -> None:

@@ -210,36 +210,6 @@ def test_a_signal_swallowed_in_a_finaliser_is_asked_for_again() -> None:
         signal.signal(signal.SIGINT, previous)
 
 
-_INTERRUPTED_WHILE_LOADING = """
-import sys
-
-
-class CtrlC:  # the user presses Ctrl-C while numba loads
-    def find_spec(self, name, path=None, target=None):
-        if name == "numba":
-            raise KeyboardInterrupt
-
-
-sys.meta_path.insert(0, CtrlC())
-from analysis.console import main
-
-sys.exit(main())
-"""
-
-
-def test_ctrl_c_while_the_toolkit_loads_is_one_line_and_exit_130() -> None:
-    proc = subprocess.run(
-        [sys.executable, "-c", _INTERRUPTED_WHILE_LOADING, "bench"],
-        env=dict(os.environ, PYTHONPATH=str(ROOT)),
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
-    assert proc.returncode == EXIT_INTERRUPTED, proc.stderr
-    assert proc.stderr.strip().splitlines() == ["bcirl: interrupted"]
-    assert proc.stdout == ""
-
-
 _CTRL_C_HOOK = """
 import sys
 
@@ -254,30 +224,41 @@ sys.meta_path.insert(0, CtrlC())
 """
 
 
+_INTERRUPTED_WHILE_LOADING = (
+    _CTRL_C_HOOK + "from analysis.console import main\n\nsys.exit(main())\n"
+)
+
+
+def _run_while_loading(argv: list[str], *path: Path) -> subprocess.CompletedProcess:
+    """``python argv`` with ``path`` (and the repository) on ``PYTHONPATH``."""
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([*map(str, path), str(ROOT)]))
+    return subprocess.run(
+        [sys.executable, *argv], env=env, capture_output=True, text=True, timeout=120
+    )
+
+
+def _is_one_interrupted_line(proc: subprocess.CompletedProcess) -> bool:
+    return (
+        proc.returncode == EXIT_INTERRUPTED
+        and proc.stderr.strip().splitlines() == ["bcirl: interrupted"]
+        and proc.stdout == ""
+    )
+
+
+def test_ctrl_c_while_the_toolkit_loads_is_one_line_and_exit_130() -> None:
+    proc = _run_while_loading(["-c", _INTERRUPTED_WHILE_LOADING, "bench"])
+    assert _is_one_interrupted_line(proc), proc.stderr
+
+
 def test_ctrl_c_while_python_m_loads_the_toolkit_is_one_line_and_exit_130(
     tmp_path,
 ) -> None:
     # sitecustomize runs before ``python -m analysis.cli`` locates the package
     (tmp_path / "sitecustomize.py").write_text(_CTRL_C_HOOK)
-    proc = subprocess.run(
-        [sys.executable, "-m", "analysis.cli", "bench"],
-        env=dict(os.environ, PYTHONPATH=os.pathsep.join([str(tmp_path), str(ROOT)])),
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
-    assert proc.returncode == EXIT_INTERRUPTED, proc.stderr
-    assert proc.stderr.strip().splitlines() == ["bcirl: interrupted"]
-    assert proc.stdout == ""
+    proc = _run_while_loading(["-m", "analysis.cli", "bench"], tmp_path)
+    assert _is_one_interrupted_line(proc), proc.stderr
     # the same hook in a program that imports the package: its own Ctrl-C
-    code = "import analysis.cli"
-    proc = subprocess.run(
-        [sys.executable, "-c", code],
-        env=dict(os.environ, PYTHONPATH=os.pathsep.join([str(tmp_path), str(ROOT)])),
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    proc = _run_while_loading(["-c", "import analysis.cli"], tmp_path)
     assert proc.returncode != EXIT_INTERRUPTED
     assert "KeyboardInterrupt" in proc.stderr
 

@@ -226,13 +226,6 @@ class Features:
     def n_features(self) -> int:
         return self.n_indicator + int(self.dense.shape[4])
 
-    @property
-    def batch_size(self) -> int:
-        """MDPs the features describe (1: the same for every MDP)."""
-        if self.rows is not None:
-            return int(self.rows.shape[0])
-        return max(int(self.indicator.shape[0]), int(self.dense.shape[0]))
-
     def row_map(self, n_mdps: int) -> np.ndarray:
         """int64 ``[n_mdps, 2]``: each MDP's batch row of ``indicator``, ``dense``.
 
@@ -287,9 +280,9 @@ class Features:
 
     def to_dense_array(self, b: int = 0) -> np.ndarray:
         """Dense ``phi[T|1, S, A, K]`` of MDP ``b`` (small problems only)."""
-        i_row, d_row = self.row_map(max(self.batch_size, b + 1))[b]
-        ind = self.indicator[i_row]
-        dense = self.dense[d_row]
+        own = b if self.rows is None else int(self.rows[b])
+        ind = self.indicator[own if self.indicator.shape[0] > 1 else 0]
+        dense = self.dense[own if self.dense.shape[0] > 1 else 0]
         n_t = max(ind.shape[0], dense.shape[0])
         phi = np.zeros((n_t,) + ind.shape[1:3] + (self.n_features,))
         ind = np.broadcast_to(ind, (n_t,) + ind.shape[1:])

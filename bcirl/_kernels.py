@@ -283,6 +283,7 @@ def _backward_group(
     theta_t,
     bi,
     bd,
+    fo,
     pi_rows,
     pi_first,
     write_pi,
@@ -314,6 +315,8 @@ def _backward_group(
             0: none).
         theta_t: ``[n_features, C]`` the rewards, cluster-minor.
         bi, bd: the MDP's rows of the indicator / dense features.
+        fo: the MDP's first slot of indicators by slot, ``-1``: by state
+            (:meth:`bcirl.mdp.Features.row_map`).
         pi_rows: ``[rows, n_actions]``; cluster ``c``'s policy goes to rows
             ``pi_first[c] + slot`` when ``write_pi``.
         v_next, v_cur: ``[n_states, >= C]`` scratch.
@@ -354,6 +357,7 @@ def _backward_group(
             da = -1
         for j in range(lo, hi):
             s = reach[j]
+            fs = s if fo < 0 else fo + j - slot0  # the row of its indicators
             row = (j - lo) * n_actions
             for c in range(n_c):
                 q_max[c] = -np.inf
@@ -368,7 +372,7 @@ def _backward_group(
                         # one cluster's reward and Q in registers
                         r = 0.0
                         for g in range(n_groups):
-                            k = ind_t[s, a, g]
+                            k = ind_t[fs, a, g]
                             if k >= 0:
                                 r += theta_t[k, c]
                         for d in range(n_dense):
@@ -390,7 +394,7 @@ def _backward_group(
                     for c in range(n_c):
                         r_buf[c] = 0.0
                     for g in range(n_groups):
-                        k = ind_t[s, a, g]
+                        k = ind_t[fs, a, g]
                         if k >= 0:
                             for c in range(n_c):
                                 r_buf[c] += theta_t[k, c]
@@ -481,6 +485,7 @@ def _forward_pair(
     start,
     bi,
     bd,
+    fo,
     pi,
     d_cur,
     d_next,
@@ -510,13 +515,14 @@ def _forward_pair(
             if ps == 0.0:
                 continue
             slot = j - slot0
+            fs = s if fo < 0 else fo + slot
             for a in range(n_actions):
                 x = ps * pi[slot, a]
                 if x == 0.0:
                     continue
                 gx = scale * x
                 for g in range(ind.shape[4]):
-                    k = ind[bi, ti, s, a, g]
+                    k = ind[bi, ti, fs, a, g]
                     if k >= 0:
                         fe[k] += gx
                 for d in range(dense.shape[4]):
@@ -695,6 +701,7 @@ def _evaluate_chunk(
         span = level_ptr[base + horizon[b]] - level_ptr[base]
         bi = feat_rows[b, 0]
         bd = feat_rows[b, 1]
+        fo = feat_rows[b, 2]
         theta_t = theta_buf[: n_feat * n_c].reshape(n_feat, n_c)
         for c in range(n_c):
             p = order[q + c]
@@ -721,6 +728,7 @@ def _evaluate_chunk(
             theta_t,
             bi,
             bd,
+            fo,
             pi_rows,
             pi_first[:n_c],
             write_pi,
@@ -752,6 +760,7 @@ def _evaluate_chunk(
                     start[b],
                     bi,
                     bd,
+                    fo,
                     pi_rows[pi_first[c] : pi_first[c] + span],
                     d_cur,
                     d_next,
@@ -776,6 +785,7 @@ def policy_pair(
     theta,
     bi,
     bd,
+    fo,
 ):
     """Full soft-optimal policy of one pair: ``pi[slot, a]`` over its levels."""
     n_states, n_actions, _ = successors.shape
@@ -807,6 +817,7 @@ def policy_pair(
         theta_t,
         bi,
         bd,
+        fo,
         pi,
         np.zeros(2, dtype=np.int64)[:1],
         True,
@@ -872,6 +883,7 @@ def forward_stored(
                 start[b],
                 feat_rows[b, 0],
                 feat_rows[b, 1],
+                feat_rows[b, 2],
                 pi_store[pi_offsets[p] : pi_offsets[p + 1]],
                 d_cur,
                 d_next,
@@ -993,6 +1005,7 @@ def forward_stored_serial(
             start[b],
             feat_rows[b, 0],
             feat_rows[b, 1],
+            feat_rows[b, 2],
             pi_store[pi_offsets[p] : pi_offsets[p + 1]],
             d_cur,
             d_next,

@@ -105,6 +105,7 @@ def _signed_forward_rows(
         n_t = demo_len[b]
         bi = feat_rows[b, 0]
         bd = feat_rows[b, 1]
+        fo = feat_rows[b, 2]
         pi = pi_store[pi_offsets[p] : pi_offsets[p + 1]]
         slot0 = level_ptr[base]
         fe = out[r]
@@ -128,13 +129,14 @@ def _signed_forward_rows(
                 if ps == 0.0:
                     continue
                 slot = j - slot0
+                fs = s if fo < 0 else fo + slot
                 for a in range(n_actions):
                     x = ps * pi[slot, a]
                     if x == 0.0:
                         continue
                     gx = scale * x
                     for g in range(ind.shape[4]):
-                        k = ind[bi, ti, s, a, g]
+                        k = ind[bi, ti, fs, a, g]
                         if k >= 0:
                             fe[k] += gx
                     for d in range(dense.shape[4]):
@@ -428,6 +430,7 @@ def _signed_hessian(
         h = horizon[b]
         bi = feat_rows[b, 0]
         bd = feat_rows[b, 1]
+        fo = feat_rows[b, 2]
         pi = pi_store[pi_offsets[p] : pi_offsets[p + 1]]
         slot0 = level_ptr[base]
         hess = out[r]
@@ -449,13 +452,14 @@ def _signed_hessian(
             for j in range(lo, hi):
                 s = reach[j]
                 slot = j - slot0
+                fs = s if fo < 0 else fo + slot
                 for a in range(n_actions):
                     pa = pi[slot, a]
                     if pa == 0.0:
                         continue
                     _dq(
                         dq,
-                        ind[bi, ti, s, a],
+                        ind[bi, ti, fs, a],
                         dense[bd, td, s, a],
                         n_ind,
                         scale,
@@ -494,13 +498,14 @@ def _signed_hessian(
                 if not live:
                     continue
                 slot = j - slot0
+                fs = s if fo < 0 else fo + slot
                 for a in range(n_actions):
                     pa = pi[slot, a]
                     if pa == 0.0:
                         continue
                     _dq(
                         dq,
-                        ind[bi, ti, s, a],
+                        ind[bi, ti, fs, a],
                         dense[bd, td, s, a],
                         n_ind,
                         scale,
@@ -511,7 +516,7 @@ def _signed_hessian(
                     for k in range(d):
                         x[k] = pa * (dd_cur[s, k] + ps * (dq[k] - dv[slot, k]))
                     for g in range(ind.shape[4]):
-                        col = ind[bi, ti, s, a, g]
+                        col = ind[bi, ti, fs, a, g]
                         if col >= 0:
                             for k in range(d):
                                 hess[k, col] += scale * x[k]

@@ -68,8 +68,14 @@ def segment_rows(segments: np.ndarray | None, idx: np.ndarray) -> tuple:
     counts = segments[idx + 1] - segments[idx]
     new = np.zeros(idx.shape[0] + 1, dtype=np.int64)
     np.cumsum(counts, out=new[1:])
-    rows = np.repeat(segments[idx] - new[:-1], counts) + np.arange(int(new[-1]))
-    return rows, new
+    return _ranges(segments[idx], segments[idx + 1]), new
+
+
+def _ranges(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """int64 ``concatenate([arange(lo[i], hi[i]) for i])``, without a loop."""
+    counts = np.asarray(hi, dtype=np.int64) - lo
+    ends = np.cumsum(counts)
+    return np.repeat(lo - (ends - counts), counts) + np.arange(int(ends[-1:].sum()))
 
 
 @dataclass(frozen=True)
@@ -181,6 +187,14 @@ class Features:
             ``rows[b]`` of the arrays whose batch axis is not 1. A batch's
             :meth:`MDPBatch.subset` is such a view on its arrays, with no copy;
             a pickled view holds only its own rows.
+        slots: ``None`` (the indicators are indexed by state, as above), or
+            int64 ``[n, 2]``: the indicators are kept for the reachable rows
+            only (*by slot*, docs/ARCHITECTURE.md, "Features by slot"), as
+            ``[1, 1, n_slots, n_actions, n_groups]``. MDP ``b``'s reachable
+            ``(t, s)`` row number ``k`` of its levels ``t < H_b`` (the order of
+            :func:`bcirl._kernels.reachable_levels`, the slots of a stored
+            policy) has its indicators at ``slots[b, 0] + k``, up to
+            ``slots[b, 1]``. The dense features stay indexed by state.
     """
 
     indicator: np.ndarray
@@ -188,6 +202,7 @@ class Features:
     n_indicator: int
     names: tuple[str, ...] = ()
     rows: np.ndarray | None = None
+    slots: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         ind = np.asarray(self.indicator)
@@ -201,8 +216,24 @@ class Features:
         dense = np.ascontiguousarray(self.dense, dtype=np.float64)
         if dense.ndim != 5:
             raise ValueError(f"dense must be 5-D [B, T, S, A, D], got {dense.shape}")
-        if dense.shape[2:4] != ind.shape[2:4]:
+        if self.slots is None and dense.shape[2:4] != ind.shape[2:4]:
             raise ValueError("indicator and dense features disagree on (S, A)")
+        if self.slots is not None:
+            slots = np.ascontiguousarray(self.slots, dtype=np.int64)
+            if ind.shape[:2] != (1, 1) or dense.shape[3] != ind.shape[3]:
+                raise ValueError(
+                    "indicators by slot are [1, 1, n_slots, A, G], with the "
+                    f"dense features' A; got {ind.shape} and {dense.shape}"
+                )
+            if slots.ndim != 2 or slots.shape[1] != 2:
+                raise ValueError(f"slots must be [n, 2], got {slots.shape}")
+            if slots.size and (
+                slots.min() < 0
+                or slots.max() > ind.shape[2]
+                or np.any(slots[:, 1] < slots[:, 0])
+            ):
+                raise ValueError(f"slots outside [0, {ind.shape[2]}]")
+            object.__setattr__(self, "slots", slots)
         if ind.size and (ind.min() < -1 or ind.max() >= self.n_indicator):
             raise ValueError("indicator index outside [-1, n_indicator)")
         if not np.all(np.isfinite(dense)):
@@ -227,16 +258,20 @@ class Features:
         return self.n_indicator + int(self.dense.shape[4])
 
     def row_map(self, n_mdps: int) -> np.ndarray:
-        """int64 ``[n_mdps, 2]``: each MDP's batch row of ``indicator``, ``dense``.
+        """int64 ``[n_mdps, 3]``: each MDP's rows of ``indicator`` and ``dense``.
 
-        A shared array (batch axis 1) is row 0 for every MDP; the kernels read
-        MDP ``b``'s features at these rows.
+        Columns: the batch row of ``indicator`` and of ``dense`` (a shared
+        array, batch axis 1, is row 0 for every MDP), and the MDP's first
+        slot (``-1``: indicators by state). The kernels read MDP ``b``'s
+        indicators of reachable row ``j`` at state ``reach[j]``, or at slot
+        ``out[b, 2] + j - (the MDP's first row)``.
         """
-        out = np.zeros((n_mdps, 2), dtype=np.int64)
+        out = np.zeros((n_mdps, 3), dtype=np.int64)
         own = self.rows if self.rows is not None else np.arange(n_mdps)
         for col, arr in enumerate((self.indicator, self.dense)):
             if arr.shape[0] > 1:
                 out[:, col] = own
+        out[:, 2] = -1 if self.slots is None else self.slots[:, 0]
         return out
 
     def take(self, idx: np.ndarray) -> Features:
@@ -250,24 +285,43 @@ class Features:
         else:
             rows = self.rows[idx] if self.rows is not None else idx.copy()
         object.__setattr__(view, "rows", rows)
+        object.__setattr__(
+            view, "slots", None if self.slots is None else self.slots[idx]
+        )
         return view
 
     def compact(self) -> Features:
-        """These features with arrays of their own rows only (a copy of a view)."""
-        if self.rows is None:
+        """These features with arrays of their own rows only (a copy of a view).
+
+        Features by slot keep their MDPs' slots, in MDP order.
+        """
+        ind, dense, slots = self.indicator, self.dense, self.slots
+        if slots is not None:
+            size = slots[:, 1] - slots[:, 0]
+            if np.array_equal(slots[:, 0], np.cumsum(size) - size) and (
+                size.sum() == ind.shape[2]
+            ):
+                own_ind = ind  # already its own slots, in order
+            else:
+                own_ind = ind[:, :, _ranges(slots[:, 0], slots[:, 1])]
+            ptr = np.zeros(size.shape[0] + 1, dtype=np.int64)
+            np.cumsum(size, out=ptr[1:])
+            slots = np.stack([ptr[:-1], ptr[1:]], axis=1)
+        elif self.rows is None:
             return self
-        ind, dense = self.indicator, self.dense
-        return Features(
-            ind if ind.shape[0] == 1 else ind[self.rows],
-            dense if dense.shape[0] == 1 else dense[self.rows],
-            self.n_indicator,
-            self.names,
-        )
+        else:
+            own_ind = ind if ind.shape[0] == 1 else ind[self.rows]
+        if self.rows is not None:
+            dense = dense if dense.shape[0] == 1 else dense[self.rows]
+        return Features(own_ind, dense, self.n_indicator, self.names, slots=slots)
 
     def __reduce__(self):
         # a view travels as its own rows, not its parent's whole arrays
         own = self.compact()
-        return (Features, (own.indicator, own.dense, own.n_indicator, own.names))
+        return (
+            Features,
+            (own.indicator, own.dense, own.n_indicator, own.names, None, own.slots),
+        )
 
     @classmethod
     def from_dense_array(cls, phi: np.ndarray, names: tuple[str, ...] = ()) -> Features:
@@ -279,7 +333,16 @@ class Features:
         return cls(ind, phi, 0, names)
 
     def to_dense_array(self, b: int = 0) -> np.ndarray:
-        """Dense ``phi[T|1, S, A, K]`` of MDP ``b`` (small problems only)."""
+        """Dense ``phi[T|1, S, A, K]`` of MDP ``b`` (small problems only).
+
+        Features by slot need their batch's levels:
+        :meth:`MDPBatch.dense_features`.
+        """
+        if self.slots is not None:
+            raise ValueError(
+                "features by slot have no dense form of their own: "
+                "use MDPBatch.dense_features(b)"
+            )
         own = b if self.rows is None else int(self.rows[b])
         ind = self.indicator[own if self.indicator.shape[0] > 1 else 0]
         dense = self.dense[own if self.dense.shape[0] > 1 else 0]
@@ -425,15 +488,22 @@ class MDPBatch:
         if start.shape != horizon.shape:
             raise ValueError("start_state and horizon need one entry per MDP")
         n_states, n_actions = self.transitions.n_states, self.transitions.n_actions
-        if self.features.indicator.shape[2:4] != (n_states, n_actions):
+        if self.features.dense.shape[2:4] != (n_states, n_actions) or (
+            self.features.slots is None
+            and self.features.indicator.shape[2:4] != (n_states, n_actions)
+        ):
             raise ValueError(
-                f"features are for {self.features.indicator.shape[2:4]} "
+                f"features are for {self.features.dense.shape[2:4]} "
                 f"(S, A), transitions for {(n_states, n_actions)}"
             )
         if start.size and (start.min() < 0 or start.max() >= n_states):
             raise ValueError("start state outside [0, n_states)")
         if horizon.size and horizon.min() < 1:
             raise ValueError("every horizon must be >= 1")
+        if self.features.slots is not None and (
+            self.features.slots.shape[0] != start.shape[0]
+        ):
+            raise ValueError("the features' slots need one row per MDP")
         if self.features.rows is not None:
             if self.features.rows.shape[0] != start.shape[0]:
                 raise ValueError("the features' rows need one row per MDP")
@@ -457,6 +527,12 @@ class MDPBatch:
                 self.transitions.successors, self.transitions.log_prob, start, horizon
             )
             object.__setattr__(self, "reach", reach)
+        if self.features.slots is not None:
+            size = self.features.slots[:, 1] - self.features.slots[:, 0]
+            if not np.array_equal(size, self.reachable_counts_flat()):
+                raise ValueError(
+                    "the features' slots do not match the MDPs' reachable rows"
+                )
         object.__setattr__(self, "feature_rows", self.features.row_map(start.shape[0]))
 
     def __getstate__(self) -> dict:
@@ -515,12 +591,127 @@ class MDPBatch:
 
         With ``segments``, the sum over each demonstration's windows.
         """
-        time_ptr, level_ptr, _ = self.reach
-        first = time_ptr[:-1]
-        out = level_ptr[first + self.horizon] - level_ptr[first]
+        out = self.reachable_counts_flat()
         if self.segments is not None:
             return np.add.reduceat(out, self.segments[:-1])
         return out
+
+    def slot_rows(self) -> np.ndarray:
+        """int64 ``[n_slots]``: the state of every reachable row ``t < H_b``.
+
+        In window order, each window's levels ``t = 0..H_b - 1``: the rows
+        features by slot are kept for (:class:`Features`).
+        """
+        time_ptr, level_ptr, reach = self.reach
+        first = time_ptr[:-1]
+        lo, hi = level_ptr[first], level_ptr[first + self.horizon]
+        return reach[_ranges(lo, hi)]
+
+    def slot_times(self) -> np.ndarray:
+        """int64 ``[n_slots]``: the time ``t`` of every row of :meth:`slot_rows`."""
+        time_ptr, level_ptr, _ = self.reach
+        levels = _ranges(time_ptr[:-1], time_ptr[:-1] + self.horizon)
+        t = levels - np.repeat(time_ptr[:-1], self.horizon)
+        return np.repeat(t, level_ptr[levels + 1] - level_ptr[levels])
+
+    def by_slot(self) -> MDPBatch:
+        """This batch with its indicators kept by slot (reachable rows only).
+
+        The same MDPs and results bit for bit (tested); the indicators take
+        the reachable rows' share of their memory.
+        """
+        feats = self.features
+        if feats.slots is not None:
+            return self
+        win = np.repeat(np.arange(self.n_windows), self.reachable_counts_flat())
+        ind = feats.indicator
+        rows = self.feature_rows[win, 0]
+        times = self.slot_times() if ind.shape[1] > 1 else 0
+        packed = ind[rows, times, self.slot_rows()][None, None]
+        counts = self.reachable_counts_flat()
+        ptr = np.zeros(counts.shape[0] + 1, dtype=np.int64)
+        np.cumsum(counts, out=ptr[1:])
+        dense = feats.dense
+        if feats.rows is not None and dense.shape[0] > 1:
+            dense = dense[feats.rows]
+        return MDPBatch(
+            self.transitions,
+            Features(
+                packed,
+                dense,
+                feats.n_indicator,
+                feats.names,
+                slots=np.stack([ptr[:-1], ptr[1:]], axis=1),
+            ),
+            self.start_state,
+            self.horizon,
+            self.discount,
+            self.reach,
+            segments=self.segments,
+        )
+
+    def by_state(self) -> MDPBatch:
+        """This batch with its indicators indexed by state (:meth:`by_slot` undone).
+
+        ``[n_windows, max H, S, A, G]``, ``-1`` (no feature) at the rows that
+        are not reachable: the same results bit for bit, for small problems.
+        """
+        feats = self.features
+        if feats.slots is None:
+            return self
+        n_w = self.n_windows
+        packed = feats.indicator[0, 0]
+        ind = np.full(
+            (n_w, int(self.horizon.max()), self.n_states) + packed.shape[1:],
+            -1,
+            dtype=packed.dtype,
+        )
+        win = np.repeat(np.arange(n_w), self.reachable_counts_flat())
+        ind[win, self.slot_times(), self.slot_rows()] = packed[
+            _ranges(feats.slots[:, 0], feats.slots[:, 1])
+        ]
+        dense = feats.dense
+        if feats.rows is not None and dense.shape[0] > 1:
+            dense = dense[feats.rows]
+        return MDPBatch(
+            self.transitions,
+            Features(ind, dense, feats.n_indicator, feats.names),
+            self.start_state,
+            self.horizon,
+            self.discount,
+            self.reach,
+            segments=self.segments,
+        )
+
+    def reachable_counts_flat(self) -> np.ndarray:
+        """``[n_windows]`` reachable ``(t, s)`` rows ``t < H_b`` of each window."""
+        time_ptr, level_ptr, _ = self.reach
+        first = time_ptr[:-1]
+        return level_ptr[first + self.horizon] - level_ptr[first]
+
+    def dense_features(self, b: int) -> np.ndarray:
+        """Dense ``phi[H_b, S, A, K]`` of window ``b`` (small problems only).
+
+        :meth:`Features.to_dense_array` over the window's horizon; with
+        features by slot, the rows that are not reachable are 0.
+        """
+        feats = self.features
+        h = int(self.horizon[b])
+        if feats.slots is None:
+            phi = feats.to_dense_array(b)
+            return np.broadcast_to(phi, (max(h, phi.shape[0]),) + phi.shape[1:])[:h]
+        time_ptr, level_ptr, reach = self.reach
+        phi = np.zeros((h, self.n_states, self.n_actions, feats.n_features))
+        levels = level_ptr[time_ptr[b] : time_ptr[b] + h + 1]
+        t_of = np.repeat(np.arange(h), np.diff(levels))
+        s_of = reach[levels[0] : levels[-1]]
+        first = int(feats.slots[b, 0])
+        ind = feats.indicator[0, 0, first : first + s_of.size]
+        for g in range(ind.shape[2]):
+            row, act = np.nonzero(ind[:, :, g] >= 0)
+            np.add.at(phi, (t_of[row], s_of[row], act, ind[row, act, g]), 1.0)
+        phi[..., feats.n_indicator :] += feats.dense[self.feature_rows[b, 1]][:h]
+        return phi
 
     def subset(self, idx: np.ndarray) -> MDPBatch:
         """The MDPs at ``idx``.

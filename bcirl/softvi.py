@@ -514,7 +514,7 @@ def policy(batch: MDPBatch, b: int, theta: np.ndarray) -> np.ndarray:
     tr, feats = batch.transitions, batch.features
     base = int(time_ptr[b])
     horizon = int(batch.horizon[b])
-    bi, bd = (int(r) for r in batch.feature_rows[b])
+    bi, bd, fo = (int(r) for r in batch.feature_rows[b])
     _PASSES[0] += 1
     pi_slots, _ = _kernels.policy_pair(
         tr.successors,
@@ -531,6 +531,7 @@ def policy(batch: MDPBatch, b: int, theta: np.ndarray) -> np.ndarray:
         theta,
         bi,
         bd,
+        fo,
     )
     pi = np.full((horizon, batch.n_states, batch.n_actions), 1.0 / batch.n_actions)
     slot0 = level_ptr[base]
@@ -566,8 +567,9 @@ def demo_feature_counts(batch: MDPBatch, demos: Demonstrations) -> np.ndarray:
     ind, dense = feats.indicator, feats.dense
     bi = batch.feature_rows[i_idx, 0]
     ti = t_idx if ind.shape[1] > 1 else np.zeros_like(t_idx)
+    fs = s if feats.slots is None else _demo_slots(batch, i_idx, t_idx, s)
     for g in range(ind.shape[4]):
-        k = ind[bi, ti, s, a, g].astype(np.int64)
+        k = ind[bi, ti, fs, a, g].astype(np.int64)
         ok = k >= 0
         np.add.at(out, (i_idx[ok], k[ok]), scale[ok])
     bd = batch.feature_rows[i_idx, 1]
@@ -576,6 +578,31 @@ def demo_feature_counts(batch: MDPBatch, demos: Demonstrations) -> np.ndarray:
         vals = dense[bd, td, s, a, :] * scale[:, None]
         np.add.at(out[:, feats.n_indicator :], i_idx, vals)
     return out
+
+
+def _demo_slots(
+    batch: MDPBatch, window: np.ndarray, t: np.ndarray, s: np.ndarray
+) -> np.ndarray:
+    """The slot of the indicators of state ``s`` at time ``t`` of each window.
+
+    Raises:
+        ValueError: a state that is not reachable there (the demonstrations
+            were not checked against the batch, :func:`check_demonstrations`).
+    """
+    time_ptr, level_ptr, reach = batch.reach
+    level = time_ptr[window] + t
+    # binary search of every step at once in its level (states sorted there)
+    lo, hi = level_ptr[level].copy(), level_ptr[level + 1].copy()
+    end = hi.copy()
+    while np.any(lo < hi):
+        active = lo < hi
+        mid = (lo + hi) // 2
+        less = active & (reach[np.minimum(mid, reach.size - 1)] < s)
+        lo = np.where(less, mid + 1, lo)
+        hi = np.where(active & ~less, mid, hi)
+    if np.any(lo >= end) or np.any(reach[np.minimum(lo, reach.size - 1)] != s):
+        raise ValueError("a demonstration visits a state its MDP cannot reach")
+    return batch.feature_rows[window, 2] + lo - level_ptr[time_ptr[window]]
 
 
 def trajectory_loglik(

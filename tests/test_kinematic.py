@@ -21,6 +21,7 @@ from bcirl.driving.kinematic import (
 )
 from bcirl.driving.kinematic_features import (
     WindowTraffic,
+    kinematic_batch,
     kinematic_feature_names,
     kinematic_features,
 )
@@ -86,12 +87,21 @@ def test_actions_round_trip():
     assert int(action_index(np.array(0), np.array(2))) == -1
 
 
-def _tiny_batch(grid, rng, start):
+def _tiny_batch(grid, rng, start, form="state"):
+    """One window with one leader: features by state, or by slot (the gridding's)."""
     traffic = one_leader(grid, x_m=22.0, lane=0, speed=5.0)
-    feats = kinematic_features(grid, traffic, np.array([0]), 5.0)
-    batch = MDPBatch(kinematic_transitions(grid), feats, [start], [grid.window_steps])
+    if form == "state":
+        feats = kinematic_features(grid, traffic, np.array([0]), 5.0)
+        batch = MDPBatch(
+            kinematic_transitions(grid), feats, [start], [grid.window_steps]
+        )
+    else:
+        batch = kinematic_batch(
+            grid, traffic, [0], [start], [grid.window_steps], None, 5.0
+        )
+        assert batch.features.slots is not None
     theta = rng.normal(size=batch.n_features)
-    return batch, feats.to_dense_array(0), theta
+    return batch, batch.dense_features(0), theta
 
 
 def _paths(p, horizon, start):
@@ -107,10 +117,11 @@ def _paths(p, horizon, start):
     return paths
 
 
-def test_deterministic_log_partition_is_enumerated(rng):
+@pytest.mark.parametrize("form", ["state", "slot"])
+def test_deterministic_log_partition_is_enumerated(rng, form):
     grid = tiny_grid(position_noise=(0.0, 1.0, 0.0))
     start = int(grid.state(0, 0, 1))
-    batch, phi, theta = _tiny_batch(grid, rng, start)
+    batch, phi, theta = _tiny_batch(grid, rng, start, form)
     p = batch.transitions.to_dense()
     returns = [
         sum(phi[t, s, a] @ theta for t, (s, a) in enumerate(zip(st, ac, strict=False)))
@@ -121,10 +132,11 @@ def test_deterministic_log_partition_is_enumerated(rng):
     assert ev.log_z[0] == pytest.approx(logsumexp(returns), rel=1e-12)
 
 
-def test_likelihood_occupancy_and_features_are_enumerated(rng):
+@pytest.mark.parametrize("form", ["state", "slot"])
+def test_likelihood_occupancy_and_features_are_enumerated(rng, form):
     grid = tiny_grid(position_noise=NOISE)
     start = int(grid.state(1, 0, 2))
-    batch, phi, theta = _tiny_batch(grid, rng, start)
+    batch, phi, theta = _tiny_batch(grid, rng, start, form)
     p = batch.transitions.to_dense()
     pi = policy(batch, 0, theta)
     _, log_pi = ref.soft_value_iteration(p, np.einsum("tsak,k->tsa", phi, theta))
@@ -367,20 +379,21 @@ def test_a_subset_views_its_batch_features_and_computes_what_a_copy_does(rng):
 
     data, _ = synthetic_dataset(rng, n_demos=4, steps=14)
     batch, demos = grid_kinematic(data).batch, grid_kinematic(data).demos
-    assert batch.features.indicator.shape[0] == batch.n_windows > 1
+    slots = batch.features.slots
+    assert slots.shape[0] == batch.n_windows > 1
     idx = np.array([3, 1, 1])
     sub, sub_d = batch.subset(idx), demos.subset(idx)
-    # no copy: the subset reads its batch's arrays at its own rows
+    # no copy: the subset reads its batch's arrays at its own slots
     assert np.shares_memory(sub.features.indicator, batch.features.indicator)
     rows = np.concatenate(
         [np.arange(batch.segments[i], batch.segments[i + 1]) for i in idx]
     )
-    np.testing.assert_array_equal(sub.features.rows, rows)
-    np.testing.assert_array_equal(sub.feature_rows[:, 0], rows)
+    np.testing.assert_array_equal(sub.features.slots, slots[rows])
+    np.testing.assert_array_equal(sub.feature_rows[:, 2], slots[rows, 0])
     # the same MDPs with arrays of their own
     own_f = sub.features.compact()
-    assert own_f.rows is None and own_f.indicator.shape[0] == rows.size
-    np.testing.assert_array_equal(own_f.indicator, batch.features.indicator[rows])
+    want = np.concatenate([batch.features.indicator[0, 0, a:z] for a, z in slots[rows]])
+    np.testing.assert_array_equal(own_f.indicator[0, 0], want)
     own = MDPBatch(
         batch.transitions,
         own_f,
@@ -389,12 +402,21 @@ def test_a_subset_views_its_batch_features_and_computes_what_a_copy_does(rng):
         sub.discount,
         segments=sub.segments,
     )
-    back = pickle.loads(pickle.dumps(sub))  # travels as its own rows only
-    assert back.features.rows is None
+    back = pickle.loads(pickle.dumps(sub))  # travels as its own slots only
     np.testing.assert_array_equal(back.features.indicator, own_f.indicator)
+    np.testing.assert_array_equal(back.features.slots, own_f.slots)
     thetas = rng.normal(size=(2, batch.n_features)) * 0.3
     ref_ev = evaluate_pairs(own, thetas, demos=sub_d, keep_policies=True)
-    for b in (sub, back, batch.subset(np.array([0, 3, 1, 2])).subset([1, 2, 2])):
+    views = (sub, back, batch.subset(np.array([0, 3, 1, 2])).subset([1, 2, 2]))
+    # and indexed by state (-1 at the rows no path reaches): the same figures
+    by_state = own.by_state()
+    assert by_state.features.slots is None
+    assert by_state.features.indicator.shape[:3] == (
+        own.n_windows,
+        own.horizon.max(),
+        own.n_states,
+    )
+    for b in (*views, by_state, by_state.by_slot()):
         ev = evaluate_pairs(b, thetas, demos=sub_d, keep_policies=True)
         np.testing.assert_array_equal(ev.loglik, ref_ev.loglik)
         np.testing.assert_array_equal(ev.log_z, ref_ev.log_z)
@@ -417,12 +439,66 @@ def test_a_subset_views_its_batch_features_and_computes_what_a_copy_does(rng):
             policy(b.flat(), 4, thetas[1]), policy(own.flat(), 4, thetas[1])
         )
         np.testing.assert_array_equal(
-            b.features.to_dense_array(4), own.features.to_dense_array(4)
+            b.flat().dense_features(4), own.flat().dense_features(4)
         )
+    np.testing.assert_array_equal(
+        by_state.by_slot().features.indicator, own_f.indicator
+    )
     f = batch.features
     with pytest.raises(ValueError, match="feature rows outside"):
-        Features(
-            f.indicator, f.dense, f.n_indicator, f.names, rows=[0, f.indicator.shape[0]]
-        )
+        Features(f.indicator, f.dense, f.n_indicator, f.names, [0, 1], f.slots)
     with pytest.raises(ValueError, match="one row per MDP"):
         MDPBatch(batch.transitions, sub.features, batch.start_state, batch.horizon)
+    with pytest.raises(ValueError, match="do not match the MDPs' reachable rows"):
+        MDPBatch(batch.transitions, f, batch.start_state, batch.horizon - 1)
+    with pytest.raises(ValueError, match="slots outside"):
+        Features(f.indicator, f.dense, f.n_indicator, f.names, slots=slots + 1)
+    with pytest.raises(ValueError, match="no dense form of their own"):
+        f.to_dense_array(0)
+
+
+def test_features_by_slot_are_those_by_state_at_the_reachable_rows(rng):
+    """The gridding's indicators by slot against kinematic_features (by state)."""
+    grid = KinematicGrid(n_speeds=4, window_steps=3, n_lanes=3, course_columns=12)
+    n_tau = grid.window_steps + 1
+    traffic = WindowTraffic(  # two windows, a leader and a follower in each
+        window=np.repeat([0, 0, 1, 1], n_tau),
+        tau=np.tile(np.arange(n_tau), 4),
+        lane=np.repeat([1, 2, 0, 1], n_tau),
+        x_m=np.concatenate(
+            [x + 6.0 * np.arange(n_tau) for x in (30.0, 4.0, 25.0, 40.0)]
+        ),
+        speed_mps=np.full(4 * n_tau, 6.0),
+        length_m=np.full(4 * n_tau, 4.5),
+    )
+    origin = np.array([0, 2])
+    start = np.array([grid.state(1, 1, 2), grid.state(0, 0, 1)])
+    horizon = np.array([3, 2])
+    by_state = kinematic_features(grid, traffic, origin, 4.5)
+    batch = kinematic_batch(grid, traffic, origin, start, horizon, None, 4.5)
+    time_ptr, level_ptr, reach = batch.reach
+    ind = batch.features.indicator[0, 0]
+    n_slots = 0
+    for w in range(2):
+        slot = batch.features.slots[w, 0]
+        for t in range(horizon[w]):
+            lo, hi = level_ptr[time_ptr[w] + t], level_ptr[time_ptr[w] + t + 1]
+            states = reach[lo:hi]
+            assert states.size == 1 if t == 0 else states.size > 1
+            np.testing.assert_array_equal(
+                ind[slot : slot + states.size], by_state.indicator[w, t, states]
+            )
+            slot += states.size
+            n_slots += states.size
+        assert slot == batch.features.slots[w, 1]
+    assert ind.shape[0] == n_slots < horizon.sum() * grid.n_states
+    np.testing.assert_array_equal(batch.features.dense, by_state.dense)
+    # and the same figures as the batch with the features by state
+    whole = MDPBatch(batch.transitions, by_state, start, horizon, reach=batch.reach)
+    thetas = rng.normal(size=(3, batch.n_features))
+    for want_features in (False, True):
+        a = evaluate_pairs(batch, thetas, want_features=want_features)
+        b = evaluate_pairs(whole, thetas, want_features=want_features)
+        np.testing.assert_array_equal(a.log_z, b.log_z)
+        if want_features:
+            np.testing.assert_array_equal(a.feature_expectation, b.feature_expectation)

@@ -40,10 +40,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from bcirl._kernels import reachable_levels
 from bcirl.driving.features import CONTEXTS, cell_contexts
 from bcirl.driving.kinematic import (
     KinematicGrid,
-    action_parts,
     kinematic_transitions,
     successors,
 )
@@ -193,7 +193,10 @@ def kinematic_features(
     origin: np.ndarray,
     ego_length_m: float,
 ) -> Features:
-    """Time-indexed ``kinematic`` features of every window (module docstring).
+    """Time-indexed ``kinematic`` features of every window and state (docstring).
+
+    Indexed by state (small problems and tests): :func:`kinematic_batch`
+    keeps the same indicators for the reachable rows only.
 
     Args:
         grid: the resolution and road.
@@ -205,66 +208,89 @@ def kinematic_features(
         :class:`bcirl.mdp.Features`: int8 indicators ``[n_windows,
         window_steps, S, A, 7]`` and one dense feature ``[1, 1, S, A, 1]``.
     """
-    origin = np.asarray(origin, dtype=np.int64)
-    names = kinematic_feature_names(grid)
-    n_w, n_t = origin.shape[0], grid.window_steps
-    n_s, n_a = grid.n_states, grid.n_actions
-    lane, x, v = grid.decode(np.arange(n_s))
-    nxt = successors(grid)  # [S, A]
-    lane2, x2, v2 = grid.decode(nxt)
-    dv, _ = action_parts(np.arange(n_a))
-    moved = lane2 != lane[:, None]
-    left = lane2 > lane[:, None]
-    # indices of the groups' first features
-    n_speed = grid.n_speeds - 1
-    i_accel = n_speed
-    i_lat = i_accel + len(_ACCEL_CHANGES)
-    i_coll = i_lat + 2 * len(CONTEXTS)
-    i_thw = i_coll + 1
-    i_ttc = i_thw + len(THW_BINS_S) - 1
-    i_front = i_ttc + len(TTC_BINS_S) - 1
-    i_rear = i_front + len(LANE_CHANGE_GAP_BINS_S) - 1
-    speed_idx = np.where(v2 >= 1, v2 - 1, -1).astype(np.int8)
-    change = v2 - v[:, None]
-    accel_idx = np.full((n_s, n_a), -1, dtype=np.int8)
-    for k, c in enumerate(_ACCEL_CHANGES):
-        accel_idx[change == c] = i_accel + k
-    del dv
-    gap_f, v_lead, gap_r, v_fol = _gaps(grid, traffic, origin, ego_length_m)
-    ctx = _contexts(grid, traffic, origin)
-    v2_mps = grid.speed_mps(v2)
-    ind = np.empty((n_w, n_t, n_s, n_a, N_GROUPS), dtype=np.int8)
-    ind[..., 0] = speed_idx
-    ind[..., 1] = accel_idx
-    side = np.where(left, 0, 1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        for w in range(n_w):
-            for t in range(n_t):
-                c_now = ctx[w, t][lane, x].astype(np.int64)  # [S]
-                lat = np.where(moved, i_lat + 2 * c_now[:, None] + side, -1)
-                ind[w, t, :, :, 2] = lat
-                gf = gap_f[w, t + 1][lane2, x2]
-                gr = gap_r[w, t + 1][lane2, x2]
-                vl = v_lead[w, t + 1][lane2, x2]
-                vf = v_fol[w, t + 1][lane2, x2]
-                thw = np.where(v2_mps > 0, gf / v2_mps, np.inf)
-                head = _bins(thw, THW_BINS_S, i_thw)
-                head[(gf < 0) | (gr < 0)] = i_coll
-                ind[w, t, :, :, 3] = head
-                closing = v2_mps - vl
-                ttc = np.where((closing > 0) & (gf >= 0), gf / closing, np.inf)
-                ind[w, t, :, :, 4] = _bins(ttc, TTC_BINS_S, i_ttc)
-                rear_s = np.where(vf > 0, gr / vf, np.inf)
-                front = _bins(
-                    np.where(gf >= 0, thw, np.inf), LANE_CHANGE_GAP_BINS_S, i_front
-                )
-                rear = _bins(
-                    np.where(gr >= 0, rear_s, np.inf), LANE_CHANGE_GAP_BINS_S, i_rear
-                )
-                ind[w, t, :, :, 5] = np.where(moved, front, -1)
-                ind[w, t, :, :, 6] = np.where(moved, rear, -1)
-    dense = (-x2 / max(grid.course_columns - 1, 1)).astype(np.float64)
-    return Features(ind, dense[None, None, :, :, None], len(names) - 1, names)
+    maker = _IndicatorMaker(grid, traffic, origin, ego_length_m)
+    n_w, n_t = maker.origin.shape[0], grid.window_steps
+    every = np.arange(grid.n_states)
+    ind = np.empty((n_w, n_t, grid.n_states, grid.n_actions, N_GROUPS), np.int8)
+    for w in range(n_w):
+        for t in range(n_t):
+            maker.fill(ind[w, t], w, t, every)
+    return Features(ind, maker.dense(), len(maker.names) - 1, maker.names)
+
+
+class _IndicatorMaker:
+    """The indicators of chosen states at decision ``t`` of window ``w``."""
+
+    def __init__(
+        self,
+        grid: KinematicGrid,
+        traffic: WindowTraffic,
+        origin: np.ndarray,
+        ego_length_m: float,
+    ) -> None:
+        self.grid = grid
+        self.origin = np.asarray(origin, dtype=np.int64)
+        self.names = kinematic_feature_names(grid)
+        n_s, n_a = grid.n_states, grid.n_actions
+        self.lane, self.x, v = grid.decode(np.arange(n_s))
+        nxt = successors(grid)  # [S, A]
+        self.lane2, self.x2, v2 = grid.decode(nxt)
+        self.moved = self.lane2 != self.lane[:, None]
+        self.side = np.where(self.lane2 > self.lane[:, None], 0, 1)
+        # indices of the groups' first features
+        i_accel = grid.n_speeds - 1
+        self.i_lat = i_accel + len(_ACCEL_CHANGES)
+        self.i_coll = self.i_lat + 2 * len(CONTEXTS)
+        self.i_thw = self.i_coll + 1
+        self.i_ttc = self.i_thw + len(THW_BINS_S) - 1
+        self.i_front = self.i_ttc + len(TTC_BINS_S) - 1
+        self.i_rear = self.i_front + len(LANE_CHANGE_GAP_BINS_S) - 1
+        self.speed_idx = np.where(v2 >= 1, v2 - 1, -1).astype(np.int8)
+        change = v2 - v[:, None]
+        self.accel_idx = np.full((n_s, n_a), -1, dtype=np.int8)
+        for k, c in enumerate(_ACCEL_CHANGES):
+            self.accel_idx[change == c] = i_accel + k
+        self.gaps = _gaps(grid, traffic, self.origin, ego_length_m)
+        self.ctx = _contexts(grid, traffic, self.origin)
+        self.v2_mps = grid.speed_mps(v2)
+
+    def dense(self) -> np.ndarray:
+        """``dist_to_goal`` ``[1, 1, S, A, 1]`` (the same in every window)."""
+        dense = -self.x2 / max(self.grid.course_columns - 1, 1)
+        return dense.astype(np.float64)[None, None, :, :, None]
+
+    def fill(self, out: np.ndarray, w: int, t: int, states: np.ndarray) -> None:
+        """``out[i, a, g]``: indicator group ``g`` of ``(states[i], a)``."""
+        gap_f, v_lead, gap_r, v_fol = self.gaps
+        lane, x = self.lane[states], self.x[states]
+        lane2, x2 = self.lane2[states], self.x2[states]
+        moved, v2_mps = self.moved[states], self.v2_mps[states]
+        out[..., 0] = self.speed_idx[states]
+        out[..., 1] = self.accel_idx[states]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            c_now = self.ctx[w, t][lane, x].astype(np.int64)
+            lat = self.i_lat + 2 * c_now[:, None] + self.side[states]
+            out[..., 2] = np.where(moved, lat, -1)
+            gf = gap_f[w, t + 1][lane2, x2]
+            gr = gap_r[w, t + 1][lane2, x2]
+            vl = v_lead[w, t + 1][lane2, x2]
+            vf = v_fol[w, t + 1][lane2, x2]
+            thw = np.where(v2_mps > 0, gf / v2_mps, np.inf)
+            head = _bins(thw, THW_BINS_S, self.i_thw)
+            head[(gf < 0) | (gr < 0)] = self.i_coll
+            out[..., 3] = head
+            closing = v2_mps - vl
+            ttc = np.where((closing > 0) & (gf >= 0), gf / closing, np.inf)
+            out[..., 4] = _bins(ttc, TTC_BINS_S, self.i_ttc)
+            rear_s = np.where(vf > 0, gr / vf, np.inf)
+            front = _bins(
+                np.where(gf >= 0, thw, np.inf), LANE_CHANGE_GAP_BINS_S, self.i_front
+            )
+            rear = _bins(
+                np.where(gr >= 0, rear_s, np.inf), LANE_CHANGE_GAP_BINS_S, self.i_rear
+            )
+            out[..., 5] = np.where(moved, front, -1)
+            out[..., 6] = np.where(moved, rear, -1)
 
 
 def kinematic_batch(
@@ -288,9 +314,35 @@ def kinematic_batch(
         ego_length_m: the ego's length [m].
 
     Returns:
-        The :class:`bcirl.mdp.MDPBatch` (undiscounted, windowed).
+        The :class:`bcirl.mdp.MDPBatch` (undiscounted, windowed), its
+        indicators by slot: those of :func:`kinematic_features` at the
+        reachable rows only (docs/ARCHITECTURE.md, "Features by slot").
     """
-    features = kinematic_features(grid, traffic, origin, ego_length_m)
+    transitions = kinematic_transitions(grid)
+    start_state = np.ascontiguousarray(start_state, dtype=np.int64)
+    horizon = np.ascontiguousarray(horizon, dtype=np.int64)
+    reach = reachable_levels(
+        transitions.successors, transitions.log_prob, start_state, horizon
+    )
+    time_ptr, level_ptr, states = reach
+    maker = _IndicatorMaker(grid, traffic, origin, ego_length_m)
+    first = level_ptr[time_ptr[:-1]]
+    n_slots = level_ptr[time_ptr[:-1] + horizon] - first
+    slot_ptr = np.zeros(n_slots.shape[0] + 1, dtype=np.int64)
+    np.cumsum(n_slots, out=slot_ptr[1:])
+    ind = np.empty((1, 1, int(slot_ptr[-1]), grid.n_actions, N_GROUPS), np.int8)
+    for w in range(start_state.shape[0]):
+        for t in range(int(horizon[w])):
+            lo, hi = level_ptr[time_ptr[w] + t], level_ptr[time_ptr[w] + t + 1]
+            at = slot_ptr[w] + lo - first[w]
+            maker.fill(ind[0, 0, at : at + hi - lo], w, t, states[lo:hi])
+    features = Features(
+        ind,
+        maker.dense(),
+        len(maker.names) - 1,
+        maker.names,
+        slots=np.stack([slot_ptr[:-1], slot_ptr[1:]], axis=1),
+    )
     return MDPBatch(
-        kinematic_transitions(grid), features, start_state, horizon, segments=segments
+        transitions, features, start_state, horizon, reach=reach, segments=segments
     )

@@ -35,8 +35,10 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit, prange
 
+from bcirl import softvi
 from bcirl.mdp import Demonstrations, MDPBatch, RemoteBatch, segment_rows
 from bcirl.softvi import (
+    PolicyBuffer,
     StoredPolicies,
     _pick,
     _schedule,
@@ -321,17 +323,47 @@ def causal_terms(
         pair_mdp = np.repeat(np.arange(batch.n_mdps), thetas.shape[0])
         pair_cluster = np.tile(np.arange(thetas.shape[0]), batch.n_mdps)
     pair_mdp = np.asarray(pair_mdp, dtype=np.int64)
-    ev = evaluate_pairs(
-        batch,
-        thetas,
-        pair_mdp,
-        pair_cluster,
-        demos=demos,
-        want_features=False,
-        keep_policies=True,
-    )
-    terms = stored_causal_terms(batch, demos, ev.policies, np.arange(pair_mdp.size))
-    return CausalGradient(ev.loglik, terms)
+    pair_cluster = np.asarray(pair_cluster, dtype=np.int64)
+    loglik = np.zeros(pair_mdp.size)
+    terms = np.zeros((pair_mdp.size, batch.n_features))
+    buffer = PolicyBuffer()
+    # pairs are independent: chunks whose policies fit in POLICY_BYTES give
+    # each pair's figures bit for bit
+    for lo, hi in policy_chunks(batch, pair_mdp):
+        ev = evaluate_pairs(
+            batch,
+            thetas,
+            pair_mdp[lo:hi],
+            pair_cluster[lo:hi],
+            demos=demos,
+            want_features=False,
+            keep_policies=True,
+            policy_buffer=buffer,
+        )
+        loglik[lo:hi] = ev.loglik
+        terms[lo:hi] = stored_causal_terms(
+            batch, demos, ev.policies, np.arange(hi - lo)
+        )
+    return CausalGradient(loglik, terms)
+
+
+def policy_chunks(batch: MDPBatch, pair_mdp: np.ndarray) -> list[tuple[int, int]]:
+    """Runs ``[lo, hi)`` of pairs whose policies fit in ``POLICY_BYTES`` together.
+
+    Consecutive, in order, each of at least one pair (a pair larger than the
+    budget runs alone); one run when everything fits
+    (:data:`bcirl.softvi.POLICY_BYTES`).
+    """
+    size = batch.reachable_counts()[pair_mdp] * (batch.n_actions * 8)
+    ends = np.cumsum(size)
+    out, lo = [], 0
+    while lo < size.size:
+        spent = ends[lo - 1] if lo else 0
+        hi = int(np.searchsorted(ends, spent + softvi.POLICY_BYTES, side="right"))
+        hi = max(hi, lo + 1)
+        out.append((lo, hi))
+        lo = hi
+    return out
 
 
 def causal_gradient(
@@ -581,6 +613,21 @@ def causal_hessian_terms(
     theta = np.asarray(theta, dtype=np.float64)
     if isinstance(batch, RemoteBatch):
         return batch.causal_hessian_terms(demos, theta)
+    chunks = policy_chunks(batch, np.arange(batch.n_mdps))
+    if len(chunks) == 1:
+        return _hessian_terms(batch, demos, theta)
+    # demonstrations are independent: chunks give each one's figures bit for bit
+    out = np.zeros((batch.n_mdps, batch.n_features, batch.n_features))
+    for lo, hi in chunks:
+        idx = np.arange(lo, hi)
+        out[lo:hi] = _hessian_terms(batch.subset(idx), demos.subset(idx), theta)
+    return out
+
+
+def _hessian_terms(
+    batch: MDPBatch, demos: Demonstrations, theta: np.ndarray
+) -> np.ndarray:
+    """:func:`causal_hessian_terms` with every policy kept at once."""
     ev = evaluate_pairs(
         batch,
         theta[None],

@@ -176,6 +176,12 @@ def _no_demos(batch: MDPBatch) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return states, actions, np.zeros(n, dtype=np.int64)
 
 
+#: policies that one computation keeps at once, in bytes (1 GiB): the
+#: E-step keeps its policies for the M-step up to it
+#: (:mod:`bcirl.estimators.crp`), and the causal gradient and Hessian
+#: (:mod:`bcirl.causal`) run their pairs in chunks whose policies fit in it
+POLICY_BYTES = 1 << 30
+
 #: state-action updates below which the kernels run on one thread
 PARALLEL_MIN_UPDATES = 2_000_000
 

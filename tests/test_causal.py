@@ -16,7 +16,10 @@ from bcirl import (
 from bcirl.causal import (
     causal_gradient,
     causal_hessian,
+    causal_hessian_terms,
+    causal_terms,
     compile_kernels,
+    policy_chunks,
     stored_causal_terms,
 )
 from bcirl.mdp import Features, Transitions
@@ -198,6 +201,48 @@ def test_causal_hessian_of_windows_sums_to_the_whole(rng):
         for b in range(n_mdps)
     ]
     np.testing.assert_allclose(sum(parts), whole, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("windowed", [False, True])
+def test_policies_kept_in_chunks_give_the_same_figures(rng, monkeypatch, windowed):
+    """Above POLICY_BYTES the gradient and Hessian run in chunks, bit for bit."""
+    p = random_mdp(rng, n_states=8, n_actions=3)
+    n_mdps, horizon = 6, 5
+    phi = rng.normal(size=(n_mdps, 1, 8, 3, 4))
+    starts = rng.integers(0, 8, size=n_mdps)
+    segments = np.array([0, 2, 3, 6]) if windowed else None
+    batch = MDPBatch(
+        Transitions.from_dense(p),
+        Features.from_dense_array(phi),
+        starts,
+        [horizon] * n_mdps,
+        0.9,
+        segments=segments,
+    )
+    paths = [_unlikely_path(rng, p, int(s), horizon) for s in starts]
+    demos = Demonstrations.from_lists([s for s, _ in paths], [a for _, a in paths])
+    demos = Demonstrations(demos.states, demos.actions, demos.lengths, segments)
+    thetas = rng.normal(size=(3, 4))
+    pairs = (np.array([0, 0, 1, 2, 2, 1, 0]), np.array([0, 2, 1, 0, 1, 2, 1]))
+    pairs = tuple(q[: 2 * batch.n_mdps] for q in pairs)
+    whole = causal_terms(batch, demos, thetas, *pairs)
+    whole_h = causal_hessian_terms(batch, demos, thetas[1])
+    size = batch.reachable_counts()[pairs[0]] * batch.n_actions * 8
+    # a budget of about two pairs, then of less than one pair
+    for budget in (int(size[:2].sum()), int(size.min()) - 1):
+        monkeypatch.setattr(softvi, "POLICY_BYTES", budget)
+        chunks = policy_chunks(batch, pairs[0])
+        assert len(chunks) > 1 and chunks[0][0] == 0
+        assert chunks[-1][1] == pairs[0].size
+        assert all(a[1] == b[0] for a, b in zip(chunks, chunks[1:], strict=False))
+        for lo, hi in chunks:
+            assert hi - lo == 1 or size[lo:hi].sum() <= budget
+        got = causal_terms(batch, demos, thetas, *pairs)
+        np.testing.assert_array_equal(got.loglik, whole.loglik)
+        np.testing.assert_array_equal(got.grad, whole.grad)
+        np.testing.assert_array_equal(
+            causal_hessian_terms(batch, demos, thetas[1]), whole_h
+        )
 
 
 def test_threaded_and_serial_causal_terms_agree(rng, monkeypatch):

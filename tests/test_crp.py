@@ -6,8 +6,7 @@ import logging
 
 import numpy as np
 
-from bcirl import evaluate_pairs
-from bcirl.estimators import crp
+from bcirl import evaluate_pairs, softvi
 from bcirl.estimators.crp import CRPRule, draw_fresh, e_step, reseat
 from bcirl.softvi import stored_feature_expectations
 
@@ -136,10 +135,10 @@ def test_e_step_above_the_policy_cap_keeps_none_and_says_so(
     rule = CRPRule(3.0, 2, 1.0, 1, "sequential")
     span = float(batch.reachable_counts().mean())
     need = n * 5 * span * batch.n_actions * 8  # 3 clusters + 2 fresh
-    monkeypatch.setattr(crp, "POLICY_BYTES", int(need))  # just fits
+    monkeypatch.setattr(softvi, "POLICY_BYTES", int(need))  # just fits
     kept = e_step(np.random.default_rng(1), batch, demos, thetas, seat, rule, span)
     assert kept.stored is not None
-    monkeypatch.setattr(crp, "POLICY_BYTES", int(need) - 1)
+    monkeypatch.setattr(softvi, "POLICY_BYTES", int(need) - 1)
     with caplog.at_level(logging.INFO, logger="bcirl.estimators.crp"):
         e = e_step(np.random.default_rng(1), batch, demos, thetas, seat, rule, span)
     assert e.stored is None

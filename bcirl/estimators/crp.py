@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from bcirl import softvi
 from bcirl.mdp import Demonstrations, MDPBatch
 from bcirl.softvi import PolicyBuffer, StoredPolicies, evaluate_pairs
 
@@ -27,9 +28,6 @@ from bcirl.softvi import PolicyBuffer, StoredPolicies, evaluate_pairs
 EMPTY = 1e-12
 logger = logging.getLogger(__name__)
 
-#: keep the E-step's policies for the M-step up to this many bytes (1 GiB):
-#: above it the M-step redoes its clusters' backward passes (logged at INFO)
-POLICY_BYTES = 1 << 30
 #: each thread's E-steps keep their policies in one reused buffer
 _BUFFERS = threading.local()
 RESEAT_RULES = ("paper", "sequential", "algorithm8")
@@ -205,9 +203,9 @@ def e_step(
 
     Every candidate's policy is computed once for all demonstrations
     (erratum 4) and kept for the M-step when it fits in
-    :data:`POLICY_BYTES`, in memory that the next E-step of the same thread
-    reuses (:class:`~bcirl.softvi.PolicyBuffer`): an E-step's kept policies
-    are valid until the next E-step.
+    :data:`bcirl.softvi.POLICY_BYTES`, in memory that the next E-step of the
+    same thread reuses (:class:`~bcirl.softvi.PolicyBuffer`): an E-step's
+    kept policies are valid until the next E-step.
 
     Args:
         rng: the draws.
@@ -226,13 +224,13 @@ def e_step(
     cand = np.vstack([thetas, fresh])  # line 8: theta_(m+1) from the prior
     n_cand = cand.shape[0]
     policy_bytes = n * n_cand * span_rows * batch.n_actions * 8
-    keep_pi = policy_bytes <= POLICY_BYTES
+    keep_pi = policy_bytes <= softvi.POLICY_BYTES
     if not keep_pi:
         logger.info(
             "E-step policies (%.0f MiB) above the %.0f MiB cap (POLICY_BYTES): "
             "not kept, the M-step redoes its backward passes",
             policy_bytes / 2**20,
-            POLICY_BYTES / 2**20,
+            softvi.POLICY_BYTES / 2**20,
         )
     buffer = getattr(_BUFFERS, "policies", None)
     if buffer is None:

@@ -11,6 +11,7 @@ import pytest
 from scipy.special import logsumexp
 
 from bcirl import reference as ref
+from bcirl.driving import kinematic_features as kinematic_features_module
 from bcirl.driving.kinematic import (
     LATERAL_MOVES,
     SPEED_CHANGES,
@@ -457,8 +458,17 @@ def test_a_subset_views_its_batch_features_and_computes_what_a_copy_does(rng):
         f.to_dense_array(0)
 
 
-def test_features_by_slot_are_those_by_state_at_the_reachable_rows(rng):
-    """The gridding's indicators by slot against kinematic_features (by state)."""
+@pytest.mark.parametrize("one_window_at_a_time", [False, True])
+def test_features_by_slot_are_those_by_state_at_the_reachable_rows(
+    rng, monkeypatch, one_window_at_a_time
+):
+    """The gridding's indicators by slot against kinematic_features (by state).
+
+    Also with the traffic's gaps made one window at a time (the gridding of
+    many windows holds a few windows' at once).
+    """
+    if one_window_at_a_time:
+        monkeypatch.setattr(kinematic_features_module, "_TRAFFIC_BYTES", 1)
     grid = KinematicGrid(n_speeds=4, window_steps=3, n_lanes=3, course_columns=12)
     n_tau = grid.window_steps + 1
     traffic = WindowTraffic(  # two windows, a leader and a follower in each

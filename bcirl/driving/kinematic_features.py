@@ -62,6 +62,8 @@ _CONTEXT_BEHIND, _CONTEXT_AHEAD = 2, 4
 #: indicator groups: speed, accel, lane change, headway, ttc, lc front, lc rear
 N_GROUPS = 7
 _ACCEL_CHANGES = (-2, -1, 1)
+#: memory of the traffic's gaps that the gridding holds at once [bytes]
+_TRAFFIC_BYTES = 64 << 20
 
 
 def _bin_names(prefix: str, edges: tuple[float, ...]) -> list[str]:
@@ -107,6 +109,18 @@ class WindowTraffic:
     x_m: np.ndarray
     speed_mps: np.ndarray
     length_m: np.ndarray
+
+    def windows(self, lo: int, hi: int) -> WindowTraffic:
+        """The samples of windows ``lo..hi - 1``, renumbered from 0."""
+        keep = (self.window >= lo) & (self.window < hi)
+        return WindowTraffic(
+            self.window[keep] - lo,
+            self.tau[keep],
+            self.lane[keep],
+            self.x_m[keep],
+            self.speed_mps[keep],
+            self.length_m[keep],
+        )
 
 
 def _gaps(
@@ -215,7 +229,15 @@ def kinematic_features(
     for w in range(n_w):
         for t in range(n_t):
             maker.fill(ind[w, t], w, t, every)
-    return Features(ind, maker.dense(), len(maker.names) - 1, maker.names)
+    names = maker.names
+    return Features(ind, _dist_to_goal(grid), len(names) - 1, names)
+
+
+def _dist_to_goal(grid: KinematicGrid) -> np.ndarray:
+    """The dense ``dist_to_goal`` ``[1, 1, S, A, 1]`` (the same in every window)."""
+    _, x2, _ = grid.decode(successors(grid))
+    dense = -x2 / max(grid.course_columns - 1, 1)
+    return dense.astype(np.float64)[None, None, :, :, None]
 
 
 class _IndicatorMaker:
@@ -253,11 +275,6 @@ class _IndicatorMaker:
         self.gaps = _gaps(grid, traffic, self.origin, ego_length_m)
         self.ctx = _contexts(grid, traffic, self.origin)
         self.v2_mps = grid.speed_mps(v2)
-
-    def dense(self) -> np.ndarray:
-        """``dist_to_goal`` ``[1, 1, S, A, 1]`` (the same in every window)."""
-        dense = -self.x2 / max(self.grid.course_columns - 1, 1)
-        return dense.astype(np.float64)[None, None, :, :, None]
 
     def fill(self, out: np.ndarray, w: int, t: int, states: np.ndarray) -> None:
         """``out[i, a, g]``: indicator group ``g`` of ``(states[i], a)``."""
@@ -325,22 +342,31 @@ def kinematic_batch(
         transitions.successors, transitions.log_prob, start_state, horizon
     )
     time_ptr, level_ptr, states = reach
-    maker = _IndicatorMaker(grid, traffic, origin, ego_length_m)
+    origin = np.asarray(origin, dtype=np.int64)
     first = level_ptr[time_ptr[:-1]]
     n_slots = level_ptr[time_ptr[:-1] + horizon] - first
     slot_ptr = np.zeros(n_slots.shape[0] + 1, dtype=np.int64)
     np.cumsum(n_slots, out=slot_ptr[1:])
     ind = np.empty((1, 1, int(slot_ptr[-1]), grid.n_actions, N_GROUPS), np.int8)
-    for w in range(start_state.shape[0]):
-        for t in range(int(horizon[w])):
-            lo, hi = level_ptr[time_ptr[w] + t], level_ptr[time_ptr[w] + t + 1]
-            at = slot_ptr[w] + lo - first[w]
-            maker.fill(ind[0, 0, at : at + hi - lo], w, t, states[lo:hi])
+    # the traffic's gaps of a few windows at a time: their memory stays small
+    per_window = 4 * 8 * (grid.window_steps + 1) * grid.n_lanes * grid.n_columns
+    step = max(1, _TRAFFIC_BYTES // per_window)
+    for w0 in range(0, start_state.shape[0], step):
+        w1 = min(w0 + step, start_state.shape[0])
+        maker = _IndicatorMaker(
+            grid, traffic.windows(w0, w1), origin[w0:w1], ego_length_m
+        )
+        for w in range(w0, w1):
+            for t in range(int(horizon[w])):
+                lo, hi = level_ptr[time_ptr[w] + t], level_ptr[time_ptr[w] + t + 1]
+                at = slot_ptr[w] + lo - first[w]
+                maker.fill(ind[0, 0, at : at + hi - lo], w - w0, t, states[lo:hi])
+    names = kinematic_feature_names(grid)
     features = Features(
         ind,
-        maker.dense(),
-        len(maker.names) - 1,
-        maker.names,
+        _dist_to_goal(grid),
+        len(names) - 1,
+        names,
         slots=np.stack([slot_ptr[:-1], slot_ptr[1:]], axis=1),
     )
     return MDPBatch(

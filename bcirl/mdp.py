@@ -71,6 +71,11 @@ def segment_rows(segments: np.ndarray | None, idx: np.ndarray) -> tuple:
     return _ranges(segments[idx], segments[idx + 1]), new
 
 
+def _every_row(rows: np.ndarray, n: int) -> bool:
+    """``rows`` is ``0..n - 1`` in order (a subset of everything)."""
+    return rows.shape[0] == n and bool(np.all(rows == np.arange(n)))
+
+
 def _ranges(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """int64 ``concatenate([arange(lo[i], hi[i]) for i])``, without a loop."""
     counts = np.asarray(hi, dtype=np.int64) - lo
@@ -440,8 +445,10 @@ class Demonstrations:
         return cls(states, actions, lengths)
 
     def subset(self, idx: np.ndarray) -> Demonstrations:
-        """The demonstrations at ``idx`` (with all their windows)."""
+        """The demonstrations at ``idx`` (with all their windows); all: these."""
         rows, seg = segment_rows(self.segments, idx)
+        if _every_row(rows, self.lengths.shape[0]):
+            return self
         return Demonstrations(
             self.states[rows], self.actions[rows], self.lengths[rows], seg
         )
@@ -718,9 +725,11 @@ class MDPBatch:
 
         Their features are a view on this batch's (:meth:`Features.take`: no
         copy), and their reachable levels are copied from this batch's, not
-        searched again.
+        searched again. Every MDP in order is this batch itself.
         """
         rows, seg = segment_rows(self.segments, idx)
+        if _every_row(rows, self.n_windows):
+            return self  # immutable: nothing to copy, not even the levels
         return MDPBatch(
             self.transitions,
             self.features.take(rows),

@@ -382,6 +382,8 @@ def test_a_subset_views_its_batch_features_and_computes_what_a_copy_does(rng):
     batch, demos = grid_kinematic(data).batch, grid_kinematic(data).demos
     slots = batch.features.slots
     assert slots.shape[0] == batch.n_windows > 1
+    every = np.arange(batch.n_mdps)
+    assert batch.subset(every) is batch and demos.subset(every) is demos
     idx = np.array([3, 1, 1])
     sub, sub_d = batch.subset(idx), demos.subset(idx)
     # no copy: the subset reads its batch's arrays at its own slots

@@ -326,10 +326,16 @@ def causal_terms(
     pair_cluster = np.asarray(pair_cluster, dtype=np.int64)
     loglik = np.zeros(pair_mdp.size)
     terms = np.zeros((pair_mdp.size, batch.n_features))
-    buffer = PolicyBuffer()
     # pairs are independent: chunks whose policies fit in POLICY_BYTES give
-    # each pair's figures bit for bit
-    for lo, hi in policy_chunks(batch, pair_mdp):
+    # each pair's figures bit for bit; every chunk's policies go into the
+    # memory of the largest (held here), not a new array each
+    chunks = policy_chunks(batch, pair_mdp)
+    rows = batch.reachable_counts()[pair_mdp]
+    buffer = PolicyBuffer()
+    held = buffer.take(  # noqa: F841 (keeps the buffer's memory alive)
+        (max((int(rows[lo:hi].sum()) for lo, hi in chunks), default=0), batch.n_actions)
+    )
+    for lo, hi in chunks:
         ev = evaluate_pairs(
             batch,
             thetas,

@@ -76,6 +76,16 @@ def _every_row(rows: np.ndarray, n: int) -> bool:
     return rows.shape[0] == n and bool(np.all(rows == np.arange(n)))
 
 
+def consecutive_slots(sizes: np.ndarray) -> np.ndarray:
+    """int64 ``[n, 2]`` ``(first, end)`` of blocks of ``sizes`` laid end to end.
+
+    The :attr:`Features.slots` of MDPs whose slots follow each other in order.
+    """
+    ptr = np.zeros(len(sizes) + 1, dtype=np.int64)
+    np.cumsum(sizes, out=ptr[1:])
+    return np.stack([ptr[:-1], ptr[1:]], axis=1)
+
+
 def _ranges(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """int64 ``concatenate([arange(lo[i], hi[i]) for i])``, without a loop."""
     counts = np.asarray(hi, dtype=np.int64) - lo
@@ -300,7 +310,7 @@ class Features:
 
         Features by slot keep their MDPs' slots, in MDP order.
         """
-        ind, dense, slots = self.indicator, self.dense, self.slots
+        ind, slots = self.indicator, self.slots
         if slots is not None:
             size = slots[:, 1] - slots[:, 0]
             if np.array_equal(slots[:, 0], np.cumsum(size) - size) and (
@@ -309,16 +319,21 @@ class Features:
                 own_ind = ind  # already its own slots, in order
             else:
                 own_ind = ind[:, :, _ranges(slots[:, 0], slots[:, 1])]
-            ptr = np.zeros(size.shape[0] + 1, dtype=np.int64)
-            np.cumsum(size, out=ptr[1:])
-            slots = np.stack([ptr[:-1], ptr[1:]], axis=1)
+            slots = consecutive_slots(size)
         elif self.rows is None:
             return self
         else:
             own_ind = ind if ind.shape[0] == 1 else ind[self.rows]
-        if self.rows is not None:
-            dense = dense if dense.shape[0] == 1 else dense[self.rows]
-        return Features(own_ind, dense, self.n_indicator, self.names, slots=slots)
+        return Features(
+            own_ind, self.own_dense(), self.n_indicator, self.names, slots=slots
+        )
+
+    def own_dense(self) -> np.ndarray:
+        """The dense features of these MDPs only (a view's rows, copied)."""
+        dense = self.dense
+        if self.rows is None or dense.shape[0] == 1:
+            return dense
+        return dense[self.rows]
 
     def __reduce__(self):
         # a view travels as its own rows, not its parent's whole arrays
@@ -630,25 +645,20 @@ class MDPBatch:
         feats = self.features
         if feats.slots is not None:
             return self
-        win = np.repeat(np.arange(self.n_windows), self.reachable_counts_flat())
+        counts = self.reachable_counts_flat()
+        win = np.repeat(np.arange(self.n_windows), counts)
         ind = feats.indicator
         rows = self.feature_rows[win, 0]
         times = self.slot_times() if ind.shape[1] > 1 else 0
         packed = ind[rows, times, self.slot_rows()][None, None]
-        counts = self.reachable_counts_flat()
-        ptr = np.zeros(counts.shape[0] + 1, dtype=np.int64)
-        np.cumsum(counts, out=ptr[1:])
-        dense = feats.dense
-        if feats.rows is not None and dense.shape[0] > 1:
-            dense = dense[feats.rows]
         return MDPBatch(
             self.transitions,
             Features(
                 packed,
-                dense,
+                feats.own_dense(),
                 feats.n_indicator,
                 feats.names,
-                slots=np.stack([ptr[:-1], ptr[1:]], axis=1),
+                slots=consecutive_slots(counts),
             ),
             self.start_state,
             self.horizon,
@@ -677,12 +687,9 @@ class MDPBatch:
         ind[win, self.slot_times(), self.slot_rows()] = packed[
             _ranges(feats.slots[:, 0], feats.slots[:, 1])
         ]
-        dense = feats.dense
-        if feats.rows is not None and dense.shape[0] > 1:
-            dense = dense[feats.rows]
         return MDPBatch(
             self.transitions,
-            Features(ind, dense, feats.n_indicator, feats.names),
+            Features(ind, feats.own_dense(), feats.n_indicator, feats.names),
             self.start_state,
             self.horizon,
             self.discount,

@@ -47,7 +47,7 @@ from bcirl.driving.kinematic import (
     kinematic_transitions,
     successors,
 )
-from bcirl.mdp import Features, MDPBatch
+from bcirl.mdp import Features, MDPBatch, consecutive_slots
 
 #: the feature sets of the kinematic MDP
 KINEMATIC_FEATURE_SETS: tuple[str, ...] = ("kinematic",)
@@ -344,10 +344,9 @@ def kinematic_batch(
     time_ptr, level_ptr, states = reach
     origin = np.asarray(origin, dtype=np.int64)
     first = level_ptr[time_ptr[:-1]]
-    n_slots = level_ptr[time_ptr[:-1] + horizon] - first
-    slot_ptr = np.zeros(n_slots.shape[0] + 1, dtype=np.int64)
-    np.cumsum(n_slots, out=slot_ptr[1:])
-    ind = np.empty((1, 1, int(slot_ptr[-1]), grid.n_actions, N_GROUPS), np.int8)
+    slots = consecutive_slots(level_ptr[time_ptr[:-1] + horizon] - first)
+    slot_ptr = slots[:, 0]
+    ind = np.empty((1, 1, int(slots[-1:, 1].sum()), grid.n_actions, N_GROUPS), np.int8)
     # the traffic's gaps of a few windows at a time: their memory stays small
     per_window = 4 * 8 * (grid.window_steps + 1) * grid.n_lanes * grid.n_columns
     step = max(1, _TRAFFIC_BYTES // per_window)
@@ -367,7 +366,7 @@ def kinematic_batch(
         _dist_to_goal(grid),
         len(names) - 1,
         names,
-        slots=np.stack([slot_ptr[:-1], slot_ptr[1:]], axis=1),
+        slots=slots,
     )
     return MDPBatch(
         transitions, features, start_state, horizon, reach=reach, segments=segments

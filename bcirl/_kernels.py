@@ -18,8 +18,11 @@ maximum-entropy backup of Ziebart 2010, which the paper cites)::
 ``exp`` per (state, action) and one ``log`` per state, with the usual
 max-shift. Consecutive pairs of one MDP run as one backward pass with the
 clusters as the innermost axis (:func:`_backward_group`). The ``exp`` of a
-whole time level runs in one branch-free loop that the compiler vectorises
-(:func:`_exp_inplace`).
+whole time level, and the ``log`` of its sums, each run in one branch-free
+loop that the compiler vectorises (:func:`_exp_inplace`, :func:`_log_into`).
+Hot indices are unsigned (``np.uint64``): numba wraps negative signed
+indices with a select on every access, which the compiler cannot remove
+for loaded or computed indices.
 Values stay finite and policies normalised for any reward magnitude.
 Log-likelihoods of demonstrated actions are formed as
 ``Q - V``, never from a rounded ``pi``.
@@ -123,7 +126,7 @@ def subset_levels(time_ptr, level_ptr, states, rows):
 
 @intrinsic
 def _i64_as_f64(typingctx, value):
-    """Reinterpret an int64's bits as a float64 (for building ``2**k``)."""
+    """Reinterpret an int64's bits as a float64."""
     sig = types.float64(types.int64)
 
     def codegen(context, builder, signature, args):
@@ -132,51 +135,103 @@ def _i64_as_f64(typingctx, value):
     return sig, codegen
 
 
-@njit(cache=True, fastmath=True)
+@intrinsic
+def _f64_as_i64(typingctx, value):
+    """Reinterpret a float64's bits as an int64."""
+    sig = types.int64(types.float64)
+
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], context.get_value_type(types.int64))
+
+    return sig, codegen
+
+
+#: ``1.5 * 2**52``: adding it to ``|y| < 2**51`` rounds ``y`` to an integer
+#: ``k`` and leaves ``k`` in the low bits of the sum (read without a
+#: float-to-int conversion, which AVX2 lacks for 64-bit lanes)
+_SHIFTER = 6755399441055744.0
+_SHIFTER_BITS = 0x4338000000000000
+
+# The transcendental helpers below run without numba's division check
+# (``error_model="numpy"``) and with multiply-add contraction (``contract``)
+# only: no reassociation, which would fold ``(y + _SHIFTER) - _SHIFTER``.
+# Every element takes the same operations whether the compiler's vector body
+# or its scalar remainder handles it, so a value does not depend on its
+# position in the array (tested).
+
+
+@njit(cache=True, error_model="numpy", fastmath={"contract"})
 def _exp_inplace(x, lo, hi):
-    """``x[lo:hi] = exp(x[lo:hi])`` for ``x <= 0``, vectorisable (no libm call).
+    """``x[lo:hi] = exp(x[lo:hi])`` for ``x <= 0``, vectorised (no libm call).
 
     Cody-Waite reduction ``x = k ln2 + r``, ``|r| <= ln2 / 2``, a degree-11
-    Taylor polynomial for ``e^r`` and ``2^k`` from the exponent bits: relative
+    Taylor polynomial for ``e^r`` (Estrin's scheme) and ``2^k`` from the
+    exponent bits: relative
     error below 5e-14 (tested against ``np.exp``). Arguments below -708 give
     ``exp(-708)`` (about 3e-308) instead of a smaller number or 0; callers
     only use it for ``Q - max Q``, where such terms are negligible next to 1.
     The llvmlite wheels have no vector math library, and ``np.exp`` in a loop
-    costs about 5 ns per call against about 1 ns here.
+    is a scalar libm call.
     """
-    for i in range(lo, hi):
-        xi = max(x[i], -708.0)
-        kf = np.floor(xi * 1.4426950408889634 + 0.5)
+    y = x[lo:hi]  # a loop from 0: unit-stride indexing the compiler vectorises
+    for i in range(y.shape[0]):
+        xi = max(y[i], -708.0)
+        t = xi * 1.4426950408889634 + _SHIFTER
+        kf = t - _SHIFTER
         r = (xi - kf * 0.6931471803691238) - kf * 1.9082149292705877e-10
-        p = 1.0 + r * (
-            1.0
-            + r
+        # the Taylor polynomial by Estrin's scheme: a short dependency chain
+        r2 = r * r
+        r4 = r2 * r2
+        q_0 = (1.0 + r) + (0.5 + r * (1.0 / 6.0)) * r2
+        q_1 = (1.0 / 24.0 + r * (1.0 / 120.0)) + (1.0 / 720.0 + r * (1.0 / 5040.0)) * r2
+        q_2 = (1.0 / 40320.0 + r * (1.0 / 362880.0)) + (
+            1.0 / 3628800.0 + r * (1.0 / 39916800.0)
+        ) * r2
+        p = (q_0 + q_1 * r4) + q_2 * (r4 * r4)
+        # 2^k: the low 12 bits of t's bits are k's, shifted into the exponent
+        y[i] = p * _i64_as_f64((_f64_as_i64(t) + 1023) << 52)
+
+
+@njit(cache=True, error_model="numpy", fastmath={"contract"})
+def _log_into(x, out, n):
+    """``out[:n] = log(x[:n])`` for positive normal ``x``, vectorised.
+
+    ``x = m 2^e`` with ``m`` in ``[sqrt(1/2), sqrt(2))`` (from the bits),
+    ``log m = 2 atanh(f)``, ``f = (m - 1) / (m + 1)``, ``|f| <= 0.172``, by
+    its odd series to ``f^21`` (truncation below 3e-17 of ``log m``), and
+    ``e ln 2`` in two parts: within 2 ulp of ``np.log`` (tested).
+    """
+    for i in range(n):
+        bits = _f64_as_i64(x[i])
+        # e: the exponent once m is rounded past sqrt(2) (0x95F6... is
+        # 2**52 * (2 - sqrt(2)), the mantissa distance from sqrt(2) to 2)
+        e_bits = (bits + 0x00095F619980C433) & 0x7FF0000000000000
+        m = _i64_as_f64(bits - e_bits + 0x3FF0000000000000)
+        ef = _i64_as_f64((e_bits >> 52) + _SHIFTER_BITS) - (_SHIFTER + 1023.0)
+        f = (m - 1.0) / (m + 1.0)
+        s = f * f
+        q = s * (
+            1.0 / 3.0
+            + s
             * (
-                0.5
-                + r
+                1.0 / 5.0
+                + s
                 * (
-                    1.0 / 6.0
-                    + r
+                    1.0 / 7.0
+                    + s
                     * (
-                        1.0 / 24.0
-                        + r
+                        1.0 / 9.0
+                        + s
                         * (
-                            1.0 / 120.0
-                            + r
+                            1.0 / 11.0
+                            + s
                             * (
-                                1.0 / 720.0
-                                + r
+                                1.0 / 13.0
+                                + s
                                 * (
-                                    1.0 / 5040.0
-                                    + r
-                                    * (
-                                        1.0 / 40320.0
-                                        + r
-                                        * (
-                                            1.0 / 362880.0
-                                            + r * (1.0 / 3628800.0 + r / 39916800.0)
-                                        )
-                                    )
+                                    1.0 / 15.0
+                                    + s
+                                    * (1.0 / 17.0 + s * (1.0 / 19.0 + s * (1.0 / 21.0)))
                                 )
                             )
                         )
@@ -184,7 +239,9 @@ def _exp_inplace(x, lo, hi):
                 )
             )
         )
-        x[i] = p * _i64_as_f64((np.int64(kf) + 1023) << 52)
+        out[i] = ef * 0.6931471803691238 + (
+            ef * 1.9082149292705877e-10 + (2.0 * f + 2.0 * f * q)
+        )
 
 
 @njit(cache=True)
@@ -258,10 +315,13 @@ def _widest_span(time_ptr, level_ptr, horizon):
     return widest
 
 
-#: from this many clusters on, :func:`_backward_group` forms their rewards
-#: together, each feature read once and the clusters' sums side by side (one
-#: vector of doubles); fewer clusters each keep their reward in a register
-_VECTOR_CLUSTERS = 4
+#: :func:`_backward_group` forms the rewards and ``Q`` of this many clusters
+#: together, in registers (its loop body is written out for four); the
+#: clusters left over go one at a time
+_CLUSTER_BLOCK = 4
+_U1 = np.uint64(1)
+_U2 = np.uint64(2)
+_U3 = np.uint64(3)
 
 
 @njit(cache=True)
@@ -291,8 +351,8 @@ def _backward_group(
     v_cur,
     qf,
     demo_dq,
-    q_max,
-    r_buf,
+    sums,
+    logs,
     loglik,
     v_start,
 ):
@@ -300,12 +360,14 @@ def _backward_group(
 
     The clusters are the innermost axis: the MDP's successors and
     demonstration are read once for all ``C`` rewards, and each cluster's
-    values sit next to the others'. From :data:`_VECTOR_CLUSTERS` clusters
-    on, each feature is read once too and the rewards are summed side by
-    side; fewer clusters each sum their reward in a register (1.2-1.3x
-    faster for one cluster, the fits' case). Each cluster's arithmetic runs
-    in the same order either way and whatever ``C`` is, so a pair's results
-    are bitwise the same alone or in a group (tested).
+    values sit next to the others'. Clusters go four at a time, their
+    rewards, ``Q`` and ``max Q`` in registers, each feature, successor and
+    probability read once for the four; the rest one at a time. Each
+    cluster's arithmetic runs in the same order either way and whatever
+    ``C`` is, so a pair's results are bitwise the same alone or in a group
+    (tested). The ``exp`` of a level's ``Q - max Q`` and the ``log`` of its
+    sums each run in one vectorised loop (:func:`_exp_inplace`,
+    :func:`_log_into`).
 
     Args:
         successors, prob, log_prob, ind, dense, n_ind, gamma: the batch.
@@ -323,8 +385,8 @@ def _backward_group(
         qf: scratch of at least (widest level) * ``n_actions * C`` floats.
         demo_dq: scratch of at least ``C`` floats (each cluster's
             ``Q - max Q`` of the demonstrated action at the current level).
-        q_max, r_buf: scratch of at least ``C`` floats (each cluster's
-            ``max_a Q`` of the current state, and its reward of one action).
+        sums, logs: scratch of at least (widest level) * ``C`` floats (each
+            state and cluster's ``sum_a exp(Q - max Q)``, and its log).
         loglik, v_start: ``[C]`` outputs: the demonstration's log-likelihood
             (policy and transition terms) and ``V_0(start)``.
     """
@@ -359,76 +421,86 @@ def _backward_group(
             s = reach[j]
             fs = s if fo < 0 else fo + j - slot0  # the row of its indicators
             row = (j - lo) * n_actions
-            for c in range(n_c):
-                q_max[c] = -np.inf
-            if n_c < _VECTOR_CLUSTERS:
+            c = 0
+            while c + _CLUSTER_BLOCK <= n_c:
+                cu = np.uint64(c)
+                # four clusters side by side, in registers: each feature,
+                # successor and probability read once for the four
+                m_0 = -np.inf
+                m_1 = -np.inf
+                m_2 = -np.inf
+                m_3 = -np.inf
                 for a in range(n_actions):
-                    off = (row + a) * n_c
-                    s_0 = successors[s, a, 0]
-                    s_1 = successors[s, a, n_succ - 1]
-                    p_0 = prob[s, a, 0]
-                    p_1 = prob[s, a, n_succ - 1]
-                    for c in range(n_c):
-                        # one cluster's reward and Q in registers
-                        r = 0.0
-                        for g in range(n_groups):
-                            k = ind_t[fs, a, g]
-                            if k >= 0:
-                                r += theta_t[k, c]
-                        for d in range(n_dense):
-                            r += theta_t[n_ind + d, c] * dense_t[s, a, d]
-                        qa = r * scale
-                        if n_succ == 2:
-                            qa += p_0 * v_next[s_0, c]
-                            qa += p_1 * v_next[s_1, c]
-                        else:
-                            for k in range(n_succ):
-                                qa += prob[s, a, k] * v_next[successors[s, a, k], c]
-                        qf[off + c] = qa
-                        q_max[c] = max(q_max[c], qa)
-            else:
-                for a in range(n_actions):
-                    off = (row + a) * n_c
-                    # the reward of every cluster: each feature is read once, and
-                    # each cluster's sum runs in the order of one cluster alone
-                    for c in range(n_c):
-                        r_buf[c] = 0.0
+                    r_0 = 0.0
+                    r_1 = 0.0
+                    r_2 = 0.0
+                    r_3 = 0.0
                     for g in range(n_groups):
                         k = ind_t[fs, a, g]
                         if k >= 0:
-                            for c in range(n_c):
-                                r_buf[c] += theta_t[k, c]
+                            r_0 += theta_t[k, cu]
+                            r_1 += theta_t[k, cu + _U1]
+                            r_2 += theta_t[k, cu + _U2]
+                            r_3 += theta_t[k, cu + _U3]
                     for d in range(n_dense):
                         f = dense_t[s, a, d]
-                        for c in range(n_c):
-                            r_buf[c] += theta_t[n_ind + d, c] * f
-                    if n_succ == 2:
-                        # the common case (intended cell or stay): successors and
-                        # probabilities read once for all clusters
-                        s_0 = successors[s, a, 0]
-                        s_1 = successors[s, a, 1]
-                        p_0 = prob[s, a, 0]
-                        p_1 = prob[s, a, 1]
-                        for c in range(n_c):
-                            qa = r_buf[c] * scale
-                            qa += p_0 * v_next[s_0, c]
-                            qa += p_1 * v_next[s_1, c]
-                            qf[off + c] = qa
-                            q_max[c] = max(q_max[c], qa)
-                    else:
-                        for c in range(n_c):
-                            qa = r_buf[c] * scale
-                            for k in range(n_succ):
-                                qa += prob[s, a, k] * v_next[successors[s, a, k], c]
-                            qf[off + c] = qa
-                            q_max[c] = max(q_max[c], qa)
-            # the max-shift found while Q was formed
-            for c in range(n_c):
-                v_cur[s, c] = q_max[c]
-            for a in range(n_actions):
-                off = (row + a) * n_c
-                for c in range(n_c):
-                    qf[off + c] -= q_max[c]
+                        r_0 += theta_t[n_ind + d, cu] * f
+                        r_1 += theta_t[n_ind + d, cu + _U1] * f
+                        r_2 += theta_t[n_ind + d, cu + _U2] * f
+                        r_3 += theta_t[n_ind + d, cu + _U3] * f
+                    q_0 = r_0 * scale
+                    q_1 = r_1 * scale
+                    q_2 = r_2 * scale
+                    q_3 = r_3 * scale
+                    for k in range(n_succ):
+                        s_k = np.uint64(successors[s, a, k])
+                        p_k = prob[s, a, k]
+                        q_0 += p_k * v_next[s_k, cu]
+                        q_1 += p_k * v_next[s_k, cu + _U1]
+                        q_2 += p_k * v_next[s_k, cu + _U2]
+                        q_3 += p_k * v_next[s_k, cu + _U3]
+                    off = np.uint64((row + a) * n_c + c)
+                    qf[off] = q_0
+                    qf[off + _U1] = q_1
+                    qf[off + _U2] = q_2
+                    qf[off + _U3] = q_3
+                    m_0 = max(m_0, q_0)
+                    m_1 = max(m_1, q_1)
+                    m_2 = max(m_2, q_2)
+                    m_3 = max(m_3, q_3)
+                # the max-shift found while Q was formed
+                v_cur[s, cu] = m_0
+                v_cur[s, cu + _U1] = m_1
+                v_cur[s, cu + _U2] = m_2
+                v_cur[s, cu + _U3] = m_3
+                for a in range(n_actions):
+                    off = np.uint64((row + a) * n_c + c)
+                    qf[off] -= m_0
+                    qf[off + _U1] -= m_1
+                    qf[off + _U2] -= m_2
+                    qf[off + _U3] -= m_3
+                c += 4
+            while c < n_c:
+                # one cluster's reward and Q in registers
+                cu = np.uint64(c)
+                m_0 = -np.inf
+                for a in range(n_actions):
+                    r_0 = 0.0
+                    for g in range(n_groups):
+                        k = ind_t[fs, a, g]
+                        if k >= 0:
+                            r_0 += theta_t[k, cu]
+                    for d in range(n_dense):
+                        r_0 += theta_t[n_ind + d, cu] * dense_t[s, a, d]
+                    q_0 = r_0 * scale
+                    for k in range(n_succ):
+                        q_0 += prob[s, a, k] * v_next[successors[s, a, k], cu]
+                    qf[np.uint64((row + a) * n_c + c)] = q_0
+                    m_0 = max(m_0, q_0)
+                v_cur[s, cu] = m_0
+                for a in range(n_actions):
+                    qf[np.uint64((row + a) * n_c + c)] -= m_0
+                c += 1
             if s == ds:
                 dq_off = (row + da) * n_c
                 s_next = demo_states[t + 1]
@@ -446,21 +518,48 @@ def _backward_group(
                     demo_dq[c] = qf[dq_off + c]
         # exp(Q - max Q) of the whole level in one branch-free, vectorisable loop
         _exp_inplace(qf, 0, (hi - lo) * n_actions * n_c)
+        # each (state, cluster)'s sum of exp(Q - max Q) over the actions
+        for j in range(lo, hi):
+            row = (j - lo) * n_actions
+            c = 0
+            while c + _CLUSTER_BLOCK <= n_c:
+                acc_0 = 0.0
+                acc_1 = 0.0
+                acc_2 = 0.0
+                acc_3 = 0.0
+                for a in range(n_actions):
+                    off = np.uint64((row + a) * n_c + c)
+                    acc_0 += qf[off]
+                    acc_1 += qf[off + _U1]
+                    acc_2 += qf[off + _U2]
+                    acc_3 += qf[off + _U3]
+                off = np.uint64((j - lo) * n_c + c)
+                sums[off] = acc_0
+                sums[off + _U1] = acc_1
+                sums[off + _U2] = acc_2
+                sums[off + _U3] = acc_3
+                c += 4
+            while c < n_c:
+                acc_0 = 0.0
+                for a in range(n_actions):
+                    acc_0 += qf[np.uint64((row + a) * n_c + c)]
+                sums[np.uint64((j - lo) * n_c + c)] = acc_0
+                c += 1
+        # and their logs, in one vectorised loop
+        _log_into(sums, logs, (hi - lo) * n_c)
         for j in range(lo, hi):
             s = reach[j]
             row = (j - lo) * n_actions
             slot = j - slot0
             for c in range(n_c):
-                acc = 0.0
-                for a in range(n_actions):
-                    acc += qf[(row + a) * n_c + c]
-                log_acc = np.log(acc)
+                at = np.uint64((j - lo) * n_c + c)
+                log_acc = logs[at]
                 if write_pi:
-                    inv = 1.0 / acc
+                    inv = 1.0 / sums[at]
                     r_pi = pi_first[c] + slot
                     for a in range(n_actions):
-                        pi_rows[r_pi, a] = qf[(row + a) * n_c + c] * inv
-                v_cur[s, c] += log_acc
+                        pi_rows[r_pi, a] = qf[np.uint64((row + a) * n_c + c)] * inv
+                v_cur[s, np.uint64(c)] += log_acc
                 if s == ds:
                     loglik[c] += demo_dq[c] - log_acc
         if t == 0:
@@ -494,6 +593,8 @@ def _forward_pair(
     """Expected discounted feature counts of one pair, from ``pi[slot, a]``."""
     n_actions = successors.shape[1]
     n_succ = successors.shape[2]
+    n_groups = ind.shape[4]
+    n_dense = dense.shape[4]
     multi_t_i = ind.shape[1] > 1
     multi_t_d = dense.shape[1] > 1
     slot0 = level_ptr[base]
@@ -507,8 +608,9 @@ def _forward_pair(
         for j in range(hi, nhi):
             d_next[reach[j]] = 0.0
         scale = gamma**t
-        ti = t if multi_t_i else 0
-        td = t if multi_t_d else 0
+        # this level's features (C-contiguous views: cheaper indexing)
+        ind_t = ind[bi, t if multi_t_i else 0]
+        dense_t = dense[bd, t if multi_t_d else 0]
         for j in range(lo, hi):
             s = reach[j]
             ps = d_cur[s]
@@ -516,19 +618,33 @@ def _forward_pair(
                 continue
             slot = j - slot0
             fs = s if fo < 0 else fo + slot
+            pi_s = pi[slot]
+            # the mass that stays in s, and each dense feature's count, are
+            # summed in registers: adding each action's share to memory
+            # would chain every update through a store and a load
+            stay = 0.0
             for a in range(n_actions):
-                x = ps * pi[slot, a]
+                x = ps * pi_s[a]
                 if x == 0.0:
                     continue
                 gx = scale * x
-                for g in range(ind.shape[4]):
-                    k = ind[bi, ti, fs, a, g]
+                for g in range(n_groups):
+                    k = ind_t[fs, a, g]
                     if k >= 0:
-                        fe[k] += gx
-                for d in range(dense.shape[4]):
-                    fe[n_ind + d] += gx * dense[bd, td, s, a, d]
+                        fe[np.uint64(k)] += gx
                 for k in range(n_succ):
-                    d_next[successors[s, a, k]] += x * prob[s, a, k]
+                    s_k = successors[s, a, k]
+                    if s_k == s:
+                        stay += x * prob[s, a, k]
+                    else:
+                        d_next[np.uint64(s_k)] += x * prob[s, a, k]
+            if stay != 0.0:
+                d_next[s] += stay
+            for d in range(n_dense):
+                count = 0.0
+                for a in range(n_actions):
+                    count += (scale * (ps * pi_s[a])) * dense_t[s, a, d]
+                fe[n_ind + d] += count
         tmp = d_cur
         d_cur = d_next
         d_next = tmp
@@ -682,8 +798,8 @@ def _evaluate_chunk(
     v_cur_buf = np.zeros(n_states * g_max)
     qf = np.empty(width * n_actions * g_max)
     demo_dq = np.empty(g_max)
-    q_max = np.empty(g_max)
-    r_buf = np.empty(g_max)
+    sums = np.empty(width * g_max)
+    logs = np.empty(width * g_max)
     ll_g = np.empty(g_max)
     vz_g = np.empty(g_max)
     pi_first = np.zeros(g_max, dtype=np.int64)
@@ -736,8 +852,8 @@ def _evaluate_chunk(
             v_cur_buf[: n_states * n_c].reshape(n_states, n_c),
             qf,
             demo_dq,
-            q_max,
-            r_buf,
+            sums,
+            logs,
             ll_g[:n_c],
             vz_g[:n_c],
         )
@@ -825,8 +941,8 @@ def policy_pair(
         v_cur,
         np.empty(width * n_actions),
         np.empty(1),
-        np.empty(1),
-        np.empty(1),
+        np.empty(width),
+        np.empty(width),
         out[:1],
         out[1:],
     )

@@ -349,9 +349,9 @@ def _two_successor_mdp(rng, n_states, n_actions):
 @pytest.mark.parametrize("successors", ["many", "two"])
 def test_clusters_of_one_mdp_together_equal_one_pair_at_a_time(rng, successors):
     # Consecutive pairs of one MDP share one backward pass (the clusters are
-    # the kernel's innermost axis; from _VECTOR_CLUSTERS on, their rewards are
-    # formed side by side); every figure must be bitwise that of one pair at
-    # a time, in any pair order.
+    # the kernel's innermost axis; _CLUSTER_BLOCK of them at a time have their
+    # rewards formed side by side, the rest one by one); every figure must be
+    # bitwise that of one pair at a time, in any pair order.
     if successors == "two":
         p = _two_successor_mdp(rng, n_states=8, n_actions=3)
         assert Transitions.from_dense(p).successors.shape[2] == 2
@@ -376,8 +376,9 @@ def test_clusters_of_one_mdp_together_equal_one_pair_at_a_time(rng, successors):
     thetas = rng.normal(size=(5, 6)) * 3.0
     pair_b = np.array([0, 0, 0, 0, 0, 1, 2, 2, 1, 1, 1, 2])
     pair_c = np.array([0, 1, 2, 3, 4, 2, 4, 0, 0, 1, 1, 3])
-    # MDP 0's five pairs take the side-by-side path, MDP 2's two the other
-    assert 2 < _kernels._VECTOR_CLUSTERS <= 5
+    # MDP 0's five pairs take both paths (a block and one left over), MDP 2's
+    # two the one-by-one path
+    assert 2 < _kernels._CLUSTER_BLOCK <= 5
     together = evaluate_pairs(
         batch, thetas, pair_b, pair_c, demos=demos, keep_policies=True
     )

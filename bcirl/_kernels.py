@@ -570,6 +570,71 @@ def _backward_group(
 
 
 @njit(cache=True)
+def _propagate_level(
+    successors,
+    prob,
+    ind_t,
+    dense_t,
+    n_ind,
+    scale,
+    reach,
+    lo,
+    hi,
+    slot0,
+    fo,
+    pi,
+    d_cur,
+    d_next,
+    fe,
+):
+    """One level of a forward pass: ``d_cur`` (of level rows ``lo:hi``) by ``pi``.
+
+    Adds each row's measure, spread over the actions by ``pi[slot, a]``, to
+    the next level's ``d_next`` through the transitions, and its discounted
+    (``scale``) feature counts to ``fe``; ``ind_t`` and ``dense_t`` are the
+    level's features (by slot from ``fo``, or by state when ``fo < 0``). The
+    measure may be signed (:mod:`bcirl.causal`).
+    """
+    n_actions = successors.shape[1]
+    n_succ = successors.shape[2]
+    n_groups = ind_t.shape[2]
+    n_dense = dense_t.shape[2]
+    for j in range(lo, hi):
+        s = reach[j]
+        ps = d_cur[s]
+        if ps == 0.0:
+            continue
+        slot = j - slot0
+        fs = s if fo < 0 else fo + slot
+        # the measure that stays in s, and each dense feature's count, are
+        # summed in registers: adding each action's share to memory would
+        # chain every update through a store and a load
+        stay = 0.0
+        for a in range(n_actions):
+            x = ps * pi[slot, a]
+            if x == 0.0:
+                continue
+            gx = scale * x
+            for g in range(n_groups):
+                k = ind_t[fs, a, g]
+                if k >= 0:
+                    fe[np.uint64(k)] += gx
+            for k in range(n_succ):
+                s_k = successors[s, a, k]
+                if s_k == s:
+                    stay += x * prob[s, a, k]
+                else:
+                    d_next[np.uint64(s_k)] += x * prob[s, a, k]
+        if stay != 0.0:
+            d_next[s] += stay
+        for d in range(n_dense):
+            count = 0.0
+            for a in range(n_actions):
+                count += (scale * (ps * pi[slot, a])) * dense_t[s, a, d]
+            fe[n_ind + d] += count
+
+
+@njit(cache=True)
 def _forward_pair(
     successors,
     prob,
@@ -591,10 +656,6 @@ def _forward_pair(
     fe,
 ):
     """Expected discounted feature counts of one pair, from ``pi[slot, a]``."""
-    n_actions = successors.shape[1]
-    n_succ = successors.shape[2]
-    n_groups = ind.shape[4]
-    n_dense = dense.shape[4]
     multi_t_i = ind.shape[1] > 1
     multi_t_d = dense.shape[1] > 1
     slot0 = level_ptr[base]
@@ -607,44 +668,23 @@ def _forward_pair(
         nhi = level_ptr[base + t + 2]
         for j in range(hi, nhi):
             d_next[reach[j]] = 0.0
-        scale = gamma**t
-        # this level's features (C-contiguous views: cheaper indexing)
-        ind_t = ind[bi, t if multi_t_i else 0]
-        dense_t = dense[bd, t if multi_t_d else 0]
-        for j in range(lo, hi):
-            s = reach[j]
-            ps = d_cur[s]
-            if ps == 0.0:
-                continue
-            slot = j - slot0
-            fs = s if fo < 0 else fo + slot
-            pi_s = pi[slot]
-            # the mass that stays in s, and each dense feature's count, are
-            # summed in registers: adding each action's share to memory
-            # would chain every update through a store and a load
-            stay = 0.0
-            for a in range(n_actions):
-                x = ps * pi_s[a]
-                if x == 0.0:
-                    continue
-                gx = scale * x
-                for g in range(n_groups):
-                    k = ind_t[fs, a, g]
-                    if k >= 0:
-                        fe[np.uint64(k)] += gx
-                for k in range(n_succ):
-                    s_k = successors[s, a, k]
-                    if s_k == s:
-                        stay += x * prob[s, a, k]
-                    else:
-                        d_next[np.uint64(s_k)] += x * prob[s, a, k]
-            if stay != 0.0:
-                d_next[s] += stay
-            for d in range(n_dense):
-                count = 0.0
-                for a in range(n_actions):
-                    count += (scale * (ps * pi_s[a])) * dense_t[s, a, d]
-                fe[n_ind + d] += count
+        _propagate_level(
+            successors,
+            prob,
+            ind[bi, t if multi_t_i else 0],
+            dense[bd, t if multi_t_d else 0],
+            n_ind,
+            gamma**t,
+            reach,
+            lo,
+            hi,
+            slot0,
+            fo,
+            pi,
+            d_cur,
+            d_next,
+            fe,
+        )
         tmp = d_cur
         d_cur = d_next
         d_next = tmp

@@ -36,6 +36,7 @@ import numpy as np
 from numba import njit, prange
 
 from bcirl import softvi
+from bcirl._kernels import _propagate_level
 from bcirl.mdp import Demonstrations, MDPBatch, RemoteBatch, segment_rows
 from bcirl.softvi import (
     PolicyBuffer,
@@ -122,29 +123,23 @@ def _signed_forward_rows(
             nhi = level_ptr[base + t + 2]
             for j in range(hi, nhi):
                 d_next[reach[j]] = 0.0
-            scale = gamma**t
-            ti = t if multi_t_i else 0
-            td = t if multi_t_d else 0
-            for j in range(lo, hi):
-                s = reach[j]
-                ps = d_cur[s]
-                if ps == 0.0:
-                    continue
-                slot = j - slot0
-                fs = s if fo < 0 else fo + slot
-                for a in range(n_actions):
-                    x = ps * pi[slot, a]
-                    if x == 0.0:
-                        continue
-                    gx = scale * x
-                    for g in range(ind.shape[4]):
-                        k = ind[bi, ti, fs, a, g]
-                        if k >= 0:
-                            fe[k] += gx
-                    for d in range(dense.shape[4]):
-                        fe[n_ind + d] += gx * dense[bd, td, s, a, d]
-                    for k in range(n_succ):
-                        d_next[successors[s, a, k]] += x * prob[s, a, k]
+            _propagate_level(
+                successors,
+                prob,
+                ind[bi, t if multi_t_i else 0],
+                dense[bd, t if multi_t_d else 0],
+                n_ind,
+                gamma**t,
+                reach,
+                lo,
+                hi,
+                slot0,
+                fo,
+                pi,
+                d_cur,
+                d_next,
+                fe,
+            )
             if t < n_t:
                 s_t = demo_states[b, t]
                 a_t = demo_actions[b, t]
@@ -475,6 +470,8 @@ def _signed_hessian(
         hess[:, :] = 0.0
         if n_t == 0:
             continue
+        # accumulated transposed (one feature's column is a contiguous row)
+        hess_t = np.zeros((d, d))
         dv = np.zeros((level_ptr[base + h + 1] - slot0, d))
         nxt = np.zeros((n_states, d))
         dq = np.zeros(d)
@@ -556,13 +553,15 @@ def _signed_hessian(
                     for g in range(ind.shape[4]):
                         col = ind[bi, ti, fs, a, g]
                         if col >= 0:
+                            row_t = hess_t[np.uint64(col)]
                             for k in range(d):
-                                hess[k, col] += scale * x[k]
+                                row_t[k] += scale * x[k]
                     for e in range(dense.shape[4]):
                         f = scale * dense[bd, td, s, a, e]
                         if f != 0.0:
+                            row_t = hess_t[n_ind + e]
                             for k in range(d):
-                                hess[k, n_ind + e] += f * x[k]
+                                row_t[k] += f * x[k]
                     xp = ps * pa
                     for m in range(n_succ):
                         pm = prob[s, a, m]
@@ -580,6 +579,7 @@ def _signed_hessian(
                     d_next[demo_states[b, t + 1]] -= 1.0
             d_cur, d_next = d_next, d_cur
             dd_cur, dd_next = dd_next, dd_cur
+        hess[:, :] = hess_t.T
 
 
 def causal_hessian(

@@ -124,26 +124,21 @@ def subset_levels(time_ptr, level_ptr, states, rows):
     return new_time, new_level, new_states
 
 
-@intrinsic
-def _i64_as_f64(typingctx, value):
-    """Reinterpret an int64's bits as a float64."""
-    sig = types.float64(types.int64)
+def _bitcast(source, target):
+    """An intrinsic that reinterprets a ``source`` value's bits as ``target``."""
 
-    def codegen(context, builder, signature, args):
-        return builder.bitcast(args[0], context.get_value_type(types.float64))
+    @intrinsic
+    def cast(typingctx, value):
+        def codegen(context, builder, signature, args):
+            return builder.bitcast(args[0], context.get_value_type(target))
 
-    return sig, codegen
+        return target(source), codegen
+
+    return cast
 
 
-@intrinsic
-def _f64_as_i64(typingctx, value):
-    """Reinterpret a float64's bits as an int64."""
-    sig = types.int64(types.float64)
-
-    def codegen(context, builder, signature, args):
-        return builder.bitcast(args[0], context.get_value_type(types.int64))
-
-    return sig, codegen
+_i64_as_f64 = _bitcast(types.int64, types.float64)
+_f64_as_i64 = _bitcast(types.float64, types.int64)
 
 
 #: ``1.5 * 2**52``: adding it to ``|y| < 2**51`` rounds ``y`` to an integer

@@ -242,10 +242,10 @@ def _schedule(
 def compile_kernels(batch: MDPBatch, demos: Demonstrations | None = None) -> None:
     """Compile (or load from numba's cache) every kernel for ``batch``'s types.
 
-    Runs the serial and the threaded builds of the backward/forward pass, the
-    stored-policy forward pass and the policy kernel once on one (window,
-    cluster) pair, so that no timed fit iteration pays for compilation
-    whichever build its problem size picks.
+    Runs the serial and the threaded builds of the backward/forward pass and
+    of the stored-policy forward pass once on one (window, cluster) pair, so
+    that no timed fit iteration pays for compilation whichever build its
+    problem size picks (:func:`policy` takes the backward pass's).
     """
     if isinstance(batch, RemoteBatch):  # its shards compiled theirs
         return
@@ -263,7 +263,6 @@ def compile_kernels(batch: MDPBatch, demos: Demonstrations | None = None) -> Non
         _kernels.balanced_buckets(one, np.array([0, 1]), 2)
     finally:
         _FORCE[0] = None
-    policy(flat, 0, zero[0])
 
 
 def evaluate_pairs(
@@ -517,28 +516,19 @@ def policy(batch: MDPBatch, b: int, theta: np.ndarray) -> np.ndarray:
     if not 0 <= b < batch.n_mdps:
         raise ValueError("MDP index out of range")
     time_ptr, level_ptr, reach = batch.reach
-    tr, feats = batch.transitions, batch.features
     base = int(time_ptr[b])
     horizon = int(batch.horizon[b])
-    bi, bd, fo = (int(r) for r in batch.feature_rows[b])
-    _PASSES[0] += 1
-    pi_slots, _ = _kernels.policy_pair(
-        tr.successors,
-        tr.prob,
-        tr.log_prob,
-        feats.indicator,
-        feats.dense,
-        feats.n_indicator,
-        batch.discount,
-        level_ptr,
-        reach,
-        base,
-        horizon,
-        theta,
-        bi,
-        bd,
-        fo,
-    )
+    # the pair's policy as the E-step keeps it (no kernel of its own to compile)
+    one = np.array([b], dtype=np.int64)
+    kept = evaluate_pairs(
+        batch,
+        theta[None],
+        one,
+        np.zeros(1, dtype=np.int64),
+        want_features=False,
+        keep_policies=True,
+    ).policies
+    pi_slots = kept.pi[kept.offsets[0] : kept.offsets[1]]
     pi = np.full((horizon, batch.n_states, batch.n_actions), 1.0 / batch.n_actions)
     slot0 = level_ptr[base]
     for t in range(horizon):

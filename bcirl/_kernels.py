@@ -982,7 +982,6 @@ def forward_stored(
 # :mod:`bcirl.softvi` calls these for small work. They are separate functions,
 # not a second build of the parallel ones, because numba's cache is keyed by
 # function: two builds of one function would share (and swap) cached code.
-@njit(cache=True)
 def evaluate_pairs_serial(
     successors,
     prob,
@@ -1012,8 +1011,13 @@ def evaluate_pairs_serial(
     pi_store,
     pi_offsets,
 ):
-    """:func:`evaluate_pairs` on the calling thread, in the order ``order``."""
-    max_slots = _widest_span(time_ptr, level_ptr, horizon)
+    """:func:`evaluate_pairs` on the calling thread, in the order ``order``.
+
+    A Python function that calls the compiled :func:`_evaluate_chunk`
+    directly (``bucket_ptr`` is not used): a compiled wrapper would have the
+    compiler optimise the whole backward pass once more (4.3 of the 13 s its
+    build took to compile).
+    """
     _evaluate_chunk(
         successors,
         prob,
@@ -1041,7 +1045,7 @@ def evaluate_pairs_serial(
         order,
         0,
         order.shape[0],
-        max_slots,
+        _widest_span(time_ptr, level_ptr, horizon),
         pi_store,
         pi_offsets,
     )

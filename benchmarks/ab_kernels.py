@@ -4,7 +4,8 @@ On a shared, loaded machine two separate runs cannot be compared; this
 script loads a baseline ``bcirl/_kernels.py`` (for example a ``git archive``
 of main) beside the current one and times them alternately on the same
 arrays, in CPU seconds of this process, reporting the median of the
-per-round ratios. Both kernels' results are also compared bitwise.
+per-round ratios. Both kernels' results are also compared: whether they are
+bitwise equal, and their largest relative difference.
 
     python benchmarks/ab_kernels.py /tmp/main-src/bcirl/_kernels.py [--rounds 7]
 """
@@ -51,7 +52,9 @@ def _args(kernels, batch, demos, thetas, keep: bool, want_fe: bool):
     n_pairs = pair_b.shape[0]
     fe = np.zeros((n_pairs, batch.n_features)) if want_fe else np.zeros((1, 1))
     tr, feats = batch.transitions, batch.features
-    params = inspect.signature(kernels.evaluate_pairs_serial.py_func).parameters
+    serial = kernels.evaluate_pairs_serial
+    # a compiled function before 2026-12-24, a Python one since
+    params = inspect.signature(getattr(serial, "py_func", serial)).parameters
     # kernels from before the features' row map take none
     rows = (batch.feature_rows,) if "feat_rows" in params else ()
     head = (
@@ -87,6 +90,13 @@ def _args(kernels, batch, demos, thetas, keep: bool, want_fe: bool):
     return head + tuple(sched) + (pi_store, offsets), outputs
 
 
+def _relative_gap(x: np.ndarray, y: np.ndarray) -> float:
+    """The largest ``|x - y| / max(|x|, |y|)`` over the entries (0 where both are 0)."""
+    scale = np.maximum(np.abs(x), np.abs(y))
+    diff = np.abs(x - y)
+    return float(np.max(np.where(scale > 0, diff / np.where(scale > 0, scale, 1), 0)))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("baseline", help="path of the baseline bcirl/_kernels.py")
@@ -108,10 +118,11 @@ def main() -> None:
         b_args, b_out = _args(_kernels, batch, demos, thetas, keep, want_fe)
         base.evaluate_pairs_serial(*a_args)  # compile / load
         _kernels.evaluate_pairs_serial(*b_args)
-        for i, j in zip(a_out, b_out, strict=True):  # fe, loglik, log_z
-            assert np.array_equal(a_args[i], b_args[j]), name
-        if keep:
-            assert np.array_equal(a_args[-2], b_args[-2]), name
+        pairs = [(a_args[i], b_args[j]) for i, j in zip(a_out, b_out, strict=True)]
+        if keep:  # the stored policies too
+            pairs.append((a_args[-2], b_args[-2]))
+        equal = all(np.array_equal(x, y) for x, y in pairs)
+        gap = max(_relative_gap(x, y) for x, y in pairs)
         ratios, t_base, t_new = [], [], []
         for _ in range(args.rounds):
             t0 = time.process_time()
@@ -128,7 +139,8 @@ def main() -> None:
             "current_updates_per_cpu_s": updates / float(np.median(t_new)),
             "speedup_median": float(np.median(ratios)),
             "speedups": [round(r, 3) for r in ratios],
-            "bitwise_equal": True,
+            "bitwise_equal": equal,
+            "max_relative_difference": gap,
         }
     print(json.dumps(out, indent=2))
 

@@ -161,8 +161,8 @@ def _exp_inplace(x, lo, hi):
 
     Cody-Waite reduction ``x = k ln2 + r``, ``|r| <= ln2 / 2``, a degree-11
     Taylor polynomial for ``e^r`` (Estrin's scheme) and ``2^k`` from the
-    exponent bits: relative
-    error below 5e-14 (tested against ``np.exp``). Arguments below -708 give
+    exponent bits: relative error below 5e-14 (tested against ``np.exp``;
+    9e-15 measured). Arguments below -708 give
     ``exp(-708)`` (about 3e-308) instead of a smaller number or 0; callers
     only use it for ``Q - max Q``, where such terms are negligible next to 1.
     The llvmlite wheels have no vector math library, and ``np.exp`` in a loop
@@ -314,6 +314,8 @@ def _widest_span(time_ptr, level_ptr, horizon):
 #: together, in registers (its loop body is written out for four); the
 #: clusters left over go one at a time
 _CLUSTER_BLOCK = 4
+#: the unsigned offsets of a block's clusters 1 to 3 (the module docstring
+#: says why indices are unsigned)
 _U1 = np.uint64(1)
 _U2 = np.uint64(2)
 _U3 = np.uint64(3)

@@ -574,9 +574,9 @@ def _propagate_level(
     dense_t,
     n_ind,
     scale,
+    level_ptr,
+    level,
     reach,
-    lo,
-    hi,
     slot0,
     fo,
     pi,
@@ -584,18 +584,22 @@ def _propagate_level(
     d_next,
     fe,
 ):
-    """One level of a forward pass: ``d_cur`` (of level rows ``lo:hi``) by ``pi``.
+    """One step of a forward pass: level ``level``'s ``d_cur`` by ``pi``.
 
-    Adds each row's measure, spread over the actions by ``pi[slot, a]``, to
-    the next level's ``d_next`` through the transitions, and its discounted
-    (``scale``) feature counts to ``fe``; ``ind_t`` and ``dense_t`` are the
-    level's features (by slot from ``fo``, or by state when ``fo < 0``). The
-    measure may be signed (:mod:`bcirl.causal`).
+    Sets the next level's ``d_next`` to each row's measure, spread over the
+    actions by ``pi[slot, a]``, through the transitions, and adds the rows'
+    discounted (``scale``) feature counts to ``fe``; ``ind_t`` and
+    ``dense_t`` are the level's features (by slot from ``fo``, or by state
+    when ``fo < 0``). The measure may be signed (:mod:`bcirl.causal`).
     """
     n_actions = successors.shape[1]
     n_succ = successors.shape[2]
     n_groups = ind_t.shape[2]
     n_dense = dense_t.shape[2]
+    lo = level_ptr[level]
+    hi = level_ptr[level + 1]
+    for j in range(hi, level_ptr[level + 2]):
+        d_next[reach[j]] = 0.0
     for j in range(lo, hi):
         s = reach[j]
         ps = d_cur[s]
@@ -660,11 +664,6 @@ def _forward_pair(
         fe[k] = 0.0
     d_cur[start] = 1.0
     for t in range(horizon):
-        lo = level_ptr[base + t]
-        hi = level_ptr[base + t + 1]
-        nhi = level_ptr[base + t + 2]
-        for j in range(hi, nhi):
-            d_next[reach[j]] = 0.0
         _propagate_level(
             successors,
             prob,
@@ -672,9 +671,9 @@ def _forward_pair(
             dense[bd, t if multi_t_d else 0],
             n_ind,
             gamma**t,
+            level_ptr,
+            base + t,
             reach,
-            lo,
-            hi,
             slot0,
             fo,
             pi,

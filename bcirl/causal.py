@@ -118,11 +118,6 @@ def _signed_forward_rows(
             continue
         d_cur[start[b]] = -1.0
         for t in range(horizon[b]):
-            lo = level_ptr[base + t]
-            hi = level_ptr[base + t + 1]
-            nhi = level_ptr[base + t + 2]
-            for j in range(hi, nhi):
-                d_next[reach[j]] = 0.0
             _propagate_level(
                 successors,
                 prob,
@@ -130,9 +125,9 @@ def _signed_forward_rows(
                 dense[bd, t if multi_t_d else 0],
                 n_ind,
                 gamma**t,
+                level_ptr,
+                base + t,
                 reach,
-                lo,
-                hi,
                 slot0,
                 fo,
                 pi,

@@ -239,7 +239,6 @@ def _log_into(x, out, n):
         )
 
 
-@njit(cache=True)
 def balanced_buckets(work, group_ptr, n_buckets):
     """Spread groups of items over ``n_buckets`` threads by their work (LPT).
 
@@ -247,6 +246,9 @@ def balanced_buckets(work, group_ptr, n_buckets):
     to the bucket with the least work so far (ties: the lowest bucket). The
     split depends only on ``work``, ``group_ptr`` and ``n_buckets``; what each
     item computes does not depend on its bucket.
+
+    The sort by work is numpy's (stable: equal work keeps the groups' order);
+    numba's own sort would add seconds to every cache miss.
 
     Args:
         work: ``[n_items]`` cost of each item (reachable rows).
@@ -259,12 +261,18 @@ def balanced_buckets(work, group_ptr, n_buckets):
         items ``order[bucket_ptr[t]:bucket_ptr[t + 1]]``, its groups in their
         original order.
     """
-    n_groups = group_ptr.shape[0] - 1
-    g_work = np.zeros(n_groups, dtype=np.int64)
-    for g in range(n_groups):
-        for i in range(group_ptr[g], group_ptr[g + 1]):
-            g_work[g] += work[i]
-    heavy = np.argsort(-g_work, kind="mergesort")
+    work = np.asarray(work, dtype=np.int64)
+    group_ptr = np.asarray(group_ptr, dtype=np.int64)
+    cum = np.concatenate([[0], np.cumsum(work)])
+    g_work = cum[group_ptr[1:]] - cum[group_ptr[:-1]]
+    heavy = np.argsort(-g_work, kind="stable")
+    return _lpt_buckets(g_work, heavy, group_ptr, work.shape[0], int(n_buckets))
+
+
+@njit(cache=True)
+def _lpt_buckets(g_work, heavy, group_ptr, n_items, n_buckets):
+    """:func:`balanced_buckets` once its groups are sorted (``heavy``)."""
+    n_groups = g_work.shape[0]
     load = np.zeros(n_buckets, dtype=np.int64)
     bucket = np.empty(n_groups, dtype=np.int64)
     for r in range(n_groups):
@@ -275,18 +283,20 @@ def balanced_buckets(work, group_ptr, n_buckets):
                 best = t
         bucket[g] = best
         load[best] += g_work[g]
-    by_bucket = np.argsort(bucket, kind="mergesort")
-    order = np.empty(work.shape[0], dtype=np.int64)
+    # bucket by bucket, each one's groups in their original order
     bucket_ptr = np.zeros(n_buckets + 1, dtype=np.int64)
-    pos = 0
-    for r in range(n_groups):
-        g = by_bucket[r]
+    for g in range(n_groups):
+        bucket_ptr[bucket[g] + 1] += group_ptr[g + 1] - group_ptr[g]
+    for t in range(1, n_buckets + 1):
+        bucket_ptr[t] += bucket_ptr[t - 1]
+    fill = bucket_ptr[:n_buckets].copy()
+    order = np.empty(n_items, dtype=np.int64)
+    for g in range(n_groups):
+        pos = fill[bucket[g]]
         for i in range(group_ptr[g], group_ptr[g + 1]):
             order[pos] = i
             pos += 1
-        bucket_ptr[bucket[g] + 1] = pos
-    for t in range(1, n_buckets + 1):
-        bucket_ptr[t] = max(bucket_ptr[t], bucket_ptr[t - 1])
+        fill[bucket[g]] = pos
     return order, bucket_ptr
 
 

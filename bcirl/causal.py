@@ -444,7 +444,9 @@ def _signed_hessian(
     gamma**t phi_t(s, a) + sum_s' P(s'|s, a) dV_{t+1}(s')``, then a forward
     pass of the signed measure ``D`` and its derivative ``dD``, with ``d pi =
     pi (dQ - dV)``. Only multiplications and additions: the stored policies
-    are the backward pass's.
+    are the backward pass's, and so are the ``dQ`` the forward pass reads
+    (kept per pair: ``rows x actions x features`` floats, 27 MB for the
+    largest kinematic window at the default resolution).
     """
     n_states, n_actions, n_succ = successors.shape
     d = out.shape[2]
@@ -469,7 +471,9 @@ def _signed_hessian(
         hess_t = np.zeros((d, d))
         dv = np.zeros((level_ptr[base + h + 1] - slot0, d))
         nxt = np.zeros((n_states, d))
-        dq = np.zeros(d)
+        # dQ of every (row, action) the policy takes, from the backward pass
+        # to the forward one
+        dqs = np.empty((level_ptr[base + h] - slot0, n_actions, d))
         x = np.zeros(d)
         for t in range(h - 1, -1, -1):
             lo = level_ptr[base + t]
@@ -487,6 +491,7 @@ def _signed_hessian(
                     pa = pi[slot, a]
                     if pa == 0.0:
                         continue
+                    dq = dqs[slot, a]
                     _dq(
                         dq,
                         ind[bi, ti, fs, a],
@@ -512,7 +517,6 @@ def _signed_hessian(
                 sn = reach[j]
                 d_next[sn] = 0.0
                 dd_next[sn, :] = 0.0
-                nxt[sn, :] = dv[j - slot0, :]
             scale = gamma**t
             ti = t if multi_t_i else 0
             td = t if multi_t_d else 0
@@ -533,16 +537,7 @@ def _signed_hessian(
                     pa = pi[slot, a]
                     if pa == 0.0:
                         continue
-                    _dq(
-                        dq,
-                        ind[bi, ti, fs, a],
-                        dense[bd, td, s, a],
-                        n_ind,
-                        scale,
-                        successors[s, a],
-                        prob[s, a],
-                        nxt,
-                    )
+                    dq = dqs[slot, a]
                     for k in range(d):
                         x[k] = pa * (dd_cur[s, k] + ps * (dq[k] - dv[slot, k]))
                     for g in range(ind.shape[4]):

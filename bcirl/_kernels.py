@@ -39,8 +39,9 @@ from numba.extending import intrinsic
 def _heapsort(a):
     """Sort ``a`` in place (ascending).
 
-    Hand-written because numba's ``np.sort`` compiles its quicksort on every
-    cache miss, which was most of :func:`reachable_levels`' 6.5 s.
+    Hand-written because numba's ``np.sort`` compiles a quicksort of its own
+    on every cache miss: :func:`reachable_levels` compiled in 6.5 s with it,
+    4.8 s with this.
     """
     n = a.shape[0]
     for root in range(n // 2 - 1, -1, -1):
@@ -281,8 +282,9 @@ def balanced_buckets(work, group_ptr, n_buckets):
     split depends only on ``work``, ``group_ptr`` and ``n_buckets``; what each
     item computes does not depend on its bucket.
 
-    The sort by work is numpy's (stable: equal work keeps the groups' order);
-    numba's own sort would add seconds to every cache miss.
+    The sort by work is numpy's (stable: equal work keeps the groups' order,
+    as numba's mergesort did); compiling numba's took 3.4-3.8 s of every
+    cache miss, the split alone takes 0.8 s.
 
     Args:
         work: ``[n_items]`` cost of each item (reachable rows).

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from bcirl._kernels import _exp_inplace, _log_into
+from bcirl._kernels import _exp_inplace, _heapsort, _log_into
 
 
 @njit
@@ -73,3 +73,13 @@ def test_a_value_does_not_depend_on_its_position():
     for i in range(x.size):
         np.testing.assert_array_equal(exp_whole(x[i : i + 1].copy()), whole_exp[i])
         np.testing.assert_array_equal(log_whole(1.0 - x[i : i + 1]), whole_log[i])
+
+
+def test_heapsort_sorts_like_numpy():
+    rng = np.random.default_rng(3)
+    for n in [*range(12), 100, 1001]:
+        for _ in range(10):
+            a = rng.integers(-5, 5 + n, size=n).astype(np.int64)  # with repeats
+            b = a.copy()
+            _heapsort(b)
+            assert np.array_equal(b, np.sort(a))

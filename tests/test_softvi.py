@@ -506,6 +506,37 @@ def test_balanced_buckets_split_by_work_and_keep_groups_whole():
     assert list(ptr) == [0, 2, 4, 4, 4] and sorted(order) == [0, 1, 2, 3]
 
 
+def _lpt_by_hand(work, group_ptr, n_buckets):
+    """The longest-processing-time split, written out plainly (the oracle)."""
+    bounds = zip(group_ptr[:-1], group_ptr[1:], strict=True)
+    sizes = [int(work[a:b].sum()) for a, b in bounds]
+    heaviest_first = sorted(range(len(sizes)), key=lambda g: (-sizes[g], g))
+    load, bucket = [0] * n_buckets, {}
+    for g in heaviest_first:
+        best = min(range(n_buckets), key=lambda t: (load[t], t))
+        bucket[g] = best
+        load[best] += sizes[g]
+    order, ptr = [], [0]
+    for t in range(n_buckets):
+        for g in range(len(sizes)):
+            if bucket[g] == t:
+                order.extend(range(group_ptr[g], group_ptr[g + 1]))
+        ptr.append(len(order))
+    return order, ptr
+
+
+def test_balanced_buckets_equal_the_split_written_out_by_hand():
+    rng = np.random.default_rng(7)
+    for _ in range(200):
+        sizes = rng.integers(0, 4, size=int(rng.integers(0, 30)))
+        group_ptr = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+        work = rng.integers(0, 6, size=int(group_ptr[-1])).astype(np.int64)
+        n_buckets = int(rng.integers(1, 6))
+        order, ptr = _kernels.balanced_buckets(work, group_ptr, n_buckets)
+        want_order, want_ptr = _lpt_by_hand(work, group_ptr, n_buckets)
+        assert list(order) == want_order and list(ptr) == want_ptr
+
+
 def test_results_are_bitwise_the_same_on_one_and_two_threads(tmp_path):
     batch, demos, thetas = uneven_batch()
     counts = batch.reachable_counts()

@@ -444,9 +444,11 @@ def _signed_hessian(
     gamma**t phi_t(s, a) + sum_s' P(s'|s, a) dV_{t+1}(s')``, then a forward
     pass of the signed measure ``D`` and its derivative ``dD``, with ``d pi =
     pi (dQ - dV)``. Only multiplications and additions: the stored policies
-    are the backward pass's, and so are the ``dQ`` the forward pass reads
-    (kept per pair: ``rows x actions x features`` floats, 27 MB for the
-    largest kinematic window at the default resolution).
+    are the backward pass's, and so are the ``dQ`` the forward pass reads.
+    Those are kept for the pair a thread works on, ``rows x actions x
+    features`` floats: 27 MB for the largest window of 50 rule-based SUMO
+    demonstrations (9,791 rows, 12 actions, 29 features), more for the
+    paper grid's unwindowed MDPs of long courses.
     """
     n_states, n_actions, n_succ = successors.shape
     d = out.shape[2]

@@ -8,7 +8,11 @@ import pytest
 from scipy.integrate import quad
 
 from bcirl import Demonstrations, MDPBatch, trajectory_loglik
-from bcirl.estimators.evidence import fisher_information, laplace_evidence
+from bcirl.estimators.evidence import (
+    fisher_information,
+    laplace_evidence,
+    shared_mean_term,
+)
 from bcirl.estimators.mstep import fit_reward
 from bcirl.estimators.search import evidence_search
 from bcirl.mdp import Features, Transitions
@@ -58,10 +62,12 @@ def test_fisher_information_is_the_enumerated_feature_covariance(rng):
     assert np.max(np.abs(cov)) > 0.05  # a covariance worth comparing
 
 
-def test_laplace_evidence_matches_quadrature_in_one_dimension(rng):
-    """One feature: log int P(D | theta) N(theta; 0, s^2) dtheta by quadrature,
-    against the Laplace approximation at the MAP reward (20 demonstrations:
-    the posterior is close to Gaussian)."""
+@pytest.mark.parametrize("mean", [0.0, 0.8])
+def test_laplace_evidence_matches_quadrature_in_one_dimension(rng, mean):
+    """One feature: log int P(D | theta) N(theta; mu, s^2) dtheta by
+    quadrature, against the Laplace approximation at the MAP reward (20
+    demonstrations: the posterior is close to Gaussian), for a prior centred
+    at zero and off it."""
     p = _deterministic(rng, n_states=6, n_actions=2)
     horizon, n = 6, 20
     phi = rng.normal(size=(1, horizon, 6, 2, 1))
@@ -79,15 +85,16 @@ def test_laplace_evidence_matches_quadrature_in_one_dimension(rng):
     )
     sigma = 0.7
     members = np.arange(n)
-    fit = fit_reward(batch, demos, members, sigma, gtol=1e-9)
+    mu = np.array([mean])
+    fit = fit_reward(batch, demos, members, sigma, gtol=1e-9, prior_mean=mu)
     fisher = fisher_information(batch, demos, members, fit.theta)
-    approx = laplace_evidence(fit.loglik, fit.theta, fisher, sigma)
+    approx = laplace_evidence(fit.loglik, fit.theta, fisher, sigma, mu)
 
     def integrand(t):
         ll = trajectory_loglik(batch, demos, np.array([[t]])).sum()
         return (
             np.exp(ll - fit.loglik)
-            * np.exp(-t * t / (2 * sigma**2))
+            * np.exp(-((t - mean) ** 2) / (2 * sigma**2))
             / (sigma * np.sqrt(2 * np.pi))
         )
 
@@ -96,6 +103,59 @@ def test_laplace_evidence_matches_quadrature_in_one_dimension(rng):
     assert approx == pytest.approx(exact, abs=0.05)
     # and the Occam factor is real: the evidence is below the MAP likelihood
     assert approx < fit.loglik - 0.5
+
+
+@pytest.mark.parametrize("n_clusters", [1, 3])
+def test_shared_mean_term_is_the_gaussian_integral(rng, n_clusters):
+    """Quadratic log-likelihoods: the clusters' evidences at any anchor plus
+    the shared reward's term equal the exact log marginal likelihood of the
+    hierarchy (each cluster's data a Gaussian observation of its reward,
+    ``theta_j ~ N(mu, s^2 I)``, ``mu ~ N(0, sigma0^2 I)``), and ``mu*`` is
+    the posterior mean of ``mu``."""
+    from scipy.stats import multivariate_normal
+
+    d, s, s0 = 4, 0.7, 1.9
+    centres = [2.0 * rng.normal(size=d) for _ in range(n_clusters)]
+    fishers = []
+    for _ in range(n_clusters):
+        m = rng.normal(size=(d, d))
+        fishers.append(m @ m.T + 0.1 * np.eye(d))
+    consts = rng.normal(size=n_clusters)
+
+    def loglik(j, theta):
+        dev = theta - centres[j]
+        return consts[j] - 0.5 * dev @ fishers[j] @ dev
+
+    # exp(loglik_j) = c_j (2 pi)^(d/2) det(F_j)^(-1/2) N(a_j; theta_j, F_j^-1):
+    # the centres are jointly Gaussian, Cov(a_j, a_k) = sigma0^2 I +
+    # [j = k] (F_j^-1 + s^2 I)
+    cov = np.kron(np.ones((n_clusters, n_clusters)), s0**2 * np.eye(d))
+    noise = []
+    for j, f in enumerate(fishers):
+        noise.append(np.linalg.inv(f) + s**2 * np.eye(d))
+        cov[j * d : (j + 1) * d, j * d : (j + 1) * d] += noise[-1]
+    stacked = np.concatenate(centres)
+    exact = multivariate_normal(np.zeros(n_clusters * d), cov).logpdf(stacked)
+    exact += sum(
+        c + d / 2 * np.log(2 * np.pi) - 0.5 * np.linalg.slogdet(f)[1]
+        for c, f in zip(consts, fishers, strict=True)
+    )
+    info = np.eye(d) / s0**2 + sum(np.linalg.inv(v) for v in noise)
+    mu_post = np.linalg.solve(
+        info, sum(np.linalg.solve(v, a) for v, a in zip(noise, centres, strict=True))
+    )
+    for anchor in (np.zeros(d), 3.0 * rng.normal(size=d)):
+        thetas = [
+            np.linalg.solve(f + np.eye(d) / s**2, f @ a + anchor / s**2)
+            for f, a in zip(fishers, centres, strict=True)
+        ]
+        clusters = sum(
+            laplace_evidence(loglik(j, thetas[j]), thetas[j], fishers[j], s, anchor)
+            for j in range(n_clusters)
+        )
+        shared = shared_mean_term(thetas, fishers, anchor, s, s0)
+        assert clusters + shared.term == pytest.approx(exact, abs=1e-9)
+        np.testing.assert_allclose(shared.mean, mu_post, atol=1e-9)
 
 
 def test_evidence_search_finds_planted_styles_from_one_cluster(rng, three_styles):

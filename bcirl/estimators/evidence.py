@@ -14,6 +14,10 @@ evidence plus the Chinese restaurant process's log prior of the partition,
 * :func:`evidence_prior_scale`: the base measure's scale ``sigma`` chosen by
   the same evidence (empirical Bayes, type-II maximum likelihood), on the
   model of one reward for every demonstration.
+* :func:`shared_mean_term`: what a hierarchical base measure adds, each
+  cluster's reward ``N(mu, s^2 I)`` around a shared reward ``mu`` that is
+  integrated out (measured against the flat one, not the search's score:
+  ``docs/ARCHITECTURE.md``).
 
 See ``docs/ARCHITECTURE.md``.
 """
@@ -21,7 +25,7 @@ See ``docs/ARCHITECTURE.md``.
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -117,21 +121,26 @@ def fisher_information(
 
 
 def laplace_evidence(
-    loglik: float, theta: np.ndarray, fisher: np.ndarray, prior_scale: float
+    loglik: float,
+    theta: np.ndarray,
+    fisher: np.ndarray,
+    prior_scale: float,
+    prior_mean: np.ndarray | None = None,
 ) -> float:
     """Laplace approximation of one cluster's log marginal likelihood.
 
-    ``log p(D) ~ l(theta) + log N(theta; 0, sigma^2 I) + d/2 log 2 pi
+    ``log p(D) ~ l(theta) + log N(theta; mu, sigma^2 I) + d/2 log 2 pi
     - 1/2 log det H`` with ``H = F + I / sigma^2`` at the MAP reward
-    ``theta``, which simplifies to ``l(theta) - |theta|^2 / (2 sigma^2)
+    ``theta``, which simplifies to ``l(theta) - |theta - mu|^2 / (2 sigma^2)
     - 1/2 log det(I + sigma^2 F)``. A feature the cluster never visits has no
     Fisher information and costs nothing (unlike an AIC penalty).
 
     Args:
         loglik: ``sum_i log P(tau_i | theta)`` over the cluster [nats].
-        theta: ``[d]`` the MAP reward under ``N(0, sigma^2 I)``.
+        theta: ``[d]`` the MAP reward under ``N(mu, sigma^2 I)``.
         fisher: ``[d, d]`` :func:`fisher_information` at ``theta``.
         prior_scale: ``sigma``.
+        prior_mean: ``[d]`` ``mu`` (zeros by default).
 
     Returns:
         The cluster's log evidence [nats].
@@ -140,7 +149,90 @@ def laplace_evidence(
     sign, logdet = np.linalg.slogdet(np.eye(d) + prior_scale**2 * fisher)
     if sign <= 0:
         raise ValueError("the Fisher information is not positive semi-definite")
-    return float(loglik - theta @ theta / (2.0 * prior_scale**2) - 0.5 * logdet)
+    dev = theta if prior_mean is None else theta - prior_mean
+    return float(loglik - dev @ dev / (2.0 * prior_scale**2) - 0.5 * logdet)
+
+
+@dataclass(frozen=True)
+class SharedMean:
+    """The shared reward of a hierarchical base measure, integrated out.
+
+    Attributes:
+        term: the partition's log evidence less the sum of its clusters'
+            :func:`laplace_evidence` at the anchor [nats].
+        mean: ``[d]`` the shared reward's mode ``mu*`` (one Newton step
+            from the anchor; exact when the log-likelihoods are quadratic).
+    """
+
+    term: float
+    mean: np.ndarray
+
+
+def seen_precision(fisher: np.ndarray, cluster_scale: float) -> np.ndarray:
+    """``F (I + s^2 F)^-1``: how precisely a cluster's data locate the shared reward.
+
+    The cluster's reward is ``N(mu, s^2 I)`` and its data locate that reward
+    with precision ``F``, so they see ``mu`` with covariance ``F^-1 + s^2 I``
+    (this matrix's inverse, defined for a singular ``F`` too).
+    """
+    d = fisher.shape[0]
+    seen = np.linalg.solve(np.eye(d) + cluster_scale**2 * fisher, fisher)
+    return 0.5 * (seen + seen.T)
+
+
+def shared_mean_term(
+    thetas: Sequence[np.ndarray],
+    fishers: Sequence[np.ndarray],
+    anchor: np.ndarray,
+    cluster_scale: float,
+    mean_scale: float,
+) -> SharedMean:
+    """What integrating the base measure's shared reward adds to a partition.
+
+    The base measure is hierarchical: each cluster's reward ``theta_j ~
+    N(mu, s^2 I)`` around a shared reward ``mu ~ N(0, sigma0^2 I)``, so the
+    styles pay for how far they are from each other rather than from zero.
+    Given ``mu`` the clusters are independent: each contributes
+    :func:`laplace_evidence` ``e_j(mu)`` with ``theta_j`` its MAP under
+    ``N(mu, s^2 I)``. The Laplace approximation of the integral over ``mu``
+    is ``sum_j e_j(mu*) - |mu*|^2 / (2 sigma0^2) - 1/2 log det(sigma0^2 S)``
+    with ``S = I / sigma0^2 + sum_j F_j (I + s^2 F_j)^-1`` (minus the second
+    derivative of ``sum_j e_j(mu) + log N(mu; 0, sigma0^2 I)``; each
+    cluster's reward is ``N(mu, F_j^-1 + s^2 I)`` seen from ``mu``).
+
+    The clusters are fitted once at a fixed ``anchor`` ``mu0``, shared by
+    every partition compared (so that their fits can be cached by
+    membership), and the value at ``mu*`` is reached by one Newton step from
+    it: ``sum_j e_j(mu*) - |mu*|^2 / (2 sigma0^2) ~ sum_j e_j(mu0) -
+    |mu0|^2 / (2 sigma0^2) + 1/2 g^T S^-1 g`` with ``g = sum_j (theta_j -
+    mu0) / s^2 - mu0 / sigma0^2`` (the derivative, by the envelope theorem).
+    For quadratic log-likelihoods this is exact, whatever the anchor (checked
+    in the tests against the Gaussian integral).
+
+    Args:
+        thetas: each cluster's ``[d]`` MAP reward under ``N(anchor, s^2 I)``.
+        fishers: each cluster's ``[d, d]`` Fisher information there.
+        anchor: ``[d]`` ``mu0``.
+        cluster_scale: ``s``.
+        mean_scale: ``sigma0``.
+
+    Returns:
+        The :class:`SharedMean`.
+    """
+    d = anchor.shape[0]
+    eye = np.eye(d)
+    s2, v0 = cluster_scale**2, mean_scale**2
+    precision = eye / v0
+    grad = -anchor / v0
+    for theta, fisher in zip(thetas, fishers, strict=True):
+        precision += seen_precision(fisher, cluster_scale)
+        grad += (theta - anchor) / s2
+    step = np.linalg.solve(precision, grad)
+    sign, logdet = np.linalg.slogdet(v0 * precision)
+    if sign <= 0:
+        raise ValueError("the Fisher information is not positive semi-definite")
+    term = -anchor @ anchor / (2.0 * v0) + 0.5 * grad @ step - 0.5 * logdet
+    return SharedMean(float(term), anchor + step)
 
 
 @dataclass(frozen=True)

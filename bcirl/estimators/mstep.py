@@ -273,24 +273,25 @@ def fit_reward(
     max_iter: int = 500,
     callback: Callable[[np.ndarray, float, float], None] | None = None,
     curvature: np.ndarray | None = None,
+    prior_mean: np.ndarray | None = None,
 ) -> RewardFit:
     """The reward that the M-step's gradient ascent converges to, by L-BFGS.
 
-    Maximises the log-likelihood ``sum_i log P(tau_i | theta)`` over
-    demonstrations ``members`` (minus ``|theta|^2 / (2 prior_scale^2)`` when
-    ``prior_scale`` is given), with its exact gradient (:mod:`bcirl.causal`),
-    the M-step's. When every observed move is the predicted one this is the
-    concave MaxEnt dual ``sum_i [theta . phi(tau_i) - V_0(s_0,i)]`` and the
-    optimum is unique; otherwise L-BFGS finds a local optimum from
-    ``theta0``. Without a prior the optimum is finite only if no feature's
-    demonstrated count lies at the edge of what a policy can produce: a
-    feature the group never touches drives its weight to minus infinity.
-    Give small groups a prior.
+    Maximises the log-likelihood ``sum_i log P(tau_i | theta)`` over demonstrations
+    ``members`` (minus ``|theta - mu|^2 / (2 prior_scale^2)`` when ``prior_scale``
+    is given, ``mu = prior_mean``), with its exact gradient (:mod:`bcirl.causal`),
+    the M-step's. When every observed move is the predicted one this is the concave
+    MaxEnt dual ``sum_i [theta . phi(tau_i) - V_0(s_0,i)]`` and the optimum is
+    unique; otherwise L-BFGS finds a local optimum from ``theta0``. Without a prior
+    the optimum is finite only if no feature's demonstrated count lies at the edge
+    of what a policy can produce: a feature the group never touches drives its
+    weight to minus infinity. Give small groups a prior.
 
     Args:
         batch, demos: the data.
         members: the demonstrations of the group.
-        prior_scale: MAP under ``N(0, prior_scale^2 I)``; ``None``: none.
+        prior_scale: MAP under ``N(prior_mean, prior_scale^2 I)``; ``None``:
+            none.
         theta0: starting weights (zeros by default).
         gtol: tolerance on the per-step gradient's largest component.
         max_iter: L-BFGS iteration budget.
@@ -309,6 +310,9 @@ def fit_reward(
             :data:`ROUGH_GTOL`): L-BFGS first runs to :data:`ROUGH_GTOL`,
             and the exact Hessian there (:func:`bcirl.causal.causal_hessian`)
             plus the prior precision preconditions the rest of the way.
+        prior_mean: ``[d]`` the prior's mean (zeros by default): a
+            hierarchical base measure's shared reward
+            (:mod:`bcirl.estimators.search`).
 
     Returns:
         The :class:`RewardFit` (``iterations`` counts both stages).
@@ -323,7 +327,8 @@ def fit_reward(
     phi = demo_feature_counts(sub_b, sub_d).sum(axis=0)
     scale = float(sub_d.steps.sum())  # per step, as the M-step's gradient
     start = np.zeros(batch.n_features) if theta0 is None else np.asarray(theta0, float)
-    stage = _Lbfgs(sub_b, sub_d, phi, scale, prior_scale, callback)
+    mean = None if prior_mean is None else np.asarray(prior_mean, dtype=float)
+    stage = _Lbfgs(sub_b, sub_d, phi, scale, prior_scale, callback, mean)
     if curvature is None and prior_scale is not None and gtol < ROUGH_GTOL:
         theta, nit, converged = stage.run(start, None, ROUGH_GTOL, max_iter)
         if not converged or nit >= max_iter:
@@ -367,9 +372,11 @@ class _Lbfgs:
         scale: float,
         prior_scale: float | None,
         callback: Callable[[np.ndarray, float, float], None] | None,
+        prior_mean: np.ndarray | None = None,
     ):
         self.sub_b, self.sub_d, self.phi, self.scale = sub_b, sub_d, phi, scale
         self.prior_scale, self.callback = prior_scale, callback
+        self.prior_mean = prior_mean
         #: ``(theta, per-member log-likelihood)`` of the last evaluation
         self.last: tuple[np.ndarray, np.ndarray] | None = None
 
@@ -387,7 +394,7 @@ class _Lbfgs:
         else:
             back = _preconditioner(curvature, self.prior_scale)
         last: dict[str, tuple[np.ndarray, np.ndarray, float, np.ndarray]] = {}
-        scale, prior_scale = self.scale, self.prior_scale
+        scale, prior_scale, mean = self.scale, self.prior_scale, self.prior_mean
 
         def negative(u: np.ndarray) -> tuple[float, np.ndarray]:
             theta = start + back @ u
@@ -395,8 +402,9 @@ class _Lbfgs:
             value = float(ct.loglik.sum())
             grad = self.phi + ct.grad.sum(axis=0)
             if prior_scale is not None:
-                value -= theta @ theta / (2.0 * prior_scale**2)
-                grad = grad - theta / prior_scale**2
+                dev = theta if mean is None else theta - mean
+                value -= dev @ dev / (2.0 * prior_scale**2)
+                grad = grad - dev / prior_scale**2
             last["at"] = (u.copy(), theta, value, grad)
             self.last = (theta, ct.loglik)
             return -value / scale, -(back.T @ grad) / scale

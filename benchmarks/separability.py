@@ -32,6 +32,14 @@ clustering's purity can be read against what the data allow:
   Beside it, its parts over one reward: the in-sample log-likelihood gain
   of the styles' MAP rewards, the CRP factors' change and the rest (the
   prior densities and Occam factors).
+* ``shared margin``, ``shared over merge``: the same two margins under a
+  hierarchical prior instead (not the search's): each style's reward
+  ``N(mu, s^2 I)`` around a shared reward ``mu ~ N(0, sigma0^2 I)``
+  integrated out (:func:`bcirl.estimators.evidence.shared_mean_term`), with
+  ``s = sigma0 = sigma / sqrt 2`` so that one reward's prior stays ``N(0,
+  sigma^2 I)``. Under the flat prior each style pays an Occam factor for
+  all its weights from zero, including those every style shares; here it
+  pays for how the styles differ. **In-sample**, as the margins above.
 * ``logistic-stats``: a logistic regression (standardised inputs, scikit-
   learn defaults) on the statistics of the reports' baseline
   (:func:`analysis.baseline.demo_statistics`).
@@ -159,22 +167,40 @@ class PartitionMargin:
 
 
 def partition_margin(
-    batch, demos, labels: np.ndarray, prior_scale: float, alpha: float
+    batch,
+    demos,
+    labels: np.ndarray,
+    prior_scale: float,
+    alpha: float,
+    shared: bool = False,
 ) -> PartitionMargin:
     """Score the partition ``labels`` as the fit's search would, against fewer clusters.
 
     Every group's reward is fitted to convergence and scored by
     :class:`bcirl.estimators.search.SearchContext` (Laplace evidence under
     ``N(0, prior_scale^2 I)`` plus the CRP factor at ``alpha``); a union
-    starts from its groups' rewards weighted by their sizes.
+    starts from its groups' rewards weighted by their sizes. With
+    ``shared``, under the hierarchical prior of the module docstring
+    instead: the groups are fitted around the one reward of every
+    demonstration and the shared reward's term is added to each
+    partition's score (``crp`` and ``occam`` then stay the flat prior's
+    parts: NaN).
     """
-    ctx = SearchContext(
-        batch, demos, demo_feature_counts(batch, demos), prior_scale, alpha
-    )
-    groups = [np.flatnonzero(labels == c) for c in range(int(labels.max()) + 1)]
+    phi = demo_feature_counts(batch, demos)
     zero = np.zeros(batch.n_features)
+    if shared:
+        scale = prior_scale / np.sqrt(2.0)
+        everyone = np.arange(demos.n_demos)
+        anchor = fit_reward(batch, demos, everyone, prior_scale, gtol=1e-4).theta
+        ctx = SearchContext(batch, demos, phi, scale, alpha, anchor, scale)
+        zero = anchor
+    else:
+        ctx = SearchContext(batch, demos, phi, prior_scale, alpha)
+    groups = [np.flatnonzero(labels == c) for c in range(int(labels.max()) + 1)]
     fits = [ctx.fit(g, zero) for g in groups]
     own = [ctx.score(g, zero) for g in groups]
+    if shared:
+        return _shared_margin(ctx, groups, fits)
 
     def union(parts: list[int]) -> tuple[np.ndarray, np.ndarray]:
         members = np.concatenate([groups[j] for j in parts])
@@ -200,6 +226,37 @@ def partition_margin(
         loglik_gain=loglik_gain,
         crp=float(crp),
         occam=over_one - loglik_gain - float(crp),
+    )
+
+
+def _shared_margin(ctx: SearchContext, groups: list, fits: list) -> PartitionMargin:
+    """:func:`partition_margin` under a shared reward (``ctx`` has one)."""
+
+    def union(parts: list[int]):
+        members = np.concatenate([groups[j] for j in parts])
+        start = sum(groups[j].size * fits[j].theta for j in parts) / members.size
+        return members, ctx.fit(members, start)
+
+    true = ctx.partition_score(groups, fits)
+    everyone, one = union(list(range(len(groups))))
+    merges = []
+    for j in range(len(groups)):
+        for k in range(j + 1, len(groups)):
+            members, fit = union([j, k])
+            rest = [i for i in range(len(groups)) if i not in (j, k)]
+            merges.append(
+                ctx.partition_score(
+                    [groups[i] for i in rest] + [members],
+                    [fits[i] for i in rest] + [fit],
+                )
+            )
+    loglik_gain = sum(f.loglik.sum() for f in fits) - one.loglik.sum()
+    return PartitionMargin(
+        over_one=float(true - ctx.partition_score([everyone], [one])),
+        over_merge=float(true - max(merges)) if merges else float("nan"),
+        loglik_gain=float(loglik_gain),
+        crp=float("nan"),
+        occam=float("nan"),
     )
 
 
@@ -256,6 +313,9 @@ def separability(path: str, args: argparse.Namespace, fit: FitConfig) -> dict:
     row["loglik gain"] = margin.loglik_gain
     row["crp"] = margin.crp
     row["occam"] = margin.occam
+    margin = partition_margin(batch, demos, labels, prior_scale, fit.alpha, True)
+    row["shared margin"] = margin.over_one
+    row["shared over merge"] = margin.over_merge
     row["baseline K"] = baseline.n_components
     row["baseline purity"] = purity(labels, baseline.labels)
     row["baseline ARI"] = adjusted_rand_score(labels, baseline.labels)

@@ -140,3 +140,37 @@ def test_partition_margin_over_the_best_merge_of_three_styles(rng, three_styles)
     margin = partition_margin(batch, demos, labels, 1.0, 3.0)
     assert margin.over_merge > 0.0
     assert margin.over_one > margin.over_merge
+
+
+def test_shared_margin_prefers_planted_styles_and_refuses_made_up_ones(
+    rng, sample_demos
+):
+    """The margins under a shared reward: planted styles that also share a
+    strong common weight beat one reward, and by more than under the flat
+    prior, which charges each style again for the weight they share; labels
+    dealt at random over one reward lose to it; one style scores 0. (Over
+    six seeds: +1.3 to +16.0 nats planted, 0.26 to 0.55 above the flat
+    prior's margin; -22 to -26 made up.)"""
+    rewards = np.zeros((2, 4))
+    rewards[:, 2] = 2.5  # what both styles want
+    rewards[0, 0] = rewards[1, 1] = 1.5
+    labels = np.repeat(np.arange(2), 8)
+    batch, demos = _action_styles(rng, sample_demos, rewards, labels)
+    shared = partition_margin(batch, demos, labels, 2.0, 3.0, shared=True)
+    flat = partition_margin(batch, demos, labels, 2.0, 3.0)
+    assert shared.over_one > 0.0 and shared.over_merge == shared.over_one
+    assert shared.loglik_gain > shared.over_one
+    assert shared.over_one > flat.over_one
+
+    one = np.zeros((1, 4))
+    one[0, 0] = 1.5
+    n = 30
+    batch, demos = _action_styles(rng, sample_demos, one, np.zeros(n, dtype=int))
+    made_up = partition_margin(
+        batch, demos, rng.permutation(np.arange(n) % 2), 2.0, 3.0, shared=True
+    )
+    assert made_up.over_one < 0.0
+    alone = partition_margin(
+        batch, demos, np.zeros(n, dtype=np.int64), 2.0, 3.0, shared=True
+    )
+    assert alone.over_one == pytest.approx(0.0, abs=1e-9)

@@ -40,7 +40,13 @@ import numpy as np
 from sklearn.cluster import KMeans
 
 from bcirl.causal import causal_gradient
-from bcirl.estimators.evidence import crp_term, fisher_information, laplace_evidence
+from bcirl.estimators.evidence import (
+    SharedMean,
+    crp_term,
+    fisher_information,
+    laplace_evidence,
+    shared_mean_term,
+)
 from bcirl.estimators.mstep import fit_reward
 from bcirl.mdp import Demonstrations, MDPBatch
 from bcirl.softvi import demo_feature_counts, evaluate_pairs
@@ -62,7 +68,8 @@ class ClusterFit:
     """One group's converged MAP reward and, once asked for, its evidence.
 
     Attributes:
-        theta: ``[d]`` the MAP reward under ``N(0, sigma^2 I)``.
+        theta: ``[d]`` the MAP reward under ``N(mu0, sigma^2 I)`` (``mu0``
+            the context's anchor, zeros by default).
         loglik: ``[n_members]`` each member's log-likelihood under it [nats].
         score: Laplace evidence plus the CRP factor [nats]; ``None`` until
             :meth:`SearchContext.score` computes it.
@@ -90,8 +97,15 @@ class SearchContext:
 
     Attributes:
         batch, demos, phi_demo: the data and its feature counts.
-        prior_scale: ``sigma`` of the base measure ``N(0, sigma^2 I)``.
+        prior_scale: ``s``, the scale of a cluster's reward around the
+            shared reward: ``theta_j ~ N(mu, s^2 I)``.
         alpha: CRP concentration.
+        anchor: ``[d]`` ``mu0``, the shared reward's value every cluster's
+            fit conditions on; ``None``: zeros.
+        mean_scale: ``sigma0`` of the shared reward ``mu ~ N(0, sigma0^2
+            I)``, integrated out (:func:`~bcirl.estimators.evidence.
+            shared_mean_term`); ``None``: ``mu`` is fixed at the anchor (with
+            no anchor, the flat base measure ``N(0, s^2 I)``).
         fits: converged fits by membership (sorted demonstration indices).
         refused: the memberships whose split proposal was refused (a cluster
             is not proposed for a split again until its members change).
@@ -102,6 +116,8 @@ class SearchContext:
     phi_demo: np.ndarray
     prior_scale: float
     alpha: float
+    anchor: np.ndarray | None = None
+    mean_scale: float | None = None
     fits: dict[tuple[int, ...], ClusterFit] = field(default_factory=dict)
     refused: set[tuple[int, ...]] = field(default_factory=set)
 
@@ -133,11 +149,13 @@ class SearchContext:
                 theta0,
                 gtol=SEARCH_GTOL,
                 curvature=self.curvature(members, near),
+                prior_mean=self.anchor,
             )
             ll = rf.demo_loglik
+            dev = rf.theta if self.anchor is None else rf.theta - self.anchor
             bare = (
                 float(ll.sum())
-                - rf.theta @ rf.theta / (2.0 * self.prior_scale**2)
+                - dev @ dev / (2.0 * self.prior_scale**2)
                 + crp_term(members.size, self.alpha)
             )
             hit = ClusterFit(rf.theta, ll, bare)
@@ -160,9 +178,38 @@ class SearchContext:
             members = np.sort(np.asarray(members, dtype=np.int64))
             hit.fisher = fisher_information(self.batch, self.demos, members, hit.theta)
             hit.score = laplace_evidence(
-                float(hit.loglik.sum()), hit.theta, hit.fisher, self.prior_scale
+                float(hit.loglik.sum()),
+                hit.theta,
+                hit.fisher,
+                self.prior_scale,
+                self.anchor,
             ) + crp_term(members.size, self.alpha)
         return hit.score
+
+    def partition_score(
+        self, groups: Sequence[np.ndarray], fits: Sequence[ClusterFit]
+    ) -> float:
+        """The log evidence plus CRP prior of a partition (fits and scores cached).
+
+        The clusters' :meth:`score` plus, with a shared reward, what
+        integrating it out adds (:func:`~bcirl.estimators.evidence.
+        shared_mean_term`), which depends on all the clusters at once.
+        """
+        total = sum(self.score(g, f.theta) for g, f in zip(groups, fits, strict=True))
+        if self.mean_scale is None:
+            return total
+        return total + self.shared(fits).term
+
+    def shared(self, fits: Sequence[ClusterFit]) -> SharedMean:
+        """The shared reward integrated out, given scored ``fits``."""
+        assert self.anchor is not None and self.mean_scale is not None
+        return shared_mean_term(
+            [f.theta for f in fits],
+            [f.fisher for f in fits],
+            self.anchor,
+            self.prior_scale,
+            self.mean_scale,
+        )
 
     def curvature(
         self, members: np.ndarray, near: Sequence[tuple[ClusterFit, np.ndarray]]

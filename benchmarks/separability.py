@@ -183,24 +183,21 @@ def partition_margin(
     ``shared``, under the hierarchical prior of the module docstring
     instead: the groups are fitted around the one reward of every
     demonstration and the shared reward's term is added to each
-    partition's score (``crp`` and ``occam`` then stay the flat prior's
-    parts: NaN).
+    partition's score (``crp`` and ``occam`` are then NaN: they split the
+    flat prior's margin).
     """
     phi = demo_feature_counts(batch, demos)
-    zero = np.zeros(batch.n_features)
+    groups = [np.flatnonzero(labels == c) for c in range(int(labels.max()) + 1)]
     if shared:
         scale = prior_scale / np.sqrt(2.0)
         everyone = np.arange(demos.n_demos)
         anchor = fit_reward(batch, demos, everyone, prior_scale, gtol=1e-4).theta
         ctx = SearchContext(batch, demos, phi, scale, alpha, anchor, scale)
-        zero = anchor
-    else:
-        ctx = SearchContext(batch, demos, phi, prior_scale, alpha)
-    groups = [np.flatnonzero(labels == c) for c in range(int(labels.max()) + 1)]
+        return _shared_margin(ctx, groups, [ctx.fit(g, anchor) for g in groups])
+    ctx = SearchContext(batch, demos, phi, prior_scale, alpha)
+    zero = np.zeros(batch.n_features)
     fits = [ctx.fit(g, zero) for g in groups]
     own = [ctx.score(g, zero) for g in groups]
-    if shared:
-        return _shared_margin(ctx, groups, fits)
 
     def union(parts: list[int]) -> tuple[np.ndarray, np.ndarray]:
         members = np.concatenate([groups[j] for j in parts])

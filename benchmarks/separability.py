@@ -82,7 +82,7 @@ from bcirl.driving.mdps import grid_any
 from bcirl.estimators._base import prepare
 from bcirl.estimators.evidence import crp_term
 from bcirl.estimators.mstep import fit_reward
-from bcirl.estimators.search import SearchContext
+from bcirl.estimators.search import ClusterFit, SearchContext
 from bcirl.softvi import demo_feature_counts, evaluate_pairs
 
 
@@ -188,48 +188,17 @@ def partition_margin(
     """
     phi = demo_feature_counts(batch, demos)
     groups = [np.flatnonzero(labels == c) for c in range(int(labels.max()) + 1)]
+    start = np.zeros(batch.n_features)
     if shared:
         scale = prior_scale / np.sqrt(2.0)
         everyone = np.arange(demos.n_demos)
-        anchor = fit_reward(batch, demos, everyone, prior_scale, gtol=1e-4).theta
-        ctx = SearchContext(batch, demos, phi, scale, alpha, anchor, scale)
-        return _shared_margin(ctx, groups, [ctx.fit(g, anchor) for g in groups])
-    ctx = SearchContext(batch, demos, phi, prior_scale, alpha)
-    zero = np.zeros(batch.n_features)
-    fits = [ctx.fit(g, zero) for g in groups]
-    own = [ctx.score(g, zero) for g in groups]
+        start = fit_reward(batch, demos, everyone, prior_scale, gtol=1e-4).theta
+        ctx = SearchContext(batch, demos, phi, scale, alpha, start, scale)
+    else:
+        ctx = SearchContext(batch, demos, phi, prior_scale, alpha)
+    fits = [ctx.fit(g, start) for g in groups]
 
-    def union(parts: list[int]) -> tuple[np.ndarray, np.ndarray]:
-        members = np.concatenate([groups[j] for j in parts])
-        start = sum(groups[j].size * fits[j].theta for j in parts) / members.size
-        return members, start
-
-    everyone, start = union(list(range(len(groups))))
-    one = ctx.score(everyone, start)
-    merges = []
-    for j in range(len(groups)):
-        for k in range(j + 1, len(groups)):
-            members, start_jk = union([j, k])
-            rest = sum(own) - own[j] - own[k]
-            merges.append(rest + ctx.score(members, start_jk))
-    over_one = float(sum(own) - one)
-    loglik_gain = float(
-        sum(f.loglik.sum() for f in fits) - ctx.fit(everyone, start).loglik.sum()
-    )
-    crp = sum(crp_term(g.size, alpha) for g in groups) - crp_term(everyone.size, alpha)
-    return PartitionMargin(
-        over_one=over_one,
-        over_merge=float(sum(own) - max(merges)) if merges else float("nan"),
-        loglik_gain=loglik_gain,
-        crp=float(crp),
-        occam=over_one - loglik_gain - float(crp),
-    )
-
-
-def _shared_margin(ctx: SearchContext, groups: list, fits: list) -> PartitionMargin:
-    """:func:`partition_margin` under a shared reward (``ctx`` has one)."""
-
-    def union(parts: list[int]):
+    def union(parts: list[int]) -> tuple[np.ndarray, ClusterFit]:
         members = np.concatenate([groups[j] for j in parts])
         start = sum(groups[j].size * fits[j].theta for j in parts) / members.size
         return members, ctx.fit(members, start)
@@ -247,13 +216,21 @@ def _shared_margin(ctx: SearchContext, groups: list, fits: list) -> PartitionMar
                     [fits[i] for i in rest] + [fit],
                 )
             )
-    loglik_gain = sum(f.loglik.sum() for f in fits) - one.loglik.sum()
+    over_one = float(true - ctx.partition_score([everyone], [one]))
+    loglik_gain = float(sum(f.loglik.sum() for f in fits) - one.loglik.sum())
+    crp = occam = float("nan")
+    if not shared:
+        crp = float(
+            sum(crp_term(g.size, alpha) for g in groups)
+            - crp_term(everyone.size, alpha)
+        )
+        occam = over_one - loglik_gain - crp
     return PartitionMargin(
-        over_one=float(true - ctx.partition_score([everyone], [one])),
+        over_one=over_one,
         over_merge=float(true - max(merges)) if merges else float("nan"),
-        loglik_gain=float(loglik_gain),
-        crp=float("nan"),
-        occam=float("nan"),
+        loglik_gain=loglik_gain,
+        crp=crp,
+        occam=occam,
     )
 
 

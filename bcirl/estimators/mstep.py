@@ -310,9 +310,9 @@ def fit_reward(
             :data:`ROUGH_GTOL`): L-BFGS first runs to :data:`ROUGH_GTOL`,
             and the exact Hessian there (:func:`bcirl.causal.causal_hessian`)
             plus the prior precision preconditions the rest of the way.
-        prior_mean: ``[d]`` the prior's mean (zeros by default): a
-            hierarchical base measure's shared reward
-            (:mod:`bcirl.estimators.search`).
+        prior_mean: ``[d]`` the prior's mean (zeros by default), for
+            example a shared reward's anchor
+            (:class:`bcirl.estimators.search.SearchContext`).
 
     Returns:
         The :class:`RewardFit` (``iterations`` counts both stages).

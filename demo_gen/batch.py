@@ -79,6 +79,7 @@ import shutil
 import signal
 import tempfile
 import threading
+import time
 import zlib
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator
@@ -439,19 +440,47 @@ def _exit_with_parent(sentinel: int, own: Path) -> None:
         os.dup2(devnull, 1)
     except OSError:
         pass
-    shutil.rmtree(own, ignore_errors=True)
+    _leave_run_temp(own, parent_gone=True)
+    os._exit(EXIT_PARENT_GONE)
+
+
+#: tries at removing a worker's own folder while its episode may still write
+_REMOVAL_TRIES = 20
+
+
+def _leave_run_temp(own: Path, parent_gone: bool) -> None:
+    """Remove a worker's own folder; the last worker out of a killed batch, its folder.
+
+    Every worker that leaves removes its own folder before it looks for the
+    others', so of workers leaving at once the last to finish its removal
+    finds none and removes the batch's folder, whether it leaves because the
+    main process is gone or because its episode is done.
+
+    Args:
+        own: the worker's folder inside the batch's.
+        parent_gone: the main process is known to be gone; otherwise it is
+            asked (a main process alive removes the batch's folder itself).
+    """
+    for _ in range(_REMOVAL_TRIES):  # the episode's thread may still write there
+        shutil.rmtree(own, ignore_errors=True)
+        if not own.exists():
+            break
+        time.sleep(0.01)
+    if not parent_gone:
+        parent = multiprocessing.parent_process()
+        if parent is None or parent.is_alive():
+            return
     run_temp = own.parent
     try:
         others = [
             entry
             for entry in run_temp.iterdir()
-            if entry.name.startswith(WORKER_TEMP_PREFIX)
+            if entry.name.startswith(WORKER_TEMP_PREFIX) and entry != own
         ]
     except OSError:
         others = []
     if not others:  # the last worker out removes the batch's folder
         _remove_run_temp(run_temp)
-    os._exit(EXIT_PARENT_GONE)
 
 
 def _remove_run_temp(folder: Path) -> None:
@@ -534,10 +563,12 @@ def _episode_main(
     try:
         writer.send(result)
     except OSError:  # the main process is gone: nobody to tell
-        shutil.rmtree(own, ignore_errors=True)
+        _leave_run_temp(own, parent_gone=True)
         os._exit(EXIT_PARENT_GONE)
     writer.close()
-    shutil.rmtree(own, ignore_errors=True)
+    # the main process may have been killed since the result went: then this
+    # worker may be the last one out
+    _leave_run_temp(own, parent_gone=False)
 
 
 def _describe_exit(exitcode: int | None) -> str:

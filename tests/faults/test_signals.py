@@ -8,6 +8,7 @@ be gone soon after.
 
 from __future__ import annotations
 
+import multiprocessing
 import os
 import signal
 import subprocess
@@ -169,6 +170,48 @@ def test_killing_the_main_process_leaves_no_process_and_no_temporary(
     assert len(parts(out)) >= 1
     assert _store_finds(args, out) == {p.stem.removeprefix("ep-") for p in parts(out)}
     assert [p.name for p in hidden_temporaries(tmp_path)] == [".data.lock"]
+
+
+def _orphan_leaves(own: str, gone: str) -> None:
+    """Start a worker-like child, then exit: the child leaves ``own`` as done."""
+    ctx = multiprocessing.get_context("fork")
+    ctx.Process(target=_leave_when_orphaned, args=(own, gone)).start()
+    os._exit(0)  # no join: the child outlives this process
+
+
+def _leave_when_orphaned(own: str, gone: str) -> None:
+    parent = multiprocessing.parent_process()
+    assert parent is not None
+    parent.join()  # its episode done after the main process was killed
+    batch._leave_run_temp(Path(own), parent_gone=False)
+    Path(gone).touch()
+
+
+def test_a_worker_that_finishes_after_the_kill_is_the_last_one_out(tmp_path) -> None:
+    """Two workers leave a killed batch: the first, seeing its parent gone, finds
+    the other's folder and keeps the batch's; the other then finishes its
+    episode as usual, finds its parent gone and, being the last, removes the
+    batch's folder and the main process's pymp-* folder it records."""
+    run_temp, pymp = tmp_path / "bcirl-run.x.tmp", tmp_path / "pymp-test"
+    first, second = (run_temp / f"{batch.WORKER_TEMP_PREFIX}{n}" for n in (1, 2))
+    for folder in (first, second, pymp):
+        folder.mkdir(parents=True)
+    (first / "episode.xml").write_text("x")
+    (run_temp / batch.MP_TEMP_RECORD).write_text(str(pymp))
+    batch._leave_run_temp(first, parent_gone=True)
+    assert not first.exists()
+    assert sorted(p.name for p in run_temp.iterdir()) == [
+        batch.MP_TEMP_RECORD,
+        second.name,
+    ]
+    gone = tmp_path / "gone"
+    middle = multiprocessing.get_context("fork").Process(
+        target=_orphan_leaves, args=(str(second), str(gone))
+    )
+    middle.start()
+    middle.join()
+    wait_for(gone.exists, CASE_TIMEOUT_S, "the second worker to leave")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["gone"]
 
 
 def test_the_next_run_removes_what_a_killed_process_group_left(tmp_path) -> None:

@@ -47,6 +47,8 @@ from dataclasses import dataclass
 from types import ModuleType
 from typing import Any, TypeVar
 
+import numba
+
 from bcirl.mdp import Demonstrations, MDPBatch
 from bcirl.sharded import ShardedBatch, ShardWorker, plan_shards
 from demo_gen.ray_cluster import check_executor, ray_session
@@ -88,9 +90,13 @@ class Parallel:
 _WORKER: dict[str, Any] = {}
 
 
-def _worker_init(fn: Callable[[Any, Any], Any], shared: Any) -> None:
-    """Set up a local worker: Ctrl-C to the main process, exit with it."""
+def _worker_init(fn: Callable[[Any, Any], Any], shared: Any, threads: int) -> None:
+    """Set up a local worker: Ctrl-C to the main process, exit with it.
+
+    Its kernels run ``threads`` threads (:func:`worker_threads`).
+    """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    numba.set_num_threads(threads)
     _WORKER["fn"], _WORKER["shared"] = fn, shared
     parent = multiprocessing.parent_process()
     if parent is not None:
@@ -100,6 +106,16 @@ def _worker_init(fn: Callable[[Any, Any], Any], shared: Any) -> None:
             name="bcirl-exit-with-parent",
             daemon=True,
         ).start()
+
+
+def worker_threads(workers: int) -> int:
+    """Kernel threads of each of ``workers`` local workers: this process's, shared.
+
+    Each worker's kernels would otherwise start as many threads as this
+    process's (numba's default: one per core), so that ``workers`` processes
+    ran ``workers`` times as many threads as there are cores.
+    """
+    return max(1, numba.get_num_threads() // workers)
 
 
 def _exit_with_parent(sentinel: int) -> None:
@@ -214,11 +230,12 @@ class Executor:
         items: list[Any],
         progress: TaskProgress | None,
     ) -> list[Any]:
+        n_workers = min(self.parallel.workers, len(items))
         pool = ProcessPoolExecutor(
-            max_workers=min(self.parallel.workers, len(items)),
+            max_workers=n_workers,
             mp_context=_mp_context(),
             initializer=_worker_init,
-            initargs=(fn, shared),
+            initargs=(fn, shared, worker_threads(n_workers)),
         )
         results: list[Any] = [None] * len(items)
         ok = False

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import operator
 
+import numba
 import numpy as np
 import pandas as pd
 import pytest
@@ -47,6 +48,22 @@ def test_results_come_in_item_order_with_progress():
         assert got == [95, 99, 93, 97]
         assert seen[0] == (0, 4) and seen[-1] == (4, 4)
         assert [d for d, _ in seen] == sorted(d for d, _ in seen)
+
+
+def _kernel_threads(shared: None, item: int) -> tuple[int, int]:
+    return item, numba.get_num_threads()
+
+
+def test_local_workers_share_the_kernel_threads_out():
+    """Each of n local workers runs this process's numba threads / n (at least
+    one), not as many as this process: n workers would run n times the threads."""
+    here = numba.get_num_threads()
+    for workers in (2, 3):
+        got = Executor(Parallel(workers=workers)).map(
+            _kernel_threads, None, list(range(workers))
+        )
+        assert got == [(i, max(1, here // workers)) for i in range(workers)]
+    assert numba.get_num_threads() == here
 
 
 def test_a_task_error_reaches_the_caller():

@@ -15,6 +15,13 @@ analysis (:mod:`analysis.parallel`). It either
 - uses the instance the caller has already started (``ray.is_initialized()``)
   and leaves it running.
 
+``ray.init`` installs signal handlers of its own in the calling process: a
+Python SIGTERM handler that exits with the signal's number, and Ray's core
+worker a native one that prints a stack dump. The session puts back the
+caller's handlers of SIGTERM and SIGINT after it (:func:`_init`), so that a
+command stopped by either still prints its one line, exits with its own
+status and shuts Ray down on the way out.
+
 An address that cannot be reached is refused with one line
 (``ValueError``) before anything else happens, within
 :data:`CONNECT_TIMEOUT_S`, instead of Ray's own minutes of retries; a
@@ -30,7 +37,9 @@ from __future__ import annotations
 
 import logging
 import os
+import signal
 import socket
+import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 from types import ModuleType
@@ -139,6 +148,24 @@ def _first_line(exc: BaseException) -> str:
     return lines[0] if lines else type(exc).__name__
 
 
+#: the signals whose handlers :func:`_init` keeps
+_KEPT_SIGNALS = (signal.SIGTERM, signal.SIGINT)
+
+
+def _init(ray: ModuleType, **kwargs) -> None:
+    """``ray.init(**kwargs)``, the caller's SIGTERM and SIGINT handlers kept."""
+    if threading.current_thread() is not threading.main_thread():
+        ray.init(**kwargs)  # handlers belong to the main thread: none to keep
+        return
+    kept = {sig: signal.getsignal(sig) for sig in _KEPT_SIGNALS}
+    try:
+        ray.init(**kwargs)
+    finally:
+        for sig, handler in kept.items():
+            if handler is not None:  # None: set outside Python, not ours to set
+                signal.signal(sig, handler)
+
+
 @contextmanager
 def ray_session(workers: int, address: str | None = None) -> Iterator[ModuleType]:
     """Ray, connected or started (module docstring); shut down at the end.
@@ -161,7 +188,8 @@ def ray_session(workers: int, address: str | None = None) -> Iterator[ModuleType
         return
     address = resolve_address(address)
     if address is None:
-        ray.init(
+        _init(
+            ray,
             num_cpus=workers,
             include_dashboard=False,
             log_to_driver=False,
@@ -171,8 +199,8 @@ def ray_session(workers: int, address: str | None = None) -> Iterator[ModuleType
         check_reachable(address)
         try:
             # resources are the cluster's: num_cpus is refused when connecting
-            ray.init(
-                address=address, log_to_driver=False, logging_level=logging.WARNING
+            _init(
+                ray, address=address, log_to_driver=False, logging_level=logging.WARNING
             )
         except Exception as exc:  # Ray's errors: ConnectionError, RuntimeError
             ray.shutdown()

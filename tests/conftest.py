@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import secrets
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -418,6 +419,19 @@ def scripted_dataset(tmp_path_factory):
     traj, eps = episodes_to_tables(world, episodes, seed=1)
     manifest = make_manifest(scenario={"n_cells": 12}, generator={"seed": 1})
     return write_dataset(tmp_path_factory.mktemp("pipe") / "data", traj, eps, manifest)
+
+
+def _interrupted(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt(f"{signal.Signals(signum).name}")
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """SIGTERM stops the session as Ctrl-C does, so that its fixtures tear down.
+
+    Without it a terminated run left the Ray cluster of :func:`ray_cluster`
+    (its GCS server, raylets and temporary folder) behind.
+    """
+    signal.signal(signal.SIGTERM, _interrupted)
 
 
 # ---------------------------------------------------------------------------

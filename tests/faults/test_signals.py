@@ -10,8 +10,10 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import shutil
 import signal
 import subprocess
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -114,6 +116,32 @@ def test_a_signal_ends_the_batch_with_one_line_and_keeps_its_episodes(
     assert 1 <= len(kept) < 6
     assert not (out / "manifest.json").exists()
     assert _store_finds(args, out) == kept  # the same command resumes them
+
+
+@pytest.mark.ray
+def test_sigterm_ends_a_ray_batch_with_one_line_and_stops_ray(tmp_path) -> None:
+    """``ray.init`` replaces the command's SIGTERM handler (with an exit of
+    status 15 and a native stack dump on stderr); the session puts it back."""
+    pytest.importorskip("ray")
+    out, tmpdir = tmp_path / "data", Path(tempfile.mkdtemp(prefix="bcirl-t-"))
+    args = [*_slow_batch(out)[:-2], "--executor", "ray", "--out", str(out)]
+    try:
+        proc, family = _start_mid_batch(args, tmpdir)
+        try:
+            proc.send_signal(signal.SIGTERM)
+            stdout, stderr = proc.communicate(timeout=CASE_TIMEOUT_S)
+            assert proc.returncode == EXIT_TERMINATED, stderr
+            assert one_line(stderr, prefix="bcirl: terminated") == "bcirl: terminated"
+            assert stdout == ""
+            # the local Ray instance (GCS, raylet, workers) stopped with it
+            assert wait_gone(family) == set(), "processes left behind"
+        finally:
+            kill_all(family | {proc.pid})
+        assert temporaries(tmpdir) == []
+        assert 1 <= len(parts(out)) < 6
+        assert not (out / "manifest.json").exists()
+    finally:
+        shutil.rmtree(tmpdir, ignore_errors=True)
 
 
 @pytest.mark.parametrize(

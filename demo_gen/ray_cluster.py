@@ -17,10 +17,11 @@ analysis (:mod:`analysis.parallel`). It either
 
 ``ray.init`` installs signal handlers of its own in the calling process: a
 Python SIGTERM handler that exits with the signal's number, and Ray's core
-worker a native one that prints a stack dump. The session puts back the
-caller's handlers of SIGTERM and SIGINT after it (:func:`_init`), so that a
-command stopped by either still prints its one line, exits with its own
-status and shuts Ray down on the way out.
+worker a native one that prints a stack dump; ``ray.shutdown`` leaves the
+native handlers at the default. The session puts the caller's SIGTERM and
+SIGINT handlers back after each (:func:`signal_handlers_kept`), so that a
+command stopped by either, during the session or after it, still prints
+its one line, exits with its own status and shuts Ray down on the way out.
 
 An address that cannot be reached is refused with one line
 (``ValueError``) before anything else happens, within
@@ -40,7 +41,7 @@ import os
 import signal
 import socket
 import threading
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from types import ModuleType
 
@@ -148,22 +149,34 @@ def _first_line(exc: BaseException) -> str:
     return lines[0] if lines else type(exc).__name__
 
 
-#: the signals whose handlers :func:`_init` keeps
+#: the signals whose handlers :func:`signal_handlers_kept` keeps
 _KEPT_SIGNALS = (signal.SIGTERM, signal.SIGINT)
 
 
-def _init(ray: ModuleType, **kwargs) -> None:
-    """``ray.init(**kwargs)``, the caller's SIGTERM and SIGINT handlers kept."""
-    if threading.current_thread() is not threading.main_thread():
-        ray.init(**kwargs)  # handlers belong to the main thread: none to keep
-        return
-    kept = {sig: signal.getsignal(sig) for sig in _KEPT_SIGNALS}
-    try:
-        ray.init(**kwargs)
-    finally:
+@contextmanager
+def signal_handlers_kept() -> Iterator[Callable[[], None]]:
+    """Keep the caller's SIGTERM and SIGINT handlers through Ray's start and stop.
+
+    ``ray.init`` sets its own handlers, and ``ray.shutdown`` leaves the
+    signals' native handlers at the default (the process dies without its
+    cleanup) while Python still lists the caller's. The handlers are put
+    back by the function this yields (call it after ``ray.init``) and at
+    the end of the block (after ``ray.shutdown``). Handlers belong to the
+    main thread: elsewhere nothing is kept.
+    """
+    kept = {}
+    if threading.current_thread() is threading.main_thread():
+        kept = {sig: signal.getsignal(sig) for sig in _KEPT_SIGNALS}
+
+    def restore() -> None:
         for sig, handler in kept.items():
             if handler is not None:  # None: set outside Python, not ours to set
                 signal.signal(sig, handler)
+
+    try:
+        yield restore
+    finally:
+        restore()
 
 
 @contextmanager
@@ -187,32 +200,41 @@ def ray_session(workers: int, address: str | None = None) -> Iterator[ModuleType
         yield ray
         return
     address = resolve_address(address)
-    if address is None:
-        _init(
-            ray,
-            num_cpus=workers,
-            include_dashboard=False,
-            log_to_driver=False,
-            logging_level=logging.WARNING,  # stderr is the command's
-        )
-    else:
+    if address is not None:
         check_reachable(address)
-        try:
-            # resources are the cluster's: num_cpus is refused when connecting
-            _init(
-                ray, address=address, log_to_driver=False, logging_level=logging.WARNING
+    with signal_handlers_kept() as restore:
+        if address is None:
+            try:
+                ray.init(
+                    num_cpus=workers,
+                    include_dashboard=False,
+                    log_to_driver=False,
+                    logging_level=logging.WARNING,  # stderr is the command's
+                )
+            finally:
+                restore()
+        else:
+            try:
+                # resources are the cluster's: num_cpus is refused when connecting
+                ray.init(
+                    address=address,
+                    log_to_driver=False,
+                    logging_level=logging.WARNING,
+                )
+            except Exception as exc:  # Ray's errors: ConnectionError, RuntimeError
+                ray.shutdown()
+                raise ValueError(
+                    f"cannot connect to the Ray cluster at {address}: "
+                    f"{_first_line(exc)}"
+                ) from exc
+            finally:
+                restore()
+            logger.info(
+                "connected to the Ray cluster at %s (%g CPUs)",
+                address,
+                ray.cluster_resources().get("CPU", 0),
             )
-        except Exception as exc:  # Ray's errors: ConnectionError, RuntimeError
+        try:
+            yield ray
+        finally:
             ray.shutdown()
-            raise ValueError(
-                f"cannot connect to the Ray cluster at {address}: {_first_line(exc)}"
-            ) from exc
-        logger.info(
-            "connected to the Ray cluster at %s (%g CPUs)",
-            address,
-            ray.cluster_resources().get("CPU", 0),
-        )
-    try:
-        yield ray
-    finally:
-        ray.shutdown()

@@ -11,6 +11,7 @@ import sys
 import tempfile
 import time
 from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -30,6 +31,7 @@ from bcirl.driving.road import (
 )
 from bcirl.mdp import Demonstrations, Features, MDPBatch, Transitions
 from bcirl.softvi import policy
+from demo_gen.ray_cluster import signal_handlers_kept
 from demo_gen.scripted import (
     ScriptedConfig,
     episodes_to_tables,
@@ -425,6 +427,31 @@ def _interrupted(signum: int, frame: object) -> None:
     raise KeyboardInterrupt(f"{signal.Signals(signum).name}")
 
 
+#: SIGTERMs that a session fixture's teardown held back (:func:`_sigterm_held`)
+_HELD: list[int] = []
+
+
+@contextmanager
+def _sigterm_held() -> Iterator[None]:
+    """Hold SIGTERM back while a session fixture tears down.
+
+    Its teardown comes at the end of the session, so the signal stops
+    nothing else: the session ends as interrupted (:func:`pytest_sessionfinish`)
+    once every fixture has torn down.
+    """
+    previous = signal.signal(signal.SIGTERM, lambda sig, frame: _HELD.append(sig))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+@pytest.hookimpl(trylast=True)  # after the session fixtures' teardown
+def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    if _HELD:
+        session.exitstatus = pytest.ExitCode.INTERRUPTED
+
+
 def pytest_configure(config: pytest.Config) -> None:
     """SIGTERM stops the session as Ctrl-C does, so that its fixtures tear down.
 
@@ -631,20 +658,23 @@ def ray_cluster() -> Iterator[RayCluster]:
             env,
         )
         # the worker node counts once the head has registered it
-        ray.init(address=address, log_to_driver=False)
-        try:
-            deadline = time.monotonic() + RAY_START_TIMEOUT_S
-            while len([n for n in ray.nodes() if n["Alive"]]) < 2:
-                if time.monotonic() > deadline:
-                    raise RuntimeError("the worker node did not join the cluster")
-                time.sleep(0.2)
-            n_cpus = int(ray.cluster_resources().get("CPU", 0))
-        finally:
-            ray.shutdown()
+        with signal_handlers_kept() as restore:  # SIGTERM stops the session
+            ray.init(address=address, log_to_driver=False)
+            restore()
+            try:
+                deadline = time.monotonic() + RAY_START_TIMEOUT_S
+                while len([n for n in ray.nodes() if n["Alive"]]) < 2:
+                    if time.monotonic() > deadline:
+                        raise RuntimeError("the worker node did not join the cluster")
+                    time.sleep(0.2)
+                n_cpus = int(ray.cluster_resources().get("CPU", 0))
+            finally:
+                ray.shutdown()
         yield RayCluster(address=address, temp_dir=temp_dir, n_cpus=n_cpus)
     finally:
-        if ray.is_initialized():
-            ray.shutdown()
-        left = _stop_cluster(mark)
-        shutil.rmtree(temp_dir, ignore_errors=True)
+        with _sigterm_held():  # a stop now would leave the cluster behind
+            if ray.is_initialized():
+                ray.shutdown()
+            left = _stop_cluster(mark)
+            shutil.rmtree(temp_dir, ignore_errors=True)
         assert not left, f"Ray processes left behind: {[p.pid for p in left]}"

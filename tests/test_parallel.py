@@ -8,6 +8,10 @@ processes and on a real Ray cluster of two nodes (``ray_cluster``).
 from __future__ import annotations
 
 import operator
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 import numba
 import numpy as np
@@ -23,6 +27,7 @@ from analysis.heldout import heldout_evidence
 from analysis.parallel import SERIAL, Executor, Parallel, open_executor
 from analysis.pipeline import FoldFit
 
+ROOT = Path(__file__).resolve().parents[1]
 #: the gridworld's columns that measure time, not results
 TIMING_COLUMNS = (
     "sec_per_iter",
@@ -150,6 +155,44 @@ def test_ray_started_here_has_the_workers_cpus_and_stops_after():
         assert ray.cluster_resources()["CPU"] == 2
         assert executor.map(operator.mul, 3, [1, 2, 3]) == [3, 6, 9]
     assert not ray.is_initialized()
+
+
+#: a process that meets SIGTERM within a Ray session and after it
+_SIGNALS_AROUND_RAY = """
+import os, signal, time
+from demo_gen.ray_cluster import ray_session
+
+def handler(signum, frame):
+    raise KeyboardInterrupt
+
+def term(where):
+    try:
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(5)
+    except KeyboardInterrupt:
+        print("handled", where, flush=True)
+
+signal.signal(signal.SIGTERM, handler)
+with ray_session(1):
+    term("during")
+term("after")
+"""
+
+
+@pytest.mark.ray
+def test_sigterm_meets_the_callers_handler_during_and_after_a_ray_session():
+    """``ray.init`` replaces the handler, ``ray.shutdown`` resets the native one
+    to the default (the process would die at the second signal, unhandled)."""
+    pytest.importorskip("ray")
+    done = subprocess.run(
+        [sys.executable, "-c", _SIGNALS_AROUND_RAY],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env=dict(os.environ, PYTHONPATH=str(ROOT)),
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split("\n")[:2] == ["handled during", "handled after"]
 
 
 @pytest.mark.parametrize(

@@ -31,8 +31,10 @@ Log-likelihoods of demonstrated actions are formed as
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange, types
+from numba import njit, types
 from numba.extending import intrinsic
+
+from bcirl._threads import on_threads
 
 
 @njit(cache=True)
@@ -732,7 +734,6 @@ def _forward_pair(
         d_next = tmp
 
 
-@njit(cache=True, parallel=True)
 def evaluate_pairs(
     successors,
     prob,
@@ -762,7 +763,10 @@ def evaluate_pairs(
     pi_store,
     pi_offsets,
 ):
-    """Log-likelihood (and optionally feature expectations) of many pairs.
+    """Log-likelihood (and optionally feature expectations) of many pairs, on threads.
+
+    Each bucket is one call of the compiled :func:`_evaluate_chunk` on a
+    thread of :func:`bcirl._threads.on_threads`.
 
     Args (beyond the batch arrays):
         demo_states, demo_actions, demo_len: the demonstration of each MDP.
@@ -783,45 +787,42 @@ def evaluate_pairs(
     # Pairs are independent: each bucket of pairs runs on its own thread with
     # its own scratch, and every pair writes only its own output rows, so the
     # result does not depend on the number of threads or the buckets.
-    for bucket in prange(bucket_ptr.shape[0] - 1):
-        _evaluate_chunk(
-            successors,
-            prob,
-            log_prob,
-            ind,
-            dense,
-            feat_rows,
-            n_ind,
-            gamma,
-            start,
-            horizon,
-            time_ptr,
-            level_ptr,
-            reach,
-            demo_states,
-            demo_actions,
-            demo_len,
-            thetas,
-            pair_b,
-            pair_c,
-            want_fe,
-            fe_out,
-            loglik_out,
-            log_z_out,
-            order,
-            bucket_ptr[bucket],
-            bucket_ptr[bucket + 1],
-            max_slots,
-            pi_store,
-            pi_offsets,
-        )
+    head = (
+        successors,
+        prob,
+        log_prob,
+        ind,
+        dense,
+        feat_rows,
+        n_ind,
+        gamma,
+        start,
+        horizon,
+        time_ptr,
+        level_ptr,
+        reach,
+        demo_states,
+        demo_actions,
+        demo_len,
+        thetas,
+        pair_b,
+        pair_c,
+        want_fe,
+        fe_out,
+        loglik_out,
+        log_z_out,
+        order,
+    )
+    tail = (max_slots, pi_store, pi_offsets)
+    spans = zip(bucket_ptr[:-1], bucket_ptr[1:], strict=True)
+    on_threads(_evaluate_chunk, [(*head, lo, hi, *tail) for lo, hi in spans])
 
 
 #: most clusters of one MDP that :func:`_evaluate_chunk` evaluates at once
 _GROUP_MAX = 16
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _evaluate_chunk(
     successors,
     prob,
@@ -967,7 +968,6 @@ def _evaluate_chunk(
         q = e
 
 
-@njit(cache=True, parallel=True)
 def forward_stored(
     successors,
     prob,
@@ -989,46 +989,41 @@ def forward_stored(
     order,
     bucket_ptr,
 ):
-    """Feature expectations of stored pairs ``which`` (rows of ``fe_out``).
+    """Feature expectations of stored pairs ``which`` (rows of ``fe_out``), on threads.
 
     Thread ``t`` runs rows ``order[bucket_ptr[t]:bucket_ptr[t + 1]]``
-    (:func:`balanced_buckets`); each row's figures do not depend on its thread.
+    (:func:`balanced_buckets`), one call of the compiled
+    :func:`_forward_stored_rows` (:func:`bcirl._threads.on_threads`); each
+    row's figures do not depend on its thread.
     """
-    n_states = successors.shape[0]
-    for bucket in prange(bucket_ptr.shape[0] - 1):
-        d_cur = np.zeros(n_states)
-        d_next = np.zeros(n_states)
-        for q in range(bucket_ptr[bucket], bucket_ptr[bucket + 1]):
-            r = order[q]
-            p = which[r]
-            b = pair_b[p]
-            _forward_pair(
-                successors,
-                prob,
-                ind,
-                dense,
-                n_ind,
-                gamma,
-                level_ptr,
-                reach,
-                time_ptr[b],
-                horizon[b],
-                start[b],
-                feat_rows[b, 0],
-                feat_rows[b, 1],
-                feat_rows[b, 2],
-                pi_store[pi_offsets[p] : pi_offsets[p + 1]],
-                d_cur,
-                d_next,
-                fe_out[r],
-            )
+    head = (
+        successors,
+        prob,
+        ind,
+        dense,
+        feat_rows,
+        n_ind,
+        gamma,
+        start,
+        horizon,
+        time_ptr,
+        level_ptr,
+        reach,
+        pair_b,
+        pi_store,
+        pi_offsets,
+        which,
+        fe_out,
+        order,
+    )
+    spans = zip(bucket_ptr[:-1], bucket_ptr[1:], strict=True)
+    on_threads(_forward_stored_rows, [(*head, lo, hi) for lo, hi in spans])
 
 
-# Serial entry points. Threads pay off on large batches only (a parallel
-# region costs ~1 ms to start, far more on a loaded machine), so
-# :mod:`bcirl.softvi` calls these for small work. They are separate functions,
-# not a second build of the parallel ones, because numba's cache is keyed by
-# function: two builds of one function would share (and swap) cached code.
+# Serial entry points. Threads pay off on large batches only (handing work to
+# a thread and waiting for it costs time, more on a loaded machine), so
+# :mod:`bcirl.softvi` calls these for small work: the same compiled functions
+# as the threaded entry points, on the calling thread.
 def evaluate_pairs_serial(
     successors,
     prob,
@@ -1098,8 +1093,8 @@ def evaluate_pairs_serial(
     )
 
 
-@njit(cache=True)
-def forward_stored_serial(
+@njit(cache=True, nogil=True)
+def _forward_stored_rows(
     successors,
     prob,
     ind,
@@ -1118,13 +1113,14 @@ def forward_stored_serial(
     which,
     fe_out,
     order,
-    bucket_ptr,
+    lo,
+    hi,
 ):
-    """:func:`forward_stored` on the calling thread, in the order ``order``."""
+    """:func:`forward_stored`'s rows ``order[lo:hi]``, on the calling thread."""
     n_states = successors.shape[0]
     d_cur = np.zeros(n_states)
     d_next = np.zeros(n_states)
-    for q in range(order.shape[0]):
+    for q in range(lo, hi):
         r = order[q]
         p = which[r]
         b = pair_b[p]
@@ -1148,3 +1144,49 @@ def forward_stored_serial(
             d_next,
             fe_out[r],
         )
+
+
+def forward_stored_serial(
+    successors,
+    prob,
+    ind,
+    dense,
+    feat_rows,
+    n_ind,
+    gamma,
+    start,
+    horizon,
+    time_ptr,
+    level_ptr,
+    reach,
+    pair_b,
+    pi_store,
+    pi_offsets,
+    which,
+    fe_out,
+    order,
+    bucket_ptr,
+):
+    """:func:`forward_stored` on the calling thread, in the order ``order``."""
+    _forward_stored_rows(
+        successors,
+        prob,
+        ind,
+        dense,
+        feat_rows,
+        n_ind,
+        gamma,
+        start,
+        horizon,
+        time_ptr,
+        level_ptr,
+        reach,
+        pair_b,
+        pi_store,
+        pi_offsets,
+        which,
+        fe_out,
+        order,
+        0,
+        order.shape[0],
+    )

@@ -32,11 +32,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from bcirl import softvi
 from bcirl._kernels import _propagate_level
+from bcirl._threads import on_threads
 from bcirl.mdp import Demonstrations, MDPBatch, RemoteBatch, segment_rows
 from bcirl.softvi import (
     PolicyBuffer,
@@ -61,7 +63,7 @@ class CausalGradient:
     grad: np.ndarray
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _signed_forward_rows(
     successors,
     prob,
@@ -148,72 +150,10 @@ def _signed_forward_rows(
             d_next[reach[j]] = 0.0
 
 
-@njit(cache=True, parallel=True)
-def _signed_forward(
-    successors,
-    prob,
-    ind,
-    dense,
-    feat_rows,
-    n_ind,
-    gamma,
-    start,
-    horizon,
-    time_ptr,
-    level_ptr,
-    reach,
-    demo_states,
-    demo_actions,
-    demo_len,
-    pair_b,
-    pi_store,
-    pi_offsets,
-    which,
-    out,
-    order,
-    bucket_ptr,
-):
-    """:func:`_signed_forward_rows` of every row, on threads.
-
-    Thread ``t`` runs the rows ``order[bucket_ptr[t]:bucket_ptr[t + 1]]``
-    (:func:`bcirl.softvi._schedule`) with its own scratch; a row's figures do
-    not depend on its thread.
-    """
-    n_states = successors.shape[0]
-    for bucket in prange(bucket_ptr.shape[0] - 1):
-        _signed_forward_rows(
-            successors,
-            prob,
-            ind,
-            dense,
-            feat_rows,
-            n_ind,
-            gamma,
-            start,
-            horizon,
-            time_ptr,
-            level_ptr,
-            reach,
-            demo_states,
-            demo_actions,
-            demo_len,
-            pair_b,
-            pi_store,
-            pi_offsets,
-            which,
-            out,
-            order,
-            bucket_ptr[bucket],
-            bucket_ptr[bucket + 1],
-            np.zeros(n_states),
-            np.zeros(n_states),
-        )
-
-
 def _kernel_args(
     batch: MDPBatch, demos: Demonstrations, stored: StoredPolicies
 ) -> tuple:
-    """The leading arguments of :func:`_signed_forward` and :func:`_signed_hessian`."""
+    """The leading arguments of :func:`_signed_forward_rows` and the Hessian's rows."""
     time_ptr, level_ptr, reach = batch.reach
     tr, feats = batch.transitions, batch.features
     return (
@@ -272,15 +212,16 @@ def stored_causal_terms(
     work = batch.reachable_counts()[stored.pair_mdp[which]]
     args = (*_kernel_args(batch, demos, stored), which, out)
     # threads for a large problem, as for the backward pass (softvi._pick)
-    threaded, n_threads = _pick(True, False, int(work.sum()) * batch.n_actions)
+    _, n_threads = _pick(True, False, int(work.sum()) * batch.n_actions)
     order, bucket_ptr = _schedule(work, np.arange(which.shape[0]), n_threads)
-    if threaded:
-        _signed_forward(*args, order, bucket_ptr)
-    else:
-        n_states = batch.n_states
-        _signed_forward_rows(
-            *args, order, 0, order.shape[0], np.zeros(n_states), np.zeros(n_states)
-        )
+    n_states = batch.n_states
+    on_threads(
+        _signed_forward_rows,
+        [
+            (*args, order, lo, hi, np.zeros(n_states), np.zeros(n_states))
+            for lo, hi in zip(bucket_ptr[:-1], bucket_ptr[1:], strict=True)
+        ],
+    )
     return out
 
 
@@ -413,8 +354,8 @@ def _dq(dq, ind_sa, dense_sa, n_ind, scale, succ_sa, prob_sa, dv_next):
                 dq[k] += pm * dv_next[sp, k]
 
 
-@njit(cache=True, parallel=True)
-def _signed_hessian(
+@njit(cache=True, nogil=True)
+def _signed_hessian_rows(
     successors,
     prob,
     ind,
@@ -435,10 +376,14 @@ def _signed_hessian(
     pi_offsets,
     which,
     out,
+    order,
+    lo,
+    hi,
 ):
     """``out[r, k, l] = d grad_l / d theta_k`` of stored pair ``which[r]``.
 
-    The derivative of :func:`_signed_forward`'s sum along every feature at
+    For the rows ``r = order[lo:hi]`` (a thread's, :func:`_signed_hessian`).
+    The derivative of :func:`_signed_forward_rows`'s sum along every feature at
     once (forward over reverse): a backward pass of the directional
     derivatives ``dV_t(s) = sum_a pi (dQ_t(s, a))`` with ``dQ_t(s, a) =
     gamma**t phi_t(s, a) + sum_s' P(s'|s, a) dV_{t+1}(s')``, then a forward
@@ -454,7 +399,8 @@ def _signed_hessian(
     d = out.shape[2]
     multi_t_i = ind.shape[1] > 1
     multi_t_d = dense.shape[1] > 1
-    for r in prange(which.shape[0]):
+    for q in range(lo, hi):
+        r = order[q]
         p = which[r]
         b = pair_b[p]
         base = time_ptr[b]
@@ -580,7 +526,7 @@ def causal_hessian(
     """``d^2/dtheta^2 sum_b log P(tau_b | theta)`` over every demonstration.
 
     Exact (no difference step): one backward pass with its policies kept,
-    then :func:`_signed_hessian`'s derivative passes, about the cost of a
+    then :func:`_signed_hessian_rows`' derivative passes, about the cost of a
     few gradient evaluations whatever the number of features. The sum of
     :func:`causal_hessian_terms` in demonstration order, symmetrised.
 
@@ -639,20 +585,39 @@ def _hessian_terms(
     )
     which = np.arange(stored.pair_mdp.shape[0], dtype=np.int64)
     out = np.zeros((which.size, batch.n_features, batch.n_features))
-    _signed_hessian(*_kernel_args(flat_b, flat_d, stored), which, out)
+    _signed_hessian(flat_b, flat_d, stored, which, out)
     if stored.pair_ptr is not None and which.size:
         out = np.add.reduceat(out, stored.pair_ptr[:-1], axis=0)
     return out
 
 
+def _signed_hessian(
+    batch: MDPBatch,
+    demos: Demonstrations,
+    stored: StoredPolicies,
+    which: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """:func:`_signed_hessian_rows` of every row, on the kernel threads.
+
+    The rows are split by their reachable work (:func:`bcirl.softvi._schedule`);
+    a row's figures do not depend on its thread.
+    """
+    work = batch.reachable_counts()[stored.pair_mdp[which]]
+    order, bucket_ptr = _schedule(work, np.arange(which.size), numba.get_num_threads())
+    args = (*_kernel_args(batch, demos, stored), which, out, order)
+    spans = zip(bucket_ptr[:-1], bucket_ptr[1:], strict=True)
+    on_threads(_signed_hessian_rows, [(*args, lo, hi) for lo, hi in spans])
+
+
 def compile_kernels(batch: MDPBatch, demos: Demonstrations) -> None:
     """Compile (or load from numba's cache) the signed passes for ``batch``'s types.
 
-    Runs the threaded signed forward pass, its rows on the calling thread
-    (the build for small problems) and the Hessian kernel once on one
+    Runs the signed forward pass and the Hessian kernel once on one
     (window, cluster) pair, so that no timed fit iteration pays for their
     compilation (:func:`bcirl.softvi.compile_kernels` does the same for the
-    backward and forward passes).
+    backward and forward passes). Both run on threads without a threaded
+    build of their own (:func:`bcirl.softvi.on_threads`).
     """
     if isinstance(batch, RemoteBatch):  # its shards compiled theirs
         return
@@ -662,6 +627,5 @@ def compile_kernels(batch: MDPBatch, demos: Demonstrations) -> None:
     ev = evaluate_pairs(flat, zero, one, one, demos=flat_demos, keep_policies=True)
     out = np.zeros((1, flat.n_features))
     args = (*_kernel_args(flat, flat_demos, ev.policies), one, out, one)
-    _signed_forward(*args, np.array([0, 1], dtype=np.int64))
     _signed_forward_rows(*args, 0, 1, np.zeros(flat.n_states), np.zeros(flat.n_states))
     causal_hessian(flat.subset(one), flat_demos.subset(one), zero[0])

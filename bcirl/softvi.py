@@ -242,10 +242,12 @@ def _schedule(
 def compile_kernels(batch: MDPBatch, demos: Demonstrations | None = None) -> None:
     """Compile (or load from numba's cache) every kernel for ``batch``'s types.
 
-    Runs the serial and the threaded builds of the backward/forward pass and
-    of the stored-policy forward pass once on one (window, cluster) pair, so
-    that no timed fit iteration pays for compilation whichever build its
-    problem size picks (:func:`policy` takes the backward pass's).
+    Runs the serial and the threaded entry points of the backward/forward
+    pass and of the stored-policy forward pass once on one (window, cluster)
+    pair, so that no timed fit iteration pays for compilation whichever its
+    problem size picks (:func:`policy` takes the backward pass's). Both
+    entry points call the same compiled functions, the threaded one on
+    threads (:func:`bcirl._threads.on_threads`).
     """
     if isinstance(batch, RemoteBatch):  # its shards compiled theirs
         return

@@ -276,6 +276,34 @@ def test_threaded_and_serial_causal_terms_agree(rng, monkeypatch):
     np.testing.assert_array_equal(serial, np.concatenate(one_by_one))
 
 
+def test_the_hessian_is_the_same_on_one_and_two_threads(rng):
+    """The Hessian's rows run on the kernel threads, split by work: every
+    demonstration's figures bitwise those of one thread, and of its own."""
+    p = random_mdp(rng, n_states=9, n_actions=3)
+    horizons = [7, 2, 7, 5, 1, 6]
+    phi = rng.normal(size=(6, 7, 9, 3, 4))
+    feats = Features.from_dense_array(phi)
+    batch = MDPBatch(Transitions.from_dense(p), feats, np.arange(6), horizons)
+    paths = [_unlikely_path(rng, p, b, h) for b, h in enumerate(horizons)]
+    demos = Demonstrations.from_lists([s for s, _ in paths], [a for _, a in paths])
+    theta = rng.normal(size=4)
+    threads = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)
+        one = causal_hessian_terms(batch, demos, theta)
+        numba.set_num_threads(min(2, numba.config.NUMBA_NUM_THREADS))
+        two = causal_hessian_terms(batch, demos, theta)
+    finally:
+        numba.set_num_threads(threads)
+    assert np.abs(one).max() > 0
+    np.testing.assert_array_equal(one, two)
+    alone = []
+    for b in range(6):
+        idx = np.array([b])
+        alone.append(causal_hessian_terms(batch.subset(idx), demos.subset(idx), theta))
+    np.testing.assert_array_equal(one, np.concatenate(alone))
+
+
 def test_compile_kernels_runs_the_signed_passes_and_changes_nothing(rng):
     p = random_mdp(rng, n_states=6, n_actions=3)
     batch, _ = make_batch(rng, p, horizon=4)

@@ -43,8 +43,8 @@ from bcirl.mdp import Demonstrations, MDPBatch, RemoteBatch, segment_rows
 from bcirl.softvi import (
     PolicyBuffer,
     StoredPolicies,
-    _pick,
     _schedule,
+    _threads_for,
     demo_feature_counts,
     evaluate_pairs,
 )
@@ -211,8 +211,8 @@ def stored_causal_terms(
     out = np.zeros((which.shape[0], batch.n_features))
     work = batch.reachable_counts()[stored.pair_mdp[which]]
     args = (*_kernel_args(batch, demos, stored), which, out)
-    # threads for a large problem, as for the backward pass (softvi._pick)
-    _, n_threads = _pick(True, False, int(work.sum()) * batch.n_actions)
+    # threads for a large problem, as for the backward pass
+    n_threads = _threads_for(int(work.sum()) * batch.n_actions)
     order, bucket_ptr = _schedule(work, np.arange(which.shape[0]), n_threads)
     n_states = batch.n_states
     on_threads(

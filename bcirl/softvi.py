@@ -186,20 +186,25 @@ POLICY_BYTES = 1 << 30
 PARALLEL_MIN_UPDATES = 2_000_000
 
 
-#: set by :func:`compile_kernels`: the build every call uses (None: by size)
+#: set by the benchmarks: ``"serial"`` runs every kernel on the calling
+#: thread, ``"parallel"`` on every kernel thread (None: by size)
 _FORCE: list[str | None] = [None]
 
 
-def _pick(parallel, serial, updates: int):
-    """The kernel build and thread count for ``updates`` state-action updates."""
+def _threads_for(updates: int) -> int:
+    """The threads a kernel runs ``updates`` state-action updates on.
+
+    One (the calling thread) below :data:`PARALLEL_MIN_UPDATES`: handing work
+    to threads and waiting for them costs more than small work gains.
+    """
     threads = numba.get_num_threads()
     if _FORCE[0] == "parallel":
-        return parallel, max(threads, 1)
+        return max(threads, 1)
     if _FORCE[0] == "serial":
-        return serial, 1
+        return 1
     if threads > 1 and updates >= PARALLEL_MIN_UPDATES:
-        return parallel, threads
-    return serial, 1
+        return threads
+    return 1
 
 
 #: set by the benchmark only: True splits pairs into contiguous, equally long
@@ -242,12 +247,11 @@ def _schedule(
 def compile_kernels(batch: MDPBatch, demos: Demonstrations | None = None) -> None:
     """Compile (or load from numba's cache) every kernel for ``batch``'s types.
 
-    Runs the serial and the threaded entry points of the backward/forward
-    pass and of the stored-policy forward pass once on one (window, cluster)
-    pair, so that no timed fit iteration pays for compilation whichever its
-    problem size picks (:func:`policy` takes the backward pass's). Both
-    entry points call the same compiled functions, the threaded one on
-    threads (:func:`bcirl._threads.on_threads`).
+    Runs the backward/forward pass, with its policies kept, and the
+    stored-policy forward pass once on one (window, cluster) pair, so that no
+    timed fit iteration pays for compilation (:func:`policy` takes the
+    backward pass's). Small and large problems run the same compiled
+    functions, large ones on threads (:func:`bcirl._threads.on_threads`).
     """
     if isinstance(batch, RemoteBatch):  # its shards compiled theirs
         return
@@ -255,16 +259,9 @@ def compile_kernels(batch: MDPBatch, demos: Demonstrations | None = None) -> Non
     flat_demos = None if demos is None else demos.flat()
     one = np.zeros(1, dtype=np.int64)
     zero = np.zeros((1, flat.n_features))
-    try:
-        for build in ("serial", "parallel"):
-            _FORCE[0] = build
-            ev = evaluate_pairs(
-                flat, zero, one, one, demos=flat_demos, keep_policies=True
-            )
-            stored_feature_expectations(flat, ev.policies, one)
-        _kernels.balanced_buckets(one, np.array([0, 1]), 2)
-    finally:
-        _FORCE[0] = None
+    ev = evaluate_pairs(flat, zero, one, one, demos=flat_demos, keep_policies=True)
+    stored_feature_expectations(flat, ev.policies, one)
+    _kernels.balanced_buckets(one, np.array([0, 1]), 2)
 
 
 def evaluate_pairs(
@@ -343,13 +340,9 @@ def evaluate_pairs(
     else:
         offsets = np.zeros(1, dtype=np.int64)
         pi_store = np.empty((0, batch.n_actions))
-    kernel, n_threads = _pick(
-        _kernels.evaluate_pairs,
-        _kernels.evaluate_pairs_serial,
-        int(counts[pair_mdp].sum()) * batch.n_actions,
-    )
+    n_threads = _threads_for(int(counts[pair_mdp].sum()) * batch.n_actions)
     order, bucket_ptr = _schedule(counts[pair_mdp], pair_mdp, n_threads)
-    kernel(
+    _kernels.evaluate_pairs(
         tr.successors,
         tr.prob,
         tr.log_prob,
@@ -475,13 +468,9 @@ def stored_feature_expectations(
     tr, feats = batch.transitions, batch.features
     counts = batch.reachable_counts()
     work = counts[stored.pair_mdp[which]]
-    kernel, n_threads = _pick(
-        _kernels.forward_stored,
-        _kernels.forward_stored_serial,
-        int(work.sum()) * batch.n_actions,
-    )
+    n_threads = _threads_for(int(work.sum()) * batch.n_actions)
     order, bucket_ptr = _schedule(work, np.arange(which.shape[0]), n_threads)
-    kernel(
+    _kernels.forward_stored(
         tr.successors,
         tr.prob,
         feats.indicator,

@@ -35,6 +35,15 @@ def _load(path: str):
     return module
 
 
+def _serial(kernels):
+    """The module's evaluate kernel on the calling thread.
+
+    ``evaluate_pairs_serial`` until 2026-12-24; since, ``evaluate_pairs``
+    itself runs a single bucket on the calling thread.
+    """
+    return getattr(kernels, "evaluate_pairs_serial", None) or kernels.evaluate_pairs
+
+
 def _args(kernels, batch, demos, thetas, keep: bool, want_fe: bool):
     """The serial evaluate kernel's arguments for this module's signature."""
     n_c = thetas.shape[0]
@@ -52,7 +61,7 @@ def _args(kernels, batch, demos, thetas, keep: bool, want_fe: bool):
     n_pairs = pair_b.shape[0]
     fe = np.zeros((n_pairs, batch.n_features)) if want_fe else np.zeros((1, 1))
     tr, feats = batch.transitions, batch.features
-    serial = kernels.evaluate_pairs_serial
+    serial = _serial(kernels)
     # a compiled function before 2026-12-24, a Python one since
     params = inspect.signature(getattr(serial, "py_func", serial)).parameters
     # kernels from before the features' row map take none
@@ -116,8 +125,9 @@ def main() -> None:
     ):
         a_args, a_out = _args(base, batch, demos, thetas, keep, want_fe)
         b_args, b_out = _args(_kernels, batch, demos, thetas, keep, want_fe)
-        base.evaluate_pairs_serial(*a_args)  # compile / load
-        _kernels.evaluate_pairs_serial(*b_args)
+        run_base, run_new = _serial(base), _serial(_kernels)
+        run_base(*a_args)  # compile / load
+        run_new(*b_args)
         pairs = [(a_args[i], b_args[j]) for i, j in zip(a_out, b_out, strict=True)]
         if keep:  # the stored policies too
             pairs.append((a_args[-2], b_args[-2]))
@@ -126,9 +136,9 @@ def main() -> None:
         ratios, t_base, t_new = [], [], []
         for _ in range(args.rounds):
             t0 = time.process_time()
-            base.evaluate_pairs_serial(*a_args)
+            run_base(*a_args)
             t1 = time.process_time()
-            _kernels.evaluate_pairs_serial(*b_args)
+            run_new(*b_args)
             t2 = time.process_time()
             t_base.append(t1 - t0)
             t_new.append(t2 - t1)

@@ -23,6 +23,10 @@ loop that the compiler vectorises (:func:`_exp_inplace`, :func:`_log_into`).
 Hot indices are unsigned (``np.uint64``): numba wraps negative signed
 indices with a select on every access, which the compiler cannot remove
 for loaded or computed indices.
+Arrays are copied element by element in loops, never by a slice assignment
+from another array: for each such assignment numba compiles the builder of
+its shape-mismatch message (f-strings, joins, integer formatting), which
+cost about 3 s of a cache miss.
 Values stay finite and policies normalised for any reward magnitude.
 Log-likelihoods of demonstrated actions are formed as
 ``Q - V``, never from a rounded ``pi``.
@@ -103,7 +107,8 @@ def reachable_levels(successors, log_prob, start, horizon):
                 while pos + n_cur > cap:
                     cap *= 2
                 grown = np.empty(cap, dtype=np.int64)
-                grown[:pos] = states[:pos]
+                for q in range(pos):  # no slice copy (module docstring)
+                    grown[q] = states[q]
                 states = grown
             for j in range(n_cur):
                 states[pos + j] = cur[j]

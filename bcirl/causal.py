@@ -427,7 +427,9 @@ def _signed_hessian_rows(
             lo = level_ptr[base + t]
             hi = level_ptr[base + t + 1]
             for j in range(hi, level_ptr[base + t + 2]):
-                nxt[reach[j], :] = dv[j - slot0, :]
+                to, fro = nxt[reach[j]], dv[j - slot0]
+                for k in range(d):  # no slice copy (bcirl._kernels' docstring)
+                    to[k] = fro[k]
             scale = gamma**t
             ti = t if multi_t_i else 0
             td = t if multi_t_d else 0
@@ -517,7 +519,10 @@ def _signed_hessian_rows(
                     d_next[demo_states[b, t + 1]] -= 1.0
             d_cur, d_next = d_next, d_cur
             dd_cur, dd_next = dd_next, dd_cur
-        hess[:, :] = hess_t.T
+        for k in range(d):
+            row = hess[k]
+            for m in range(d):
+                row[m] = hess_t[m, k]
 
 
 def causal_hessian(

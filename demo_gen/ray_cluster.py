@@ -11,7 +11,10 @@ analysis (:mod:`analysis.parallel`). It either
   decide how many CPUs there are) and the tasks run on every node of the
   cluster; or
 - starts a **private local instance** with ``workers`` CPUs, and stops it
-  at the end; or
+  at the end. Its session folder (logs, sockets, the object store's
+  spill) is a temporary folder of its own, ``bcirl-ray-*`` in the system
+  temporary folder (``TMPDIR``), removed after the shutdown, where Ray
+  would leave ``ray/session_*`` behind; or
 - uses the instance the caller has already started (``ray.is_initialized()``)
   and leaves it running.
 
@@ -38,9 +41,12 @@ from __future__ import annotations
 
 import logging
 import os
+import shutil
 import signal
 import socket
+import tempfile
 import threading
+import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from types import ModuleType
@@ -55,6 +61,8 @@ EXECUTORS = ("local", "ray")
 ADDRESS_ENV = "RAY_ADDRESS"
 #: how long a cluster's address may take to accept a connection [s]
 CONNECT_TIMEOUT_S = 5.0
+#: how long the session folder's removal retries while Ray's processes exit [s]
+REMOVE_TIMEOUT_S = 10.0
 #: addresses Ray resolves itself (no host and port to try first)
 SPECIAL_ADDRESSES = ("auto", "local")
 
@@ -202,7 +210,7 @@ def ray_session(workers: int, address: str | None = None) -> Iterator[ModuleType
     address = resolve_address(address)
     if address is not None:
         check_reachable(address)
-    with signal_handlers_kept() as restore:
+    with signal_handlers_kept() as restore, _session_folder(address) as folder:
         if address is None:
             try:
                 ray.init(
@@ -210,6 +218,7 @@ def ray_session(workers: int, address: str | None = None) -> Iterator[ModuleType
                     include_dashboard=False,
                     log_to_driver=False,
                     logging_level=logging.WARNING,  # stderr is the command's
+                    _temp_dir=folder,
                 )
             finally:
                 restore()
@@ -238,3 +247,27 @@ def ray_session(workers: int, address: str | None = None) -> Iterator[ModuleType
             yield ray
         finally:
             ray.shutdown()
+
+
+@contextmanager
+def _session_folder(address: str | None) -> Iterator[str | None]:
+    """A private instance's session folder, removed at the end (``None``: a cluster's).
+
+    The folder is made before ``ray.init`` and removed after
+    ``ray.shutdown`` (the caller's block ends inside this one). The removal
+    retries for up to :data:`REMOVE_TIMEOUT_S` while exiting Ray processes may
+    still write their last logs into it.
+    """
+    if address is not None:
+        yield None
+        return
+    folder = tempfile.mkdtemp(prefix="bcirl-ray-")
+    try:
+        yield folder
+    finally:
+        deadline = time.monotonic() + REMOVE_TIMEOUT_S
+        while True:
+            shutil.rmtree(folder, ignore_errors=True)
+            if not os.path.exists(folder) or time.monotonic() > deadline:
+                break
+            time.sleep(0.1)

@@ -9,8 +9,10 @@ from __future__ import annotations
 
 import operator
 import os
+import shutil
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 import numba
@@ -149,12 +151,23 @@ def test_a_ray_cluster_gives_the_results_of_one_worker(
 
 
 @pytest.mark.ray
-def test_ray_started_here_has_the_workers_cpus_and_stops_after():
+def test_ray_started_here_has_the_workers_cpus_and_stops_after(monkeypatch):
     ray = pytest.importorskip("ray")
-    with open_executor(Parallel(workers=2, executor="ray")) as executor:
-        assert ray.cluster_resources()["CPU"] == 2
-        assert executor.map(operator.mul, 3, [1, 2, 3]) == [3, 6, 9]
-    assert not ray.is_initialized()
+    # a short folder: Ray's socket paths must stay under the system's limit
+    tmp = Path(tempfile.mkdtemp(prefix="bcirl-t-"))
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp))
+    monkeypatch.setenv("TMPDIR", str(tmp))  # where Ray's own default would go
+    try:
+        with open_executor(Parallel(workers=2, executor="ray")) as executor:
+            assert ray.cluster_resources()["CPU"] == 2
+            assert executor.map(operator.mul, 3, [1, 2, 3]) == [3, 6, 9]
+            (session,) = tmp.iterdir()  # the session's folder, of its own
+            assert session.name.startswith("bcirl-ray-")
+            assert any(session.glob("session_*/logs"))
+        assert not ray.is_initialized()
+        assert list(tmp.iterdir()) == []  # no ray/session_* left behind
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
 
 
 #: a process that meets SIGTERM within a Ray session and after it

@@ -188,13 +188,14 @@ def parts(out: Path) -> list[Path]:
 
 
 def temporaries(tmpdir: Path) -> list[str]:
-    """What bcirl and multiprocessing left in a temporary folder."""
+    """What bcirl, multiprocessing and Ray left in a temporary folder."""
     if not tmpdir.is_dir():
         return []
     return sorted(
         p.name
         for p in tmpdir.iterdir()
-        if p.name.startswith(("bcirl-run", "bcirl-episode", "pymp-"))
+        if p.name.startswith(("bcirl-run", "bcirl-episode", "bcirl-ray", "pymp-"))
+        or p.name == "ray"  # Ray's own session folder (TMPDIR/ray)
     )
 
 

@@ -56,8 +56,8 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from analysis.progress import Progress, Stages
+from bcirl import _kernels, softvi
 from bcirl import reference as ref
-from bcirl import softvi
 from bcirl.driving.grid import DrivingGrid, cell_to_lane_x, driving_transitions
 from bcirl.driving.road import N_LANES, VEHICLE_LENGTH_M
 from bcirl.estimators import NonparametricBCIRL, ParametricBCIRL
@@ -443,20 +443,18 @@ def thread_split(batch: MDPBatch, n_clusters: int) -> dict:
     """
     counts = batch.reachable_counts()
     pair_b = np.repeat(np.arange(batch.n_mdps), n_clusters)
+    work = counts[pair_b]
+    group_ptr = np.arange(batch.n_mdps + 1, dtype=np.int64) * n_clusters
+    order, ptr = _kernels.balanced_buckets(work, group_ptr, 2)
+    half = pair_b.size // 2
+    splits = {
+        "balanced": [work[order[ptr[t] : ptr[t + 1]]] for t in (0, 1)],
+        "contiguous": [work[:half], work[half:]],
+    }
     out = {}
-    try:
-        for name, contiguous in (("balanced", False), ("contiguous", True)):
-            softvi._CONTIGUOUS[0] = contiguous
-            order, ptr = softvi._schedule(counts[pair_b], pair_b, 2)
-            loads = [
-                int(counts[pair_b[order[ptr[t] : ptr[t + 1]]]].sum()) for t in (0, 1)
-            ]
-            out[name] = {
-                "rows_per_thread": loads,
-                "speedup_cap": sum(loads) / max(loads),
-            }
-    finally:
-        softvi._CONTIGUOUS[0] = False
+    for name, (a, b) in splits.items():
+        loads = [int(a.sum()), int(b.sum())]
+        out[name] = {"rows_per_thread": loads, "speedup_cap": sum(loads) / max(loads)}
     return out
 
 

@@ -781,8 +781,9 @@ def evaluate_pairs(
         fe_out: ``[n_pairs, n_features]`` expected discounted feature counts.
         loglik_out: ``[n_pairs]`` log P(demo_b | theta_c).
         log_z_out: ``[n_pairs]`` soft value ``V_0(start_b)``.
-        order, bucket_ptr: thread ``t`` evaluates pairs
-            ``order[bucket_ptr[t]:bucket_ptr[t + 1]]`` (:func:`balanced_buckets`).
+        order, bucket_ptr: call ``k`` evaluates pairs
+            ``order[bucket_ptr[k]:bucket_ptr[k + 1]]``
+            (:func:`bcirl.softvi._schedule`).
         pi_store: ``[sum of spans, n_actions]`` where pair ``p``'s policy is
             kept, rows ``pi_offsets[p]:pi_offsets[p + 1]`` (shape ``(0, A)``:
             keep nothing).
@@ -996,8 +997,8 @@ def forward_stored(
 ):
     """Feature expectations of stored pairs ``which`` (rows of ``fe_out``), on threads.
 
-    Thread ``t`` runs rows ``order[bucket_ptr[t]:bucket_ptr[t + 1]]``
-    (:func:`balanced_buckets`), one call of the compiled
+    Call ``k`` runs rows ``order[bucket_ptr[k]:bucket_ptr[k + 1]]``
+    (:func:`bcirl.softvi._schedule`), one call of the compiled
     :func:`_forward_stored_rows` (:func:`bcirl._threads.on_threads`); each
     row's figures do not depend on its thread.
     """

@@ -29,18 +29,30 @@ def on_threads(fn: Callable[..., object], calls: list[tuple]) -> None:
     disjoint outputs: the kernels numba would run under ``prange``, without
     compiling a threaded build of them (on an empty cache that build took
     as long as the function itself again). Up to ``numba.get_num_threads()``
-    run at once, one call per thread; a single call runs on the calling
-    thread.
+    run at once, each thread taking the next call when it is done; a single
+    call, or every call when there is one kernel thread, runs on the calling
+    thread. A compiled call cannot be stopped: Ctrl-C and SIGTERM (the
+    caller's handlers raise) take effect when the running calls end, and
+    calls not yet started are dropped.
     """
-    if len(calls) == 1:
-        fn(*calls[0])
-        return
     threads = max(numba.get_num_threads(), 1)
+    if len(calls) == 1 or threads == 1:
+        for args in calls:  # Ctrl-C and SIGTERM land between the calls
+            fn(*args)
+        return
     pool, pid, size = _POOL
     if pool is None or pid != os.getpid() or size != threads:
         if pool is not None and pid == os.getpid():
             pool.shutdown(wait=True)
         pool = ThreadPoolExecutor(threads, thread_name_prefix="bcirl-kernel")
         _POOL[:] = [pool, os.getpid(), threads]
-    for future in [pool.submit(fn, *args) for args in calls]:
-        future.result()
+    futures = [pool.submit(fn, *args) for args in calls]
+    try:
+        for future in futures:
+            future.result()
+    except BaseException:
+        # Ctrl-C (or a failed call): no call starts after it; the running
+        # ones end with their span (bcirl.softvi.SPAN_UPDATES)
+        for future in futures:
+            future.cancel()
+        raise

@@ -213,7 +213,9 @@ def stored_causal_terms(
     args = (*_kernel_args(batch, demos, stored), which, out)
     # threads for a large problem, as for the backward pass
     n_threads = _threads_for(int(work.sum()) * batch.n_actions)
-    order, bucket_ptr = _schedule(work, np.arange(which.shape[0]), n_threads)
+    order, bucket_ptr = _schedule(
+        work, np.arange(which.shape[0]), n_threads, batch.n_actions
+    )
     n_states = batch.n_states
     on_threads(
         _signed_forward_rows,
@@ -609,7 +611,12 @@ def _signed_hessian(
     a row's figures do not depend on its thread.
     """
     work = batch.reachable_counts()[stored.pair_mdp[which]]
-    order, bucket_ptr = _schedule(work, np.arange(which.size), numba.get_num_threads())
+    order, bucket_ptr = _schedule(
+        work,
+        np.arange(which.size),
+        numba.get_num_threads(),
+        batch.n_actions * batch.n_features,
+    )
     args = (*_kernel_args(batch, demos, stored), which, out, order)
     spans = zip(bucket_ptr[:-1], bucket_ptr[1:], strict=True)
     on_threads(_signed_hessian_rows, [(*args, lo, hi) for lo, hi in spans])

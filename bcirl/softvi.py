@@ -212,36 +212,106 @@ def _threads_for(updates: int) -> int:
 _CONTIGUOUS: list[bool] = [False]
 
 
+#: most state-action updates (reachable rows times their cost) of one kernel
+#: call, about 0.25 s of the backward pass: a thread checks for Ctrl-C and
+#: SIGTERM between calls (a compiled call cannot be stopped), so a large
+#: problem's work goes in spans of this size, taken by the threads in turn
+SPAN_UPDATES = 50_000_000
+
+
 def _schedule(
-    work: np.ndarray, group_of: np.ndarray, n_threads: int
+    work: np.ndarray, group_of: np.ndarray, n_threads: int, row_cost: int = 1
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Which thread runs which items: ``(order, bucket_ptr)`` for the kernels.
+    """Which call runs which items: ``(order, span_ptr)`` for the kernels.
 
     One thread runs every item in order. Several get the runs of equal
     ``group_of`` (the pairs of one MDP, evaluated together) split by their
     reachable work, heaviest first to the least-loaded thread
-    (:func:`bcirl._kernels.balanced_buckets`). No item's figures depend on
-    the split, so results are bitwise the same for any number of threads.
+    (:func:`bcirl._kernels.balanced_buckets`). Each thread's share is then
+    cut, between groups, into spans of at most :data:`SPAN_UPDATES` updates
+    (``work * row_cost``; a group larger than that is one span), listed in
+    turn across the threads, so that the pool's threads take them in about
+    the split's proportions and no call outlasts a span
+    (:func:`bcirl._threads.on_threads`). On one thread the items are cut
+    into spans only where the calls run on the calling thread (one kernel
+    thread): elsewhere one thread was asked for, and the pool would run the
+    spans on all. No item's figures depend on the split, so results are
+    bitwise the same for any number of threads.
 
     Args:
         work: ``[n_items]`` reachable ``(t, s)`` rows of each item.
         group_of: ``[n_items]`` the group (MDP) of each item.
         n_threads: threads the kernel runs on.
+        row_cost: updates per reachable row (the actions; times the features
+            for the Hessian).
+
+    Returns:
+        Call ``k`` runs items ``order[span_ptr[k]:span_ptr[k + 1]]``.
     """
     n_items = work.shape[0]
+    work = np.ascontiguousarray(work, dtype=np.int64)
+    group_of = np.asarray(group_of)
     if n_threads <= 1 or n_items <= 1:
-        return np.arange(n_items, dtype=np.int64), np.array([0, n_items])
-    if _CONTIGUOUS[0]:
+        order = np.arange(n_items, dtype=np.int64)
+        ptr = np.array([0, n_items], dtype=np.int64)
+        if numba.get_num_threads() > 1:
+            return order, ptr
+    elif _CONTIGUOUS[0]:
         n_chunks = min(n_threads, n_items)
         ptr = np.arange(n_chunks + 1, dtype=np.int64) * n_items // n_chunks
         return np.arange(n_items, dtype=np.int64), ptr
-    starts = np.flatnonzero(np.diff(group_of)) + 1
-    group_ptr = np.concatenate([[0], starts, [n_items]]).astype(np.int64)
-    return _kernels.balanced_buckets(
-        np.ascontiguousarray(work, dtype=np.int64),
-        group_ptr,
-        min(n_threads, group_ptr.shape[0] - 1),
-    )
+    else:
+        starts = np.flatnonzero(np.diff(group_of)) + 1
+        group_ptr = np.concatenate([[0], starts, [n_items]]).astype(np.int64)
+        order, ptr = _kernels.balanced_buckets(
+            work, group_ptr, min(n_threads, group_ptr.shape[0] - 1)
+        )
+    max_work = max(SPAN_UPDATES // max(row_cost, 1), 1)
+    return _bounded_spans(order, ptr, work, group_of, max_work)
+
+
+def _bounded_spans(
+    order: np.ndarray,
+    ptr: np.ndarray,
+    work: np.ndarray,
+    group_of: np.ndarray,
+    max_work: int,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The buckets ``order[ptr[t]:ptr[t + 1]]`` cut into spans of ``max_work``.
+
+    Cuts fall only where the group changes, the first group that takes a
+    span past a multiple of ``max_work`` starting the next span. The spans
+    are listed in turn across the buckets (the first of each bucket, then
+    the second, ...), and ``order`` is rearranged to match.
+    """
+    n_buckets = ptr.shape[0] - 1
+    if n_buckets == 0 or int(work.sum()) <= max_work:
+        return order, ptr
+    per_bucket = []
+    for t in range(n_buckets):
+        items = order[ptr[t] : ptr[t + 1]]
+        if items.size == 0:
+            per_bucket.append([])
+            continue
+        g = group_of[items]
+        heads = np.concatenate([[0], np.flatnonzero(g[1:] != g[:-1]) + 1])
+        before = np.concatenate([[0], np.cumsum(work[items])])[heads]
+        # a new span where the work before a group passes a multiple of max_work
+        level = before // max_work
+        cuts = heads[np.concatenate([[True], level[1:] != level[:-1]])]
+        bounds = np.concatenate([cuts, [items.size]])
+        per_bucket.append(
+            [items[a:b] for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
+        )
+    spans = [
+        bucket[k]
+        for k in range(max(len(b) for b in per_bucket))
+        for bucket in per_bucket
+        if k < len(bucket)
+    ]
+    new_ptr = np.zeros(len(spans) + 1, dtype=np.int64)
+    np.cumsum([s.size for s in spans], out=new_ptr[1:])
+    return np.concatenate(spans).astype(np.int64), new_ptr
 
 
 def compile_kernels(batch: MDPBatch, demos: Demonstrations | None = None) -> None:
@@ -341,7 +411,9 @@ def evaluate_pairs(
         offsets = np.zeros(1, dtype=np.int64)
         pi_store = np.empty((0, batch.n_actions))
     n_threads = _threads_for(int(counts[pair_mdp].sum()) * batch.n_actions)
-    order, bucket_ptr = _schedule(counts[pair_mdp], pair_mdp, n_threads)
+    order, bucket_ptr = _schedule(
+        counts[pair_mdp], pair_mdp, n_threads, batch.n_actions
+    )
     _kernels.evaluate_pairs(
         tr.successors,
         tr.prob,
@@ -469,7 +541,9 @@ def stored_feature_expectations(
     counts = batch.reachable_counts()
     work = counts[stored.pair_mdp[which]]
     n_threads = _threads_for(int(work.sum()) * batch.n_actions)
-    order, bucket_ptr = _schedule(work, np.arange(which.shape[0]), n_threads)
+    order, bucket_ptr = _schedule(
+        work, np.arange(which.shape[0]), n_threads, batch.n_actions
+    )
     _kernels.forward_stored(
         tr.successors,
         tr.prob,

@@ -197,3 +197,89 @@ def test_evidence_search_keeps_one_style_together(rng, sample_demos):
         batch, demos, np.zeros((1, 9)), labels, 1.0, 3.0, np.random.default_rng(0)
     )
     assert thetas.shape[0] == 1 and np.all(found == 0) and moves == ()
+
+
+def _true_partition_fits(three_styles, rng, n_per=6, horizon=25):
+    from bcirl.estimators.search import SearchContext
+    from bcirl.softvi import demo_feature_counts
+
+    batch, demos, labels = three_styles(rng, n_per=n_per, horizon=horizon)
+    ctx = SearchContext(batch, demos, demo_feature_counts(batch, demos), 1.0, 3.0)
+    return batch, demos, labels, ctx
+
+
+def test_left_out_loglik_is_near_the_refitted_one(rng, three_styles):
+    """The Newton estimate of each demonstration's log-likelihood under its
+    cluster refitted without it: against the refits themselves, it is
+    closer than the in-sample value for every demonstration, and its error
+    is a small share of how far leaving out moves the likelihood."""
+    from bcirl.estimators.search import _left_out_loglik
+    from bcirl.softvi import evaluate_pairs
+
+    batch, demos, labels, ctx = _true_partition_fits(three_styles, rng)
+    groups = [np.flatnonzero(labels == k) for k in range(3)]
+    fits = [ctx.fit(g, np.zeros(batch.n_features)) for g in groups]
+    thetas = np.array([f.theta for f in fits])
+    ll = evaluate_pairs(batch, thetas, demos=demos, want_features=False).loglik
+    inside = ll.reshape(-1, 3)[np.arange(labels.size), labels]
+    estimate = _left_out_loglik(ctx, groups, fits, inside)
+    refitted = np.empty(labels.size)
+    for j, g in enumerate(groups):
+        for i in g:
+            theta = fit_reward(batch, demos, g[g != i], 1.0, thetas[j]).theta
+            refitted[i] = evaluate_pairs(
+                batch,
+                theta[None],
+                np.array([i]),
+                np.array([0]),
+                demos=demos,
+                want_features=False,
+            ).loglik[0]
+    shift = inside - refitted
+    assert np.all(shift > 0)  # a demonstration pulls its reward towards itself
+    error = np.abs(estimate - refitted)
+    assert np.all(error < shift)
+    assert error.sum() <= 0.35 * shift.sum()
+
+
+def test_reseat_returns_misplaced_demonstrations_the_fitted_rewards_keep(
+    rng, three_styles
+):
+    """The true partition with one demonstration moved to another style's
+    cluster, every such move in turn, on short demonstrations (3 of 10
+    steps per style, where one demonstration pulls its reward far). Where
+    the posterior under the fitted rewards keeps the demonstration in the
+    wrong cluster (the search's first reseat proposal, all it had before),
+    the leave-one-out proposal puts it back in most cases, each time with a
+    positive gain."""
+    from bcirl.estimators.search import SearchContext, _try_reseat
+    from bcirl.softvi import demo_feature_counts, evaluate_pairs
+
+    batch, demos, labels = three_styles(rng, n_per=3, horizon=10)
+    phi = demo_feature_counts(batch, demos)
+    kept = returned = 0
+    for i in range(labels.size):
+        for k in range(3):
+            if k == labels[i]:
+                continue
+            ctx = SearchContext(batch, demos, phi, 1.0, 3.0)
+            wrong = labels.copy()
+            wrong[i] = k
+            groups = [np.flatnonzero(wrong == j) for j in range(3)]
+            fits = [ctx.fit(g, np.zeros(batch.n_features)) for g in groups]
+            thetas = np.array([f.theta for f in fits])
+            ll = evaluate_pairs(batch, thetas, demos=demos, want_features=False)
+            sizes = np.array([g.size for g in groups])
+            post = ll.loglik.reshape(-1, 3) + np.log(sizes / labels.size)
+            if np.argmax(post[i]) == labels[i]:
+                continue  # the fitted rewards' posterior already returns it
+            kept += 1
+            move = _try_reseat(ctx, groups, fits)
+            if move is None:
+                continue
+            new_groups, _, text = move
+            assert "(+" in text
+            home = set(np.flatnonzero(labels == labels[i]).tolist())
+            returned += any(set(g.tolist()) == home for g in new_groups)
+    assert kept > 0
+    assert returned >= 0.5 * kept

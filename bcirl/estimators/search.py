@@ -39,7 +39,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from sklearn.cluster import KMeans
 
-from bcirl.causal import causal_gradient
+from bcirl.causal import causal_gradient, causal_hessian_terms
 from bcirl.estimators.evidence import (
     SharedMean,
     crp_term,
@@ -479,7 +479,14 @@ def _try_merge(
 def _try_reseat(
     ctx: SearchContext, groups: list[np.ndarray], fits: list[ClusterFit]
 ) -> Move | None:
-    """Every demonstration to its largest posterior, refitted, if that raises."""
+    """Every demonstration to its largest posterior, refitted, if that raises.
+
+    Two proposals, in turn: the posterior under the clusters' rewards as
+    fitted, and the same with each demonstration's own cluster at its
+    leave-one-out reward (:func:`_left_out_loglik`). A demonstration
+    pulls its own cluster's reward towards itself, so under the fitted
+    rewards one that belongs elsewhere can look most likely where it sits.
+    """
     m = len(groups)
     if m < 2:
         return None
@@ -488,8 +495,81 @@ def _try_reseat(
     ll = evaluate_pairs(
         ctx.batch, thetas, demos=ctx.demos, want_features=False
     ).loglik.reshape(n, m)
-    share = np.array([g.size for g in groups], dtype=float) / n
-    z = np.argmax(ll + np.log(share)[None, :], axis=1)
+    sizes = np.array([g.size for g in groups], dtype=float)
+    z = np.argmax(ll + np.log(sizes / n)[None, :], axis=1)
+    move = _reseat_move(ctx, groups, fits, z, "reseat")
+    if move is not None:
+        return move
+    own = np.empty(n, dtype=np.int64)
+    for j, g in enumerate(groups):
+        own[g] = j
+    loo = ll.copy()
+    loo[np.arange(n), own] = _left_out_loglik(ctx, groups, fits, ll[np.arange(n), own])
+    # the CRP's leave-one-out counts; a singleton's cluster is a new one
+    count = sizes[None, :] - (own[:, None] == np.arange(m)[None, :])
+    post = loo + np.log(np.where(count > 0, count, ctx.alpha))
+    z = np.argmax(post, axis=1)
+    move = _reseat_move(ctx, groups, fits, z, "leave-one-out reseat")
+    if move is not None or np.array_equal(z, own):
+        return move
+    # each demonstration's left-out posterior holds the others in place, so
+    # moving all of them at once can overshoot: then the one that gains most
+    gain = post[np.arange(n), z] - post[np.arange(n), own]
+    one = own.copy()
+    best = int(np.argmax(gain))
+    one[best] = z[best]
+    return _reseat_move(ctx, groups, fits, one, "leave-one-out reseat")
+
+
+def _left_out_loglik(
+    ctx: SearchContext,
+    groups: list[np.ndarray],
+    fits: list[ClusterFit],
+    own_loglik: np.ndarray,
+) -> np.ndarray:
+    """Each demonstration's log-likelihood under its cluster's reward without it.
+
+    One Newton step of the cluster's log posterior without demonstration
+    ``i``, from the cluster's MAP reward ``theta`` (where the whole
+    cluster's gradient vanishes, so the rest's is ``-g_i``): the reward
+    moves by ``delta = -(H - H_i)^-1 g_i`` and ``i``'s log-likelihood
+    becomes ``l_i + g_i' delta - delta' H_i delta / 2``. ``g_i`` and ``H_i =
+    -d^2 l_i`` are ``i``'s gradient and negative Hessian at ``theta``
+    (:func:`bcirl.causal.causal_hessian_terms`), ``H`` the cluster's sum of
+    them plus the prior precision.
+
+    Args:
+        ctx: the search's data and prior.
+        groups, fits: the clusters.
+        own_loglik: ``[n]`` each demonstration's log-likelihood under its
+            own cluster's reward.
+
+    Returns:
+        ``[n]`` the left-out log-likelihoods [nats].
+    """
+    out = np.array(own_loglik, dtype=np.float64)
+    for g, f in zip(groups, fits, strict=True):
+        sub_b, sub_d = ctx.batch.subset(g), ctx.demos.subset(g)
+        grad = causal_gradient(sub_b, sub_d, f.theta[None], phi_demo=ctx.phi_demo[g])
+        h_i = -causal_hessian_terms(sub_b, sub_d, f.theta)
+        h_i = 0.5 * (h_i + h_i.transpose(0, 2, 1))
+        h = h_i.sum(axis=0) + np.eye(f.theta.size) / ctx.prior_scale**2
+        delta = -np.linalg.solve(h[None] - h_i, grad.grad[..., None])[..., 0]
+        out[g] += np.einsum("ik,ik->i", grad.grad, delta) - 0.5 * np.einsum(
+            "ik,ikl,il->i", delta, h_i, delta
+        )
+    return out
+
+
+def _reseat_move(
+    ctx: SearchContext,
+    groups: list[np.ndarray],
+    fits: list[ClusterFit],
+    z: np.ndarray,
+    name: str,
+) -> Move | None:
+    """Partition ``z`` (each demonstration's cluster), if it scores higher."""
+    m = len(groups)
     new = [np.flatnonzero(z == j) for j in range(m)]
     keep = [j for j in range(m) if new[j].size]
     new_groups = [new[j] for j in keep]
@@ -501,8 +581,8 @@ def _try_reseat(
     near = list(zip(fits, groups, strict=True))
     gain = sum(ctx.score(new[j], fits[j].theta, near) for j in keep) - old
     new_fits = [ctx.fit(new[j], fits[j].theta) for j in keep]
-    log.debug("reseat: gain %.2f", gain)
+    log.debug("%s: gain %.2f", name, gain)
     if gain <= 0:
         return None
     moved = int(sum(np.setdiff1d(new[j], groups[j]).size for j in keep))
-    return new_groups, new_fits, f"reseat {moved} (+{gain:.1f} nats)"
+    return new_groups, new_fits, f"{name} {moved} (+{gain:.1f} nats)"

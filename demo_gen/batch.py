@@ -97,6 +97,7 @@ from bcirl.driving.atomic import (
     output_lock,
     refuse_symlink,
     remove_stale_temporaries,
+    remove_tree,
     temp_name_prefix,
 )
 from bcirl.driving.dataset import MANIFEST_FILE, Dataset, make_manifest
@@ -526,7 +527,7 @@ def run_temp_folder(record_multiprocessing: bool) -> Iterator[Path]:
         yield folder
     finally:
         # the multiprocessing folder is the interpreter's: it goes at its exit
-        shutil.rmtree(folder, ignore_errors=True)
+        remove_tree(folder)
 
 
 @contextmanager
@@ -738,10 +739,10 @@ def _run_ray(
 ) -> Iterable[tuple[dict, dict | None]]:
     """Run each task as a Ray task on the session :func:`generate` opened."""
     ray = import_ray()
-    remote = ray.remote(num_cpus=1, max_retries=0)(run_task)
+    remote = ray.remote(num_cpus=1, max_retries=0)(_run_ray_task)
     task_of = {}
     for task in tasks:
-        task_of[remote.remote(task)] = task
+        task_of[remote.remote(task, str(run_temp))] = task
     pending = list(task_of)
     # on an error or Ctrl-C the session's shutdown ends the job and its tasks
     while pending:
@@ -755,6 +756,30 @@ def _run_ray(
                 logger.warning("episode %s failed: %s", task.episode_id, reason)
                 result = (_episode_row(task, reason), None)
             yield result
+
+
+def _run_ray_task(
+    task: EpisodeTask, run_temp: str
+) -> tuple[dict, dict[str, np.ndarray] | None]:
+    """:func:`run_task` in a Ray worker, its temporary files in the batch's folder.
+
+    On the machine that runs the batch (where ``run_temp`` exists), the
+    episode's files go in a folder of this worker's inside it, which the
+    batch removes after Ray has stopped: a worker that the session's
+    shutdown kills mid-episode leaves nothing behind. On another node of a
+    cluster they go where that node keeps them.
+    """
+    if not os.path.isdir(run_temp):
+        return run_task(task)
+    own = Path(run_temp) / f"{WORKER_TEMP_PREFIX}{os.getpid()}"
+    own.mkdir(exist_ok=True)
+    before = tempfile.tempdir
+    tempfile.tempdir = str(own)  # a Ray worker runs one task at a time
+    try:
+        return run_task(task)
+    finally:
+        tempfile.tempdir = before
+        shutil.rmtree(own, ignore_errors=True)
 
 
 def generate(
@@ -794,11 +819,17 @@ def generate(
         # before anything is written
         check_main_importable(_mp_context(config.sim), config.controller)
     tasks = episode_tasks(config)
-    # Ray is started or connected before anything is written
+    # Ray is started or connected before anything is written; the batch's
+    # temporary folder outlives the session, so that it goes after Ray's
+    # workers (whose episode files it holds) have stopped
     session = (
         nullcontext() if local else ray_session(config.workers, config.ray_address)
     )
-    with session, output_lock(out):
+    with (
+        run_temp_folder(record_multiprocessing=pooled) as run_temp,
+        session,
+        output_lock(out),
+    ):
         store = EpisodeStore(out, config.manifest())
         finished = store.open()
         todo = [task for task in tasks if task.episode_id not in finished]
@@ -814,14 +845,11 @@ def generate(
             runner = (
                 _run_in_process if in_process else _run_local if pooled else _run_ray
             )
-            with run_temp_folder(record_multiprocessing=pooled) as run_temp:
-                for row, columns in runner(todo, config.workers, run_temp):
-                    store.write_episode(
-                        row, trajectory_frame(row["episode_id"], columns)
-                    )
-                    done += 1
-                    if progress is not None:
-                        progress(done, len(tasks))
+            for row, columns in runner(todo, config.workers, run_temp):
+                store.write_episode(row, trajectory_frame(row["episode_id"], columns))
+                done += 1
+                if progress is not None:
+                    progress(done, len(tasks))
         dataset = store.finalize()
     n_failed = int((dataset.episodes["status"] == "failed").sum())
     return BatchSummary(dataset, len(todo), n_resumed, n_failed)

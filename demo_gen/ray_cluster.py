@@ -14,7 +14,11 @@ analysis (:mod:`analysis.parallel`). It either
   at the end. Its session folder (logs, sockets, the object store's
   spill) is a temporary folder of its own, ``bcirl-ray-*`` in the system
   temporary folder (``TMPDIR``), removed after the shutdown, where Ray
-  would leave ``ray/session_*`` behind; or
+  would leave ``ray/session_*`` behind. Ray 2.61 turns token
+  authentication on and ``ray.init`` writes a new token to
+  ``~/.ray/auth_token``: unless a token is configured already
+  (:func:`token_configured`), the instance gets the process's own token
+  instead, written into that folder (:func:`_private_token`); or
 - uses the instance the caller has already started (``ray.is_initialized()``)
   and leaves it running.
 
@@ -41,17 +45,18 @@ from __future__ import annotations
 
 import logging
 import os
-import shutil
+import secrets
 import signal
 import socket
 import tempfile
 import threading
-import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from types import ModuleType
 
 import numpy as np
+
+from bcirl.driving.atomic import remove_tree
 
 logger = logging.getLogger(__name__)
 
@@ -65,6 +70,12 @@ CONNECT_TIMEOUT_S = 5.0
 REMOVE_TIMEOUT_S = 10.0
 #: addresses Ray resolves itself (no host and port to try first)
 SPECIAL_ADDRESSES = ("auto", "local")
+#: Ray's token settings: the token itself, or the file that holds it
+TOKEN_ENV = ("RAY_AUTH_TOKEN", "RAY_AUTH_TOKEN_PATH")
+#: where Ray keeps (and, without one, writes) its token by default
+DEFAULT_TOKEN_PATH = os.path.join("~", ".ray", "auth_token")
+#: the file, in a private instance's session folder, that holds its token
+TOKEN_FILE = "auth_token"
 
 
 def check_executor(executor: str, workers: int, address: str | None) -> None:
@@ -210,7 +221,11 @@ def ray_session(workers: int, address: str | None = None) -> Iterator[ModuleType
     address = resolve_address(address)
     if address is not None:
         check_reachable(address)
-    with signal_handlers_kept() as restore, _session_folder(address) as folder:
+    with (
+        signal_handlers_kept() as restore,
+        _session_folder(address) as folder,
+        _private_token(folder),
+    ):
         if address is None:
             try:
                 ray.init(
@@ -249,6 +264,46 @@ def ray_session(workers: int, address: str | None = None) -> Iterator[ModuleType
             ray.shutdown()
 
 
+def token_configured() -> bool:
+    """Whether Ray has a token of the user's: set in the environment or at home."""
+    return any(os.environ.get(name) for name in TOKEN_ENV) or os.path.exists(
+        os.path.expanduser(DEFAULT_TOKEN_PATH)
+    )
+
+
+#: the token of this process's private instances (Ray's driver keeps the
+#: first one it reads for the rest of the process, so every instance of the
+#: process must have the same)
+_TOKEN: list[str] = []
+
+
+@contextmanager
+def _private_token(folder: str | None) -> Iterator[None]:
+    """A private instance's token in its session ``folder``, for the session.
+
+    Without a token of the user's (:func:`token_configured`), ``ray.init``
+    would write a new one to ``~/.ray/auth_token`` and leave it there. The
+    process's own token (:data:`_TOKEN`) goes instead into ``folder`` (owner
+    only), which the session removes, and ``RAY_AUTH_TOKEN_PATH`` names it
+    for the session (the processes Ray starts inherit it). ``None`` (a
+    cluster's session) or a token of the user's: nothing changes.
+    """
+    if folder is None or token_configured():
+        yield
+        return
+    if not _TOKEN:
+        _TOKEN.append(secrets.token_hex(32))
+    path = os.path.join(folder, TOKEN_FILE)
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    with os.fdopen(fd, "w") as out:
+        out.write(_TOKEN[0])
+    os.environ[TOKEN_ENV[1]] = path
+    try:
+        yield
+    finally:
+        os.environ.pop(TOKEN_ENV[1], None)
+
+
 @contextmanager
 def _session_folder(address: str | None) -> Iterator[str | None]:
     """A private instance's session folder, removed at the end (``None``: a cluster's).
@@ -265,9 +320,4 @@ def _session_folder(address: str | None) -> Iterator[str | None]:
     try:
         yield folder
     finally:
-        deadline = time.monotonic() + REMOVE_TIMEOUT_S
-        while True:
-            shutil.rmtree(folder, ignore_errors=True)
-            if not os.path.exists(folder) or time.monotonic() > deadline:
-                break
-            time.sleep(0.1)
+        remove_tree(folder, REMOVE_TIMEOUT_S)

@@ -15,8 +15,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from analysis.cli import EXIT_BAD_INPUT, EXIT_INTERRUPTED, main
-from analysis.cli.main import _keeping_signals, _raising, describe_error
+from analysis.cli import EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_TERMINATED, main
+from analysis.cli import report as report_cli
+from analysis.cli.main import Terminated, _keeping_signals, _raising, describe_error
 from analysis.pipeline import fit_gridded
 from analysis.run_folder import save_run
 from bcirl.driving.dataset import write_dataset
@@ -179,6 +180,42 @@ def test_a_signal_inside_numbas_callback_is_raised_after_it_returns() -> None:
             pytest.fail("the signal was not raised")
     finally:
         signal.signal(signal.SIGINT, previous)
+
+
+def _wrapped(signal_exc: BaseException | None):
+    """A command that fails as Ray's ``ray.wait`` does when a signal's handler
+    raised inside it: a ``SystemError`` caused by the handler's exception."""
+
+    def command(args) -> int:
+        try:
+            raise signal_exc if signal_exc is not None else RuntimeError("inner")
+        except BaseException as exc:
+            raise SystemError("returned a result with an exception set") from exc
+
+    return command
+
+
+@pytest.mark.parametrize(
+    ("signal_exc", "status", "line"),
+    [
+        (Terminated(), EXIT_TERMINATED, "bcirl: terminated"),
+        (KeyboardInterrupt(), EXIT_INTERRUPTED, "bcirl: interrupted"),
+    ],
+    ids=["sigterm", "ctrl-c"],
+)
+def test_a_signal_wrapped_by_an_extension_is_one_line(
+    monkeypatch, run_dir, capsys, signal_exc, status, line
+) -> None:
+    monkeypatch.setattr(report_cli, "run_report", _wrapped(signal_exc))
+    assert main(["report", str(run_dir)]) == status
+    assert capsys.readouterr().err == line + "\n"
+
+
+def test_a_system_error_of_no_signal_is_not_taken_for_one(monkeypatch, run_dir):
+    monkeypatch.setattr(report_cli, "run_report", _wrapped(None))
+    with pytest.raises(SystemError) as caught:
+        main(["report", str(run_dir)])
+    assert isinstance(caught.value.__cause__, RuntimeError)
 
 
 class _SignalWhileFinalised:

@@ -208,6 +208,43 @@ def test_sigterm_meets_the_callers_handler_during_and_after_a_ray_session():
     assert done.stdout.split("\n")[:2] == ["handled during", "handled after"]
 
 
+#: two private instances in one process, then what they left in the environment
+_TWO_SESSIONS = """
+import os
+from demo_gen.ray_cluster import ray_session
+
+for k in range(2):
+    with ray_session(1) as ray:
+        print(ray.get(ray.remote(lambda k: k + 1).remote(k)), flush=True)
+print(os.environ.get("RAY_AUTH_TOKEN_PATH"), flush=True)
+"""
+
+
+@pytest.mark.ray
+def test_ray_started_here_writes_no_token_at_home(tmp_path):
+    """Ray 2.61's ``ray.init`` writes a new token to ``~/.ray/auth_token`` when
+    none is configured (the tests' own fixture configures one, so the process
+    runs without it); the session's token goes in its own folder instead."""
+    pytest.importorskip("ray")
+    home = tmp_path / "home"
+    home.mkdir()
+    env = {
+        k: v
+        for k, v in os.environ.items()
+        if k not in ("RAY_AUTH_TOKEN", "RAY_AUTH_TOKEN_PATH", "RAY_AUTH_MODE")
+    }
+    done = subprocess.run(
+        [sys.executable, "-c", _TWO_SESSIONS],
+        capture_output=True,
+        text=True,
+        timeout=180,
+        env=dict(env, HOME=str(home), PYTHONPATH=str(ROOT)),
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split("\n")[:3] == ["1", "2", "None"]
+    assert list(home.iterdir()) == []
+
+
 @pytest.mark.parametrize(
     "argv",
     [

@@ -192,7 +192,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         sys.unraisablehook = _keeping_signals(unraisable_hook, tuple(previous))
     try:
         with command_line(["bcirl", *argv]):  # the provenance of what it writes
-            return int(args.func(args))
+            try:
+                return int(args.func(args))
+            except SystemError as exc:
+                behind = _signal_behind(exc)
+                if behind is exc:
+                    raise
+                raise behind from None
     except Terminated:
         sys.stderr.write("bcirl: terminated\n")
         return EXIT_TERMINATED
@@ -206,6 +212,21 @@ def main(argv: Sequence[str] | None = None) -> int:
         sys.unraisablehook = unraisable_hook
         for signum, handler in previous.items():
             signal.signal(signum, handler)
+
+
+def _signal_behind(exc: SystemError) -> BaseException:
+    """The signal's exception behind ``exc``, or ``exc`` itself.
+
+    A signal handler's exception raised while a compiled extension waits
+    (Ray's ``ray.wait`` checks for signals) comes back as a ``SystemError``
+    ("returned a result with an exception set") caused by it.
+    """
+    cause: BaseException | None = exc
+    while cause is not None:
+        if isinstance(cause, tuple(_RAISES.values())):
+            return cause
+        cause = cause.__cause__ or cause.__context__
+    return exc
 
 
 def describe_error(exc: BaseException) -> str:

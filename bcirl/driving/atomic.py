@@ -40,6 +40,7 @@ import re
 import shutil
 import socket
 import tempfile
+import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager, suppress
 from pathlib import Path
@@ -299,6 +300,26 @@ def remove_stale_temporaries(
             continue
         removed.append(entry)
     return removed
+
+
+def remove_tree(folder: str | os.PathLike, timeout_s: float = 10.0) -> bool:
+    """Remove ``folder`` and everything in it, retrying while others still write.
+
+    Processes that are stopping (a pool's or Ray's workers) may write their
+    last files into it while it goes: the removal is retried every 0.1 s
+    for up to ``timeout_s``.
+
+    Returns:
+        Whether it is gone.
+    """
+    deadline = time.monotonic() + timeout_s
+    while True:
+        shutil.rmtree(folder, ignore_errors=True)
+        if not os.path.lexists(folder):
+            return True
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.1)
 
 
 def process_alive(pid: int) -> bool:

@@ -283,3 +283,61 @@ def test_reseat_returns_misplaced_demonstrations_the_fitted_rewards_keep(
             returned += any(set(g.tolist()) == home for g in new_groups)
     assert kept > 0
     assert returned >= 0.5 * kept
+
+
+def _quadratic_members(rng, n, d, prec):
+    """Members with quadratic log-likelihoods ``g_k'u - u'H_k u / 2`` (``u =
+    theta - theta_hat``), their gradients summing to the prior's at the MAP
+    ``theta_hat``, so that one Newton step is exact."""
+    theta_hat = rng.normal(size=d)
+    hess = np.array(
+        [(a @ a.T) / d + 0.1 * np.eye(d) for a in rng.normal(size=(n, d, d))]
+    )
+    grad = rng.normal(size=(n, d))
+    grad[-1] = prec * theta_hat - grad[:-1].sum(axis=0)
+    return theta_hat, grad, hess
+
+
+def _refitted_gain(theta_hat, grad, hess, prec, i):
+    """Brute force: maximise the others' log-likelihoods plus the prior
+    numerically, then evaluate member ``i``'s there."""
+    from scipy.optimize import minimize
+
+    others = [k for k in range(grad.shape[0]) if k != i]
+
+    def loss(theta):
+        u = theta - theta_hat
+        ll = sum(grad[k] @ u - 0.5 * u @ hess[k] @ u for k in others)
+        return -(ll - 0.5 * prec * theta @ theta)
+
+    best = minimize(loss, theta_hat, method="BFGS", options={"gtol": 1e-10}).x
+    u = best - theta_hat
+    return grad[i] @ u - 0.5 * u @ hess[i] @ u
+
+
+def test_left_out_gain_is_the_refit_for_quadratic_likelihoods(rng):
+    from bcirl.estimators.search import left_out_gain
+
+    prec = 0.5
+    theta_hat, grad, hess = _quadratic_members(rng, 5, 3, prec)
+    gain = left_out_gain(grad, hess, prec)
+    exact = [_refitted_gain(theta_hat, grad, hess, prec, i) for i in range(5)]
+    np.testing.assert_allclose(gain, exact, rtol=1e-6, atol=1e-8)
+    assert np.all(gain < 0)  # without itself, the reward explains it less well
+
+
+def test_left_out_gain_is_zero_where_the_rest_is_not_concave(rng):
+    # one member's log-likelihood curves upwards in every direction: every
+    # other member's rest has it, and a Newton step there finds no maximum
+    from bcirl.estimators.search import left_out_gain
+
+    prec = 0.5
+    _, grad, hess = _quadratic_members(rng, 4, 3, prec)
+    hess[0] = -(hess[1:].sum(axis=0) + 5.0 * np.eye(3))
+    gain = left_out_gain(grad, hess, prec)
+    rest = hess.sum(axis=0)[None] - hess + prec * np.eye(3)[None]
+    definite = np.array([np.all(np.linalg.eigvalsh(r) > 0) for r in rest])
+    assert definite.tolist() == [True, False, False, False]
+    assert np.all(gain[1:] == 0.0)
+    delta = -np.linalg.solve(rest[0], grad[0])
+    assert gain[0] == pytest.approx(grad[0] @ delta - 0.5 * delta @ hess[0] @ delta)

@@ -37,6 +37,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+import scipy.linalg
 from sklearn.cluster import KMeans
 
 from bcirl.causal import causal_gradient, causal_hessian_terms
@@ -553,12 +554,44 @@ def _left_out_loglik(
         grad = causal_gradient(sub_b, sub_d, f.theta[None], phi_demo=ctx.phi_demo[g])
         h_i = -causal_hessian_terms(sub_b, sub_d, f.theta)
         h_i = 0.5 * (h_i + h_i.transpose(0, 2, 1))
-        h = h_i.sum(axis=0) + np.eye(f.theta.size) / ctx.prior_scale**2
-        delta = -np.linalg.solve(h[None] - h_i, grad.grad[..., None])[..., 0]
-        out[g] += np.einsum("ik,ik->i", grad.grad, delta) - 0.5 * np.einsum(
-            "ik,ikl,il->i", delta, h_i, delta
-        )
+        out[g] += left_out_gain(grad.grad, h_i, 1.0 / ctx.prior_scale**2)
     return out
+
+
+def left_out_gain(
+    grad: np.ndarray, hess: np.ndarray, prior_precision: float
+) -> np.ndarray:
+    """Each member's log-likelihood gain under its cluster's reward refitted without it.
+
+    ``g_i' delta - delta' H_i delta / 2`` with ``delta = -(H - H_i)^-1 g_i``
+    (:func:`_left_out_loglik`), ``H`` the members' ``H_i`` summed plus
+    ``prior_precision`` times the identity. Where the rest's ``H - H_i`` is
+    not positive definite (a log-likelihood that is not concave there), a
+    Newton step does not find a maximum: that member gains 0, its in-sample
+    figure.
+
+    Args:
+        grad: ``[n, d]`` each member's gradient ``g_i`` at the cluster's MAP
+            reward.
+        hess: ``[n, d, d]`` each member's negative Hessian ``H_i`` there,
+            symmetric.
+        prior_precision: ``1 / sigma^2``.
+
+    Returns:
+        ``[n]`` the gains [nats] (negative: the reward without the member
+        explains it less well).
+    """
+    rest = hess.sum(axis=0)[None] - hess
+    rest += prior_precision * np.eye(grad.shape[1])[None]
+    gain = np.zeros(grad.shape[0])
+    for i in range(grad.shape[0]):
+        try:
+            low = np.linalg.cholesky(rest[i])
+        except np.linalg.LinAlgError:
+            continue
+        delta = -scipy.linalg.cho_solve((low, True), grad[i])
+        gain[i] = grad[i] @ delta - 0.5 * delta @ hess[i] @ delta
+    return gain
 
 
 def _reseat_move(

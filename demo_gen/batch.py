@@ -405,6 +405,13 @@ def _mp_context(sim: str) -> multiprocessing.context.BaseContext:
 WORKER_TEMP_PREFIX = "worker-"
 
 
+def _worker_folder(run_temp: str | os.PathLike) -> Path:
+    """This worker process's own folder in the batch's ``run_temp``, made if new."""
+    own = Path(run_temp) / f"{WORKER_TEMP_PREFIX}{os.getpid()}"
+    own.mkdir(exist_ok=True)
+    return own
+
+
 def _worker_init(run_temp: str, cache_root: str) -> Path:
     """Set up a worker process (see the module docstring); returns its own folder.
 
@@ -414,8 +421,7 @@ def _worker_init(run_temp: str, cache_root: str) -> Path:
     thread ends the worker as soon as the main process is gone.
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    own = Path(run_temp) / f"{WORKER_TEMP_PREFIX}{os.getpid()}"
-    own.mkdir(exist_ok=True)
+    own = _worker_folder(run_temp)
     os.environ.setdefault(CACHE_ENV, cache_root)
     tempfile.tempdir = str(own)
     parent = multiprocessing.parent_process()
@@ -771,8 +777,7 @@ def _run_ray_task(
     """
     if not os.path.isdir(run_temp):
         return run_task(task)
-    own = Path(run_temp) / f"{WORKER_TEMP_PREFIX}{os.getpid()}"
-    own.mkdir(exist_ok=True)
+    own = _worker_folder(run_temp)
     before = tempfile.tempdir
     tempfile.tempdir = str(own)  # a Ray worker runs one task at a time
     try:

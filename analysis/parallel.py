@@ -48,6 +48,7 @@ from types import ModuleType
 from typing import Any, TypeVar
 
 import numba
+from threadpoolctl import threadpool_limits
 
 from bcirl.mdp import Demonstrations, MDPBatch
 from bcirl.sharded import ShardedBatch, ShardWorker, plan_shards
@@ -84,9 +85,30 @@ class Parallel:
         check_executor(self.executor, self.workers, self.ray_address)
 
 
+def one_library_thread() -> threadpool_limits:
+    """The numerical libraries' own thread pools (BLAS, OpenMP) held at one thread.
+
+    The kernels run on this process's threads, one per core
+    (:mod:`bcirl._threads`); BLAS and OpenMP pools beside them (numpy's
+    OpenBLAS, scikit-learn's k-means) contend for the same cores, and their
+    threads keep spinning after each of the fit's many small calls
+    (L-BFGS, eigendecompositions, Cholesky factors of ``d x d`` matrices).
+    Used as a context manager (``with one_library_thread():``) it restores
+    the pools' sizes on exit; called alone it holds them for the process (a
+    worker's). threadpoolctl changes only the libraries loaded when it is
+    called, so the fit's are loaded first. The figures do not change, bit
+    for bit; see ``docs/ARCHITECTURE.md`` ("Conventions") for the seconds.
+    """
+    import scipy.linalg  # noqa: F401  (scipy's own OpenBLAS)
+    import sklearn.cluster  # noqa: F401  (scikit-learn's OpenMP)
+
+    return threadpool_limits(limits=1)
+
+
 # --------------------------------------------------------------- local workers
 
-#: the worker process's ``(fn, shared)``, set once by :func:`_worker_init`
+#: the worker process's ``fn``, ``shared`` and library thread limits, set once
+#: by :func:`_worker_init`
 _WORKER: dict[str, Any] = {}
 
 
@@ -97,6 +119,7 @@ def _worker_init(fn: Callable[[Any, Any], Any], shared: Any, threads: int) -> No
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     numba.set_num_threads(threads)
+    _WORKER["limits"] = one_library_thread()  # for the worker's life
     _WORKER["fn"], _WORKER["shared"] = fn, shared
     parent = multiprocessing.parent_process()
     if parent is not None:
@@ -141,7 +164,8 @@ def _mp_context() -> multiprocessing.context.BaseContext:
 
 
 def _ray_call(fn: Callable[[Any, Any], Any], shared: Any, item: Any) -> Any:
-    return fn(shared, item)
+    with one_library_thread():
+        return fn(shared, item)
 
 
 class _ShardActor(ShardWorker):
@@ -151,6 +175,7 @@ class _ShardActor(ShardWorker):
         import numba  # here: only the actor's process sets its threads
 
         numba.set_num_threads(1)  # its one CPU (the figures do not depend on it)
+        self._limits = one_library_thread()  # for the actor's life
         super().__init__(batch, demos)
 
     def ready(self) -> bool:

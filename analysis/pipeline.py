@@ -30,7 +30,7 @@ from analysis.baseline import statistics_baseline
 from analysis.config import PRIOR_SCALE_EVIDENCE, FitConfig, validate_method
 from analysis.heldout import HeldOutEvidence, heldout_evidence
 from analysis.outcome import EstimatorResult, FitOutcome, History
-from analysis.parallel import SERIAL, Executor
+from analysis.parallel import SERIAL, Executor, one_library_thread
 from analysis.progress import GRIDDED, Progress
 from analysis.road_figure import RoadFigure, road_figure
 from analysis.run_folder import dataset_reference, save_run, write_run
@@ -285,7 +285,10 @@ def fit_gridded(
     """
     validate_method(method, k)
     _check_gridded(gridded)
-    with executor.sharded_batch(gridded.batch, gridded.demos) as batch:
+    with (
+        one_library_thread(),
+        executor.sharded_batch(gridded.batch, gridded.demos) as batch,
+    ):
         outcome = _fit_batch(
             gridded, batch, method, alpha, k, seed, progress, estimator_params
         )

@@ -26,8 +26,14 @@ from analysis.experiments.driving_grid import alpha_sweep
 from analysis.experiments.gridworld.config import GridworldConfig
 from analysis.experiments.gridworld.trials import run_trials
 from analysis.heldout import heldout_evidence
-from analysis.parallel import SERIAL, Executor, Parallel, open_executor
-from analysis.pipeline import FoldFit
+from analysis.parallel import (
+    SERIAL,
+    Executor,
+    Parallel,
+    one_library_thread,
+    open_executor,
+)
+from analysis.pipeline import FoldFit, fit_gridded
 
 ROOT = Path(__file__).resolve().parents[1]
 #: the gridworld's columns that measure time, not results
@@ -71,6 +77,44 @@ def test_local_workers_share_the_kernel_threads_out():
         )
         assert got == [(i, max(1, here // workers)) for i in range(workers)]
     assert numba.get_num_threads() == here
+
+
+def _library_threads(shared: None = None, item: int = 0) -> dict[str, int]:
+    """The most threads of each numerical library's pool in this process."""
+    from threadpoolctl import threadpool_info
+
+    most: dict[str, int] = {}
+    for pool in threadpool_info():
+        api = pool["user_api"]
+        most[api] = max(most.get(api, 0), int(pool["num_threads"]))
+    return most
+
+
+def test_the_libraries_pools_hold_one_thread_in_fits_and_workers(small_toy):
+    """BLAS and OpenMP run one thread where the kernels have the cores: in
+    one_library_thread (restored after), during fit_gridded (seen from its
+    progress reports) and in a local worker for its whole life."""
+    import sklearn.cluster  # noqa: F401  (its OpenMP pool counts too)
+
+    before = _library_threads()
+    assert {"blas", "openmp"} <= before.keys()
+    if max(before.values()) == 1:
+        pytest.skip("this machine's libraries run one thread already")
+    with one_library_thread():
+        assert set(_library_threads().values()) == {1}
+    assert _library_threads() == before
+    seen = []
+    fit_gridded(
+        small_toy,
+        "nonparametric",
+        max_iter=2,
+        progress=lambda *report: seen.append(_library_threads()),
+    )
+    assert seen and all(set(s.values()) == {1} for s in seen)
+    assert _library_threads() == before
+    got = Executor(Parallel(workers=2)).map(_library_threads, None, [0, 1])
+    assert all(set(g.values()) == {1} for g in got)
+    assert _library_threads() == before
 
 
 def test_a_task_error_reaches_the_caller():

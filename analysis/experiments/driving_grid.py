@@ -41,7 +41,7 @@ from analysis.experiments._common import experiment_fit, plain
 from analysis.figures import plot_sweep
 from analysis.metrics import cluster_scores, main_cluster_count
 from analysis.outcome import EstimatorResult
-from analysis.parallel import SERIAL, Executor
+from analysis.parallel import SERIAL, Executor, one_library_thread
 from analysis.pipeline import (
     build_estimator,
     fit_dataset,
@@ -146,7 +146,8 @@ def _sweep_fit(shared: tuple[Any, dict[str, Any], int], alpha: float) -> tuple:
     est = build_estimator(
         "nonparametric", {"alpha": float(alpha), "random_state": seed, **params}
     )
-    est.fit(gridded.batch, gridded.demos)
+    with one_library_thread():
+        est.fit(gridded.batch, gridded.demos)
     return (
         est.labels_,
         est.demo_loglik_,

@@ -27,7 +27,7 @@ from analysis.experiments.gridworld.config import SETTINGS, GridworldConfig
 from analysis.experiments.gridworld.methods import METHODS, with_prior_scale
 from analysis.experiments.gridworld.planted import oracle_labels, planted_margin
 from analysis.metrics import cluster_scores, iterations_to_true_k
-from analysis.parallel import SERIAL, Executor
+from analysis.parallel import SERIAL, Executor, one_library_thread
 from analysis.progress import Progress
 from bcirl.gridworld import make_problem
 
@@ -44,6 +44,12 @@ def run_trial(cfg: GridworldConfig, item: tuple[str, int]) -> tuple[list, list]:
         ``(trial_rows, iteration_rows)`` of this trial (one trial row per
         method).
     """
+    with one_library_thread():
+        return _run_trial(cfg, item)
+
+
+def _run_trial(cfg: GridworldConfig, item: tuple[str, int]) -> tuple[list, list]:
+    """:func:`run_trial`'s work."""
     setting, trial = item
     trial_rows, iter_rows = [], []
     # the setting's place in SETTINGS, not in cfg.settings: a trial's

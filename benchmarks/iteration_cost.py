@@ -7,7 +7,9 @@ kept), against one MaxEnt gradient evaluation (one backward and one forward
 pass over every demonstration, one reward), both measured in the same run
 on the dataset gridded with the fit's defaults
 (:class:`analysis.config.FitConfig`; its prior scale chosen by evidence
-first, as the fit does).
+first, as the fit does), with the numerical libraries' thread pools at one
+thread, as the pipeline runs its fits
+(:func:`analysis.parallel.one_library_thread`).
 
 Every EM iteration is counted, the first included (the kernels are compiled
 or loaded before). The fit's final step (the partition search on converged
@@ -30,6 +32,7 @@ import time
 import numpy as np
 
 from analysis.config import FitConfig
+from analysis.parallel import one_library_thread
 from analysis.pipeline import build_estimator, resolve_prior_scale
 from bcirl import causal, softvi
 from bcirl.driving.dataset import read_dataset
@@ -46,6 +49,11 @@ def _median_seconds(fn, repeats: int) -> float:
 
 
 def main() -> None:
+    with one_library_thread():
+        _main()
+
+
+def _main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("dataset")
     parser.add_argument("--repeats", type=int, default=7)

@@ -27,6 +27,8 @@ Axis conventions: ``N`` demonstrations, ``F`` folds.
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from types import SimpleNamespace
 from typing import Any
@@ -159,13 +161,41 @@ def heldout_evidence(
     Raises:
         ValueError: too few folds or demonstrations.
     """
+    with heldout_started(gridded, fit_fold, n_folds, seed, executor) as evidence:
+        return evidence(progress)
+
+
+@contextmanager
+def heldout_started(
+    gridded: Any,
+    fit_fold: Any,
+    n_folds: int = DEFAULT_FOLDS,
+    seed: int = 0,
+    executor: Executor = SERIAL,
+) -> Iterator[Callable[[TaskProgress | None], HeldOutEvidence]]:
+    """:func:`heldout_evidence`'s folds, started now; the block gets the evidence.
+
+    Yields ``evidence(progress)``, which waits for the folds. With local
+    workers they run from the start of the block
+    (:meth:`analysis.parallel.Executor.started`), so that the fit of every
+    demonstration can run beside them; the evidence is the same.
+
+    Raises:
+        ValueError: too few folds or demonstrations (before anything starts).
+    """
     n = gridded.demos.n_demos
     fold = fold_of(n, n_folds, seed)
     # only what the folds read travels to the workers
     shared = (_subset(gridded, np.arange(n)), fold, fit_fold, seed)
-    scores = executor.map(_fold_task, shared, range(n_folds), progress)
-    model = np.empty(n)
-    maxent = np.empty(n)
+    with executor.started(_fold_task, shared, range(n_folds)) as scores:
+        yield lambda progress=None: _evidence(fold, scores(progress))
+
+
+def _evidence(fold: np.ndarray, scores: list[tuple]) -> HeldOutEvidence:
+    """The :class:`HeldOutEvidence` of every fold's ``(model, maxent)`` scores."""
+    n_folds = len(scores)
+    model = np.empty(fold.size)
+    maxent = np.empty(fold.size)
     for f, (model_f, maxent_f) in enumerate(scores):
         test = np.flatnonzero(fold == f)
         model[test], maxent[test] = model_f, maxent_f

@@ -64,6 +64,14 @@ TaskProgress = Callable[[int, int], None]
 EXIT_PARENT_GONE = 70
 
 
+#: worker processes of a fit's held-out folds by default (``bcirl fit``,
+#: ``bcirl reproduce driving-grid``), as many as the simulator reproductions
+#: run: the default fit of 50 driving-sumo demonstrations (5 folds, 2 cores)
+#: took 90.5 s with them, the folds beside the fit of every demonstration,
+#: and 121.4 s in one process, the same figures bit for bit
+FOLD_WORKERS = 2
+
+
 @dataclass(frozen=True)
 class Parallel:
     """How the independent tasks of a command run (not part of its results).
@@ -234,27 +242,35 @@ class Executor:
         Raises:
             Whatever a task raises (the other tasks are stopped first).
         """
-        items = list(items)
-        if progress is not None:
-            progress(0, len(items))
-        if self._ray is not None:
-            return self._map_ray(fn, shared, items, progress)
-        if self.parallel.workers == 1 or len(items) <= 1:
-            results = []
-            for item in items:
-                results.append(fn(shared, item))
-                if progress is not None:
-                    progress(len(results), len(items))
-            return results
-        return self._map_local(fn, shared, items, progress)
+        with self.started(fn, shared, items) as results:
+            return results(progress)
 
-    def _map_local(
-        self,
-        fn: Callable[[Any, Any], Any],
-        shared: Any,
-        items: list[Any],
-        progress: TaskProgress | None,
-    ) -> list[Any]:
+    @property
+    def runs_beside(self) -> bool:
+        """Whether :meth:`started` runs its tasks in local workers from the start.
+
+        Then this process can do other work meanwhile
+        (:meth:`beside_workers`).
+        """
+        return self._ray is None and self.parallel.workers > 1
+
+    @contextmanager
+    def started(
+        self, fn: Callable[[S, T], R], shared: S, items: Sequence[T]
+    ) -> Iterator[Callable[[TaskProgress | None], list[R]]]:
+        """The tasks of :meth:`map`, started now; the block gets their results.
+
+        Yields ``results(progress)``, which waits for them and returns them
+        as :meth:`map` does. With local workers (:attr:`runs_beside`) the
+        tasks start at once, so that this process can do other work in the
+        block before it asks for them; in this process or on Ray they run
+        when ``results`` is called. Leaving the block otherwise (an error,
+        Ctrl-C) stops the workers and their tasks.
+        """
+        items = list(items)
+        if not self.runs_beside or len(items) <= 1:
+            yield lambda progress=None: self._run(fn, shared, items, progress)
+            return
         n_workers = min(self.parallel.workers, len(items))
         pool = ProcessPoolExecutor(
             max_workers=n_workers,
@@ -262,26 +278,71 @@ class Executor:
             initializer=_worker_init,
             initargs=(fn, shared, worker_threads(n_workers)),
         )
-        results: list[Any] = [None] * len(items)
-        ok = False
+        finished = False
         try:
             index_of = {
                 pool.submit(_worker_call, item): i for i, item in enumerate(items)
             }
-            pending = set(index_of)
-            while pending:
-                done, pending = wait(pending, return_when=FIRST_COMPLETED)
-                for future in done:
-                    results[index_of[future]] = future.result()
+
+            def results(progress: TaskProgress | None = None) -> list[Any]:
+                nonlocal finished
                 if progress is not None:
-                    progress(len(items) - len(pending), len(items))
-            ok = True
+                    progress(0, len(items))
+                out: list[Any] = [None] * len(items)
+                pending = set(index_of)
+                while pending:
+                    done, pending = wait(pending, return_when=FIRST_COMPLETED)
+                    for future in done:
+                        out[index_of[future]] = future.result()
+                    if progress is not None:
+                        progress(len(items) - len(pending), len(items))
+                finished = True
+                return out
+
+            yield results
         finally:
-            if not ok:  # an error or Ctrl-C: stop the workers now
+            if not finished:  # an error or Ctrl-C: stop the workers now
                 # (no public way to end a pool's busy workers before Python 3.14)
                 for process in list(getattr(pool, "_processes", {}).values()):
                     process.terminate()
             pool.shutdown(wait=True, cancel_futures=True)
+
+    @contextmanager
+    def beside_workers(self) -> Iterator[None]:
+        """This thread's kernels on its share of the cores while workers run.
+
+        With local workers (:attr:`runs_beside`), work done in a
+        :meth:`started` block shares the cores with them: its kernels run
+        a worker's threads (:func:`worker_threads`) until the block ends.
+        Elsewhere nothing changes. Results do not depend on it.
+        """
+        if not self.runs_beside:
+            yield
+            return
+        threads = numba.get_num_threads()
+        numba.set_num_threads(worker_threads(self.parallel.workers))
+        try:
+            yield
+        finally:
+            numba.set_num_threads(threads)
+
+    def _run(
+        self,
+        fn: Callable[[Any, Any], Any],
+        shared: Any,
+        items: list[Any],
+        progress: TaskProgress | None,
+    ) -> list[Any]:
+        """The tasks in this process, one after the other, or on Ray."""
+        if progress is not None:
+            progress(0, len(items))
+        if self._ray is not None:
+            return self._map_ray(fn, shared, items, progress)
+        results = []
+        for item in items:
+            results.append(fn(shared, item))
+            if progress is not None:
+                progress(len(results), len(items))
         return results
 
     def _map_ray(

@@ -19,6 +19,8 @@ from __future__ import annotations
 import logging
 import math
 import os
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any, Protocol
@@ -28,9 +30,9 @@ import pandas as pd
 
 from analysis.baseline import statistics_baseline
 from analysis.config import PRIOR_SCALE_EVIDENCE, FitConfig, validate_method
-from analysis.heldout import HeldOutEvidence, heldout_evidence
+from analysis.heldout import HeldOutEvidence, heldout_started
 from analysis.outcome import EstimatorResult, FitOutcome, History
-from analysis.parallel import SERIAL, Executor, one_library_thread
+from analysis.parallel import SERIAL, Executor, TaskProgress, one_library_thread
 from analysis.progress import GRIDDED, Progress
 from analysis.road_figure import RoadFigure, road_figure
 from analysis.run_folder import dataset_reference, save_run, write_run
@@ -462,9 +464,11 @@ def fit_dataset(
         progress: gets :data:`analysis.progress.GRIDDED` once the gridding
             is done, then the iterations of :func:`fit_gridded`, then the
             held-out folds done (:data:`HELDOUT_TASK`).
-        executor: runs the held-out folds (:mod:`analysis.parallel`) and,
-            on Ray, shards the fit's demonstrations (:func:`fit_gridded`); the
-            results do not depend on it.
+        executor: runs the held-out folds (:mod:`analysis.parallel`; in
+            local workers they start first, and the fit of every
+            demonstration runs beside them on a worker's share of the kernel
+            threads) and, on Ray, shards the fit's demonstrations
+            (:func:`fit_gridded`); the results do not depend on it.
 
     Returns:
         The :class:`DatasetFit`.
@@ -481,27 +485,31 @@ def fit_dataset(
     )
     if progress is not None:
         progress(GRIDDED, 1, 1)
-    outcome = fit_gridded(
-        gridded,
-        config.method,
-        alpha=config.alpha,
-        k=config.k,
-        seed=config.seed,
-        progress=progress,
-        executor=executor,
-        **config.estimator_params(),
-    )
-    # the report's statistics baseline, from the dataset (analysis.baseline)
-    stats = statistics_baseline(dataset.trajectories, outcome.episode_ids, config.seed)
-    outcome = replace(outcome, gmm_baseline=stats)
-    if config.heldout_folds and gridded.n_demos >= config.heldout_folds:
-        held = _heldout(gridded, config, progress, executor)
-        outcome = replace(outcome, heldout=held)
-    elif config.heldout_folds:
-        log.info(
-            "too few demonstrations for %d folds: no held-out evidence",
-            config.heldout_folds,
+    folds = config.heldout_folds
+    if folds and gridded.n_demos < folds:
+        log.info("too few demonstrations for %d folds: no held-out evidence", folds)
+        folds = 0
+    # the held-out refits start first: with local workers they run beside
+    # the fit of every demonstration (the same figures, sooner)
+    with _heldout_started(gridded, config, folds, executor) as held:
+        with executor.beside_workers():
+            outcome = fit_gridded(
+                gridded,
+                config.method,
+                alpha=config.alpha,
+                k=config.k,
+                seed=config.seed,
+                progress=progress,
+                executor=executor,
+                **config.estimator_params(),
+            )
+        # the report's statistics baseline, from the dataset (analysis.baseline)
+        stats = statistics_baseline(
+            dataset.trajectories, outcome.episode_ids, config.seed
         )
+        outcome = replace(outcome, gmm_baseline=stats)
+        if held is not None:
+            outcome = replace(outcome, heldout=held(_folds_done(progress)))
     road = road_figure(outcome, gridded, seed=outcome.seed)
     grid = gridded.grid
     tracks = ego_tracks(
@@ -556,23 +564,31 @@ class FoldFit:
         )
 
 
-def _heldout(
-    gridded: Any, config: FitConfig, progress: Progress | None, executor: Executor
-) -> HeldOutEvidence:
-    """The fit's k-fold held-out evidence (:mod:`analysis.heldout`)."""
+@contextmanager
+def _heldout_started(
+    gridded: Any, config: FitConfig, folds: int, executor: Executor
+) -> Iterator[Callable[[TaskProgress | None], HeldOutEvidence] | None]:
+    """The fit's k-fold held-out evidence, started (:mod:`analysis.heldout`).
+
+    Yields ``evidence(progress)``, or ``None`` for no folds.
+    """
+    if not folds:
+        yield None
+        return
+    with heldout_started(
+        gridded, FoldFit(config), folds, config.seed, executor
+    ) as evidence:
+        yield evidence
+
+
+def _folds_done(progress: Progress | None) -> TaskProgress:
+    """``progress`` as the held-out folds' task (:data:`HELDOUT_TASK`)."""
 
     def folds_done(done: int, total: int) -> None:
         if progress is not None:
             progress(HELDOUT_TASK, done, total)
 
-    return heldout_evidence(
-        gridded,
-        FoldFit(config),
-        config.heldout_folds,
-        config.seed,
-        executor=executor,
-        progress=folds_done,
-    )
+    return folds_done
 
 
 def save_fit(

@@ -13,6 +13,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 import numba
@@ -115,6 +116,67 @@ def test_the_libraries_pools_hold_one_thread_in_fits_and_workers(small_toy):
     got = Executor(Parallel(workers=2)).map(_library_threads, None, [0, 1])
     assert all(set(g.values()) == {1} for g in got)
     assert _library_threads() == before
+
+
+def _mark_and_sleep(folder: str, item: float) -> int:
+    """Write ``folder/<pid>-<item>``, sleep ``item`` seconds; the worker's pid."""
+    Path(folder, f"{os.getpid()}-{item}").write_text("started")
+    time.sleep(item)
+    return os.getpid()
+
+
+def _started_marks(folder: Path, count: int, timeout_s: float = 60.0) -> list[Path]:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        marks = sorted(folder.iterdir())
+        if len(marks) >= count:
+            return marks
+        time.sleep(0.05)
+    return sorted(folder.iterdir())
+
+
+def test_started_tasks_run_in_workers_before_their_results_are_asked(tmp_path):
+    """With local workers the tasks start when the block starts (this process
+    works meanwhile), and results come in item order; in this process they
+    run only when asked for."""
+    local = Executor(Parallel(workers=2))
+    assert local.runs_beside and not SERIAL.runs_beside
+    with local.started(_mark_and_sleep, str(tmp_path), [0.2, 0.1]) as results:
+        marks = _started_marks(tmp_path, 2)
+        assert len(marks) == 2  # both began before results() was called
+        pids = results(None)
+    assert os.getpid() not in pids and {m.name.split("-")[0] for m in marks} == {
+        str(p) for p in pids
+    }
+    here = tmp_path / "here"
+    here.mkdir()
+    with SERIAL.started(_mark_and_sleep, str(here), [0.0, 0.0]) as results:
+        time.sleep(0.2)
+        assert not any(here.iterdir())
+        assert results(None) == [os.getpid()] * 2
+
+
+def test_leaving_a_started_block_early_stops_its_workers(tmp_path):
+    """An error (or Ctrl-C) in the block ends the workers and their tasks."""
+    local = Executor(Parallel(workers=2))
+    with pytest.raises(RuntimeError, match="in the block"):
+        with local.started(_mark_and_sleep, str(tmp_path), [600.0, 600.0]):
+            marks = _started_marks(tmp_path, 2)
+            raise RuntimeError("in the block")
+    pids = {int(m.name.split("-")[0]) for m in marks}
+    assert len(pids) == 2
+    for pid in pids:  # terminated and reaped by the pool's shutdown
+        with pytest.raises(ProcessLookupError):
+            os.kill(pid, 0)
+
+
+def test_work_beside_workers_takes_a_workers_share_of_the_threads():
+    here = numba.get_num_threads()
+    with Executor(Parallel(workers=2)).beside_workers():
+        assert numba.get_num_threads() == max(1, here // 2)
+    assert numba.get_num_threads() == here
+    with SERIAL.beside_workers():
+        assert numba.get_num_threads() == here
 
 
 def test_a_task_error_reaches_the_caller():

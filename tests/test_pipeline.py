@@ -4,12 +4,14 @@ from __future__ import annotations
 
 from dataclasses import replace
 
+import numba
 import numpy as np
 import pytest
 
 from analysis.baseline import demo_statistics
 from analysis.config import FitConfig
 from analysis.outcome import FitOutcome
+from analysis.parallel import Parallel, open_executor
 from analysis.pipeline import (
     PRIOR_SCALE_TASK,
     DatasetFit,
@@ -210,6 +212,28 @@ def test_fit_dataset_grids_fits_and_draws_the_road(scripted_dataset) -> None:
         np.array_equal(p.cells, q.cells)
         for p, q in zip(road.panels, other.panels, strict=True)
     )
+
+
+def test_fit_dataset_beside_its_folds_is_the_fit_in_one_process(
+    scripted_dataset,
+) -> None:
+    """With local workers the held-out refits run beside the fit of every
+    demonstration: the same fit, the same evidence, bit for bit, and this
+    process's kernel threads as they were."""
+    config = FitConfig(mdp="paper", max_iter=3, seed=2, heldout_folds=3)
+    threads = numba.get_num_threads()
+    serial = fit_dataset(scripted_dataset, config).outcome
+    with open_executor(Parallel(workers=2)) as executor:
+        beside = fit_dataset(scripted_dataset, config, executor=executor).outcome
+    assert numba.get_num_threads() == threads
+    for got, want in ((beside.model, serial.model), (beside.baseline, serial.baseline)):
+        np.testing.assert_array_equal(got.reward_weights, want.reward_weights)
+        np.testing.assert_array_equal(got.labels, want.labels)
+    assert serial.heldout is not None and beside.heldout is not None
+    for name in ("fold", "model", "maxent"):
+        np.testing.assert_array_equal(
+            getattr(beside.heldout, name), getattr(serial.heldout, name)
+        )
 
 
 def test_fit_dataset_validates_first(scripted_dataset) -> None:

@@ -36,7 +36,7 @@ from analysis.cli._parallel import add_executor_arguments, parallel_from_args
 from analysis.cli._parser import add_heldout_folds, add_prior_scale, add_resolution
 from analysis.cli._progress import Bars, add_quiet, is_quiet
 from analysis.config import METHODS, FitConfig
-from analysis.parallel import Parallel, open_executor
+from analysis.parallel import FOLD_WORKERS, Parallel, open_executor
 from analysis.pipeline import fit_dataset, save_fit
 from analysis.progress import GRIDDED, Progress
 from analysis.run_folder import (
@@ -68,7 +68,7 @@ class FitCommandConfig:
     dataset: str
     out: str
     fit: FitConfig = field(default_factory=FitConfig)
-    parallel: Parallel = field(default_factory=Parallel)
+    parallel: Parallel = field(default_factory=lambda: Parallel(FOLD_WORKERS))
 
     def validate(self) -> None:
         """Raise ``ValueError`` on impossible arguments (before any work)."""
@@ -144,7 +144,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="take the fit options' defaults from FILE, a run's config.json (or its "
         "run folder); the options given on the command line override it",
     )
-    add_executor_arguments(fit, Parallel(), "held-out folds", sharded=True)
+    add_executor_arguments(fit, Parallel(FOLD_WORKERS), "held-out folds", sharded=True)
     add_quiet(fit)
     fit.set_defaults(func=run_fit)
     _defaults_from_config_file(fit)

@@ -27,7 +27,7 @@ from analysis.cli.reproduce._options import (
     stage_bars,
 )
 from analysis.experiments.driving_grid import DrivingGridConfig, run_experiment
-from analysis.parallel import Parallel, open_executor
+from analysis.parallel import FOLD_WORKERS, Parallel, open_executor
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -47,7 +47,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     add_vehicles(parser, d.n_vehicles, "other vehicles per episode")
     add_executor_arguments(
-        parser, Parallel(), "held-out folds and sweep fits", sharded=True
+        parser,
+        Parallel(FOLD_WORKERS),
+        "held-out folds and sweep fits",
+        sharded=True,
     )
 
 

@@ -3,11 +3,13 @@
 The fit's kernels run on numba's threads, one per core; numpy's and scipy's
 OpenBLAS and scikit-learn's OpenMP start pools of their own, one thread per
 core too. The pipeline holds those at one thread while it fits
-(:func:`analysis.parallel.one_library_thread`). This times the fit of
-``bcirl fit DATASET --heldout-folds 0`` (the prior scale's choice, the model
-with its partition search, the MaxEnt baseline; gridded once, kernels
-compiled before) both ways, alternating, ``--rounds`` times in one process,
-and checks that both give the same rewards, bit for bit.
+(:func:`analysis.parallel.one_library_thread`). This times
+:func:`analysis.pipeline.fit_gridded` as ``bcirl fit DATASET --heldout-folds 0``
+runs it (the prior scale's choice, the model with its partition search, the
+MaxEnt baseline; gridded once, kernels compiled before) both ways,
+alternating, ``--rounds`` times in one process (the default pools: with the
+pipeline's hold replaced by a no-op), and checks that both give the same
+rewards, bit for bit.
 
     python benchmarks/library_threads.py results/driving-sumo/dataset
 """
@@ -20,21 +22,12 @@ import time
 
 import numpy as np
 
+import analysis.pipeline
 from analysis.config import FitConfig
 from analysis.parallel import one_library_thread
-from analysis.pipeline import baseline_params, build_estimator, resolve_prior_scale
 from bcirl import causal, softvi
 from bcirl.driving.dataset import read_dataset
 from bcirl.driving.mdps import grid_any
-
-
-def _fit(batch, demos, config: FitConfig) -> np.ndarray:
-    """The model's and the baseline's rewards, stacked."""
-    params = resolve_prior_scale(dict(config.estimator_params()), batch, demos)
-    params.update(alpha=config.alpha, random_state=config.seed)
-    model = build_estimator(config.method, params).fit(batch, demos)
-    base = build_estimator("maxent", baseline_params(model)).fit(batch, demos)
-    return np.vstack([model.reward_weights_, base.reward_weights_])
 
 
 def main() -> None:
@@ -44,19 +37,28 @@ def main() -> None:
     args = parser.parse_args()
     config = FitConfig(heldout_folds=0)
     gridded = grid_any(read_dataset(args.dataset), **config.gridding())
-    batch, demos = gridded.batch, gridded.demos
-    softvi.compile_kernels(batch, demos)
-    causal.compile_kernels(batch, demos)
+    softvi.compile_kernels(gridded.batch, gridded.demos)
+    causal.compile_kernels(gridded.batch, gridded.demos)
     ways = {"default pools": contextlib.nullcontext, "one thread": one_library_thread}
     seconds: dict[str, list[float]] = {name: [] for name in ways}
     rewards: dict[str, np.ndarray] = {}
     for _ in range(args.rounds):
-        for name, limits in ways.items():
-            with limits():
-                start = time.perf_counter()
-                rewards[name] = _fit(batch, demos, config)
-                seconds[name].append(time.perf_counter() - start)
-    print(f"dataset: {args.dataset} ({demos.n_demos} demonstrations)")
+        for name, hold in ways.items():
+            analysis.pipeline.one_library_thread = hold
+            start = time.perf_counter()
+            out = analysis.pipeline.fit_gridded(
+                gridded,
+                config.method,
+                alpha=config.alpha,
+                seed=config.seed,
+                **config.estimator_params(),
+            )
+            seconds[name].append(time.perf_counter() - start)
+            rewards[name] = np.vstack(
+                [out.model.reward_weights, out.baseline.reward_weights]
+            )
+    analysis.pipeline.one_library_thread = one_library_thread
+    print(f"dataset: {args.dataset} ({gridded.demos.n_demos} demonstrations)")
     for name, times in seconds.items():
         print(f"{name}: {np.round(times, 2).tolist()} s, median {np.median(times):.2f}")
     ratio = np.median(seconds["default pools"]) / np.median(seconds["one thread"])

@@ -57,6 +57,7 @@ from analysis.config import FitConfig, prior_scale_text
 from analysis.experiments._common import experiment_fit, plain
 from analysis.markdown import to_html, to_markdown
 from analysis.metrics import cluster_styles, purity
+from analysis.parallel import Parallel, open_executor
 from analysis.pipeline import fit_dataset, save_fit
 from analysis.progress import Progress, Stages
 from analysis.run_folder import Run, check_run_dir_free, load_run
@@ -113,7 +114,8 @@ class CrossSimConfig:
         heldout_folds: folds of the held-out evidence (0: none).
         cell_length_m: kinematic MDP: cell length [m] (``None``: its default).
         dt_s: kinematic MDP: decision interval [s] (``None``: its default).
-        workers: generation worker processes.
+        workers: generation worker processes, then the processes of the
+            held-out folds' fits.
     """
 
     out: str = "results/cross-sim"
@@ -239,7 +241,9 @@ def _fit(
     config: CrossSimConfig, dataset: Dataset, run_dir: Path, progress: Progress
 ) -> Run:
     """Fit ``dataset`` (a folder in the same tree as ``run_dir``) into ``run_dir``."""
-    fit = fit_dataset(dataset, config.fit_config(), progress)
+    # the held-out folds are independent fits: on the generation's workers
+    with open_executor(Parallel(workers=config.workers)) as executor:
+        fit = fit_dataset(dataset, config.fit_config(), progress, executor)
     save_fit(run_dir, fit, dataset.path, experiment="cross-sim")
     return load_run(run_dir)
 

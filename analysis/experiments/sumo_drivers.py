@@ -45,6 +45,7 @@ import pandas as pd
 
 from analysis.config import FitConfig
 from analysis.experiments._common import plain
+from analysis.parallel import Parallel, open_executor
 from analysis.pipeline import fit_dataset, save_fit
 from analysis.progress import Progress, Stages
 from analysis.report import write_report
@@ -82,7 +83,8 @@ class SumoDriversConfig:
         lanes: lanes of the road.
         lane_width_m: lane width [m].
         speed_limit_mps: the road's speed limit [m/s].
-        workers: SUMO processes at once.
+        workers: SUMO processes at once, then the processes of the held-out
+            folds' fits.
         max_iter: iteration budget of the fit; ``None`` = the toolkit's
             default (:class:`analysis.config.FitConfig`).
         heldout_folds: folds of the held-out evidence (0: none).
@@ -224,7 +226,11 @@ def run_experiment(
             summary.n_failed,
         )
     stages.start("grid")
-    fit = fit_dataset(summary.dataset, config.fit_config(), stages.fit_progress())
+    # the held-out folds are independent fits: on the simulation's workers
+    with open_executor(Parallel(workers=config.workers)) as executor:
+        fit = fit_dataset(
+            summary.dataset, config.fit_config(), stages.fit_progress(), executor
+        )
     fitted = time.perf_counter()
     record = {
         "experiment": "sumo-drivers",

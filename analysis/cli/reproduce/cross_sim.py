@@ -48,7 +48,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_fit_arguments(parser, d)
     add_resolution_arguments(parser, d)
     parser.add_argument(
-        "--workers", type=int, default=d.workers, help="generation worker processes"
+        "--workers",
+        type=int,
+        default=d.workers,
+        help="generation worker processes, then held-out folds at a time",
     )
 
 

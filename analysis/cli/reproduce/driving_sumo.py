@@ -41,7 +41,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="ego controller family",
     )
     parser.add_argument(
-        "--workers", type=int, default=d.workers, help="simulation processes"
+        "--workers",
+        type=int,
+        default=d.workers,
+        help="simulation processes, then held-out folds at a time",
     )
     add_fit_arguments(parser, d)
     add_resolution_arguments(parser, d)

@@ -64,7 +64,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="speed limit [m/s] (the types' speedFactor multiplies it)",
     )
     parser.add_argument(
-        "--workers", type=int, default=d.workers, help="SUMO processes at once"
+        "--workers",
+        type=int,
+        default=d.workers,
+        help="SUMO processes at once, then held-out folds at a time",
     )
     parser.add_argument(
         "--max-iter",

@@ -247,7 +247,12 @@ def _tables(
         reward_table(outcome),
         True,
     )
-    tables["timing"] = ("Seconds per iteration", timing_table(outcome), True)
+    timing = "Seconds per iteration (wall clock"
+    if outcome.heldout is not None:
+        # the pipeline starts the folds first (analysis.pipeline.fit_dataset)
+        timing += "; with more than one worker the held-out refits ran beside"
+    timing += ")"
+    tables["timing"] = (timing, timing_table(outcome), True)
     tables["demo_loglik"] = (
         "Per-demonstration log-likelihood [nats] under BCIRL (MAP cluster) and "
         "MaxEnt, in-sample",

@@ -259,3 +259,31 @@ def test_report_of_a_dataset_fit_draws_its_trajectories_and_statistics(
             in (moved / "report.md").read_text()
         )
     _check_html(moved, summary["figures"], (moved / "report.md").read_text())
+
+
+def test_the_timing_title_says_when_held_out_refits_may_share_the_cores(
+    tmp_path, make_toy_gridded
+) -> None:
+    """The folds start before the fit of every demonstration and run beside
+    it on workers (analysis.pipeline.fit_dataset), so a report with held-out
+    evidence says its seconds may be shared; one without says nothing."""
+    from dataclasses import replace
+
+    from analysis.heldout import heldout_evidence
+    from analysis.pipeline import FoldFit
+
+    toy = make_toy_gridded(np.random.default_rng(3))
+    out = fit_gridded(toy, "nonparametric", seed=1, max_iter=3)
+    held = heldout_evidence(toy, FoldFit(FitConfig(max_iter=3)), n_folds=2)
+    titles = {}
+    for name, outcome in (("alone", out), ("folds", replace(out, heldout=held))):
+        run_dir = tmp_path / name
+        save_run(run_dir, outcome, {"dataset": None, "gridding": {}, "seed": 1})
+        write_report(run_dir)
+        report = (run_dir / "report.md").read_text()
+        titles[name] = re.findall(r"^## (Seconds per iteration.*)$", report, re.M)
+    assert titles["alone"] == ["Seconds per iteration (wall clock)"]
+    assert titles["folds"] == [
+        "Seconds per iteration (wall clock; with more than one worker the "
+        "held-out refits ran beside)"
+    ]

@@ -16,6 +16,7 @@ Axis conventions: ``N`` demonstrations, ``m`` clusters, ``K`` features.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 import os
@@ -492,7 +493,8 @@ def fit_dataset(
     # the held-out refits start first: with local workers they run beside
     # the fit of every demonstration (the same figures, sooner)
     with _heldout_started(gridded, config, folds, executor) as held:
-        with executor.beside_workers():
+        beside = executor.beside_workers() if held else contextlib.nullcontext()
+        with beside:
             outcome = fit_gridded(
                 gridded,
                 config.method,

@@ -236,6 +236,31 @@ def test_fit_dataset_beside_its_folds_is_the_fit_in_one_process(
         )
 
 
+def test_only_a_fit_beside_folds_gives_its_threads_to_the_workers(
+    scripted_dataset,
+) -> None:
+    """The fit of every demonstration runs a worker's share of the kernel
+    threads while fold workers run beside it, and all of them without folds."""
+    here = numba.get_num_threads()
+    seen: dict[int, set[int]] = {}
+
+    def recorder(folds: int):
+        def progress(task: str, *_: int) -> None:
+            if task == "nonparametric":
+                seen.setdefault(folds, set()).add(numba.get_num_threads())
+
+        return progress
+
+    with open_executor(Parallel(workers=2)) as executor:
+        for folds in (0, 3):
+            config = FitConfig(mdp="paper", max_iter=2, heldout_folds=folds)
+            fit_dataset(
+                scripted_dataset, config, progress=recorder(folds), executor=executor
+            )
+    assert seen == {0: {here}, 3: {max(1, here // 2)}}
+    assert numba.get_num_threads() == here
+
+
 def test_fit_dataset_validates_first(scripted_dataset) -> None:
     with pytest.raises(ValueError, match="unknown feature set"):
         fit_dataset(scripted_dataset, FitConfig(features="fancy"))

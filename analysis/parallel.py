@@ -249,8 +249,7 @@ class Executor:
     def runs_beside(self) -> bool:
         """Whether :meth:`started` runs its tasks in local workers from the start.
 
-        Then this process can do other work meanwhile
-        (:meth:`beside_workers`).
+        Then this process can do other work meanwhile.
         """
         return self._ray is None and self.parallel.workers > 1
 
@@ -264,8 +263,11 @@ class Executor:
         as :meth:`map` does. With local workers (:attr:`runs_beside`) the
         tasks start at once, so that this process can do other work in the
         block before it asks for them; in this process or on Ray they run
-        when ``results`` is called. Leaving the block otherwise (an error,
-        Ctrl-C) stops the workers and their tasks.
+        when ``results`` is called. While the workers run, this thread's
+        kernels run a worker's share of the threads (:func:`worker_threads`),
+        restored when the block ends; results do not depend on it. Leaving
+        the block otherwise (an error, Ctrl-C) stops the workers and their
+        tasks.
         """
         items = list(items)
         if not self.runs_beside or len(items) <= 1:
@@ -279,6 +281,8 @@ class Executor:
             initargs=(fn, shared, worker_threads(n_workers)),
         )
         finished = False
+        threads = numba.get_num_threads()
+        numba.set_num_threads(worker_threads(self.parallel.workers))
         try:
             index_of = {
                 pool.submit(_worker_call, item): i for i, item in enumerate(items)
@@ -306,24 +310,6 @@ class Executor:
                 for process in list(getattr(pool, "_processes", {}).values()):
                     process.terminate()
             pool.shutdown(wait=True, cancel_futures=True)
-
-    @contextmanager
-    def beside_workers(self) -> Iterator[None]:
-        """This thread's kernels on its share of the cores while workers run.
-
-        With local workers (:attr:`runs_beside`), work done in a
-        :meth:`started` block shares the cores with them: its kernels run
-        a worker's threads (:func:`worker_threads`) until the block ends.
-        Elsewhere nothing changes. Results do not depend on it.
-        """
-        if not self.runs_beside:
-            yield
-            return
-        threads = numba.get_num_threads()
-        numba.set_num_threads(worker_threads(self.parallel.workers))
-        try:
-            yield
-        finally:
             numba.set_num_threads(threads)
 
     def _run(

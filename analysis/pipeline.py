@@ -16,7 +16,6 @@ Axis conventions: ``N`` demonstrations, ``m`` clusters, ``K`` features.
 
 from __future__ import annotations
 
-import contextlib
 import logging
 import math
 import os
@@ -493,18 +492,16 @@ def fit_dataset(
     # the held-out refits start first: with local workers they run beside
     # the fit of every demonstration (the same figures, sooner)
     with _heldout_started(gridded, config, folds, executor) as held:
-        beside = executor.beside_workers() if held else contextlib.nullcontext()
-        with beside:
-            outcome = fit_gridded(
-                gridded,
-                config.method,
-                alpha=config.alpha,
-                k=config.k,
-                seed=config.seed,
-                progress=progress,
-                executor=executor,
-                **config.estimator_params(),
-            )
+        outcome = fit_gridded(
+            gridded,
+            config.method,
+            alpha=config.alpha,
+            k=config.k,
+            seed=config.seed,
+            progress=progress,
+            executor=executor,
+            **config.estimator_params(),
+        )
         # the report's statistics baseline, from the dataset (analysis.baseline)
         stats = statistics_baseline(
             dataset.trajectories, outcome.episode_ids, config.seed

@@ -170,13 +170,17 @@ def test_leaving_a_started_block_early_stops_its_workers(tmp_path):
             os.kill(pid, 0)
 
 
-def test_work_beside_workers_takes_a_workers_share_of_the_threads():
+def test_work_beside_started_workers_takes_a_workers_share_of_the_threads():
     here = numba.get_num_threads()
-    with Executor(Parallel(workers=2)).beside_workers():
+    local = Executor(Parallel(workers=2))
+    with local.started(_kernel_threads, None, [0, 1]) as results:
         assert numba.get_num_threads() == max(1, here // 2)
+        got = results(None)
+    assert got == [(i, max(1, here // 2)) for i in range(2)]
     assert numba.get_num_threads() == here
-    with SERIAL.beside_workers():
+    with SERIAL.started(_kernel_threads, None, [0, 1]) as results:
         assert numba.get_num_threads() == here
+        results(None)
 
 
 def test_a_task_error_reaches_the_caller():

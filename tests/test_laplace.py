@@ -341,3 +341,28 @@ def test_left_out_gain_is_zero_where_the_rest_is_not_concave(rng):
     assert np.all(gain[1:] == 0.0)
     delta = -np.linalg.solve(rest[0], grad[0])
     assert gain[0] == pytest.approx(grad[0] @ delta - 0.5 * delta @ hess[0] @ delta)
+
+
+def test_a_merge_given_up_would_not_have_gained(rng, three_styles):
+    """The true partition of three styles: no merge gains, the union fits of
+    some are given up on the way, and each of those, fitted to convergence
+    after all, bounds the merge's gain at or below zero."""
+    from bcirl.estimators.search import _try_merge
+
+    batch, demos, labels, ctx = _true_partition_fits(three_styles, rng)
+    groups = [np.flatnonzero(labels == k) for k in range(3)]
+    fits = [ctx.fit(g, np.zeros(batch.n_features)) for g in groups]
+    assert _try_merge(ctx, groups, fits) is None
+    assert ctx.given_up  # the test exercises giving up
+    for pair in ctx.given_up:
+        j, k = (
+            next(i for i, g in enumerate(groups) if tuple(g) == part) for part in pair
+        )
+        union = np.concatenate([groups[j], groups[k]])
+        start = (groups[j].size * fits[j].theta + groups[k].size * fits[k].theta) / (
+            union.size
+        )
+        full = ctx.fit(union, start, [(fits[j], groups[j]), (fits[k], groups[k])])
+        bound = full.bare - fits[j].bare - fits[k].bare
+        bound += min(fits[j].occam, fits[k].occam)
+        assert bound <= 0

@@ -110,3 +110,54 @@ def test_fit_reward_preconditioned_by_the_fisher_information_meets_the_same_opti
     indefinite = fit_reward(*args, start, 1e-7, curvature=(vec * lam) @ vec.T)
     assert indefinite.converged
     np.testing.assert_allclose(indefinite.theta, plain.theta, atol=1e-4)
+
+
+def test_fit_reward_gives_up_when_asked_and_reports_the_models_rise():
+    """``give_up`` sees the log posterior and the rise ``g' C^-1 g / 2`` of
+    the curvature's quadratic model where it is asked; never giving up is
+    the plain fit bit for bit, giving up stops after GIVE_UP_AFTER
+    iterations, and a fit without a curvature refuses it."""
+    from bcirl.estimators.evidence import fisher_information
+    from bcirl.estimators.mstep import GIVE_UP_AFTER
+
+    problem = make_problem(np.random.default_rng(5), 2, 4, horizon=60)
+    members = np.arange(problem.demos.n_demos)
+    prior, d = 0.5, problem.batch.n_features
+    args = (problem.batch, problem.demos, members, prior)
+    start = np.full(d, 0.3)
+    curvature = fisher_information(problem.batch, problem.demos, members, start)
+    curvature += np.eye(d) / prior**2
+    plain = fit_reward(*args, start, 1e-7, curvature=curvature)
+    asked: list[tuple[float, float]] = []
+
+    def never(value: float, rise: float) -> bool:
+        asked.append((value, rise))
+        return False
+
+    kept = fit_reward(*args, start, 1e-7, curvature=curvature, give_up=never)
+    np.testing.assert_array_equal(kept.theta, plain.theta)
+    assert not kept.abandoned and kept.converged
+    assert len(asked) == kept.iterations - GIVE_UP_AFTER  # not at convergence
+    stopped = fit_reward(
+        *args, start, 1e-7, curvature=curvature, give_up=lambda v, r: True
+    )
+    assert stopped.abandoned and not stopped.converged
+    assert stopped.iterations == GIVE_UP_AFTER
+    # the value and the rise it was given, recomputed at the theta it stopped at
+    sub_b, sub_d = problem.batch.subset(members), problem.demos.subset(members)
+    grad = causal_gradient(sub_b, sub_d, stopped.theta[None]).grad.sum(axis=0)
+    grad -= stopped.theta / prior**2
+    value = stopped.loglik - stopped.theta @ stopped.theta / (2 * prior**2)
+    seen: list[tuple[float, float]] = []
+
+    def at_once(value: float, rise: float) -> bool:
+        seen.append((value, rise))
+        return True
+
+    fit_reward(*args, start, 1e-7, curvature=curvature, give_up=at_once)
+    assert seen[0][0] == pytest.approx(value, abs=1e-9)
+    assert seen[0][1] == pytest.approx(
+        0.5 * grad @ np.linalg.solve(curvature, grad), rel=1e-6
+    )
+    with pytest.raises(ValueError, match="curvature"):
+        fit_reward(*args, start, 1e-7, give_up=never)

@@ -18,7 +18,7 @@ are demonstration ``i``'s feature counts.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.optimize import minimize
@@ -32,6 +32,11 @@ from bcirl.softvi import StoredPolicies, demo_feature_counts, evaluate_pairs
 #: driving-sumo rule-based data (50 demonstrations, to 1e-6): 10 + 9 iterations
 #: and one Hessian, 7.7 s, against 107 iterations and 21.4 s in one stage.
 ROUGH_GTOL = 1e-2
+#: :func:`fit_reward`'s ``give_up`` is first asked after this many L-BFGS
+#: iterations: the quadratic model's predicted rise is least reliable at the
+#: start (on the seed-0 3-style rule-based data the rise from a warm start to
+#: the optimum was 0.04 to 7 times the one it predicted there)
+GIVE_UP_AFTER = 2
 
 
 @dataclass(frozen=True)
@@ -254,6 +259,8 @@ class RewardFit:
         converged: whether L-BFGS met its tolerance.
         demo_loglik: ``[n_members]`` each member's ``log P(tau_i | theta)``
             (in the order of ``members``).
+        abandoned: the fit stopped early because ``give_up`` said so
+            (:func:`fit_reward`): ``theta`` is where it stopped, not the optimum.
     """
 
     theta: np.ndarray
@@ -261,6 +268,7 @@ class RewardFit:
     iterations: int
     converged: bool
     demo_loglik: np.ndarray
+    abandoned: bool = False
 
 
 def fit_reward(
@@ -274,6 +282,7 @@ def fit_reward(
     callback: Callable[[np.ndarray, float, float], None] | None = None,
     curvature: np.ndarray | None = None,
     prior_mean: np.ndarray | None = None,
+    give_up: Callable[[float, float], bool] | None = None,
 ) -> RewardFit:
     """The reward that the M-step's gradient ascent converges to, by L-BFGS.
 
@@ -313,16 +322,28 @@ def fit_reward(
         prior_mean: ``[d]`` the prior's mean (zeros by default), for
             example a shared reward's anchor
             (:class:`bcirl.estimators.search.SearchContext`).
+        give_up: with ``curvature`` only: called after each L-BFGS iteration
+            from the :data:`GIVE_UP_AFTER`-th on with the log posterior
+            ``value`` [nats] (log-likelihood plus log prior density, without
+            its normalising constant) and the rise ``1/2 g' C^-1 g`` [nats]
+            that the quadratic model of ``curvature = C`` predicts from there
+            (``g`` the gradient); ``True`` stops the fit, which then comes
+            back ``abandoned``. A caller that only needs to know whether the
+            optimum clears a bar can stop once even a multiple of the
+            predicted rise would not reach it
+            (:func:`bcirl.estimators.search._try_merge`).
 
     Returns:
         The :class:`RewardFit` (``iterations`` counts both stages).
 
     Raises:
-        ValueError: an empty group.
+        ValueError: an empty group, or ``give_up`` without ``curvature``.
     """
     members = np.asarray(members, dtype=np.int64)
     if members.size == 0:
         raise ValueError("fit_reward needs at least one demonstration")
+    if give_up is not None and curvature is None:
+        raise ValueError("give_up needs a curvature (its model's predicted rise)")
     sub_b, sub_d = batch.subset(members), demos.subset(members)
     phi = demo_feature_counts(sub_b, sub_d).sum(axis=0)
     scale = float(sub_d.steps.sum())  # per step, as the M-step's gradient
@@ -337,8 +358,11 @@ def fit_reward(
         curvature += np.eye(theta.size) / prior_scale**2
         theta, more, converged = stage.run(theta, curvature, gtol, max_iter - nit)
         return stage.result(theta, nit + more, converged)
-    theta, nit, converged = stage.run(start, curvature, gtol, max_iter)
-    return stage.result(theta, nit, converged)
+    theta, nit, converged = stage.run(start, curvature, gtol, max_iter, give_up)
+    fit = stage.result(theta, nit, converged)
+    if stage.abandoned:
+        fit = replace(fit, converged=False, abandoned=True)
+    return fit
 
 
 def _preconditioner(curvature: np.ndarray, prior_scale: float | None) -> np.ndarray:
@@ -379,6 +403,8 @@ class _Lbfgs:
         self.prior_mean = prior_mean
         #: ``(theta, per-member log-likelihood)`` of the last evaluation
         self.last: tuple[np.ndarray, np.ndarray] | None = None
+        #: whether the last run stopped because ``give_up`` said so
+        self.abandoned = False
 
     def run(
         self,
@@ -386,8 +412,10 @@ class _Lbfgs:
         curvature: np.ndarray | None,
         gtol: float,
         max_iter: int,
+        give_up: Callable[[float, float], bool] | None = None,
     ) -> tuple[np.ndarray, int, bool]:
-        """``(theta, iterations, converged)`` from ``start``."""
+        """``(theta, iterations, converged)`` from ``start`` (``give_up``:
+        :func:`fit_reward`)."""
         # theta = start + back @ u; back = L^-T for curvature = L L^T, else I
         if curvature is None:
             back = np.eye(start.size)
@@ -409,9 +437,11 @@ class _Lbfgs:
             self.last = (theta, ct.loglik)
             return -value / scale, -(back.T @ grad) / scale
 
-        done = {"converged": False}
+        done = {"converged": False, "iterations": 0}
+        self.abandoned = False
 
         def report(u: np.ndarray) -> None:
+            done["iterations"] += 1
             at, theta, value, grad = last["at"]
             if not np.array_equal(at, u):
                 return
@@ -421,6 +451,12 @@ class _Lbfgs:
             if largest <= gtol:  # the stopping rule is on theta's gradient
                 done["converged"] = True
                 raise StopIteration
+            if give_up is not None and done["iterations"] >= GIVE_UP_AFTER:
+                # in u the model's Hessian is the identity: the rise is |g_u|^2 / 2
+                g_u = back.T @ grad
+                if give_up(value, 0.5 * float(g_u @ g_u)):
+                    self.abandoned = True
+                    raise StopIteration
 
         res = minimize(
             negative,

@@ -33,7 +33,7 @@ Axis conventions: ``labels[i]``, ``thetas[j, k]``.
 from __future__ import annotations
 
 import logging
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -62,6 +62,12 @@ KMEANS_INIT = 10
 #: score error far below a nat; the final rewards are then polished to
 #: :func:`~bcirl.estimators.mstep.fit_reward`'s own tolerance
 SEARCH_GTOL = 1e-4
+#: a merge's union fit is given up once its log posterior plus this many
+#: times the rise that its quadratic model predicts cannot make the merge
+#: gain (:func:`_try_merge`). On the seed-0 3-style rule-based data the rise
+#: from a warm start to the optimum was at most 3.8 times the predicted one
+#: where it was over 10 nats (0.04 to 7 times where smaller)
+MERGE_GIVE_UP = 4.0
 
 
 @dataclass
@@ -110,6 +116,8 @@ class SearchContext:
         fits: converged fits by membership (sorted demonstration indices).
         refused: the memberships whose split proposal was refused (a cluster
             is not proposed for a split again until its members change).
+        given_up: the pairs of memberships whose merge was given up
+            (:func:`_try_merge`; not tried again until their members change).
     """
 
     batch: MDPBatch
@@ -121,6 +129,7 @@ class SearchContext:
     mean_scale: float | None = None
     fits: dict[tuple[int, ...], ClusterFit] = field(default_factory=dict)
     refused: set[tuple[int, ...]] = field(default_factory=set)
+    given_up: set[frozenset[tuple[int, ...]]] = field(default_factory=set)
 
     def fit(
         self,
@@ -138,10 +147,28 @@ class SearchContext:
                 Fisher information, where known, preconditions L-BFGS
                 (:meth:`curvature`).
         """
+        hit = self.fit_unless(members, theta0, near)
+        assert hit is not None
+        return hit
+
+    def fit_unless(
+        self,
+        members: np.ndarray,
+        theta0: np.ndarray,
+        near: Sequence[tuple[ClusterFit, np.ndarray]] = (),
+        give_up: Callable[[float, float], bool] | None = None,
+    ) -> ClusterFit | None:
+        """:meth:`fit`, or ``None`` where ``give_up`` stopped it.
+
+        ``give_up(value, rise)``: :func:`~bcirl.estimators.mstep.fit_reward`'s,
+        asked only where ``near`` gives a preconditioner and the fit is not
+        cached. An abandoned fit is not cached.
+        """
         members = np.sort(np.asarray(members, dtype=np.int64))
-        key = tuple(int(i) for i in members)
+        key = _key(members)
         hit = self.fits.get(key)
         if hit is None:
+            curvature = self.curvature(members, near)
             rf = fit_reward(
                 self.batch,
                 self.demos,
@@ -149,9 +176,12 @@ class SearchContext:
                 self.prior_scale,
                 theta0,
                 gtol=SEARCH_GTOL,
-                curvature=self.curvature(members, near),
+                curvature=curvature,
                 prior_mean=self.anchor,
+                give_up=give_up if curvature is not None else None,
             )
+            if rf.abandoned:
+                return None
             ll = rf.demo_loglik
             dev = rf.theta if self.anchor is None else rf.theta - self.anchor
             bare = (
@@ -237,6 +267,11 @@ class SearchContext:
         if not known:
             return None
         return total + np.eye(total.shape[0]) / self.prior_scale**2
+
+
+def _key(members: np.ndarray) -> tuple[int, ...]:
+    """A group's cache key: its sorted demonstration indices."""
+    return tuple(int(i) for i in np.sort(members))
 
 
 def split_sides(resid: np.ndarray, rng: np.random.Generator) -> np.ndarray | None:
@@ -392,7 +427,7 @@ def _try_splits(
 ) -> Move | None:
     """The first split (largest cluster first) that raises the score."""
     for j in np.argsort([-g.size for g in groups], kind="stable"):
-        key = tuple(int(i) for i in np.sort(groups[j]))
+        key = _key(groups[j])
         if groups[j].size < 2 or key in ctx.refused:
             continue
         # the parent's score first: its Fisher information preconditions the
@@ -448,6 +483,9 @@ def _try_merge(
     pairs = [(j, k) for j in range(m) for k in range(j + 1, m)]
     pairs.sort(key=lambda jk: -cross[jk])
     for j, k in pairs:
+        pair = frozenset((_key(groups[j]), _key(groups[k])))
+        if pair in ctx.given_up:
+            continue
         union = np.concatenate([groups[j], groups[k]])
         start = (groups[j].size * fits[j].theta + groups[k].size * fits[k].theta) / (
             union.size
@@ -456,10 +494,22 @@ def _try_merge(
             groups[k], fits[k].theta
         )
         near = [(fits[j], groups[j]), (fits[k], groups[k])]
-        fu = ctx.fit(union, start, near)
         # the union's Occam factor is at least either part's (its Fisher
         # information holds theirs, at one reward), so a merge gains at most
-        # this
+        # the bound below; its fit stops once even MERGE_GIVE_UP times the
+        # rise its quadratic model predicts would leave the bound <= 0
+        floor = fits[j].bare + fits[k].bare - min(fits[j].occam, fits[k].occam)
+        floor -= crp_term(union.size, ctx.alpha)
+        fu = ctx.fit_unless(
+            union,
+            start,
+            near,
+            lambda value, rise, floor=floor: value + MERGE_GIVE_UP * rise <= floor,
+        )
+        if fu is None:
+            log.debug("merge %d + %d: given up", j, k)
+            ctx.given_up.add(pair)
+            continue
         bound = fu.bare - fits[j].bare - fits[k].bare
         bound += min(fits[j].occam, fits[k].occam)
         if bound <= 0:

@@ -327,7 +327,8 @@ def fit_reward(
             ``value`` [nats] (log-likelihood plus log prior density, without
             its normalising constant) and the rise ``1/2 g' C^-1 g`` [nats]
             that the quadratic model of ``curvature = C`` predicts from there
-            (``g`` the gradient); ``True`` stops the fit, which then comes
+            (``g`` the gradient; ``C`` with its eigenvalues floored as
+            :func:`_preconditioner` does); ``True`` stops the fit, which then comes
             back ``abandoned``. A caller that only needs to know whether the
             optimum clears a bar can stop once even a multiple of the
             predicted rise would not reach it

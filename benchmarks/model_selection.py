@@ -1,4 +1,4 @@
-"""Which partition score picks the true styles: Laplace evidence or AIC / BIC.
+"""Which partition score picks the true styles: Laplace evidence, AIC / BIC or left-out.
 
 Issue 12 asks that the Laplace-approximated marginal likelihood plus the CRP
 prior (:func:`bcirl.estimators.evidence.laplace_evidence`, the score of the
@@ -22,17 +22,22 @@ Every score uses the same fits, so the comparison is between the scores
 alone: ``laplace`` is ``l(theta) + log N(theta; 0, sigma^2 I) -
 1/2 log det(I + sigma^2 F) + CRP``; ``aic`` is ``l(theta) - d + CRP``;
 ``bic`` is ``l(theta) - d/2 log(decisions) + CRP`` (``d`` features per
-cluster, ``theta`` the MAP reward for all three). Per problem and score: the
-candidate it prefers, whether that is the true partition, and the true
-partition's margin over the best other candidate [nats].
+cluster, ``theta`` the MAP reward for all three); ``left-out`` is the log
+pseudo-likelihood of the demonstrations and their labels, each judged by
+the others (:func:`left_out_score`). Per problem and score: the candidate it
+prefers, whether that is the true partition, and the true partition's
+margin over the best other candidate [nats].
 
 Problems: the gridworld trials of ``bcirl reproduce gridworld`` (the same
 generator, horizon and seeds: trial ``k`` of setting ``s`` is drawn from
 ``[seed, s, k]``), and any driving dataset folders given with ``--dataset``
 (gridded into the fit's default MDP, the styles from the dataset's labels).
 Each is scored with its own experiment's prior: the gridworld's ``sigma`` and
-``alpha`` (:data:`analysis.experiments.gridworld.config.FIT`) for its trials,
-the toolkit's (:class:`analysis.config.FitConfig`) for the datasets.
+``alpha`` (:class:`analysis.experiments.gridworld.config.GridworldConfig`)
+for its trials, the toolkit's (:class:`analysis.config.FitConfig`) for the
+datasets; a ``sigma`` of ``"evidence"`` (both defaults) is chosen on each
+problem's demonstrations without their labels
+(:func:`analysis.pipeline.resolve_prior_scale`), as the fits choose it.
 
     python benchmarks/model_selection.py --trials 100 --settings ten
     python benchmarks/model_selection.py --trials 0 \\
@@ -52,14 +57,57 @@ from tqdm import tqdm
 
 from analysis.config import FitConfig
 from analysis.experiments.gridworld.config import SETTINGS, GridworldConfig
+from analysis.pipeline import resolve_prior_scale
 from bcirl.driving.dataset import read_dataset
 from bcirl.driving.mdps import grid_any
 from bcirl.estimators._base import prepare
-from bcirl.estimators.evidence import cluster_evidence
-from bcirl.estimators.search import SearchContext
+from bcirl.estimators.evidence import cluster_evidence, laplace_evidence
+from bcirl.estimators.search import (
+    ClusterFit,
+    SearchContext,
+    left_out_gain,
+    member_terms,
+)
 from bcirl.gridworld import make_problem
 
-SCORES = ("laplace", "aic", "bic")
+SCORES = ("laplace", "aic", "bic", "left-out")
+
+
+def seat_term(n_members: int, n_total: int, alpha: float) -> float:
+    """The CRP's left-out seating of a group: ``sum_i log P(z_i | z_-i)`` [nats].
+
+    ``n log((n - 1) / (N - 1 + alpha))`` for a group of ``n`` of ``N``
+    demonstrations, and ``log(alpha / (N - 1 + alpha))`` for a singleton,
+    which sits at a new table.
+    """
+    rest = n_total - 1 + alpha
+    if n_members == 1:
+        return float(np.log(alpha / rest))
+    return float(n_members * np.log((n_members - 1) / rest))
+
+
+def left_out_score(ctx: SearchContext, members: np.ndarray, fit: ClusterFit) -> float:
+    """A group's part of the log pseudo-likelihood of the data and labels [nats].
+
+    ``sum_i log P(tau_i | theta_-i) + log P(z_i | z_-i)`` over the members
+    (Geisser's conditional predictive ordinates, with labels): each one's
+    log-likelihood under the group's MAP reward refitted without it, by one
+    Newton step (:func:`bcirl.estimators.search.left_out_gain`; the exact
+    refit never explains it better than the fit with it, so the step's gain
+    is capped at 0), and the CRP's left-out seating (:func:`seat_term`). A
+    singleton's reward without it is the prior's: its Laplace evidence.
+    ``fit`` is the group's (scored, so that its Fisher information is set).
+    """
+    members = np.sort(np.asarray(members, dtype=np.int64))
+    n_total, alpha = ctx.demos.n_demos, ctx.alpha
+    loglik = fit.loglik
+    if members.size == 1:
+        return seat_term(1, n_total, alpha) + laplace_evidence(
+            float(loglik.sum()), fit.theta, fit.fisher, ctx.prior_scale
+        )
+    grad, hess = member_terms(ctx, members, fit.theta)
+    gain = np.minimum(left_out_gain(grad, hess, 1.0 / ctx.prior_scale**2), 0.0)
+    return float((loglik + gain).sum()) + seat_term(members.size, n_total, alpha)
 
 
 def candidates(labels: np.ndarray, phi_demo: np.ndarray) -> dict[str, list]:
@@ -100,6 +148,7 @@ def score_problem(
         for members in groups:
             total["laplace"] += ctx.score(members, np.zeros(d))
             fit = ctx.fit(members, np.zeros(d))
+            total["left-out"] += left_out_score(ctx, members, fit)
             ll = float(fit.loglik.sum())
             n_dec = float(steps[members].sum())
             for crit in ("aic", "bic"):
@@ -157,13 +206,15 @@ def main(argv: list[str] | None = None) -> None:
                 horizon=grid_cfg.horizon,
             )
             batch, demos, labels = problem.batch, problem.demos, problem.true_labels
-            prior = (grid_cfg.prior_scale, grid_cfg.alpha)
+            scale, alpha = grid_cfg.prior_scale, grid_cfg.alpha
         else:
             gridded = grid_any(read_dataset(name), fit.mdp, fit.feature_set)
             batch, demos = gridded.batch, gridded.demos
             labels = np.unique(np.asarray(gridded.styles), return_inverse=True)[1]
-            prior = (fit.prior_scale, fit.alpha)
-        for row in score_problem(batch, demos, labels, *prior):
+            scale, alpha = fit.prior_scale, fit.alpha
+        # chosen on the demonstrations without their labels, where "evidence"
+        scale = resolve_prior_scale({"prior_scale": scale}, batch, demos)["prior_scale"]
+        for row in score_problem(batch, demos, labels, float(scale), alpha):
             rows.append({"problem": name, "trial": trial, **row})
     table = pd.DataFrame(rows)
     if args.csv:

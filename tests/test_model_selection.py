@@ -5,7 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from benchmarks.model_selection import SCORES, candidates, score_problem
+from benchmarks.model_selection import (
+    SCORES,
+    candidates,
+    left_out_score,
+    main,
+    score_problem,
+    seat_term,
+)
 
 
 def test_candidates_are_the_true_partition_its_merges_and_splits(rng):
@@ -69,3 +76,77 @@ def test_one_style_is_not_split_by_the_laplace_score(rng, sample_demos, n_styles
     labels = np.arange(12) % n_styles
     laplace = score_problem(batch, demos, labels, 1.0, 3.0)[0]
     assert not laplace["true_best"] and not laplace["beats_merges"]
+
+
+def _crp_log_prob(labels: np.ndarray, alpha: float) -> float:
+    """``log P(z)`` of the CRP up to a constant of ``N``, from the counts."""
+    from bcirl.estimators.evidence import crp_term
+
+    return sum(crp_term(int(n), alpha) for n in np.bincount(labels) if n)
+
+
+def test_left_out_score_is_the_pseudo_likelihood_of_the_refits(rng, three_styles):
+    """Each group's left-out score against its definition computed the long
+    way: every member's log-likelihood under the group's reward refitted to
+    convergence without it, plus ``log P(z_i | z_-i)`` enumerated from the
+    CRP's partition probabilities (``i`` at each other table and at a new
+    one). The seating is exact; the Newton refits are far closer to the
+    refits than the in-sample figure is. A singleton's score is its seating
+    plus its Laplace evidence."""
+    from bcirl.estimators.evidence import laplace_evidence
+    from bcirl.estimators.mstep import fit_reward
+    from bcirl.estimators.search import SearchContext
+    from bcirl.softvi import demo_feature_counts, evaluate_pairs
+
+    batch, demos, labels = three_styles(rng, n_per=5, horizon=25)
+    labels = labels.copy()
+    labels[0] = 3  # a singleton
+    alpha, sigma = 3.0, 1.0
+    ctx = SearchContext(batch, demos, demo_feature_counts(batch, demos), sigma, alpha)
+    d, n = batch.n_features, labels.size
+    for k in range(4):
+        g = np.flatnonzero(labels == k)
+        ctx.score(g, np.zeros(d))  # the Fisher information
+        fit = ctx.fit(g, np.zeros(d))
+        score = left_out_score(ctx, g, fit)
+        seating = 0.0
+        for i in g:
+            logp = {}
+            for j in [j for j in range(4) if j != k or g.size > 1] + [4]:
+                z = labels.copy()
+                z[i] = j
+                logp[j] = _crp_log_prob(np.unique(z, return_inverse=True)[1], alpha)
+            own = k if g.size > 1 else 4
+            seating += logp[own] - np.logaddexp.reduce(list(logp.values()))
+        assert seat_term(g.size, n, alpha) == pytest.approx(seating, abs=1e-9)
+        if g.size == 1:
+            evidence = laplace_evidence(
+                float(fit.loglik.sum()), fit.theta, fit.fisher, sigma
+            )
+            assert score == pytest.approx(seating + evidence, abs=1e-9)
+            continue
+        refitted = 0.0
+        for i in g:
+            theta = fit_reward(batch, demos, g[g != i], sigma, fit.theta).theta
+            refitted += evaluate_pairs(
+                batch,
+                theta[None],
+                np.array([i]),
+                np.array([0]),
+                demos=demos,
+                want_features=False,
+            ).loglik[0]
+        exact = refitted + seating
+        in_sample = float(fit.loglik.sum()) + seating
+        assert in_sample > exact  # a demonstration pulls its reward towards itself
+        assert abs(score - exact) <= 0.25 * (in_sample - exact)
+
+
+def test_main_scores_gridworld_trials_at_the_default_prior(capsys):
+    """The script end to end at the gridworld's default prior scale, which is
+    chosen by evidence on each trial (a name, not a number, in the config):
+    one row per score in the summary."""
+    main(["--trials", "1", "--settings", "paper", "-q"])
+    out = capsys.readouterr().out
+    for score in SCORES:
+        assert f" {score} " in out

@@ -600,12 +600,26 @@ def _left_out_loglik(
     """
     out = np.array(own_loglik, dtype=np.float64)
     for g, f in zip(groups, fits, strict=True):
-        sub_b, sub_d = ctx.batch.subset(g), ctx.demos.subset(g)
-        grad = causal_gradient(sub_b, sub_d, f.theta[None], phi_demo=ctx.phi_demo[g])
-        h_i = -causal_hessian_terms(sub_b, sub_d, f.theta)
-        h_i = 0.5 * (h_i + h_i.transpose(0, 2, 1))
-        out[g] += left_out_gain(grad.grad, h_i, 1.0 / ctx.prior_scale**2)
+        grad, h_i = member_terms(ctx, g, f.theta)
+        out[g] += left_out_gain(grad, h_i, 1.0 / ctx.prior_scale**2)
     return out
+
+
+def member_terms(
+    ctx: SearchContext, members: np.ndarray, theta: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Each member's log-likelihood gradient and negative Hessian at ``theta``.
+
+    Returns:
+        ``(g [n, d], H [n, d, d])``: ``g_i`` (:func:`bcirl.causal.
+        causal_gradient`) and ``H_i = -d^2 l_i`` symmetrised
+        (:func:`bcirl.causal.causal_hessian_terms`), in the order of
+        ``members``.
+    """
+    sub_b, sub_d = ctx.batch.subset(members), ctx.demos.subset(members)
+    grad = causal_gradient(sub_b, sub_d, theta[None], phi_demo=ctx.phi_demo[members])
+    h_i = -causal_hessian_terms(sub_b, sub_d, theta)
+    return grad.grad, 0.5 * (h_i + h_i.transpose(0, 2, 1))
 
 
 def left_out_gain(

@@ -381,6 +381,33 @@ def three_styles():
     return _three_styles
 
 
+def _left_out_refits(batch, demos, members, prior_scale, theta0):
+    """``[n]`` each member's log-likelihood under the MAP reward of the
+    others, refitted to convergence from ``theta0``."""
+    from bcirl.estimators.mstep import fit_reward
+    from bcirl.softvi import evaluate_pairs
+
+    out = np.empty(members.size)
+    for k, i in enumerate(members):
+        theta = fit_reward(batch, demos, members[members != i], prior_scale, theta0)
+        out[k] = evaluate_pairs(
+            batch,
+            theta.theta[None],
+            np.array([i]),
+            np.array([0]),
+            demos=demos,
+            want_features=False,
+        ).loglik[0]
+    return out
+
+
+@pytest.fixture
+def left_out_refits():
+    """``refits(batch, demos, members, prior_scale, theta0) -> [n]``: each
+    member's log-likelihood under its group's reward refitted without it."""
+    return _left_out_refits
+
+
 # ---------------------------------------------------------------------------
 # Batch generation (tests of demo_gen.batch and its backends)
 

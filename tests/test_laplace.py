@@ -208,7 +208,7 @@ def _true_partition_fits(three_styles, rng, n_per=6, horizon=25):
     return batch, demos, labels, ctx
 
 
-def test_left_out_loglik_is_near_the_refitted_one(rng, three_styles):
+def test_left_out_loglik_is_near_the_refitted_one(rng, three_styles, left_out_refits):
     """The Newton estimate of each demonstration's log-likelihood under its
     cluster refitted without it: against the refits themselves, it is
     closer than the in-sample value for every demonstration, and its error
@@ -225,16 +225,7 @@ def test_left_out_loglik_is_near_the_refitted_one(rng, three_styles):
     estimate = _left_out_loglik(ctx, groups, fits, inside)
     refitted = np.empty(labels.size)
     for j, g in enumerate(groups):
-        for i in g:
-            theta = fit_reward(batch, demos, g[g != i], 1.0, thetas[j]).theta
-            refitted[i] = evaluate_pairs(
-                batch,
-                theta[None],
-                np.array([i]),
-                np.array([0]),
-                demos=demos,
-                want_features=False,
-            ).loglik[0]
+        refitted[g] = left_out_refits(batch, demos, g, 1.0, thetas[j])
     shift = inside - refitted
     assert np.all(shift > 0)  # a demonstration pulls its reward towards itself
     error = np.abs(estimate - refitted)

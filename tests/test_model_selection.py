@@ -85,7 +85,9 @@ def _crp_log_prob(labels: np.ndarray, alpha: float) -> float:
     return sum(crp_term(int(n), alpha) for n in np.bincount(labels) if n)
 
 
-def test_left_out_score_is_the_pseudo_likelihood_of_the_refits(rng, three_styles):
+def test_left_out_score_is_the_pseudo_likelihood_of_the_refits(
+    rng, three_styles, left_out_refits
+):
     """Each group's left-out score against its definition computed the long
     way: every member's log-likelihood under the group's reward refitted to
     convergence without it, plus ``log P(z_i | z_-i)`` enumerated from the
@@ -94,9 +96,8 @@ def test_left_out_score_is_the_pseudo_likelihood_of_the_refits(rng, three_styles
     refits than the in-sample figure is. A singleton's score is its seating
     plus its Laplace evidence."""
     from bcirl.estimators.evidence import laplace_evidence
-    from bcirl.estimators.mstep import fit_reward
     from bcirl.estimators.search import SearchContext
-    from bcirl.softvi import demo_feature_counts, evaluate_pairs
+    from bcirl.softvi import demo_feature_counts
 
     batch, demos, labels = three_styles(rng, n_per=5, horizon=25)
     labels = labels.copy()
@@ -125,17 +126,7 @@ def test_left_out_score_is_the_pseudo_likelihood_of_the_refits(rng, three_styles
             )
             assert score == pytest.approx(seating + evidence, abs=1e-9)
             continue
-        refitted = 0.0
-        for i in g:
-            theta = fit_reward(batch, demos, g[g != i], sigma, fit.theta).theta
-            refitted += evaluate_pairs(
-                batch,
-                theta[None],
-                np.array([i]),
-                np.array([0]),
-                demos=demos,
-                want_features=False,
-            ).loglik[0]
+        refitted = left_out_refits(batch, demos, g, sigma, fit.theta).sum()
         exact = refitted + seating
         in_sample = float(fit.loglik.sum()) + seating
         assert in_sample > exact  # a demonstration pulls its reward towards itself

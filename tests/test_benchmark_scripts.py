@@ -69,11 +69,47 @@ def test_threads_estep_is_bitwise_the_same_on_one_and_two_threads(scripted_datas
     assert out["bitwise_equal"] is True
     assert out["n_demos"] == 6 and out["styles"] == ["aggressive", "evasive"]
     assert set(out["seconds_median"]) == {"one", "two_balanced", "two_contiguous"}
+    assert out["speedup_balanced_best"] > 0 and out["speedup_contiguous_best"] > 0
 
 
 def test_library_threads_keeps_the_rewards(scripted_dataset):
     out = _run("library_threads.py", scripted_dataset.path, "--rounds", "1")
     assert "same rewards, bit for bit: True" in out
+
+
+def test_bench_generate_runs_every_step_of_both_in_the_same_episodes():
+    out = _json(
+        _run("bench_generate.py", "--episodes", 2, "--workers", 1, "--cpu-episodes", 1)
+    )
+    assert out["episodes"] == 2 and out["other_vehicles"] == 30
+    # 400 steps of 0.1 s and the start: no ego reaches the 1300 m course's end
+    assert out["recorded_ego_samples"] == [401]
+    assert out["status_counts"] == {"failed": 2}
+    for key in ("generate_s_per_episode", "bare_sumo_s_per_episode"):
+        assert out[key] > 0
+    ratio = out["generate_s_per_episode"] / out["bare_sumo_s_per_episode"]
+    assert out["ratio_generate_to_bare"] == pytest.approx(ratio, rel=1e-2)
+
+
+def test_bench_highway_runs_the_same_episodes_in_both_simulators():
+    out = _json(
+        _run("bench_highway.py", "--episodes", 2, "--workers", 1, "--cpu-episodes", 1)
+    )
+    for sim in ("highway_env", "sumo"):
+        assert out[f"{sim}_ego_samples"] == [401]
+        assert out[f"{sim}_status_counts"] == {"failed": 2}
+    # the same traffic in both: every vehicle at every sample
+    assert out["highway_env_trajectory_rows"] == out["sumo_trajectory_rows"] > 0
+    ratio = out["highway_env_per_episode_s"] / out["sumo_per_episode_s"]
+    assert out["wall_ratio_highway_env_to_sumo"] == pytest.approx(ratio, rel=1e-2)
+
+
+def test_sharded_fit_is_the_local_fit_bit_for_bit(scripted_dataset):
+    out = _run("sharded.py", scripted_dataset.path, "--workers", 2)
+    assert "same fit bit for bit: True" in out
+    trips = re.search(r"sharded over 2 Ray workers: (\d+) round trips", out)
+    assert trips is not None and int(trips.group(1)) > 0
+    assert "(6 demonstrations)" in out
 
 
 @pytest.fixture(autouse=True)

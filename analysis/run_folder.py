@@ -484,7 +484,8 @@ def load_run(run_dir: str | os.PathLike) -> Run:
     """
     path = Path(run_dir)
     if not path.is_dir():
-        raise ValueError(f"run folder {path} does not exist")
+        why = "is not a folder" if path.exists() else "does not exist"
+        raise ValueError(f"run folder {path} {why}")
     missing = [name for name in _FILES if not (path / name).is_file()]
     if missing:
         raise ValueError(f"{path} is not a run folder: missing {', '.join(missing)}")

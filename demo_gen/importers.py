@@ -116,7 +116,8 @@ def _sha256(path: Path) -> str:
 
 def _check_input(path: Path) -> None:
     if not path.is_file():
-        raise ValueError(f"input file {str(path)!r} does not exist")
+        why = "is not a file" if path.exists() else "does not exist"
+        raise ValueError(f"input file {str(path)!r} {why}")
 
 
 # ---------------------------------------------------------------------------

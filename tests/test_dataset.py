@@ -153,6 +153,9 @@ def test_read_rejects_other_schema_version_and_missing_files(
         read_dataset(tmp_path / "ds")
     with pytest.raises(ValueError, match="does not exist"):
         read_dataset(tmp_path / "nowhere")
+    (tmp_path / "a-file").write_text("")
+    with pytest.raises(ValueError, match="'.*a-file' is not a folder"):
+        read_dataset(tmp_path / "a-file")
     (tmp_path / "half").mkdir()
     with pytest.raises(ValueError, match="no manifest.json"):
         read_dataset(tmp_path / "half")

@@ -157,7 +157,11 @@ def test_import_unknown_file_type_and_missing_file(tmp_path: Path, capsys) -> No
         == 2
     )
     assert "does not exist" in capsys.readouterr().err
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["demos.txt"]
+    (tmp_path / "folder.csv").mkdir()
+    out = str(tmp_path / "ds")
+    assert main(["import", "table", str(tmp_path / "folder.csv"), "--out", out]) == 2
+    assert "folder.csv' is not a file" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["demos.txt", "folder.csv"]
 
 
 def test_import_refuses_folder_holding_a_dataset(

@@ -133,6 +133,9 @@ def test_the_files_respect_the_umask(tmp_path, toy) -> None:
 def test_load_rejects_missing_corrupt_and_other_versions(tmp_path, toy) -> None:
     with pytest.raises(ValueError, match="does not exist"):
         load_run(tmp_path / "nothing")
+    (tmp_path / "a-file").write_text("")
+    with pytest.raises(ValueError, match="a-file is not a folder"):
+        load_run(tmp_path / "a-file")
     out = fit_gridded(toy, "maxent", max_iter=5)
     run_dir = save_run(tmp_path / "run", out, {})
     fit_path = run_dir / "fit.json"

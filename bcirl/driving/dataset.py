@@ -306,7 +306,8 @@ def read_dataset(path: str | os.PathLike) -> Dataset:
     """
     folder = Path(path)
     if not folder.is_dir():
-        raise ValueError(f"dataset folder {str(folder)!r} does not exist")
+        why = "is not a folder" if folder.exists() else "does not exist"
+        raise ValueError(f"dataset folder {str(folder)!r} {why}")
     for name in (MANIFEST_FILE, TRAJECTORY_FILE, EPISODE_FILE):
         if not (folder / name).is_file():
             hint = (

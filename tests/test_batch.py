@@ -296,7 +296,7 @@ def test_cli_defaults_are_those_of_the_config():
         (["--workers", "-1"], "workers must be a positive integer"),
         (["--ray-address", "127.0.0.1:1"], "needs --executor ray"),
         (["--executor", "ray", "--ray-address", "nowhere"], "is not HOST:PORT"),
-        (["--seed", "-4"], "seed must be a non-negative integer"),
+        (["--seed", "-4"], "argument --seed: expected an integer >= 0"),
         (["--vehicles", "900"], "do not fit"),
         (["--lane-width", "1.0"], "must exceed vehicle_width_m"),
         (["--course-length", "-10"], "course_length_m must be positive"),

@@ -124,6 +124,30 @@ def test_verbose_before_or_after_the_command(argv, tmp_path, monkeypatch, capsys
     assert levels[-1]["level"] == logging.WARNING
 
 
+#: the commands with a --seed
+SEEDED = [p for p, parser in PARSERS.items() if "--seed" in parser._option_string_actions]
+
+
+def test_every_seeded_command_is_found() -> None:
+    assert {("fit",), ("generate",), ("bench",), ("reproduce", "gridworld")} <= set(
+        SEEDED
+    )
+    assert len(SEEDED) == 8
+
+
+@pytest.mark.parametrize("path", SEEDED, ids=" ".join)
+@pytest.mark.parametrize("bad", ["-1", "1.5", "x"])
+def test_a_bad_seed_is_refused_in_one_line_before_any_work(
+    path, bad, tmp_path, monkeypatch, capsys
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    positional = [str(tmp_path / "DATASET")] if path == ("fit",) else []
+    assert main([*path, *positional, "--seed", bad, "-q"]) == 2
+    err = capsys.readouterr().err
+    assert err == f"bcirl: error: argument --seed: expected an integer >= 0, got {bad!r}\n"
+    assert list(tmp_path.iterdir()) == []
+
+
 #: (command words, option, its values in order); every fixed set is a choice
 CHOICES = [
     (("generate",), "--sim", tuple(SIMULATORS)),

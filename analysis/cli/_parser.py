@@ -133,6 +133,22 @@ def add_resolution(
     )
 
 
+def seed(text: str) -> int:
+    """``--seed`` values: an integer >= 0 (numpy's seeds)."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}")
+    return value
+
+
+def add_seed(parser: argparse.ArgumentParser, default: int, help: str) -> None:
+    """Add ``--seed N`` (an integer >= 0, refused in one line otherwise)."""
+    parser.add_argument("--seed", type=seed, default=default, metavar="N", help=help)
+
+
 def prior_scale(text: str) -> float | str:
     """``--prior-scale`` values: ``evidence`` or a number (checked by the config)."""
     if text == PRIOR_SCALE_EVIDENCE:

@@ -16,6 +16,7 @@ from analysis.bench import (
     run_bench,
     run_scaling,
 )
+from analysis.cli._parser import add_seed
 from analysis.cli._progress import Bars, add_quiet, is_quiet
 from bcirl.driving.road import VEHICLE_LENGTH_M
 
@@ -55,9 +56,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=defaults.reference_pairs,
         help="(MDP, cluster) pairs timed with the dense reference",
     )
-    parser.add_argument(
-        "--seed", type=int, default=defaults.seed, help="seed of the problem"
-    )
+    add_seed(parser, defaults.seed, "seed of the problem")
     scaling = ScalingConfig()
     parser.add_argument(
         "--scaling",

@@ -33,7 +33,12 @@ from pathlib import Path
 from typing import Any
 
 from analysis.cli._parallel import add_executor_arguments, parallel_from_args
-from analysis.cli._parser import add_heldout_folds, add_prior_scale, add_resolution
+from analysis.cli._parser import (
+    add_heldout_folds,
+    add_prior_scale,
+    add_resolution,
+    add_seed,
+)
 from analysis.cli._progress import Bars, add_quiet, is_quiet
 from analysis.config import METHODS, FitConfig
 from analysis.parallel import FOLD_WORKERS, Parallel, open_executor
@@ -129,7 +134,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="nonparametric: propose a split and a merge of clusters per iteration",
     )
     add_heldout_folds(fit, d.heldout_folds)
-    fit.add_argument("--seed", type=int, default=d.seed, help="random seed")
+    add_seed(fit, d.seed, "random seed")
     fit.add_argument(
         "--out",
         default=None,

@@ -26,6 +26,7 @@ from __future__ import annotations
 import argparse
 
 from analysis.cli._parallel import add_executor_arguments
+from analysis.cli._parser import add_seed
 from analysis.cli._progress import Bars, add_quiet, is_quiet
 from demo_gen import batch
 from demo_gen.controllers import CONTROLLERS
@@ -88,7 +89,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--episodes", type=int, default=d.episodes, help="episodes per style"
     )
-    p.add_argument("--seed", type=int, default=d.seed, help="batch seed (>= 0)")
+    add_seed(p, d.seed, "batch seed")
     add_executor_arguments(p, d, "episodes")
     p.add_argument(
         "--out",

@@ -23,6 +23,7 @@ from analysis.cli._parser import (
     add_old_name,
     add_prior_scale,
     add_resolution,
+    add_seed,
 )
 from analysis.cli._progress import Bars, is_quiet
 from bcirl.driving.mdps import ALL_FEATURE_SETS, MDPS
@@ -67,7 +68,7 @@ def add_run_arguments(
     parser.add_argument(
         "--out", default=defaults.out, help="results folder (new or empty)"
     )
-    parser.add_argument("--seed", type=int, default=defaults.seed, help="random seed")
+    add_seed(parser, defaults.seed, "random seed")
     parser.add_argument("--styles", default=",".join(defaults.styles), help=styles_help)
     episodes = parser.add_argument(
         "--episodes",

@@ -15,7 +15,7 @@ from __future__ import annotations
 import argparse
 
 from analysis.cli._parallel import add_executor_arguments, parallel_from_args
-from analysis.cli._parser import add_prior_scale
+from analysis.cli._parser import add_prior_scale, add_seed
 from analysis.cli.reproduce._options import print_summary, stage_bars
 from analysis.config import FitConfig
 from analysis.experiments.gridworld.config import SETTINGS, GridworldConfig
@@ -39,7 +39,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``bcirl reproduce gridworld``."""
     d = GridworldConfig()
     parser.add_argument("--out", default=d.out, help="results folder (new or empty)")
-    parser.add_argument("--seed", type=int, default=d.seed, help="master seed")
+    add_seed(parser, d.seed, "master seed")
     parser.add_argument(
         "--trials", type=int, default=d.trials, help="trials per setting"
     )

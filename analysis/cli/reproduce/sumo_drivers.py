@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import argparse
 
-from analysis.cli._parser import add_heldout_folds
+from analysis.cli._parser import add_heldout_folds, add_seed
 from analysis.cli.reproduce._options import (
     PRINTED_KEYS,
     add_resolution_arguments,
@@ -30,7 +30,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``bcirl reproduce sumo-drivers``."""
     d = SumoDriversConfig()
     parser.add_argument("--out", default=d.out, help="results folder (new or empty)")
-    parser.add_argument("--seed", type=int, default=d.seed, help="random seed")
+    add_seed(parser, d.seed, "random seed")
     parser.add_argument(
         "--types",
         default=str(len(d.types)),

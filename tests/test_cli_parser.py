@@ -125,7 +125,7 @@ def test_verbose_before_or_after_the_command(argv, tmp_path, monkeypatch, capsys
 
 
 #: the commands with a --seed
-SEEDED = [p for p, parser in PARSERS.items() if "--seed" in parser._option_string_actions]
+SEEDED = [p for p, sub in PARSERS.items() if "--seed" in sub._option_string_actions]
 
 
 def test_every_seeded_command_is_found() -> None:
@@ -144,7 +144,8 @@ def test_a_bad_seed_is_refused_in_one_line_before_any_work(
     positional = [str(tmp_path / "DATASET")] if path == ("fit",) else []
     assert main([*path, *positional, "--seed", bad, "-q"]) == 2
     err = capsys.readouterr().err
-    assert err == f"bcirl: error: argument --seed: expected an integer >= 0, got {bad!r}\n"
+    expected = f"argument --seed: expected an integer >= 0, got {bad!r}"
+    assert err == f"bcirl: error: {expected}\n"
     assert list(tmp_path.iterdir()) == []
 
 

@@ -188,6 +188,23 @@ def test_classify_new_demonstrations(fitted_run, datasets, capsys) -> None:
     assert out.read_text() == before
 
 
+def test_classify_refuses_data_of_another_road(fitted_run, datasets, capsys) -> None:
+    root, _, new = datasets
+    other = root / "three-lanes"
+    shutil.copytree(new, other)
+    manifest = json.loads((other / "manifest.json").read_text())
+    manifest["scenario"] = {**manifest.get("scenario", {}), "n_lanes": 3}
+    (other / "manifest.json").write_text(json.dumps(manifest))
+    out = root / "other-road.csv"
+    capsys.readouterr()
+    assert main(["classify", str(fitted_run), str(other), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert (
+        err.count("\n") == 1 and "(3 lanes of 3.2 m) is not the fitted run's (5 " in err
+    )
+    assert not out.exists()
+
+
 @pytest.mark.parametrize(
     ("extra", "message"),
     [

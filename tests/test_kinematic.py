@@ -294,6 +294,20 @@ def test_the_road_comes_from_the_data(rng):
         grid_kinematic(data, grid=grid_kinematic(data3).grid)
 
 
+@pytest.mark.parametrize("mdp", ["kinematic", "paper"])
+def test_a_run_refuses_data_of_another_road(rng, mdp):
+    data, _ = synthetic_dataset(rng, n_lanes=3)
+    data.manifest = {"scenario": {"n_lanes": 5, "lane_width_m": 3.2}}
+    run_grid = grid_any(data, mdp).grid
+    assert grid_any(data, mdp, grid=run_grid).grid.to_dict() == run_grid.to_dict()
+    data.manifest = {"scenario": {"n_lanes": 4, "lane_width_m": 3.2}}
+    with pytest.raises(ValueError, match=r"\(4 lanes of 3.2 m\) is not the fitted "):
+        grid_any(data, mdp, grid=run_grid)
+    data.manifest = {"scenario": {"n_lanes": 5, "lane_width_m": 3.75}}
+    with pytest.raises(ValueError, match=r"5 lanes of 3.75 m.*5 lanes of 3.2 m"):
+        grid_any(data, mdp, grid=run_grid)
+
+
 def test_windowed_batch_sums_its_windows(rng):
     data, _ = synthetic_dataset(rng, n_demos=3, steps=14)
     g = grid_kinematic(data)

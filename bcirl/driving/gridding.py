@@ -177,6 +177,30 @@ def road_from_data(dataset: Any, lanes_seen: int) -> tuple[int, float]:
     return max(N_LANES, lanes_seen), width
 
 
+def check_same_road(
+    dataset: Any, lanes_seen: int, n_lanes: int, width_m: float
+) -> None:
+    """Refuse a dataset whose road is not a fitted run's.
+
+    A run's grid fixes the road its rewards were learned on: the lanes and
+    the lane width. The dataset's (:func:`road_from_data`) must be the same.
+
+    Args:
+        dataset: the dataset to grid with the run's grid.
+        lanes_seen: the highest lane index in its data plus one.
+        n_lanes, width_m: the run's road.
+
+    Raises:
+        ValueError: another number of lanes or lane width (one line).
+    """
+    own_lanes, own_width = road_from_data(dataset, lanes_seen)
+    if own_lanes != n_lanes or not np.isclose(own_width, width_m, rtol=0, atol=1e-6):
+        raise ValueError(
+            f"the dataset's road ({own_lanes} lanes of {own_width:g} m) is not "
+            f"the fitted run's ({n_lanes} lanes of {width_m:g} m)"
+        )
+
+
 def ok_demonstrations(dataset: Any) -> tuple[pd.DataFrame, list[str], pd.DataFrame]:
     """The dataset's ok episodes with an ego, checked (both MDPs grid these).
 
@@ -307,6 +331,10 @@ def grid_dataset(
         n_lanes = grid.n_lanes
     ok, ok_ids, rows = ok_demonstrations(dataset)
     check_lanes(rows, n_lanes)
+    if grid is not None:
+        lanes = rows["lane"].to_numpy()
+        seen = int(lanes.max()) + 1 if lanes.size else 1
+        check_same_road(dataset, seen, grid.n_lanes, grid.lane_width_m)
     per_ep = {
         eid: (
             part["t"].to_numpy(dtype=np.float64),

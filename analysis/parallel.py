@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import multiprocessing
 import multiprocessing.connection
+import multiprocessing.util
 import os
 import signal
 import threading
@@ -126,6 +127,7 @@ def _worker_init(fn: Callable[[Any, Any], Any], shared: Any, threads: int) -> No
     Its kernels run ``threads`` threads (:func:`worker_threads`).
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, _terminated)
     numba.set_num_threads(threads)
     _WORKER["limits"] = one_library_thread()  # for the worker's life
     _WORKER["fn"], _WORKER["shared"] = fn, shared
@@ -137,6 +139,18 @@ def _worker_init(fn: Callable[[Any, Any], Any], shared: Any, threads: int) -> No
             name="bcirl-exit-with-parent",
             daemon=True,
         ).start()
+
+
+def _terminated(signum: int, frame: object) -> None:
+    """A local worker's SIGTERM (the main process stops its busy workers so).
+
+    Exits at once, after multiprocessing's exit handlers: they release the
+    named semaphores the worker holds (numba's thread-launch lock), which a
+    plain SIGTERM left to the resource tracker, and the tracker then warned
+    of them on stderr below the command's one line.
+    """
+    multiprocessing.util._exit_function()
+    os._exit(128 + signum)
 
 
 def worker_threads(workers: int) -> int:

@@ -249,9 +249,8 @@ def run_copy(toy_run, tmp_path) -> Path:
     return Path(shutil.copytree(toy_run, tmp_path / "run"))
 
 
-@pytest.fixture(scope="session")
-def scripted_dataset(tmp_path_factory) -> Path:
-    """A tiny dataset of scripted grid demonstrations that ``bcirl fit`` takes."""
+def write_scripted(path: Path, n_cells: int, n_vehicles: int, per_style: int) -> Path:
+    """A dataset folder of scripted grid demonstrations (aggressive, evasive)."""
     from bcirl.driving.dataset import make_manifest, write_dataset
     from demo_gen.scripted import (
         ScriptedConfig,
@@ -259,16 +258,23 @@ def scripted_dataset(tmp_path_factory) -> Path:
         generate_demonstrations,
     )
 
-    world = ScriptedConfig(n_cells=12, n_vehicles=3)
+    world = ScriptedConfig(n_cells=n_cells, n_vehicles=n_vehicles)
     rng = np.random.default_rng(1)
-    episodes = generate_demonstrations(world, {"aggressive": 3, "evasive": 3}, rng)
-    traj, eps = episodes_to_tables(world, episodes, seed=1)
+    styles = {"aggressive": per_style, "evasive": per_style}
+    traj, eps = episodes_to_tables(
+        world, generate_demonstrations(world, styles, rng), seed=1
+    )
     manifest = make_manifest(
-        scenario={"world": "scripted-grid", "n_cells": 12},
+        scenario={"world": "scripted-grid", "n_cells": n_cells},
         generator={"seed": 1},
     )
-    path = tmp_path_factory.mktemp("faults") / "scripted"
     return write_dataset(path, traj, eps, manifest).path
+
+
+@pytest.fixture(scope="session")
+def scripted_dataset(tmp_path_factory) -> Path:
+    """A tiny dataset of scripted grid demonstrations that ``bcirl fit`` takes."""
+    return write_scripted(tmp_path_factory.mktemp("faults") / "scripted", 12, 3, 3)
 
 
 @pytest.fixture(scope="session")

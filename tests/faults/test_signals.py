@@ -16,7 +16,6 @@ import subprocess
 import tempfile
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from analysis.cli import EXIT_INTERRUPTED, EXIT_TERMINATED, build_parser
@@ -41,6 +40,7 @@ from .conftest import (
     temporaries,
     wait_for,
     wait_gone,
+    write_scripted,
 )
 
 pytestmark = [
@@ -310,23 +310,6 @@ def test_an_episode_that_crashes_its_process_is_recorded_as_failed(tmp_path) -> 
     assert hidden_temporaries(tmp_path) == []
 
 
-def _slow_fit_data(folder: Path) -> Path:
-    """30 scripted demonstrations: a default fit of them takes about 45 s."""
-    from bcirl.driving.dataset import make_manifest, write_dataset
-    from demo_gen.scripted import (
-        ScriptedConfig,
-        episodes_to_tables,
-        generate_demonstrations,
-    )
-
-    world = ScriptedConfig(n_cells=40, n_vehicles=6)
-    rng = np.random.default_rng(1)
-    episodes = generate_demonstrations(world, {"aggressive": 15, "evasive": 15}, rng)
-    traj, eps = episodes_to_tables(world, episodes, seed=1)
-    manifest = make_manifest(scenario={}, generator={"seed": 1})
-    return write_dataset(folder, traj, eps, manifest).path
-
-
 def _semaphores(pids: set[int]) -> list[str]:
     """The named semaphores in /dev/shm that these processes made."""
     shm = Path("/dev/shm")
@@ -338,11 +321,9 @@ def test_ctrl_c_stops_a_fit_and_its_fold_workers_with_one_line(tmp_path) -> None
     """Ctrl-C while the held-out folds run on 2 worker processes: status 130,
     one line, no run folder, no process and no semaphore left (the workers'
     numba locks, which a plain SIGTERM left to the resource tracker's warning)."""
-    data, out, tmpdir = (
-        _slow_fit_data(tmp_path / "data"),
-        tmp_path / "run",
-        tmp_path / "tmp",
-    )
+    # 30 demonstrations on 40 cells: a default fit of them takes about 45 s
+    data = write_scripted(tmp_path / "data", 40, 6, 15)
+    out, tmpdir = tmp_path / "run", tmp_path / "tmp"
     proc = start_cli(["fit", str(data), "--out", str(out), "--workers", "2"], tmpdir)
     try:
         # main, forkserver, two fold workers (and perhaps a resource tracker)

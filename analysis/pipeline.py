@@ -487,7 +487,11 @@ def fit_dataset(
         progress(GRIDDED, 1, 1)
     folds = config.heldout_folds
     if folds and gridded.n_demos < folds:
-        log.info("too few demonstrations for %d folds: no held-out evidence", folds)
+        log.warning(
+            "%d demonstrations are too few for %d folds: no held-out evidence",
+            gridded.n_demos,
+            folds,
+        )
         folds = 0
     # the held-out refits start first: with local workers they run beside
     # the fit of every demonstration (the same figures, sooner)

@@ -307,8 +307,14 @@ def _baseline_lines(method: str, summary: dict[str, Any]) -> list[str]:
     return [line, ""]
 
 
-def _evidence_lines(method: str, summary: dict[str, Any]) -> list[str]:
-    """What ``report.md`` says of the likelihoods: in-sample, and held out."""
+def _evidence_lines(
+    method: str, summary: dict[str, Any], folds_asked: Any = None
+) -> list[str]:
+    """What ``report.md`` says of the likelihoods: in-sample, and held out.
+
+    ``folds_asked``: the run's ``heldout_folds`` (``None``: not recorded), to
+    say why there is no held-out evidence.
+    """
     name = method_label(method)
     lines = [
         f"In-sample (each demonstration under its MAP cluster, fitted on it): "
@@ -316,7 +322,15 @@ def _evidence_lines(method: str, summary: dict[str, Any]) -> list[str]:
         f"{summary['mean_loglik_maxent']:.3f} nats per demonstration.",
     ]
     if "heldout_gain" not in summary:
-        lines += ["No held-out evidence was computed for this run.", ""]
+        why = ""
+        if folds_asked == 0:
+            why = " (`--heldout-folds 0`)"
+        elif isinstance(folds_asked, int) and summary.get("n_demos", 0) < folds_asked:
+            why = (
+                f" ({folds_asked} folds were asked for, and there are "
+                f"{summary['n_demos']} demonstrations)"
+            )
+        lines += [f"No held-out evidence was computed for this run{why}.", ""]
         return lines
     gain, std = summary["heldout_gain"], summary["heldout_gain_std"]
     lines.append(
@@ -373,7 +387,8 @@ def _markdown(
     )
     lines += ["", "## Summary", "", to_markdown(summary_rows), ""]
     lines += _baseline_lines(outcome.method, summary)
-    lines += _evidence_lines(outcome.method, summary)
+    asked = (cfg.get("fit_config") or {}).get("heldout_folds")
+    lines += _evidence_lines(outcome.method, summary, asked)
     for title, table, index in tables.values():
         lines += [f"## {title}", "", to_markdown(table, index=index), ""]
     lines += ["## Figures", ""]

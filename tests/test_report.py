@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import base64
 import json
+import logging
 import re
 import shutil
 
@@ -259,6 +260,25 @@ def test_report_of_a_dataset_fit_draws_its_trajectories_and_statistics(
             in (moved / "report.md").read_text()
         )
     _check_html(moved, summary["figures"], (moved / "report.md").read_text())
+    text = (moved / "report.md").read_text()
+    assert (
+        "No held-out evidence was computed for this run (`--heldout-folds 0`)." in text
+    )
+
+
+def test_a_fit_with_fewer_demonstrations_than_folds_says_why_it_has_none(
+    scripted_dataset, tmp_path, caplog
+) -> None:
+    with caplog.at_level(logging.WARNING, logger="analysis.pipeline"):
+        fit = fit_dataset(scripted_dataset, FitConfig(max_iter=2, heldout_folds=7))
+    assert fit.outcome.heldout is None
+    assert "6 demonstrations are too few for 7 folds" in caplog.text
+    run_dir = save_fit(tmp_path / "run", fit, scripted_dataset.path)
+    write_report(run_dir)
+    assert (
+        "No held-out evidence was computed for this run (7 folds were asked for, "
+        "and there are 6 demonstrations)." in (run_dir / "report.md").read_text()
+    )
 
 
 def test_the_timing_title_says_when_held_out_refits_may_share_the_cores(

@@ -488,7 +488,7 @@ def fit_dataset(
     folds = config.heldout_folds
     if folds and gridded.n_demos < folds:
         log.warning(
-            "%d demonstrations are too few for %d folds: no held-out evidence",
+            "too few demonstrations (%d) for %d folds: no held-out evidence",
             gridded.n_demos,
             folds,
         )

@@ -272,7 +272,7 @@ def test_a_fit_with_fewer_demonstrations_than_folds_says_why_it_has_none(
     with caplog.at_level(logging.WARNING, logger="analysis.pipeline"):
         fit = fit_dataset(scripted_dataset, FitConfig(max_iter=2, heldout_folds=7))
     assert fit.outcome.heldout is None
-    assert "6 demonstrations are too few for 7 folds" in caplog.text
+    assert "too few demonstrations (6) for 7 folds: no held-out evidence" in caplog.text
     run_dir = save_fit(tmp_path / "run", fit, scripted_dataset.path)
     write_report(run_dir)
     assert (

@@ -48,6 +48,7 @@ import logging
 import math
 import os
 import re
+import zipfile
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
@@ -505,6 +506,11 @@ def load_run(run_dir: str | os.PathLike) -> Run:
     try:
         with np.load(path / "fit.npz", allow_pickle=False) as npz:
             arrays = {name: npz[name] for name in npz.files}
+    except (EOFError, zipfile.BadZipFile) as exc:
+        raise ValueError(
+            f"run folder {path}: fit.npz is corrupt or truncated ({exc})"
+        ) from exc
+    try:
         model = _estimator_from("model", fit["model"], arrays)
         baseline = _estimator_from("baseline", fit["baseline"], arrays)
         outcome = FitOutcome(

@@ -151,6 +151,10 @@ def test_load_rejects_missing_corrupt_and_other_versions(tmp_path, toy) -> None:
     (run2 / "fit.npz").write_bytes(b"garbage")
     with pytest.raises(ValueError, match="corrupt"):
         load_run(run2)
+    whole = (run_dir / "fit.npz").read_bytes()
+    (run2 / "fit.npz").write_bytes(whole[: len(whole) // 2])  # a cut-off zip
+    with pytest.raises(ValueError, match=r"run2: fit.npz is corrupt or truncated"):
+        load_run(run2)
     run3 = save_run(tmp_path / "run3", out, {})
     (run3 / "config.json").unlink()
     with pytest.raises(ValueError, match="missing config.json"):

@@ -506,7 +506,9 @@ def load_run(run_dir: str | os.PathLike) -> Run:
     try:
         with np.load(path / "fit.npz", allow_pickle=False) as npz:
             arrays = {name: npz[name] for name in npz.files}
-    except (EOFError, zipfile.BadZipFile) as exc:
+    except (EOFError, zipfile.BadZipFile, ValueError) as exc:
+        # not a zip (numpy then reads it as a pickle, which it refuses), or
+        # one cut off; an operating-system error keeps its own message
         raise ValueError(
             f"run folder {path}: fit.npz is corrupt or truncated ({exc})"
         ) from exc

@@ -149,7 +149,7 @@ def test_load_rejects_missing_corrupt_and_other_versions(tmp_path, toy) -> None:
         load_run(run_dir)
     run2 = save_run(tmp_path / "run2", out, {})
     (run2 / "fit.npz").write_bytes(b"garbage")
-    with pytest.raises(ValueError, match="corrupt"):
+    with pytest.raises(ValueError, match="run2: fit.npz is corrupt or truncated"):
         load_run(run2)
     whole = (run_dir / "fit.npz").read_bytes()
     (run2 / "fit.npz").write_bytes(whole[: len(whole) // 2])  # a cut-off zip

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from numbers import Integral, Real
 from typing import Any
 
 import numpy as np
@@ -78,6 +79,30 @@ def validate_method(method: str, k: int | None) -> None:
         raise ValueError(f"k applies to method 'parametric' only, not {method!r}")
 
 
+#: ``(setting, accepted types, in words)`` of :meth:`FitConfig.validate`
+_SETTING_TYPES: tuple[tuple[str, tuple[type, ...], str], ...] = (
+    ("method", (str,), "a name"),
+    ("k", (Integral,), "an integer"),
+    ("alpha", (Real,), "a number"),
+    ("learning_rate", (Real,), "a number"),
+    ("prior_scale", (Real, str), f"{PRIOR_SCALE_EVIDENCE!r} or a number"),
+    ("max_iter", (Integral,), "an integer"),
+    ("mdp", (str,), "a name"),
+    ("features", (str,), "a name"),
+    ("cell_length_m", (Real,), "a number"),
+    ("dt_s", (Real,), "a number"),
+    ("split_merge", (bool,), "true or false"),
+    ("search", (bool,), "true or false"),
+    ("seed", (Integral,), "an integer >= 0"),
+    ("heldout_folds", (Integral,), "an integer"),
+)
+#: the settings that may be None
+_MAY_BE_NONE = frozenset(
+    {"k", "learning_rate", "prior_scale", "max_iter", "features"}
+    | {"cell_length_m", "dt_s"}
+)
+
+
 @dataclass(frozen=True)
 class FitConfig:
     """How one dataset is gridded and fitted (the model plus its MaxEnt baseline).
@@ -142,6 +167,7 @@ class FitConfig:
 
     def validate(self) -> None:
         """Raise ``ValueError`` naming the first impossible setting."""
+        self._check_types()
         validate_method(self.method, self.k)
         check_mdp(self.mdp, self.features)
         if isinstance(self.prior_scale, str) and (
@@ -178,6 +204,25 @@ class FitConfig:
             raise ValueError("--cell-length and --dt need --mdp kinematic")
         if self.split_merge and self.method != "nonparametric":
             raise ValueError("--split-merge needs --method nonparametric")
+
+    def _check_types(self) -> None:
+        """Each setting of the type it must have (a config file may hold any).
+
+        Integers and numbers are not booleans (numpy's count), and the seed
+        is an integer >= 0.
+        """
+        for name, kinds, what in _SETTING_TYPES:
+            value = getattr(self, name)
+            if value is None and name in _MAY_BE_NONE:
+                continue
+            if isinstance(value, bool) and bool not in kinds:
+                ok = False
+            else:
+                ok = isinstance(value, kinds)
+            if not ok:
+                raise ValueError(f"{name} must be {what}, got {value!r}")
+        if self.seed < 0:
+            raise ValueError(f"seed (--seed) must be an integer >= 0, got {self.seed}")
 
     @property
     def feature_set(self) -> str:

@@ -79,11 +79,35 @@ def test_estimator_params_hold_what_is_set() -> None:
         ({"cell_length_m": 0.0}, "cell_length_m .--cell-length. must be"),
         ({"dt_s": float("nan")}, "dt_s .--dt. must be"),
         ({"mdp": "paper", "dt_s": 0.5}, "need --mdp kinematic"),
+        # a config file may hold anything (bcirl fit --config)
+        ({"seed": -5}, r"seed \(--seed\) must be an integer >= 0, got -5"),
+        ({"seed": 1.5}, "seed must be an integer >= 0, got 1.5"),
+        ({"seed": True}, "seed must be an integer >= 0, got True"),
+        ({"max_iter": "ten"}, "max_iter must be an integer, got 'ten'"),
+        ({"heldout_folds": 2.0}, "heldout_folds must be an integer"),
+        ({"alpha": "3"}, "alpha must be a number, got '3'"),
+        ({"alpha": True}, "alpha must be a number, got True"),
+        ({"search": 1}, "search must be true or false, got 1"),
+        ({"method": 3}, "method must be a name, got 3"),
+        ({"prior_scale": [2]}, "prior_scale must be 'evidence' or a number"),
     ],
 )
 def test_impossible_settings_are_refused(changes, message) -> None:
     with pytest.raises(ValueError, match=message):
         replace(FitConfig(), **changes).validate()
+
+
+def test_every_setting_has_its_type_checked_and_numpy_scalars_pass() -> None:
+    from dataclasses import fields
+
+    import numpy as np
+
+    from analysis.config import _SETTING_TYPES
+
+    assert [name for name, _, _ in _SETTING_TYPES] == [
+        f.name for f in fields(FitConfig)
+    ]
+    replace(FitConfig(), seed=np.int64(3), alpha=np.float64(2.0)).validate()
 
 
 def test_validate_method_and_labels() -> None:

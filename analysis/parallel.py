@@ -63,6 +63,9 @@ R = TypeVar("R")
 TaskProgress = Callable[[int, int], None]
 #: exit status of a worker whose main process is gone
 EXIT_PARENT_GONE = 70
+#: how long a stopped local worker may take to exit [s]: it ends its kernel
+#: call (at most a span, bcirl.softvi.SPAN_UPDATES) and its exit handlers
+WORKER_STOP_S = 30.0
 
 
 #: worker processes of a fit's held-out folds by default (``bcirl fit``,
@@ -149,8 +152,10 @@ def _terminated(signum: int, frame: object) -> None:
     plain SIGTERM left to the resource tracker, and the tracker then warned
     of them on stderr below the command's one line.
     """
-    multiprocessing.util._exit_function()
-    os._exit(128 + signum)
+    # the pool may terminate() a worker twice (a broken pool ends them all):
+    # a second SIGTERM inside the handlers would cut them short
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    _release_and_exit(128 + signum)
 
 
 def worker_threads(workers: int) -> int:
@@ -165,7 +170,18 @@ def worker_threads(workers: int) -> int:
 
 def _exit_with_parent(sentinel: int) -> None:
     multiprocessing.connection.wait([sentinel])  # ready when the parent is gone
-    os._exit(EXIT_PARENT_GONE)
+    _release_and_exit(EXIT_PARENT_GONE)
+
+
+#: held by whichever of a worker's exits runs first (_release_and_exit)
+_EXITING = threading.Lock()
+
+
+def _release_and_exit(status: int) -> None:
+    """Run multiprocessing's exit handlers, then exit with ``status``, once."""
+    with _EXITING:
+        multiprocessing.util._exit_function()
+        os._exit(status)
 
 
 def _worker_call(item: Any) -> Any:
@@ -321,8 +337,13 @@ class Executor:
         finally:
             if not finished:  # an error or Ctrl-C: stop the workers now
                 # (no public way to end a pool's busy workers before Python 3.14)
-                for process in list(getattr(pool, "_processes", {}).values()):
+                processes = list(getattr(pool, "_processes", {}).values())
+                for process in processes:
                     process.terminate()
+                # gone before this process is: a worker outliving it would
+                # exit without releasing what it holds (_exit_with_parent)
+                for process in processes:
+                    process.join(WORKER_STOP_S)
             pool.shutdown(wait=True, cancel_futures=True)
             numba.set_num_threads(threads)
 

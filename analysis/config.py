@@ -98,8 +98,15 @@ _SETTING_TYPES: tuple[tuple[str, tuple[type, ...], str], ...] = (
 )
 #: the settings that may be None
 _MAY_BE_NONE = frozenset(
-    {"k", "learning_rate", "prior_scale", "max_iter", "features"}
-    | {"cell_length_m", "dt_s"}
+    (
+        "k",
+        "learning_rate",
+        "prior_scale",
+        "max_iter",
+        "features",
+        "cell_length_m",
+        "dt_s",
+    )
 )
 
 
@@ -215,11 +222,8 @@ class FitConfig:
             value = getattr(self, name)
             if value is None and name in _MAY_BE_NONE:
                 continue
-            if isinstance(value, bool) and bool not in kinds:
-                ok = False
-            else:
-                ok = isinstance(value, kinds)
-            if not ok:
+            is_bool = isinstance(value, bool)
+            if not isinstance(value, kinds) or (is_bool and bool not in kinds):
                 raise ValueError(f"{name} must be {what}, got {value!r}")
         if self.seed < 0:
             raise ValueError(f"seed (--seed) must be an integer >= 0, got {self.seed}")

@@ -178,7 +178,7 @@ def road_from_data(dataset: Any, lanes_seen: int) -> tuple[int, float]:
 
 
 def check_same_road(
-    dataset: Any, lanes_seen: int, n_lanes: int, width_m: float
+    dataset: Any, rows: pd.DataFrame, n_lanes: int, width_m: float
 ) -> None:
     """Refuse a dataset whose road is not a fitted run's.
 
@@ -187,12 +187,15 @@ def check_same_road(
 
     Args:
         dataset: the dataset to grid with the run's grid.
-        lanes_seen: the highest lane index in its data plus one.
+        rows: its trajectory rows (:func:`ok_demonstrations`), for the
+            lanes seen where the dataset records none.
         n_lanes, width_m: the run's road.
 
     Raises:
         ValueError: another number of lanes or lane width (one line).
     """
+    lanes = rows["lane"].to_numpy()
+    lanes_seen = int(lanes.max()) + 1 if lanes.size else 1
     own_lanes, own_width = road_from_data(dataset, lanes_seen)
     if own_lanes != n_lanes or not np.isclose(own_width, width_m, rtol=0, atol=1e-6):
         raise ValueError(
@@ -332,9 +335,7 @@ def grid_dataset(
     ok, ok_ids, rows = ok_demonstrations(dataset)
     check_lanes(rows, n_lanes)
     if grid is not None:
-        lanes = rows["lane"].to_numpy()
-        seen = int(lanes.max()) + 1 if lanes.size else 1
-        check_same_road(dataset, seen, grid.n_lanes, grid.lane_width_m)
+        check_same_road(dataset, rows, grid.n_lanes, grid.lane_width_m)
     per_ep = {
         eid: (
             part["t"].to_numpy(dtype=np.float64),

@@ -279,7 +279,7 @@ def grid_kinematic(
                 f"the dataset's road has {lanes_seen} lanes, the fitted run's "
                 f"{grid.n_lanes}"
             )
-        check_same_road(dataset, lanes_seen, grid.n_lanes, grid.lane_width_m)
+        check_same_road(dataset, rows, grid.n_lanes, grid.lane_width_m)
         dt_s, cell_length_m = grid.dt_s, grid.cell_length_m
     for name, value in (("dt_s", dt_s), ("cell_length_m", cell_length_m)):
         if not (np.isfinite(value) and value > 0):

@@ -4,7 +4,7 @@
 # adds the [test] extra (test tools, Ray). Each install has its own stamp, named
 # by the hash of pyproject.toml, so that one never undoes or repeats the other.
 # The base install also compiles every numba kernel into numba's cache
-# (`python -m bcirl.precompile`, a few minutes once), so that no run after it
+# (`python -m bcirl.precompile`, about 20 s once), so that no run after it
 # compiles.
 PYTHON ?= python3
 VENV := .venv

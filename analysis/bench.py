@@ -367,20 +367,21 @@ def scaling_point(cfg: BenchConfig, iterations: int) -> dict:
     }
 
 
-#: what :func:`cold_start` runs in a fresh interpreter: import, a tiny
-#: problem, every kernel, one fit iteration; prints the times as JSON
+#: what :func:`cold_start` runs in a fresh interpreter, in a run's order:
+#: import; a tiny driving-type problem (int8 indicators), whose reachable
+#: levels compile as a gridding's do; every kernel of a fit, as a fit warms up
+#: (:func:`bcirl.precompile.warm_up`); one fit iteration. Prints the times as
+#: JSON.
 _COLD_START = """
 import json, time
 t0 = time.perf_counter()
 import numpy as np
-from analysis.bench import BenchConfig, synthetic_problem
 from bcirl.estimators import NonparametricBCIRL
-from bcirl.softvi import compile_kernels
+from bcirl.precompile import tiny_problem, warm_up
 t1 = time.perf_counter()
-cfg = BenchConfig(n_mdps=4, n_cells=12, horizon=15)
-batch, demos, _ = synthetic_problem(cfg)
+batch, demos = tiny_problem(np.int8)
 t2 = time.perf_counter()
-compile_kernels(batch, demos)
+warm_up(batch, demos)
 t3 = time.perf_counter()
 NonparametricBCIRL(max_iter=1, min_iter=1, random_state=0).fit(batch, demos)
 t4 = time.perf_counter()

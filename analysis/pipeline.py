@@ -37,15 +37,15 @@ from analysis.progress import GRIDDED, Progress
 from analysis.road_figure import RoadFigure, road_figure
 from analysis.run_folder import dataset_reference, save_run, write_run
 from analysis.trajectory_figure import EgoTracks, ego_tracks
-from bcirl import __version__, causal
+from bcirl import __version__
 from bcirl.driving.dataset import DATASET_FILES, dataset_sha256
 from bcirl.driving.mdps import grid_any
 from bcirl.driving.provenance import provenance
 from bcirl.estimators import MaxEntIRL, NonparametricBCIRL, ParametricBCIRL
 from bcirl.estimators.evidence import evidence_prior_scale
 from bcirl.mdp import Demonstrations, MDPBatch
+from bcirl.precompile import warm_up
 from bcirl.sharded import ShardedBatch
-from bcirl.softvi import compile_kernels
 
 log = logging.getLogger(__name__)
 
@@ -193,12 +193,6 @@ def _check_gridded(gridded: GriddedLike) -> None:
         raise ValueError("one feature name per feature is needed")
 
 
-def _warm_up(batch: MDPBatch, demos: Demonstrations) -> None:
-    """Compile/load every kernel once so no fit's first iteration pays for it."""
-    compile_kernels(batch, demos)
-    causal.compile_kernels(batch, demos)
-
-
 def _style(style: Any) -> str | None:
     """A style label, ``None`` for unknown (``None``, NaN, pandas NA, ``""``)."""
     if style is None or style is pd.NA or style == "":
@@ -321,7 +315,7 @@ def _fit_batch(
     """:func:`fit_gridded`'s fits, on ``batch`` (``gridded``'s, or it sharded)."""
     params = dict(estimator_params)
     demos = gridded.demos
-    _warm_up(batch, demos)
+    warm_up(batch, demos)
     # the MaxEnt reward at the chosen scale, fitted on the way: its warm start
     params, maxent_start = _resolve_prior_scale(params, batch, demos, progress)
     if method == "nonparametric":
@@ -485,6 +479,8 @@ def fit_dataset(
     )
     if progress is not None:
         progress(GRIDDED, 1, 1)
+    # before the held-out folds' workers start, which then load what it compiled
+    warm_up(gridded.batch, gridded.demos)
     folds = config.heldout_folds
     if folds and gridded.n_demos < folds:
         log.warning(

@@ -625,19 +625,24 @@ def _signed_hessian(
 def compile_kernels(batch: MDPBatch, demos: Demonstrations) -> None:
     """Compile (or load from numba's cache) the signed passes for ``batch``'s types.
 
-    Runs the signed forward pass and the Hessian kernel once on one
-    (window, cluster) pair, so that no timed fit iteration pays for their
-    compilation (:func:`bcirl.softvi.compile_kernels` does the same for the
-    backward and forward passes). Both run on threads without a threaded
-    build of their own (:func:`bcirl.softvi.on_threads`).
+    Runs the signed forward pass and the Hessian's rows once on one (window,
+    cluster) pair, so that no timed fit iteration pays for their compilation
+    (:func:`bcirl.softvi.compile_kernels` does the same for the backward and
+    forward passes). They run on a uniform policy of the pair's reachable
+    rows, not on a backward pass's: these kernels compile without the
+    backward pass's, so that another process can compile those meanwhile
+    (:func:`bcirl.precompile.warm_up`). Both run on threads without a
+    threaded build of their own (:func:`bcirl.softvi.on_threads`).
     """
     if isinstance(batch, RemoteBatch):  # its shards compiled theirs
         return
     one = np.zeros(1, dtype=np.int64)
     flat, flat_demos = batch.flat(), demos.flat()
-    zero = np.zeros((1, flat.n_features))
-    ev = evaluate_pairs(flat, zero, one, one, demos=flat_demos, keep_policies=True)
+    rows = int(flat.reachable_counts()[0])
+    pi = np.full((rows, flat.n_actions), 1.0 / flat.n_actions)
+    stored = StoredPolicies(one, np.array([0, rows], dtype=np.int64), pi)
     out = np.zeros((1, flat.n_features))
-    args = (*_kernel_args(flat, flat_demos, ev.policies), one, out, one)
+    args = (*_kernel_args(flat, flat_demos, stored), one, out, one)
     _signed_forward_rows(*args, 0, 1, np.zeros(flat.n_states), np.zeros(flat.n_states))
-    causal_hessian(flat.subset(one), flat_demos.subset(one), zero[0])
+    hess = np.zeros((1, flat.n_features, flat.n_features))
+    _signed_hessian(flat, flat_demos, stored, one, hess)

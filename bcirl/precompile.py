@@ -14,19 +14,30 @@ The argument types differ only in the integer type of the indicator features
 between, :class:`bcirl.mdp.Features`); every other array is converted to one
 type at construction. Each is compiled on a tiny MDP of two states; windowed
 batches take the same kernels through :meth:`bcirl.mdp.MDPBatch.flat`.
+
+The kernels fall in two parts (:data:`PARTS`) that compile apart, and two
+processes compile them at once: :func:`precompile` at installation, and
+:func:`warm_up` before a fit in a process that meets an empty or stale cache.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import subprocess
 import sys
 import time
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from typing import Any
 
 import numpy as np
+from numba.core.registry import CPUDispatcher as Dispatcher
 from tqdm import tqdm
 
 from bcirl import _kernels, causal, softvi
-from bcirl.mdp import Demonstrations, Features, MDPBatch, Transitions
+from bcirl._process import DIE_WITH_PARENT
+from bcirl.mdp import Demonstrations, Features, MDPBatch, RemoteBatch, Transitions
 
 #: the integer types :class:`bcirl.mdp.Features` keeps for its indicators
 INDICATOR_TYPES = (np.int8, np.int16, np.int32)
@@ -55,26 +66,135 @@ def tiny_problem(indicator_type: type) -> tuple[MDPBatch, Demonstrations]:
     return batch, demos
 
 
+#: the two halves of the kernels, which compile apart: ``softvi`` the
+#: backward and forward passes (:func:`bcirl.softvi.compile_kernels`), ``causal``
+#: the signed passes and the Hessian's rows (:func:`bcirl.causal.compile_kernels`)
+PARTS = ("softvi", "causal")
+
+#: what a helper process runs: the parts named on its command line, each
+#: ``TYPE:PART``; Ctrl-C is its parent's to handle (it is stopped by it)
+_HELPER = (
+    "import signal, sys; signal.signal(signal.SIGINT, signal.SIG_IGN); "
+    "from bcirl.precompile import compile_part; "
+    "[compile_part(*task.split(':')) for task in sys.argv[1:]]"
+)
+
+
+def compile_part(indicator_type: str, part: str) -> None:
+    """Compile (or load) one part of the kernels for one indicator type.
+
+    Args:
+        indicator_type: a name in :data:`INDICATOR_TYPES` (``"int8"``, ...).
+        part: one of :data:`PARTS`.
+    """
+    batch, demos = tiny_problem(np.dtype(indicator_type).type)
+    if part == "softvi":
+        softvi.compile_kernels(batch, demos)
+        softvi.compile_kernels(batch)
+    elif part == "causal":
+        causal.compile_kernels(batch, demos)
+    else:
+        raise ValueError(f"part must be one of {PARTS}, got {part!r}")
+
+
+@contextmanager
+def compiling_beside(
+    tasks: Sequence[tuple[str, str]],
+) -> Iterator[subprocess.Popen | None]:
+    """Compile ``tasks`` (``(indicator type, part)``) in a helper process meanwhile.
+
+    The block runs while a child process compiles the tasks into numba's
+    cache (the same ``NUMBA_CACHE_DIR``), on one thread; the block's end
+    waits for it, so that this process then loads what it compiled. The
+    helper prints nothing: where it fails (say, a cache it cannot write),
+    this process compiles those kernels itself when it first uses them. It
+    is stopped if the block raises (Ctrl-C included), and dies with this
+    process (:data:`bcirl._process.DIE_WITH_PARENT`). The block gets
+    the helper's :class:`subprocess.Popen`; no tasks: no helper, ``None``.
+    """
+    if not tasks:
+        yield None
+        return
+    helper = subprocess.Popen(
+        [sys.executable, "-c", _HELPER, *(f"{t}:{p}" for t, p in tasks)],
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        env=dict(os.environ, NUMBA_NUM_THREADS="1"),
+        preexec_fn=DIE_WITH_PARENT,
+    )
+    try:
+        yield helper
+        helper.wait()
+    finally:
+        if helper.poll() is None:
+            helper.kill()
+            helper.wait()
+
+
+def kernels_missed() -> bool:
+    """Whether this process compiled a kernel that numba's cache did not hold."""
+    return any(sum(kernel.stats.cache_misses.values()) for kernel in _dispatchers())
+
+
+def _dispatchers() -> Iterator[Any]:
+    """Every numba kernel of :mod:`bcirl._kernels` and :mod:`bcirl.causal`."""
+    for module in (_kernels, causal):
+        for value in vars(module).values():
+            if isinstance(value, Dispatcher):
+                yield value
+
+
+#: the indicator types :func:`warm_up` has compiled or loaded in this process
+_WARM: set[str] = set()
+
+
+def warm_up(batch: MDPBatch, demos: Demonstrations) -> None:
+    """Compile or load every kernel a fit of ``batch`` runs, before it runs.
+
+    Where numba's cache was found wanting in this process (the gridding's
+    kernels were compiled: a new ``NUMBA_CACHE_DIR``, edited sources), a
+    helper process compiles the causal part while this one compiles the
+    softvi part (:func:`compiling_beside`), and this process loads the
+    helper's. With the cache filled, both are loaded here.
+    """
+    if isinstance(batch, RemoteBatch):  # its shards compiled theirs
+        return
+    kind = batch.features.indicator.dtype.name
+    beside = [(kind, "causal")] if kind not in _WARM and kernels_missed() else []
+    with compiling_beside(beside):
+        softvi.compile_kernels(batch, demos)
+    causal.compile_kernels(batch, demos)
+    _WARM.add(kind)
+
+
 def precompile(progress: bool = False) -> float:
     """Compile (or load) every kernel for every indicator type; returns seconds.
 
+    A helper process compiles the causal parts (:func:`compiling_beside`)
+    while this one compiles the softvi parts, then this one loads the
+    helper's (each part once in this process, so that its kernels are
+    loaded here).
+
     Args:
-        progress: show a bar on stderr, one step per indicator type.
+        progress: show a bar on stderr, one step per (indicator type, part).
     """
     t0 = time.perf_counter()
-    types = tqdm(
-        INDICATOR_TYPES,
+    kinds = [np.dtype(t).name for t in INDICATOR_TYPES]
+    with tqdm(
+        total=len(kinds) * len(PARTS),
         desc="bcirl: compiling kernels",
-        unit="type",
+        unit="part",
         disable=not progress,
         file=sys.stderr,
-    )
-    for indicator_type in types:
-        batch, demos = tiny_problem(indicator_type)
-        softvi.compile_kernels(batch, demos)
-        softvi.compile_kernels(batch)
-        causal.compile_kernels(batch, demos)
-        _kernels.subset_levels(*batch.reach, np.array([1, 0], dtype=np.int64))
+    ) as bar:
+        with compiling_beside([(kind, "causal") for kind in kinds]):
+            for kind in kinds:
+                compile_part(kind, "softvi")
+                bar.update()
+        for kind in kinds:
+            compile_part(kind, "causal")
+            bar.update()
     return time.perf_counter() - t0
 
 

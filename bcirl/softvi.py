@@ -332,6 +332,7 @@ def compile_kernels(batch: MDPBatch, demos: Demonstrations | None = None) -> Non
     ev = evaluate_pairs(flat, zero, one, one, demos=flat_demos, keep_policies=True)
     stored_feature_expectations(flat, ev.policies, one)
     _kernels.balanced_buckets(one, np.array([0, 1]), 2)
+    _kernels.subset_levels(*flat.reach, one)  # MDPBatch.subset's
 
 
 def evaluate_pairs(

@@ -16,12 +16,9 @@ e.g. on SIGKILL. See docs/ARCHITECTURE.md ("sumo_scenarios/, demo_gen/").
 
 from __future__ import annotations
 
-import ctypes
 import logging
 import os
-import signal
 import subprocess
-import sys
 import tempfile
 import time
 from collections.abc import Callable, Sequence
@@ -31,6 +28,7 @@ from typing import IO
 
 import sumo  # the eclipse-sumo wheel: SUMO_HOME for the binary's data
 
+from bcirl._process import DIE_WITH_PARENT
 from sumo_scenarios.network import sumo_binary
 
 logger = logging.getLogger(__name__)
@@ -60,12 +58,6 @@ class SumoRun:
         return self.fcd.parent / f".part-{self.fcd.name}"
 
 
-def _die_with_parent() -> None:  # pragma: no cover - runs in the child
-    """Ask Linux to kill this (child) process when its parent dies."""
-    libc = ctypes.CDLL(None, use_errno=True)
-    libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
-
-
 def _start(run: SumoRun, log: IO[bytes]) -> subprocess.Popen:
     command = [
         sumo_binary(),
@@ -82,7 +74,7 @@ def _start(run: SumoRun, log: IO[bytes]) -> subprocess.Popen:
         stdout=log,
         stderr=subprocess.STDOUT,
         env=env,
-        preexec_fn=_die_with_parent if sys.platform == "linux" else None,
+        preexec_fn=DIE_WITH_PARENT,
     )
 
 

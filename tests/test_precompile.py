@@ -1,12 +1,12 @@
 """``python -m bcirl.precompile`` covers every kernel type a fit compiles.
 
 ``make demo`` and ``make test`` run it at installation, so that a run after
-installation compiles nothing (issue 16). The check runs in a fresh
-interpreter: after :func:`bcirl.precompile.precompile`, no kernel may gain a
-type signature while real datasets are gridded and fitted, whichever MDP,
-feature set and method. A type the precompilation missed shows up there as a
-new signature (compiled, or loaded from a cache that an earlier process
-filled), with its kernel's name.
+installation compiles nothing (issue 16). The checks run in fresh
+interpreters on a new, empty numba cache (``NUMBA_CACHE_DIR``): after
+:func:`bcirl.precompile.precompile`, which compiles half the kernels in a
+helper process, no kernel may miss the cache while real datasets are
+gridded and fitted, whichever MDP, feature set and method. A type the
+precompilation missed shows up there as a cache miss, with its kernel's name.
 """
 
 from __future__ import annotations
@@ -17,16 +17,39 @@ import subprocess
 import sys
 from pathlib import Path
 
-from bcirl.precompile import INDICATOR_TYPES, main, tiny_problem
+import pytest
+
+from bcirl.precompile import (
+    INDICATOR_TYPES,
+    compile_part,
+    compiling_beside,
+    main,
+    tiny_problem,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 
-#: in a fresh interpreter: precompile, then record compilations while fitting
-_SCRIPT = """
+#: what this process's kernels compiled (cache misses) and loaded (hits)
+_COUNTS = """
+from bcirl.precompile import _dispatchers
+
+
+def counts(stat):
+    found = {}
+    for kernel in _dispatchers():
+        n = sum(getattr(kernel.stats, stat).values())
+        if n:
+            found[f"{kernel.py_func.__module__}.{kernel.__name__}"] = n
+    return found
+"""
+
+#: precompile, then record the kernels that miss the cache while fitting
+_SCRIPT = (
+    _COUNTS
+    + """
 import json, sys
 from dataclasses import replace
 import numpy as np
-from bcirl import _kernels, causal
 from bcirl.precompile import precompile
 from bcirl.driving.dataset import read_dataset
 from bcirl.gridworld import make_problem
@@ -34,18 +57,8 @@ from bcirl.estimators import DPMBIRL, MaxEntIRL, NonparametricBCIRL
 from analysis.config import FitConfig
 from analysis.pipeline import fit_dataset
 
-
-def signatures():
-    found = {}
-    for module in (_kernels, causal):
-        for name, value in vars(module).items():
-            if hasattr(value, "signatures") and hasattr(value, "py_func"):
-                found[f"{module.__name__}.{name}"] = {str(s) for s in value.signatures}
-    return found
-
-
 precompile()
-before = signatures()
+before = counts("cache_misses")
 dataset = read_dataset(sys.argv[1])
 base = FitConfig(heldout_folds=2, max_iter=2, seed=0)
 for mdp, features in (("kinematic", None), ("paper", "paper"), ("paper", "rich")):
@@ -59,24 +72,76 @@ for estimator in (
     MaxEntIRL(),
 ):
     estimator.fit(world.batch, world.demos)
-after = signatures()
-new = {k: sorted(v - before.get(k, set())) for k, v in after.items()}
-print(json.dumps({k: v for k, v in new.items() if v}))
+after = counts("cache_misses")
+new = {k: n - before.get(k, 0) for k, n in after.items()}
+print(json.dumps({k: n for k, n in new.items() if n}))
 """
+)
+
+#: on an empty cache: grid a tiny problem, warm up, report misses and hits
+_WARM_UP = (
+    _COUNTS
+    + """
+import json
+import numpy as np
+from bcirl.precompile import tiny_problem, warm_up
+
+batch, demos = tiny_problem(np.int8)  # its reachable levels compile: a miss
+warm_up(batch, demos)
+first = {"missed": counts("cache_misses"), "loaded": counts("cache_hits")}
+warm_up(batch, demos)  # nothing more to compile or load
+print(json.dumps([first, counts("cache_misses"), counts("cache_hits")]))
+"""
+)
 
 
-def test_a_fit_after_precompile_compiles_nothing(scripted_dataset) -> None:
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
+def _run(script: str, *args: str, cache: Path) -> str:
+    env = dict(os.environ, PYTHONPATH=str(ROOT), NUMBA_CACHE_DIR=str(cache))
     done = subprocess.run(
-        [sys.executable, "-c", _SCRIPT, str(scripted_dataset.path)],
+        [sys.executable, "-c", script, *args],
         capture_output=True,
         text=True,
         env=env,
         timeout=900,
     )
     assert done.returncode == 0, done.stderr[-3000:]
-    compiled = json.loads(done.stdout.strip().splitlines()[-1])
-    assert compiled == {}
+    return done.stdout.strip().splitlines()[-1]
+
+
+def test_a_fit_after_precompile_compiles_nothing(scripted_dataset, tmp_path) -> None:
+    missed = json.loads(
+        _run(_SCRIPT, str(scripted_dataset.path), cache=tmp_path / "cache")
+    )
+    assert missed == {}
+
+
+def test_a_warm_up_on_an_empty_cache_loads_the_causal_kernels_a_helper_compiled(
+    tmp_path,
+) -> None:
+    first, missed, loaded = json.loads(_run(_WARM_UP, cache=tmp_path / "cache"))
+    causal = {"bcirl.causal._signed_forward_rows", "bcirl.causal._signed_hessian_rows"}
+    # this process compiled the softvi part and loaded the causal one
+    assert "bcirl._kernels._evaluate_chunk" in first["missed"]
+    assert causal <= set(first["loaded"])
+    assert not causal & set(first["missed"])
+    # the second warm-up compiled and loaded nothing more (no helper either)
+    assert missed == first["missed"] and loaded == first["loaded"]
+
+
+def test_a_helper_is_stopped_when_the_block_fails(monkeypatch, tmp_path) -> None:
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path))
+    with pytest.raises(KeyboardInterrupt):
+        with compiling_beside([("int8", "causal")]) as helper:
+            assert helper is not None and helper.poll() is None
+            raise KeyboardInterrupt
+    assert helper.returncode is not None  # stopped and reaped
+    with compiling_beside([]) as none:
+        assert none is None
+
+
+def test_compile_part_refuses_an_unknown_part() -> None:
+    with pytest.raises(ValueError, match="part must be one of"):
+        compile_part("int8", "forward")
 
 
 def test_tiny_problems_hold_each_indicator_type() -> None:
@@ -90,6 +155,6 @@ def test_main_reports_its_time_and_shows_a_bar(capsys) -> None:
     assert main([]) == 0
     err = capsys.readouterr().err
     assert "kernels compiled or loaded in" in err
-    assert "bcirl: compiling kernels" in err and "3/3" in err  # the bar
+    assert "bcirl: compiling kernels" in err and "6/6" in err  # the bar
     assert main(["-q"]) == 0
     assert capsys.readouterr().err == ""

@@ -99,12 +99,18 @@ def run_cli(
 
 
 def start_cli(
-    args: Sequence[str], tmpdir: Path, slow: bool = False
+    args: Sequence[str],
+    tmpdir: Path,
+    slow: bool = False,
+    env: dict[str, str] | None = None,
 ) -> subprocess.Popen:
-    """Start ``bcirl ARGS`` in a session of its own (as a terminal's job)."""
+    """Start ``bcirl ARGS`` in a session of its own (as a terminal's job).
+
+    ``env``: variables set on top of :func:`cli_env`'s.
+    """
     return subprocess.Popen(
         cli_command(args, slow=slow),
-        env=cli_env(tmpdir),
+        env=dict(cli_env(tmpdir), **(env or {})),
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         stdin=subprocess.DEVNULL,

@@ -340,3 +340,41 @@ def test_ctrl_c_stops_a_fit_and_its_fold_workers_with_one_line(tmp_path) -> None
     assert _semaphores(family) == []
     assert not out.exists() and hidden_temporaries(tmp_path) == []
     assert temporaries(tmpdir) == []
+
+
+def _ignores_sigint(pid: int) -> bool:
+    """Whether process ``pid`` ignores SIGINT (its ``SigIgn`` mask in /proc)."""
+    try:
+        status = Path(f"/proc/{pid}/status").read_text()
+    except OSError:
+        return False
+    mask = next(line for line in status.splitlines() if line.startswith("SigIgn:"))
+    return bool(int(mask.split()[1], 16) & (1 << (signal.SIGINT - 1)))
+
+
+def test_ctrl_c_while_two_processes_compile_leaves_neither(tmp_path) -> None:
+    """Ctrl-C during a fit's warm-up on an empty numba cache, while its helper
+    process compiles the causal kernels (it ignores Ctrl-C, so the fit must
+    stop it): status 130, one line, no run folder, no process left."""
+    data = write_scripted(tmp_path / "data", 12, 3, 3)
+    out, tmpdir = tmp_path / "run", tmp_path / "tmp"
+    args = ["fit", str(data), "--out", str(out), "--heldout-folds", "0"]
+    cache = {"NUMBA_CACHE_DIR": str(tmp_path / "cache")}
+    proc = start_cli(args, tmpdir, env=cache)
+    try:
+        # the helper has started and ignores Ctrl-C: it is compiling
+        helping = lambda: any(map(_ignores_sigint, descendants(proc.pid)))  # noqa: E731
+        wait_for(helping, 120, "the helper")
+        family = descendants(proc.pid) | {proc.pid}
+        os.killpg(proc.pid, signal.SIGINT)
+        stdout, stderr = proc.communicate(timeout=CASE_TIMEOUT_S)
+        assert proc.returncode == EXIT_INTERRUPTED, stderr
+        assert one_line(stderr, prefix="bcirl: interrupted") == "bcirl: interrupted"
+        # the fit stops its helper before it exits (the helper's compilation
+        # alone would take seconds more)
+        assert wait_gone(family, timeout=2.0) == set(), "orphaned processes"
+    finally:
+        kill_all(descendants(proc.pid) | {proc.pid})
+    assert len(family) == 2  # the fit and its helper
+    assert not out.exists() and hidden_temporaries(tmp_path) == []
+    assert temporaries(tmpdir) == []

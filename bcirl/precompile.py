@@ -110,19 +110,27 @@ def compiling_beside(
     this process compiles those kernels itself when it first uses them. It
     is stopped if the block raises (Ctrl-C included), and dies with this
     process (:data:`bcirl._process.DIE_WITH_PARENT`). The block gets
-    the helper's :class:`subprocess.Popen`; no tasks: no helper, ``None``.
+    the helper's :class:`subprocess.Popen`; no tasks, or no process to be
+    had (an operating-system error starting it): no helper, ``None``.
     """
-    if not tasks:
+    try:
+        helper = (
+            subprocess.Popen(
+                [sys.executable, "-c", _HELPER, *(f"{t}:{p}" for t, p in tasks)],
+                stdin=subprocess.DEVNULL,
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+                env=dict(os.environ, NUMBA_NUM_THREADS="1"),
+                preexec_fn=DIE_WITH_PARENT,
+            )
+            if tasks
+            else None
+        )
+    except OSError:  # no process to be had: this one compiles everything
+        helper = None
+    if helper is None:
         yield None
         return
-    helper = subprocess.Popen(
-        [sys.executable, "-c", _HELPER, *(f"{t}:{p}" for t, p in tasks)],
-        stdin=subprocess.DEVNULL,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-        env=dict(os.environ, NUMBA_NUM_THREADS="1"),
-        preexec_fn=DIE_WITH_PARENT,
-    )
     try:
         yield helper
         helper.wait()

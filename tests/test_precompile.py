@@ -139,6 +139,17 @@ def test_a_helper_is_stopped_when_the_block_fails(monkeypatch, tmp_path) -> None
         assert none is None
 
 
+def test_no_helper_when_no_process_can_start(monkeypatch) -> None:
+    """An operating-system error starting the helper leaves the compiling here."""
+
+    def refuse(*args, **kwargs):
+        raise OSError(11, "Resource temporarily unavailable")
+
+    monkeypatch.setattr(subprocess, "Popen", refuse)
+    with compiling_beside([("int8", "causal")]) as helper:
+        assert helper is None
+
+
 def test_compile_part_refuses_an_unknown_part() -> None:
     with pytest.raises(ValueError, match="part must be one of"):
         compile_part("int8", "forward")

@@ -23,6 +23,7 @@ processes compile them at once: :func:`precompile` at installation, and
 from __future__ import annotations
 
 import argparse
+import logging
 import os
 import subprocess
 import sys
@@ -38,6 +39,8 @@ from tqdm import tqdm
 from bcirl import _kernels, causal, softvi
 from bcirl._process import DIE_WITH_PARENT
 from bcirl.mdp import Demonstrations, Features, MDPBatch, RemoteBatch, Transitions
+
+log = logging.getLogger(__name__)
 
 #: the integer types :class:`bcirl.mdp.Features` keeps for its indicators
 INDICATOR_TYPES = (np.int8, np.int16, np.int32)
@@ -170,6 +173,8 @@ def warm_up(batch: MDPBatch, demos: Demonstrations) -> None:
         return
     kind = batch.features.indicator.dtype.name
     beside = [(kind, "causal")] if kind not in _WARM and kernels_missed() else []
+    if beside:
+        log.info("numba's cache missed: compiling %s kernels in two processes", kind)
     with compiling_beside(beside):
         softvi.compile_kernels(batch, demos)
     causal.compile_kernels(batch, demos)

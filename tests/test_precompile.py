@@ -82,9 +82,11 @@ print(json.dumps({k: n for k, n in new.items() if n}))
 _WARM_UP = (
     _COUNTS
     + """
-import json
+import json, logging, sys
 import numpy as np
 from bcirl.precompile import tiny_problem, warm_up
+
+logging.basicConfig(level=logging.INFO, stream=sys.stdout, format="%(message)s")
 
 batch, demos = tiny_problem(np.int8)  # its reachable levels compile: a miss
 warm_up(batch, demos)
@@ -95,7 +97,7 @@ print(json.dumps([first, counts("cache_misses"), counts("cache_hits")]))
 )
 
 
-def _run(script: str, *args: str, cache: Path) -> str:
+def _run(script: str, *args: str, cache: Path) -> list[str]:
     env = dict(os.environ, PYTHONPATH=str(ROOT), NUMBA_CACHE_DIR=str(cache))
     done = subprocess.run(
         [sys.executable, "-c", script, *args],
@@ -105,20 +107,23 @@ def _run(script: str, *args: str, cache: Path) -> str:
         timeout=900,
     )
     assert done.returncode == 0, done.stderr[-3000:]
-    return done.stdout.strip().splitlines()[-1]
+    return done.stdout.strip().splitlines()
 
 
 def test_a_fit_after_precompile_compiles_nothing(scripted_dataset, tmp_path) -> None:
-    missed = json.loads(
-        _run(_SCRIPT, str(scripted_dataset.path), cache=tmp_path / "cache")
-    )
+    out = _run(_SCRIPT, str(scripted_dataset.path), cache=tmp_path / "cache")
+    missed = json.loads(out[-1])
     assert missed == {}
 
 
 def test_a_warm_up_on_an_empty_cache_loads_the_causal_kernels_a_helper_compiled(
     tmp_path,
 ) -> None:
-    first, missed, loaded = json.loads(_run(_WARM_UP, cache=tmp_path / "cache"))
+    out = _run(_WARM_UP, cache=tmp_path / "cache")
+    first, missed, loaded = json.loads(out[-1])
+    # said once, for the first warm-up only
+    said = "numba's cache missed: compiling int8 kernels in two processes"
+    assert out[:-1] == [said]
     causal = {"bcirl.causal._signed_forward_rows", "bcirl.causal._signed_hessian_rows"}
     # this process compiled the softvi part and loaded the causal one
     assert "bcirl._kernels._evaluate_chunk" in first["missed"]

@@ -116,9 +116,10 @@ def compiling_beside(
     the helper's :class:`subprocess.Popen`; no tasks, or no process to be
     had (an operating-system error starting it): no helper, ``None``.
     """
-    try:
-        helper = (
-            subprocess.Popen(
+    helper = None
+    if tasks:
+        try:
+            helper = subprocess.Popen(
                 [sys.executable, "-c", _HELPER, *(f"{t}:{p}" for t, p in tasks)],
                 stdin=subprocess.DEVNULL,
                 stdout=subprocess.DEVNULL,
@@ -126,11 +127,8 @@ def compiling_beside(
                 env=dict(os.environ, NUMBA_NUM_THREADS="1"),
                 preexec_fn=DIE_WITH_PARENT,
             )
-            if tasks
-            else None
-        )
-    except OSError:  # no process to be had: this one compiles everything
-        helper = None
+        except OSError:  # no process to be had: this one compiles everything
+            pass
     if helper is None:
         yield None
         return
@@ -167,12 +165,15 @@ def warm_up(batch: MDPBatch, demos: Demonstrations) -> None:
     kernels were compiled: a new ``NUMBA_CACHE_DIR``, edited sources), a
     helper process compiles the causal part while this one compiles the
     softvi part (:func:`compiling_beside`), and this process loads the
-    helper's. With the cache filled, both are loaded here.
+    helper's. With the cache filled, both are loaded here. Once a type is
+    warm in this process, a later call returns at once.
     """
     if isinstance(batch, RemoteBatch):  # its shards compiled theirs
         return
     kind = batch.features.indicator.dtype.name
-    beside = [(kind, "causal")] if kind not in _WARM and kernels_missed() else []
+    if kind in _WARM:
+        return
+    beside = [(kind, "causal")] if kernels_missed() else []
     if beside:
         log.info("numba's cache missed: compiling %s kernels in two processes", kind)
     with compiling_beside(beside):

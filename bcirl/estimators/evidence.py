@@ -32,8 +32,9 @@ import numpy as np
 from scipy.special import gammaln
 
 from bcirl.causal import causal_hessian
-from bcirl.estimators.mstep import fit_reward
+from bcirl.estimators.mstep import RewardFit, fit_reward
 from bcirl.mdp import Demonstrations, MDPBatch
+from bcirl.softvi import evaluate_pairs
 
 log = logging.getLogger(__name__)
 
@@ -48,6 +49,13 @@ PRIOR_SCALE_START = 2.0
 #: L-BFGS tolerance (per-step gradient) of its fits: evidence errors far
 #: below the differences between neighbouring scales
 PRIOR_SCALE_GTOL = 1e-4
+#: how many saddle points :func:`at_maximum` steps off before it gives up
+MAX_ESCAPES = 8
+#: the steps it tries along the direction of ascending curvature, in units of
+#: ``1 / sqrt(|c|)`` (``c`` that direction's curvature, where the quadratic
+#: model predicts a rise of half a nat at ``1``): far enough to leave the
+#: saddle behind, and short ones where the quadratic model fails early
+ESCAPE_STEPS = tuple(2.0**k for k in range(-6, 2))
 
 
 def cluster_evidence(
@@ -118,6 +126,99 @@ def fisher_information(
     """
     members = np.asarray(members, dtype=np.int64)
     return -causal_hessian(batch.subset(members), demos.subset(members), theta)
+
+
+class NoMaximum(ArithmeticError):
+    """:func:`at_maximum` found no point where the log posterior is concave."""
+
+
+def at_maximum(
+    batch: MDPBatch,
+    demos: Demonstrations,
+    members: np.ndarray,
+    fit: RewardFit,
+    prior_scale: float,
+    prior_mean: np.ndarray | None = None,
+    gtol: float = PRIOR_SCALE_GTOL,
+) -> tuple[RewardFit, np.ndarray]:
+    """A converged MAP fit moved, if need be, from a saddle point to a maximum.
+
+    Where the observed next states do not follow ``P`` the causal
+    log-likelihood need not be concave, and L-BFGS can stop at a stationary
+    point of the log posterior that is not a maximum (for example the
+    symmetric point between two modes, from a start on it): there the
+    posterior's curvature ``F + I / sigma^2`` has a negative eigenvalue and
+    the Laplace approximation does not apply. This steps off such a point
+    along that eigenvector (both signs, the steps of :data:`ESCAPE_STEPS`,
+    the largest posterior kept) and refits from there, until the curvature
+    is positive definite. Each escape raises the log posterior, so the fit
+    never returns to a saddle it left.
+
+    Args:
+        batch, demos: the data.
+        members: the group's demonstrations.
+        fit: its :func:`~bcirl.estimators.mstep.fit_reward` under
+            ``N(prior_mean, prior_scale^2 I)``.
+        prior_scale, prior_mean: that prior (``prior_mean`` zeros by default).
+        gtol: the refits' tolerance.
+
+    Returns:
+        ``(fit, fisher)``: the fit (``fit`` itself where it was a maximum)
+        and its :func:`fisher_information`.
+
+    Raises:
+        NoMaximum: still a saddle after :data:`MAX_ESCAPES` escapes, or no
+            step rises (the model's curvature is wrong).
+    """
+    members = np.asarray(members, dtype=np.int64)
+    sub_b, sub_d = batch.subset(members), demos.subset(members)
+    mean = np.zeros_like(fit.theta) if prior_mean is None else prior_mean
+    precision = np.eye(fit.theta.size) / prior_scale**2
+
+    def log_posterior(thetas: np.ndarray) -> np.ndarray:
+        ll = evaluate_pairs(sub_b, thetas, demos=sub_d, want_features=False).loglik
+        dev = thetas - mean[None, :]
+        ll = ll.reshape(sub_b.n_mdps, thetas.shape[0]).sum(axis=0)
+        return ll - np.einsum("jk,jk->j", dev, dev) / (2.0 * prior_scale**2)
+
+    for escapes in range(MAX_ESCAPES + 1):
+        fisher = fisher_information(batch, demos, members, fit.theta)
+        curvature = fisher + precision
+        lam, vec = np.linalg.eigh(0.5 * (curvature + curvature.T))
+        if lam[0] > 0:
+            return fit, fisher
+        if escapes == MAX_ESCAPES:
+            break
+        unit = 1.0 / np.sqrt(-lam[0])
+        steps = np.concatenate([ESCAPE_STEPS, -np.asarray(ESCAPE_STEPS)]) * unit
+        trials = fit.theta[None, :] + steps[:, None] * vec[None, :, 0]
+        values = log_posterior(trials)
+        here = log_posterior(fit.theta[None, :])[0]
+        best = int(np.argmax(values))
+        if not values[best] > here:
+            raise NoMaximum(
+                "no step off the saddle point of the log posterior rises "
+                f"(curvature {lam[0]:.3g} along it)"
+            )
+        log.info(
+            "a fit stopped at a saddle point (curvature %.3g): stepping off it, "
+            "+%.3g nats",
+            lam[0],
+            values[best] - here,
+        )
+        fit = fit_reward(
+            batch,
+            demos,
+            members,
+            prior_scale,
+            trials[best],
+            gtol=gtol,
+            curvature=curvature,
+            prior_mean=prior_mean,
+        )
+    raise NoMaximum(
+        f"the log posterior is not concave at its fit after {MAX_ESCAPES} escapes"
+    )
 
 
 def laplace_evidence(
@@ -328,7 +429,7 @@ def evidence_prior_scale(
                 gtol=PRIOR_SCALE_GTOL,
                 curvature=curvature,
             )
-            f = fisher_information(batch, demos, members, fit.theta)
+            fit, f = at_maximum(batch, demos, members, fit, sigma)
             tried[i] = laplace_evidence(
                 float(fit.demo_loglik.sum()), fit.theta, f, sigma
             )

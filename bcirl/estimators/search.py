@@ -43,12 +43,12 @@ from sklearn.cluster import KMeans
 from bcirl.causal import causal_gradient, causal_hessian_terms
 from bcirl.estimators.evidence import (
     SharedMean,
+    at_maximum,
     crp_term,
-    fisher_information,
     laplace_evidence,
     shared_mean_term,
 )
-from bcirl.estimators.mstep import fit_reward
+from bcirl.estimators.mstep import RewardFit, fit_reward
 from bcirl.mdp import Demonstrations, MDPBatch
 from bcirl.softvi import demo_feature_counts, evaluate_pairs
 
@@ -182,16 +182,18 @@ class SearchContext:
             )
             if rf.abandoned:
                 return None
-            ll = rf.demo_loglik
-            dev = rf.theta if self.anchor is None else rf.theta - self.anchor
-            bare = (
-                float(ll.sum())
-                - dev @ dev / (2.0 * self.prior_scale**2)
-                + crp_term(members.size, self.alpha)
-            )
-            hit = ClusterFit(rf.theta, ll, bare)
+            hit = ClusterFit(rf.theta, rf.demo_loglik, self._bare(members, rf))
             self.fits[key] = hit
         return hit
+
+    def _bare(self, members: np.ndarray, rf: RewardFit) -> float:
+        """:attr:`ClusterFit.bare` of the fit ``rf`` of ``members``."""
+        dev = rf.theta if self.anchor is None else rf.theta - self.anchor
+        return (
+            float(rf.demo_loglik.sum())
+            - dev @ dev / (2.0 * self.prior_scale**2)
+            + crp_term(members.size, self.alpha)
+        )
 
     def score(
         self,
@@ -207,7 +209,18 @@ class SearchContext:
         hit = self.fit(members, theta0, near)
         if hit.score is None:
             members = np.sort(np.asarray(members, dtype=np.int64))
-            hit.fisher = fisher_information(self.batch, self.demos, members, hit.theta)
+            rf, hit.fisher = at_maximum(
+                self.batch,
+                self.demos,
+                members,
+                RewardFit(hit.theta, float(hit.loglik.sum()), 0, True, hit.loglik),
+                self.prior_scale,
+                self.anchor,
+                SEARCH_GTOL,
+            )
+            if rf.theta is not hit.theta:  # it was a saddle point: the maximum's
+                hit.theta, hit.loglik = rf.theta, rf.demo_loglik
+                hit.bare = self._bare(members, rf)
             hit.score = laplace_evidence(
                 float(hit.loglik.sum()),
                 hit.theta,

@@ -53,8 +53,9 @@ PRIOR_SCALE_GTOL = 1e-4
 MAX_ESCAPES = 8
 #: the steps it tries along the direction of ascending curvature, in units of
 #: ``1 / sqrt(|c|)`` (``c`` that direction's curvature, where the quadratic
-#: model predicts a rise of half a nat at ``1``): far enough to leave the
-#: saddle behind, and short ones where the quadratic model fails early
+#: model predicts a rise of half a nat at ``1``; at most the prior's scale):
+#: far enough to leave the saddle behind, and short ones where the quadratic
+#: model fails early
 ESCAPE_STEPS = tuple(2.0**k for k in range(-6, 2))
 
 
@@ -189,7 +190,8 @@ def at_maximum(
             return fit, fisher
         if escapes == MAX_ESCAPES:
             break
-        unit = 1.0 / np.sqrt(-lam[0])
+        # a direction that is nearly flat: steps on the prior's scale
+        unit = min(1.0 / np.sqrt(max(-lam[0], 1e-300)), prior_scale)
         steps = np.concatenate([ESCAPE_STEPS, -np.asarray(ESCAPE_STEPS)]) * unit
         trials = fit.theta[None, :] + steps[:, None] * vec[None, :, 0]
         values = log_posterior(trials)

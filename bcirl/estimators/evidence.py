@@ -172,15 +172,12 @@ def at_maximum(
             step rises (the model's curvature is wrong).
     """
     members = np.asarray(members, dtype=np.int64)
-    sub_b, sub_d = batch.subset(members), demos.subset(members)
     mean = np.zeros_like(fit.theta) if prior_mean is None else prior_mean
     precision = np.eye(fit.theta.size) / prior_scale**2
 
-    def log_posterior(thetas: np.ndarray) -> np.ndarray:
-        ll = evaluate_pairs(sub_b, thetas, demos=sub_d, want_features=False).loglik
-        dev = thetas - mean[None, :]
-        ll = ll.reshape(sub_b.n_mdps, thetas.shape[0]).sum(axis=0)
-        return ll - np.einsum("jk,jk->j", dev, dev) / (2.0 * prior_scale**2)
+    def log_prior(thetas: np.ndarray) -> np.ndarray:
+        dev = np.atleast_2d(thetas) - mean[None, :]
+        return -np.einsum("jk,jk->j", dev, dev) / (2.0 * prior_scale**2)
 
     for escapes in range(MAX_ESCAPES + 1):
         fisher = fisher_information(batch, demos, members, fit.theta)
@@ -194,8 +191,14 @@ def at_maximum(
         unit = min(1.0 / np.sqrt(max(-lam[0], 1e-300)), prior_scale)
         steps = np.concatenate([ESCAPE_STEPS, -np.asarray(ESCAPE_STEPS)]) * unit
         trials = fit.theta[None, :] + steps[:, None] * vec[None, :, 0]
-        values = log_posterior(trials)
-        here = log_posterior(fit.theta[None, :])[0]
+        ll = evaluate_pairs(
+            batch.subset(members),
+            trials,
+            demos=demos.subset(members),
+            want_features=False,
+        ).loglik
+        values = ll.reshape(members.size, steps.size).sum(axis=0) + log_prior(trials)
+        here = fit.loglik + log_prior(fit.theta)[0]
         best = int(np.argmax(values))
         if not values[best] > here:
             raise NoMaximum(

@@ -424,3 +424,24 @@ def test_classify_shows_its_stages_and_quiet_silences_them(
     assert "classify:" not in captured.out and "episode_id" in captured.out
     assert main(["classify", str(fitted_run), str(new), "-q"]) == 0
     assert capsys.readouterr().err == ""
+
+
+def test_a_fit_without_a_maximum_exits_3_in_one_line_and_writes_nothing(
+    datasets, tmp_path, capsys, monkeypatch
+) -> None:
+    """A Fisher information that makes every fit a saddle point, where no step
+    off it rises: the fit fails (evidence.NoMaximum), which is not bad input."""
+    from bcirl.estimators import evidence
+
+    def saddle(batch, demos, members, theta):
+        return -100.0 * np.eye(theta.size)
+
+    monkeypatch.setattr(evidence, "fisher_information", saddle)
+    _, train, _ = datasets
+    out = tmp_path / "run"
+    argv = ["fit", str(train), "--seed", "0", "--heldout-folds", "0", "-q"]
+    assert main([*argv, "--out", str(out)]) == 3
+    err = capsys.readouterr().err
+    assert err.startswith("bcirl: error: the fit failed: ") and err.count("\n") == 1
+    assert "saddle point" in err
+    assert list(tmp_path.iterdir()) == []

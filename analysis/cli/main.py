@@ -18,7 +18,9 @@ version (from the package metadata). :func:`main` turns what a user can fix
 into one line on stderr and exit status 2: bad input (``ValueError`` and its
 subclasses), operating-system errors (a missing file, permissions, a
 read-only folder, a full disk: any ``OSError``), corrupt files (``EOFError``,
-``zipfile.BadZipFile``) and a problem too large for memory. Ctrl-C ends with
+``zipfile.BadZipFile``) and a problem too large for memory. A fit that finds
+no maximum of its log posterior (:class:`bcirl.estimators.evidence.NoMaximum`:
+the data are not at fault) is one line and exit status 3. Ctrl-C ends with
 one line and exit status 130, SIGTERM (``kill``) with one line and exit status
 143; both run the cleanup that an error runs (worker processes stopped,
 temporaries removed) (docs/ARCHITECTURE.md, "Conventions").
@@ -62,8 +64,11 @@ from analysis.cli._progress import add_quiet
 from analysis.console import EXIT_INTERRUPTED
 from bcirl import __version__
 from bcirl.driving.provenance import command_line
+from bcirl.estimators.evidence import NoMaximum
 
 EXIT_BAD_INPUT = 2
+#: exit status of a fit that found no maximum of its log posterior
+EXIT_FIT_FAILED = 3
 #: exit status after SIGTERM (128 + SIGTERM), as shells report it
 EXIT_TERMINATED = 143
 
@@ -166,7 +171,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     Returns:
         0 on success; 2 on an error the user can fix (:data:`USER_ERRORS`),
-        130 on Ctrl-C and 143 on SIGTERM, each with one line on stderr.
+        3 on a fit that found no maximum (:class:`NoMaximum`), 130 on Ctrl-C
+        and 143 on SIGTERM, each with one line on stderr.
     """
     parser = build_parser()
     argv = sys.argv[1:] if argv is None else list(argv)
@@ -208,6 +214,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except USER_ERRORS as exc:
         sys.stderr.write(f"bcirl: error: {describe_error(exc)}\n")
         return EXIT_BAD_INPUT
+    except NoMaximum as exc:
+        sys.stderr.write(f"bcirl: error: the fit failed: {describe_error(exc)}\n")
+        return EXIT_FIT_FAILED
     finally:
         sys.unraisablehook = unraisable_hook
         for signum, handler in previous.items():

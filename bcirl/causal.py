@@ -379,12 +379,12 @@ def _signed_hessian_rows(
     which,
     out,
     order,
-    lo,
-    hi,
+    q_lo,
+    q_hi,
 ):
     """``out[r, k, l] = d grad_l / d theta_k`` of stored pair ``which[r]``.
 
-    For the rows ``r = order[lo:hi]`` (a thread's, :func:`_signed_hessian`).
+    For the rows ``r = order[q_lo:q_hi]`` (a thread's, :func:`_signed_hessian`).
     The derivative of :func:`_signed_forward_rows`'s sum along every feature at
     once (forward over reverse): a backward pass of the directional
     derivatives ``dV_t(s) = sum_a pi (dQ_t(s, a))`` with ``dQ_t(s, a) =
@@ -395,13 +395,33 @@ def _signed_hessian_rows(
     Those are kept for the pair a thread works on, ``rows x actions x
     features`` floats: 27 MB for the largest window of 50 rule-based SUMO
     demonstrations (9,791 rows, 12 actions, 29 features), more for the
-    paper grid's unwindowed MDPs of long courses.
+    paper grid's unwindowed MDPs of long courses. The buffers are the
+    thread's, sized for its largest pair and reused: a fresh array per pair
+    cost a page fault per 4 KiB written (4 GB of them for the windows of 24
+    demonstrations on a 1.5 km road).
     """
     n_states, n_actions, n_succ = successors.shape
     d = out.shape[2]
     multi_t_i = ind.shape[1] > 1
     multi_t_d = dense.shape[1] > 1
-    for q in range(lo, hi):
+    most = 0
+    for q in range(q_lo, q_hi):
+        b = pair_b[which[order[q]]]
+        base = time_ptr[b]
+        most = max(most, level_ptr[base + horizon[b] + 1] - level_ptr[base])
+    # whole buffers, not reshaped slices: numba types those as of any layout
+    # and does not vectorise their loops
+    dqs = np.empty((most, n_actions, d))
+    dv = np.empty((most, d))
+    nxt = np.empty((n_states, d))
+    d_a = np.empty(n_states)
+    d_b = np.empty(n_states)
+    dd_a = np.empty((n_states, d))
+    dd_b = np.empty((n_states, d))
+    # accumulated transposed (one feature's column is a contiguous row)
+    hess_t = np.empty((d, d))
+    x = np.zeros(d)
+    for q in range(q_lo, q_hi):
         r = order[q]
         p = which[r]
         b = pair_b[p]
@@ -417,14 +437,11 @@ def _signed_hessian_rows(
         hess[:, :] = 0.0
         if n_t == 0:
             continue
-        # accumulated transposed (one feature's column is a contiguous row)
-        hess_t = np.zeros((d, d))
-        dv = np.zeros((level_ptr[base + h + 1] - slot0, d))
-        nxt = np.zeros((n_states, d))
-        # dQ of every (row, action) the policy takes, from the backward pass
-        # to the forward one
-        dqs = np.empty((level_ptr[base + h] - slot0, n_actions, d))
-        x = np.zeros(d)
+        hess_t[:, :] = 0.0
+        # dv of the pair's rows, and (dqs) the dQ of every (row, action) the
+        # policy takes, from the backward pass to the forward one
+        dv[: level_ptr[base + h + 1] - slot0] = 0.0
+        nxt[:, :] = 0.0
         for t in range(h - 1, -1, -1):
             lo = level_ptr[base + t]
             hi = level_ptr[base + t + 1]
@@ -456,10 +473,11 @@ def _signed_hessian_rows(
                     )
                     for k in range(d):
                         dv[slot, k] += pa * dq[k]
-        d_cur = np.zeros(n_states)
-        d_next = np.zeros(n_states)
-        dd_cur = np.zeros((n_states, d))
-        dd_next = np.zeros((n_states, d))
+        d_cur, d_next, dd_cur, dd_next = d_a, d_b, dd_a, dd_b
+        d_cur[:] = 0.0
+        d_next[:] = 0.0
+        dd_cur[:, :] = 0.0
+        dd_next[:, :] = 0.0
         d_cur[start[b]] = -1.0
         for t in range(h):
             lo = level_ptr[base + t]

@@ -18,6 +18,15 @@ best:
   ``n_init`` 10, seed 0) on its demonstrations' standardised feature counts
   (clusters of two or more demonstrations).
 
+With ``--with-fit``, each gridworld trial also gets the candidate
+``fit``: the partition that the experiment's ``bcirl`` method ends with on
+that trial (the same fit, seed and prior scale as ``bcirl reproduce
+gridworld``). Its rows then give ``fit_margin``, the true partition's score
+less the fit's (``fit_is_true`` where they are the same partition): where
+``fit_margin`` is negative and the fit is not the true partition, the score
+itself ranks the fit's partition above the true one, and the fit's miss is
+the score's, not the search's.
+
 Every score uses the same fits, so the comparison is between the scores
 alone: ``laplace`` is ``l(theta) + log N(theta; 0, sigma^2 I) -
 1/2 log det(I + sigma^2 F) + CRP``; ``aic`` is ``l(theta) - d + CRP``;
@@ -40,6 +49,7 @@ problem's demonstrations without their labels
 (:func:`analysis.pipeline.resolve_prior_scale`), as the fits choose it.
 
     python benchmarks/model_selection.py --trials 100 --settings ten
+    python benchmarks/model_selection.py --trial-ids 2,13,24 --with-fit
     python benchmarks/model_selection.py --trials 0 \\
         --dataset results/driving-sumo/dataset
 """
@@ -56,7 +66,9 @@ from sklearn.cluster import KMeans
 from tqdm import tqdm
 
 from analysis.config import FitConfig
-from analysis.experiments.gridworld.config import SETTINGS, GridworldConfig
+from analysis.experiments.gridworld.config import GridworldConfig
+from analysis.experiments.gridworld.methods import METHODS, with_prior_scale
+from analysis.experiments.gridworld.trials import method_rng, trial_problem
 from analysis.pipeline import resolve_prior_scale
 from bcirl.driving.dataset import read_dataset
 from bcirl.driving.mdps import grid_any
@@ -68,7 +80,6 @@ from bcirl.estimators.search import (
     left_out_gain,
     member_terms,
 )
-from bcirl.gridworld import make_problem
 
 SCORES = ("laplace", "aic", "bic", "left-out")
 
@@ -135,15 +146,38 @@ def candidates(labels: np.ndarray, phi_demo: np.ndarray) -> dict[str, list]:
 
 
 def score_problem(
-    batch, demos, labels: np.ndarray, prior_scale: float, alpha: float
+    batch,
+    demos,
+    labels: np.ndarray,
+    prior_scale: float,
+    alpha: float,
+    fitted: np.ndarray | None = None,
 ) -> list[dict]:
-    """One row per score: its choice among the candidates and the true margin."""
+    """One row per score: its choice among the candidates and the true margin.
+
+    Args:
+        batch, demos: the problem.
+        labels: ``[n]`` the true styles.
+        prior_scale, alpha: the score's prior.
+        fitted: ``[n]`` a fit's clusters, scored as the candidate ``fit``
+            (``fit_margin``, ``fit_is_true``; module docstring); it takes no
+            part in ``choice``, ``margin`` and the rest, which compare the
+            partitions around the true one. ``None``: NaN and ``None``.
+    """
     phi_demo, _ = prepare(batch, demos)
     ctx = SearchContext(batch, demos, phi_demo, prior_scale, alpha)
     d = phi_demo.shape[1]
     steps = demos.steps
     table: dict[str, dict[str, float]] = {s: {} for s in SCORES}
-    for name, groups in candidates(labels, phi_demo).items():
+    partitions = candidates(labels, phi_demo)
+    fit_is_true = None
+    if fitted is not None:
+        fitted = np.asarray(fitted)
+        partitions["fit"] = [np.flatnonzero(fitted == c) for c in np.unique(fitted)]
+        fit_is_true = {tuple(g) for g in partitions["fit"]} == {
+            tuple(g) for g in partitions["true"]
+        }
+    for name, groups in partitions.items():
         total = dict.fromkeys(SCORES, 0.0)
         for members in groups:
             total["laplace"] += ctx.score(members, np.zeros(d))
@@ -158,10 +192,15 @@ def score_problem(
     rows = []
     for s in SCORES:
         scores = pd.Series(table[s])
+        fit_margin = (
+            scores["true"] - scores.pop("fit") if fitted is not None else np.nan
+        )
         others = scores.drop("true")
         rows.append(
             {
                 "score": s,
+                "fit_margin": float(fit_margin),
+                "fit_is_true": fit_is_true,
                 "choice": str(scores.idxmax()),
                 "true_best": bool(scores["true"] > others.max()),
                 "margin": float(scores["true"] - others.max()),
@@ -181,40 +220,51 @@ def score_problem(
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--trials", type=int, default=100, help="per setting")
+    parser.add_argument(
+        "--trial-ids", help="comma list of gridworld trials, instead of --trials"
+    )
     parser.add_argument("--settings", default="ten", help="of the gridworld")
+    parser.add_argument(
+        "--with-fit",
+        action="store_true",
+        help="score the gridworld bcirl method's partition too (fit_margin)",
+    )
     parser.add_argument("--dataset", action="append", default=[], help="folder")
     parser.add_argument("--csv", help="write the per-problem rows here")
     parser.add_argument("-q", "--quiet", action="store_true")
     args = parser.parse_args(argv)
     fit, grid_cfg = FitConfig(), GridworldConfig()
+    trials = (
+        [int(k) for k in args.trial_ids.split(",")]
+        if args.trial_ids
+        else list(range(args.trials))
+    )
     problems = [
-        (f"gridworld-{s}", k)
-        for s in args.settings.split(",")
-        if s
-        for k in range(args.trials)
+        (f"gridworld-{s}", k) for s in args.settings.split(",") if s for k in trials
     ] + [(path, None) for path in args.dataset]
     rows = []
     for name, trial in tqdm(problems, disable=args.quiet, file=sys.stderr):
+        fitted = None
         if trial is not None:
             setting = name.removeprefix("gridworld-")
-            problem = make_problem(
-                np.random.default_rng(
-                    [grid_cfg.seed, list(SETTINGS).index(setting), trial]
-                ),
-                n_rewards=grid_cfg.n_rewards,
-                n_per_reward=SETTINGS[setting],
-                horizon=grid_cfg.horizon,
-            )
+            problem = trial_problem(grid_cfg, setting, trial)
             batch, demos, labels = problem.batch, problem.demos, problem.true_labels
-            scale, alpha = grid_cfg.prior_scale, grid_cfg.alpha
+            alpha = grid_cfg.alpha
+            # the trial's prior scale, as the experiment resolves it
+            trial_cfg = with_prior_scale(problem, grid_cfg)
+            scale = trial_cfg.prior_scale
+            if args.with_fit:
+                rng = method_rng(grid_cfg, setting, trial, "bcirl")
+                fitted = METHODS["bcirl"](problem, rng, trial_cfg).labels
         else:
             gridded = grid_any(read_dataset(name), fit.mdp, fit.feature_set)
             batch, demos = gridded.batch, gridded.demos
             labels = np.unique(np.asarray(gridded.styles), return_inverse=True)[1]
-            scale, alpha = fit.prior_scale, fit.alpha
-        # chosen on the demonstrations without their labels, where "evidence"
-        scale = resolve_prior_scale({"prior_scale": scale}, batch, demos)["prior_scale"]
-        for row in score_problem(batch, demos, labels, float(scale), alpha):
+            alpha = fit.alpha
+            # chosen on the demonstrations without their labels, where "evidence"
+            params = {"prior_scale": fit.prior_scale}
+            scale = resolve_prior_scale(params, batch, demos)["prior_scale"]
+        for row in score_problem(batch, demos, labels, float(scale), alpha, fitted):
             rows.append({"problem": name, "trial": trial, **row})
     table = pd.DataFrame(rows)
     if args.csv:
@@ -226,6 +276,15 @@ def main(argv: list[str] | None = None) -> None:
         beats_splits=("beats_splits", "mean"),
         median_margin=("margin", "median"),
     )
+    if args.with_fit:
+        missed = table[table.fit_is_true.eq(False)]  # None for datasets
+        summary = summary.join(
+            missed.groupby(["problem", "score"]).agg(
+                fit_missed=("fit_margin", "size"),
+                fit_above_true=("fit_margin", lambda m: int((m < 0).sum())),
+                median_fit_margin=("fit_margin", "median"),
+            )
+        )
     print(summary.to_string())
 
 

@@ -136,8 +136,44 @@ def test_left_out_score_is_the_pseudo_likelihood_of_the_refits(
 def test_main_scores_gridworld_trials_at_the_default_prior(capsys):
     """The script end to end at the gridworld's default prior scale, which is
     chosen by evidence on each trial (a name, not a number, in the config):
-    one row per score in the summary."""
+    one row per score in the summary; with ``--with-fit``, the experiment's
+    bcirl fit of the trial is scored too."""
     main(["--trials", "1", "--settings", "paper", "-q"])
     out = capsys.readouterr().out
     for score in SCORES:
         assert f" {score} " in out
+    main(["--trial-ids", "0", "--settings", "paper", "--with-fit", "-q"])
+    out = capsys.readouterr().out
+    assert "fit_above_true" in out and "median_fit_margin" in out
+
+
+def test_a_fitted_partition_is_scored_beside_the_candidates(rng, three_styles):
+    """``fitted``: the true partition under other names scores as the true
+    one (margin 0, ``fit_is_true``); a merge of two styles gets the Laplace
+    margin of the true groups' scores over its own, computed apart here; and
+    the verdicts among the candidates are the same as without it."""
+    from bcirl.estimators.search import SearchContext
+    from bcirl.softvi import demo_feature_counts
+
+    batch, demos, labels = three_styles(rng, n_per=5, horizon=25)
+    sigma, alpha = 1.0, 3.0
+    plain = score_problem(batch, demos, labels, sigma, alpha)
+    renamed = score_problem(batch, demos, labels, sigma, alpha, (labels + 1) % 3)
+    assert all(r["fit_is_true"] and r["fit_margin"] == 0.0 for r in renamed)
+    merged = np.where(labels == 1, 0, labels)
+    rows = score_problem(batch, demos, labels, sigma, alpha, merged)
+    assert not any(r["fit_is_true"] for r in rows)
+    ctx = SearchContext(batch, demos, demo_feature_counts(batch, demos), sigma, alpha)
+    d = batch.n_features
+
+    def laplace(z):
+        return sum(ctx.score(np.flatnonzero(z == c), np.zeros(d)) for c in set(z))
+
+    want = laplace(labels) - laplace(merged)
+    assert rows[0]["score"] == "laplace"
+    assert rows[0]["fit_margin"] == pytest.approx(want, abs=1e-6)
+    assert all(np.isnan(r["fit_margin"]) and r["fit_is_true"] is None for r in plain)
+    drop = ("fit_margin", "fit_is_true")
+    for a, b, c in zip(plain, renamed, rows, strict=True):
+        for key in set(a) - set(drop):
+            assert a[key] == b[key] == c[key], key

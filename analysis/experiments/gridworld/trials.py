@@ -29,7 +29,30 @@ from analysis.experiments.gridworld.planted import oracle_labels, planted_margin
 from analysis.metrics import cluster_scores, iterations_to_true_k
 from analysis.parallel import SERIAL, Executor, one_library_thread
 from analysis.progress import Progress
-from bcirl.gridworld import make_problem
+from bcirl.gridworld import GridworldProblem, make_problem
+
+
+def trial_problem(cfg: GridworldConfig, setting: str, trial: int) -> GridworldProblem:
+    """The problem of trial ``trial`` of ``setting``, drawn from ``[seed, s, trial]``.
+
+    ``s`` is the setting's place in :data:`SETTINGS`, not in
+    ``cfg.settings``: a trial's problem does not depend on which other
+    settings run with it.
+    """
+    return make_problem(
+        np.random.default_rng([cfg.seed, list(SETTINGS).index(setting), trial]),
+        n_rewards=cfg.n_rewards,
+        n_per_reward=SETTINGS[setting],
+        horizon=cfg.horizon,
+    )
+
+
+def method_rng(
+    cfg: GridworldConfig, setting: str, trial: int, method: str
+) -> np.random.Generator:
+    """What seeds ``method``'s fit on that trial: ``[seed, s, trial, 1000 + m]``."""
+    s_idx, m_idx = list(SETTINGS).index(setting), list(METHODS).index(method)
+    return np.random.default_rng([cfg.seed, s_idx, trial, 1000 + m_idx])
 
 
 def run_trial(cfg: GridworldConfig, item: tuple[str, int]) -> tuple[list, list]:
@@ -52,25 +75,15 @@ def _run_trial(cfg: GridworldConfig, item: tuple[str, int]) -> tuple[list, list]
     """:func:`run_trial`'s work."""
     setting, trial = item
     trial_rows, iter_rows = [], []
-    # the setting's place in SETTINGS, not in cfg.settings: a trial's
-    # problem does not depend on which other settings run with it
-    s_idx = list(SETTINGS).index(setting)
-    problem = make_problem(
-        np.random.default_rng([cfg.seed, s_idx, trial]),
-        n_rewards=cfg.n_rewards,
-        n_per_reward=SETTINGS[setting],
-        horizon=cfg.horizon,
-    )
+    problem = trial_problem(cfg, setting, trial)
     t0 = time.perf_counter()
     cfg = with_prior_scale(problem, cfg)  # every method of the trial uses it
     prior_seconds = time.perf_counter() - t0
     oracle = cluster_scores(problem.true_labels, oracle_labels(problem))["ari"]
     margin = planted_margin(problem, cfg)
     for method in cfg.methods:
-        m_idx = list(METHODS).index(method)
-        rng = np.random.default_rng([cfg.seed, s_idx, trial, 1000 + m_idx])
         t0 = time.perf_counter()
-        trace = METHODS[method](problem, rng, cfg)
+        trace = METHODS[method](problem, method_rng(cfg, setting, trial, method), cfg)
         wall = time.perf_counter() - t0
         scores = cluster_scores(problem.true_labels, trace.labels)
         to_k = iterations_to_true_k(

@@ -178,7 +178,9 @@ def heldout_started(
     Yields ``evidence(progress)``, which waits for the folds. With local
     workers they run from the start of the block
     (:meth:`analysis.parallel.Executor.started`), so that the fit of every
-    demonstration can run beside them; the evidence is the same.
+    demonstration can run beside them, and once ``evidence`` is called this
+    process runs the folds that no worker has started; the evidence is the
+    same.
 
     Raises:
         ValueError: too few folds or demonstrations (before anything starts).
@@ -187,7 +189,9 @@ def heldout_started(
     fold = fold_of(n, n_folds, seed)
     # only what the folds read travels to the workers
     shared = (_subset(gridded, np.arange(n)), fold, fit_fold, seed)
-    with executor.started(_fold_task, shared, range(n_folds)) as scores:
+    # join_in: the fit beside them is done once the evidence is asked for,
+    # and this process then takes the folds no worker has started
+    with executor.started(_fold_task, shared, range(n_folds), join_in=True) as scores:
         yield lambda progress=None: _evidence(fold, scores(progress))
 
 

@@ -42,7 +42,7 @@ import os
 import signal
 import threading
 from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from contextlib import contextmanager
 from dataclasses import dataclass
 from types import ModuleType
@@ -66,6 +66,8 @@ EXIT_PARENT_GONE = 70
 #: how long a stopped local worker may take to exit [s]: it ends its kernel
 #: call (at most a span, bcirl.softvi.SPAN_UPDATES) and its exit handlers
 WORKER_STOP_S = 30.0
+#: the longest wait for the feeder to hand out a task before looking again [s]
+FEED_WAIT_S = 0.1
 
 
 #: worker processes of a fit's held-out folds by default (``bcirl fit``,
@@ -234,6 +236,133 @@ class _RayShards:
         return self._ray.get(refs)
 
 
+class _Feeder:
+    """Gives a pool's workers the tasks of :meth:`Executor.started` as they free up.
+
+    A process pool queues ahead what it is given, so a task handed to it
+    can no longer run anywhere else. The feeder hands it ``ahead`` tasks at
+    first (all of them, or one per worker), and one more each time a task
+    ends (a thread of its own); the rest stay here, where :meth:`results`
+    can run them in this process. The task indices are claimed under a
+    lock, each once.
+    """
+
+    def __init__(self, pool: ProcessPoolExecutor, items: list[Any], ahead: int) -> None:
+        self._pool, self._items = pool, items
+        self._cond = threading.Condition()
+        self._next = 0  # the first task not yet claimed
+        self._futures: dict[int, Future] = {}
+        self._here = 0  # tasks claimed by results() to run in this process
+        self._halt = False
+        for _ in range(min(ahead, len(items))):
+            self._submit(self._claim())
+        self._thread: threading.Thread | None = None
+        if self._next < len(items):
+            self._thread = threading.Thread(target=self._feed, daemon=True)
+            self._thread.start()
+
+    def _claim(self, here: bool = False) -> int | None:
+        """The next unclaimed task's index, now claimed, or ``None``."""
+        with self._cond:
+            if self._halt or self._next >= len(self._items):
+                return None
+            self._here += here
+            self._next += 1
+            return self._next - 1
+
+    def _submit(self, index: int | None) -> Future | None:
+        if index is None:
+            return None
+        future = self._pool.submit(_worker_call, self._items[index])
+        with self._cond:
+            self._futures[index] = future
+            self._cond.notify_all()
+        return future
+
+    def _feed(self) -> None:
+        """Hand the pool the next task as each one ends, until none is left."""
+        running = set(self._futures.values())
+        while running:
+            done, running = wait(running, return_when=FIRST_COMPLETED)
+            for future in done:
+                if future.cancelled() or future.exception() is not None:
+                    return  # results() raises it; nothing more to hand out
+                try:
+                    nxt = self._submit(self._claim())
+                except RuntimeError:  # the pool is shut down: the block ended
+                    return
+                if nxt is not None:
+                    running.add(nxt)
+
+    def results(
+        self,
+        run_here: Callable[[Any], Any] | None,
+        progress: TaskProgress | None,
+    ) -> list[Any]:
+        """Every task's result, in order; ``run_here`` runs unclaimed tasks here."""
+        n = len(self._items)
+        if progress is not None:
+            progress(0, n)
+        out: list[Any] = [None] * n
+        collected: set[int] = set()
+
+        def collect(block: bool) -> None:
+            with self._cond:
+                # a task the feeder claimed is being handed to the pool
+                while block and self._handing_over() and self._feeding():
+                    self._cond.wait(FEED_WAIT_S)
+                pending = {f: i for i, f in self._futures.items() if i not in collected}
+                if block and not pending:
+                    if not self._feeding():  # a task it claimed never reached the pool
+                        raise RuntimeError("the worker pool stopped taking tasks")
+                    self._cond.wait(FEED_WAIT_S)  # it hands out the next one
+                    return
+            if not pending:
+                return
+            done, _ = wait(
+                pending,
+                timeout=None if block else 0,
+                return_when=FIRST_COMPLETED,
+            )
+            for future in done:
+                out[pending[future]] = future.result()  # a task's error: raised
+                collected.add(pending[future])
+                if progress is not None:
+                    progress(len(collected), n)
+
+        while True:
+            collect(block=False)
+            if len(collected) == n:
+                return out
+            index = self._claim(here=True) if run_here is not None else None
+            if index is None:
+                collect(block=True)
+                continue
+            out[index] = run_here(self._items[index])
+            collected.add(index)
+            if progress is not None:
+                progress(len(collected), n)
+
+    def _handing_over(self) -> bool:
+        """Whether a task the feeder claimed has no future yet (lock held)."""
+        return len(self._futures) + self._here < self._next
+
+    def _feeding(self) -> bool:
+        """Whether the feeding thread still runs."""
+        return self._thread is not None and self._thread.is_alive()
+
+    def stop(self) -> None:
+        """Hand out nothing more."""
+        with self._cond:
+            self._halt = True
+            self._cond.notify_all()
+
+    def join(self) -> None:
+        """Wait for the feeding thread (once the pool is shut down)."""
+        if self._thread is not None:
+            self._thread.join(WORKER_STOP_S)
+
+
 class Executor:
     """Runs independent tasks as :class:`Parallel` says (module docstring).
 
@@ -285,7 +414,11 @@ class Executor:
 
     @contextmanager
     def started(
-        self, fn: Callable[[S, T], R], shared: S, items: Sequence[T]
+        self,
+        fn: Callable[[S, T], R],
+        shared: S,
+        items: Sequence[T],
+        join_in: bool = False,
     ) -> Iterator[Callable[[TaskProgress | None], list[R]]]:
         """The tasks of :meth:`map`, started now; the block gets their results.
 
@@ -298,6 +431,12 @@ class Executor:
         restored when the block ends; results do not depend on it. Leaving
         the block otherwise (an error, Ctrl-C) stops the workers and their
         tasks.
+
+        ``join_in``: once ``results`` is called, this process also runs the
+        tasks that no worker has started (:class:`_Feeder`), instead of
+        waiting while the workers run them: for a block whose own work ran
+        beside the workers and is done, so that the last tasks do not run on
+        one worker alone. The results are the same.
         """
         items = list(items)
         if not self.runs_beside or len(items) <= 1:
@@ -313,28 +452,20 @@ class Executor:
         finished = False
         threads = numba.get_num_threads()
         numba.set_num_threads(worker_threads(self.parallel.workers))
+        feeder = _Feeder(pool, items, n_workers if join_in else len(items))
         try:
-            index_of = {
-                pool.submit(_worker_call, item): i for i, item in enumerate(items)
-            }
 
             def results(progress: TaskProgress | None = None) -> list[Any]:
                 nonlocal finished
-                if progress is not None:
-                    progress(0, len(items))
-                out: list[Any] = [None] * len(items)
-                pending = set(index_of)
-                while pending:
-                    done, pending = wait(pending, return_when=FIRST_COMPLETED)
-                    for future in done:
-                        out[index_of[future]] = future.result()
-                    if progress is not None:
-                        progress(len(items) - len(pending), len(items))
+                out = feeder.results(
+                    (lambda item: fn(shared, item)) if join_in else None, progress
+                )
                 finished = True
                 return out
 
             yield results
         finally:
+            feeder.stop()
             if not finished:  # an error or Ctrl-C: stop the workers now
                 # (no public way to end a pool's busy workers before Python 3.14)
                 processes = list(getattr(pool, "_processes", {}).values())
@@ -345,6 +476,7 @@ class Executor:
                 for process in processes:
                     process.join(WORKER_STOP_S)
             pool.shutdown(wait=True, cancel_futures=True)
+            feeder.join()
             numba.set_num_threads(threads)
 
     def _run(

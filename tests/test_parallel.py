@@ -183,6 +183,39 @@ def test_work_beside_started_workers_takes_a_workers_share_of_the_threads():
         results(None)
 
 
+def test_joining_in_runs_the_tasks_no_worker_started_here_once_each(tmp_path):
+    """``join_in``: the workers get one task each at first and one more as each
+    ends; once ``results`` is asked for, this process runs the tasks no worker
+    has started. Every task runs once, the results come in item order, and
+    the progress counts every one. Without it every task runs in a worker."""
+    items = [1.0, 1.01, 0.1, 0.11, 0.12, 0.13]
+    local = Executor(Parallel(workers=2))
+    seen: list[tuple[int, int]] = []
+    with local.started(_mark_and_sleep, str(tmp_path), items, join_in=True) as results:
+        # one task per worker, nothing queued ahead in the pool
+        assert len(_started_marks(tmp_path, 2)) == 2
+        pids = results(lambda done, total: seen.append((done, total)))
+    ran = {
+        float(m.name.split("-", 1)[1]): int(m.name.split("-")[0])
+        for m in tmp_path.iterdir()
+    }
+    assert len(list(tmp_path.iterdir())) == len(items) and set(ran) == set(items)
+    assert pids == [ran[item] for item in items]  # in item order
+    assert os.getpid() not in pids[:2] and os.getpid() in pids[2:]
+    assert seen[0] == (0, 6) and seen[-1] == (6, 6) and len(seen) == 7
+    other = tmp_path / "workers"
+    other.mkdir()
+    with local.started(_mark_and_sleep, str(other), [0.1] * 4) as results:
+        assert os.getpid() not in results(None)
+
+
+def test_joining_in_a_task_error_reaches_the_caller():
+    local = Executor(Parallel(workers=2))
+    with pytest.raises(ZeroDivisionError):
+        with local.started(operator.truediv, 1.0, [1.0] * 3 + [0.0], True) as res:
+            res(None)
+
+
 def test_a_task_error_reaches_the_caller():
     with pytest.raises(ZeroDivisionError):
         Executor(Parallel(workers=2)).map(operator.truediv, 1.0, [1.0, 0.0, 2.0])

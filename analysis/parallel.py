@@ -66,8 +66,6 @@ EXIT_PARENT_GONE = 70
 #: how long a stopped local worker may take to exit [s]: it ends its kernel
 #: call (at most a span, bcirl.softvi.SPAN_UPDATES) and its exit handlers
 WORKER_STOP_S = 30.0
-#: the longest wait for the feeder to hand out a task before looking again [s]
-FEED_WAIT_S = 0.1
 
 
 #: worker processes of a fit's held-out folds by default (``bcirl fit``,
@@ -243,53 +241,58 @@ class _Feeder:
     can no longer run anywhere else. The feeder hands it ``ahead`` tasks at
     first (all of them, or one per worker), and one more each time a task
     ends (a thread of its own); the rest stay here, where :meth:`results`
-    can run them in this process. The task indices are claimed under a
-    lock, each once.
+    can run them in this process. Each task is claimed once, under a lock
+    that also covers its handing to the pool, so a claimed task is either
+    the pool's (it has a future) or this process's.
     """
 
     def __init__(self, pool: ProcessPoolExecutor, items: list[Any], ahead: int) -> None:
         self._pool, self._items = pool, items
-        self._cond = threading.Condition()
+        self._lock = threading.Lock()
         self._next = 0  # the first task not yet claimed
         self._futures: dict[int, Future] = {}
-        self._here = 0  # tasks claimed by results() to run in this process
         self._halt = False
         for _ in range(min(ahead, len(items))):
-            self._submit(self._claim())
+            self._hand_out()
         self._thread: threading.Thread | None = None
         if self._next < len(items):
             self._thread = threading.Thread(target=self._feed, daemon=True)
             self._thread.start()
 
-    def _claim(self, here: bool = False) -> int | None:
-        """The next unclaimed task's index, now claimed, or ``None``."""
-        with self._cond:
-            if self._halt or self._next >= len(self._items):
-                return None
-            self._here += here
-            self._next += 1
-            return self._next - 1
-
-    def _submit(self, index: int | None) -> Future | None:
-        if index is None:
+    def _claim(self) -> int | None:
+        """The next unclaimed task's index, now claimed (lock held), or ``None``."""
+        if self._halt or self._next >= len(self._items):
             return None
-        future = self._pool.submit(_worker_call, self._items[index])
-        with self._cond:
+        self._next += 1
+        return self._next - 1
+
+    def _hand_out(self) -> Future | None:
+        """The next unclaimed task handed to the pool: its future, or ``None``."""
+        with self._lock:
+            index = self._claim()
+            if index is None:
+                return None
+            future = self._pool.submit(_worker_call, self._items[index])
             self._futures[index] = future
-            self._cond.notify_all()
-        return future
+            return future
+
+    def _take(self) -> int | None:
+        """The next unclaimed task, claimed to run in this process, or ``None``."""
+        with self._lock:
+            return self._claim()
 
     def _feed(self) -> None:
         """Hand the pool the next task as each one ends, until none is left."""
-        running = set(self._futures.values())
+        with self._lock:
+            running = set(self._futures.values())
         while running:
             done, running = wait(running, return_when=FIRST_COMPLETED)
             for future in done:
                 if future.cancelled() or future.exception() is not None:
                     return  # results() raises it; nothing more to hand out
                 try:
-                    nxt = self._submit(self._claim())
-                except RuntimeError:  # the pool is shut down: the block ended
+                    nxt = self._hand_out()
+                except RuntimeError:  # the pool is shut down or broken
                     return
                 if nxt is not None:
                     running.add(nxt)
@@ -306,56 +309,36 @@ class _Feeder:
         out: list[Any] = [None] * n
         collected: set[int] = set()
 
-        def collect(block: bool) -> None:
-            with self._cond:
-                # a task the feeder claimed is being handed to the pool
-                while block and self._handing_over() and self._feeding():
-                    self._cond.wait(FEED_WAIT_S)
-                pending = {f: i for i, f in self._futures.items() if i not in collected}
-                if block and not pending:
-                    if not self._feeding():  # a task it claimed never reached the pool
-                        raise RuntimeError("the worker pool stopped taking tasks")
-                    self._cond.wait(FEED_WAIT_S)  # it hands out the next one
-                    return
-            if not pending:
-                return
-            done, _ = wait(
-                pending,
-                timeout=None if block else 0,
-                return_when=FIRST_COMPLETED,
-            )
-            for future in done:
-                out[pending[future]] = future.result()  # a task's error: raised
-                collected.add(pending[future])
-                if progress is not None:
-                    progress(len(collected), n)
-
-        while True:
-            collect(block=False)
-            if len(collected) == n:
-                return out
-            index = self._claim(here=True) if run_here is not None else None
-            if index is None:
-                collect(block=True)
-                continue
-            out[index] = run_here(self._items[index])
+        def done(index: int, value: Any) -> None:
+            out[index] = value
             collected.add(index)
             if progress is not None:
                 progress(len(collected), n)
 
-    def _handing_over(self) -> bool:
-        """Whether a task the feeder claimed has no future yet (lock held)."""
-        return len(self._futures) + self._here < self._next
+        def collect(timeout: float | None) -> None:
+            with self._lock:
+                pending = {f: i for i, f in self._futures.items() if i not in collected}
+            if not pending:
+                if timeout is None:  # every task claimed, and none in the pool
+                    raise RuntimeError("the worker pool stopped taking tasks")
+                return
+            finished, _ = wait(pending, timeout=timeout, return_when=FIRST_COMPLETED)
+            for future in finished:
+                done(pending[future], future.result())  # a task's error: raised
 
-    def _feeding(self) -> bool:
-        """Whether the feeding thread still runs."""
-        return self._thread is not None and self._thread.is_alive()
+        while len(collected) < n:
+            index = self._take() if run_here is not None else None
+            if index is None:  # every task is claimed: wait for the pool's
+                collect(None)
+            else:
+                done(index, run_here(self._items[index]))
+                collect(0)  # what the workers finished meanwhile
+        return out
 
     def stop(self) -> None:
         """Hand out nothing more."""
-        with self._cond:
+        with self._lock:
             self._halt = True
-            self._cond.notify_all()
 
     def join(self) -> None:
         """Wait for the feeding thread (once the pool is shut down)."""

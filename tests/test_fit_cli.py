@@ -213,6 +213,8 @@ def test_classify_refuses_data_of_another_road(fitted_run, datasets, capsys) -> 
         (["--method", "maxent", "--features", "fancy"], "invalid choice: 'fancy'"),
         (["--method", "maxent", "--max-iter", "0"], "--max-iter"),
         (["--method", "maxent", "--split-merge"], "--split-merge needs"),
+        (["--method", "maxent", "--dt", "1e-9"], "choose a longer decision interval"),
+        (["--method", "maxent", "--cell-length", "1e9"], "rounds to level 0"),
     ],
 )
 def test_fit_bad_arguments_exit_2_and_write_nothing(

@@ -294,6 +294,29 @@ def test_the_road_comes_from_the_data(rng):
         grid_kinematic(data, grid=grid_kinematic(data3).grid)
 
 
+def test_a_resolution_that_cannot_grid_the_data_is_refused_in_one_line(rng, caplog):
+    data, _ = synthetic_dataset(rng)
+    # a decision interval that would resample into more decisions than the
+    # guard holds: refused before anything that size is allocated
+    with pytest.raises(ValueError, match=r"dt_s=1e-09 s cuts .* decisions, more"):
+        grid_kinematic(data, dt_s=1e-9)
+    # every recorded speed below half a level: the data would never move
+    with pytest.raises(ValueError, match="every recorded speed rounds to level 0"):
+        grid_kinematic(data, cell_length_m=1e9)
+    # cells of a centimetre: thousands of speed levels, windows too large
+    with pytest.raises(ValueError, match=r"speed levels of 0.01 m/s .* states, more"):
+        grid_kinematic(data, cell_length_m=0.01)
+    # cells longer than the ego: gridded, with a warning
+    with caplog.at_level("WARNING"):
+        coarse = grid_kinematic(data, cell_length_m=8.0, dt_s=1.6)
+    assert coarse.grid.cell_length_m == 8.0
+    assert "cells of 8 m are longer than the ego vehicle (5 m)" in caplog.text
+    caplog.clear()
+    with caplog.at_level("WARNING"):
+        grid_kinematic(data)
+    assert "longer than the ego" not in caplog.text
+
+
 @pytest.mark.parametrize("mdp", ["kinematic", "paper"])
 def test_a_run_refuses_data_of_another_road(rng, mdp):
     data, _ = synthetic_dataset(rng, n_lanes=3)

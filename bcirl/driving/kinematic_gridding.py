@@ -80,6 +80,12 @@ log = logging.getLogger(__name__)
 __all__ = ["KinematicDataset", "grid_kinematic", "kinematic_path"]
 
 _TIME_TOL = 1e-9  # [s]
+#: most decisions the demonstrations are resampled into: a decision interval
+#: far below the recording's would otherwise exhaust the memory
+MAX_DECISIONS = 10_000_000
+#: most states of a window's frame (:attr:`KinematicGrid.n_states`): cells
+#: far shorter than a car, or a long interval, give that many speed levels
+MAX_WINDOW_STATES = 1_000_000
 
 
 @dataclass(frozen=True)
@@ -284,6 +290,14 @@ def grid_kinematic(
     for name, value in (("dt_s", dt_s), ("cell_length_m", cell_length_m)):
         if not (np.isfinite(value) and value > 0):
             raise ValueError(f"{name} must be a positive number, got {value}")
+    spans = [float(tracks[e][0][-1] - tracks[e][0][0]) for e in ok_ids]
+    decisions = sum(span / dt_s for span in spans) + len(spans)
+    if decisions > MAX_DECISIONS:
+        raise ValueError(
+            f"dt_s={dt_s:g} s cuts the {len(spans)} demonstrations "
+            f"({sum(spans):.0f} s) into {decisions:.3g} decisions, more than "
+            f"{MAX_DECISIONS:,}: choose a longer decision interval"
+        )
     # resample and quantise every ego track
     x0 = (
         grid.x0_m
@@ -304,9 +318,25 @@ def grid_kinematic(
         real.append((col, lane_tau, level.astype(np.int64)))
     if grid is None:
         top = max(int(level.max()) for _, _, level in real)
-        x_max = max(float(tr[1].max()) for tr in tracks.values())
+        step = cell_length_m / dt_s
+        if top == 0:
+            raise ValueError(
+                f"every recorded speed rounds to level 0 at {step:g} m/s per "
+                f"speed level (cell_length_m={cell_length_m:g} m / dt_s="
+                f"{dt_s:g} s): choose shorter cells or a longer decision interval"
+            )
         n_lanes, width = road_from_data(dataset, lanes_seen)
         check_lanes(rows, n_lanes)
+        # KinematicGrid.n_states of the grid below
+        states = n_lanes * (int(window_steps) * (top + 2) + 1) * (top + 2)
+        if states > MAX_WINDOW_STATES:
+            raise ValueError(
+                f"{top + 2} speed levels of {step:g} m/s (cell_length_m="
+                f"{cell_length_m:g} m / dt_s={dt_s:g} s) give windows of "
+                f"{states:,} states, more than {MAX_WINDOW_STATES:,}: choose "
+                "longer cells or a shorter decision interval"
+            )
+        x_max = max(float(tr[1].max()) for tr in tracks.values())
         grid = KinematicGrid(
             n_speeds=max(top + 2, 2),
             cell_length_m=float(cell_length_m),
@@ -356,6 +386,13 @@ def grid_kinematic(
     origin = np.asarray(w_origin, dtype=np.int64)
     traffic, occupancy = _traffic(rows, ok_ids, times, grid, w_demo_arr, paths)
     ego_length = float(np.median([tracks[e][4] for e in ok_ids]))
+    if grid.cell_length_m > ego_length:
+        log.warning(
+            "cells of %g m are longer than the ego vehicle (%g m): gaps and "
+            "positions are resolved more coarsely than one car",
+            grid.cell_length_m,
+            ego_length,
+        )
     batch = kinematic_batch(
         grid,
         traffic,

@@ -582,21 +582,72 @@ def causal_hessian_terms(
     theta = np.asarray(theta, dtype=np.float64)
     if isinstance(batch, RemoteBatch):
         return batch.causal_hessian_terms(demos, theta)
+    return _chunked_hessian_terms(batch, demos, theta, None)
+
+
+def causal_gradient_hessian_terms(
+    batch: MDPBatch,
+    demos: Demonstrations,
+    theta: np.ndarray,
+    phi_demo: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Each demonstration's gradient and Hessian of ``log P(tau_b | theta)``.
+
+    :func:`causal_gradient`'s ``grad`` and :func:`causal_hessian_terms` of
+    one reward, from one backward pass (the Hessian's policies also give the
+    signed forward pass of the gradient), bit for bit those of the two calls.
+
+    Args:
+        batch, demos: the MDPs and their demonstrations.
+        theta: ``[n_features]``.
+        phi_demo: ``[n_demos, n_features]`` the demonstrations' feature
+            counts, if already computed.
+
+    Returns:
+        ``(grad [n_mdps, n_features], hess [n_mdps, n_features, n_features])``,
+        the Hessians not symmetrised.
+    """
+    theta = np.asarray(theta, dtype=np.float64)
+    if phi_demo is None:
+        phi_demo = demo_feature_counts(batch, demos)
+    if isinstance(batch, RemoteBatch):
+        grad = causal_gradient(batch, demos, theta[None], phi_demo=phi_demo).grad
+        return grad, batch.causal_hessian_terms(demos, theta)
+    terms = np.zeros((batch.n_mdps, batch.n_features))
+    hess = _chunked_hessian_terms(batch, demos, theta, terms)
+    return phi_demo + terms, hess
+
+
+def _chunked_hessian_terms(
+    batch: MDPBatch,
+    demos: Demonstrations,
+    theta: np.ndarray,
+    terms: np.ndarray | None,
+) -> np.ndarray:
+    """:func:`_hessian_terms` over runs of demonstrations whose policies fit."""
     chunks = policy_chunks(batch, np.arange(batch.n_mdps))
     if len(chunks) == 1:
-        return _hessian_terms(batch, demos, theta)
+        return _hessian_terms(batch, demos, theta, terms)
     # demonstrations are independent: chunks give each one's figures bit for bit
     out = np.zeros((batch.n_mdps, batch.n_features, batch.n_features))
     for lo, hi in chunks:
         idx = np.arange(lo, hi)
-        out[lo:hi] = _hessian_terms(batch.subset(idx), demos.subset(idx), theta)
+        part = None if terms is None else terms[lo:hi]
+        out[lo:hi] = _hessian_terms(batch.subset(idx), demos.subset(idx), theta, part)
     return out
 
 
 def _hessian_terms(
-    batch: MDPBatch, demos: Demonstrations, theta: np.ndarray
+    batch: MDPBatch,
+    demos: Demonstrations,
+    theta: np.ndarray,
+    terms: np.ndarray | None = None,
 ) -> np.ndarray:
-    """:func:`causal_hessian_terms` with every policy kept at once."""
+    """:func:`causal_hessian_terms` with every policy kept at once.
+
+    ``terms``, if given (``[n_mdps, n_features]``), gets the value terms of
+    the gradient (:func:`stored_causal_terms`) from the same policies.
+    """
     ev = evaluate_pairs(
         batch,
         theta[None],
@@ -605,6 +656,8 @@ def _hessian_terms(
         keep_policies=True,
     )
     stored = ev.policies
+    if terms is not None:
+        terms[:] = stored_causal_terms(batch, demos, stored, np.arange(batch.n_mdps))
     flat_b, flat_d = (
         (batch.flat(), demos.flat()) if stored.pair_ptr is not None else (batch, demos)
     )

@@ -15,6 +15,7 @@ from bcirl import (
 )
 from bcirl.causal import (
     causal_gradient,
+    causal_gradient_hessian_terms,
     causal_hessian,
     causal_hessian_terms,
     causal_terms,
@@ -227,6 +228,16 @@ def test_policies_kept_in_chunks_give_the_same_figures(rng, monkeypatch, windowe
     pairs = tuple(q[: 2 * batch.n_mdps] for q in pairs)
     whole = causal_terms(batch, demos, thetas, *pairs)
     whole_h = causal_hessian_terms(batch, demos, thetas[1])
+    whole_g = causal_gradient(batch, demos, thetas[1][None]).grad
+
+    def both_at_once_is_the_two_calls():
+        # one backward pass for both: bit for bit the two calls' figures
+        g, h = causal_gradient_hessian_terms(batch, demos, thetas[1])
+        assert g.shape == (demos.n_demos, 4) and np.abs(g).max() > 0
+        np.testing.assert_array_equal(g, whole_g)
+        np.testing.assert_array_equal(h, whole_h)
+
+    both_at_once_is_the_two_calls()
     size = batch.reachable_counts()[pairs[0]] * batch.n_actions * 8
     # a budget of about two pairs, then of less than one pair
     for budget in (int(size[:2].sum()), int(size.min()) - 1):
@@ -243,6 +254,7 @@ def test_policies_kept_in_chunks_give_the_same_figures(rng, monkeypatch, windowe
         np.testing.assert_array_equal(
             causal_hessian_terms(batch, demos, thetas[1]), whole_h
         )
+        both_at_once_is_the_two_calls()
 
 
 def test_threaded_and_serial_causal_terms_agree(rng, monkeypatch):

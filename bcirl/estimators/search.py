@@ -40,7 +40,7 @@ import numpy as np
 import scipy.linalg
 from sklearn.cluster import KMeans
 
-from bcirl.causal import causal_gradient, causal_hessian_terms
+from bcirl.causal import causal_gradient, causal_gradient_hessian_terms
 from bcirl.estimators.evidence import (
     SharedMean,
     at_maximum,
@@ -630,9 +630,10 @@ def member_terms(
         ``members``.
     """
     sub_b, sub_d = ctx.batch.subset(members), ctx.demos.subset(members)
-    grad = causal_gradient(sub_b, sub_d, theta[None], phi_demo=ctx.phi_demo[members])
-    h_i = -causal_hessian_terms(sub_b, sub_d, theta)
-    return grad.grad, 0.5 * (h_i + h_i.transpose(0, 2, 1))
+    grad, h_i = causal_gradient_hessian_terms(
+        sub_b, sub_d, theta, phi_demo=ctx.phi_demo[members]
+    )
+    return grad, -0.5 * (h_i + h_i.transpose(0, 2, 1))
 
 
 def left_out_gain(

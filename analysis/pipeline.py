@@ -212,15 +212,18 @@ def _fit(
 ) -> None:
     """Fit ``estimator``, reporting its iterations to ``progress`` as ``task``.
 
-    The fit starts with ``(task, 0, max_iter)``, each iteration reports
-    ``(task, iteration, max_iter)``, and the fit ends with ``(task, n, n)``
-    for its ``n`` iterations, also when it stopped early. ``fit_params`` go
-    to ``estimator.fit``.
+    The fit starts with ``(task, 0, budget)``, each iteration reports
+    ``(task, iteration, budget)``, and the fit ends with ``(task, n, n)``
+    for its ``n`` iterations, also when it stopped early. The budget is
+    ``max_iter`` plus the estimator's ``final_steps`` (nonparametric BCIRL's
+    partition search is its last entry of ``history_``), so that a bar is
+    not full while that step runs. ``fit_params`` go to ``estimator.fit``.
     """
     if progress is None:
         estimator.fit(batch, demos, **fit_params)
         return
     budget = int(estimator.get_params()["max_iter"])
+    budget += int(getattr(estimator, "final_steps", 0))
     progress(task, 0, budget)
 
     def callback(stats: Any) -> None:

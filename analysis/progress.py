@@ -58,15 +58,24 @@ class Stages:
         """A :data:`Progress` for :func:`analysis.pipeline.fit_dataset`.
 
         When the pipeline reports that its gridding is done (:data:`GRIDDED`),
-        the stage ``fit`` starts; its iterations are not reported further.
-        The caller starts the gridding's stage itself, before the call.
+        the stage ``fit`` starts. The fit's own reports after it (the prior
+        scale's fits, the iterations, the held-out folds) stay in that stage:
+        each is reported as the stage ``"fit (task done/total)"`` with the
+        stage's count, so that a stage bar shows what the fit is doing
+        without counting it as stages. The caller starts the gridding's
+        stage itself, before the call.
 
         Args:
             fit: the stage of the fit.
         """
+        index = self.names.index(fit)
+        started = [False]
 
         def report(task: str, done: int, total: int) -> None:
             if task == GRIDDED:
                 self.start(fit)
+                started[0] = True
+            elif started[0] and self.progress is not None:
+                self.progress(f"{fit} ({task} {done}/{total})", index, len(self.names))
 
         return report

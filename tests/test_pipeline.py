@@ -79,6 +79,12 @@ def test_prior_scale_by_evidence_is_chosen_once_for_model_and_baseline(toy) -> N
         prior_scale="evidence",
         progress=lambda *r: reports.append(r),
     )
+    # the model's iterations: 3 EM iterations and the partition search, the
+    # search counted in the budget (a bar is not full while it runs)
+    model = [r for r in reports if r[0] == "nonparametric"]
+    assert model == [("nonparametric", i, 4) for i in range(5)] + [
+        ("nonparametric", 4, 4)
+    ]
     # the choice's fits come first, one report each, then its end
     mine = [r for r in reports if r[0] == PRIOR_SCALE_TASK]
     assert reports[: len(mine)] == mine and mine[0] == (PRIOR_SCALE_TASK, 0, 1)

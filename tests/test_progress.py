@@ -13,13 +13,17 @@ def test_stages_report_the_stage_now_running_and_the_end() -> None:
     stages = Stages(lambda *report: seen.append(report), ("generate", "fit", "report"))
     stages.start("generate")
     fit = stages.fit_progress()
-    fit("nonparametric", 3, 10)  # iterations are not stages
+    fit("nonparametric", 3, 10)  # before the gridding's end: not reported
     fit(GRIDDED, 1, 1)  # the pipeline's gridding is done: the fit runs
+    fit("nonparametric", 4, 10)  # the fit's own reports label its stage
+    fit("held-out folds", 5, 5)
     stages.start("report")
     stages.finish()
     assert seen == [
         ("generate", 0, 3),
         ("fit", 1, 3),
+        ("fit (nonparametric 4/10)", 1, 3),
+        ("fit (held-out folds 5/5)", 1, 3),
         ("report", 2, 3),
         ("report", 3, 3),
     ]

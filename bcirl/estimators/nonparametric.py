@@ -140,6 +140,10 @@ class NonparametricBCIRL(RewardMixture):
             ``np.random.Generator`` (used and advanced) or None.
     """
 
+    #: entries of ``history_`` after the EM's iterations: the final step
+    #: (the partition search, or the converged rewards)
+    final_steps = 1
+
     def __init__(
         self,
         alpha: float = 3.0,

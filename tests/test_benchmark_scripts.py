@@ -112,6 +112,20 @@ def test_sharded_fit_is_the_local_fit_bit_for_bit(scripted_dataset):
     assert "(6 demonstrations)" in out
 
 
+def test_laplace_check_scores_the_partitions_both_ways(scripted_dataset):
+    out = _run("laplace_check.py", scripted_dataset.path, "--samples", 200, "-q")
+    rows = {}
+    for line in out.splitlines()[1:]:
+        parts = line.split()
+        name = "one reward" if "one reward" in line else "true styles"
+        rows[name] = [float(x) for x in parts[-5:]]  # clusters .. min ESS
+    assert set(rows) == {"true styles", "one reward"}  # two styles: no merges
+    for _, laplace, importance, difference, ess in rows.values():
+        assert difference == pytest.approx(importance - laplace, abs=0.02)
+        assert abs(difference) < 5 and 1 <= ess <= 200
+    assert rows["one reward"][0] == 1 and rows["true styles"][0] == 2
+
+
 @pytest.fixture(autouse=True)
 def _no_stray_output(tmp_path, monkeypatch):
     """The scripts write only to stdout: run them where a stray file shows."""

@@ -5,11 +5,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from scipy.integrate import quad
+from scipy.integrate import dblquad, quad
 
 from bcirl import Demonstrations, MDPBatch, trajectory_loglik
 from bcirl.estimators.evidence import (
     fisher_information,
+    importance_evidence,
     laplace_evidence,
     shared_mean_term,
 )
@@ -357,3 +358,50 @@ def test_a_merge_given_up_would_not_have_gained(rng, three_styles):
         bound = full.bare - fits[j].bare - fits[k].bare
         bound += min(fits[j].occam, fits[k].occam)
         assert bound <= 0
+
+
+def test_importance_evidence_matches_quadrature_and_the_laplace_evidence(rng):
+    """One feature: the importance-sampled log evidence against quadrature of
+    the same integral (to Monte Carlo error), for a prior centred off zero,
+    with a large effective sample size; in two features it is the Laplace
+    evidence within a few tenths of a nat, as the checks in the README found
+    on the driving and gridworld data."""
+    p = _deterministic(rng, n_states=6, n_actions=2)
+    horizon, n = 6, 8
+    phi = rng.normal(size=(1, horizon, 6, 2, 2))
+    batch = MDPBatch(
+        Transitions.from_dense(p),
+        Features.from_dense_array(phi),
+        [0] * n,
+        [horizon] * n,
+        1.0,
+    )
+    paths = all_trajectories(p, horizon, 0)
+    pick = rng.integers(len(paths), size=n)
+    demos = Demonstrations.from_lists(
+        [np.array(paths[i][0]) for i in pick], [np.array(paths[i][1]) for i in pick]
+    )
+    members = np.arange(n)
+    sigma, mu = 0.9, np.array([0.5, -0.3])
+    fit = fit_reward(batch, demos, members, sigma, gtol=1e-9, prior_mean=mu)
+    fisher = fisher_information(batch, demos, members, fit.theta)
+    est = importance_evidence(
+        batch, demos, members, fit.theta, fisher, sigma, 4000, rng, prior_mean=mu
+    )
+    assert est.n_samples == 4000 and 1000 < est.ess <= 4000
+
+    def integrand(t1, t0):
+        t = np.array([[t0, t1]])
+        ll = trajectory_loglik(batch, demos, t).sum()
+        dev = t[0] - mu
+        prior = np.exp(-dev @ dev / (2 * sigma**2)) / (2 * np.pi * sigma**2)
+        return np.exp(ll - fit.loglik) * prior
+
+    lo, hi = fit.theta - 4, fit.theta + 4
+    value, _ = dblquad(integrand, lo[0], hi[0], lo[1], hi[1], epsabs=1e-10)
+    exact = fit.loglik + np.log(value)
+    assert est.log_evidence == pytest.approx(exact, abs=0.03)
+    laplace = laplace_evidence(fit.loglik, fit.theta, fisher, sigma, mu)
+    assert abs(laplace - exact) < 0.5
+    with pytest.raises(ValueError, match="n_samples"):
+        importance_evidence(batch, demos, members, fit.theta, fisher, sigma, 0, rng)

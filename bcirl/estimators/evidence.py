@@ -29,7 +29,8 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.special import gammaln
+from scipy.special import gammaln, logsumexp
+from scipy.stats import multivariate_t
 
 from bcirl.causal import causal_hessian
 from bcirl.estimators.mstep import RewardFit, fit_reward
@@ -97,6 +98,90 @@ def cluster_evidence(
         raise ValueError("criterion must be 'aic' or 'bic'")
     crp = float(gammaln(n_members)) + float(np.log(alpha))
     return loglik - penalty + crp
+
+
+#: degrees of freedom of :func:`importance_evidence`'s multivariate-t proposal
+IMPORTANCE_DF = 5.0
+#: rewards :func:`importance_evidence` evaluates per backward pass
+IMPORTANCE_CHUNK = 100
+
+
+@dataclass(frozen=True)
+class ImportanceEvidence:
+    """A cluster's log marginal likelihood by importance sampling.
+
+    Attributes:
+        log_evidence: ``log int P(D | theta) N(theta; mu, sigma^2 I) dtheta``
+            estimated [nats].
+        ess: effective sample size of the importance weights
+            (``(sum w)^2 / sum w^2``), at most ``n_samples``.
+        n_samples: rewards drawn.
+    """
+
+    log_evidence: float
+    ess: float
+    n_samples: int
+
+
+def importance_evidence(
+    batch: MDPBatch,
+    demos: Demonstrations,
+    members: np.ndarray,
+    theta: np.ndarray,
+    fisher: np.ndarray,
+    prior_scale: float,
+    n_samples: int,
+    rng: np.random.Generator,
+    prior_mean: np.ndarray | None = None,
+) -> ImportanceEvidence:
+    """The log evidence :func:`laplace_evidence` approximates, by importance sampling.
+
+    A check of the Laplace approximation, not used by the fits: rewards are
+    drawn from a multivariate t (:data:`IMPORTANCE_DF` degrees of freedom,
+    heavier-tailed than the posterior's Laplace approximation, so that the
+    weights stay bounded) centred at the MAP reward ``theta`` with the
+    Laplace covariance ``(F + I / sigma^2)^-1``, and the evidence is the
+    mean of ``P(D | theta_s) N(theta_s; mu, sigma^2 I) / q(theta_s)``, in
+    logs. Each draw costs one backward pass over ``members``.
+
+    Args:
+        batch, demos: the data.
+        members: the cluster's demonstrations.
+        theta: ``[d]`` its MAP reward.
+        fisher: ``[d, d]`` :func:`fisher_information` at ``theta``.
+        prior_scale: ``sigma``.
+        n_samples: rewards to draw (>= 1).
+        rng: draws them.
+        prior_mean: ``[d]`` ``mu`` (zeros by default).
+
+    Returns:
+        The :class:`ImportanceEvidence`.
+    """
+    if n_samples < 1:
+        raise ValueError(f"n_samples must be >= 1, got {n_samples}")
+    members = np.asarray(members, dtype=np.int64)
+    d = theta.shape[0]
+    mu = np.zeros(d) if prior_mean is None else np.asarray(prior_mean, dtype=float)
+    cov = np.linalg.inv(fisher + np.eye(d) / prior_scale**2)
+    cov = 0.5 * (cov + cov.T)
+    proposal = multivariate_t(loc=theta, shape=cov, df=IMPORTANCE_DF)
+    draws = np.atleast_2d(proposal.rvs(size=n_samples, random_state=rng))
+    sub_b, sub_d = batch.subset(members), demos.subset(members)
+    loglik = np.empty(n_samples)
+    for lo in range(0, n_samples, IMPORTANCE_CHUNK):
+        part = draws[lo : lo + IMPORTANCE_CHUNK]
+        ev = evaluate_pairs(sub_b, part, demos=sub_d, want_features=False)
+        loglik[lo : lo + part.shape[0]] = ev.loglik.reshape(members.size, -1).sum(0)
+    dev = draws - mu
+    log_prior = -0.5 * np.einsum("sd,sd->s", dev, dev) / prior_scale**2
+    log_prior -= 0.5 * d * np.log(2.0 * np.pi * prior_scale**2)
+    w = loglik + log_prior - proposal.logpdf(draws)
+    total = logsumexp(w)
+    return ImportanceEvidence(
+        float(total - np.log(n_samples)),
+        float(np.exp(2.0 * total - logsumexp(2.0 * w))),
+        int(n_samples),
+    )
 
 
 def crp_term(n_members: int, alpha: float) -> float:

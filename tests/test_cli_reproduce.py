@@ -269,9 +269,14 @@ def test_a_small_driving_grid_run_shows_its_stages(tmp_path, capsys) -> None:
         for line in err.splitlines()
         if line.startswith("reproduce driving-grid:")
     ]
-    assert list(dict.fromkeys(labels)) == list(
+    # the fit's own reports label its stage, "fit (task done/total)"
+    stages = [label.split(" (")[0] for label in labels]
+    assert list(dict.fromkeys(stages)) == list(
         driving_grid.stages(driving_grid.DrivingGridConfig(alphas=(3, 4)))
     )
+    inner = [label for label in labels if label.startswith("fit (")]
+    assert "fit (nonparametric 3/3)" in inner  # 2 iterations and the search
+    assert any(label.startswith("fit (maxent ") for label in inner)
     assert "5/5" in err
     printed = _summary_dict(captured.out)
     saved = json.loads((out / "summary.json").read_text())

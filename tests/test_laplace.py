@@ -63,15 +63,11 @@ def test_fisher_information_is_the_enumerated_feature_covariance(rng):
     assert np.max(np.abs(cov)) > 0.05  # a covariance worth comparing
 
 
-@pytest.mark.parametrize("mean", [0.0, 0.8])
-def test_laplace_evidence_matches_quadrature_in_one_dimension(rng, mean):
-    """One feature: log int P(D | theta) N(theta; mu, s^2) dtheta by
-    quadrature, against the Laplace approximation at the MAP reward (20
-    demonstrations: the posterior is close to Gaussian), for a prior centred
-    at zero and off it."""
+def _enumerated_demos(rng, n, n_features):
+    """``n`` demonstrations drawn from every path of a small deterministic MDP."""
     p = _deterministic(rng, n_states=6, n_actions=2)
-    horizon, n = 6, 20
-    phi = rng.normal(size=(1, horizon, 6, 2, 1))
+    horizon = 6
+    phi = rng.normal(size=(1, horizon, 6, 2, n_features))
     batch = MDPBatch(
         Transitions.from_dense(p),
         Features.from_dense_array(phi),
@@ -84,6 +80,17 @@ def test_laplace_evidence_matches_quadrature_in_one_dimension(rng, mean):
     demos = Demonstrations.from_lists(
         [np.array(paths[i][0]) for i in pick], [np.array(paths[i][1]) for i in pick]
     )
+    return batch, demos
+
+
+@pytest.mark.parametrize("mean", [0.0, 0.8])
+def test_laplace_evidence_matches_quadrature_in_one_dimension(rng, mean):
+    """One feature: log int P(D | theta) N(theta; mu, s^2) dtheta by
+    quadrature, against the Laplace approximation at the MAP reward (20
+    demonstrations: the posterior is close to Gaussian), for a prior centred
+    at zero and off it."""
+    n = 20
+    batch, demos = _enumerated_demos(rng, n, n_features=1)
     sigma = 0.7
     members = np.arange(n)
     mu = np.array([mean])
@@ -366,21 +373,8 @@ def test_importance_evidence_matches_quadrature_and_the_laplace_evidence(rng):
     with a large effective sample size; in two features it is the Laplace
     evidence within a few tenths of a nat, as the checks in the README found
     on the driving and gridworld data."""
-    p = _deterministic(rng, n_states=6, n_actions=2)
-    horizon, n = 6, 8
-    phi = rng.normal(size=(1, horizon, 6, 2, 2))
-    batch = MDPBatch(
-        Transitions.from_dense(p),
-        Features.from_dense_array(phi),
-        [0] * n,
-        [horizon] * n,
-        1.0,
-    )
-    paths = all_trajectories(p, horizon, 0)
-    pick = rng.integers(len(paths), size=n)
-    demos = Demonstrations.from_lists(
-        [np.array(paths[i][0]) for i in pick], [np.array(paths[i][1]) for i in pick]
-    )
+    n = 8
+    batch, demos = _enumerated_demos(rng, n, n_features=2)
     members = np.arange(n)
     sigma, mu = 0.9, np.array([0.5, -0.3])
     fit = fit_reward(batch, demos, members, sigma, gtol=1e-9, prior_mean=mu)

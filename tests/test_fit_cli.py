@@ -358,7 +358,8 @@ def test_fit_shows_its_iterations_on_stderr_and_quiet_silences_them(
     assert lines[0].startswith("fit: prior scale:") and "0/1" in lines[0]
     assert any(line.startswith("fit: prior scale: 100%") for line in lines)
     model = [line for line in lines if line.startswith("fit: nonparametric:")]
-    assert "0/3" in model[0]
+    assert "0/4" in model[0]  # 3 iterations and the partition search
+    assert any("4/4" in line for line in model)
     model_done = [line for line in lines if line.startswith("fit: nonparametric: 100%")]
     assert model_done and "<" in model_done[-1]  # elapsed<remaining
     assert any(line.startswith("fit: maxent: 100%") for line in lines)

@@ -69,13 +69,14 @@ class Stages:
             fit: the stage of the fit.
         """
         index = self.names.index(fit)
-        started = [False]
+        started = False
 
         def report(task: str, done: int, total: int) -> None:
+            nonlocal started
             if task == GRIDDED:
                 self.start(fit)
-                started[0] = True
-            elif started[0] and self.progress is not None:
+                started = True
+            elif started and self.progress is not None:
                 self.progress(f"{fit} ({task} {done}/{total})", index, len(self.names))
 
         return report

@@ -54,7 +54,7 @@ def partition_scores(
         members = np.flatnonzero(labels == k)
         start = np.zeros(ctx.phi_demo.shape[1])
         laplace += ctx.score(members, ctx.fit(members, start).theta)
-        fit = ctx.fits[tuple(int(i) for i in members)]
+        fit = ctx.fit(members, start)  # cached, with the score's Fisher information
         est = importance_evidence(
             ctx.batch,
             ctx.demos,

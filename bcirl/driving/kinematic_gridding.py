@@ -327,15 +327,6 @@ def grid_kinematic(
             )
         n_lanes, width = road_from_data(dataset, lanes_seen)
         check_lanes(rows, n_lanes)
-        # KinematicGrid.n_states of the grid below
-        states = n_lanes * (int(window_steps) * (top + 2) + 1) * (top + 2)
-        if states > MAX_WINDOW_STATES:
-            raise ValueError(
-                f"{top + 2} speed levels of {step:g} m/s (cell_length_m="
-                f"{cell_length_m:g} m / dt_s={dt_s:g} s) give windows of "
-                f"{states:,} states, more than {MAX_WINDOW_STATES:,}: choose "
-                "longer cells or a shorter decision interval"
-            )
         x_max = max(float(tr[1].max()) for tr in tracks.values())
         grid = KinematicGrid(
             n_speeds=max(top + 2, 2),
@@ -348,6 +339,13 @@ def grid_kinematic(
             course_columns=int(np.floor((x_max - x0) / cell_length_m)) + 1,
             position_noise=_noise_shares(real),
         )
+        if grid.n_states > MAX_WINDOW_STATES:
+            raise ValueError(
+                f"{grid.n_speeds} speed levels of {step:g} m/s (cell_length_m="
+                f"{cell_length_m:g} m / dt_s={dt_s:g} s) give windows of "
+                f"{grid.n_states:,} states, more than {MAX_WINDOW_STATES:,}: "
+                "choose longer cells or a shorter decision interval"
+            )
     paths, exact_all = [], []
     w_demo, w_start, w_h, w_state, w_origin, w_states, w_actions = (
         [],

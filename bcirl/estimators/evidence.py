@@ -35,7 +35,7 @@ from scipy.stats import multivariate_t
 from bcirl.causal import causal_hessian
 from bcirl.estimators.mstep import RewardFit, fit_reward
 from bcirl.mdp import Demonstrations, MDPBatch
-from bcirl.softvi import evaluate_pairs
+from bcirl.softvi import evaluate_pairs, trajectory_loglik
 
 log = logging.getLogger(__name__)
 
@@ -170,8 +170,7 @@ def importance_evidence(
     loglik = np.empty(n_samples)
     for lo in range(0, n_samples, IMPORTANCE_CHUNK):
         part = draws[lo : lo + IMPORTANCE_CHUNK]
-        ev = evaluate_pairs(sub_b, part, demos=sub_d, want_features=False)
-        loglik[lo : lo + part.shape[0]] = ev.loglik.reshape(members.size, -1).sum(0)
+        loglik[lo : lo + part.shape[0]] = trajectory_loglik(sub_b, sub_d, part).sum(0)
     dev = draws - mu
     log_prior = -0.5 * np.einsum("sd,sd->s", dev, dev) / prior_scale**2
     log_prior -= 0.5 * d * np.log(2.0 * np.pi * prior_scale**2)
